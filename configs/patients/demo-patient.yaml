@@ -1,0 +1,19 @@
+# A made-up patient for the demo and the tests: surface electrodes, the
+# stepping map of seed Fig 2.6 (quadriceps + peroneal per leg) plus gluteals.
+schema_version: 1
+kind: patient_profile
+patient_id: demo-001
+hardware_profile: mizrahi-6ch
+channels:
+  - {channel: 1, role: quad_l, label: left quadriceps, ceiling_ma: 220, frequency_hz: 20,
+     pulse_width_us: 300, electrode_area_cm2: 80, hold_current_ma: 160}
+  - {channel: 2, role: quad_r, label: right quadriceps, ceiling_ma: 220, frequency_hz: 20,
+     pulse_width_us: 300, electrode_area_cm2: 80, hold_current_ma: 160}
+  - {channel: 3, role: peroneal_l, label: left peroneal nerve, ceiling_ma: 120,
+     frequency_hz: 20, pulse_width_us: 200, electrode_area_cm2: 10}
+  - {channel: 4, role: peroneal_r, label: right peroneal nerve, ceiling_ma: 120,
+     frequency_hz: 20, pulse_width_us: 200, electrode_area_cm2: 10}
+  - {channel: 5, role: gluteal_l, label: left gluteus maximus, ceiling_ma: 180,
+     frequency_hz: 20, pulse_width_us: 300, electrode_area_cm2: 80, hold_current_ma: 100}
+  - {channel: 6, role: gluteal_r, label: right gluteus maximus, ceiling_ma: 180,
+     frequency_hz: 20, pulse_width_us: 300, electrode_area_cm2: 80, hold_current_ma: 100}

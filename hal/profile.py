@@ -1,0 +1,121 @@
+"""The hardware profile: what the stimulator can do and how the link runs.
+
+The absolute range is fixed by the hardware (seed section 2.1); a profile may
+narrow it, never widen it."""
+
+from __future__ import annotations
+
+from typing import Literal, Self
+
+from pydantic import Field, model_validator
+
+from hal.config_loader import FrozenModel
+
+ABSOLUTE_CURRENT_MA = (0.0, 400.0)
+ABSOLUTE_FREQUENCY_HZ = (10.0, 50.0)
+ABSOLUTE_PULSE_WIDTH_US = (100, 300)
+MAX_CHANNELS = 6
+SERIAL_BAUDRATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600, 1000000)
+CAN_BITRATES = (125000, 250000, 500000, 1000000)
+
+
+class CurrentRange(FrozenModel):
+    min_ma: float = Field(0.0, ge=0.0, le=400.0)
+    max_ma: float = Field(400.0, ge=0.0, le=400.0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Self:
+        if self.min_ma > self.max_ma:
+            raise ValueError(f"min_ma {self.min_ma} is above max_ma {self.max_ma}")
+        return self
+
+
+class FrequencyRange(FrozenModel):
+    min_hz: float = Field(10.0, ge=10.0, le=50.0)
+    max_hz: float = Field(50.0, ge=10.0, le=50.0)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Self:
+        if self.min_hz > self.max_hz:
+            raise ValueError(f"min_hz {self.min_hz} is above max_hz {self.max_hz}")
+        return self
+
+
+class PulseWidthRange(FrozenModel):
+    min_us: int = Field(100, ge=100, le=300)
+    max_us: int = Field(300, ge=100, le=300)
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Self:
+        if self.min_us > self.max_us:
+            raise ValueError(f"min_us {self.min_us} is above max_us {self.max_us}")
+        return self
+
+
+class Ranges(FrozenModel):
+    current: CurrentRange = CurrentRange()
+    frequency: FrequencyRange = FrequencyRange()
+    pulse_width: PulseWidthRange = PulseWidthRange()
+
+    def current_ok(self, current_ma: float) -> bool:
+        return self.current.min_ma <= current_ma <= self.current.max_ma
+
+    def frequency_ok(self, frequency_hz: float) -> bool:
+        return self.frequency.min_hz <= frequency_hz <= self.frequency.max_hz
+
+    def pulse_width_ok(self, pulse_width_us: float) -> bool:
+        return self.pulse_width.min_us <= pulse_width_us <= self.pulse_width.max_us
+
+
+class LinkConfig(FrozenModel):
+    serial_baudrate: Literal[9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600, 1000000] = (
+        115200
+    )
+    can_bitrate: Literal[125000, 250000, 500000, 1000000] = 500000
+    heartbeat_period_ms: int = Field(50, ge=10, le=500)
+    heartbeat_timeout_ms: int = Field(250, ge=50, le=1000)
+    status_period_ms: int = Field(50, ge=10, le=500)
+    ack_timeout_ms: int = Field(100, ge=5, le=1000)
+    max_retries: int = Field(2, ge=0, le=5)
+
+    @model_validator(mode="after")
+    def _timeout_covers_periods(self) -> Self:
+        # CANopen's rule: the consumer timeout must exceed the producer period,
+        # here by at least two periods so one lost heartbeat is not a link loss.
+        for period_name in ("heartbeat_period_ms", "status_period_ms"):
+            period = getattr(self, period_name)
+            if self.heartbeat_timeout_ms < 3 * period:
+                raise ValueError(
+                    f"heartbeat_timeout_ms {self.heartbeat_timeout_ms} must be at least 3 × "
+                    f"{period_name} ({3 * period} ms)"
+                )
+        return self
+
+
+class SafeBehaviour(FrozenModel):
+    """What the device does on its own when the host goes quiet while standing."""
+
+    grace_ms: int = Field(2000, ge=0, le=10000)
+    ramp_down_ms: int = Field(3000, ge=500, le=10000)
+
+
+class ElectricalSafety(FrozenModel):
+    # IEC 60601-2-10 as quoted in the blueprint.
+    max_rms_current_ma: float = Field(50.0, gt=0.0, le=50.0)
+    rms_density_warn_ma_per_cm2: float = Field(2.0, gt=0.0, le=10.0)
+
+
+class HardwareProfile(FrozenModel):
+    schema_version: Literal[1]
+    kind: Literal["hardware_profile"]
+    name: str = Field(min_length=1, max_length=64)
+    channel_count: int = Field(6, ge=1, le=MAX_CHANNELS)
+    waveform: Literal["monophasic_rectangular"] = "monophasic_rectangular"
+    ranges: Ranges = Ranges()
+    link: LinkConfig = LinkConfig()
+    safe_behaviour: SafeBehaviour = SafeBehaviour()
+    electrical_safety: ElectricalSafety = ElectricalSafety()
+
+
+def default_hardware_profile() -> HardwareProfile:
+    return HardwareProfile(schema_version=1, kind="hardware_profile", name="default")

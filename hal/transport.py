@@ -1,0 +1,126 @@
+"""Frame transports: move (frame_id, 8-byte data) between two ends and drop
+whatever fails the transport's own integrity check. Message-level checks (E2E
+CRC, counters) happen above, identically for every transport."""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any, Protocol
+
+import can
+
+from hal.counters import LinkCounters
+from hal.framing import FrameDecoder, encode_frame
+from hal.streams import ByteStream
+
+Frame = tuple[int, bytes]
+
+
+class FrameTransport(Protocol):
+    counters: LinkCounters
+    description: str
+
+    def send(self, frame_id: int, data: bytes) -> None: ...
+
+    def recv(self, timeout_s: float) -> Frame | None: ...
+
+    def wire_bits(self, payload_len: int) -> int:
+        """Bits on the wire for one frame, for the latency floor."""
+        ...
+
+    def close(self) -> None: ...
+
+
+class SerialFrameTransport:
+    """Frames over a pyserial port (any ``serial_for_url`` URL) or a ByteStream."""
+
+    def __init__(
+        self, stream: ByteStream, description: str = "serial", counters: LinkCounters | None = None
+    ) -> None:
+        self.stream = stream
+        self.description = description
+        self.counters = counters or LinkCounters()
+        self._decoder = FrameDecoder(self.counters)
+        self._pending: list[Frame] = []
+        self._tx_lock = threading.Lock()
+
+    def send(self, frame_id: int, data: bytes) -> None:
+        wire = encode_frame(frame_id, data)
+        with self._tx_lock:
+            written = self.stream.write(wire)
+        if written is not None and written < len(wire):
+            self.counters.bump("tx_dropped")
+        else:
+            self.counters.bump("frames_tx")
+
+    def recv(self, timeout_s: float) -> Frame | None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if self._pending:
+                return self._pending.pop(0)
+            waiting = self.stream.in_waiting
+            chunk = self.stream.read(waiting if waiting > 0 else 1)
+            if chunk:
+                self._pending.extend(self._decoder.feed(chunk))
+                continue
+            if time.monotonic() >= deadline:
+                return None
+
+    def wire_bits(self, payload_len: int) -> int:
+        # 8N1: 10 bits per byte; frame = 2 delimiters + COBS overhead + body.
+        return 10 * (2 + 1 + 2 + 1 + payload_len + 4)
+
+    def close(self) -> None:
+        self.stream.close()
+
+
+class CanFrameTransport:
+    """Classic CAN frames through any python-can bus."""
+
+    def __init__(
+        self,
+        bus: can.BusABC,
+        description: str = "can",
+        counters: LinkCounters | None = None,
+        bitrate: int = 500_000,
+    ) -> None:
+        self.bus = bus
+        self.description = description
+        self.counters = counters or LinkCounters()
+        self.bitrate = bitrate
+        self._tx_lock = threading.Lock()
+
+    def send(self, frame_id: int, data: bytes) -> None:
+        msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False)
+        with self._tx_lock:
+            try:
+                self.bus.send(msg, timeout=0.05)
+            except can.CanError:
+                self.counters.bump("tx_dropped")
+                return
+        self.counters.bump("frames_tx")
+
+    def recv(self, timeout_s: float) -> Frame | None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            remaining = deadline - time.monotonic()
+            msg = self.bus.recv(timeout=max(remaining, 0.0))
+            if msg is None:
+                return None
+            if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
+                self.counters.bump("can_rejected_frames")
+                continue
+            return int(msg.arbitration_id), bytes(msg.data)
+
+    def wire_bits(self, payload_len: int) -> int:
+        # Classic base frame: 47 overhead bits + data, plus worst-case stuffing.
+        bits = 47 + 8 * payload_len
+        return bits + (34 + 8 * payload_len - 1) // 4
+
+    def close(self) -> None:
+        self.bus.shutdown()
+
+
+def describe(obj: Any) -> str:
+    return str(getattr(obj, "description", type(obj).__name__))

@@ -1,0 +1,87 @@
+"""The ``sim:`` link backend: an embedded virtual stimulator in this process,
+reached through the same transports as a real one.
+
+    sim:serial                 the device on a pty, the host on its slave path
+    sim:can                    the device and host on a private python-can virtual bus
+    sim:serial?profile=PATH    the device loads this hardware profile
+"""
+
+from __future__ import annotations
+
+import contextlib
+import uuid
+from urllib.parse import parse_qs
+
+import can
+
+from hal.config_loader import load_model
+from hal.link import AddressError, LinkSettings, open_can, open_serial
+from hal.profile import HardwareProfile, default_hardware_profile
+from hal.streams import FdStream
+from hal.transport import CanFrameTransport, Frame, FrameTransport, SerialFrameTransport
+from sim.device_runner import DeviceRunner
+from sim.pty_link import open_pty
+
+
+class SimTransport:
+    """The host's transport, plus the embedded device it is wired to."""
+
+    def __init__(self, host: FrameTransport, device: DeviceRunner, extra_close: list[object]):
+        self.host = host
+        self.device = device
+        self.counters = host.counters
+        self.description = f"sim({host.description})"
+        self._extra = extra_close
+
+    def send(self, frame_id: int, data: bytes) -> None:
+        self.host.send(frame_id, data)
+
+    def recv(self, timeout_s: float) -> Frame | None:
+        return self.host.recv(timeout_s)
+
+    def wire_bits(self, payload_len: int) -> int:
+        return self.host.wire_bits(payload_len)
+
+    def close(self) -> None:
+        self.host.close()
+        self.device.close()
+        for item in self._extra:
+            close = getattr(item, "close", None)
+            if close is not None:
+                close()
+
+
+def open_sim_transport(rest: str, settings: LinkSettings) -> SimTransport:
+    kind, _, query = rest.partition("?")
+    options = parse_qs(query)
+    profile = (
+        load_model(HardwareProfile, options["profile"][0])
+        if "profile" in options
+        else default_hardware_profile()
+    )
+    if kind == "serial":
+        pty = open_pty()
+        device = DeviceRunner(
+            SerialFrameTransport(FdStream(pty.master_fd), description="sim-device-pty"), profile
+        )
+        device.start()
+        host = open_serial(pty.slave_path, settings)
+        return SimTransport(host, device, [_FdCloser(pty.slave_fd)])
+    if kind == "can":
+        channel = f"fes-sim-{uuid.uuid4().hex[:8]}"
+        device_bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        device = DeviceRunner(CanFrameTransport(device_bus, description="sim-device-can"), profile)
+        device.start()
+        return SimTransport(open_can("virtual", channel, settings), device, [])
+    raise AddressError(f"sim backend {kind!r} unknown; use sim:serial or sim:can")
+
+
+class _FdCloser:
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+
+    def close(self) -> None:
+        import os
+
+        with contextlib.suppress(OSError):
+            os.close(self.fd)

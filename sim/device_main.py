@@ -1,0 +1,108 @@
+"""``fes device``: the virtual stimulator as a process of its own.
+
+    fes device --serial pty            serve a pty; prints its path
+    fes device --tcp 127.0.0.1:7000    serve a TCP port (host: serial:socket://...)
+    fes device --can slcan             serve a pty speaking SLCAN (host: can:slcan:PATH)
+    fes device --can virtual:fes0      join a python-can virtual bus (same process only)
+
+Prints one line ``READY <address for the host>`` on stdout once serving, so
+scripts and tests can start it and connect."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from types import FrameType
+
+import can
+
+from hal.config_loader import ConfigError, load_model
+from hal.profile import HardwareProfile, default_hardware_profile
+from hal.streams import FdStream
+from hal.transport import CanFrameTransport, FrameTransport, SerialFrameTransport
+from sim.device_runner import DeviceRunner
+from sim.pty_link import open_pty
+from sim.slcan_adapter import SlcanAdapterTransport
+from sim.tcp_link import TcpServerStream
+
+
+def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.ArgumentParser:
+    parser = parser or argparse.ArgumentParser(
+        prog="fes device", description=__doc__, formatter_class=argparse.RawTextHelpFormatter
+    )
+    where = parser.add_mutually_exclusive_group(required=True)
+    where.add_argument(
+        "--serial", metavar="pty", choices=["pty"], help="serve the device on a new pseudo-terminal"
+    )
+    where.add_argument("--tcp", metavar="HOST:PORT", help="serve on a TCP port (port 0: any)")
+    where.add_argument(
+        "--can",
+        metavar="slcan|virtual:CHANNEL",
+        help="slcan: emulate an SLCAN adapter on a pty; virtual:CH: python-can",
+    )
+    parser.add_argument("--profile", help="hardware profile YAML (default: built-in 6-channel)")
+    return parser
+
+
+def open_device_transport(args: argparse.Namespace) -> tuple[FrameTransport, str]:
+    if args.serial:
+        pty = open_pty()
+        return (
+            SerialFrameTransport(FdStream(pty.master_fd), description="device-pty"),
+            f"serial:{pty.slave_path}",
+        )
+    if args.tcp:
+        host, _, port = args.tcp.rpartition(":")
+        if host not in ("127.0.0.1", "localhost", "::1"):
+            raise SystemExit("fes device: --tcp serves on loopback only (127.0.0.1)")
+        stream = TcpServerStream(host, int(port))
+        addr, bound = stream.address
+        return (
+            SerialFrameTransport(stream, description="device-tcp"),
+            f"serial:socket://{addr}:{bound}",
+        )
+    kind, _, channel = args.can.partition(":")
+    if kind == "slcan":
+        pty = open_pty()
+        return SlcanAdapterTransport(FdStream(pty.master_fd)), f"can:slcan:{pty.slave_path}"
+    if kind == "virtual" and channel:
+        bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+        return CanFrameTransport(bus, description="device-can"), f"can:virtual:{channel}"
+    raise SystemExit(f"fes device: --can {args.can!r}: use slcan or virtual:CHANNEL")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        profile = (
+            load_model(HardwareProfile, args.profile)
+            if args.profile
+            else default_hardware_profile()
+        )
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        return 2
+    transport, address = open_device_transport(args)
+    runner = DeviceRunner(transport, profile)
+    done = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        done.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    runner.start()
+    print(f"READY {address}", flush=True)
+    done.wait()
+    runner.close()
+    print(f"device counters: {runner.counters}", file=sys.stderr, flush=True)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(build_parser().parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

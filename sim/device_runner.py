@@ -1,0 +1,102 @@
+"""Runs the firmware against a transport and a clock, in a thread of its own.
+
+The device clock is its own monotonic microsecond counter from power-on,
+unrelated to the host's clock, as on real hardware."""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Callable
+
+from hal.catalog import Decoded
+from hal.endpoint import MessageEndpoint
+from hal.profile import HardwareProfile, default_hardware_profile
+from hal.protocol import HOST_TO_DEVICE, Control, Handle
+from hal.transport import FrameTransport
+from sim.firmware import Firmware, Outgoing
+
+POLL_S = 0.0005
+
+
+class DeviceRunner:
+    def __init__(
+        self,
+        transport: FrameTransport,
+        profile: HardwareProfile | None = None,
+        clock_ns: Callable[[], int] = time.monotonic_ns,
+    ) -> None:
+        self.endpoint = MessageEndpoint(transport, accepts=HOST_TO_DEVICE)
+        self.firmware = Firmware(profile or default_hardware_profile())
+        self._clock_ns = clock_ns
+        self._t0_ns = clock_ns()
+        self._lock = threading.Lock()
+        self._injected: queue.SimpleQueue[Callable[[int], list[Outgoing]]] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.loop_errors = 0
+
+    @property
+    def counters(self) -> dict[str, int]:
+        merged = self.endpoint.counters.snapshot()
+        for key, value in self.firmware.counts.items():
+            merged[key] = merged.get(key, 0) + value
+        return merged
+
+    def now_us(self) -> int:
+        return (self._clock_ns() - self._t0_ns) // 1000
+
+    def start(self) -> DeviceRunner:
+        self._thread = threading.Thread(target=self._run, name="virtual-stimulator", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+
+    def close(self) -> None:
+        self.stop()
+        self.endpoint.transport.close()
+
+    def run_forever(self) -> None:
+        self._run()
+
+    # Thread-safe injection of device-side events (walker handles, the
+    # device's own stop button), applied by the device loop.
+    def inject_walker(self, handle: Handle, control: Control, pressed: bool) -> None:
+        self._injected.put(lambda now: [self.firmware.walker_event(handle, control, pressed, now)])
+
+    def press_estop_button(self) -> None:
+        def press(now: int) -> list[Outgoing]:
+            self.firmware.press_device_estop(now)
+            return []
+
+        self._injected.put(press)
+
+    def _send(self, outgoing: list[Outgoing]) -> None:
+        for name, signals in outgoing:
+            self.endpoint.send(name, signals)
+
+    def _handle(self, msg: Decoded) -> None:
+        with self._lock:
+            self._send(self.firmware.receive(msg, self.now_us()))
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = self.endpoint.receive(POLL_S)
+                while msg is not None:
+                    self._handle(msg)
+                    msg = self.endpoint.receive(0.0)
+                with self._lock:
+                    while not self._injected.empty():
+                        self._send(self._injected.get_nowait()(self.now_us()))
+                    self._send(self.firmware.tick(self.now_us()))
+            except OSError:
+                if self._stop.is_set():
+                    return
+                self.loop_errors += 1
+                time.sleep(0.01)

@@ -1,0 +1,129 @@
+"""The device side of an SLCAN (Lawicel) serial-line CAN adapter, so that a
+host's python-can ``slcan`` interface reaches the virtual stimulator over a pty
+from another process, exactly as it would reach a USB-CAN adapter.
+
+Commands answered: ``C`` close, ``S<n>`` bitrate, ``O``/``L`` open, ``V``/``v``
+version, ``N`` serial, ``F`` status, ``Z`` timestamps; ``t``/``T`` frames are
+delivered to the device and answered with ``z``/``Z``. Unknown commands get
+BEL (0x07), as the protocol says."""
+
+from __future__ import annotations
+
+import time
+
+from hal.counters import LinkCounters
+from hal.streams import ByteStream
+from hal.transport import Frame
+
+BITRATES = {
+    0: 10_000,
+    1: 20_000,
+    2: 50_000,
+    3: 100_000,
+    4: 125_000,
+    5: 250_000,
+    6: 500_000,
+    7: 800_000,
+    8: 1_000_000,
+}
+MAX_LINE = 32
+
+
+class SlcanAdapterTransport:
+    def __init__(self, stream: ByteStream, description: str = "slcan-adapter") -> None:
+        self.stream = stream
+        self.description = description
+        self.counters = LinkCounters()
+        self.is_open = False
+        self.bitrate: int | None = None
+        self._line = bytearray()
+        self._pending: list[Frame] = []
+
+    def send(self, frame_id: int, data: bytes) -> None:
+        if not self.is_open:
+            self.counters.bump("tx_dropped")
+            return
+        line = f"t{frame_id:03X}{len(data):X}{data.hex().upper()}\r".encode("ascii")
+        written = self.stream.write(line)
+        self.counters.bump("frames_tx" if written is None or written == len(line) else "tx_dropped")
+
+    def recv(self, timeout_s: float) -> Frame | None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if self._pending:
+                return self._pending.pop(0)
+            waiting = self.stream.in_waiting
+            chunk = self.stream.read(waiting if waiting > 0 else 1)
+            for byte in chunk:
+                if byte == 0x0D:
+                    self._command(bytes(self._line))
+                    self._line.clear()
+                elif len(self._line) < MAX_LINE:
+                    self._line.append(byte)
+                else:
+                    self.counters.bump("slcan_bad_lines")
+                    self._line.clear()
+            if not chunk and time.monotonic() >= deadline:
+                return None
+
+    def _reply(self, text: bytes) -> None:
+        self.stream.write(text)
+
+    def _command(self, line: bytes) -> None:
+        if not line:
+            self._reply(b"\r")
+            return
+        cmd, arg = chr(line[0]), line[1:]
+        if cmd in "tT":
+            frame = self._parse_frame(cmd, arg)
+            if frame is None:
+                self.counters.bump("slcan_bad_lines")
+                self._reply(b"\x07")
+                return
+            self._reply(b"z\r" if cmd == "t" else b"Z\r")
+            if self.is_open and cmd == "t":
+                self._pending.append(frame)
+            else:
+                self.counters.bump("can_rejected_frames")
+        elif cmd == "S" and arg[:1].isdigit() and int(arg[:1]) in BITRATES:
+            self.bitrate = BITRATES[int(arg[:1])]
+            self._reply(b"\r")
+        elif cmd in "OL":
+            self.is_open = True
+            self._reply(b"\r")
+        elif cmd == "C":
+            self.is_open = False
+            self._reply(b"\r")
+        elif cmd == "V":
+            self._reply(b"V1013\r")
+        elif cmd == "v":
+            self._reply(b"vSTM32\r")
+        elif cmd == "N":
+            self._reply(b"NFES1\r")
+        elif cmd == "F":
+            self._reply(b"F00\r")
+        elif cmd in "ZsWXM m":
+            self._reply(b"\r")
+        else:
+            self.counters.bump("slcan_bad_lines")
+            self._reply(b"\x07")
+
+    @staticmethod
+    def _parse_frame(cmd: str, arg: bytes) -> Frame | None:
+        id_len = 3 if cmd == "t" else 8
+        try:
+            text = arg.decode("ascii")
+            frame_id = int(text[:id_len], 16)
+            dlc = int(text[id_len], 16)
+            data = bytes.fromhex(text[id_len + 1 : id_len + 1 + 2 * dlc])
+        except (ValueError, IndexError, UnicodeDecodeError):
+            return None
+        if dlc > 8 or len(data) != dlc or len(text) != id_len + 1 + 2 * dlc:
+            return None
+        return frame_id, data
+
+    def wire_bits(self, payload_len: int) -> int:
+        return 10 * (1 + 3 + 1 + 2 * payload_len + 1)
+
+    def close(self) -> None:
+        self.stream.close()

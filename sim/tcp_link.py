@@ -1,0 +1,84 @@
+"""A TCP listening socket that looks like a serial line to the device: one
+host connection at a time, replaced when a new host connects (a restarted
+host), the way a serial-to-Ethernet bridge behaves."""
+
+from __future__ import annotations
+
+import errno
+import fcntl
+import select
+import socket
+import struct
+import termios
+
+
+class TcpServerStream:
+    def __init__(self, host: str, port: int, timeout_s: float = 0.001) -> None:
+        self.server = socket.create_server((host, port), reuse_port=False)
+        self.server.setblocking(False)
+        self.address: tuple[str, int] = self.server.getsockname()[:2]
+        self.timeout_s = timeout_s
+        self.conn: socket.socket | None = None
+        self.connections = 0
+
+    def _accept(self) -> None:
+        try:
+            conn, _ = self.server.accept()
+        except BlockingIOError:
+            return
+        if self.conn is not None:
+            self.conn.close()
+        conn.setblocking(False)
+        conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.conn = conn
+        self.connections += 1
+
+    @property
+    def in_waiting(self) -> int:
+        if self.conn is None:
+            return 0
+        try:
+            buf = fcntl.ioctl(self.conn.fileno(), termios.FIONREAD, b"\0\0\0\0")
+        except OSError:
+            return 0
+        return int(struct.unpack("i", buf)[0])
+
+    def read(self, size: int = 1) -> bytes:
+        watch: list[socket.socket] = [self.server]
+        if self.conn is not None:
+            watch.append(self.conn)
+        ready, _, _ = select.select(watch, [], [], self.timeout_s)
+        if self.server in ready:
+            self._accept()
+            return b""
+        if self.conn is None or self.conn not in ready:
+            return b""
+        try:
+            data = self.conn.recv(max(size, 1))
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError:
+            data = b""
+        if not data:  # the host went away
+            self.conn.close()
+            self.conn = None
+        return data
+
+    def write(self, data: bytes) -> int:
+        if self.conn is None:
+            return 0
+        try:
+            return self.conn.send(data)
+        except BlockingIOError:
+            return 0
+        except OSError as exc:
+            if exc.errno in (errno.EPIPE, errno.ECONNRESET):
+                self.conn.close()
+                self.conn = None
+                return 0
+            raise
+
+    def close(self) -> None:
+        if self.conn is not None:
+            self.conn.close()
+        self.server.close()

@@ -1,0 +1,319 @@
+"""The host's stimulator client: typed calls that check limits on the host,
+send one command, wait for the device's ack, and raise a specific exception on
+NACK, timeout or a refused value. Telemetry (status, per-channel output, pulse
+sync, walker input) is kept current and offered to subscribers.
+
+Opened by address, so a real stimulator and the virtual one look the same:
+
+    with StimulatorClient.open("serial:/dev/ttyUSB0") as stim: ...
+    with StimulatorClient.open("sim:serial") as stim: ...
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from types import TracebackType
+
+from hal.catalog import Decoded
+from hal.device_time import DeviceTimeUnwrapper
+from hal.errors import DeviceLost
+from hal.host_link import HostLink, LinkTiming
+from hal.link import LinkSettings, open_transport
+from hal.profile import HardwareProfile, default_hardware_profile
+from hal.protocol import RESET_CONFIRM, DeviceState, EStopSource, Phase, Role
+from stimulator.dosimetry import DoseFigures, dose
+from stimulator.limits import LimitError, check_ceiling, check_channel_number, check_setting
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class ChannelReport:
+    channel: int
+    current_ma: float
+    ceiling_ma: float
+    pulse_width_us: int
+    frequency_hz: float
+    host_rx_ns: int
+
+
+@dataclass(frozen=True)
+class PulseEvent:
+    channel: int
+    current_ma: float
+    device_time_us: int
+    host_rx_ns: int
+
+
+@dataclass(frozen=True)
+class WalkerEvent:
+    handle: int
+    control: int
+    pressed: bool
+    device_time_us: int
+    host_rx_ns: int
+
+
+@dataclass
+class _ChannelIntent:
+    pulse_width_us: int
+    frequency_hz: float
+    ceiling_ma: float = 0.0
+    ceiling_acked_ns: int = 0
+
+
+def timing_from_profile(profile: HardwareProfile) -> LinkTiming:
+    link = profile.link
+    return LinkTiming(
+        heartbeat_period_s=link.heartbeat_period_ms / 1000,
+        device_timeout_s=link.heartbeat_timeout_ms / 1000,
+        ack_timeout_s=link.ack_timeout_ms / 1000,
+        max_retries=link.max_retries,
+    )
+
+
+def settings_from_profile(profile: HardwareProfile) -> LinkSettings:
+    return LinkSettings(
+        serial_baudrate=profile.link.serial_baudrate, can_bitrate=profile.link.can_bitrate
+    )
+
+
+class StimulatorClient:
+    def __init__(
+        self,
+        link: HostLink,
+        hardware: HardwareProfile,
+        electrode_areas_cm2: Mapping[int, float] | None = None,
+    ) -> None:
+        self.link = link
+        self.hardware = hardware
+        self.electrode_areas_cm2 = dict(electrode_areas_cm2 or {})
+        r = hardware.ranges
+        self._intent = {
+            c: _ChannelIntent(max(200, r.pulse_width.min_us), max(20.0, r.frequency.min_hz))
+            for c in range(1, hardware.channel_count + 1)
+        }
+        self.channel_reports: dict[int, ChannelReport] = {}
+        self.warnings: list[str] = []
+        self._unwrap = DeviceTimeUnwrapper()
+        self._pulse_listeners: list[Callable[[PulseEvent], None]] = []
+        self._walker_listeners: list[Callable[[WalkerEvent], None]] = []
+        self._status_changed = threading.Condition()
+        link.subscribe(self._on_message)
+
+    # ------------------------------------------------------------- opening
+    @classmethod
+    def open(
+        cls,
+        address: str,
+        hardware: HardwareProfile | None = None,
+        electrode_areas_cm2: Mapping[int, float] | None = None,
+        alive_timeout_s: float = 2.0,
+    ) -> StimulatorClient:
+        hardware = hardware or default_hardware_profile()
+        transport = open_transport(address, settings_from_profile(hardware))
+        link = HostLink(transport, timing_from_profile(hardware))
+        client = cls(link, hardware, electrode_areas_cm2)
+        try:
+            link.start(connect=False)
+            if not link.wait_alive(alive_timeout_s):
+                raise DeviceLost(f"no device status on {address} within {alive_timeout_s:g} s")
+            link.connect()
+            safe = hardware.safe_behaviour
+            client.set_safety_timing(
+                hardware.link.heartbeat_timeout_ms, safe.grace_ms, safe.ramp_down_ms
+            )
+        except BaseException:
+            link.close()
+            raise
+        return client
+
+    def close(self) -> None:
+        self.link.close()
+
+    def __enter__(self) -> StimulatorClient:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # ------------------------------------------------------------ commands
+    def set_channel(
+        self,
+        channel: int,
+        *,
+        current_ma: float,
+        pulse_width_us: int | None = None,
+        frequency_hz: float | None = None,
+    ) -> DoseFigures:
+        check_channel_number(self.hardware, channel)
+        intent = self._intent[channel]
+        pw = intent.pulse_width_us if pulse_width_us is None else pulse_width_us
+        freq = intent.frequency_hz if frequency_hz is None else frequency_hz
+        check_setting(self.hardware, channel, current_ma, pw, freq, self.ceiling_ma(channel))
+        figures = dose(current_ma, pw, freq, self.electrode_areas_cm2.get(channel))
+        safety = self.hardware.electrical_safety
+        if figures.rms_current_ma > safety.max_rms_current_ma:
+            raise LimitError(
+                "rms_current_ma",
+                figures.rms_current_ma,
+                f"≤ {safety.max_rms_current_ma:g} mA r.m.s.",
+                channel,
+            )
+        for warning in figures.warnings(
+            safety.max_rms_current_ma, safety.rms_density_warn_ma_per_cm2
+        ):
+            self._warn(f"channel {channel}: {warning}")
+        self.link.command(
+            "SetChannel",
+            {
+                "channel": channel,
+                "current_ma": current_ma,
+                "pulse_width_us": pw,
+                "frequency_hz": freq,
+            },
+        )
+        intent.pulse_width_us, intent.frequency_hz = pw, freq
+        return figures
+
+    def set_intensity(self, channel: int, current_ma: float) -> DoseFigures:
+        return self.set_channel(channel, current_ma=current_ma)
+
+    def set_ceiling(self, channel: int, ceiling_ma: float) -> None:
+        check_ceiling(self.hardware, channel, ceiling_ma)
+        self.link.command("SetCeiling", {"channel": channel, "ceiling_ma": ceiling_ma})
+        intent = self._intent[channel]
+        intent.ceiling_ma, intent.ceiling_acked_ns = ceiling_ma, time.monotonic_ns()
+
+    def set_sequence(self, channel: int, offset_us: int) -> None:
+        check_channel_number(self.hardware, channel)
+        if not 0 <= offset_us < 100_000:
+            raise LimitError("offset_us", offset_us, "0–99999 µs", channel)
+        self.link.command("SetSequence", {"channel": channel, "offset_us": offset_us})
+
+    def configure_fallback(self, channel: int, role: Role, hold_current_ma: float = 0.0) -> None:
+        check_channel_number(self.hardware, channel)
+        ceiling = self.ceiling_ma(channel)
+        if not 0 <= hold_current_ma <= ceiling:
+            raise LimitError(
+                "hold_current_ma", hold_current_ma, f"0–{ceiling:g} mA (ceiling)", channel
+            )
+        self.link.command(
+            "SetFallback",
+            {"channel": channel, "role": int(role), "hold_current_ma": hold_current_ma},
+        )
+
+    def set_safety_timing(
+        self, heartbeat_timeout_ms: int, grace_ms: int, ramp_down_ms: int
+    ) -> None:
+        self.link.command(
+            "SetSafetyTiming",
+            {
+                "heartbeat_timeout_ms": heartbeat_timeout_ms,
+                "grace_ms": grace_ms,
+                "ramp_down_ms": ramp_down_ms,
+            },
+        )
+
+    def set_phase(self, phase: Phase) -> None:
+        self.link.command("SetPhase", {"phase": int(phase)})
+
+    def arm(self) -> None:
+        self.link.command("Arm", {"armed": 1})
+
+    def disarm(self) -> None:
+        self.link.command("Arm", {"armed": 0})
+
+    def emergency_stop(self, source: EStopSource = EStopSource.CLI) -> None:
+        self.link.emergency_stop(int(source))
+
+    def reset_emergency_stop(self) -> None:
+        self.link.command("ResetEmergencyStop", {"confirm": RESET_CONFIRM})
+
+    def send_unchecked(self, name: str, **signals: float) -> Decoded:
+        """Bench and test use only: send a command with no host-side check, to
+        show the device enforcing its limits on its own."""
+        return self.link.command(name, signals)
+
+    def _warn(self, text: str) -> None:
+        log.warning(text)
+        self.warnings.append(text)
+
+    # ----------------------------------------------------------- telemetry
+    def ceiling_ma(self, channel: int) -> float:
+        """The ceiling the device has stored: whichever is newer, its last report
+        or our last acknowledged SetCeiling (the device sends in order, so a
+        report received after the ack already reflects it)."""
+        report = self.channel_reports.get(channel)
+        intent = self._intent[channel]
+        if report is not None and report.host_rx_ns > intent.ceiling_acked_ns:
+            return report.ceiling_ma
+        return intent.ceiling_ma
+
+    @property
+    def device_alive(self) -> bool:
+        return self.link.device_alive
+
+    @property
+    def device_state(self) -> DeviceState | None:
+        status = self.link.last_status
+        return DeviceState(int(status.signals["state"])) if status else None
+
+    def on_pulse(self, listener: Callable[[PulseEvent], None]) -> None:
+        self._pulse_listeners.append(listener)
+
+    def on_walker(self, listener: Callable[[WalkerEvent], None]) -> None:
+        self._walker_listeners.append(listener)
+
+    def _on_message(self, msg: Decoded, host_rx_ns: int) -> None:
+        s = msg.signals
+        if msg.name == "PulseSync":
+            event = PulseEvent(
+                int(s["channel"]),
+                float(s["current_ma"]),
+                self._unwrap.unwrap(int(s["device_time_us"])),
+                host_rx_ns,
+            )
+            for listener in list(self._pulse_listeners):
+                listener(event)
+        elif msg.name == "ChannelStatus":
+            self.channel_reports[int(s["channel"])] = ChannelReport(
+                int(s["channel"]),
+                float(s["current_ma"]),
+                float(s["ceiling_ma"]),
+                int(s["pulse_width_us"]),
+                float(s["frequency_hz"]),
+                host_rx_ns,
+            )
+        elif msg.name == "WalkerInput":
+            walker = WalkerEvent(
+                int(s["handle"]),
+                int(s["control"]),
+                bool(s["pressed"]),
+                self._unwrap.unwrap(int(s["device_time_us"])),
+                host_rx_ns,
+            )
+            for wl in list(self._walker_listeners):
+                wl(walker)
+        with self._status_changed:
+            self._status_changed.notify_all()
+
+    def wait_for(self, predicate: Callable[[StimulatorClient], bool], timeout_s: float) -> bool:
+        """Wait until the telemetry satisfies ``predicate`` (checked on each message)."""
+        deadline = time.monotonic() + timeout_s
+        with self._status_changed:
+            while not predicate(self):
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return False
+                self._status_changed.wait(min(remaining, 0.05))
+        return True

@@ -1,0 +1,115 @@
+"""The patient profile: which electrode is on which channel and the clinician's
+per-channel settings. Ceilings here are what the host programs into the device,
+which then enforces them on its own."""
+
+from __future__ import annotations
+
+from typing import Literal, Self
+
+from pydantic import Field, model_validator
+
+from hal.config_loader import ConfigError, FrozenModel
+from hal.profile import HardwareProfile
+from hal.protocol import Role
+
+RoleName = Literal["quad_l", "quad_r", "peroneal_l", "peroneal_r", "gluteal_l", "gluteal_r", "none"]
+WALKING_ROLES = ("quad_l", "quad_r", "peroneal_l", "peroneal_r")
+
+
+class ChannelSetup(FrozenModel):
+    channel: int = Field(ge=1, le=6)
+    role: RoleName
+    label: str = Field(min_length=1, max_length=48)
+    ceiling_ma: float = Field(ge=0.0, le=400.0)
+    frequency_hz: float = Field(ge=10.0, le=50.0)
+    pulse_width_us: int = Field(ge=100, le=300)
+    electrode_area_cm2: float = Field(gt=0.0, le=400.0)
+    hold_current_ma: float = Field(0.0, ge=0.0, le=400.0)
+
+    @model_validator(mode="after")
+    def _hold_within_ceiling(self) -> Self:
+        if self.hold_current_ma > self.ceiling_ma:
+            raise ValueError(
+                f"hold_current_ma {self.hold_current_ma:g} is above this "
+                f"channel's ceiling_ma {self.ceiling_ma:g}"
+            )
+        return self
+
+    @property
+    def protocol_role(self) -> Role:
+        return Role[self.role.upper()]
+
+
+class PatientProfile(FrozenModel):
+    schema_version: Literal[1]
+    kind: Literal["patient_profile"]
+    patient_id: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")
+    hardware_profile: str = Field(min_length=1, description="name of the hardware profile")
+    channels: list[ChannelSetup] = Field(min_length=1, max_length=6)
+
+    @model_validator(mode="after")
+    def _unique_and_complete(self) -> Self:
+        seen_channels: set[int] = set()
+        seen_roles: set[str] = set()
+        for setup in self.channels:
+            if setup.channel in seen_channels:
+                raise ValueError(f"channel {setup.channel} is configured twice")
+            seen_channels.add(setup.channel)
+            if setup.role != "none":
+                if setup.role in seen_roles:
+                    raise ValueError(f"role {setup.role} is on two channels")
+                seen_roles.add(setup.role)
+        missing = [r for r in WALKING_ROLES if r not in seen_roles]
+        if missing:
+            raise ValueError(
+                f"roles needed for standing and stepping are not mapped: {', '.join(missing)}"
+            )
+        return self
+
+    def channel(self, number: int) -> ChannelSetup:
+        for setup in self.channels:
+            if setup.channel == number:
+                return setup
+        raise KeyError(number)
+
+    def by_role(self, role: str) -> ChannelSetup:
+        for setup in self.channels:
+            if setup.role == role:
+                return setup
+        raise KeyError(role)
+
+    def check_against(self, hardware: HardwareProfile, source: str) -> None:
+        """Cross-file checks: the patient's settings must fit this hardware."""
+        r = hardware.ranges
+        problems = []
+        if self.hardware_profile != hardware.name:
+            problems.append(
+                f"hardware_profile = {self.hardware_profile!r}: profile is for "
+                f"other hardware (loaded {hardware.name!r})"
+            )
+        for i, ch in enumerate(self.channels):
+            where = f"channels[{i}]"
+            if ch.channel > hardware.channel_count:
+                problems.append(
+                    f"{where}.channel = {ch.channel}: hardware has channels "
+                    f"1–{hardware.channel_count}"
+                )
+            if not r.current_ok(ch.ceiling_ma):
+                problems.append(
+                    f"{where}.ceiling_ma = {ch.ceiling_ma:g}: outside the hardware "
+                    f"range (allowed {r.current.min_ma:g}–{r.current.max_ma:g} mA)"
+                )
+            if not r.frequency_ok(ch.frequency_hz):
+                problems.append(
+                    f"{where}.frequency_hz = {ch.frequency_hz:g}: outside the "
+                    f"hardware range (allowed {r.frequency.min_hz:g}–"
+                    f"{r.frequency.max_hz:g} Hz)"
+                )
+            if not r.pulse_width_ok(ch.pulse_width_us):
+                problems.append(
+                    f"{where}.pulse_width_us = {ch.pulse_width_us}: outside the "
+                    f"hardware range (allowed {r.pulse_width.min_us}–"
+                    f"{r.pulse_width.max_us} µs)"
+                )
+        if problems:
+            raise ConfigError(source, problems)
