@@ -106,6 +106,8 @@ class Firmware:
     last_heartbeat_us: int | None = None
     host_link_ok: bool = False
     fallback_started_us: int = 0
+    fallback_grace_ms: int = 0
+    fallback_ramp_ms: int = 0
     battery_pct: float = 100.0
     train_epoch_us: int = 0
     log: deque[LogEntry] = field(default_factory=lambda: deque(maxlen=200_000))
@@ -141,8 +143,8 @@ class Firmware:
         if self.state is DeviceState.FALLBACK_HOLD:
             return ch.fallback_from_ma
         if self.state is DeviceState.FALLBACK_RAMP:
-            ramp_start = self.fallback_started_us + self.timing.grace_ms * 1000
-            frac = 1.0 - (now_us - ramp_start) / (self.timing.ramp_down_ms * 1000)
+            ramp_start = self.fallback_started_us + self.fallback_grace_ms * 1000
+            frac = 1.0 - (now_us - ramp_start) / (self.fallback_ramp_ms * 1000)
             return round(ch.fallback_from_ma * min(max(frac, 0.0), 1.0), 1)
         return 0.0
 
@@ -236,10 +238,16 @@ class Firmware:
         if name == "Connect":
             if int(s["protocol_version"]) != PROTOCOL_VERSION:
                 raise Nack(NackCode.BAD_VALUE, Field.PROTOCOL_VERSION)
+            nonce = int(s["session_nonce"])
+            replaced = self.connected and nonce != self.session_nonce
             self.connected = True
-            self.session_nonce = int(s["session_nonce"])
+            self.session_nonce = nonce
             self._last_hb_counter = None  # a new host counts its heartbeats afresh
-            self._log(now_us, "connect", session_nonce=self.session_nonce)
+            self._log(now_us, "connect", session_nonce=nonce)
+            if replaced:
+                # The old host's intent is unknown to the new one: treat it as
+                # a loss of the old session (fallback if standing, else off).
+                self._start_fallback(now_us, "session_replaced")
             return
         if not self.connected:
             raise Nack(NackCode.NOT_CONNECTED, Field.MESSAGE)
@@ -370,8 +378,7 @@ class Firmware:
             raise Nack(NackCode.OUT_OF_RANGE, Field.GRACE)
         if not RAMP_RANGE_MS[0] <= ramp <= RAMP_RANGE_MS[1]:
             raise Nack(NackCode.OUT_OF_RANGE, Field.RAMP_DOWN)
-        if self.state in (DeviceState.FALLBACK_HOLD, DeviceState.FALLBACK_RAMP):
-            raise Nack(NackCode.BAD_STATE, Field.MESSAGE)
+        # A fallback already running keeps the timing it started with.
         self.timing.heartbeat_timeout_ms, self.timing.grace_ms = hb, grace
         self.timing.ramp_down_ms = ramp
 
@@ -400,7 +407,10 @@ class Firmware:
     def _link_lost(self, now_us: int) -> None:
         self.host_link_ok = False
         self._last_hb_counter = None
-        self._log(now_us, "host_link_lost", state=self.state.name, phase=self.phase.name)
+        self._start_fallback(now_us, "host_link_lost")
+
+    def _start_fallback(self, now_us: int, reason: str) -> None:
+        self._log(now_us, reason, state=self.state.name, phase=self.phase.name)
         if self.state is not DeviceState.ARMED:
             return
         if not self.phase.is_standing:
@@ -419,6 +429,10 @@ class Firmware:
                 ch.next_pulse_us = self._first_pulse(ch, now_us)
         self.state = DeviceState.FALLBACK_HOLD
         self.fallback_started_us = now_us
+        self.fallback_grace_ms, self.fallback_ramp_ms = (
+            self.timing.grace_ms,
+            self.timing.ramp_down_ms,
+        )
         self._log(now_us, "fallback_hold", grace_ms=self.timing.grace_ms)
 
     # ------------------------------------------------------------------- tick
@@ -431,14 +445,14 @@ class Firmware:
         ):
             self._link_lost(now_us)
         if self.state is DeviceState.FALLBACK_HOLD and (
-            now_us - self.fallback_started_us >= self.timing.grace_ms * 1000
+            now_us - self.fallback_started_us >= self.fallback_grace_ms * 1000
         ):
             self.state = DeviceState.FALLBACK_RAMP
-            self._log(now_us, "fallback_ramp", ramp_down_ms=self.timing.ramp_down_ms)
+            self._log(now_us, "fallback_ramp", ramp_down_ms=self.fallback_ramp_ms)
         if (
             self.state is DeviceState.FALLBACK_RAMP
             and now_us - self.fallback_started_us
-            >= (self.timing.grace_ms + self.timing.ramp_down_ms) * 1000
+            >= (self.fallback_grace_ms + self.fallback_ramp_ms) * 1000
         ):
             self.state = DeviceState.DISARMED
             self._zero_all()

@@ -123,6 +123,12 @@ class StimulatorClient:
             if not link.wait_alive(alive_timeout_s):
                 raise DeviceLost(f"no device status on {address} within {alive_timeout_s:g} s")
             link.connect()
+            # Know the ceilings the device has stored before anything is commanded.
+            channels = range(1, hardware.channel_count + 1)
+            if not client.wait_for(
+                lambda c: all(ch in c.channel_reports for ch in channels), alive_timeout_s
+            ):
+                raise DeviceLost(f"device on {address} did not report all channels")
             safe = hardware.safe_behaviour
             client.set_safety_timing(
                 hardware.link.heartbeat_timeout_ms, safe.grace_ms, safe.ramp_down_ms
@@ -258,6 +264,11 @@ class StimulatorClient:
         if report is not None and report.host_rx_ns > intent.ceiling_acked_ns:
             return report.ceiling_ma
         return intent.ceiling_ma
+
+    def reported_ma(self, channel: int) -> float | None:
+        """The output the device last reported for ``channel`` (None: no report yet)."""
+        report = self.channel_reports.get(channel)
+        return report.current_ma if report is not None else None
 
     @property
     def device_alive(self) -> bool:

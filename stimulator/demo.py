@@ -1,0 +1,139 @@
+"""``fes demo``: a short session on the simulated stimulator (or any address),
+showing the link, the three layers of limits and the e-stop latch.
+
+1. program the patient's ceilings, fallback roles and channel sequence;
+2. arm, stand up (ramp quadriceps and gluteals to their hold level), stance;
+3. try an intensity above a ceiling: the host refuses; send it unchecked: the
+   device refuses (NACK) on its own;
+4. emergency stop: every output at 0, latched; then reset.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from pathlib import Path
+
+from hal.catalog import CONFIGS_DIR
+from hal.config_loader import load_model
+from hal.errors import CommandRejected
+from hal.profile import HardwareProfile
+from hal.protocol import DeviceState, EStopSource, Phase
+from stimulator.client import PulseEvent, StimulatorClient
+from stimulator.dosimetry import dose
+from stimulator.limits import LimitError
+from stimulator.patient import PatientProfile
+
+DEFAULT_HARDWARE = CONFIGS_DIR / "hardware" / "mizrahi-6ch.yaml"
+DEFAULT_PATIENT = CONFIGS_DIR / "patients" / "demo-patient.yaml"
+RAMP_STEPS = 10
+
+
+def say(text: str) -> None:
+    print(f"[{time.strftime('%H:%M:%S')}] {text}", flush=True)
+
+
+def run(address: str, hardware_path: Path, patient_path: Path, stance_s: float) -> int:
+    hardware = load_model(HardwareProfile, hardware_path)
+    patient = load_model(PatientProfile, patient_path)
+    patient.check_against(hardware, str(patient_path))
+    areas = {ch.channel: ch.electrode_area_cm2 for ch in patient.channels}
+    say(f"opening {address} ({hardware.name}, patient {patient.patient_id})")
+    with StimulatorClient.open(address, hardware, areas) as stim:
+        say(
+            f"link up: {stim.link.endpoint.transport.description}; device "
+            f"{DeviceState(stim.device_state or 0).name}"
+        )
+        period_us = round(1e6 / max(ch.frequency_hz for ch in patient.channels))
+        for index, ch in enumerate(sorted(patient.channels, key=lambda c: c.channel)):
+            stim.set_ceiling(ch.channel, ch.ceiling_ma)
+            stim.configure_fallback(ch.channel, ch.protocol_role, ch.hold_current_ma)
+            stim.set_sequence(ch.channel, index * period_us // len(patient.channels))
+        say("ceilings, fallback roles and channel sequence stored on the device")
+
+        pulses: dict[int, list[PulseEvent]] = defaultdict(list)
+        stim.on_pulse(lambda p: pulses[p.channel].append(p))
+        stim.arm()
+        stim.set_phase(Phase.STAND_UP)
+        standing = [ch for ch in patient.channels if ch.hold_current_ma > 0]
+        for step in range(1, RAMP_STEPS + 1):
+            for ch in standing:
+                stim.set_channel(
+                    ch.channel,
+                    current_ma=round(ch.hold_current_ma * step / RAMP_STEPS, 1),
+                    pulse_width_us=ch.pulse_width_us,
+                    frequency_hz=ch.frequency_hz,
+                )
+            time.sleep(0.1)
+        stim.set_phase(Phase.STANCE)
+        say(f"standing: {', '.join(f'{c.label} {c.hold_current_ma:g} mA' for c in standing)}")
+        t_stance = time.monotonic()
+        time.sleep(stance_s)
+        window_s = time.monotonic() - t_stance
+
+        quad = patient.by_role("quad_l")
+        try:
+            stim.set_channel(quad.channel, current_ma=quad.ceiling_ma + 30)
+        except LimitError as exc:
+            say(f"host refused: {exc}")
+        try:
+            stim.send_unchecked(
+                "SetChannel",
+                channel=quad.channel,
+                current_ma=quad.ceiling_ma + 30,
+                pulse_width_us=quad.pulse_width_us,
+                frequency_hz=quad.frequency_hz,
+            )
+        except CommandRejected as exc:
+            say(f"device refused on its own: {exc}")
+
+        stim.emergency_stop(EStopSource.CLI)
+        stopped = stim.wait_for(
+            lambda s: (
+                s.device_state is DeviceState.ESTOP
+                and all(r.current_ma == 0 for r in s.channel_reports.values())
+            ),
+            1.0,
+        )
+        counts_at_stop = {c: len(v) for c, v in pulses.items()}
+        time.sleep(0.3)
+        after = sum(len(v) - counts_at_stop.get(c, 0) for c, v in pulses.items())
+        say(
+            f"emergency stop: device {DeviceState(stim.device_state or 0).name}, all outputs "
+            f"0 mA: {'yes' if stopped else 'NO'}; pulses after the stop: {after}"
+        )
+        try:
+            stim.arm()
+        except CommandRejected as exc:
+            say(f"arm while latched: {exc}")
+        stim.reset_emergency_stop()
+        stim.wait_for(lambda s: s.device_state is DeviceState.DISARMED, 1.0)
+        say(f"reset: device {DeviceState(stim.device_state or 0).name}")
+
+        print()
+        print(
+            "| ch | role | ceiling mA | hold mA | pulses in stance | rate Hz | µC/pulse |"
+            " mA r.m.s. | mA/cm² r.m.s. |"
+        )
+        print("|---|---|---|---|---|---|---|---|---|")
+        for ch in sorted(patient.channels, key=lambda c: c.channel):
+            in_window = [
+                p
+                for p in pulses[ch.channel]
+                if p.host_rx_ns >= t_stance * 1e9 and p.current_ma == ch.hold_current_ma
+            ]
+            figures = dose(
+                ch.hold_current_ma, ch.pulse_width_us, ch.frequency_hz, ch.electrode_area_cm2
+            )
+            rate = len(in_window) / window_s if in_window else 0.0
+            print(
+                f"| {ch.channel} | {ch.role} | {ch.ceiling_ma:g} | {ch.hold_current_ma:g} | "
+                f"{len(in_window)} | {rate:.1f} | {figures.charge_per_pulse_uc:.1f} | "
+                f"{figures.rms_current_ma:.1f} | "
+                f"{figures.rms_density_ma_per_cm2 or 0:.3f} |"
+            )
+        print()
+        print(f"host link counters: {stim.link.counters.snapshot()}")
+        ok = stopped and after == 0
+        say("demo finished: " + ("all checks passed" if ok else "A CHECK FAILED"))
+        return 0 if ok else 1

@@ -1,0 +1,292 @@
+"""Back-to-back conformance: the same tests against every way of reaching the
+virtual stimulator (in-process pty, pty to another process, TCP, CAN virtual,
+SLCAN over a pty to another process). The host cannot tell them apart."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import pytest
+
+from hal.errors import CommandRejected
+from hal.protocol import DeviceState, EStopSource, Field, NackCode, Phase, Role
+from stimulator.client import PulseEvent, StimulatorClient
+from stimulator.limits import LimitError
+
+
+@contextmanager
+def fresh(address: str) -> Iterator[StimulatorClient]:
+    """A client on a device brought back to a known state (the device lives for
+    the whole module, like a real one between sessions)."""
+    with StimulatorClient.open(address) as stim:
+        assert stim.wait_for(lambda s: s.device_state is not None, 1.0)
+        if stim.device_state is DeviceState.ESTOP:
+            stim.reset_emergency_stop()
+        stim.disarm()
+        stim.set_phase(Phase.STANDBY)
+        for ch in range(1, 7):
+            stim.set_ceiling(ch, 0)
+            stim.configure_fallback(ch, Role.NONE, 0)
+            stim.set_sequence(ch, 0)
+        assert stim.wait_for(lambda s: s.device_state is DeviceState.DISARMED, 1.0)
+        yield stim
+
+
+def state_is(state: DeviceState):  # type: ignore[no-untyped-def]
+    return lambda s: s.device_state is state
+
+
+def test_settings_round_trip(device_address: str) -> None:
+    with fresh(device_address) as stim:
+        stim.set_ceiling(2, 200)
+        stim.arm()
+        pulses: list[PulseEvent] = []
+        stim.on_pulse(lambda p: pulses.append(p) if p.channel == 2 else None)
+        stim.set_channel(2, current_ma=123.4, pulse_width_us=250, frequency_hz=33.3)
+        assert stim.wait_for(lambda s: s.reported_ma(2) == 123.4, 1.0)
+        report = stim.channel_reports[2]
+        assert (report.ceiling_ma, report.pulse_width_us, report.frequency_hz) == (200, 250, 33.3)
+        assert stim.wait_for(lambda s: len(pulses) >= 8, 2.0)
+        stamps = [p.device_time_us for p in pulses[:8]]
+        gaps = {b - a for a, b in zip(stamps, stamps[1:], strict=False)}
+        assert gaps == {round(1e6 / 33.3)}, "the device times the pulses itself, exactly"
+        assert {p.current_ma for p in pulses} == {123.4}
+
+
+def test_device_enforces_ceiling_when_host_check_bypassed(device_address: str) -> None:
+    with fresh(device_address) as stim:
+        stim.set_ceiling(1, 150)
+        stim.arm()
+        stim.set_channel(1, current_ma=100, pulse_width_us=300, frequency_hz=20)
+        with pytest.raises(LimitError):
+            stim.set_channel(1, current_ma=151)
+        with pytest.raises(CommandRejected) as info:
+            stim.send_unchecked(
+                "SetChannel", channel=1, current_ma=151, pulse_width_us=300, frequency_hz=20
+            )
+        assert (info.value.code, info.value.field) == (NackCode.ABOVE_CEILING, Field.CURRENT)
+        time.sleep(0.25)
+        assert stim.channel_reports[1].current_ma == 100, "a NACKed command changes nothing"
+
+
+@pytest.mark.parametrize(
+    ("signals", "code", "field"),
+    [
+        (
+            {"channel": 1, "current_ma": 405, "pulse_width_us": 300, "frequency_hz": 20},
+            NackCode.OUT_OF_RANGE,
+            Field.CURRENT,
+        ),
+        (
+            {"channel": 1, "current_ma": 0, "pulse_width_us": 350, "frequency_hz": 20},
+            NackCode.OUT_OF_RANGE,
+            Field.PULSE_WIDTH,
+        ),
+        (
+            {"channel": 1, "current_ma": 0, "pulse_width_us": 99, "frequency_hz": 20},
+            NackCode.OUT_OF_RANGE,
+            Field.PULSE_WIDTH,
+        ),
+        (
+            {"channel": 1, "current_ma": 0, "pulse_width_us": 300, "frequency_hz": 60},
+            NackCode.OUT_OF_RANGE,
+            Field.FREQUENCY,
+        ),
+        (
+            {"channel": 1, "current_ma": 0, "pulse_width_us": 300, "frequency_hz": 9.9},
+            NackCode.OUT_OF_RANGE,
+            Field.FREQUENCY,
+        ),
+        (
+            {"channel": 7, "current_ma": 0, "pulse_width_us": 300, "frequency_hz": 20},
+            NackCode.BAD_CHANNEL,
+            Field.CHANNEL,
+        ),
+        (
+            {"channel": 0, "current_ma": 0, "pulse_width_us": 300, "frequency_hz": 20},
+            NackCode.BAD_CHANNEL,
+            Field.CHANNEL,
+        ),
+    ],
+)
+def test_set_channel_nack_codes(
+    device_address: str, signals: dict[str, float], code: NackCode, field: Field
+) -> None:
+    with fresh(device_address) as stim:
+        stim.set_ceiling(1, 400)
+        stim.arm()
+        with pytest.raises(CommandRejected) as info:
+            stim.send_unchecked("SetChannel", **signals)
+        assert (info.value.code, info.value.field) == (code, field)
+
+
+def test_other_nack_codes(device_address: str) -> None:
+    with fresh(device_address) as stim:
+        stim.set_ceiling(1, 200)
+        cases = [
+            (
+                (
+                    "SetChannel",
+                    {"channel": 1, "current_ma": 50, "pulse_width_us": 300, "frequency_hz": 20},
+                ),
+                NackCode.DISARMED,
+                Field.CURRENT,
+            ),
+            (
+                ("SetCeiling", {"channel": 1, "ceiling_ma": 401}),
+                NackCode.OUT_OF_RANGE,
+                Field.CEILING,
+            ),
+            (("ResetEmergencyStop", {"confirm": 0x5A}), NackCode.BAD_STATE, Field.MESSAGE),
+            (("ResetEmergencyStop", {"confirm": 0x00}), NackCode.BAD_VALUE, Field.CONFIRM),
+            (
+                (
+                    "SetSafetyTiming",
+                    {"heartbeat_timeout_ms": 5000, "grace_ms": 100, "ramp_down_ms": 1000},
+                ),
+                NackCode.OUT_OF_RANGE,
+                Field.HEARTBEAT_TIMEOUT,
+            ),
+            (("SetPhase", {"phase": 9}), NackCode.BAD_VALUE, Field.PHASE),
+            (
+                ("SetFallback", {"channel": 1, "role": 1, "hold_current_ma": 250}),
+                NackCode.ABOVE_CEILING,
+                Field.HOLD_CURRENT,
+            ),
+            (
+                ("SetSequence", {"channel": 1, "offset_us": 100_000}),
+                NackCode.OUT_OF_RANGE,
+                Field.OFFSET,
+            ),
+        ]
+        for (name, signals), code, field in cases:
+            with pytest.raises(CommandRejected) as info:
+                stim.send_unchecked(name, **signals)
+            assert (info.value.code, info.value.field) == (code, field), name
+
+
+def test_emergency_stop_latches_until_reset(device_address: str) -> None:
+    with fresh(device_address) as stim:
+        stim.set_ceiling(1, 200)
+        stim.set_ceiling(2, 200)
+        stim.arm()
+        stim.set_channel(1, current_ma=120, pulse_width_us=300, frequency_hz=40)
+        stim.set_channel(2, current_ma=110, pulse_width_us=300, frequency_hz=40)
+        assert stim.wait_for(lambda s: s.reported_ma(1) == 120, 1.0)
+        pulses: list[PulseEvent] = []
+        stim.on_pulse(pulses.append)
+        stim.emergency_stop(EStopSource.CONSOLE)
+        n_at_stop = len(pulses)
+        assert stim.wait_for(state_is(DeviceState.ESTOP), 1.0)
+        assert stim.wait_for(
+            lambda s: all(r.current_ma == 0 for r in s.channel_reports.values()), 1.0
+        )
+        time.sleep(0.2)
+        # A pulse already on the wire when the stop was sent may still arrive.
+        assert len(pulses) - n_at_stop <= 2
+        n = len(pulses)
+        time.sleep(0.2)
+        assert len(pulses) == n, "no pulse while latched"
+        for attempt in (
+            stim.arm,
+            lambda: stim.send_unchecked(
+                "SetChannel", channel=1, current_ma=10, pulse_width_us=300, frequency_hz=40
+            ),
+        ):
+            with pytest.raises(CommandRejected) as info:
+                attempt()
+            assert info.value.code is NackCode.ESTOP_LATCHED
+        stim.reset_emergency_stop()
+        assert stim.wait_for(state_is(DeviceState.DISARMED), 1.0)
+        stim.arm()
+        time.sleep(0.15)
+        assert all(r.current_ma == 0 for r in stim.channel_reports.values()), (
+            "after a reset, output starts again at 0 mA"
+        )
+
+
+def test_heartbeat_loss_while_standing_runs_safe_behaviour(device_address: str) -> None:
+    timeout_ms, grace_ms, ramp_ms = 100, 300, 600
+    with fresh(device_address) as stim:
+        for ch, role, ceiling, hold in (
+            (1, Role.QUAD_L, 200, 150),
+            (2, Role.QUAD_R, 200, 150),
+            (3, Role.PERONEAL_L, 120, 0),
+        ):
+            stim.set_ceiling(ch, ceiling)
+            stim.configure_fallback(ch, role, hold)
+        stim.set_safety_timing(timeout_ms, grace_ms, ramp_ms)
+        stim.arm()
+        stim.set_phase(Phase.STANCE)
+        stim.set_channel(1, current_ma=150, pulse_width_us=300, frequency_hz=25)
+        stim.set_channel(2, current_ma=150, pulse_width_us=300, frequency_hz=25)
+        # Mid-swing of the left leg: its quadriceps off, its peroneal on.
+        stim.set_phase(Phase.SWING_LEFT)
+        stim.set_channel(1, current_ma=0)
+        stim.set_channel(3, current_ma=100, pulse_width_us=200, frequency_hz=25)
+        pulses: list[PulseEvent] = []
+        stim.on_pulse(pulses.append)
+        time.sleep(0.1)
+
+        t0 = time.monotonic_ns()
+        stim.link.pause_heartbeat()
+        assert stim.wait_for(state_is(DeviceState.FALLBACK_HOLD), 1.0)
+        detect_ms = (time.monotonic_ns() - t0) / 1e6
+        # Bound: device timeout + one host heartbeat period + one status period + slack.
+        assert detect_ms <= timeout_ms + 50 + 50 + 100, detect_ms
+        assert stim.wait_for(state_is(DeviceState.DISARMED), 3.0)
+        done_ms = (time.monotonic_ns() - t0) / 1e6
+        assert done_ms <= timeout_ms + grace_ms + ramp_ms + 300, done_ms
+        assert done_ms >= grace_ms + ramp_ms, "the hold and the ramp take their time"
+
+        t_fallback_us = min(p.device_time_us for p in pulses if p.channel == 1)
+        after = [p for p in pulses if p.device_time_us >= t_fallback_us]
+        assert not [p for p in after if p.channel == 3], "swing ended: peroneal off"
+        quad_l = [p.current_ma for p in after if p.channel == 1]
+        assert quad_l[0] == 150, "left quadriceps back on at its hold current"
+        assert all(b <= a for a, b in zip(quad_l, quad_l[1:], strict=False)), "ramp only down"
+        assert 0 < quad_l[-1] < 150
+        time.sleep(0.15)
+        assert all(r.current_ma == 0 for r in stim.channel_reports.values())
+
+        stim.link.resume_heartbeat()
+        assert stim.wait_for(
+            lambda s: (
+                s.link.last_status is not None and s.link.last_status.signals["host_link_ok"] == 1
+            ),
+            1.0,
+        )
+        stim.arm()  # the host takes over again
+        assert stim.wait_for(state_is(DeviceState.ARMED), 1.0)
+
+
+def test_heartbeat_loss_while_sitting_keeps_outputs_at_zero(device_address: str) -> None:
+    with fresh(device_address) as stim:
+        stim.set_ceiling(1, 200)
+        stim.configure_fallback(1, Role.QUAD_L, 150)
+        stim.set_safety_timing(100, 300, 600)
+        stim.arm()
+        stim.set_channel(1, current_ma=80, pulse_width_us=300, frequency_hz=20)
+        stim.link.pause_heartbeat()
+        assert stim.wait_for(state_is(DeviceState.DISARMED), 1.0)
+        assert stim.wait_for(lambda s: s.reported_ma(1) == 0, 1.0)
+        time.sleep(0.3)
+        assert stim.device_state is DeviceState.DISARMED, "no fallback hold when seated"
+        stim.link.resume_heartbeat()
+
+
+def test_reconnection_after_host_goes_away(device_address: str) -> None:
+    with fresh(device_address) as first:
+        first.set_ceiling(1, 200)
+        first.set_safety_timing(100, 300, 600)
+        first.arm()
+        first.set_channel(1, current_ma=90, pulse_width_us=300, frequency_hz=20)
+    # The first host is gone without disarming; the device must notice on its own.
+    with StimulatorClient.open(device_address) as second:
+        assert second.wait_for(state_is(DeviceState.DISARMED), 1.0)
+        second.arm()
+        second.set_channel(1, current_ma=60, pulse_width_us=300, frequency_hz=20)
+        assert second.wait_for(lambda s: s.reported_ma(1) == 60, 1.0)
+        second.disarm()
