@@ -105,7 +105,14 @@ class CanFrameTransport:
         deadline = time.monotonic() + timeout_s
         while True:
             remaining = deadline - time.monotonic()
-            msg = self.bus.recv(timeout=max(remaining, 0.0))
+            try:
+                msg = self.bus.recv(timeout=max(remaining, 0.0))
+            except can.CanError:
+                # The adapter went away (unplugged USB, device process gone):
+                # count it and report silence; heartbeat loss handles the rest.
+                self.counters.bump("rx_errors")
+                time.sleep(min(max(remaining, 0.0), 0.01))
+                return None
             if msg is None:
                 return None
             if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
@@ -119,7 +126,11 @@ class CanFrameTransport:
         return bits + (34 + 8 * payload_len - 1) // 4
 
     def close(self) -> None:
-        self.bus.shutdown()
+        try:
+            self.bus.shutdown()
+        except (can.CanError, OSError):
+            # Closing an adapter that already vanished: nothing left to release.
+            self.counters.bump("close_errors")
 
 
 def describe(obj: Any) -> str:

@@ -183,13 +183,20 @@ class Firmware:
             return [self._ack(msg, NackCode.ACK, Field.NONE)]
         last = self._last_cmd
         verdict = judge(last.seq if last else None, msg.counter)
-        if msg.name == "Connect" and verdict is not Verdict.DUPLICATE:
-            verdict = Verdict.NEW  # a new host session restarts the sequence
+        retry = (
+            verdict is Verdict.DUPLICATE
+            and last is not None
+            and last.frame_id == msg.frame_id
+            and dict(last.signals) == dict(msg.signals)
+        )
+        if retry and last is not None:
+            self._count("duplicates")
+            return [("CommandAck", dict(last.ack))]
+        if msg.name == "Connect":
+            # A new host session restarts the sequence wherever its number falls.
+            verdict = Verdict.NEW
         if verdict is Verdict.DUPLICATE:
-            if last and last.frame_id == msg.frame_id and dict(last.signals) == dict(msg.signals):
-                self._count("duplicates")
-                return [("CommandAck", dict(last.ack))]
-            self._count("stale")
+            self._count("stale")  # same number, other content: not a retry
             return []
         if verdict is Verdict.STALE:
             self._count("stale")

@@ -4,6 +4,7 @@ SLCAN over a pty to another process). The host cannot tell them apart."""
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -50,7 +51,7 @@ def test_settings_round_trip(device_address: str) -> None:
         assert (report.ceiling_ma, report.pulse_width_us, report.frequency_hz) == (200, 250, 33.3)
         assert stim.wait_for(lambda s: len(pulses) >= 8, 2.0)
         stamps = [p.device_time_us for p in pulses[:8]]
-        gaps = {b - a for a, b in zip(stamps, stamps[1:], strict=False)}
+        gaps = {b - a for a, b in itertools.pairwise(stamps)}
         assert gaps == {round(1e6 / 33.3)}, "the device times the pulses itself, exactly"
         assert {p.current_ma for p in pulses} == {123.4}
 
@@ -246,7 +247,7 @@ def test_heartbeat_loss_while_standing_runs_safe_behaviour(device_address: str) 
         assert not [p for p in after if p.channel == 3], "swing ended: peroneal off"
         quad_l = [p.current_ma for p in after if p.channel == 1]
         assert quad_l[0] == 150, "left quadriceps back on at its hold current"
-        assert all(b <= a for a, b in zip(quad_l, quad_l[1:], strict=False)), "ramp only down"
+        assert all(b <= a for a, b in itertools.pairwise(quad_l)), "ramp only down"
         assert 0 < quad_l[-1] < 150
         time.sleep(0.15)
         assert all(r.current_ma == 0 for r in stim.channel_reports.values())

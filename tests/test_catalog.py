@@ -1,0 +1,110 @@
+from __future__ import annotations
+
+from enum import IntEnum
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from hal import protocol
+from hal.catalog import MESSAGE_LENGTH, load_catalog
+from hal.errors import E2ECrcError, FrameLengthError, UnknownMessageError
+
+catalog = load_catalog()
+
+
+@pytest.mark.parametrize(
+    ("message", "signal", "enum"),
+    [
+        ("CommandAck", "code", protocol.NackCode),
+        ("DeviceStatus", "state", protocol.DeviceState),
+        ("DeviceStatus", "phase", protocol.Phase),
+        ("SetPhase", "phase", protocol.Phase),
+        ("SetFallback", "role", protocol.Role),
+        ("EmergencyStop", "source", protocol.EStopSource),
+        ("DeviceStatus", "estop_source", protocol.EStopSource),
+        ("WalkerInput", "handle", protocol.Handle),
+        ("WalkerInput", "control", protocol.Control),
+    ],
+)
+def test_enums_match_the_dbc(message: str, signal: str, enum: type[IntEnum]) -> None:
+    choices = catalog.choices(message, signal)
+    assert {k: v.upper() for k, v in choices.items()} == {e.value: e.name for e in enum}
+
+
+def test_directions_cover_the_catalog() -> None:
+    assert set(catalog.names) == protocol.HOST_TO_DEVICE | protocol.DEVICE_TO_HOST
+    assert not protocol.HOST_TO_DEVICE & protocol.DEVICE_TO_HOST
+
+
+def test_every_message_is_classic_can_with_crc_and_counter_first() -> None:
+    for message in catalog.db.messages:
+        assert message.length == MESSAGE_LENGTH and message.frame_id < 0x800
+        crc, counter = message.get_signal_by_name("crc"), message.get_signal_by_name("counter")
+        assert (crc.start, crc.length, counter.start, counter.length) == (0, 8, 8, 8)
+
+
+def signal_values(name: str) -> st.SearchStrategy[dict[str, float]]:
+    message = catalog.db.get_message_by_name(name)
+    fields = {}
+    for sig in message.signals:
+        if sig.name in ("crc", "counter"):
+            continue
+        raw_max = (1 << sig.length) - 1
+        hi = min(raw_max, round((sig.maximum - sig.offset) / sig.scale))
+        fields[sig.name] = st.integers(0, hi).map(
+            lambda raw, s=sig: round(raw * s.scale + s.offset, 1) if s.scale != 1 else raw
+        )
+    return st.fixed_dictionaries(fields)
+
+
+@given(
+    st.sampled_from(sorted(catalog.names)).flatmap(
+        lambda n: st.tuples(st.just(n), signal_values(n), st.integers(0, 255))
+    )
+)
+def test_encode_decode_round_trip(case: tuple[str, dict[str, float], int]) -> None:
+    name, values, counter = case
+    frame_id, data = catalog.encode(name, values, counter)
+    decoded = catalog.decode(frame_id, data)
+    assert (decoded.name, decoded.counter) == (name, counter)
+    assert dict(decoded.signals) == values
+
+
+def test_strict_encoding_refuses_unrepresentable_values() -> None:
+    with pytest.raises(ValueError, match="current_ma"):
+        catalog.encode("SetChannel", {"channel": 1, "current_ma": 500}, 0)
+    with pytest.raises(ValueError, match="unknown signal"):
+        catalog.encode("SetChannel", {"chanel": 1}, 0)
+    with pytest.raises(UnknownMessageError):
+        catalog.encode("Launch", {}, 0)
+
+
+def test_e2e_crc_catches_payload_and_data_id_corruption() -> None:
+    frame_id, data = catalog.encode("SetCeiling", {"channel": 1, "ceiling_ma": 100}, 3)
+    flipped = bytearray(data)
+    flipped[3] ^= 0x10
+    with pytest.raises(E2ECrcError):
+        catalog.decode(frame_id, bytes(flipped))
+    # The same payload arriving under another id (a corrupted CAN id) fails too.
+    with pytest.raises(E2ECrcError):
+        catalog.decode(catalog.frame_id("SetChannel"), data)
+    with pytest.raises(FrameLengthError):
+        catalog.decode(frame_id, data[:7])
+    with pytest.raises(UnknownMessageError):
+        catalog.decode(0x7FF, data)
+
+
+@given(st.sampled_from(sorted(catalog.names)), st.binary(min_size=8, max_size=8))
+def test_random_payloads_are_rejected_or_decode_in_range(name: str, payload: bytes) -> None:
+    frame_id = catalog.frame_id(name)
+    sealed = bytearray(payload)
+    from hal.catalog import e2e_crc
+
+    sealed[0] = e2e_crc(frame_id, sealed)  # force the CRC right: the decoder must still cope
+    decoded = catalog.decode(frame_id, bytes(sealed))
+    message = catalog.db.get_message_by_name(name)
+    for sig in message.signals:
+        if sig.name in decoded.signals:
+            raw_max = ((1 << sig.length) - 1) * sig.scale + sig.offset
+            assert 0 <= decoded.signals[sig.name] <= raw_max + 1e-9

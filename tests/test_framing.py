@@ -1,0 +1,100 @@
+"""Serial framing under bad input: garbage, truncation, bit flips, oversize.
+Nothing but an intact frame ever comes out, and every rejection is counted."""
+
+from __future__ import annotations
+
+import serial
+from hypothesis import given
+from hypothesis import strategies as st
+
+from hal.counters import LinkCounters
+from hal.framing import MAX_ENCODED, MAX_PAYLOAD, FrameDecoder, encode_frame
+from hal.transport import SerialFrameTransport
+
+frame_ids = st.integers(0, 0x7FF)
+payloads = st.binary(max_size=MAX_PAYLOAD)
+
+
+def decode_all(stream: bytes) -> tuple[list[tuple[int, bytes]], LinkCounters]:
+    counters = LinkCounters()
+    return list(FrameDecoder(counters).feed(stream)), counters
+
+
+@given(frame_ids, payloads)
+def test_round_trip(frame_id: int, data: bytes) -> None:
+    frames, counters = decode_all(encode_frame(frame_id, data))
+    assert frames == [(frame_id, data)]
+    assert counters.rejected() == 0
+
+
+@given(st.binary(max_size=200), frame_ids, payloads, st.binary(max_size=200))
+def test_resynchronises_after_garbage(
+    before: bytes, frame_id: int, data: bytes, after: bytes
+) -> None:
+    frames, _ = decode_all(before + encode_frame(frame_id, data) + after)
+    assert (frame_id, data) in frames
+
+
+@given(st.binary(max_size=400))
+def test_random_bytes_never_crash_and_are_counted(noise: bytes) -> None:
+    frames, counters = decode_all(noise)
+    # A random chunk passing COBS, the length field and CRC-32C is a 2^-32 event.
+    assert frames == []
+    terminated = [c for c in noise.split(b"\x00")[:-1] if c]  # the tail waits for its delimiter
+    if terminated:
+        assert counters.rejected() >= 1
+
+
+@given(frame_ids, payloads, st.data())
+def test_bit_flips_never_yield_another_frame(
+    frame_id: int, data: bytes, draw: st.DataObject
+) -> None:
+    wire = bytearray(encode_frame(frame_id, data))
+    positions = draw.draw(st.sets(st.integers(0, len(wire) * 8 - 1), min_size=1, max_size=3))
+    for pos in positions:
+        wire[pos // 8] ^= 1 << (pos % 8)
+    frames, _ = decode_all(bytes(wire) + b"\x00")
+    assert all(f == (frame_id, data) for f in frames)
+    assert not frames or bytes(wire) == encode_frame(frame_id, data)
+
+
+@given(frame_ids, payloads, st.data())
+def test_truncated_frames_are_dropped_and_counted(
+    frame_id: int, data: bytes, draw: st.DataObject
+) -> None:
+    wire = encode_frame(frame_id, data)
+    cut = draw.draw(st.integers(2, len(wire) - 2))
+    frames, counters = decode_all(wire[:cut] + b"\x00" + encode_frame(1, b"ok"))
+    assert frames == [(1, b"ok")]
+    assert counters.rejected() == 1
+
+
+def test_oversize_run_is_cut_and_memory_stays_bounded() -> None:
+    counters = LinkCounters()
+    decoder = FrameDecoder(counters)
+    assert list(decoder.feed(b"\x01" * 100_000)) == []
+    assert len(decoder._buf) <= MAX_ENCODED
+    assert counters["oversize_frames"] == 1
+    assert list(decoder.feed(b"\x00" + encode_frame(5, b"x"))) == [(5, b"x")]
+
+
+def test_wrong_length_field_is_rejected() -> None:
+    from hal.cobs import cobs_decode, cobs_encode
+    from hal.crc import crc32c
+
+    body = bytearray(cobs_decode(encode_frame(7, b"abcd")[1:-1]))
+    body[2] = 3  # claims 3 data bytes, carries 4; CRC recomputed so only length is wrong
+    body[-4:] = crc32c(bytes(body[:-4])).to_bytes(4, "little")
+    frames, counters = decode_all(b"\x00" + cobs_encode(bytes(body)) + b"\x00")
+    assert frames == [] and counters["length_errors"] == 1
+
+
+def test_serial_transport_over_pyserial_loop_url() -> None:
+    port = serial.serial_for_url("loop://", timeout=0.01)
+    transport = SerialFrameTransport(port)
+    transport.send(0x100, bytes(range(8)))
+    transport.send(0x101, b"\x00\x00\x00")
+    assert transport.recv(0.5) == (0x100, bytes(range(8)))
+    assert transport.recv(0.5) == (0x101, b"\x00\x00\x00")
+    assert transport.recv(0.02) is None
+    transport.close()

@@ -1,0 +1,241 @@
+"""The host end of the session: retries, timeouts, duplicate acks, bad frames
+from the device side, device loss, and addressing."""
+
+from __future__ import annotations
+
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+import uuid
+
+import can
+import pytest
+
+from hal.catalog import load_catalog
+from hal.counters import LinkCounters
+from hal.errors import CommandTimeout
+from hal.framing import FrameDecoder, encode_frame
+from hal.host_link import HostLink, LinkTiming
+from hal.link import AddressError, open_transport
+from hal.protocol import DeviceState, ErrorFlag
+from hal.transport import CanFrameTransport, Frame
+from sim.device_runner import DeviceRunner
+from sim.pty_link import open_pty
+from stimulator.client import StimulatorClient
+
+catalog = load_catalog()
+FAST = LinkTiming(heartbeat_period_s=0.05, device_timeout_s=0.25, ack_timeout_s=0.05, max_retries=2)
+
+
+def read_master(fd: int, seconds: float) -> list[Frame]:
+    decoder = FrameDecoder(LinkCounters())
+    frames: list[Frame] = []
+    end = time.monotonic() + seconds
+    os.set_blocking(fd, False)
+    while time.monotonic() < end:
+        try:
+            frames.extend(decoder.feed(os.read(fd, 4096)))
+        except BlockingIOError:
+            time.sleep(0.005)
+    return frames
+
+
+def test_silent_device_gives_command_timeout_after_bounded_retries() -> None:
+    pty = open_pty()
+    link = HostLink(open_transport(f"serial:{pty.slave_path}"), FAST).start(connect=False)
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(CommandTimeout, match="3 attempt"):
+            link.command("SetCeiling", {"channel": 1, "ceiling_ma": 50})
+        elapsed = time.monotonic() - t0
+        assert 0.14 <= elapsed <= 0.4, "3 attempts × 50 ms, bounded"
+        assert link.counters["retries"] == 2 and link.counters["ack_timeouts"] == 1
+        sent = [
+            f for f in read_master(pty.master_fd, 0.1) if f[0] == catalog.frame_id("SetCeiling")
+        ]
+        assert len(sent) == 3 and len(set(sent)) == 1, "retries resend the same frame, same seq"
+    finally:
+        link.close()
+        pty.close()
+
+
+class DropFirstAck:
+    """Wraps the device's transport and loses its first CommandAck of a kind."""
+
+    def __init__(self, inner: CanFrameTransport) -> None:
+        self.inner = inner
+        self.counters = inner.counters
+        self.description = "drop-first-ack"
+        self.armed = False
+
+    def send(self, frame_id: int, data: bytes) -> None:
+        if self.armed and frame_id == catalog.frame_id("CommandAck"):
+            self.armed = False
+            return
+        self.inner.send(frame_id, data)
+
+    def recv(self, timeout_s: float) -> Frame | None:
+        return self.inner.recv(timeout_s)
+
+    def wire_bits(self, payload_len: int) -> int:
+        return self.inner.wire_bits(payload_len)
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+def test_lost_ack_is_retried_and_device_does_not_apply_twice() -> None:
+    channel = f"t-{uuid.uuid4().hex[:6]}"
+    lossy = DropFirstAck(CanFrameTransport(can.Bus(interface="virtual", channel=channel)))
+    device = DeviceRunner(lossy).start()
+    link = HostLink(open_transport(f"can:virtual:{channel}"), FAST).start()
+    try:
+        applied = device.counters.get("commands_applied", 0)
+        lossy.armed = True
+        link.command("SetCeiling", {"channel": 2, "ceiling_ma": 77})
+        assert link.counters["retries"] == 1
+        assert device.counters["duplicates"] == 1
+        assert device.counters["commands_applied"] == applied + 1
+        assert device.firmware.channels[2].ceiling_ma == 77
+    finally:
+        link.close()
+        device.close()
+
+
+def test_host_drops_bad_frames_from_the_device_side() -> None:
+    pty = open_pty()
+    link = HostLink(open_transport(f"serial:{pty.slave_path}"), FAST).start(connect=False)
+    seen: list[str] = []
+    link.subscribe(lambda msg, t: seen.append(msg.name))
+    try:
+        status = {
+            "state": 1,
+            "phase": 0,
+            "error_flags": 0,
+            "battery_pct": 90,
+            "estop_source": 0,
+            "host_link_ok": 1,
+        }
+        good = catalog.encode("DeviceStatus", status, 10)
+        rng = random.Random(7)
+        os.write(pty.master_fd, bytes(rng.randrange(256) for _ in range(300)))
+        bad_e2e = bytearray(good[1])
+        bad_e2e[4] ^= 0x01
+        os.write(pty.master_fd, encode_frame(good[0], bytes(bad_e2e)))
+        os.write(pty.master_fd, encode_frame(good[0], good[1])[:-4] + b"\x00")
+        os.write(pty.master_fd, encode_frame(*good))
+        os.write(pty.master_fd, encode_frame(*good))  # replayed: same counter
+        os.write(pty.master_fd, encode_frame(*catalog.encode("DeviceStatus", status, 5)))
+        os.write(pty.master_fd, encode_frame(*catalog.encode("SetChannel", {"channel": 1}, 11)))
+        time.sleep(0.3)
+        c = link.counters
+        assert seen == ["DeviceStatus"], "exactly one message acted on"
+        assert c["e2e_crc_errors"] == 1 and c["duplicates"] == 1 and c["stale"] == 1
+        assert c["wrong_direction"] == 1
+        assert (
+            c["oversize_frames"] + c["frame_crc_errors"] + c["cobs_errors"] + c["length_errors"]
+        ) >= 2
+    finally:
+        link.close()
+        pty.close()
+
+
+def test_device_process_ignores_garbage_and_replays_on_the_wire() -> None:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim.device_main", "--serial", "pty"],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        address = proc.stdout.readline().split()[1]
+        with StimulatorClient.open(address) as stim:
+            stim.set_ceiling(1, 100)
+            # Write straight onto the same line, beside the host's own traffic.
+            raw = open_transport(address)
+            rng = random.Random(11)
+            for _ in range(20):
+                noise = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 40)))
+                raw.stream.write(noise)  # type: ignore[attr-defined]
+            stale = catalog.encode(
+                "SetCeiling", {"channel": 1, "ceiling_ma": 400}, (stim.link._seq - 5) & 0xFF
+            )
+            raw.send(*stale)
+            flipped = bytearray(
+                catalog.encode(
+                    "SetCeiling", {"channel": 1, "ceiling_ma": 400}, (stim.link._seq + 1) & 0xFF
+                )[1]
+            )
+            flipped[3] ^= 0x04
+            raw.send(catalog.frame_id("SetCeiling"), bytes(flipped))
+            raw.close()
+            time.sleep(0.3)
+            assert stim.ceiling_ma(1) == 100, "nothing corrupted or stale was applied"
+            assert stim.link.last_status is not None
+            assert int(stim.link.last_status.signals["error_flags"]) & ErrorFlag.REJECTED_FRAMES
+            stim.set_ceiling(1, 120)  # and the link still works
+            assert stim.wait_for(lambda s: s.ceiling_ma(1) == 120, 1.0)
+    finally:
+        proc.terminate()
+        proc.wait(timeout=5)
+
+
+def test_device_loss_is_detected_within_the_timeout() -> None:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim.device_main", "--can", "slcan"],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    assert proc.stdout is not None
+    address = proc.stdout.readline().split()[1]
+    with StimulatorClient.open(address) as stim:
+        lost: list[float] = []
+        stim.link.on_link_change(lambda alive: lost.append(time.monotonic()) if not alive else None)
+        t_kill = time.monotonic()
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=5)
+        deadline = time.monotonic() + 2
+        while not lost and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert lost, "device loss reported"
+        assert lost[0] - t_kill <= 0.25 + 0.05 + 0.1
+        assert not stim.device_alive
+
+
+def test_addresses() -> None:
+    with pytest.raises(AddressError, match="not '<scheme>:<target>'"):
+        open_transport("COM3")
+    with pytest.raises(AddressError, match="unknown link scheme 'usb'"):
+        open_transport("usb:thing")
+    with pytest.raises(AddressError, match="can:<interface>:<channel>"):
+        open_transport("can:virtual")
+
+
+@pytest.mark.parametrize("address", ["sim:serial", "sim:can"])
+def test_embedded_sim_backends(address: str) -> None:
+    with StimulatorClient.open(address) as stim:
+        stim.set_ceiling(1, 50)
+        stim.arm()
+        stim.set_channel(1, current_ma=20, pulse_width_us=100, frequency_hz=10)
+        assert stim.wait_for(lambda s: s.reported_ma(1) == 20, 1.0)
+        assert stim.device_state is DeviceState.ARMED
+
+
+def test_spy_url_records_real_traffic(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    pty = open_pty()
+    from hal.streams import FdStream
+    from hal.transport import SerialFrameTransport
+
+    device = DeviceRunner(SerialFrameTransport(FdStream(pty.master_fd))).start()
+    dump = tmp_path / "spy.txt"
+    try:
+        with StimulatorClient.open(f"serial:spy://{pty.slave_path}?file={dump}") as stim:
+            stim.set_ceiling(3, 10)
+        text = dump.read_text()
+        assert "TX" in text and "RX" in text
+    finally:
+        device.close()
+        os.close(pty.slave_fd)
