@@ -76,3 +76,19 @@ BACKENDS = {
     "can-virtual": inprocess_can_virtual,
     "can-slcan-process": lambda: device_process("--can", "slcan"),
 }
+
+
+@contextmanager
+def socketcan(channel: str) -> Iterator[str]:
+    bus = can.Bus(interface="socketcan", channel=channel, receive_own_messages=False)
+    runner = DeviceRunner(CanFrameTransport(bus)).start()
+    try:
+        yield f"can:socketcan:{channel}"
+    finally:
+        runner.close()
+
+
+# No CAN in this machine's kernel: SocketCAN runs only where asked for, e.g.
+# FES_TEST_SOCKETCAN=vcan0 after `ip link add dev vcan0 type vcan && ip link set up vcan0`.
+if os.environ.get("FES_TEST_SOCKETCAN"):
+    BACKENDS["can-socketcan"] = lambda: socketcan(os.environ["FES_TEST_SOCKETCAN"])

@@ -1,0 +1,179 @@
+"""Command round-trip time (command sent -> its ack received) over each link,
+p50/p99, beside the physical floor (bits on the wire / line rate), plus the
+time from a host going quiet to the host seeing the device's fallback.
+
+    python bench/link_latency.py [--n 500]
+
+A pty has no baud rate: it moves bytes as fast as the kernel does, so over a
+pty the measured time can be *below* the floor a real UART at that rate would
+impose. The floor column says what the wire itself would cost."""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import can
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from hal.framing import MAX_WIRE_BYTES  # noqa: E402
+from hal.profile import default_hardware_profile  # noqa: E402
+from hal.protocol import DeviceState, Phase, Role  # noqa: E402
+from hal.transport import CanFrameTransport  # noqa: E402
+from sim.device_runner import DeviceRunner  # noqa: E402
+from stimulator.client import StimulatorClient  # noqa: E402
+
+CAN_BITS = 47 + 64 + 19  # classic 8-byte frame with worst-case bit stuffing
+SLCAN_CHARS = 1 + 3 + 1 + 16 + 1  # tIIIL<16 hex>\r
+
+
+@dataclass
+class Link:
+    name: str
+    open_device: Callable[[], Iterator[str]]
+    baudrate: int | None
+    floor_ms: float
+
+
+@contextmanager
+def device_process(*args: str) -> Iterator[str]:
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sim.device_main", *args], stdout=subprocess.PIPE, text=True
+    )
+    assert proc.stdout is not None
+    try:
+        yield proc.stdout.readline().split()[1]
+    finally:
+        proc.terminate()
+        proc.wait(timeout=5)
+
+
+@contextmanager
+def can_virtual() -> Iterator[str]:
+    channel = f"bench-{uuid.uuid4().hex[:6]}"
+    runner = DeviceRunner(CanFrameTransport(can.Bus(interface="virtual", channel=channel)))
+    runner.start()
+    try:
+        yield f"can:virtual:{channel}"
+    finally:
+        runner.close()
+
+
+def serial_floor_ms(baud: int) -> float:
+    return 2 * MAX_WIRE_BYTES * 10 / baud * 1000
+
+
+LINKS = [
+    Link(
+        "serial pty 115200 (other process)",
+        lambda: device_process("--serial", "pty"),
+        115_200,
+        serial_floor_ms(115_200),
+    ),
+    Link(
+        "serial pty 1000000 (other process)",
+        lambda: device_process("--serial", "pty"),
+        1_000_000,
+        serial_floor_ms(1_000_000),
+    ),
+    Link(
+        "serial TCP loopback (other process)",
+        lambda: device_process("--tcp", "127.0.0.1:0"),
+        None,
+        0.0,
+    ),
+    Link("CAN virtual 500k (in process)", can_virtual, None, 2 * CAN_BITS / 500_000 * 1000),
+    Link(
+        "CAN slcan pty 500k (other process)",
+        lambda: device_process("--can", "slcan"),
+        115_200,
+        (2 * SLCAN_CHARS + 2) * 10 / 115_200 * 1000 + 2 * CAN_BITS / 500_000 * 1000,
+    ),
+]
+
+
+def percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
+
+
+def measure_rtt(address: str, baud: int | None, n: int) -> list[float]:
+    hardware = default_hardware_profile()
+    if baud:
+        hardware = hardware.model_copy(
+            update={"link": hardware.link.model_copy(update={"serial_baudrate": baud})}
+        )
+    with StimulatorClient.open(address, hardware) as stim:
+        samples = []
+        for i in range(n):
+            t0 = time.perf_counter_ns()
+            stim.set_ceiling(1 + i % 6, 100 + i % 50)
+            samples.append((time.perf_counter_ns() - t0) / 1e6)
+        return samples
+
+
+def measure_fallback(address: str, trials: int) -> list[float]:
+    out = []
+    with StimulatorClient.open(address) as stim:
+        stim.set_safety_timing(100, 100, 500)
+        stim.set_ceiling(1, 100)
+        stim.configure_fallback(1, Role.QUAD_L, 80)
+        for _ in range(trials):
+            stim.arm()
+            stim.set_phase(Phase.STANCE)
+            stim.set_channel(1, current_ma=80, pulse_width_us=300, frequency_hz=20)
+            time.sleep(0.1)
+            t0 = time.perf_counter_ns()
+            stim.link.pause_heartbeat()
+            stim.wait_for(lambda s: s.device_state is DeviceState.FALLBACK_HOLD, 2.0)
+            out.append((time.perf_counter_ns() - t0) / 1e6)
+            stim.link.resume_heartbeat()
+            stim.wait_for(
+                lambda s: (
+                    s.link.last_status is not None
+                    and s.link.last_status.signals["host_link_ok"] == 1
+                ),
+                2.0,
+            )
+            stim.wait_for(lambda s: s.device_state is DeviceState.DISARMED, 2.0)
+    return out
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--n", type=int, default=500, help="commands per link")
+    parser.add_argument("--trials", type=int, default=5, help="heartbeat-loss trials per link")
+    args = parser.parse_args()
+    print(
+        f"Command round trip, {args.n} commands per link (SetCeiling -> CommandAck); "
+        f"heartbeat loss: device timeout 100 ms, host heartbeat 50 ms, status 50 ms\n"
+    )
+    print(
+        "| link | RTT p50 ms | RTT p99 ms | RTT max ms | wire floor ms | "
+        "link loss -> fallback seen p50 / max ms |"
+    )
+    print("|---|---|---|---|---|---|")
+    for link in LINKS:
+        with link.open_device() as address:
+            rtt = measure_rtt(address, link.baudrate, args.n)
+            fb = measure_fallback(address, args.trials)
+        floor = f"{link.floor_ms:.2f}" if link.floor_ms else "n/a"
+        print(
+            f"| {link.name} | {statistics.median(rtt):.2f} | {percentile(rtt, 0.99):.2f} | "
+            f"{max(rtt):.2f} | {floor} | {statistics.median(fb):.0f} / {max(fb):.0f} |",
+            flush=True,
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
