@@ -19,18 +19,15 @@ import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
-from pathlib import Path
 
 import can
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from hal.framing import MAX_WIRE_BYTES  # noqa: E402
-from hal.profile import default_hardware_profile  # noqa: E402
-from hal.protocol import DeviceState, Phase, Role  # noqa: E402
-from hal.transport import CanFrameTransport  # noqa: E402
-from sim.device_runner import DeviceRunner  # noqa: E402
-from stimulator.client import StimulatorClient  # noqa: E402
+from hal.framing import MAX_WIRE_BYTES
+from hal.profile import default_hardware_profile
+from hal.protocol import DeviceState, Phase, Role
+from hal.transport import CanFrameTransport
+from sim.device_runner import DeviceRunner
+from stimulator.client import StimulatorClient
 
 CAN_BITS = 47 + 64 + 19  # classic 8-byte frame with worst-case bit stuffing
 SLCAN_CHARS = 1 + 3 + 1 + 16 + 1  # tIIIL<16 hex>\r
