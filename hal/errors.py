@@ -10,6 +10,14 @@ class LinkError(Exception):
     """Base of everything the link layer raises."""
 
 
+class AddressError(LinkError, ValueError):
+    """An address that does not name any backend."""
+
+
+class LinkOpenError(LinkError):
+    """The port, socket or adapter named by an address could not be opened."""
+
+
 class FrameError(LinkError):
     """A received frame was not acted on. ``kind`` is the counter it goes under."""
 

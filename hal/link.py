@@ -22,6 +22,7 @@ from typing import Any
 import can
 import serial
 
+from hal.errors import AddressError, LinkOpenError
 from hal.transport import CanFrameTransport, FrameTransport, SerialFrameTransport
 
 ENTRY_POINT_GROUP = "fes.link_backends"
@@ -34,10 +35,6 @@ class LinkSettings:
     # python-can's slcan sleeps 2 s after opening a port, for USB adapters
     # that reset on open; a pty or a TCP bridge needs none.
     slcan_sleep_after_open_s: float = 0.0
-
-
-class AddressError(ValueError):
-    pass
 
 
 def open_serial(url: str, settings: LinkSettings) -> SerialFrameTransport:
@@ -64,7 +61,13 @@ def open_can(interface: str, channel: str, settings: LinkSettings) -> CanFrameTr
 
 
 def open_transport(address: str, settings: LinkSettings | None = None) -> FrameTransport:
-    settings = settings or LinkSettings()
+    try:
+        return _open(address, settings or LinkSettings())
+    except (serial.SerialException, can.CanError, OSError) as exc:
+        raise LinkOpenError(f"cannot open {address!r}: {exc}") from exc
+
+
+def _open(address: str, settings: LinkSettings) -> FrameTransport:
     scheme, sep, rest = address.partition(":")
     if not sep or not rest:
         raise AddressError(

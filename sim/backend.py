@@ -15,7 +15,8 @@ from urllib.parse import parse_qs
 import can
 
 from hal.config_loader import load_model
-from hal.link import AddressError, LinkSettings, open_can, open_serial
+from hal.errors import AddressError
+from hal.link import LinkSettings, open_can, open_serial
 from hal.profile import HardwareProfile, default_hardware_profile
 from hal.streams import FdStream
 from hal.transport import CanFrameTransport, Frame, FrameTransport, SerialFrameTransport

@@ -104,6 +104,7 @@ class StimulatorClient:
         self._walker_listeners: list[Callable[[WalkerEvent], None]] = []
         self._status_changed = threading.Condition()
         link.subscribe(self._on_message)
+        link.on_link_change(self._on_link_change)
 
     # ------------------------------------------------------------- opening
     @classmethod
@@ -284,6 +285,18 @@ class StimulatorClient:
 
     def on_walker(self, listener: Callable[[WalkerEvent], None]) -> None:
         self._walker_listeners.append(listener)
+
+    def _on_link_change(self, alive: bool) -> None:
+        if alive:
+            log.info("device status received: link up")
+        else:
+            timeout_ms = self.link.timing.device_timeout_s * 1000
+            self._warn(
+                f"DEVICE LOST: no valid status for {timeout_ms:.0f} ms on "
+                f"{self.link.endpoint.transport.description}"
+            )
+        with self._status_changed:
+            self._status_changed.notify_all()
 
     def _on_message(self, msg: Decoded, host_rx_ns: int) -> None:
         s = msg.signals

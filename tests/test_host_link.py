@@ -16,10 +16,10 @@ import pytest
 
 from hal.catalog import load_catalog
 from hal.counters import LinkCounters
-from hal.errors import CommandTimeout
+from hal.errors import AddressError, CommandTimeout
 from hal.framing import FrameDecoder, encode_frame
 from hal.host_link import HostLink, LinkTiming
-from hal.link import AddressError, open_transport
+from hal.link import open_transport
 from hal.protocol import DeviceState, ErrorFlag
 from hal.transport import CanFrameTransport, Frame
 from sim.device_runner import DeviceRunner
@@ -203,6 +203,7 @@ def test_device_loss_is_detected_within_the_timeout() -> None:
         assert lost, "device loss reported"
         assert lost[0] - t_kill <= 0.25 + 0.05 + 0.1
         assert not stim.device_alive
+        assert any("DEVICE LOST" in w for w in stim.warnings)
 
 
 def test_addresses() -> None:
