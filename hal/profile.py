@@ -19,37 +19,31 @@ SERIAL_BAUDRATES = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600, 1
 CAN_BITRATES = (125000, 250000, 500000, 1000000)
 
 
-class CurrentRange(FrozenModel):
+class _OrderedRange(FrozenModel):
+    """A min/max pair whose two fields are the first and second declared."""
+
+    @model_validator(mode="after")
+    def _ordered(self) -> Self:
+        lo_name, hi_name = list(type(self).model_fields)[:2]
+        lo, hi = getattr(self, lo_name), getattr(self, hi_name)
+        if lo > hi:
+            raise ValueError(f"{lo_name} {lo:g} is above {hi_name} {hi:g}")
+        return self
+
+
+class CurrentRange(_OrderedRange):
     min_ma: float = Field(0.0, ge=0.0, le=400.0)
     max_ma: float = Field(400.0, ge=0.0, le=400.0)
 
-    @model_validator(mode="after")
-    def _ordered(self) -> Self:
-        if self.min_ma > self.max_ma:
-            raise ValueError(f"min_ma {self.min_ma} is above max_ma {self.max_ma}")
-        return self
 
-
-class FrequencyRange(FrozenModel):
+class FrequencyRange(_OrderedRange):
     min_hz: float = Field(10.0, ge=10.0, le=50.0)
     max_hz: float = Field(50.0, ge=10.0, le=50.0)
 
-    @model_validator(mode="after")
-    def _ordered(self) -> Self:
-        if self.min_hz > self.max_hz:
-            raise ValueError(f"min_hz {self.min_hz} is above max_hz {self.max_hz}")
-        return self
 
-
-class PulseWidthRange(FrozenModel):
+class PulseWidthRange(_OrderedRange):
     min_us: int = Field(100, ge=100, le=300)
     max_us: int = Field(300, ge=100, le=300)
-
-    @model_validator(mode="after")
-    def _ordered(self) -> Self:
-        if self.min_us > self.max_us:
-            raise ValueError(f"min_us {self.min_us} is above max_us {self.max_us}")
-        return self
 
 
 class Ranges(FrozenModel):

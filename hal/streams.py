@@ -79,3 +79,9 @@ class FdStream:
         if not self.closed:
             self.closed = True
             os.close(self.fd)
+
+
+def read_available(stream: ByteStream) -> bytes:
+    """Whatever the stream holds now, else wait (up to its timeout) for one byte."""
+    waiting = stream.in_waiting
+    return stream.read(waiting if waiting > 0 else 1)

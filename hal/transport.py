@@ -12,7 +12,7 @@ import can
 
 from hal.counters import LinkCounters
 from hal.framing import FrameDecoder, encode_frame
-from hal.streams import ByteStream
+from hal.streams import ByteStream, read_available
 
 Frame = tuple[int, bytes]
 
@@ -59,8 +59,7 @@ class SerialFrameTransport:
         while True:
             if self._pending:
                 return self._pending.pop(0)
-            waiting = self.stream.in_waiting
-            chunk = self.stream.read(waiting if waiting > 0 else 1)
+            chunk = read_available(self.stream)
             if chunk:
                 self._pending.extend(self._decoder.feed(chunk))
                 continue

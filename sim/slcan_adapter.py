@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 
 from hal.counters import LinkCounters
-from hal.streams import ByteStream
+from hal.streams import ByteStream, read_available
 from hal.transport import Frame
 
 BITRATES = {
@@ -52,8 +52,7 @@ class SlcanAdapterTransport:
         while True:
             if self._pending:
                 return self._pending.pop(0)
-            waiting = self.stream.in_waiting
-            chunk = self.stream.read(waiting if waiting > 0 else 1)
+            chunk = read_available(self.stream)
             for byte in chunk:
                 if byte == 0x0D:
                     self._command(bytes(self._line))

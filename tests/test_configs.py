@@ -157,3 +157,10 @@ def test_cli_warns_about_current_density(tmp_path: Path) -> None:
     result = run_fes("config", "check", str(write(tmp_path, data, "dense.yaml")))
     assert result.returncode == 0
     assert "warning: channel 3" in result.stdout and "mA/cm²" in result.stdout
+
+
+def test_range_minimum_above_maximum(tmp_path: Path) -> None:
+    data = yaml.safe_load(HARDWARE.read_text())
+    data["ranges"]["frequency"] = {"min_hz": 40, "max_hz": 20}
+    with pytest.raises(ConfigError, match="min_hz 40 is above max_hz 20"):
+        load_model(HardwareProfile, write(tmp_path, data))
