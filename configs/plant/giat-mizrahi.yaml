@@ -1,0 +1,71 @@
+# Giat/Mizrahi quadriceps model (seed chapters 2-3). Values marked "seed" are
+# the lecture notes'; everything else is chosen and says why. docs/plant.md
+# has the derivations and the tests that pin the behaviour.
+schema_version: 1
+kind: plant_parameters
+model: giat-mizrahi
+
+recruitment:                 # eq 2.1, normalised: zero below threshold, 1 at saturation
+  threshold_ma: 30           # seed 2.2.1: "threshold of nearly 30 mA"
+  slope_per_ma: 0.02         # chosen: ~95 % recruited by the ramp's 220 mA top (seed Fig 2.8)
+  midpoint_ma: 110
+  chronaxie_us: 250          # motor-nerve chronaxie, 100-700 us (Geddes 2004); Lapicque
+  reference_width_us: 300    # the width the recruitment curves were taken at (seed 2.3: 0.3 ms)
+
+facilitation:                # derecruitment hysteresis, more force on the way down (seed Fig 2.10)
+  gain: 0.12                 # chosen: up to +12 % force after sustained recruitment
+  tau_s: 4.0                 # builds over the 6 s ramp, decays at rest
+
+activation:                  # eqs 3.18-3.20; constants not printed in the seed, chosen so that
+  model: B                   # a twitch peaks at ~48 ms, 10 Hz is partly fused (48 % ripple),
+  ap_duration_s: 0.005       # 25 Hz fused (2 %), 50 Hz a = 0.95 (see tests/test_plant_activation.py);
+  r0_per_s: 50.0             # same orders as Ma & Zahalak 1991 (dimensionless Ca, ms-scale uptake)
+  ca_sat: 4.0                # seed 3.18: action potential 5 ms; model B (seed: predicts best)
+  vm_per_s: 5.0
+  km: 0.1
+  t_atc_s: 0.005
+  t_dtc_s: 0.080
+
+musculotendon:               # eqs 3.2-3.6, 3.10-3.13
+  force_per_area_n_per_cm2: 27   # seed Table 2.1, pretrained (28 after 4 weeks, 40 after 8)
+  pcsa_cm2: 28.2                 # seed Table 2.1, pretrained -> F_z = 761 N (seed: 760 N)
+  optimal_fibre_length_m: 0.10   # chosen: rectus femoris fibres ~8-10 cm
+  passive_slack_fibre_length_m: 0.10
+  pennation_deg: 14              # rectus femoris (seed 3.2 picks that head)
+  tendon_slack_length_m: 0.29
+  tendon_toe_force_n: 200        # eq 3.2: exponential toe up to 2 % strain, then linear
+  tendon_toe_strain: 0.02
+  tendon_stiffness_n_per_m: 100000
+  passive_ap_n: 2.0              # eq 3.3: ~20 % of F_z at 1.4 optimal length
+  passive_kpe_per_m: 108
+  damping_n_s_per_m: 500         # eq 3.4: small (seed: negligible effect); keeps the ODE non-stiff
+  vmax_m_per_s: 1.0              # ~10 fibre lengths per second
+  fl_b: [-6.2832, 12.5664, -4.7124]  # eq 3.5: peak 1 at L=1, zero at L=0.5 and 1.5
+  fv_c: [0.0, -0.310, 1.247]         # eq 3.6: fv(-Vmax) = 0, fv(+0.5 Vmax) = 1.5
+  c_lmt: {0: 0.952, 30: 0.935, 60: 0.920, 90: 0.901}   # seed Table 3.1
+  knee_angle_deg: 0
+
+metabolic:
+  descriptor: ph               # ph | pi | h2po4
+  ph:
+    rest: 7.0                  # seed 2.6: 7.1 +/- 0.1
+    fatigue:                   # eq 3.7, CORRECTED (docs/plant.md): d1, d3, d4 re-derived;
+      {k1: -0.41295834553173094, k2: 0.0406, k3: 24.412131424274172, k4: 6.687041654468269}
+    recovery:                  # rises to the rest value, 99 % at ~37 min (seed: 35-40 min)
+      {k1: 0.55, k2: 0.001205922006524163, k3: 0.0, k4: 6.45}
+    force: {d5: 1136.0, d6: -0.0097, d7: 6.0934}   # eq 3.8, seed's d5-d7 unchanged
+  pi:                          # inorganic phosphate, mM: rest 5, plateau 31 (chosen, 31P MRS range)
+    rest: 5.0
+    fatigue: {k1: 15.5, k2: 0.0406, k3: 20.303677655017015, k4: 15.5}
+    recovery: {k1: -15.0, k2: 0.0018029106826018897, k3: 0.0, k4: 20.0}
+    force: {d5: 1.0, d6: 0.1, d7: 33.0817005065058}  # 20 % force at the plateau
+  h2po4_force: {d5: 1.0, d6: 0.1, d7: 25.22791030391044}  # [H2PO4-] from Pi and pH (pK 6.75)
+  printed_table_3_1:           # as printed: gives pH(0) = 5.83 < d7, i.e. negative force
+    {d1: -0.5021, d2: 0.0406, d3: -30.0010, d4: 6.2500, d5: 1136.0, d6: -0.0097, d7: 6.0934}
+
+knee_rig:                      # eq 3.1, chosen adult shank geometry
+  r3_m: 0.05                   # knee contact point to patellar tendon insertion (moment arm)
+  r4_m: 0.20                   # to the shank centre of mass
+  r5_m: 0.42                   # to the ankle (force transducer)
+  shank_mass_kg: 3.5
+  passive_torque_nm: 0.0

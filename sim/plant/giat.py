@@ -1,0 +1,158 @@
+"""The Giat/Mizrahi quadriceps plant (seed chapter 3) behind MusclePlant."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.optimize import brentq
+
+from sim.plant import giat_kernel as K
+from sim.plant.base import PlantResult, PulseTrain
+from sim.plant.params import GiatMizrahiParams, load_giat
+from sim.plant.recruitment import effective_intensity_ma, recruited_fraction
+
+DESCRIPTORS = {"ph": 0.0, "pi": 1.0, "h2po4": 2.0}
+H_ACTIVE_S = 0.001
+H_IDLE_S = 0.005
+
+
+def pack(
+    params: GiatMizrahiParams, fatigue: bool = True, knee_angle_deg: float | None = None
+) -> NDArray[np.float64]:
+    p = np.zeros(K.N_PARAM)
+    act, mt, met, rig = params.activation, params.musculotendon, params.metabolic, params.knee_rig
+    p[K.P_R0], p[K.P_CAS], p[K.P_VM], p[K.P_KM] = act.r0_per_s, act.ca_sat, act.vm_per_s, act.km
+    p[K.P_TATC], p[K.P_TDTC], p[K.P_AP] = act.t_atc_s, act.t_dtc_s, act.ap_duration_s
+    p[K.P_MODEL_B] = 1.0 if act.model == "B" else 0.0
+    p[K.P_FAC_GAIN], p[K.P_FAC_TAU] = params.facilitation.gain, params.facilitation.tau_s
+    angle = mt.knee_angle_deg if knee_angle_deg is None else knee_angle_deg
+    p[K.P_FZ], p[K.P_LZ] = mt.max_force_n, mt.optimal_fibre_length_m
+    p[K.P_LM0], p[K.P_COSA] = mt.passive_slack_fibre_length_m, mt.cos_alpha
+    p[K.P_LMT] = mt.musculotendon_length_m(angle)
+    a_t, k_te, l_tc = mt.tendon_toe()
+    p[K.P_LT0], p[K.P_AT], p[K.P_KTE], p[K.P_LTC] = mt.tendon_slack_length_m, a_t, k_te, l_tc
+    p[K.P_FC], p[K.P_KT] = mt.tendon_toe_force_n, mt.tendon_stiffness_n_per_m
+    p[K.P_AP_PASSIVE], p[K.P_KPE], p[K.P_KD] = (
+        mt.passive_ap_n,
+        mt.passive_kpe_per_m,
+        mt.damping_n_s_per_m,
+    )
+    p[K.P_VMAX] = mt.vmax_m_per_s
+    p[K.P_B1], p[K.P_B2], p[K.P_B3] = mt.fl_b
+    p[K.P_C1], p[K.P_C2], p[K.P_C3] = mt.fv_c
+    ph, pi = met.ph, met.pi
+    p[K.P_PHF1], p[K.P_PHF2], p[K.P_PHF4] = ph.fatigue.k1, ph.fatigue.k2, ph.fatigue.k4
+    p[K.P_PHR1], p[K.P_PHR2], p[K.P_PHR4] = ph.recovery.k1, ph.recovery.k2, ph.recovery.k4
+    p[K.P_PH_D5], p[K.P_PH_D6], p[K.P_PH_D7], p[K.P_PH0] = (
+        ph.force.d5,
+        ph.force.d6,
+        ph.force.d7,
+        ph.rest,
+    )
+    p[K.P_PIF1], p[K.P_PIF2], p[K.P_PIF4] = pi.fatigue.k1, pi.fatigue.k2, pi.fatigue.k4
+    p[K.P_PIR1], p[K.P_PIR2], p[K.P_PIR4] = pi.recovery.k1, pi.recovery.k2, pi.recovery.k4
+    p[K.P_PI_D5], p[K.P_PI_D6], p[K.P_PI_D7], p[K.P_PI0] = (
+        pi.force.d5,
+        pi.force.d6,
+        pi.force.d7,
+        pi.rest,
+    )
+    h = met.h2po4_force
+    p[K.P_H_D5], p[K.P_H_D6], p[K.P_H_D7] = h.d5, h.d6, h.d7
+    p[K.P_DESCRIPTOR] = DESCRIPTORS[met.descriptor]
+    p[K.P_FATIGUE_ON] = 1.0 if fatigue else 0.0
+    p[K.P_R3], p[K.P_R4], p[K.P_R5] = rig.r3_m, rig.r4_m, rig.r5_m
+    p[K.P_SHANK_KG], p[K.P_MEC] = rig.shank_mass_kg, rig.passive_torque_nm
+    p[K.P_COSQ] = math.cos(math.radians(angle))
+    p[K.P_FT_REST] = K.tendon_force(p[K.P_LMT] - rest_fibre_length(p) * p[K.P_COSA], p)
+    return p
+
+
+def rest_fibre_length(p: NDArray[np.float64]) -> float:
+    """Fibre length at passive equilibrium Ft(lmt − lm cos α) = Fp(lm)·cos α."""
+
+    def balance(lm: float) -> float:
+        ft = K.tendon_force(p[K.P_LMT] - lm * p[K.P_COSA], p)
+        return float(K.passive_force(lm, p) * p[K.P_COSA] - ft)
+
+    hi = p[K.P_LMT] / p[K.P_COSA]
+    return float(brentq(balance, 1e-4, hi - 1e-6, xtol=1e-12))
+
+
+class GiatMizrahiPlant:
+    observable_names = K.OBS_NAMES
+
+    def __init__(
+        self,
+        params: GiatMizrahiParams | None = None,
+        fatigue: bool = True,
+        knee_angle_deg: float | None = None,
+    ) -> None:
+        self.params = params or load_giat()
+        self.p = pack(self.params, fatigue, knee_angle_deg)
+        self.state = np.zeros(K.N_STATE)
+        self.state[K.LM] = rest_fibre_length(self.p)
+        self.state[K.PH] = self.params.metabolic.ph.rest
+        self.state[K.PI] = self.params.metabolic.pi.rest
+        self.state[K.U_END] = -1.0
+        self._pending: list[tuple[float, float]] = []
+
+    @property
+    def t_s(self) -> float:
+        return float(self.state[K.T])
+
+    def recruitment(
+        self, current_ma: NDArray[np.float64], pulse_width_us: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """Per pulse: NaN current means full activation (no intensity mapping)."""
+        rc = self.params.recruitment
+        x = effective_intensity_ma(
+            np.nan_to_num(current_ma, nan=0.0),
+            pulse_width_us,
+            rc.chronaxie_us,
+            rc.reference_width_us,
+        )
+        r = recruited_fraction(x, rc.slope_per_ma, rc.midpoint_ma, rc.threshold_ma)
+        return np.where(np.isnan(current_ma), 1.0, r)
+
+    def deliver(
+        self, t_s: float, current_ma: float | None = None, pulse_width_us: float = 300.0
+    ) -> None:
+        if t_s < self.t_s:
+            raise ValueError(f"pulse at {t_s} s is before the plant's time {self.t_s} s")
+        c = np.array([np.nan if current_ma is None else current_ma])
+        self._pending.append((t_s, float(self.recruitment(c, np.array([pulse_width_us]))[0])))
+
+    def advance_to(self, t_s: float) -> dict[str, float]:
+        pending = sorted(p for p in self._pending if p[0] <= t_s)
+        self._pending = [p for p in self._pending if p[0] > t_s]
+        out = np.zeros((1, K.N_OBS))
+        K.integrate(
+            self.state,
+            self.p,
+            np.array([p[0] for p in pending], dtype=float),
+            np.array([p[1] for p in pending], dtype=float),
+            np.array([t_s]),
+            out,
+            H_ACTIVE_S,
+            H_IDLE_S,
+        )
+        return dict(zip(self.observable_names, (float(v) for v in out[0]), strict=True))
+
+    def simulate(self, pulses: PulseTrain, t_out_s: NDArray[np.float64]) -> PlantResult:
+        t_out = np.asarray(t_out_s, dtype=float)
+        out = np.zeros((t_out.shape[0], K.N_OBS))
+        rec = self.recruitment(pulses.current_ma, pulses.pulse_width_us)
+        K.integrate(
+            self.state,
+            self.p,
+            np.asarray(pulses.t_s, dtype=float),
+            rec,
+            t_out,
+            out,
+            H_ACTIVE_S,
+            H_IDLE_S,
+        )
+        return PlantResult(t_out, {n: out[:, i] for i, n in enumerate(self.observable_names)})
