@@ -9,7 +9,7 @@ from sim.plant import ding_kernel as K
 from sim.plant.base import PlantResult, PulseTrain
 from sim.plant.params import DingParams, load_ding
 
-H_MAX_S = 0.002
+H_MAX_S = 0.001
 
 
 def pack(params: DingParams, fatigue: bool) -> NDArray[np.float64]:

@@ -1,0 +1,120 @@
+"""Straightforward scipy.integrate.solve_ivp versions of the plant models,
+written from the equations (not from the kernels' integrators), used as the
+independent reference by the tests and bench/plant_speed.py."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.integrate import solve_ivp
+
+from sim.plant import giat_kernel as G
+
+
+def giat_reference(
+    p: NDArray[np.float64],
+    s0: NDArray[np.float64],
+    pulse_t: NDArray[np.float64],
+    pulse_rec: NDArray[np.float64],
+    t_out: NDArray[np.float64],
+    rtol: float = 1e-8,
+) -> NDArray[np.float64]:
+    """Force_n at t_out. Integrates eqs 3.3-3.20 (massless mechanics, as the
+    plant) with solve_ivp on each smooth piece between input discontinuities."""
+    model_b = p[G.P_MODEL_B] == 1.0
+    ap = p[G.P_AP]
+    edges = sorted({0.0, *pulse_t.tolist(), *(pulse_t + ap).tolist(), float(t_out[-1])})
+    y = s0[: G.N_ODE].copy()
+    full = s0.copy()
+    out = np.empty(t_out.shape[0])
+    k = 0
+    for a, b in zip(edges[:-1], edges[1:], strict=False):
+        if b <= a:
+            continue
+        idx = np.searchsorted(pulse_t, a, side="right") - 1
+        rec = pulse_rec[idx] if idx >= 0 else 0.0
+        active = idx >= 0 and a < pulse_t[idx] + ap
+        u = (1.0 if model_b else rec) if active else 0.0
+        full[G.REC] = rec
+
+        def rhs(t: float, yy: NDArray[np.float64], u: float = u) -> NDArray[np.float64]:
+            st = full.copy()
+            st[: G.N_ODE] = yy
+            d = np.zeros(G.N_STATE)
+            G.derivatives(st, u, p, d)
+            return d[: G.N_ODE]
+
+        sel = (t_out > a) & (t_out <= b)
+        sol = solve_ivp(
+            rhs,
+            (a, b),
+            y,
+            method="LSODA",
+            rtol=rtol,
+            atol=1e-10,
+            t_eval=t_out[sel] if sel.any() else None,
+        )
+        if sel.any():
+            for col in range(sol.y.shape[1]):
+                st = full.copy()
+                st[: G.N_ODE] = sol.y[:, col]
+                obs = np.zeros(G.N_OBS)
+                G.observe(st, p, obs)
+                out[k] = obs[G.O_FORCE]
+                k += 1
+        end = solve_ivp(rhs, (a, b), y, method="LSODA", rtol=rtol, atol=1e-10)
+        y = end.y[:, -1]
+    return out
+
+
+def ding_reference(
+    params,
+    pulse_t: NDArray[np.float64],
+    t_out: NDArray[np.float64],  # type: ignore[no-untyped-def]
+    fatigue: bool,
+) -> NDArray[np.float64]:
+    """Ding 2003 as published: CN with the explicit pulse sum, solve_ivp per
+    inter-pulse interval (the sum's derivative jumps at each pulse)."""
+    tauc, t2 = params.tau_c_s, params.tau2_s
+
+    def rhs(
+        t: float, y: NDArray[np.float64], pulses: NDArray[np.float64], r: NDArray[np.float64]
+    ) -> list[float]:
+        cn, f, a, km, tau1 = y
+        s = float(np.sum(r * np.exp(-(t - pulses) / tauc)))
+        x = cn / (km + cn)
+        out = [s / tauc - cn / tauc, a * x - f / (tau1 + t2 * x), 0.0, 0.0, 0.0]
+        if fatigue:
+            out[2] = -(a - params.a_rest_n_per_s) / params.tau_fat_s + params.alpha_a_per_s2 * f
+            out[3] = -(km - params.km_rest) / params.tau_fat_s + params.alpha_km_per_s_n * f
+            out[4] = -(tau1 - params.tau1_rest_s) / params.tau_fat_s + params.alpha_tau1_per_n * f
+        return out
+
+    y = np.array([0.0, 0.0, params.a_rest_n_per_s, params.km_rest, params.tau1_rest_s])
+    edges = [*pulse_t.tolist(), float(t_out[-1])]
+    r_list: list[float] = []
+    forces: list[float] = []
+    for i, (a, b) in enumerate(zip(edges[:-1], edges[1:], strict=False)):
+        km = y[3]
+        r_list.append(
+            1.0
+            if i == 0
+            else 1.0 + (km + params.r0_offset - 1.0) * np.exp(-(pulse_t[i] - pulse_t[i - 1]) / tauc)
+        )
+        args = (pulse_t[: i + 1], np.array(r_list))
+        sel = (t_out > a) & (t_out <= b)
+        if sel.any():
+            sol = solve_ivp(
+                rhs,
+                (a, b),
+                y,
+                method="DOP853",
+                rtol=1e-10,
+                atol=1e-10,
+                t_eval=t_out[sel],
+                args=args,
+            )
+            forces.extend(sol.y[1])
+        end = solve_ivp(rhs, (a, b), y, method="DOP853", rtol=1e-10, atol=1e-10, args=args)
+        y = end.y[:, -1]
+    return np.array(forces)

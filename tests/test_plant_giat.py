@@ -1,0 +1,314 @@
+"""Giat/Mizrahi plant: recruitment, activation, mechanics, fatigue and
+recovery, each against an independent calculation or the seed's facts."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from sim.plant import giat_kernel as G
+from sim.plant.base import PulseTrain
+from sim.plant.giat import GiatMizrahiPlant
+from sim.plant.metabolic import ForceRelation, TanhCurve, concatenate
+from sim.plant.params import load_giat
+from sim.plant.recruitment import eq21_coefficients, recruited_fraction
+from tests.plant_reference import giat_reference
+
+PARAMS = load_giat()
+
+
+def ramp_pulses(
+    up_s: float = 6.0, down_s: float = 6.0, lo: float = 30.0, hi: float = 220.0, f: float = 20.0
+) -> PulseTrain:
+    t = np.arange(0, up_s + down_s, 1 / f)
+    current = np.where(t < up_s, lo + (hi - lo) * t / up_s, hi - (hi - lo) * (t - up_s) / down_s)
+    return PulseTrain(t, current, np.full(t.shape, 300.0))
+
+
+# ------------------------------------------------------------- recruitment
+def test_recruitment_threshold_sigmoid_and_saturation() -> None:
+    rc = PARAMS.recruitment
+    x = np.linspace(0, 400, 801)
+    r = recruited_fraction(x, rc.slope_per_ma, rc.midpoint_ma, rc.threshold_ma)
+    assert np.all(r[x <= 30] == 0), "no force below the ~30 mA threshold"
+    assert np.all(np.diff(r) >= 0)
+    assert r[x == 220][0] > 0.9 and r[-1] > 0.99
+    slope = np.diff(r)
+    assert np.argmax(slope) == pytest.approx(np.searchsorted(x, rc.midpoint_ma), abs=2), (
+        "steepest in the middle: linear-like rise, then levelling off"
+    )
+    a, b, c, d = eq21_coefficients(rc.slope_per_ma, rc.midpoint_ma, rc.threshold_ma)
+    assert a * math.tanh(b * (150 - c)) + d == pytest.approx(
+        float(recruited_fraction(np.array([150.0]), b, c, rc.threshold_ma)[0])
+    )
+
+
+def test_ramp_shows_threshold_and_derecruitment_hysteresis() -> None:
+    """Seed 2.2.1 protocol: 30 -> 220 mA in 6 s, back in 6 s, force at 20 Hz."""
+    train = ramp_pulses()
+    t_out = np.arange(0.05, 12.0, 0.05)
+    force = GiatMizrahiPlant(fatigue=False).simulate(train, t_out).force_n
+    current = np.interp(t_out, train.t_s, train.current_ma)
+    assert force[current < 32].max() < 0.02 * force.max()
+    up = (t_out < 6) & (np.abs(current - 125) < 4)
+    down = (t_out > 6) & (np.abs(current - 125) < 4)
+    assert force[down].mean() > 1.03 * force[up].mean(), "more force on the way down"
+
+
+def test_pulse_width_changes_recruitment_through_charge() -> None:
+    out = np.array([1.0])
+    narrow = GiatMizrahiPlant().simulate(PulseTrain.train(0, 1, 30, 120, 100), out).force_n[0]
+    wide = GiatMizrahiPlant().simulate(PulseTrain.train(0, 1, 30, 120, 300), out).force_n[0]
+    assert 0 <= narrow < 0.6 * wide
+
+
+# -------------------------------------------------------------- activation
+def activation_trace(f_hz: float, seconds: float) -> np.ndarray:
+    t_out = np.arange(0.0005, seconds, 0.0005)
+    pulses = PulseTrain.full_activation(np.arange(0, seconds, 1 / f_hz))
+    return GiatMizrahiPlant(fatigue=False).simulate(pulses, t_out).observables["activation"]
+
+
+def test_twitch_rises_in_tens_of_ms() -> None:
+    a = (
+        GiatMizrahiPlant(fatigue=False)
+        .simulate(PulseTrain.full_activation([0.0]), np.arange(0.0005, 0.6, 0.0005))
+        .observables["activation"]
+    )
+    t_peak = (np.argmax(a) + 1) * 0.0005
+    assert 0.02 <= t_peak <= 0.08
+    assert a[-1] < 0.05 * a.max(), "relaxes within half a second"
+
+
+def test_fusion_with_frequency() -> None:
+    ripple = {}
+    mean = {}
+    for f in (10, 25, 50):
+        a = activation_trace(f, 1.5)[-1600:]
+        ripple[f] = (a.max() - a.min()) / a.max()
+        mean[f] = a.mean()
+    assert ripple[10] > 0.3, "partial fusion at 10 Hz"
+    assert ripple[25] < 0.1, "fused tetanus at 20-30 Hz"
+    assert mean[50] > 0.9 and ripple[50] < 0.02, "fully activated at 50 Hz"
+    assert mean[10] < mean[25] < mean[50]
+
+
+def test_calcium_and_troponin_against_an_independent_integration() -> None:
+    """Eqs 3.18-3.20 integrated here with solve_ivp from their printed form."""
+    act = PARAMS.activation
+    pulses = np.arange(0, 0.3, 1 / 20)
+
+    def rhs(t: float, y: np.ndarray) -> list[float]:
+        ca, y1 = y
+        u = 1.0 if np.any((t >= pulses) & (t < pulses + act.ap_duration_s)) else 0.0
+        return [
+            act.r0_per_s * (1 - ca / act.ca_sat) * u - act.vm_per_s * ca / (ca + act.km),
+            (1 - y1) * ca / act.t_atc_s - y1 / act.t_dtc_s,
+        ]
+
+    t_out = np.linspace(0.001, 0.3, 300)
+    edges = sorted({*pulses, *(pulses + act.ap_duration_s), 0.3})
+    y = [0.0, 0.0]
+    ref = []
+    for a, b in zip([0.0, *edges], edges, strict=False):
+        if b <= a:
+            continue
+        sel = (t_out > a) & (t_out <= b)
+        if sel.any():
+            ref.extend(solve_ivp(rhs, (a, b), y, rtol=1e-10, atol=1e-12, t_eval=t_out[sel]).y[1])
+        y = solve_ivp(rhs, (a, b), y, rtol=1e-10, atol=1e-12).y[:, -1]
+    ours = (
+        GiatMizrahiPlant(fatigue=False)
+        .simulate(PulseTrain.full_activation(pulses), t_out)
+        .observables["y1"]
+    )
+    np.testing.assert_allclose(ours, np.array(ref), atol=2e-4)
+
+
+# --------------------------------------------------------------- mechanics
+def test_plant_matches_a_solve_ivp_reference_of_the_same_model() -> None:
+    plant = GiatMizrahiPlant()
+    train = PulseTrain.train(0, 4, 30, 180, 300, on_s=1.5, off_s=0.5)
+    t_out = np.arange(0.01, 4, 0.01)
+    s0 = plant.state.copy()
+    rec = plant.recruitment(train.current_ma, train.pulse_width_us)
+    ours = plant.simulate(train, t_out).force_n
+    ref = giat_reference(plant.p, s0, train.t_s, rec, t_out)
+    assert np.max(np.abs(ours - ref)) < 0.005 * ref.max()
+
+
+def test_mass_term_is_negligible_in_isometric_contraction() -> None:
+    """Eq 3.10 with the muscle mass M, integrated with Radau, against the
+    plant's massless mechanics, for a 30 Hz tetanus."""
+    plant = GiatMizrahiPlant(fatigue=False)
+    p = plant.p
+    mt = PARAMS.musculotendon
+    mass_kg = mt.pcsa_cm2 * 1e-4 * mt.optimal_fibre_length_m * 1060.0
+    t_out = np.arange(0.01, 0.6, 0.005)
+    pulses = np.arange(0, 0.6, 1 / 30)
+    massless = plant.simulate(PulseTrain.full_activation(pulses), t_out).force_n
+
+    def rhs(t: float, y: np.ndarray) -> list[float]:
+        ca, y1, lm, v = y
+        u = 1.0 if np.any((t >= pulses) & (t < pulses + p[G.P_AP])) else 0.0
+        a = y1 * y1
+        fiso = p[G.P_FZ] * G.force_length(lm, p) * a
+        fv, _ = G.force_velocity(v / p[G.P_VMAX], p)
+        fm = G.passive_force(lm, p) + p[G.P_KD] * v + fiso * fv
+        ft = G.tendon_force(p[G.P_LMT] - lm * p[G.P_COSA], p)
+        return [
+            p[G.P_R0] * (1 - ca / p[G.P_CAS]) * u - p[G.P_VM] * ca / (ca + p[G.P_KM]),
+            (1 - y1) * ca / p[G.P_TATC] - y1 / p[G.P_TDTC],
+            v,
+            (ft - fm * p[G.P_COSA]) / (mass_kg * p[G.P_COSA]),
+        ]
+
+    y0 = [0.0, 0.0, float(GiatMizrahiPlant(fatigue=False).state[G.LM]), 0.0]
+    sol = solve_ivp(
+        rhs, (0, 0.6), y0, method="Radau", t_eval=t_out, max_step=0.0005, rtol=1e-7, atol=1e-9
+    )
+    with_mass = np.array([G.tendon_force(p[G.P_LMT] - lm * p[G.P_COSA], p) for lm in sol.y[2]])
+    with_mass -= p[G.P_FT_REST]
+    # Facilitation is part of the plant but not of eq 3.10: compare without it.
+    assert PARAMS.facilitation.gain < 0.2
+    late = t_out > 0.3
+    rel = np.abs(with_mass[late] - massless[late] / (1 + plant.state[G.FAC])) / massless.max()
+    assert rel.max() < 0.03
+
+
+def test_knee_angle_changes_force_but_normalised_recruitment_agrees() -> None:
+    train = ramp_pulses(f=20)
+    t_out = np.arange(0.1, 6.0, 0.1)
+    curves = {}
+    for angle in (0, 30, 60, 90):
+        curves[angle] = (
+            GiatMizrahiPlant(fatigue=False, knee_angle_deg=angle).simulate(train, t_out).force_n
+        )
+    peaks = {a: c.max() for a, c in curves.items()}
+    assert max(peaks.values()) > 1.1 * min(peaks.values()), "force depends on muscle length"
+    normalised = np.array([c / c.max() for c in curves.values()])
+    assert np.max(normalised.max(axis=0) - normalised.min(axis=0)) < 0.1, (
+        "normalising to the maximal force nearly removes the length effect (seed 2.2.1)"
+    )
+
+
+def test_knee_rig_equation_3_1() -> None:
+    plant = GiatMizrahiPlant(fatigue=False, knee_angle_deg=60)
+    obs = plant.advance_to(0.5)
+    rig = PARAMS.knee_rig
+    expect = (
+        rig.r3_m * obs["tendon_force_n"]
+        - rig.passive_torque_nm
+        - rig.r4_m * 9.81 * rig.shank_mass_kg * math.cos(math.radians(60))
+    ) / rig.r5_m
+    assert obs["ankle_force_n"] == pytest.approx(expect)
+
+
+def test_training_state_scales_strength() -> None:
+    trained = PARAMS.model_copy(
+        update={
+            "musculotendon": PARAMS.musculotendon.model_copy(
+                update={"force_per_area_n_per_cm2": 40.0, "pcsa_cm2": 32.0}
+            )
+        }
+    )
+    out = np.array([1.0])
+    pulses = PulseTrain.full_activation(np.arange(0, 1, 1 / 30))
+    before = GiatMizrahiPlant(PARAMS, fatigue=False).simulate(pulses, out).force_n[0]
+    after = GiatMizrahiPlant(trained, fatigue=False).simulate(pulses, out).force_n[0]
+    assert after / before == pytest.approx(1280 / 761.4, rel=0.08), "Table 2.1: 760 -> 1280 N"
+
+
+# --------------------------------------------------------- fatigue, recovery
+def test_printed_table_3_1_is_unusable_and_the_corrected_one_meets_the_facts() -> None:
+    printed = PARAMS.metabolic.printed_table_3_1
+    ph0 = printed["d1"] * math.tanh(printed["d2"] * (0 - printed["d3"])) + printed["d4"]
+    assert ph0 == pytest.approx(5.83, abs=0.01)
+    f = ForceRelation(printed["d5"], printed["d6"], printed["d7"])
+    assert f.f(ph0) < 0, "as printed, force would be negative at t = 0"
+    ph = PARAMS.metabolic.ph
+    curve = TanhCurve(ph.fatigue.k1, ph.fatigue.k2, ph.fatigue.k3, ph.fatigue.k4)
+    corrected = ForceRelation(ph.force.d5, ph.force.d6, ph.force.d7)
+    assert curve.value(0) == pytest.approx(ph.rest) and 7.0 <= ph.rest <= 7.2
+    assert curve.k4 + abs(curve.k1) == pytest.approx(7.1), "rest asymptote: seed's 7.1"
+    assert corrected.normalised(curve.value(110), ph.rest) == pytest.approx(0.2, abs=0.01)
+    assert corrected.normalised(curve.value(1e6), ph.rest) > 0.15, "plateau non-zero"
+
+
+def test_inverse_of_the_tanh_curve() -> None:
+    curve = TanhCurve(-0.4, 0.04, 24.0, 6.7)
+    for t in (-50.0, 0.0, 24.0, 80.0):
+        assert curve.inverse(curve.value(t)) == pytest.approx(t, abs=1e-6)
+    with pytest.raises(ValueError, match="outside the open range"):
+        curve.inverse(7.2)
+
+
+def test_concatenation_equals_the_autonomous_ode() -> None:
+    ph = PARAMS.metabolic.ph
+    fat = TanhCurve(ph.fatigue.k1, ph.fatigue.k2, ph.fatigue.k3, ph.fatigue.k4)
+    rec = TanhCurve(ph.recovery.k1, ph.recovery.k2, ph.recovery.k3, ph.recovery.k4)
+    segments = [(True, 40.0), (False, 90.0), (True, 25.0), (False, 300.0), (True, 60.0)]
+    explicit = concatenate(fat, rec, ph.rest, segments)
+    x = ph.rest
+    for (stim, dur), (_, expect) in zip(segments, explicit, strict=True):
+        curve = fat if stim else rec
+        x = solve_ivp(
+            lambda t, y, c=curve: [c.slope_at_value(y[0])], (0, dur), [x], rtol=1e-11, atol=1e-12
+        ).y[0, -1]
+        assert x == pytest.approx(expect, abs=1e-6)
+
+
+def fatigue_run(
+    current_ma: float | None,
+    seconds: float,
+    rest_s: float = 0.0,
+    test_s: float = 0.0,
+    f: float = 30.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    t = np.arange(0, seconds, 1 / f)
+    if test_s:
+        t = np.concatenate([t, seconds + rest_s + np.arange(0, test_s, 1 / f)])
+    c = np.full(t.shape, np.nan if current_ma is None else current_ma)
+    pulses = PulseTrain(t, c, np.full(t.shape, 300.0))
+    t_out = np.arange(0.1, seconds + rest_s + test_s, 0.1)
+    res = GiatMizrahiPlant().simulate(pulses, t_out)
+    return t_out, res.force_n
+
+
+def test_three_minute_supramaximal_run_decays_to_a_low_nonzero_plateau() -> None:
+    t, force = fatigue_run(None, 180.0)
+    peak = force.max()
+    final = force[-1] / peak
+    assert 0.1 < final < 0.3
+    assert force[t > 150].min() > 0.1 * peak
+    early = force[(t > 5) & (t < 60)]
+    assert np.all(np.diff(early) < 1.0), "decays monotonically in the functional phase"
+
+
+def test_over_stimulation_fatigues_faster() -> None:
+    moderate_t, moderate = fatigue_run(110.0, 120.0)
+    strong_t, strong = fatigue_run(250.0, 120.0)
+    assert strong[-1] / strong.max() < moderate[-1] / moderate.max()
+
+
+@pytest.mark.parametrize("rest_min", [1, 6, 15])
+def test_partial_recovery_after_rest(rest_min: int) -> None:
+    t, force = fatigue_run(None, 180.0, rest_s=rest_min * 60.0, test_s=2.0)
+    peak = force[t < 10].max()
+    fatigued = force[(t > 175) & (t < 180)].mean()
+    recovered = force[-3:].max()
+    assert fatigued < recovered < peak
+    bounds = {1: (0.15, 0.45), 6: (0.3, 0.7), 15: (0.55, 0.95)}[rest_min]
+    assert bounds[0] < recovered / peak < bounds[1]
+
+
+def test_metabolites_recover_in_35_to_40_minutes() -> None:
+    plant = GiatMizrahiPlant()
+    plant.simulate(PulseTrain.full_activation(np.arange(0, 180, 1 / 30)), np.array([180.0]))
+    at = {m: plant.advance_to(180 + m * 60)["ph"] for m in (20, 38)}
+    rest = PARAMS.metabolic.ph.rest
+    assert rest - at[20] > 0.05, "not yet recovered at 20 min"
+    assert rest - at[38] < 0.02, "recovered at 35-40 min"
