@@ -4,6 +4,8 @@ independent reference by the tests and bench/plant_speed.py."""
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
@@ -28,7 +30,7 @@ def giat_reference(
     full = s0.copy()
     out = np.empty(t_out.shape[0])
     k = 0
-    for a, b in zip(edges[:-1], edges[1:], strict=False):
+    for a, b in itertools.pairwise(edges):
         if b <= a:
             continue
         idx = np.searchsorted(pulse_t, a, side="right") - 1
@@ -94,7 +96,7 @@ def ding_reference(
     edges = [*pulse_t.tolist(), float(t_out[-1])]
     r_list: list[float] = []
     forces: list[float] = []
-    for i, (a, b) in enumerate(zip(edges[:-1], edges[1:], strict=False)):
+    for i, (a, b) in enumerate(itertools.pairwise(edges)):
         km = y[3]
         r_list.append(
             1.0

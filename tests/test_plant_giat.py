@@ -289,8 +289,8 @@ def test_three_minute_supramaximal_run_decays_to_a_low_nonzero_plateau() -> None
 
 
 def test_over_stimulation_fatigues_faster() -> None:
-    moderate_t, moderate = fatigue_run(110.0, 120.0)
-    strong_t, strong = fatigue_run(250.0, 120.0)
+    _moderate_t, moderate = fatigue_run(110.0, 120.0)
+    _strong_t, strong = fatigue_run(250.0, 120.0)
     assert strong[-1] / strong.max() < moderate[-1] / moderate.max()
 
 
