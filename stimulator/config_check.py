@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from importlib.metadata import entry_points
 from pathlib import Path
 
 from hal.catalog import CONFIGS_DIR
@@ -61,6 +62,13 @@ CHECKERS: dict[str, Callable[[dict[str, object], str], list[str]]] = {
 }
 
 
+def checkers() -> dict[str, Callable[[dict[str, object], str], list[str]]]:
+    found = dict(CHECKERS)
+    for ep in entry_points(group="fes.config_kinds"):
+        found.setdefault(ep.name, ep.load())
+    return found
+
+
 def check_file(path: Path) -> list[str]:
     """Raises ConfigError; returns warnings (valid, but worth a clinician's look)."""
     source = str(path)
@@ -68,9 +76,10 @@ def check_file(path: Path) -> list[str]:
     kind = data.get("kind")
     if "schema_version" not in data:
         raise ConfigError(source, ["schema_version: missing required field"])
-    checker = CHECKERS.get(str(kind))
+    known = checkers()
+    checker = known.get(str(kind))
     if checker is None:
-        raise ConfigError(source, [f"kind = {kind!r}: unknown (allowed: {', '.join(CHECKERS)})"])
+        raise ConfigError(source, [f"kind = {kind!r}: unknown (allowed: {', '.join(known)})"])
     return checker(data, source)
 
 

@@ -86,14 +86,23 @@ def test_twitch_rises_in_tens_of_ms() -> None:
 def test_fusion_with_frequency() -> None:
     ripple = {}
     mean = {}
-    for f in (10, 25, 50):
+    for f in (10, 20, 30, 50):
         a = activation_trace(f, 1.5)[-1600:]
         ripple[f] = (a.max() - a.min()) / a.max()
         mean[f] = a.mean()
     assert ripple[10] > 0.3, "partial fusion at 10 Hz"
-    assert ripple[25] < 0.1, "fused tetanus at 20-30 Hz"
+    assert ripple[20] < 0.2 and ripple[30] < 0.06, "fused tetanus from 20-30 Hz"
     assert mean[50] > 0.9 and ripple[50] < 0.02, "fully activated at 50 Hz"
-    assert mean[10] < mean[25] < mean[50]
+    assert mean[10] < mean[20] < mean[30] < mean[50]
+
+
+def test_tetanus_relaxes_quickly() -> None:
+    t_out = np.arange(0.0005, 1.5, 0.0005)
+    pulses = PulseTrain.full_activation(np.arange(0, 1.0, 1 / 30))
+    a = GiatMizrahiPlant(fatigue=False).simulate(pulses, t_out).observables["activation"]
+    plateau = a[(t_out > 0.8) & (t_out < 0.97)].mean()
+    half = t_out[(t_out > 0.97) & (a < 0.5 * plateau)][0] - 29 / 30
+    assert 0.03 < half < 0.15
 
 
 def test_calcium_and_troponin_against_an_independent_integration() -> None:

@@ -16,14 +16,14 @@ facilitation:                # derecruitment hysteresis, more force on the way d
   gain: 0.12                 # chosen: up to +12 % force after sustained recruitment
   tau_s: 4.0                 # builds over the 6 s ramp, decays at rest
 
-activation:                  # eqs 3.18-3.20; constants not printed in the seed, chosen so that
-  model: B                   # a twitch peaks at ~48 ms, 10 Hz is partly fused (48 % ripple),
-  ap_duration_s: 0.005       # 25 Hz fused (2 %), 50 Hz a = 0.95 (see tests/test_plant_activation.py);
-  r0_per_s: 50.0             # same orders as Ma & Zahalak 1991 (dimensionless Ca, ms-scale uptake)
-  ca_sat: 4.0                # seed 3.18: action potential 5 ms; model B (seed: predicts best)
-  vm_per_s: 5.0
+activation:                  # eqs 3.18-3.20; constants not printed in the seed, chosen on a grid
+  model: B                   # so that a twitch peaks at ~40 ms (a = 0.38), 10 Hz is partly fused
+  ap_duration_s: 0.005       # (61 % ripple), 25 Hz nearly fused (9 %), 30 Hz fused, 50 Hz a = 0.92,
+  r0_per_s: 25.0             # and a tetanus relaxes to half in ~76 ms (fast type II fibres of the
+  ca_sat: 2.0                # paralysed muscle); dimensionless Ca as in Ma & Zahalak 1991.
+  vm_per_s: 5.0              # Seed 3.18: action potential 5 ms; model B (seed: predicts best).
   km: 0.1
-  t_atc_s: 0.005
+  t_atc_s: 0.002
   t_dtc_s: 0.080
 
 musculotendon:               # eqs 3.2-3.6, 3.10-3.13
