@@ -181,12 +181,13 @@ def check_scenario_data(data: dict[str, Any], source: str) -> list[str]:
 
 
 def check_plant_data(data: dict[str, Any], source: str) -> list[str]:
-    model = {"giat-mizrahi": GiatMizrahiParams, "ding2003": DingParams}.get(str(data.get("model")))
-    if model is None:
-        raise ConfigError(
-            source, [f"model = {data.get('model')!r}: unknown (allowed: giat-mizrahi, ding2003)"]
-        )
-    validate_model(model, data, source)
+    name = str(data.get("model"))
+    if name == "giat-mizrahi":
+        validate_model(GiatMizrahiParams, data, source)
+    elif name == "ding2003":
+        validate_model(DingParams, data, source)
+    else:
+        raise ConfigError(source, [f"model = {name!r}: unknown (allowed: giat-mizrahi, ding2003)"])
     return []
 
 
