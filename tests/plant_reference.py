@@ -9,8 +9,27 @@ import itertools
 import numpy as np
 from numpy.typing import NDArray
 from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
 
 from sim.plant import giat_kernel as G
+
+
+def exact_velocity(st: NDArray[np.float64], p: NDArray[np.float64]) -> float:
+    """The force balance of eqs 3.10-3.12 (massless) solved to machine
+    precision with brentq, independent of the kernel's Newton step."""
+    lm = st[G.LM]
+    a = st[G.Y1] ** 2
+    drive = a * st[G.REC] if p[G.P_MODEL_B] == 1.0 else a
+    fat = G.fatigue_factor(st[G.PH], st[G.PI], p) if p[G.P_FATIGUE_ON] == 1.0 else 1.0
+    fiso = p[G.P_FZ] * G.force_length(lm, p) * fat * drive * (1.0 + st[G.FAC])
+    target = G.tendon_force(p[G.P_LMT] - lm * p[G.P_COSA], p) / p[G.P_COSA] - G.passive_force(lm, p)
+
+    def balance(v: float) -> float:
+        fv, _ = G.force_velocity(v / p[G.P_VMAX], p)
+        return float(p[G.P_KD] * v + fiso * fv - target)
+
+    vmax = p[G.P_VMAX]
+    return float(brentq(balance, -vmax * 1.0, vmax * 2.0 + target / p[G.P_KD], xtol=1e-14))
 
 
 def giat_reference(
@@ -44,6 +63,7 @@ def giat_reference(
             st[: G.N_ODE] = yy
             d = np.zeros(G.N_STATE)
             G.derivatives(st, u, p, d)
+            d[G.LM] = exact_velocity(st, p)
             return d[: G.N_ODE]
 
         sel = (t_out > a) & (t_out <= b)

@@ -14,7 +14,7 @@ from sim.plant.params import GiatMizrahiParams, load_giat
 from sim.plant.recruitment import effective_intensity_ma, recruited_fraction
 
 DESCRIPTORS = {"ph": 0.0, "pi": 1.0, "h2po4": 2.0}
-H_ACTIVE_S = 0.001
+H_ACTIVE_S = 0.005
 H_IDLE_S = 0.005
 
 
@@ -66,6 +66,7 @@ def pack(
     p[K.P_R3], p[K.P_R4], p[K.P_R5] = rig.r3_m, rig.r4_m, rig.r5_m
     p[K.P_SHANK_KG], p[K.P_MEC] = rig.shank_mass_kg, rig.passive_torque_nm
     p[K.P_COSQ] = math.cos(math.radians(angle))
+    p[K.P_FAT_DEN] = K.fatigue_numerator(ph.rest, pi.rest, p)
     p[K.P_FT_REST] = K.tendon_force(p[K.P_LMT] - rest_fibre_length(p) * p[K.P_COSA], p)
     return p
 
@@ -156,3 +157,38 @@ class GiatMizrahiPlant:
             H_IDLE_S,
         )
         return PlantResult(t_out, {n: out[:, i] for i, n in enumerate(self.observable_names)})
+
+
+def simulate_many(
+    plants: list[GiatMizrahiPlant], trains: list[PulseTrain], t_out_s: NDArray[np.float64]
+) -> list[PlantResult]:
+    """Batch-run several plants on one output grid, in parallel; the same
+    numbers as each plant's own ``simulate``."""
+    t_out = np.asarray(t_out_s, dtype=float)
+    states = np.stack([p.state for p in plants])
+    params = np.stack([p.p for p in plants])
+    recs = [
+        p.recruitment(tr.current_ma, tr.pulse_width_us)
+        for p, tr in zip(plants, trains, strict=True)
+    ]
+    offsets = np.zeros(len(plants) + 1, dtype=np.int64)
+    offsets[1:] = np.cumsum([tr.t_s.size for tr in trains])
+    out = np.zeros((len(plants), t_out.shape[0], K.N_OBS))
+    K.integrate_many(
+        states,
+        params,
+        np.concatenate([tr.t_s for tr in trains]).astype(float),
+        np.concatenate(recs).astype(float) if recs else np.zeros(0),
+        offsets,
+        t_out,
+        out,
+        H_ACTIVE_S,
+        H_IDLE_S,
+    )
+    results = []
+    for i, plant in enumerate(plants):
+        plant.state[:] = states[i]
+        results.append(
+            PlantResult(t_out, {n: out[i, :, j] for j, n in enumerate(plant.observable_names)})
+        )
+    return results

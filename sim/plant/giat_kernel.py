@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 from numpy.typing import NDArray
 
 # ---- state vector
@@ -92,8 +92,9 @@ N_ODE = 6
     P_MEC,
     P_COSQ,
     P_FT_REST,
-) = range(63)
-N_PARAM = 63
+    P_FAT_DEN,
+) = range(64)
+N_PARAM = 64
 # ---- observables
 (
     O_FORCE,
@@ -130,9 +131,9 @@ OBS_NAMES = (
 )
 PK_PI = 6.75
 GRAVITY = 9.81
-# Two Newton steps from the linearised solution: isometric velocities are
+# One Newton step from the linearised solution: isometric velocities are
 # small, and tests/test_plant_giat.py bounds the error against solve_ivp.
-NEWTON_ITERATIONS = 2
+NEWTON_ITERATIONS = 1
 
 
 @njit(cache=True)
@@ -183,20 +184,21 @@ def tanh_slope(x: float, k1: float, k2: float, k4: float) -> float:
 
 
 @njit(cache=True)
-def fatigue_factor(ph: float, pi: float, p: NDArray[np.float64]) -> float:
+def fatigue_numerator(ph: float, pi: float, p: NDArray[np.float64]) -> float:
+    """f_X(X) / d5 for the selected descriptor (eq 3.8 and its Pi, H2PO4 forms)."""
     d = p[P_DESCRIPTOR]
     if d == 0.0:
-        num = 1.0 - math.exp(p[P_PH_D6] * (ph - p[P_PH_D7]))
-        den = 1.0 - math.exp(p[P_PH_D6] * (p[P_PH0] - p[P_PH_D7]))
-    elif d == 1.0:
-        num = 1.0 - math.exp(p[P_PI_D6] * (pi - p[P_PI_D7]))
-        den = 1.0 - math.exp(p[P_PI_D6] * (p[P_PI0] - p[P_PI_D7]))
-    else:
-        h = pi / (1.0 + 10.0 ** (ph - PK_PI))
-        h0 = p[P_PI0] / (1.0 + 10.0 ** (p[P_PH0] - PK_PI))
-        num = 1.0 - math.exp(p[P_H_D6] * (h - p[P_H_D7]))
-        den = 1.0 - math.exp(p[P_H_D6] * (h0 - p[P_H_D7]))
-    f = num / den
+        return 1.0 - math.exp(p[P_PH_D6] * (ph - p[P_PH_D7]))
+    if d == 1.0:
+        return 1.0 - math.exp(p[P_PI_D6] * (pi - p[P_PI_D7]))
+    h = pi / (1.0 + 10.0 ** (ph - PK_PI))
+    return 1.0 - math.exp(p[P_H_D6] * (h - p[P_H_D7]))
+
+
+@njit(cache=True)
+def fatigue_factor(ph: float, pi: float, p: NDArray[np.float64]) -> float:
+    """Eq 3.9: normalised to the rest value (P_FAT_DEN, computed once)."""
+    f = fatigue_numerator(ph, pi, p) / p[P_FAT_DEN]
     return f if f > 0.0 else 0.0
 
 
@@ -328,6 +330,13 @@ def integrate(
                 t_next = s[U_END]
             h = t_next - s[T]
             h_max = h_active if active else h_idle
+            # RK4 is stable for |h·λ| < 2.78; troponin binding has λ ≈ −(Ca/T_atc
+            # + 1/T_dtc), largest at the start of an idle piece (Ca only falls),
+            # and during an AP window at most R0·(time left) above its start.
+            ca_bound = s[CA] + (p[P_R0] * (s[U_END] - s[T]) if active else 0.0)
+            h_stable = 2.0 / (ca_bound / p[P_TATC] + 1.0 / p[P_TDTC])
+            if h_max > h_stable:
+                h_max = h_stable
             n_sub = math.ceil(h / h_max - 1e-9)
             if n_sub < 1:
                 n_sub = 1
@@ -339,3 +348,30 @@ def integrate(
                 rk4_step(s, hs, u, p, k, tmp)
             s[T] = t_next
         observe(s, p, out[j])
+
+
+@njit(cache=True, parallel=True)
+def integrate_many(
+    states: NDArray[np.float64],
+    params: NDArray[np.float64],
+    pulse_t: NDArray[np.float64],
+    pulse_rec: NDArray[np.float64],
+    offsets: NDArray[np.int64],
+    out_t: NDArray[np.float64],
+    out: NDArray[np.float64],
+    h_active: float,
+    h_idle: float,
+) -> None:
+    """``integrate`` for several muscles at once, one per core: muscle m's
+    pulses are pulse_t[offsets[m]:offsets[m + 1]]."""
+    for m in prange(states.shape[0]):
+        integrate(
+            states[m],
+            params[m],
+            pulse_t[offsets[m] : offsets[m + 1]],
+            pulse_rec[offsets[m] : offsets[m + 1]],
+            out_t,
+            out[m],
+            h_active,
+            h_idle,
+        )
