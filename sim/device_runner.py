@@ -11,11 +11,13 @@ import time
 from collections.abc import Callable
 
 from hal.catalog import Decoded
+from hal.device_time import DeviceTimeUnwrapper
 from hal.endpoint import MessageEndpoint
 from hal.profile import HardwareProfile, default_hardware_profile
 from hal.protocol import HOST_TO_DEVICE, Control, Handle
 from hal.transport import FrameTransport
 from sim.firmware import Firmware, Outgoing
+from sim.plant_bank import PlantBank
 
 POLL_S = 0.0005
 
@@ -26,6 +28,7 @@ class DeviceRunner:
         transport: FrameTransport,
         profile: HardwareProfile | None = None,
         clock_ns: Callable[[], int] = time.monotonic_ns,
+        plants: PlantBank | None = None,
     ) -> None:
         self.endpoint = MessageEndpoint(transport, accepts=HOST_TO_DEVICE)
         self.firmware = Firmware(profile or default_hardware_profile())
@@ -36,6 +39,8 @@ class DeviceRunner:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.loop_errors = 0
+        self.plants = plants
+        self._pulse_clock = DeviceTimeUnwrapper()
 
     @property
     def counters(self) -> dict[str, int]:
@@ -78,6 +83,14 @@ class DeviceRunner:
 
     def _send(self, outgoing: list[Outgoing]) -> None:
         for name, signals in outgoing:
+            if name == "PulseSync" and self.plants is not None:
+                ch = int(signals["channel"])
+                self.plants.on_pulse(
+                    ch,
+                    self._pulse_clock.unwrap(int(signals["device_time_us"])),
+                    float(signals["current_ma"]),
+                    float(self.firmware.channels[ch].pulse_width_us),
+                )
             self.endpoint.send(name, signals)
 
     def _handle(self, msg: Decoded) -> None:
@@ -95,6 +108,8 @@ class DeviceRunner:
                     while not self._injected.empty():
                         self._send(self._injected.get_nowait()(self.now_us()))
                     self._send(self.firmware.tick(self.now_us()))
+                    if self.plants is not None:
+                        self.plants.advance(self.now_us())
             except OSError:
                 if self._stop.is_set():
                     return

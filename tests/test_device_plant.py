@@ -1,0 +1,38 @@
+"""The plant's real-time API driven by the virtual stimulator's own pulses."""
+
+from __future__ import annotations
+
+import time
+import uuid
+
+import can
+
+from hal.transport import CanFrameTransport
+from sim.device_runner import DeviceRunner
+from sim.plant.giat import GiatMizrahiPlant
+from sim.plant_bank import PlantBank
+from stimulator.client import StimulatorClient
+
+
+def test_device_pulses_drive_the_muscle() -> None:
+    channel = f"plant-{uuid.uuid4().hex[:6]}"
+    bank = PlantBank({1: GiatMizrahiPlant(), 2: GiatMizrahiPlant()})
+    device = DeviceRunner(
+        CanFrameTransport(can.Bus(interface="virtual", channel=channel)), plants=bank
+    ).start()
+    try:
+        with StimulatorClient.open(f"can:virtual:{channel}") as stim:
+            stim.set_ceiling(1, 250)
+            stim.arm()
+            time.sleep(0.2)
+            assert bank.force_n(1) == 0.0
+            stim.set_channel(1, current_ma=200, pulse_width_us=300, frequency_hz=30)
+            time.sleep(0.8)
+            loaded = bank.force_n(1)
+            assert loaded > 300, "tetanus on channel 1"
+            assert bank.force_n(2) == 0.0, "channel 2 was never stimulated"
+            stim.set_channel(1, current_ma=0)
+            time.sleep(0.6)
+            assert bank.force_n(1) < 0.1 * loaded, "relaxes when the device stops"
+    finally:
+        device.close()
