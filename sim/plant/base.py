@@ -89,3 +89,67 @@ class MusclePlant(Protocol):
     def advance_to(self, t_s: float) -> dict[str, float]: ...
 
     def simulate(self, pulses: PulseTrain, t_out_s: NDArray[np.float64]) -> PlantResult: ...
+
+
+class PulseDrivenPlant:
+    """The real-time and batch APIs over one compiled integrator. A subclass
+    says what each pulse means to its model (``pulse_inputs``: one number per
+    pulse) and how to run its kernel (``_integrate``)."""
+
+    observable_names: tuple[str, ...] = ()
+    state: NDArray[np.float64]
+    time_index: int
+
+    def __init__(self) -> None:
+        self._pending: list[tuple[float, float]] = []
+
+    @property
+    def t_s(self) -> float:
+        return float(self.state[self.time_index])
+
+    def pulse_inputs(
+        self, current_ma: NDArray[np.float64], pulse_width_us: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        raise NotImplementedError
+
+    def _integrate(
+        self,
+        pulse_t: NDArray[np.float64],
+        pulse_in: NDArray[np.float64],
+        out_t: NDArray[np.float64],
+        out: NDArray[np.float64],
+    ) -> None:
+        raise NotImplementedError
+
+    def deliver(
+        self, t_s: float, current_ma: float | None = None, pulse_width_us: float = 300.0
+    ) -> None:
+        if t_s < self.t_s:
+            raise ValueError(f"pulse at {t_s} s is before the plant's time {self.t_s} s")
+        value = self.pulse_inputs(
+            np.array([np.nan if current_ma is None else current_ma]), np.array([pulse_width_us])
+        )
+        self._pending.append((t_s, float(value[0])))
+
+    def advance_to(self, t_s: float) -> dict[str, float]:
+        due = sorted(p for p in self._pending if p[0] <= t_s)
+        self._pending = [p for p in self._pending if p[0] > t_s]
+        out = np.zeros((1, len(self.observable_names)))
+        self._integrate(
+            np.array([p[0] for p in due], dtype=float),
+            np.array([p[1] for p in due], dtype=float),
+            np.array([t_s]),
+            out,
+        )
+        return dict(zip(self.observable_names, (float(v) for v in out[0]), strict=True))
+
+    def simulate(self, pulses: PulseTrain, t_out_s: NDArray[np.float64]) -> PlantResult:
+        t_out = np.asarray(t_out_s, dtype=float)
+        out = np.zeros((t_out.shape[0], len(self.observable_names)))
+        self._integrate(
+            np.asarray(pulses.t_s, dtype=float),
+            self.pulse_inputs(pulses.current_ma, pulses.pulse_width_us),
+            t_out,
+            out,
+        )
+        return PlantResult(t_out, {n: out[:, i] for i, n in enumerate(self.observable_names)})

@@ -6,7 +6,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from sim.plant import ding_kernel as K
-from sim.plant.base import PlantResult, PulseTrain
+from sim.plant.base import PulseDrivenPlant
 from sim.plant.params import DingParams, load_ding
 
 H_MAX_S = 0.001
@@ -26,12 +26,14 @@ def pack(params: DingParams, fatigue: bool) -> NDArray[np.float64]:
     return p
 
 
-class DingPlant:
+class DingPlant(PulseDrivenPlant):
     observable_names = K.OBS_NAMES
+    time_index = K.T
 
     def __init__(
         self, params: DingParams | None = None, fatigue: bool = True, intensity_mapping: bool = True
     ) -> None:
+        super().__init__()
         self.params = params or load_ding()
         self.intensity_mapping = intensity_mapping
         self.p = pack(self.params, fatigue)
@@ -41,11 +43,6 @@ class DingPlant:
         self.state[K.TAU1] = self.params.tau1_rest_s
         self.state[K.LAM] = 1.0
         self.state[K.T_LAST] = -1e9
-        self._pending: list[tuple[float, float]] = []
-
-    @property
-    def t_s(self) -> float:
-        return float(self.state[K.T])
 
     def intensity_factor(self, current_ma: NDArray[np.float64]) -> NDArray[np.float64]:
         """λ per pulse; NaN current (or mapping off) means λ = 1."""
@@ -58,39 +55,16 @@ class DingPlant:
         )
         return np.where(np.isnan(c), 1.0, np.maximum(lam, 0.0))
 
-    def deliver(
-        self, t_s: float, current_ma: float | None = None, pulse_width_us: float = 300.0
+    def pulse_inputs(
+        self, current_ma: NDArray[np.float64], pulse_width_us: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        return self.intensity_factor(current_ma)
+
+    def _integrate(
+        self,
+        pulse_t: NDArray[np.float64],
+        pulse_in: NDArray[np.float64],
+        out_t: NDArray[np.float64],
+        out: NDArray[np.float64],
     ) -> None:
-        if t_s < self.t_s:
-            raise ValueError(f"pulse at {t_s} s is before the plant's time {self.t_s} s")
-        c = np.array([np.nan if current_ma is None else current_ma])
-        self._pending.append((t_s, float(self.intensity_factor(c)[0])))
-
-    def advance_to(self, t_s: float) -> dict[str, float]:
-        pending = sorted(p for p in self._pending if p[0] <= t_s)
-        self._pending = [p for p in self._pending if p[0] > t_s]
-        out = np.zeros((1, K.N_OBS))
-        K.integrate(
-            self.state,
-            self.p,
-            np.array([p[0] for p in pending], dtype=float),
-            np.array([p[1] for p in pending], dtype=float),
-            np.array([t_s]),
-            out,
-            H_MAX_S,
-        )
-        return dict(zip(self.observable_names, (float(v) for v in out[0]), strict=True))
-
-    def simulate(self, pulses: PulseTrain, t_out_s: NDArray[np.float64]) -> PlantResult:
-        t_out = np.asarray(t_out_s, dtype=float)
-        out = np.zeros((t_out.shape[0], K.N_OBS))
-        K.integrate(
-            self.state,
-            self.p,
-            np.asarray(pulses.t_s, dtype=float),
-            self.intensity_factor(pulses.current_ma),
-            t_out,
-            out,
-            H_MAX_S,
-        )
-        return PlantResult(t_out, {n: out[:, i] for i, n in enumerate(self.observable_names)})
+        K.integrate(self.state, self.p, pulse_t, pulse_in, out_t, out, H_MAX_S)

@@ -9,7 +9,7 @@ from numpy.typing import NDArray
 from scipy.optimize import brentq
 
 from sim.plant import giat_kernel as K
-from sim.plant.base import PlantResult, PulseTrain
+from sim.plant.base import PlantResult, PulseDrivenPlant, PulseTrain
 from sim.plant.params import GiatMizrahiParams, load_giat
 from sim.plant.recruitment import effective_intensity_ma, recruited_fraction
 
@@ -82,8 +82,9 @@ def rest_fibre_length(p: NDArray[np.float64]) -> float:
     return float(brentq(balance, 1e-4, hi - 1e-6, xtol=1e-12))
 
 
-class GiatMizrahiPlant:
+class GiatMizrahiPlant(PulseDrivenPlant):
     observable_names = K.OBS_NAMES
+    time_index = K.T
 
     def __init__(
         self,
@@ -91,6 +92,7 @@ class GiatMizrahiPlant:
         fatigue: bool = True,
         knee_angle_deg: float | None = None,
     ) -> None:
+        super().__init__()
         self.params = params or load_giat()
         self.p = pack(self.params, fatigue, knee_angle_deg)
         self.state = np.zeros(K.N_STATE)
@@ -98,11 +100,6 @@ class GiatMizrahiPlant:
         self.state[K.PH] = self.params.metabolic.ph.rest
         self.state[K.PI] = self.params.metabolic.pi.rest
         self.state[K.U_END] = -1.0
-        self._pending: list[tuple[float, float]] = []
-
-    @property
-    def t_s(self) -> float:
-        return float(self.state[K.T])
 
     def recruitment(
         self, current_ma: NDArray[np.float64], pulse_width_us: NDArray[np.float64]
@@ -118,45 +115,19 @@ class GiatMizrahiPlant:
         r = recruited_fraction(x, rc.slope_per_ma, rc.midpoint_ma, rc.threshold_ma)
         return np.where(np.isnan(current_ma), 1.0, r)
 
-    def deliver(
-        self, t_s: float, current_ma: float | None = None, pulse_width_us: float = 300.0
+    def pulse_inputs(
+        self, current_ma: NDArray[np.float64], pulse_width_us: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        return self.recruitment(current_ma, pulse_width_us)
+
+    def _integrate(
+        self,
+        pulse_t: NDArray[np.float64],
+        pulse_in: NDArray[np.float64],
+        out_t: NDArray[np.float64],
+        out: NDArray[np.float64],
     ) -> None:
-        if t_s < self.t_s:
-            raise ValueError(f"pulse at {t_s} s is before the plant's time {self.t_s} s")
-        c = np.array([np.nan if current_ma is None else current_ma])
-        self._pending.append((t_s, float(self.recruitment(c, np.array([pulse_width_us]))[0])))
-
-    def advance_to(self, t_s: float) -> dict[str, float]:
-        pending = sorted(p for p in self._pending if p[0] <= t_s)
-        self._pending = [p for p in self._pending if p[0] > t_s]
-        out = np.zeros((1, K.N_OBS))
-        K.integrate(
-            self.state,
-            self.p,
-            np.array([p[0] for p in pending], dtype=float),
-            np.array([p[1] for p in pending], dtype=float),
-            np.array([t_s]),
-            out,
-            H_ACTIVE_S,
-            H_IDLE_S,
-        )
-        return dict(zip(self.observable_names, (float(v) for v in out[0]), strict=True))
-
-    def simulate(self, pulses: PulseTrain, t_out_s: NDArray[np.float64]) -> PlantResult:
-        t_out = np.asarray(t_out_s, dtype=float)
-        out = np.zeros((t_out.shape[0], K.N_OBS))
-        rec = self.recruitment(pulses.current_ma, pulses.pulse_width_us)
-        K.integrate(
-            self.state,
-            self.p,
-            np.asarray(pulses.t_s, dtype=float),
-            rec,
-            t_out,
-            out,
-            H_ACTIVE_S,
-            H_IDLE_S,
-        )
-        return PlantResult(t_out, {n: out[:, i] for i, n in enumerate(self.observable_names)})
+        K.integrate(self.state, self.p, pulse_t, pulse_in, out_t, out, H_ACTIVE_S, H_IDLE_S)
 
 
 def simulate_many(
