@@ -14,7 +14,7 @@ from hal.catalog import Decoded
 from hal.device_time import DeviceTimeUnwrapper
 from hal.endpoint import MessageEndpoint
 from hal.profile import HardwareProfile, default_hardware_profile
-from hal.protocol import HOST_TO_DEVICE, Control, Handle
+from hal.protocol import HOST_TO_DEVICE, Control, DeviceState, Handle
 from hal.transport import FrameTransport
 from sim.firmware import Firmware, Outgoing
 from sim.plant_bank import PlantBank
@@ -40,6 +40,7 @@ class DeviceRunner:
         self._thread: threading.Thread | None = None
         self.loop_errors = 0
         self.plants = plants
+        self.fault: Exception | None = None
         self._pulse_clock = DeviceTimeUnwrapper()
 
     @property
@@ -107,11 +108,23 @@ class DeviceRunner:
                 with self._lock:
                     while not self._injected.empty():
                         self._send(self._injected.get_nowait()(self.now_us()))
-                    self._send(self.firmware.tick(self.now_us()))
+                    # One clock reading for the tick and the plants: a later
+                    # reading for the plants would move them past pulses that
+                    # the next tick still has to emit.
+                    now = self.now_us()
+                    self._send(self.firmware.tick(now))
                     if self.plants is not None:
-                        self.plants.advance(self.now_us())
+                        self.plants.advance(now)
             except OSError:
                 if self._stop.is_set():
                     return
                 self.loop_errors += 1
                 time.sleep(0.01)
+            except Exception as exc:
+                # A firmware bug: behave like a watchdog reset (outputs off, no
+                # more traffic, so the host sees the device go silent) and keep
+                # the cause for whoever looks.
+                self.fault = exc
+                self.firmware._zero_all()
+                self.firmware.state = DeviceState.DISARMED
+                raise

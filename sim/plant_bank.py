@@ -19,6 +19,7 @@ class PlantBank:
         self.latest: dict[int, dict[str, float]] = {}
         self._lock = threading.Lock()
         self._last_advance_us = 0
+        self.late_pulses = 0
         # numba compiles on first use: do it now, not inside the device loop
         # where a multi-second stall would look like a dead device.
         for plant in self.plants.values():
@@ -26,9 +27,16 @@ class PlantBank:
 
     def on_pulse(self, channel: int, t_us: int, current_ma: float, pulse_width_us: float) -> None:
         plant = self.plants.get(channel)
-        if plant is not None:
-            with self._lock:
-                plant.deliver(t_us / 1e6, current_ma, pulse_width_us)
+        if plant is None:
+            return
+        with self._lock:
+            t_s = t_us / 1e6
+            if t_s < plant.t_s:
+                # Never expected (the runner advances plants only to the last
+                # tick), but a muscle model must not take the device down.
+                self.late_pulses += 1
+                t_s = plant.t_s
+            plant.deliver(t_s, current_ma, pulse_width_us)
 
     def advance(self, now_us: int, force: bool = False) -> None:
         if not force and now_us - self._last_advance_us < ADVANCE_EVERY_US:

@@ -36,3 +36,12 @@ def test_device_pulses_drive_the_muscle() -> None:
             assert bank.force_n(1) < 0.1 * loaded, "relaxes when the device stops"
     finally:
         device.close()
+
+
+def test_a_late_pulse_is_counted_not_fatal() -> None:
+    bank = PlantBank({1: GiatMizrahiPlant()})
+    bank.advance(50_000, force=True)
+    bank.on_pulse(1, 40_000, 150.0, 300.0)
+    assert bank.late_pulses == 1
+    bank.advance(100_000, force=True)
+    assert bank.force_n(1) > 0
