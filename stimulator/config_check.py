@@ -6,9 +6,11 @@ from collections.abc import Callable
 from importlib.metadata import entry_points
 from pathlib import Path
 
+from control.program import WalkingProgram
 from hal.catalog import CONFIGS_DIR
 from hal.config_loader import ConfigError, read_yaml, validate_model
 from hal.profile import HardwareProfile
+from hal.walker import WalkerScript
 from stimulator.dosimetry import dose
 from stimulator.patient import PatientProfile
 
@@ -56,9 +58,21 @@ def _check_patient(data: dict[str, object], source: str) -> list[str]:
     return notes
 
 
+def _check_program(data: dict[str, object], source: str) -> list[str]:
+    validate_model(WalkingProgram, data, source)
+    return []
+
+
+def _check_walker_script(data: dict[str, object], source: str) -> list[str]:
+    validate_model(WalkerScript, data, source)
+    return []
+
+
 CHECKERS: dict[str, Callable[[dict[str, object], str], list[str]]] = {
     "hardware_profile": _check_hardware,
     "patient_profile": _check_patient,
+    "walking_program": _check_program,
+    "walker_script": _check_walker_script,
 }
 
 

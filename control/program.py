@@ -1,0 +1,87 @@
+"""Walking programs (``configs/programs/*.yaml``): the channel sequences and
+timings of stand-up, stance, stepping and sit-down, by channel role."""
+
+from __future__ import annotations
+
+from typing import Literal, Self
+
+from pydantic import Field, model_validator
+
+from hal.config_loader import FrozenModel, load_model
+
+QuadRole = Literal["quad_l", "quad_r"]
+PeronealRole = Literal["peroneal_l", "peroneal_r"]
+StandRole = Literal["quad_l", "quad_r", "gluteal_l", "gluteal_r"]
+
+
+class StandUp(FrozenModel):
+    ramp_s: float = Field(gt=0, le=10)
+    roles: list[StandRole] = Field(min_length=2)
+
+
+class Stance(FrozenModel):
+    current_ma: dict[StandRole, float]
+
+    @model_validator(mode="after")
+    def _quads(self) -> Self:
+        for role in ("quad_l", "quad_r"):
+            if self.current_ma.get(role, 0.0) <= 0:
+                raise ValueError(f"current_ma.{role}: both quadriceps need a stance current")
+        for role, value in self.current_ma.items():
+            if not 0 <= value <= 400:
+                raise ValueError(f"current_ma.{role} = {value:g}: allowed 0–400 mA")
+        return self
+
+
+class Step(FrozenModel):
+    swing_s: float = Field(gt=0, le=3)
+    peroneal_ma: dict[PeronealRole, float]
+    quad_return_ramp_s: float = Field(ge=0, le=2)
+
+
+class SitDown(FrozenModel):
+    ramp_s: float = Field(gt=0, le=10)
+
+
+class Adjust(FrozenModel):
+    step_ma: float = Field(gt=0, le=20)
+    repeat_delay_s: float = Field(gt=0, le=5)
+    repeat_every_s: float = Field(ge=0.1, le=5)
+
+
+class Limits(FrozenModel):
+    max_swing_s: float = Field(gt=0, le=3)
+    max_rise_ma_per_s: float = Field(gt=0, le=2000)
+    min_stance_ma: float = Field(ge=0, le=400)
+
+
+class WalkingProgram(FrozenModel):
+    schema_version: Literal[1]
+    kind: Literal["walking_program"]
+    name: str = Field(min_length=1, max_length=64)
+    stand_up: StandUp
+    stance: Stance
+    step: Step
+    sit_down: SitDown
+    adjust: Adjust
+    limits: Limits
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Self:
+        if self.step.swing_s > self.limits.max_swing_s:
+            raise ValueError(
+                f"step.swing_s {self.step.swing_s:g} exceeds limits.max_swing_s "
+                f"{self.limits.max_swing_s:g}"
+            )
+        for role in ("quad_l", "quad_r"):
+            level = self.stance.current_ma[role]
+            if level < self.limits.min_stance_ma:
+                raise ValueError(
+                    f"stance.current_ma.{role} {level:g} is below "
+                    f"limits.min_stance_ma {self.limits.min_stance_ma:g}"
+                )
+        return self
+
+
+def load_program(path: str) -> WalkingProgram:
+    return load_model(WalkingProgram, path)

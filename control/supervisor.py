@@ -1,0 +1,140 @@
+"""The host safety supervisor. It sits between whatever decides intensities
+(the walker state machine, later the controllers) and the link, knows nothing
+of how they decide, and checks every demanded current set before it leaves:
+
+1. an e-stop latch: all 0 until an explicit reset;
+2. every current within 0 .. min(clinician ceiling, hardware maximum);
+3. r.m.s. current within the configured IEC limit for the channel's pulse
+   width and frequency (charge per pulse is bounded by the ceiling already);
+4. no step unless standing: a peroneal channel only during a swing of its own
+   side, so at most one swing at a time;
+5. swing time bounded: a swing longer than max_swing_s is cut (peroneal off,
+   that quadriceps back at its floor);
+6. never both quadriceps off while standing: in STANCE and SWING every
+   quadriceps not swinging stays at least at min_stance_ma;
+7. intensity rises at most max_rise_ma_per_s (rule 6 may override it: not
+   falling outranks comfort).
+
+Each correction is a violation string naming the rule, the channel and the
+values, so it can be logged and shown."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+from control.program import Limits
+from hal.profile import HardwareProfile
+from hal.protocol import Phase
+
+SWING_SIDE = {Phase.SWING_LEFT: "l", Phase.SWING_RIGHT: "r"}
+UPRIGHT = (Phase.STANCE, Phase.SWING_LEFT, Phase.SWING_RIGHT)
+
+
+@dataclass
+class Approved:
+    t_s: float
+    phase: Phase
+    currents_ma: dict[int, float]
+    violations: list[str] = field(default_factory=list)
+    swing_cut: bool = False
+    latched: bool = False
+
+
+class SafetySupervisor:
+    def __init__(
+        self,
+        hardware: HardwareProfile,
+        channels: Mapping[str, int],
+        ceilings_ma: Mapping[int, float],
+        pulse_width_us: Mapping[int, float],
+        frequency_hz: Mapping[int, float],
+        limits: Limits,
+    ) -> None:
+        self.hardware = hardware
+        self.role_of = {ch: role for role, ch in channels.items()}
+        self.channels = dict(channels)
+        self.ceilings_ma = dict(ceilings_ma)
+        self.pulse_width_us = dict(pulse_width_us)
+        self.frequency_hz = dict(frequency_hz)
+        self.limits = limits
+        self.latched: str | None = None
+        self._last: dict[int, float] = dict.fromkeys(self.role_of, 0.0)
+        self._last_t: float | None = None
+        self._phase = Phase.STANDBY
+        self._phase_since = 0.0
+
+    def emergency_stop(self, reason: str) -> None:
+        if self.latched is None:
+            self.latched = reason
+
+    def reset(self) -> None:
+        self.latched = None
+
+    def max_current_ma(self, channel: int) -> float:
+        ceiling = min(self.ceilings_ma.get(channel, 0.0), self.hardware.ranges.current.max_ma)
+        duty = self.pulse_width_us.get(channel, 300) * 1e-6 * self.frequency_hz.get(channel, 50)
+        rms_cap = self.hardware.electrical_safety.max_rms_current_ma / math.sqrt(duty)
+        return min(ceiling, rms_cap)
+
+    def check(self, t_s: float, phase: Phase, demand_ma: Mapping[int, float]) -> Approved:
+        if phase is not self._phase:
+            self._phase, self._phase_since = phase, t_s
+        dt = 0.0 if self._last_t is None else max(0.0, t_s - self._last_t)
+        out = Approved(t_s, phase, {})
+        if self.latched is not None:
+            out.currents_ma = dict.fromkeys(self.role_of, 0.0)
+            out.latched = True
+            out.violations.append(f"e-stop latched ({self.latched}): all outputs 0")
+            return self._commit(out, t_s)
+        for ch in demand_ma:
+            if ch not in self.role_of:
+                out.violations.append(f"channel {ch}: not in the channel map, refused")
+        swing_side = SWING_SIDE.get(phase)
+        if swing_side and t_s - self._phase_since > self.limits.max_swing_s:
+            out.swing_cut = True
+            out.violations.append(
+                f"swing {swing_side}: longer than {self.limits.max_swing_s:g} s, ended"
+            )
+            swing_side = None
+        for ch, role in self.role_of.items():
+            value = float(demand_ma.get(ch, 0.0))
+            if not math.isfinite(value) or value < 0:
+                out.violations.append(f"{role} (ch {ch}): demand {value} invalid, 0 used")
+                value = 0.0
+            cap = self.max_current_ma(ch)
+            if value > cap:
+                out.violations.append(
+                    f"{role} (ch {ch}): {value:g} mA above its limit {cap:g} mA, clamped"
+                )
+                value = cap
+            if role.startswith("peroneal") and value > 0 and role[-1] != swing_side:
+                why = "no step unless standing in a swing of that side"
+                out.violations.append(f"{role} (ch {ch}): {value:g} mA refused: {why}")
+                value = 0.0
+            rise_cap = self._last[ch] + self.limits.max_rise_ma_per_s * dt
+            if value > rise_cap:
+                out.violations.append(
+                    f"{role} (ch {ch}): rise to {value:g} mA limited to {rise_cap:.1f} mA"
+                )
+                value = rise_cap
+            if (
+                phase in UPRIGHT
+                and role.startswith("quad")
+                and role[-1] != swing_side
+                and value < self.limits.min_stance_ma
+            ):
+                floor = min(self.limits.min_stance_ma, cap)
+                out.violations.append(
+                    f"{role} (ch {ch}): {value:g} mA would let the knee "
+                    f"buckle while standing, held at {floor:g} mA"
+                )
+                value = floor
+            out.currents_ma[ch] = round(value, 1)
+        return self._commit(out, t_s)
+
+    def _commit(self, out: Approved, t_s: float) -> Approved:
+        self._last = dict(out.currents_ma)
+        self._last_t = t_s
+        return out

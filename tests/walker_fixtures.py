@@ -1,0 +1,30 @@
+from __future__ import annotations
+
+from control.program import load_program
+from control.supervisor import SafetySupervisor
+from control.walker_fsm import WalkerStateMachine
+from hal.catalog import CONFIGS_DIR
+from hal.profile import default_hardware_profile
+
+PROGRAM = load_program(str(CONFIGS_DIR / "programs" / "standard-walk.yaml"))
+CHANNELS = {
+    "quad_l": 1,
+    "quad_r": 2,
+    "peroneal_l": 3,
+    "peroneal_r": 4,
+    "gluteal_l": 5,
+    "gluteal_r": 6,
+}
+CEILINGS = {1: 220.0, 2: 220.0, 3: 120.0, 4: 120.0, 5: 180.0, 6: 180.0}
+PW = {1: 300, 2: 300, 3: 200, 4: 200, 5: 300, 6: 300}
+FREQ = dict.fromkeys(range(1, 7), 20.0)
+
+
+def make_fsm() -> WalkerStateMachine:
+    return WalkerStateMachine(PROGRAM, CHANNELS, CEILINGS)
+
+
+def make_supervisor() -> SafetySupervisor:
+    return SafetySupervisor(
+        default_hardware_profile(), CHANNELS, CEILINGS, PW, FREQ, PROGRAM.limits
+    )
