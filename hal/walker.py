@@ -152,7 +152,12 @@ class WalkerScript(FrozenModel):
     schema_version: Literal[1]
     kind: Literal["walker_script"]
     name: str = Field(min_length=1, max_length=64)
+    settle_s: float = Field(3.0, ge=0, le=600)
     events: list[ScriptedInput] = Field(min_length=1)
+
+    @property
+    def duration_s(self) -> float:
+        return max(ev.t_s + ev.hold_s for ev in self.events) + self.settle_s
 
 
 def load_script(path: str) -> WalkerScript:

@@ -11,6 +11,7 @@ scripts and tests can start it and connect."""
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 import threading
@@ -22,6 +23,7 @@ from hal.config_loader import ConfigError, load_model
 from hal.profile import HardwareProfile, default_hardware_profile
 from hal.streams import FdStream
 from hal.transport import CanFrameTransport, FrameTransport, SerialFrameTransport
+from hal.walker import load_script
 from sim.device_runner import DeviceRunner
 from sim.pty_link import open_pty
 from sim.slcan_adapter import SlcanAdapterTransport
@@ -43,6 +45,14 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         help="slcan: emulate an SLCAN adapter on a pty; virtual:CH: python-can",
     )
     parser.add_argument("--profile", help="hardware profile YAML (default: built-in 6-channel)")
+    parser.add_argument("--log", help="append the device's own log here as JSON lines")
+    parser.add_argument(
+        "--walker-script",
+        help="walker_script YAML: the handle units press these (times from the first Arm)",
+    )
+    parser.add_argument(
+        "--plant", action="store_true", help="attach a Giat/Mizrahi muscle to every channel"
+    )
     return parser
 
 
@@ -83,8 +93,26 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(exc, file=sys.stderr)
         return 2
+    try:
+        script = load_script(args.walker_script) if args.walker_script else None
+    except ConfigError as exc:
+        print(exc, file=sys.stderr)
+        return 2
     transport, address = open_device_transport(args)
-    runner = DeviceRunner(transport, profile)
+    plants = None
+    if args.plant:
+        from sim.plant.giat import GiatMizrahiPlant
+        from sim.plant_bank import PlantBank
+
+        plants = PlantBank({c: GiatMizrahiPlant() for c in range(1, profile.channel_count + 1)})
+    runner = DeviceRunner(transport, profile, plants=plants)
+    log_file = open(args.log, "a", buffering=1) if args.log else None  # noqa: SIM115
+    if log_file is not None:
+        runner.firmware.log_sink = lambda e: log_file.write(
+            json.dumps({"t_us": e.t_us, "event": e.event, **e.detail}) + "\n"
+        )
+    if script is not None:
+        runner.play_walker_script(script)
     done = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -96,6 +124,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"READY {address}", flush=True)
     done.wait()
     runner.close()
+    if log_file is not None:
+        log_file.close()
     print(f"device counters: {runner.counters}", file=sys.stderr, flush=True)
     return 0
 

@@ -16,6 +16,7 @@ from hal.endpoint import MessageEndpoint
 from hal.profile import HardwareProfile, default_hardware_profile
 from hal.protocol import HOST_TO_DEVICE, Control, DeviceState, Handle
 from hal.transport import FrameTransport
+from hal.walker import WalkerScript
 from sim.firmware import Firmware, Outgoing
 from sim.plant_bank import PlantBank
 
@@ -75,6 +76,50 @@ class DeviceRunner:
     def inject_walker(self, handle: Handle, control: Control, pressed: bool) -> None:
         self._injected.put(lambda now: [self.firmware.walker_event(handle, control, pressed, now)])
 
+    def _log_forces(self, now: int) -> None:
+        """Bench record of what the simulated muscles do (every 100 ms)."""
+        if self.plants is None or now - getattr(self, "_forces_logged_us", -(10**9)) < 100_000:
+            return
+        self._forces_logged_us = now
+        forces = {f"ch{c}": round(self.plants.force_n(c), 1) for c in self.plants.plants}
+        self.firmware._log(now, "plant_force_n", **forces)
+
+    def play_walker_script(self, script: WalkerScript) -> None:
+        """The handle units press the script's controls, timed from the
+        first Arm the device accepts (so the host has set everything up)."""
+        self._script = [
+            (
+                int(ev.t_s * 1e6),
+                int((ev.t_s + ev.hold_s) * 1e6),
+                Handle[ev.handle.upper()],
+                Control[ev.control.upper()],
+            )
+            for ev in script.events
+        ]
+        self._script_t0: int | None = None
+
+    def _script_due(self, now: int) -> list[Outgoing]:
+        script = getattr(self, "_script", None)
+        if not script:
+            return []
+        if self._script_t0 is None:
+            if self.firmware.state is DeviceState.ARMED:
+                self._script_t0 = now
+            return []
+        out: list[Outgoing] = []
+        rel = now - self._script_t0
+        remaining = []
+        for start, stop, handle, control in script:
+            if start is not None and rel >= start:
+                out.append(self.firmware.walker_event(handle, control, True, now))
+                start = None
+            if start is None and rel >= stop:
+                out.append(self.firmware.walker_event(handle, control, False, now))
+                continue
+            remaining.append((start, stop, handle, control))
+        self._script = remaining
+        return out
+
     def press_estop_button(self) -> None:
         def press(now: int) -> list[Outgoing]:
             self.firmware.press_device_estop(now)
@@ -112,9 +157,11 @@ class DeviceRunner:
                     # reading for the plants would move them past pulses that
                     # the next tick still has to emit.
                     now = self.now_us()
+                    self._send(self._script_due(now))
                     self._send(self.firmware.tick(now))
                     if self.plants is not None:
                         self.plants.advance(now)
+                        self._log_forces(now)
             except OSError:
                 if self._stop.is_set():
                     return

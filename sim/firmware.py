@@ -11,7 +11,7 @@ nothing."""
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 from hal.catalog import Decoded
@@ -111,6 +111,7 @@ class Firmware:
     battery_pct: float = 100.0
     train_epoch_us: int = 0
     log: deque[LogEntry] = field(default_factory=lambda: deque(maxlen=200_000))
+    log_sink: Callable[[LogEntry], object] | None = None
     counts: dict[str, int] = field(default_factory=dict)
     _last_cmd: _LastCommand | None = None
     _last_hb_counter: int | None = None
@@ -134,7 +135,10 @@ class Firmware:
         self.counts[kind] = self.counts.get(kind, 0) + 1
 
     def _log(self, now_us: int, event: str, **detail: float | int | str) -> None:
-        self.log.append(LogEntry(now_us, event, detail))
+        entry = LogEntry(now_us, event, detail)
+        self.log.append(entry)
+        if self.log_sink is not None:
+            self.log_sink(entry)
 
     def output_ma(self, ch: ChannelState, now_us: int) -> float:
         """What the output stage delivers now, whatever was commanded."""

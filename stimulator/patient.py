@@ -8,6 +8,7 @@ from typing import Literal, Self
 
 from pydantic import Field, model_validator
 
+from control.loop import ChannelPlan
 from hal.config_loader import ConfigError, FrozenModel
 from hal.profile import HardwareProfile
 from hal.protocol import Role
@@ -113,3 +114,18 @@ class PatientProfile(FrozenModel):
                 )
         if problems:
             raise ConfigError(source, problems)
+
+
+def channel_plans(patient: PatientProfile) -> list[ChannelPlan]:
+    """The patient's channels as the control loop takes them."""
+    return [
+        ChannelPlan(
+            ch.channel,
+            ch.role,
+            ch.ceiling_ma,
+            ch.pulse_width_us,
+            ch.frequency_hz,
+            ch.hold_current_ma,
+        )
+        for ch in patient.channels
+    ]

@@ -77,7 +77,8 @@ class PlantResult:
 
 
 class MusclePlant(Protocol):
-    observable_names: tuple[str, ...]
+    @property
+    def observable_names(self) -> tuple[str, ...]: ...
 
     @property
     def t_s(self) -> float: ...

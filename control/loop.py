@@ -1,0 +1,340 @@
+"""The real-time host loop: read walker input and telemetry, run the walker
+state machine, pass its demand through the safety supervisor, send what
+changed to the stimulator, record everything and its own lateness.
+
+Timing (blueprint, "Real time in CPython"): absolute perf_counter_ns
+deadlines, sleep until shortly before the deadline then spin, with the
+garbage collector frozen and disabled while the loop runs; SCHED_FIFO and
+mlockall are tried when permitted and never required. Run it in a process
+of its own with no CPU-bound threads beside it (``python -m control.loop_main``
+or ``fes bench``); other processes talk to it through ``control.ipc``.
+
+Walker emergency stop: both swing buttons pressed within 0.3 s of each other
+(the seed's handles have no stop button; a stuck swing button plus a press
+of the other one therefore also stops, which is the safe side).
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from control.program import WalkingProgram
+from control.supervisor import Approved, SafetySupervisor
+from control.walker_fsm import WalkerState, WalkerStateMachine
+from hal.errors import CommandError
+from hal.profile import HardwareProfile
+from hal.protocol import Control, EStopSource, Handle, Phase, Role
+from hal.walker import (
+    InputConditioner,
+    Kind,
+    RawInput,
+    RawQueue,
+    ScriptedSource,
+    WalkerEvent,
+    from_link,
+)
+
+SPIN_S = 0.0005
+ESTOP_CHORD_S = 0.3
+
+
+@dataclass(frozen=True)
+class ChannelPlan:
+    """One channel as the patient profile sets it up (built by the app layer)."""
+
+    channel: int
+    role: str
+    ceiling_ma: float
+    pulse_width_us: int
+    frequency_hz: float
+    hold_current_ma: float = 0.0
+
+
+class LinkWalker(Protocol):
+    handle: int
+    control: int
+    pressed: bool
+
+
+class ChannelReportLike(Protocol):
+    current_ma: float
+
+
+class Stimulator(Protocol):
+    """What the loop needs of the stimulator client (stimulator.client
+    satisfies it); the loop never imports the application layer."""
+
+    hardware: HardwareProfile
+    channel_reports: Any
+
+    def set_ceiling(self, channel: int, ceiling_ma: float) -> None: ...
+    def configure_fallback(
+        self, channel: int, role: Role, hold_current_ma: float = 0.0
+    ) -> None: ...
+    def set_sequence(self, channel: int, offset_us: int) -> None: ...
+    def set_channel(
+        self,
+        channel: int,
+        *,
+        current_ma: float,
+        pulse_width_us: int | None = None,
+        frequency_hz: float | None = None,
+    ) -> Any: ...
+    def set_intensity(self, channel: int, current_ma: float) -> Any: ...
+    def set_phase(self, phase: Phase) -> None: ...
+    def arm(self) -> None: ...
+    def emergency_stop(self, source: EStopSource = EStopSource.CLI) -> None: ...
+    def reset_emergency_stop(self) -> None: ...
+    def on_walker(self, listener: Callable[[Any], None]) -> None: ...
+
+
+@dataclass
+class LoopStats:
+    lateness_ns: list[int] = field(default_factory=list)
+    ticks: int = 0
+    commands: int = 0
+    command_errors: int = 0
+
+    def summary(self) -> dict[str, float]:
+        late = sorted(self.lateness_ns) or [0]
+
+        def q(p: float) -> float:
+            return late[min(len(late) - 1, int(p * len(late)))] / 1e6
+
+        return {
+            "ticks": self.ticks,
+            "lateness_p50_ms": q(0.5),
+            "lateness_p99_ms": q(0.99),
+            "lateness_max_ms": late[-1] / 1e6,
+            "commands": self.commands,
+            "command_errors": self.command_errors,
+        }
+
+
+@dataclass
+class TimelineRow:
+    t_s: float
+    state: str
+    commanded_ma: dict[int, float]
+    reported_ma: dict[int, float]
+
+
+def try_realtime() -> list[str]:
+    """Best effort; each failure is reported, none is fatal."""
+    notes = []
+    try:
+        policy = os.SCHED_FIFO | getattr(os, "SCHED_RESET_ON_FORK", 0)
+        os.sched_setscheduler(0, policy, os.sched_param(10))
+        notes.append("SCHED_FIFO")
+    except (AttributeError, OSError, PermissionError) as exc:
+        notes.append(f"no SCHED_FIFO ({exc.__class__.__name__})")
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        if libc.mlockall(3) == 0:  # MCL_CURRENT | MCL_FUTURE
+            notes.append("mlockall")
+        else:
+            notes.append("no mlockall")
+    except OSError:
+        notes.append("no mlockall")
+    return notes
+
+
+class HostLoop:
+    def __init__(
+        self,
+        stim: Stimulator,
+        plans: list[ChannelPlan],
+        program: WalkingProgram,
+        rate_hz: float = 50.0,
+        run_handle: Handle = Handle.RIGHT,
+    ) -> None:
+        self.stim = stim
+        self.plans = sorted(plans, key=lambda c: c.channel)
+        self.program = program
+        self.period_ns = int(1e9 / rate_hz)
+        self.channels = {ch.role: ch.channel for ch in self.plans if ch.role != "none"}
+        ceilings = {ch.channel: ch.ceiling_ma for ch in self.plans}
+        self.fsm = WalkerStateMachine(program, self.channels, ceilings, run_handle)
+        self.supervisor = SafetySupervisor(
+            stim.hardware,
+            self.channels,
+            ceilings,
+            {ch.channel: ch.pulse_width_us for ch in self.plans},
+            {ch.channel: ch.frequency_hz for ch in self.plans},
+            program.limits,
+        )
+        self.conditioner = InputConditioner()
+        self.inbox = RawQueue()
+        self.stats = LoopStats()
+        self.events: list[dict[str, Any]] = []
+        self.timeline: list[TimelineRow] = []
+        self.sent_ma: dict[int, float] = dict.fromkeys(ceilings, 0.0)
+        self.sent_phase: Phase | None = None
+        self._swing_pressed: dict[Handle, float] = {}
+        self._t0_ns = time.perf_counter_ns()
+        self.stop_requested = False
+        self.script: ScriptedSource | None = None
+        stim.on_walker(self._on_link_walker)
+
+    # ------------------------------------------------------------- set-up
+    def program_device(self) -> None:
+        """Ceilings, fallback roles and channel settings from the patient
+        profile; the device stores and enforces them on its own."""
+        period_us = round(1e6 / max(ch.frequency_hz for ch in self.plans))
+        stance: dict[str, float] = dict(self.program.stance.current_ma.items())
+        for i, ch in enumerate(self.plans):
+            self.stim.set_ceiling(ch.channel, ch.ceiling_ma)
+            role = Role[ch.role.upper()]
+            hold = ch.hold_current_ma or stance.get(ch.role, 0.0)
+            self.stim.configure_fallback(
+                ch.channel, role, min(hold, ch.ceiling_ma) if role is not Role.NONE else 0.0
+            )
+            self.stim.set_sequence(ch.channel, i * period_us // len(self.plans))
+            self.stim.set_channel(
+                ch.channel,
+                current_ma=0.0,
+                pulse_width_us=ch.pulse_width_us,
+                frequency_hz=ch.frequency_hz,
+            )
+        self.stim.set_phase(Phase.STANDBY)
+        self.sent_phase = Phase.STANDBY
+        self.stim.arm()
+
+    # --------------------------------------------------------------- input
+    def now_s(self) -> float:
+        return (time.perf_counter_ns() - self._t0_ns) / 1e9
+
+    def _on_link_walker(self, ev: LinkWalker) -> None:
+        raw = from_link(ev.handle, ev.control, ev.pressed, 0)
+        if raw is not None:
+            self.inbox.put(RawInput(self.now_s(), raw.handle, raw.control, raw.pressed))
+
+    def press(self, raw: RawInput) -> None:
+        """Inputs from other sources (console keyboard, scripts)."""
+        self.inbox.put(raw)
+
+    def emergency_stop(self, source: EStopSource, why: str) -> None:
+        t = self.now_s()
+        self.supervisor.emergency_stop(why)
+        self.fsm.emergency_stop(t, why)
+        self._event(t, "estop", why)
+        try:
+            self.stim.emergency_stop(source)
+        except CommandError as exc:
+            self._event(t, "fault", f"e-stop not acknowledged: {exc}")
+
+    def reset_emergency_stop(self) -> None:
+        self.stim.reset_emergency_stop()
+        self.supervisor.reset()
+        self.stim.arm()
+        self.sent_ma = dict.fromkeys(self.sent_ma, 0.0)
+        self._event(self.now_s(), "reset", "e-stop reset, armed, standby")
+
+    def _event(self, t_s: float, kind: str, detail: str) -> None:
+        self.events.append({"t_s": round(t_s, 4), "kind": kind, "detail": detail})
+
+    # ----------------------------------------------------------------- tick
+    def tick(self) -> Approved:
+        t = self.now_s()
+        for raw in self.inbox.drain():
+            self.conditioner.feed(raw)
+        if self.script is not None:
+            for raw in self.script.due(t):
+                self.conditioner.feed(raw)
+        for ev in self.conditioner.tick(t):
+            self._event(
+                t, "input", f"{ev.handle.name.lower()} {ev.control.name.lower()} {ev.kind.value}"
+            )
+            if self._is_estop_chord(ev):
+                self.emergency_stop(EStopSource.WALKER, "both swing buttons")
+                continue
+            self.fsm.on_event(ev)
+        demand = self.fsm.tick(t)
+        for fe in demand.events:
+            self._event(fe.t_s, fe.kind, fe.detail)
+        approved = self.supervisor.check(t, demand.phase, demand.currents_ma)
+        for v in approved.violations:
+            if not approved.latched:
+                self._event(t, "supervisor", v)
+        if approved.swing_cut:
+            self.fsm.end_swing_now(t, "supervisor: swing too long")
+        self._send(approved)
+        self.timeline.append(
+            TimelineRow(
+                round(t, 4),
+                self.fsm.state.value,
+                dict(approved.currents_ma),
+                {ch: r.current_ma for ch, r in self.stim.channel_reports.items()},
+            )
+        )
+        return approved
+
+    def _is_estop_chord(self, ev: WalkerEvent) -> bool:
+        if ev.control is not Control.SWING or ev.kind is not Kind.PRESS:
+            return False
+        self._swing_pressed[ev.handle] = ev.t_s
+        other = Handle.RIGHT if ev.handle is Handle.LEFT else Handle.LEFT
+        return ev.t_s - self._swing_pressed.get(other, -1e9) <= ESTOP_CHORD_S
+
+    def _send(self, approved: Approved) -> None:
+        if approved.latched:
+            return
+        try:
+            if approved.phase is not self.sent_phase:
+                # Phase first when standing up, last when sitting: the device's
+                # fallback must never think the patient sits while he stands.
+                self.stim.set_phase(approved.phase)
+                self.sent_phase = approved.phase
+                self.stats.commands += 1
+            for ch, value in approved.currents_ma.items():
+                if value != self.sent_ma.get(ch):
+                    self.stim.set_intensity(ch, value)
+                    self.sent_ma[ch] = value
+                    self.stats.commands += 1
+        except (CommandError, ValueError) as exc:
+            self.stats.command_errors += 1
+            self._event(approved.t_s, "fault", f"command failed: {exc}")
+
+    # ----------------------------------------------------------------- run
+    def run(
+        self, duration_s: float | None = None, until: Callable[[HostLoop], bool] | None = None
+    ) -> LoopStats:
+        gc.collect()
+        gc.freeze()
+        gc.disable()
+        try:
+            deadline = time.perf_counter_ns() + self.period_ns
+            end = None if duration_s is None else time.perf_counter_ns() + int(duration_s * 1e9)
+            while not self.stop_requested:
+                remaining = deadline - time.perf_counter_ns()
+                if remaining > SPIN_S * 1e9:
+                    time.sleep((remaining - SPIN_S * 1e9) / 1e9)
+                while time.perf_counter_ns() < deadline:
+                    pass
+                late = time.perf_counter_ns() - deadline
+                self.stats.lateness_ns.append(late)
+                self.tick()
+                self.stats.ticks += 1
+                deadline += self.period_ns
+                now = time.perf_counter_ns()
+                if now > deadline:  # overran a whole period: skip, never burst
+                    deadline = now + self.period_ns - (now - deadline) % self.period_ns
+                if end is not None and now >= end:
+                    break
+                if until is not None and until(self):
+                    break
+        finally:
+            gc.enable()
+            gc.unfreeze()
+        return self.stats
+
+    @property
+    def state(self) -> WalkerState:
+        return self.fsm.state
