@@ -30,6 +30,7 @@ from hal.errors import CommandError
 from hal.profile import HardwareProfile
 from hal.protocol import Control, EStopSource, Handle, Phase, Role
 from hal.walker import (
+    ConditionerSettings,
     InputConditioner,
     Kind,
     RawInput,
@@ -170,7 +171,11 @@ class HostLoop:
             {ch.channel: ch.frequency_hz for ch in self.plans},
             program.limits,
         )
-        self.conditioner = InputConditioner()
+        # Handle units debounce in hardware, so inputs from the link are not
+        # debounced again here (30 ms more latency); repeats and stuck-input
+        # detection still apply. Sources without hardware debounce
+        # (gamepads) condition their own inputs.
+        self.conditioner = InputConditioner(ConditionerSettings(debounce_s=0.0))
         self.inbox = RawQueue()
         self.stats = LoopStats()
         self.events: list[dict[str, Any]] = []
@@ -314,8 +319,14 @@ class HostLoop:
             end = None if duration_s is None else time.perf_counter_ns() + int(duration_s * 1e9)
             while not self.stop_requested:
                 remaining = deadline - time.perf_counter_ns()
-                if remaining > SPIN_S * 1e9:
-                    time.sleep((remaining - SPIN_S * 1e9) / 1e9)
+                # Sleep until just before the deadline, but wake for walker
+                # input and act on it at once (an extra, unscheduled tick).
+                if remaining > SPIN_S * 1e9 and self.inbox.wake.wait(
+                    (remaining - SPIN_S * 1e9) / 1e9
+                ):
+                    self.inbox.wake.clear()
+                    self.tick()
+                    continue
                 while time.perf_counter_ns() < deadline:
                     pass
                 late = time.perf_counter_ns() - deadline

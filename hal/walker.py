@@ -129,10 +129,12 @@ class RawQueue:
     def __init__(self) -> None:
         self._items: list[RawInput] = []
         self._lock = threading.Lock()
+        self.wake = threading.Event()
 
     def put(self, raw: RawInput) -> None:
         with self._lock:
             self._items.append(raw)
+        self.wake.set()
 
     def drain(self) -> list[RawInput]:
         with self._lock:

@@ -4,11 +4,14 @@ reached through the same transports as a real one.
     sim:serial                 the device on a pty, the host on its slave path
     sim:can                    the device and host on a private python-can virtual bus
     sim:serial?profile=PATH    the device loads this hardware profile
+    ...&plant=1&script=PATH&log=PATH   muscles on its channels, a walker script
+                               its handle units play, its log as JSON lines
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import uuid
 from urllib.parse import parse_qs
 
@@ -20,7 +23,9 @@ from hal.link import LinkSettings, open_can, open_serial
 from hal.profile import HardwareProfile, default_hardware_profile
 from hal.streams import FdStream
 from hal.transport import CanFrameTransport, Frame, FrameTransport, SerialFrameTransport
+from hal.walker import load_script
 from sim.device_runner import DeviceRunner
+from sim.plant_bank import PlantBank
 from sim.pty_link import open_pty
 
 
@@ -52,6 +57,29 @@ class SimTransport:
                 close()
 
 
+def _configure(device: DeviceRunner, options: dict[str, list[str]]) -> list[object]:
+    """?plant=1 (muscles on every channel), ?script=PATH (walker script the
+    handle units play), ?log=PATH (device log as JSON lines)."""
+    extra: list[object] = []
+    if options.get("script"):
+        device.play_walker_script(load_script(options["script"][0]))
+    if options.get("log"):
+        log_file = open(options["log"][0], "a", buffering=1)  # noqa: SIM115
+        device.firmware.log_sink = lambda e: log_file.write(
+            json.dumps({"t_us": e.t_us, "event": e.event, **e.detail}) + "\n"
+        )
+        extra.append(log_file)
+    return extra
+
+
+def _plants(options: dict[str, list[str]], profile: HardwareProfile) -> PlantBank | None:
+    if options.get("plant", ["0"])[0] not in ("1", "true", "yes"):
+        return None
+    from sim.plant.giat import GiatMizrahiPlant
+
+    return PlantBank({c: GiatMizrahiPlant() for c in range(1, profile.channel_count + 1)})
+
+
 def open_sim_transport(rest: str, settings: LinkSettings) -> SimTransport:
     kind, _, query = rest.partition("?")
     options = parse_qs(query)
@@ -60,20 +88,27 @@ def open_sim_transport(rest: str, settings: LinkSettings) -> SimTransport:
         if "profile" in options
         else default_hardware_profile()
     )
+    plants = _plants(options, profile)
     if kind == "serial":
         pty = open_pty()
         device = DeviceRunner(
-            SerialFrameTransport(FdStream(pty.master_fd), description="sim-device-pty"), profile
+            SerialFrameTransport(FdStream(pty.master_fd), description="sim-device-pty"),
+            profile,
+            plants=plants,
         )
+        extra = _configure(device, options)
         device.start()
         host = open_serial(pty.slave_path, settings)
-        return SimTransport(host, device, [_FdCloser(pty.slave_fd)])
+        return SimTransport(host, device, [_FdCloser(pty.slave_fd), *extra])
     if kind == "can":
         channel = f"fes-sim-{uuid.uuid4().hex[:8]}"
         device_bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-        device = DeviceRunner(CanFrameTransport(device_bus, description="sim-device-can"), profile)
+        device = DeviceRunner(
+            CanFrameTransport(device_bus, description="sim-device-can"), profile, plants=plants
+        )
+        extra = _configure(device, options)
         device.start()
-        return SimTransport(open_can("virtual", channel, settings), device, [])
+        return SimTransport(open_can("virtual", channel, settings), device, extra)
     raise AddressError(f"sim backend {kind!r} unknown; use sim:serial or sim:can")
 
 

@@ -7,15 +7,41 @@ import sys
 from importlib.metadata import entry_points
 from pathlib import Path
 
-from hal.config_loader import ConfigError
+from control.program import WalkingProgram
+from hal.catalog import CONFIGS_DIR
+from hal.config_loader import ConfigError, load_model
 from hal.errors import LinkError
-from stimulator import config_check, demo
+from hal.profile import HardwareProfile
+from hal.walker import WalkerScript
+from stimulator import bench, config_check, demo, walk_demo
+from stimulator.patient import PatientProfile
 
 PLUGIN_GROUP = "fes.cli_commands"
 
 
 def _plugins() -> dict[str, object]:
     return {ep.name: ep for ep in entry_points(group=PLUGIN_GROUP)}
+
+
+DEFAULT_SCRIPT = CONFIGS_DIR / "walker" / "short-walk.yaml"
+DEFAULT_PROGRAM = CONFIGS_DIR / "programs" / "standard-walk.yaml"
+
+
+def _session_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--hardware", type=Path, default=demo.DEFAULT_HARDWARE)
+    p.add_argument("--patient", type=Path, default=demo.DEFAULT_PATIENT)
+    p.add_argument("--program", type=Path, default=DEFAULT_PROGRAM)
+
+
+def _load_session(
+    args: argparse.Namespace,
+) -> tuple[HardwareProfile, PatientProfile, WalkingProgram, WalkerScript]:
+    hardware = load_model(HardwareProfile, args.hardware)
+    patient = load_model(PatientProfile, args.patient)
+    patient.check_against(hardware, str(args.patient))
+    program = load_model(WalkingProgram, args.program)
+    script = load_model(WalkerScript, args.script)
+    return hardware, patient, program, script
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -27,15 +53,27 @@ def build_parser() -> argparse.ArgumentParser:
     check = config_sub.add_parser("check", help="validate YAML files")
     check.add_argument("files", nargs="+")
 
-    d = sub.add_parser("demo", help="short session on the simulated stimulator")
-    d.add_argument(
+    d = sub.add_parser("demo", help="scripted walker session on the embedded virtual stimulator")
+    _session_args(d)
+    d.add_argument("--script", type=Path, default=DEFAULT_SCRIPT)
+    d.add_argument("--out", type=Path, default=Path("fes-demo"), help="report and PNG go here")
+
+    b = sub.add_parser("bench", help="host loop vs the virtual stimulator in another process")
+    b.add_argument("script", type=Path, help="walker_script YAML")
+    b.add_argument("--report", type=Path, required=True)
+    b.add_argument("--can", action="store_true", help="SLCAN over a pty instead of serial")
+    b.add_argument("--png", action="store_true", help="also write the PNG timeline")
+    _session_args(b)
+
+    lim = sub.add_parser("limits-demo", help="link, three layers of limits and the e-stop")
+    lim.add_argument(
         "--link",
         default="sim:serial",
         help="device address (default sim:serial: embedded virtual device)",
     )
-    d.add_argument("--hardware", type=Path, default=demo.DEFAULT_HARDWARE)
-    d.add_argument("--patient", type=Path, default=demo.DEFAULT_PATIENT)
-    d.add_argument("--stance-s", type=float, default=2.0)
+    lim.add_argument("--hardware", type=Path, default=demo.DEFAULT_HARDWARE)
+    lim.add_argument("--patient", type=Path, default=demo.DEFAULT_PATIENT)
+    lim.add_argument("--stance-s", type=float, default=2.0)
 
     # Commands that live in lower layers (the virtual device lives in sim/) are
     # found through entry points so this package never imports them directly.
@@ -54,8 +92,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "config":
             return config_check.run(args.files)
-        if args.command == "demo":
+        if args.command == "limits-demo":
             return demo.run(args.link, args.hardware, args.patient, args.stance_s)
+        if args.command == "demo":
+            hardware, patient, program, script = _load_session(args)
+            return walk_demo.run(args.script, script, args.out, hardware, patient, program)
+        if args.command == "bench":
+            hardware, patient, program, script = _load_session(args)
+            return bench.run(
+                args.script, script, args.report, args.can, hardware, patient, program, args.png
+            )
     except ConfigError as exc:
         print(exc, file=sys.stderr)
         return 2

@@ -20,5 +20,5 @@ adjust:
   repeat_every_s: 0.25              # ...then this often (bounded rate: 4 steps/s)
 limits:
   max_swing_s: 1.5                  # the supervisor ends any swing longer than this
-  max_rise_ma_per_s: 250            # fastest allowed intensity increase on any channel
+  max_rise_ma_per_s: 1200           # fastest increase: peroneal on in <0.1 s, quadriceps back in ~0.13 s
   min_stance_ma: 60                 # a standing leg's quadriceps never below this

@@ -1,0 +1,88 @@
+"""``fes bench SCRIPT.yaml --report REPORT.json``: the host loop against the
+virtual stimulator in another process, over a pty serial link (default) or
+an emulated SLCAN adapter (``--can``), with muscles on every channel and the
+walker script played by the device's handle units."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from control.program import WalkingProgram
+from hal.profile import HardwareProfile
+from hal.walker import WalkerScript
+from stimulator.patient import PatientProfile
+from stimulator.walk_session import plot_session, run_session
+
+SETUP_MARGIN_S = 1.0
+
+
+def run(
+    script_path: Path,
+    script: WalkerScript,
+    report_path: Path,
+    can: bool,
+    hardware: HardwareProfile,
+    patient: PatientProfile,
+    program: WalkingProgram,
+    png: bool,
+) -> int:
+    with tempfile.TemporaryDirectory() as tmp:
+        device_log = Path(tmp) / "device.jsonl"
+        where = ["--can", "slcan"] if can else ["--serial", "pty"]
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "sim.device_main",
+                *where,
+                "--walker-script",
+                str(script_path),
+                "--log",
+                str(device_log),
+                "--plant",
+            ],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            assert proc.stdout is not None
+            line = proc.stdout.readline().split()
+            if len(line) != 2 or line[0] != "READY":
+                print("fes bench: the virtual stimulator did not start", file=sys.stderr)
+                return 3
+            address = line[1]
+            print(f"device on {address}; running '{script.name}' for {script.duration_s:g} s")
+            report = run_session(
+                address,
+                hardware,
+                patient,
+                program,
+                script.duration_s + SETUP_MARGIN_S,
+                device_log,
+                print,
+            )
+        finally:
+            proc.terminate()
+            proc.wait(timeout=10)
+    report["script"] = script.name
+    report_path.parent.mkdir(parents=True, exist_ok=True)
+    report_path.write_text(json.dumps(report, indent=1))
+    timing = report["timing"]
+    print(
+        f"steps {report['steps']}, final state {report['final_state']}, "
+        f"refused {len(report['refused'])}, faults {len(report['faults'])}"
+    )
+    print(
+        f"loop lateness p99 {timing['loop']['lateness_p99_ms']:.3f} ms; input->device "
+        f"{timing['input_to_device_ms']}"
+    )
+    print(f"wrote {report_path}")
+    if png:
+        roles: dict[int, str] = {c.channel: c.role for c in patient.channels}
+        plot_session(report, report_path.with_suffix(".png"), roles)
+        print(f"wrote {report_path.with_suffix('.png')}")
+    return 0

@@ -1,0 +1,166 @@
+"""Run a scripted walker session through the host loop and report it.
+
+The device plays the walker script (as its handle units would), the loop
+runs in this process, and the report is assembled from the loop's record
+and the device's own log (JSON lines): states, per-channel commanded and
+device-reported current, refused inputs, faults and supervisor corrections,
+simulated muscle force, loop lateness, and walker-input-to-device latency
+measured on the device clock (input event -> first command applied after it).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from control.loop import HostLoop
+from control.program import WalkingProgram
+from hal.profile import HardwareProfile
+from stimulator.client import StimulatorClient
+from stimulator.patient import PatientProfile, channel_plans
+
+ACTING = {"RUN", "SWING", "FORWARD", "BACKWARD"}
+LATENCY_WINDOW_US = 300_000
+
+
+def read_device_log(path: Path) -> list[dict[str, Any]]:
+    if not path.exists():
+        return []
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue  # a line cut by a kill: everything before it is intact
+    return rows
+
+
+def input_latencies_ms(log: list[dict[str, Any]]) -> list[float]:
+    out = []
+    applied = [r["t_us"] for r in log if r["event"] in ("SetChannel", "SetPhase")]
+    j = 0
+    for r in log:
+        if r["event"] != "walker_input" or not r.get("pressed") or r.get("control") not in ACTING:
+            continue
+        while j < len(applied) and applied[j] < r["t_us"]:
+            j += 1
+        if j < len(applied) and applied[j] - r["t_us"] <= LATENCY_WINDOW_US:
+            out.append((applied[j] - r["t_us"]) / 1000)
+    return out
+
+
+def percentiles(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"n": 0}
+    v = sorted(values)
+    return {
+        "n": len(v),
+        "p50": v[len(v) // 2],
+        "p99": v[min(len(v) - 1, int(0.99 * len(v)))],
+        "max": v[-1],
+    }
+
+
+def run_session(
+    address: str,
+    hardware: HardwareProfile,
+    patient: PatientProfile,
+    program: WalkingProgram,
+    duration_s: float,
+    device_log: Path | None,
+    progress: Callable[[str], None] = lambda s: None,
+) -> dict[str, Any]:
+    with StimulatorClient.open(
+        address, hardware, {c.channel: c.electrode_area_cm2 for c in patient.channels}
+    ) as stim:
+        loop = HostLoop(stim, channel_plans(patient), program)
+        loop.program_device()
+        shown = 0
+
+        def until(h: HostLoop) -> bool:
+            nonlocal shown
+            for ev in h.events[shown:]:
+                if ev["kind"] in ("transition", "refused", "estop", "fault"):
+                    progress(f"{ev['t_s']:7.2f} s  {ev['kind']:<10} {ev['detail']}")
+            shown = len(h.events)
+            return h.now_s() >= duration_s
+
+        stats = loop.run(until=until)
+        stim.disarm()
+        counters = stim.link.counters.snapshot()
+    log = read_device_log(device_log) if device_log else []
+    states: list[list[Any]] = []
+    for row in loop.timeline:
+        if not states or states[-1][1] != row.state:
+            states.append([row.t_s, row.state])
+    return {
+        "schema_version": 1,
+        "link": address,
+        "duration_s": duration_s,
+        "steps": loop.fsm.steps,
+        "final_state": loop.state.value,
+        "states": states,
+        "timeline": [
+            {
+                "t_s": r.t_s,
+                "state": r.state,
+                "commanded_ma": r.commanded_ma,
+                "reported_ma": r.reported_ma,
+            }
+            for r in loop.timeline
+        ],
+        "refused": [e for e in loop.events if e["kind"] == "refused"],
+        "faults": [e for e in loop.events if e["kind"] in ("fault", "estop", "stuck")],
+        "supervisor": [e for e in loop.events if e["kind"] == "supervisor"],
+        "events": loop.events,
+        "device": {
+            "fallbacks": [r for r in log if r["event"].startswith(("fallback", "host_link"))],
+            "plant_force_n": [r for r in log if r["event"] == "plant_force_n"],
+            "nacks": [r for r in log if r["event"] == "nack"],
+        },
+        "timing": {
+            "loop": stats.summary(),
+            "input_to_device_ms": percentiles(input_latencies_ms(log)),
+        },
+        "link_counters": counters,
+    }
+
+
+def plot_session(report: dict[str, Any], path: Path, roles: dict[int, str]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = report["timeline"]
+    t = [r["t_s"] for r in rows]
+    forces = report["device"]["plant_force_n"]
+    fig, axes = plt.subplots(3 if forces else 2, 1, figsize=(10, 8), sharex=False, squeeze=False)
+    ax = axes[0, 0]
+    names = ["STANDBY", "STAND_UP", "STANCE", "SWING_LEFT", "SWING_RIGHT", "SIT_DOWN"]
+    ax.step(t, [names.index(r["state"]) for r in rows], where="post")
+    ax.set_yticks(range(len(names)), names)
+    ax.set_title(f"walker session: {report['steps']} steps")
+    ax = axes[1, 0]
+    for ch, role in sorted(roles.items()):
+        (line,) = ax.plot(t, [r["commanded_ma"].get(ch, 0) for r in rows], label=f"{role} cmd")
+        ax.plot(t, [r["reported_ma"].get(ch, 0) for r in rows], ":", color=line.get_color())
+    ax.set(ylabel="current (mA)", xlabel="host time (s)")
+    ax.legend(ncol=3, fontsize=8, loc="upper right")
+    if forces:
+        ax = axes[2, 0]
+        t0 = forces[0]["t_us"]
+        for ch, role in sorted(roles.items()):
+            if role.startswith("quad"):
+                ax.plot(
+                    [(f["t_us"] - t0) / 1e6 for f in forces],
+                    [f.get(f"ch{ch}", 0) for f in forces],
+                    label=f"{role} force",
+                )
+        ax.set(ylabel="simulated force (N)", xlabel="device time from first report (s)")
+        ax.legend(loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
