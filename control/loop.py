@@ -6,7 +6,7 @@ Timing (blueprint, "Real time in CPython"): absolute perf_counter_ns
 deadlines, sleep until shortly before the deadline then spin, with the
 garbage collector frozen and disabled while the loop runs; SCHED_FIFO and
 mlockall are tried when permitted and never required. Run it in a process
-of its own with no CPU-bound threads beside it (``python -m control.loop_main``
+of its own with no CPU-bound threads beside it (``python -m stimulator.loop_main``
 or ``fes bench``); other processes talk to it through ``control.ipc``.
 
 Walker emergency stop: both swing buttons pressed within 0.3 s of each other

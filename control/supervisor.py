@@ -30,6 +30,7 @@ from hal.protocol import Phase
 
 SWING_SIDE = {Phase.SWING_LEFT: "l", Phase.SWING_RIGHT: "r"}
 UPRIGHT = (Phase.STANCE, Phase.SWING_LEFT, Phase.SWING_RIGHT)
+RESOLUTION_MA = 0.1  # current resolution on the wire (catalog: 0.1 mA steps)
 
 
 @dataclass
@@ -114,7 +115,11 @@ class SafetySupervisor:
                 out.violations.append(f"{role} (ch {ch}): {value:g} mA refused: {why}")
                 value = 0.0
             rise_cap = self._last[ch] + self.limits.max_rise_ma_per_s * dt
-            if value > rise_cap:
+            upright_quad = phase in UPRIGHT and role.startswith("quad") and role[-1] != swing_side
+            if upright_quad:
+                # Reaching the stance floor at once is rule 6, not a rise to limit.
+                rise_cap = max(rise_cap, min(self.limits.min_stance_ma, cap))
+            if value > rise_cap + RESOLUTION_MA / 2:
                 out.violations.append(
                     f"{role} (ch {ch}): rise to {value:g} mA limited to {rise_cap:.1f} mA"
                 )

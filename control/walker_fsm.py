@@ -192,12 +192,21 @@ class WalkerStateMachine:
                 if name in out:
                     out[name] = self.levels.get(name, 0.0)
             if self._return_role is not None and p.step.quad_return_ramp_s > 0:
+                # The landing leg's quadriceps is back at the stance floor at
+                # once (the supervisor insists on it), then ramps to its level.
                 frac = min(1.0, (t_s - self._return_since_s) / p.step.quad_return_ramp_s)
-                out[self._return_role] = round(frac * self.levels[self._return_role], 1)
+                level = self.levels[self._return_role]
+                floor = min(p.limits.min_stance_ma, level)
+                out[self._return_role] = round(floor + frac * (level - floor), 1)
             if self.state is not WalkerState.STANCE:
                 side = "l" if self.state is WalkerState.SWING_LEFT else "r"
                 out[f"quad_{side}"] = 0.0
-                out[f"peroneal_{side}"] = self.levels.get(f"peroneal_{side}", 0.0)
+                # Onset as fast as the program allows, so the supervisor's rise
+                # limit is a backstop, not the normal path.
+                onset = p.limits.max_rise_ma_per_s * dt
+                out[f"peroneal_{side}"] = round(
+                    min(self.levels.get(f"peroneal_{side}", 0.0), onset), 1
+                )
         elif self.state is WalkerState.SIT_DOWN:
             frac = max(0.0, 1.0 - dt / p.sit_down.ramp_s)
             for name, start in self._sit_from.items():

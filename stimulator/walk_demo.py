@@ -62,6 +62,7 @@ def run(
     )
     print(f"input -> device      {timing['input_to_device_ms']}")
     print(f"wrote {out_dir / 'demo-report.json'} and {out_dir / 'demo-timeline.png'}")
-    ok = report["steps"] == 10 and report["final_state"] == "STANDBY" and not report["faults"]
+    swings = sum(1 for ev in script.events if ev.control == "swing")
+    ok = report["steps"] == swings and report["final_state"] == "STANDBY" and not report["faults"]
     print("demo finished: " + ("ok" if ok else "NOT AS EXPECTED"))
     return 0 if ok else 1

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -46,20 +47,46 @@ def test_demo_refuses_a_bad_patient_before_touching_the_device(tmp_path: Path) -
 
 
 def test_demo_reports_an_unreachable_device() -> None:
-    result = fes("demo", "--link", "serial:/dev/does-not-exist")
+    result = fes("limits-demo", "--link", "serial:/dev/does-not-exist")
     assert result.returncode == 3
     assert "cannot open 'serial:/dev/does-not-exist'" in result.stderr
     assert "Traceback" not in result.stderr
 
 
-def test_demo_runs_on_the_simulated_stimulator() -> None:
-    result = fes("demo", "--stance-s", "0.5")
+def test_limits_demo_runs_on_the_simulated_stimulator() -> None:
+    result = fes("limits-demo", "--stance-s", "0.5")
     assert result.returncode == 0, result.stdout + result.stderr
     assert "all outputs 0 mA: yes; pulses after the stop: 0" in result.stdout
     assert "device refused on its own" in result.stdout
 
 
 def test_demo_reports_an_unknown_address_scheme() -> None:
-    result = fes("demo", "--link", "usb:x")
+    result = fes("limits-demo", "--link", "usb:x")
     assert result.returncode == 3 and "unknown link scheme 'usb'" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_walker_demo_on_the_embedded_stimulator(tmp_path: Path) -> None:
+    script = tmp_path / "walk.yaml"
+    script.write_text(
+        yaml.safe_dump(
+            {
+                "schema_version": 1,
+                "kind": "walker_script",
+                "name": "t",
+                "settle_s": 3.5,
+                "events": [
+                    {"t_s": 0.3, "handle": "right", "control": "run"},
+                    {"t_s": 3.0, "handle": "left", "control": "swing"},
+                    {"t_s": 4.5, "handle": "right", "control": "swing"},
+                    {"t_s": 6.0, "handle": "right", "control": "run"},
+                ],
+            }
+        )
+    )
+    result = fes("demo", "--script", str(script), "--out", str(tmp_path / "out"))
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "steps taken          2" in result.stdout and "demo finished: ok" in result.stdout
+    assert (tmp_path / "out" / "demo-timeline.png").read_bytes()[:4] == b"\x89PNG"
+    report = json.loads((tmp_path / "out" / "demo-report.json").read_text())
+    assert report["timing"]["input_to_device_ms"]["n"] >= 3

@@ -23,12 +23,13 @@ def test_stand_step_sit_sequence_of_fig_2_6() -> None:
     assert (d.currents_ma[1], d.currents_ma[2], d.currents_ma[5]) == (160, 160, 100)
     press(fsm, 3.0, L, Control.SWING)
     d = fsm.tick(3.0)
-    assert d.state is WalkerState.SWING_LEFT
-    assert d.currents_ma[1] == 0 and d.currents_ma[3] == 90, "left quad off, left peroneal on"
+    assert d.state is WalkerState.SWING_LEFT and d.currents_ma[1] == 0, "left quad off"
+    d = fsm.tick(3.1)
+    assert d.currents_ma[3] == 90, "left peroneal on (onset within the rise limit)"
     assert d.currents_ma[2] == 160 and d.currents_ma[4] == 0, "right leg keeps standing"
     d = fsm.tick(3.0 + PROGRAM.step.swing_s)
     assert d.state is WalkerState.STANCE and d.currents_ma[3] == 0
-    assert d.currents_ma[1] == 0, "quadriceps comes back with a short ramp"
+    assert d.currents_ma[1] == PROGRAM.limits.min_stance_ma, "back at the stance floor at once"
     d = fsm.tick(3.0 + PROGRAM.step.swing_s + PROGRAM.step.quad_return_ramp_s)
     assert d.currents_ma[1] == 160
     assert fsm.steps == 1
