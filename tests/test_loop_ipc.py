@@ -1,0 +1,43 @@
+"""The host loop's IPC: malformed commands are reported and ignored."""
+
+from __future__ import annotations
+
+import io
+import json
+
+import pytest
+
+from control.ipc import IpcError, StdioIpc, parse_command
+from hal.protocol import Control, Handle
+
+
+@pytest.mark.parametrize(("line", "expected"), [
+    ("{not json", "not JSON"),
+    ("[1, 2]", "expected an object"),
+    ('{"cmd": 3}', "expected an object"),
+    ('{"cmd": "launch"}', "unknown cmd 'launch'"),
+    ('{"cmd": "press", "handle": "middle", "control": "run"}', "handle 'middle'"),
+    ('{"cmd": "press", "handle": "left", "control": "jump"}', "control 'jump'"),
+    ('{"cmd": "press", "handle": "left", "control": "run", "hold_s": -1}', "hold_s -1"),
+    ('{"cmd": "press", "handle": "left", "control": "run", "hold_s": "long"}', "hold_s 'long'"),
+])
+def test_bad_commands(line: str, expected: str) -> None:
+    with pytest.raises(IpcError, match=expected):
+        parse_command(line)
+
+
+def test_good_commands() -> None:
+    assert parse_command('{"cmd": "estop"}') == {"cmd": "estop"}
+    press = parse_command('{"cmd": "press", "handle": "right", "control": "swing"}')
+    assert press == {"cmd": "press", "handle": Handle.RIGHT, "control": Control.SWING,
+                     "hold_s": 0.1}
+
+
+def test_serve_reports_errors_and_carries_on() -> None:
+    inp = io.StringIO('garbage\n\n{"cmd": "status"}\n')
+    out = io.StringIO()
+    got: list[dict] = []  # type: ignore[type-arg]
+    StdioIpc(inp, out).serve(got.append).join(timeout=2)
+    assert got == [{"cmd": "status"}, {"cmd": "stop"}], "EOF on stdin means stop"
+    errors = [json.loads(x) for x in out.getvalue().splitlines()]
+    assert errors[0]["type"] == "error" and "not JSON" in errors[0]["detail"]
