@@ -11,16 +11,19 @@ from control.ipc import IpcError, StdioIpc, parse_command
 from hal.protocol import Control, Handle
 
 
-@pytest.mark.parametrize(("line", "expected"), [
-    ("{not json", "not JSON"),
-    ("[1, 2]", "expected an object"),
-    ('{"cmd": 3}', "expected an object"),
-    ('{"cmd": "launch"}', "unknown cmd 'launch'"),
-    ('{"cmd": "press", "handle": "middle", "control": "run"}', "handle 'middle'"),
-    ('{"cmd": "press", "handle": "left", "control": "jump"}', "control 'jump'"),
-    ('{"cmd": "press", "handle": "left", "control": "run", "hold_s": -1}', "hold_s -1"),
-    ('{"cmd": "press", "handle": "left", "control": "run", "hold_s": "long"}', "hold_s 'long'"),
-])
+@pytest.mark.parametrize(
+    ("line", "expected"),
+    [
+        ("{not json", "not JSON"),
+        ("[1, 2]", "expected an object"),
+        ('{"cmd": 3}', "expected an object"),
+        ('{"cmd": "launch"}', "unknown cmd 'launch'"),
+        ('{"cmd": "press", "handle": "middle", "control": "run"}', "handle 'middle'"),
+        ('{"cmd": "press", "handle": "left", "control": "jump"}', "control 'jump'"),
+        ('{"cmd": "press", "handle": "left", "control": "run", "hold_s": -1}', "hold_s -1"),
+        ('{"cmd": "press", "handle": "left", "control": "run", "hold_s": "long"}', "hold_s 'long'"),
+    ],
+)
 def test_bad_commands(line: str, expected: str) -> None:
     with pytest.raises(IpcError, match=expected):
         parse_command(line)
@@ -29,8 +32,12 @@ def test_bad_commands(line: str, expected: str) -> None:
 def test_good_commands() -> None:
     assert parse_command('{"cmd": "estop"}') == {"cmd": "estop"}
     press = parse_command('{"cmd": "press", "handle": "right", "control": "swing"}')
-    assert press == {"cmd": "press", "handle": Handle.RIGHT, "control": Control.SWING,
-                     "hold_s": 0.1}
+    assert press == {
+        "cmd": "press",
+        "handle": Handle.RIGHT,
+        "control": Control.SWING,
+        "hold_s": 0.1,
+    }
 
 
 def test_serve_reports_errors_and_carries_on() -> None:
