@@ -9,6 +9,7 @@ from pathlib import Path
 from control.program import WalkingProgram
 from hal.catalog import CONFIGS_DIR
 from hal.config_loader import ConfigError, read_yaml, validate_model
+from hal.gamepad import GamepadMap
 from hal.profile import HardwareProfile
 from hal.walker import WalkerScript
 from stimulator.dosimetry import dose
@@ -68,7 +69,13 @@ def _check_walker_script(data: dict[str, object], source: str) -> list[str]:
     return []
 
 
+def _check_gamepad(data: dict[str, object], source: str) -> list[str]:
+    validate_model(GamepadMap, data, source)
+    return []
+
+
 CHECKERS: dict[str, Callable[[dict[str, object], str], list[str]]] = {
+    "gamepad_map": _check_gamepad,
     "hardware_profile": _check_hardware,
     "patient_profile": _check_patient,
     "walking_program": _check_program,
