@@ -90,3 +90,33 @@ def test_walker_demo_on_the_embedded_stimulator(tmp_path: Path) -> None:
     assert (tmp_path / "out" / "demo-timeline.png").read_bytes()[:4] == b"\x89PNG"
     report = json.loads((tmp_path / "out" / "demo-report.json").read_text())
     assert report["timing"]["input_to_device_ms"]["n"] >= 3
+
+
+def test_bench_report_over_a_pty(tmp_path: Path) -> None:
+    script = tmp_path / "walk.yaml"
+    script.write_text(
+        yaml.safe_dump(
+            {
+                "schema_version": 1,
+                "kind": "walker_script",
+                "name": "b",
+                "settle_s": 3.5,
+                "events": [
+                    {"t_s": 0.3, "handle": "right", "control": "run"},
+                    {"t_s": 2.5, "handle": "left", "control": "swing"},
+                    {"t_s": 3.0, "handle": "right", "control": "swing"},
+                    {"t_s": 4.5, "handle": "right", "control": "run"},
+                ],
+            }
+        )
+    )
+    report_path = tmp_path / "report.json"
+    result = fes("bench", str(script), "--report", str(report_path))
+    assert result.returncode == 0, result.stdout + result.stderr
+    report = json.loads(report_path.read_text())
+    assert report["steps"] == 1, "the second swing came mid-swing"
+    assert [r["detail"] for r in report["refused"]] == ["right swing: another swing in progress"]
+    assert report["final_state"] == "STANDBY"
+    assert [s[1] for s in report["states"]][:3] == ["STANDBY", "STAND_UP", "STANCE"]
+    assert report["device"]["plant_force_n"], "the plant closed the loop on the device"
+    assert report["timing"]["input_to_device_ms"]["n"] >= 3
