@@ -14,11 +14,11 @@ from hal.catalog import Decoded
 from hal.device_time import DeviceTimeUnwrapper
 from hal.endpoint import MessageEndpoint
 from hal.profile import HardwareProfile, default_hardware_profile
-from hal.protocol import HOST_TO_DEVICE, Control, DeviceState, Handle
+from hal.protocol import HOST_TO_DEVICE, Control, DeviceState, Handle, Role
 from hal.transport import FrameTransport
 from hal.walker import WalkerScript
 from sim.firmware import Firmware, Outgoing
-from sim.plant_bank import PlantBank
+from sim.plant_bank import PlantBank, StandingModel
 
 POLL_S = 0.0005
 
@@ -42,6 +42,7 @@ class DeviceRunner:
         self.loop_errors = 0
         self.plants = plants
         self.fault: Exception | None = None
+        self.standing: StandingModel | None = None
         self._pulse_clock = DeviceTimeUnwrapper()
 
     @property
@@ -77,12 +78,24 @@ class DeviceRunner:
         self._injected.put(lambda now: [self.firmware.walker_event(handle, control, pressed, now)])
 
     def _log_forces(self, now: int) -> None:
-        """Bench record of what the simulated muscles do (every 100 ms)."""
+        """Bench record of what the simulated patient does (every 100 ms)."""
         if self.plants is None or now - getattr(self, "_forces_logged_us", -(10**9)) < 100_000:
             return
         self._forces_logged_us = now
+        fw = self.firmware
+        roles = {
+            ch.role.name.lower(): c for c, ch in fw.channels.items() if ch.role is not Role.NONE
+        }
+        if self.standing is None:
+            self.standing = StandingModel(self.plants)
+        outputs_on = fw.state in (
+            DeviceState.ARMED,
+            DeviceState.FALLBACK_HOLD,
+            DeviceState.FALLBACK_RAMP,
+        )
+        self.standing.step(now, fw.phase.name, roles, outputs_on)
         forces = {f"ch{c}": round(self.plants.force_n(c), 1) for c in self.plants.plants}
-        self.firmware._log(now, "plant_force_n", **forces)
+        fw._log(now, "plant_force_n", **forces, **self.standing.snapshot())
 
     def play_walker_script(self, script: WalkerScript) -> None:
         """The handle units press the script's controls, timed from the

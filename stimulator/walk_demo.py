@@ -56,6 +56,9 @@ def run(
     print(f"refused inputs       {len(report['refused'])}")
     print(f"faults               {len(report['faults'])}")
     print(f"peak quadriceps force {quad_peak:.0f} N (simulated)")
+    buckled = any(f.get("buckled_l") or f.get("buckled_r") for f in forces)
+    flex = max((max(f.get("knee_l_deg", 0), f.get("knee_r_deg", 0)) for f in forces), default=0)
+    print(f"knees                {'BUCKLED' if buckled else 'held'} (max flexion {flex:.1f}°)")
     print(
         f"loop lateness        p50 {timing['loop']['lateness_p50_ms']:.3f} ms, "
         f"p99 {timing['loop']['lateness_p99_ms']:.3f} ms"

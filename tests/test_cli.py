@@ -118,5 +118,7 @@ def test_bench_report_over_a_pty(tmp_path: Path) -> None:
     assert [r["detail"] for r in report["refused"]] == ["right swing: another swing in progress"]
     assert report["final_state"] == "STANDBY"
     assert [s[1] for s in report["states"]][:3] == ["STANDBY", "STAND_UP", "STANCE"]
-    assert report["device"]["plant_force_n"], "the plant closed the loop on the device"
+    forces = report["device"]["plant_force_n"]
+    assert forces, "the plant closed the loop on the device"
+    assert not any(f["buckled_l"] or f["buckled_r"] for f in forces), "the knees held"
     assert report["timing"]["input_to_device_ms"]["n"] >= 3

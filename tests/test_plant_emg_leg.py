@@ -95,12 +95,12 @@ def test_knee_holds_with_enough_force_and_buckles_without() -> None:
     leg = Leg()
     hold = leg.holding_force_n(2)
     for _ in range(200):
-        leg.step(0.01, 1.3 * hold, 2)
+        leg.step(0.01, 1.3 * hold, 0.5)
     assert not leg.state.buckled and leg.state.knee_flexion_rad <= 0.01
     weak = Leg()
-    for _ in range(200):
-        weak.step(0.01, 0.7 * hold, 2)
-    assert weak.state.buckled
+    for _ in range(500):
+        weak.step(0.01, 0.7 * hold, 0.5)
+    assert weak.state.buckled, "30 % short of the holding force: buckles within 5 s"
 
 
 def test_single_stance_needs_more_than_double() -> None:

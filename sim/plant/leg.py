@@ -39,12 +39,14 @@ class LegParams(FrozenModel):
     knee_inertia_kg_m2: float = Field(gt=0)
     knee_damping_nm_s_per_rad: float = Field(ge=0)
     extension_stop_nm_per_rad: float = Field(gt=0)
+    extension_stop_damping_nm_s_per_rad: float = Field(150.0, ge=0)
     buckle_angle_deg: float = Field(gt=0, le=90)
     reflex_gain: float = Field(ge=0)
     reflex_clearance_m: float = Field(gt=0)
     reflex_min_clearance_m: float = Field(gt=0)
     habituation_per_swing: float = Field(ge=0, lt=1)
     habituation_recovery_s: float = Field(gt=0)
+    load_transfer_s: float = Field(0.4, ge=0, le=3)
     hip_moment_arm_m: float = Field(gt=0)
     trunk_offset_m: float = Field(ge=0)
 
@@ -69,31 +71,31 @@ class Leg:
         self.params = params or load_leg()
         self.state = LegState()
 
-    def weight_share_n(self, legs_in_stance: int) -> float:
+    def weight_share_n(self, load_share: float) -> float:
+        """Weight on this leg when it carries ``load_share`` of what the walker
+        does not (0.5 each in double stance, 1 in single stance)."""
         q = self.params
-        if legs_in_stance <= 0:
-            return 0.0
-        return q.body_mass_kg * GRAVITY * (1.0 - q.walker_share) / legs_in_stance
+        return q.body_mass_kg * GRAVITY * (1.0 - q.walker_share) * max(0.0, load_share)
 
     def holding_force_n(self, legs_in_stance: int = 2) -> float:
         """Quadriceps force that just holds the straight knee."""
         q = self.params
         return (
-            self.weight_share_n(legs_in_stance)
+            self.weight_share_n(1.0 / legs_in_stance)
             * q.shank_length_m
             * math.sin(math.radians(q.posture_offset_deg))
             / q.quad_moment_arm_m
         )
 
-    def step(self, dt_s: float, quad_force_n: float, legs_in_stance: int) -> LegState:
-        """Advance the knee by dt with this quadriceps force (semi-implicit Euler,
-        sub-stepped to 1 ms)."""
+    def step(self, dt_s: float, quad_force_n: float, load_share: float) -> LegState:
+        """Advance the knee by dt with this quadriceps force and share of the
+        load (semi-implicit Euler, sub-stepped to 1 ms)."""
         q, s = self.params, self.state
         if s.swinging:
             return s
         n = max(1, math.ceil(dt_s / 0.001))
         h = dt_s / n
-        load = self.weight_share_n(legs_in_stance)
+        load = self.weight_share_n(load_share)
         theta0 = math.radians(q.posture_offset_deg)
         for _ in range(n):
             torque = (
@@ -102,7 +104,12 @@ class Leg:
                 - q.knee_damping_nm_s_per_rad * s.knee_velocity_rad_s
             )
             if s.knee_flexion_rad < 0:
-                torque -= q.extension_stop_nm_per_rad * s.knee_flexion_rad
+                # An inelastic contact: stiff and damped, so the knee settles
+                # into the stop instead of bouncing out of it.
+                torque -= (
+                    q.extension_stop_nm_per_rad * s.knee_flexion_rad
+                    + q.extension_stop_damping_nm_s_per_rad * s.knee_velocity_rad_s
+                )
             s.knee_velocity_rad_s += h * torque / q.knee_inertia_kg_m2
             s.knee_flexion_rad += h * s.knee_velocity_rad_s
             if s.knee_flexion_rad > math.pi / 2:
