@@ -11,7 +11,6 @@ reached through the same transports as a real one.
 from __future__ import annotations
 
 import contextlib
-import json
 import uuid
 from urllib.parse import parse_qs
 
@@ -64,11 +63,7 @@ def _configure(device: DeviceRunner, options: dict[str, list[str]]) -> list[obje
     if options.get("script"):
         device.play_walker_script(load_script(options["script"][0]))
     if options.get("log"):
-        log_file = open(options["log"][0], "a", buffering=1)  # noqa: SIM115
-        device.firmware.log_sink = lambda e: log_file.write(
-            json.dumps({"t_us": e.t_us, "event": e.event, **e.detail}) + "\n"
-        )
-        extra.append(log_file)
+        extra.append(device.log_to(options["log"][0]))
     return extra
 
 

@@ -11,7 +11,6 @@ scripts and tests can start it and connect."""
 from __future__ import annotations
 
 import argparse
-import json
 import signal
 import sys
 import threading
@@ -106,11 +105,7 @@ def run(args: argparse.Namespace) -> int:
 
         plants = PlantBank({c: GiatMizrahiPlant() for c in range(1, profile.channel_count + 1)})
     runner = DeviceRunner(transport, profile, plants=plants)
-    log_file = open(args.log, "a", buffering=1) if args.log else None  # noqa: SIM115
-    if log_file is not None:
-        runner.firmware.log_sink = lambda e: log_file.write(
-            json.dumps({"t_us": e.t_us, "event": e.event, **e.detail}) + "\n"
-        )
+    log_file = runner.log_to(args.log) if args.log else None
     if script is not None:
         runner.play_walker_script(script)
     done = threading.Event()

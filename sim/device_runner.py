@@ -5,10 +5,12 @@ unrelated to the host's clock, as on real hardware."""
 
 from __future__ import annotations
 
+import json
 import queue
 import threading
 import time
 from collections.abc import Callable
+from typing import IO
 
 from hal.catalog import Decoded
 from hal.device_time import DeviceTimeUnwrapper
@@ -96,6 +98,15 @@ class DeviceRunner:
         self.standing.step(now, fw.phase.name, roles, outputs_on)
         forces = {f"ch{c}": round(self.plants.force_n(c), 1) for c in self.plants.plants}
         fw._log(now, "plant_force_n", **forces, **self.standing.snapshot())
+
+    def log_to(self, path: str) -> IO[str]:
+        """Append the firmware's log to ``path`` as JSON lines, each flushed as
+        it happens (a kill -9 loses at most a partial last line)."""
+        log_file = open(path, "a", buffering=1)  # noqa: SIM115 - closed by the owner
+        self.firmware.log_sink = lambda e: log_file.write(
+            json.dumps({"t_us": e.t_us, "event": e.event, **e.detail}) + "\n"
+        )
+        return log_file
 
     def play_walker_script(self, script: WalkerScript) -> None:
         """The handle units press the script's controls, timed from the
