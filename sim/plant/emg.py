@@ -174,7 +174,9 @@ class EmgGenerator:
         noise = self.rng.normal(0.0, q.noise_uv_rms / 1000.0, n_samples)
         blanked = self._blank_mask(drive, t0_s, n_samples)
         raw += noise
-        suppressed += np.where(blanked, 0.0, noise)
+        # The suppressor grounds the input while blanking: exactly zero, also
+        # where an earlier pulse's M-wave template would still reach.
+        suppressed = np.where(blanked, 0.0, suppressed + noise)
         keep = (truth.t_s >= t0_s) & (truth.t_s < t_end)
         return EmgRecord(
             t0_s,
