@@ -58,7 +58,7 @@ def test_replays_measure_like_the_original(recording, kind: str, tmp_path: Path)
 def test_wrong_sample_rate_is_refused(recording, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
     _train, rec = recording
     write_csv(tmp_path / "a.csv", 0.0, 5000.0, {1: rec.suppressed_mv[:5000]})
-    with pytest.raises(EmgFileError, match="sample rate 5000.0 Hz, expected 10000 Hz"):
+    with pytest.raises(EmgFileError, match=r"sample rate 5000\.0 Hz, expected 10000 Hz"):
         CsvReplay(tmp_path / "a.csv", FS)
     write_edf(tmp_path / "a.edf", 5000.0, {1: rec.suppressed_mv[:10000]})
     with pytest.raises(EmgFileError, match="expected 10000 Hz"):
