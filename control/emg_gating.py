@@ -53,6 +53,10 @@ class MWave:
     reason: str = ""
 
 
+def invalid(channel: int, t_s: float, reason: str) -> MWave:
+    return MWave(channel, t_s, math.nan, math.nan, math.nan, math.nan, False, reason)
+
+
 def window(t_s: float, next_onset_s: float | None, s: GatingSettings) -> tuple[float, float]:
     start = t_s + s.blank_ms / 1000
     end = (
@@ -77,28 +81,10 @@ def features(
     i_blank = math.ceil((start - t0_s) * fs_hz - 1e-9)
     i_end = math.floor((end - t0_s) * fs_hz + 1e-9)
     if i_blank < 0 or i_end > samples.shape[0] or i_end - i_blank < 10:
-        return MWave(
-            channel,
-            pulse_t_s,
-            math.nan,
-            math.nan,
-            math.nan,
-            math.nan,
-            False,
-            "window outside the signal",
-        )
+        return invalid(channel, pulse_t_s, "window outside the signal")
     seg = samples[i_blank:i_end].astype(float)
     if not np.all(np.isfinite(seg)):
-        return MWave(
-            channel,
-            pulse_t_s,
-            math.nan,
-            math.nan,
-            math.nan,
-            math.nan,
-            False,
-            "non-finite samples in the window",
-        )
+        return invalid(channel, pulse_t_s, "non-finite samples in the window")
     t_rel = (i_blank + np.arange(seg.shape[0])) / fs_hz + t0_s - pulse_t_s
     if s.residual == "fit":
         seg = seg - _fitted_tail(seg, t_rel, fs_hz, s)
@@ -107,16 +93,7 @@ def features(
         keep = t_rel >= s.exclude_ms / 1000
     seg, t_rel = seg[keep], t_rel[keep]
     if seg.shape[0] < 10:
-        return MWave(
-            channel,
-            pulse_t_s,
-            math.nan,
-            math.nan,
-            math.nan,
-            math.nan,
-            False,
-            "window too short after exclusion",
-        )
+        return invalid(channel, pulse_t_s, "window too short after exclusion")
     hi, lo = int(np.argmax(seg)), int(np.argmin(seg))
     ptp = float(seg[hi] - seg[lo])
     thresh = 0.2 * max(abs(float(seg[hi])), abs(float(seg[lo])))

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from control.emg_gating import GatingSettings, MWave, features
+from control.emg_gating import GatingSettings, MWave, features, invalid
 
 SEARCH_S = 0.001
 MIN_BLANK_SAMPLES = 6
@@ -140,16 +140,7 @@ class EmgGate:
         start, end = t, nxt
         if any(g0 < end and g1 > start for g0, g1 in c.gaps):
             self.counters["windows_in_gaps"] += 1
-            return MWave(
-                channel,
-                t,
-                math.nan,
-                math.nan,
-                math.nan,
-                math.nan,
-                False,
-                "EMG block lost in the window",
-            )
+            return invalid(channel, t, "EMG block lost in the window")
         wave = features(c.buffer, self.fs, c.t0_s, channel, t, nxt, self.settings)
         if not wave.valid:
             self.counters["bad_samples" if "non-finite" in wave.reason else "invalid_windows"] += 1

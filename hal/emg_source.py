@@ -60,6 +60,26 @@ class ArraySource:
             )
 
 
+class _Replay:
+    """A recording loaded whole: ``data`` is samples x channels, in mV."""
+
+    channels: list[int]
+    data: NDArray[np.float64]
+    t0_s: float
+    sample_rate_hz: float
+    block_size: int
+
+    def blocks(self) -> Iterator[EmgBlock]:
+        for i in range(0, self.data.shape[0], self.block_size):
+            for j, ch in enumerate(self.channels):
+                yield EmgBlock(
+                    ch,
+                    self.t0_s + i / self.sample_rate_hz,
+                    self.sample_rate_hz,
+                    self.data[i : i + self.block_size, j].copy(),
+                )
+
+
 # -------------------------------------------------------------------- CSV
 def write_csv(
     path: Path, t0_s: float, sample_rate_hz: float, channels: dict[int, NDArray[np.float64]]
@@ -75,7 +95,7 @@ def write_csv(
             )
 
 
-class CsvReplay:
+class CsvReplay(_Replay):
     def __init__(self, path: Path | str, expected_rate_hz: float, block_size: int = 1000):
         self.path = Path(path)
         self.block_size = block_size
@@ -112,16 +132,6 @@ class CsvReplay:
         self.sample_rate_hz = expected_rate_hz
         self.t0_s = float(data[0, 0])
         self.data = data[:, 1:]
-
-    def blocks(self) -> Iterator[EmgBlock]:
-        for i in range(0, self.data.shape[0], self.block_size):
-            for j, ch in enumerate(self.channels):
-                yield EmgBlock(
-                    ch,
-                    self.t0_s + i / self.sample_rate_hz,
-                    self.sample_rate_hz,
-                    self.data[i : i + self.block_size, j].copy(),
-                )
 
 
 # -------------------------------------------------------------------- EDF+
@@ -182,7 +192,7 @@ def write_edf(
                 fh.write(digital.astype("<i2").tobytes())
 
 
-class EdfReplay:
+class EdfReplay(_Replay):
     def __init__(self, path: Path | str, expected_rate_hz: float, block_size: int = 1000):
         self.path = Path(path)
         self.block_size = block_size
@@ -247,13 +257,3 @@ class EdfReplay:
                 self.t0_s = 0.0
         if not math.isfinite(self.t0_s):
             raise EmgFileError(path, "device start time is not finite")
-
-    def blocks(self) -> Iterator[EmgBlock]:
-        for i in range(0, self.data.shape[0], self.block_size):
-            for j, ch in enumerate(self.channels):
-                yield EmgBlock(
-                    ch,
-                    self.t0_s + i / self.sample_rate_hz,
-                    self.sample_rate_hz,
-                    self.data[i : i + self.block_size, j].copy(),
-                )
