@@ -29,13 +29,7 @@ def main() -> int:
     args = parser.parse_args()
     train = PulseTrain.train(0, 2.0, 22, 150, 300)
     res = GiatMizrahiPlant().simulate(train, train.t_s)
-    drive = PulseDrive(
-        train.t_s,
-        train.current_ma,
-        train.pulse_width_us,
-        res.observables["recruited_fraction"],
-        res.observables["fatigue_factor"],
-    )
+    drive = PulseDrive.from_plant(train, res)
     rec = EmgGenerator(seed=2).synthesize(drive, 0.0, int(2.0 * FS))
     s = GatingSettings()
     k0 = 30

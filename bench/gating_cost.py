@@ -32,13 +32,7 @@ def main() -> int:
     for ch in range(6):
         train = PulseTrain.train(ch * 0.0033, args.seconds, 50, 180, 300)
         res = GiatMizrahiPlant().simulate(train, train.t_s)
-        drive = PulseDrive(
-            train.t_s,
-            train.current_ma,
-            train.pulse_width_us,
-            res.observables["recruited_fraction"],
-            res.observables["fatigue_factor"],
-        )
+        drive = PulseDrive.from_plant(train, res)
         signals.append(EmgGenerator(seed=ch).synthesize(drive, 0.0, int(args.seconds * FS) + 500))
         pulses.append(train.t_s)
     # Each electrode sees its own channel's artefact (as the simulator makes

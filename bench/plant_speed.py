@@ -67,14 +67,7 @@ def giat_rows(seconds: float, ref_s: float) -> list[str]:
 
     t2 = time.perf_counter()
     for plant_result, train in zip(results, tr, strict=True):
-        at = np.clip(np.searchsorted(t_out, train.t_s), 0, t_out.size - 1)
-        drive = PulseDrive(
-            train.t_s,
-            train.current_ma,
-            train.pulse_width_us,
-            plant_result.observables["recruited_fraction"][at],
-            plant_result.observables["fatigue_factor"][at],
-        )
+        drive = PulseDrive.from_plant(train, plant_result)
         EmgGenerator(seed=1).synthesize(drive, 0.0, int(seconds * 10_000))
     emg_wall = wall + (time.perf_counter() - t2)
     return [

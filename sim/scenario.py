@@ -248,13 +248,7 @@ def _emg(
     assert scenario.emg is not None
     at = np.searchsorted(all_t, pulses.t_s)
     at = np.clip(at, 0, all_t.size - 1)
-    drive = PulseDrive(
-        pulses.t_s,
-        np.nan_to_num(pulses.current_ma, nan=400.0),
-        pulses.pulse_width_us,
-        res.observables["recruited_fraction"][at],
-        res.observables["fatigue_factor"][at],
-    )
+    drive = PulseDrive.from_plant(pulses, res)
     gen = EmgGenerator(load_emg(), seed=scenario.emg.seed)
     truth = gen.truth(drive)
     force = res.observables["force_n"][at]

@@ -16,13 +16,7 @@ FS = 10_000.0
 def run(f_hz: float, seconds: float, current_ma: float = 180.0, seed: int = 4):  # type: ignore[no-untyped-def]
     train = PulseTrain.train(0, seconds, f_hz, current_ma, 300)
     res = GiatMizrahiPlant().simulate(train, train.t_s)
-    drive = PulseDrive(
-        train.t_s,
-        train.current_ma,
-        train.pulse_width_us,
-        res.observables["recruited_fraction"],
-        res.observables["fatigue_factor"],
-    )
+    drive = PulseDrive.from_plant(train, res)
     rec = EmgGenerator(seed=seed).synthesize(drive, 0.0, int(seconds * FS) + 500)
     return train, res, rec
 

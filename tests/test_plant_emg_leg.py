@@ -17,13 +17,7 @@ FS = 10_000
 def fatiguing_drive(seconds: float = 120.0, f: float = 22.0) -> PulseDrive:
     train = PulseTrain.train(0, seconds, f, 150, 300)
     res = GiatMizrahiPlant().simulate(train, train.t_s)
-    return PulseDrive(
-        train.t_s,
-        train.current_ma,
-        train.pulse_width_us,
-        res.observables["recruited_fraction"],
-        res.observables["fatigue_factor"],
-    )
+    return PulseDrive.from_plant(train, res)
 
 
 def test_ptp_follows_the_power_law_of_eq_2_2() -> None:

@@ -32,6 +32,7 @@ from numpy.typing import NDArray
 from pydantic import Field
 
 from hal.config_loader import FrozenModel, load_model
+from sim.plant.base import PlantResult, PulseTrain
 from sim.plant.params import PLANT_DIR
 
 TAIL_S = 0.04  # how long one pulse's waveform can reach after its onset
@@ -76,6 +77,20 @@ class PulseDrive:
     pulse_width_us: NDArray[np.float64]
     recruited: NDArray[np.float64]
     force_ratio: NDArray[np.float64]  # normalised force F/F0 from the fatigue state
+
+    @classmethod
+    def from_plant(cls, pulses: PulseTrain, result: PlantResult) -> PulseDrive:
+        """The plant's recruitment and fatigue state at each pulse (its result
+        sampled at, or first after, each pulse time). A pulse without a
+        current (full activation) makes the artefact of the hardware maximum."""
+        at = np.clip(np.searchsorted(result.t_s, pulses.t_s), 0, result.t_s.size - 1)
+        return cls(
+            pulses.t_s,
+            np.nan_to_num(pulses.current_ma, nan=400.0),
+            pulses.pulse_width_us,
+            result.observables["recruited_fraction"][at],
+            result.observables["fatigue_factor"][at],
+        )
 
 
 @dataclass
