@@ -31,7 +31,7 @@ from numpy.typing import NDArray
 from control.emg_gating import GatingSettings, MWave, features, invalid
 
 SEARCH_S = 0.001
-MIN_BLANK_SAMPLES = 6
+MIN_BLANK_S = 0.0006  # a run of zeros this long is the suppressor's blank
 
 
 @dataclass
@@ -50,6 +50,7 @@ class EmgGate:
         self, sample_rate_hz: float, settings: GatingSettings | None = None, keep_s: float = 2.0
     ) -> None:
         self.fs = float(sample_rate_hz)
+        self.min_blank_samples = max(2, round(MIN_BLANK_S * self.fs))
         self.settings = settings or GatingSettings()
         self.keep_s = keep_s
         self.counters: Counter[str] = Counter()
@@ -150,15 +151,15 @@ class EmgGate:
         """Start of the suppressor's run of exact zeros near t, if there is one."""
         assert c.buffer is not None and c.t0_s is not None
         lo = math.floor((t - SEARCH_S - c.t0_s) * self.fs)
-        hi = math.ceil((t + SEARCH_S - c.t0_s) * self.fs) + MIN_BLANK_SAMPLES
+        hi = math.ceil((t + SEARCH_S - c.t0_s) * self.fs) + self.min_blank_samples
         if lo < 0 or hi > c.buffer.size:
             return None  # the search window is not (fully) in the buffer
         zero = c.buffer[lo:hi] == 0.0
         run = 0
         for k, z in enumerate(zero):
             run = run + 1 if z else 0
-            if run == MIN_BLANK_SAMPLES:
-                onset = c.t0_s + (lo + k - MIN_BLANK_SAMPLES + 1) / self.fs
+            if run == self.min_blank_samples:
+                onset = c.t0_s + (lo + k - self.min_blank_samples + 1) / self.fs
                 return onset if abs(onset - t) <= SEARCH_S + 1.0 / self.fs else None
         return None
 

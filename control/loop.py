@@ -19,13 +19,16 @@ from __future__ import annotations
 import gc
 import os
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from control.emg_monitor import EmgMonitor, MWaveFeature
 from control.program import WalkingProgram
 from control.supervisor import Approved, SafetySupervisor
 from control.walker_fsm import WalkerState, WalkerStateMachine
+from hal.emg_source import EmgBlock
 from hal.errors import CommandError
 from hal.profile import HardwareProfile
 from hal.protocol import Control, EStopSource, Handle, Phase, Role
@@ -186,7 +189,22 @@ class HostLoop:
         self._t0_ns = time.perf_counter_ns()
         self.stop_requested = False
         self.script: ScriptedSource | None = None
+        self.emg: EmgMonitor | None = None
+        self._emg_blocks: Callable[[], list[EmgBlock]] | None = None
+        self._emg_pulses: deque[tuple[int, float]] = deque(maxlen=10_000)
+        self.features: deque[MWaveFeature] = deque(maxlen=20_000)
         stim.on_walker(self._on_link_walker)
+
+    def attach_emg(
+        self,
+        monitor: EmgMonitor,
+        drain_blocks: Callable[[], list[EmgBlock]],
+        subscribe_pulses: Callable[[Callable[[Any], None]], None],
+    ) -> None:
+        """Gate the EMG on the device's pulse reports inside the loop; each
+        tick's M-wave features go to the monitor's subscribers."""
+        self.emg, self._emg_blocks = monitor, drain_blocks
+        subscribe_pulses(lambda ev: self._emg_pulses.append((ev.channel, ev.device_time_us / 1e6)))
 
     # ------------------------------------------------------------- set-up
     def program_device(self) -> None:
@@ -271,6 +289,7 @@ class HostLoop:
         if approved.swing_cut:
             self.fsm.end_swing_now(t, "supervisor: swing too long")
         self._send(approved)
+        self._poll_emg()
         self.timeline.append(
             TimelineRow(
                 round(t, 4),
@@ -280,6 +299,16 @@ class HostLoop:
             )
         )
         return approved
+
+    def _poll_emg(self) -> None:
+        if self.emg is None or self._emg_blocks is None:
+            return
+        # Pulses first: a block's windows are cut at the next pulse's onset.
+        while self._emg_pulses:
+            self.emg.add_pulse(*self._emg_pulses.popleft())
+        for block in self._emg_blocks():
+            self.emg.add_block(block)
+        self.features.extend(self.emg.poll())
 
     def _is_estop_chord(self, ev: WalkerEvent) -> bool:
         if ev.control is not Control.SWING or ev.kind is not Kind.PRESS:

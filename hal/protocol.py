@@ -42,6 +42,10 @@ class Field(IntEnum):
     CONFIRM = 13
     PROTOCOL_VERSION = 14
     MESSAGE = 15
+    EMG_CHANNELS = 16
+    EMG_RATE = 17
+    BLANK = 18
+    END_MARGIN = 19
 
 
 class DeviceState(IntEnum):
@@ -126,10 +130,21 @@ COMMANDS = frozenset(
         "ResetEmergencyStop",
         "SetSafetyTiming",
         "SetFallback",
+        "SetEmgStream",
+        "SetSuppressor",
         "EmergencyStop",
     }
 )
 HOST_TO_DEVICE = COMMANDS | {"HostHeartbeat"}
 DEVICE_TO_HOST = frozenset(
-    {"CommandAck", "DeviceStatus", "ChannelStatus", "PulseSync", "WalkerInput"}
+    {
+        "CommandAck",
+        "DeviceStatus",
+        "ChannelStatus",
+        "SuppressorStatus",
+        "PulseSync",
+        "WalkerInput",
+        "EmgTimebase",
+        "EmgSamples",
+    }
 )

@@ -17,8 +17,9 @@ from hal.device_time import DeviceTimeUnwrapper
 from hal.endpoint import MessageEndpoint
 from hal.profile import HardwareProfile, default_hardware_profile
 from hal.protocol import HOST_TO_DEVICE, Control, DeviceState, Handle, Role
-from hal.transport import FrameTransport
+from hal.transport import CanFrameTransport, FrameTransport
 from hal.walker import WalkerScript
+from sim.emg_device import DeviceEmg
 from sim.firmware import Firmware, Outgoing
 from sim.plant_bank import PlantBank, StandingModel
 
@@ -35,6 +36,8 @@ class DeviceRunner:
     ) -> None:
         self.endpoint = MessageEndpoint(transport, accepts=HOST_TO_DEVICE)
         self.firmware = Firmware(profile or default_hardware_profile())
+        if isinstance(transport, CanFrameTransport):
+            self.firmware.link_kind = "can"
         self._clock_ns = clock_ns
         self._t0_ns = clock_ns()
         self._lock = threading.Lock()
@@ -46,11 +49,12 @@ class DeviceRunner:
         self.fault: Exception | None = None
         self.standing: StandingModel | None = None
         self._pulse_clock = DeviceTimeUnwrapper()
+        self.emg = DeviceEmg(self.firmware, plants)
 
     @property
     def counters(self) -> dict[str, int]:
         merged = self.endpoint.counters.snapshot()
-        for key, value in self.firmware.counts.items():
+        for key, value in (*self.firmware.counts.items(), *self.emg.counts.items()):
             merged[key] = merged.get(key, 0) + value
         return merged
 
@@ -153,14 +157,17 @@ class DeviceRunner:
 
     def _send(self, outgoing: list[Outgoing]) -> None:
         for name, signals in outgoing:
-            if name == "PulseSync" and self.plants is not None:
+            if name == "PulseSync":
                 ch = int(signals["channel"])
-                self.plants.on_pulse(
+                pulse = (
                     ch,
                     self._pulse_clock.unwrap(int(signals["device_time_us"])),
                     float(signals["current_ma"]),
                     float(self.firmware.channels[ch].pulse_width_us),
                 )
+                if self.plants is not None:
+                    self.plants.on_pulse(*pulse)
+                self.emg.on_pulse(*pulse)
             self.endpoint.send(name, signals)
 
     def _handle(self, msg: Decoded) -> None:
@@ -186,6 +193,7 @@ class DeviceRunner:
                     if self.plants is not None:
                         self.plants.advance(now)
                         self._log_forces(now)
+                    self._send(self.emg.produce(now))
             except OSError:
                 if self._stop.is_set():
                     return

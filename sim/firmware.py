@@ -15,6 +15,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 from hal.catalog import Decoded
+from hal.emg_link import LinkKind, stream_problem, suppressor_problem
 from hal.profile import HardwareProfile
 from hal.protocol import (
     HOST_TO_DEVICE,
@@ -43,6 +44,7 @@ BATTERY_MA_S_FULL = 200.0 * 4 * 5400.0
 LOW_BATTERY_PCT = 15.0
 CATCH_UP_LIMIT_US = 500_000
 STANDING_ROLES = (Role.QUAD_L, Role.QUAD_R, Role.GLUTEAL_L, Role.GLUTEAL_R)
+EMG_TIMEBASE_PERIOD_US = 1_000_000
 
 
 class Nack(Exception):
@@ -118,6 +120,15 @@ class Firmware:
     _next_status_us: int = 0
     _status_round: int = 0
     _last_tick_us: int | None = None
+    link_kind: LinkKind = "serial"
+    emg_mask: int = 0
+    emg_rate_hz: int = 0
+    emg_t0_us: int = 0
+    emg_stream_id: int = 0  # bumped at each (re)start, so the sampler restarts at index 0
+    _next_timebase_us: int = 0
+    suppressor_blank_us: int = 1000
+    suppressor_end_margin_us: int = 1450
+    suppressor_enabled: bool = True
 
     def __post_init__(self) -> None:
         self.channels = {c: ChannelState(c) for c in range(1, self.profile.channel_count + 1)}
@@ -254,6 +265,7 @@ class Firmware:
             self.connected = True
             self.session_nonce = nonce
             self._last_hb_counter = None  # a new host counts its heartbeats afresh
+            self.emg_mask = self.emg_rate_hz = 0  # a new session asks for its own stream
             self._log(now_us, "connect", session_nonce=nonce)
             if replaced:
                 # The old host's intent is unknown to the new one: treat it as
@@ -271,6 +283,8 @@ class Firmware:
             "ResetEmergencyStop": self._reset_estop,
             "SetSafetyTiming": self._set_timing,
             "SetFallback": self._set_fallback,
+            "SetEmgStream": self._set_emg_stream,
+            "SetSuppressor": self._set_suppressor,
         }.get(name)
         if handler is None:
             raise Nack(NackCode.UNSUPPORTED, Field.MESSAGE)
@@ -405,6 +419,36 @@ class Firmware:
         ch.role, ch.hold_current_ma = Role(role), hold
 
     # ------------------------------------------------------------ safe stops
+    def _set_emg_stream(self, s: Mapping[str, float | int], now_us: int) -> None:
+        mask, rate = int(s["channel_mask"]), int(s["sample_rate_hz"])
+        problem = stream_problem(mask, rate, self.profile, self.link_kind)
+        if problem is not None:
+            fld, reason = problem
+            self._log(now_us, "emg_stream_refused", reason=reason)
+            if fld == "channels":
+                raise Nack(NackCode.BAD_CHANNEL, Field.EMG_CHANNELS)
+            raise Nack(
+                NackCode.OUT_OF_RANGE if fld == "rate" else NackCode.BAD_VALUE, Field.EMG_RATE
+            )
+        if mask == 0 or rate == 0:
+            self.emg_mask = self.emg_rate_hz = 0
+            return
+        self.emg_mask, self.emg_rate_hz = mask, rate
+        self.emg_t0_us = now_us
+        self.emg_stream_id += 1
+        self._next_timebase_us = now_us  # at once, then every second
+
+    def _set_suppressor(self, s: Mapping[str, float | int], now_us: int) -> None:
+        blank, margin = int(s["blank_us"]), int(s["end_margin_us"])
+        problem = suppressor_problem(blank, margin, self.profile)
+        if problem is not None:
+            self._log(now_us, "suppressor_refused", reason=problem[1])
+            raise Nack(
+                NackCode.OUT_OF_RANGE, Field.BLANK if problem[0] == "blank" else Field.END_MARGIN
+            )
+        self.suppressor_blank_us, self.suppressor_end_margin_us = blank, margin
+        self.suppressor_enabled = bool(s["enabled"])
+
     def _estop(self, source: EStopSource, now_us: int) -> None:
         if self.state is not DeviceState.ESTOP:
             self._log(now_us, "estop", source=source.name)
@@ -469,6 +513,18 @@ class Firmware:
             self._zero_all()
             self._log(now_us, "fallback_done")
         out.extend(self._pulses(now_us))
+        if self.emg_mask and now_us >= self._next_timebase_us:
+            out.append(
+                (
+                    "EmgTimebase",
+                    {
+                        "stream_t0_us": self.emg_t0_us & 0xFFFFFFFF,
+                        "sample_rate_hz": self.emg_rate_hz,
+                        "channel_mask": self.emg_mask,
+                    },
+                )
+            )
+            self._next_timebase_us = now_us + EMG_TIMEBASE_PERIOD_US
         self._drain_battery(now_us)
         if now_us >= self._next_status_us:
             out.extend(self._status(now_us))
@@ -550,6 +606,16 @@ class Firmware:
                         },
                     )
                 )
+            out.append(
+                (
+                    "SuppressorStatus",
+                    {
+                        "blank_us": self.suppressor_blank_us,
+                        "end_margin_us": self.suppressor_end_margin_us,
+                        "enabled": int(self.suppressor_enabled),
+                    },
+                )
+            )
         return out
 
     def walker_event(

@@ -14,17 +14,19 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import TracebackType
 
 from hal.catalog import Decoded
 from hal.device_time import DeviceTimeUnwrapper
+from hal.emg_link import LinkEmgAssembler, LinkKind, stream_problem, suppressor_problem
 from hal.errors import DeviceLost
 from hal.host_link import HostLink, LinkTiming
 from hal.link import LinkSettings, open_transport
 from hal.profile import HardwareProfile, default_hardware_profile
 from hal.protocol import RESET_CONFIRM, DeviceState, EStopSource, Phase, Role
+from hal.transport import CanFrameTransport
 from stimulator.dosimetry import DoseFigures, dose
 from stimulator.limits import LimitError, check_ceiling, check_channel_number, check_setting
 
@@ -103,6 +105,8 @@ class StimulatorClient:
         self._pulse_listeners: list[Callable[[PulseEvent], None]] = []
         self._walker_listeners: list[Callable[[WalkerEvent], None]] = []
         self._status_changed = threading.Condition()
+        self.emg = LinkEmgAssembler(self._unwrap.unwrap)
+        self.suppressor_report: dict[str, int] | None = None
         link.subscribe(self._on_message)
         link.on_link_change(self._on_link_change)
 
@@ -246,6 +250,34 @@ class StimulatorClient:
     def reset_emergency_stop(self) -> None:
         self.link.command("ResetEmergencyStop", {"confirm": RESET_CONFIRM})
 
+    @property
+    def link_kind(self) -> LinkKind:
+        return "can" if isinstance(self.link.endpoint.transport, CanFrameTransport) else "serial"
+
+    def set_emg_stream(self, channels: Sequence[int], sample_rate_hz: int) -> None:
+        """Stream these channels' EMG (empty: stop); blocks arrive on
+        ``self.emg``. Refused on the host first if the link cannot carry it."""
+        for channel in channels:
+            check_channel_number(self.hardware, channel)
+        mask = sum(1 << (c - 1) for c in set(channels))
+        problem = stream_problem(mask, sample_rate_hz, self.hardware, self.link_kind)
+        if problem is not None:
+            raise LimitError(f"emg_{problem[0]}", sample_rate_hz, problem[1])
+        # Before the command: the device's timebase may overtake the ack.
+        self.emg.expect(mask, sample_rate_hz)
+        self.link.command("SetEmgStream", {"channel_mask": mask, "sample_rate_hz": sample_rate_hz})
+
+    def set_suppressor(self, blank_us: int, end_margin_us: int, enabled: bool = True) -> None:
+        """The hardware suppressor's timing (the same the host gate uses)."""
+        problem = suppressor_problem(blank_us, end_margin_us, self.hardware)
+        if problem is not None:
+            value = blank_us if problem[0] == "blank" else end_margin_us
+            raise LimitError(f"suppressor_{problem[0]}_us", value, problem[1])
+        self.link.command(
+            "SetSuppressor",
+            {"blank_us": blank_us, "end_margin_us": end_margin_us, "enabled": int(enabled)},
+        )
+
     def send_unchecked(self, name: str, **signals: float) -> Decoded:
         """Bench and test use only: send a command with no host-side check, to
         show the device enforcing its limits on its own."""
@@ -300,7 +332,12 @@ class StimulatorClient:
 
     def _on_message(self, msg: Decoded, host_rx_ns: int) -> None:
         s = msg.signals
-        if msg.name == "PulseSync":
+        if msg.name in ("EmgSamples", "EmgTimebase"):
+            self.emg.on_message(msg, host_rx_ns)
+            return
+        if msg.name == "SuppressorStatus":
+            self.suppressor_report = {k: int(v) for k, v in s.items()}
+        elif msg.name == "PulseSync":
             event = PulseEvent(
                 int(s["channel"]),
                 float(s["current_ma"]),

@@ -9,8 +9,10 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from control.emg_gating import GatingSettings
+from control.emg_monitor import EmgMonitor
 from control.ipc import StdioIpc
-from control.loop import HostLoop, try_realtime
+from control.loop import ChannelPlan, HostLoop, try_realtime
 from control.program import WalkingProgram
 from hal.catalog import CONFIGS_DIR
 from hal.config_loader import ConfigError, load_model
@@ -35,6 +37,12 @@ def main(argv: list[str] | None = None) -> int:
         "--program", type=Path, default=CONFIGS_DIR / "programs" / "standard-walk.yaml"
     )
     parser.add_argument("--rate-hz", type=float, default=50.0)
+    parser.add_argument(
+        "--emg",
+        metavar="CH[,CH]",
+        help="stream these channels' EMG from the device and publish M-wave features",
+    )
+    parser.add_argument("--emg-rate-hz", type=int, default=2500)
     args = parser.parse_args(argv)
     ipc = StdioIpc(sys.stdin, sys.stdout)
     try:
@@ -85,6 +93,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         loop.program_device()
+        if args.emg:
+            _start_emg(stim, loop, plans, args.emg, args.emg_rate_hz, ipc)
         ipc.send("ready", realtime=try_realtime(), link=args.link)
         ipc.serve(handle)
         shown = 0
@@ -102,6 +112,25 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         stim.close()
     return 0
+
+
+def _start_emg(
+    stim: StimulatorClient,
+    loop: HostLoop,
+    plans: list[ChannelPlan],
+    channels_arg: str,
+    rate_hz: int,
+    ipc: StdioIpc,
+) -> None:
+    """The hardware suppressor gets the same timing the host gate uses."""
+    channels = [int(c) for c in channels_arg.split(",")]
+    freq = {p.channel: p.frequency_hz for p in plans}
+    settings = GatingSettings(nominal_period_ms=1000.0 / min(freq.get(c, 20.0) for c in channels))
+    stim.set_suppressor(round(settings.blank_ms * 1000), round(settings.guard_ms * 1000))
+    stim.set_emg_stream(channels, rate_hz)
+    monitor = EmgMonitor(rate_hz, settings)
+    monitor.subscribe(lambda f: ipc.send("mwave", **f.as_dict()))
+    loop.attach_emg(monitor, stim.emg.drain, stim.on_pulse)
 
 
 if __name__ == "__main__":

@@ -106,5 +106,9 @@ def test_random_payloads_are_rejected_or_decode_in_range(name: str, payload: byt
     message = catalog.db.get_message_by_name(name)
     for sig in message.signals:
         if sig.name in decoded.signals:
-            raw_max = ((1 << sig.length) - 1) * sig.scale + sig.offset
-            assert 0 <= decoded.signals[sig.name] <= raw_max + 1e-9
+            if sig.is_signed:
+                raw_min, raw_max = -(1 << (sig.length - 1)), (1 << (sig.length - 1)) - 1
+            else:
+                raw_min, raw_max = 0, (1 << sig.length) - 1
+            lo, hi = raw_min * sig.scale + sig.offset, raw_max * sig.scale + sig.offset
+            assert lo - 1e-9 <= decoded.signals[sig.name] <= hi + 1e-9

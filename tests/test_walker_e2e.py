@@ -23,9 +23,11 @@ import yaml
 from hal.catalog import CONFIGS_DIR
 
 
-def fast_configs(tmp: Path) -> tuple[Path, Path]:
+def fast_configs(tmp: Path, baudrate: int | None = None) -> tuple[Path, Path]:
     hw = yaml.safe_load((CONFIGS_DIR / "hardware" / "mizrahi-6ch.yaml").read_text())
     hw["safe_behaviour"] = {"grace_ms": 600, "ramp_down_ms": 1000}
+    if baudrate is not None:
+        hw["link"]["serial_baudrate"] = baudrate
     prog = yaml.safe_load((CONFIGS_DIR / "programs" / "standard-walk.yaml").read_text())
     prog["stand_up"]["ramp_s"] = 0.5
     prog["sit_down"]["ramp_s"] = 0.5
@@ -36,9 +38,15 @@ def fast_configs(tmp: Path) -> tuple[Path, Path]:
 
 
 class Session:
-    def __init__(self, tmp: Path) -> None:
+    def __init__(
+        self,
+        tmp: Path,
+        device_args: tuple[str, ...] = (),
+        host_args: tuple[str, ...] = (),
+        baudrate: int | None = None,
+    ) -> None:
         self.log = tmp / "device.jsonl"
-        hw, prog = fast_configs(tmp)
+        hw, prog = fast_configs(tmp, baudrate)
         self.device = subprocess.Popen(
             [
                 sys.executable,
@@ -50,6 +58,7 @@ class Session:
                 str(self.log),
                 "--profile",
                 str(hw),
+                *device_args,
             ],
             stdout=subprocess.PIPE,
             text=True,
@@ -67,6 +76,7 @@ class Session:
                 str(hw),
                 "--program",
                 str(prog),
+                *host_args,
             ],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,

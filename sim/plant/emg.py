@@ -77,6 +77,9 @@ class PulseDrive:
     pulse_width_us: NDArray[np.float64]
     recruited: NDArray[np.float64]
     force_ratio: NDArray[np.float64]  # normalised force F/F0 from the fatigue state
+    # Start of each pulse's bout, when the caller holds only recent pulses (the
+    # device's streaming sampler); None: found from the gaps between pulses.
+    bout_start_s: NDArray[np.float64] | None = None
 
     @classmethod
     def from_plant(cls, pulses: PulseTrain, result: PlantResult) -> PulseDrive:
@@ -130,8 +133,11 @@ class EmgGenerator:
     def truth(self, drive: PulseDrive) -> EmgTruth:
         q = self.params
         t = drive.t_s
-        gaps = np.diff(t, prepend=-np.inf)
-        bout_start = np.maximum.accumulate(np.where(gaps > q.bout_gap_s, t, -np.inf))
+        if drive.bout_start_s is not None:
+            bout_start = drive.bout_start_s
+        else:
+            gaps = np.diff(t, prepend=-np.inf)
+            bout_start = np.maximum.accumulate(np.where(gaps > q.bout_gap_s, t, -np.inf))
         tb = t - bout_start
         first = 1.0 - q.potentiation_c1 - q.potentiation_c2
         potentiation = (
