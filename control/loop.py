@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from control.emg_monitor import EmgMonitor, MWaveFeature
+from control.intensity import IntensityController
 from control.program import WalkingProgram
 from control.supervisor import Approved, SafetySupervisor
 from control.walker_fsm import WalkerState, WalkerStateMachine
@@ -45,6 +46,19 @@ from hal.walker import (
 
 SPIN_S = 0.0005
 ESTOP_CHORD_S = 0.3
+
+
+@dataclass
+class ControlledMuscle:
+    """A channel whose stance intensity the fatigue controller sets: the
+    target force now, and the latest measurement (bench transducer or EMG
+    estimate; None when there is none)."""
+
+    channel: int
+    controller: IntensityController
+    target_n: Callable[[float], float]
+    measured_n: Callable[[], float | None]
+    faults_seen: set[str] = field(default_factory=set)
 
 
 @dataclass(frozen=True)
@@ -193,6 +207,7 @@ class HostLoop:
         self._emg_blocks: Callable[[], list[EmgBlock]] | None = None
         self._emg_pulses: deque[tuple[int, float]] = deque(maxlen=10_000)
         self.features: deque[MWaveFeature] = deque(maxlen=20_000)
+        self.controlled: list[ControlledMuscle] = []
         stim.on_walker(self._on_link_walker)
 
     def attach_emg(
@@ -282,7 +297,9 @@ class HostLoop:
         demand = self.fsm.tick(t)
         for fe in demand.events:
             self._event(fe.t_s, fe.kind, fe.detail)
-        approved = self.supervisor.check(t, demand.phase, demand.currents_ma)
+        currents = self._intensity_control(t, demand.phase, demand.currents_ma)
+        # The supervisor stands between every demand, the controller's too, and the link.
+        approved = self.supervisor.check(t, demand.phase, currents)
         for v in approved.violations:
             if not approved.latched:
                 self._event(t, "supervisor", v)
@@ -299,6 +316,26 @@ class HostLoop:
             )
         )
         return approved
+
+    def _intensity_control(
+        self, t: float, phase: Phase, currents: dict[int, float]
+    ) -> dict[int, float]:
+        """In STANCE the controller sets its channels' intensity; in every
+        other phase the state machine does and the controller follows."""
+        if not self.controlled:
+            return currents
+        out = dict(currents)
+        for m in self.controlled:
+            if phase is not Phase.STANCE:
+                m.controller.follow(t, currents.get(m.channel, 0.0))
+                continue
+            result = m.controller.update(t, m.target_n(t), m.measured_n())
+            out[m.channel] = result.current_ma
+            for fault in set(result.faults) - m.faults_seen:
+                m.faults_seen.add(fault)
+                why = m.controller.events[-1][1] if m.controller.events else fault
+                self._event(t, "controller", f"channel {m.channel}: {why}")
+        return out
 
     def _poll_emg(self) -> None:
         if self.emg is None or self._emg_blocks is None:

@@ -13,7 +13,7 @@ from hal.config_loader import ConfigError, load_model
 from hal.errors import LinkError
 from hal.profile import HardwareProfile
 from hal.walker import WalkerScript
-from stimulator import bench, config_check, demo, walk_demo
+from stimulator import bench, calibrate, config_check, demo, evaluation, walk_demo
 from stimulator.patient import PatientProfile
 
 PLUGIN_GROUP = "fes.cli_commands"
@@ -75,6 +75,11 @@ def build_parser() -> argparse.ArgumentParser:
     lim.add_argument("--patient", type=Path, default=demo.DEFAULT_PATIENT)
     lim.add_argument("--stance-s", type=float, default=2.0)
 
+    sub.add_parser("evaluate", help="standing task with each intensity strategy", add_help=False)
+    sub.add_parser(
+        "calibrate", help="recruitment ramp / fatigue test -> patient profile", add_help=False
+    )
+
     # Commands that live in lower layers (the virtual device lives in sim/) are
     # found through entry points so this package never imports them directly.
     for name in _plugins():
@@ -85,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     plugins = _plugins()
+    own = {"evaluate": evaluation.main, "calibrate": calibrate.main}
+    if argv and argv[0] in own:
+        return own[argv[0]](argv[1:])
     if argv and argv[0] in plugins:
         plugin_main = plugins[argv[0]].load()  # type: ignore[attr-defined]
         return int(plugin_main(argv[1:]))

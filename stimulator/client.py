@@ -252,7 +252,9 @@ class StimulatorClient:
 
     @property
     def link_kind(self) -> LinkKind:
-        return "can" if isinstance(self.link.endpoint.transport, CanFrameTransport) else "serial"
+        transport = self.link.endpoint.transport
+        transport = getattr(transport, "host", transport)  # an embedded device's wrapper
+        return "can" if isinstance(transport, CanFrameTransport) else "serial"
 
     def set_emg_stream(self, channels: Sequence[int], sample_rate_hz: int) -> None:
         """Stream these channels' EMG (empty: stop); blocks arrive on

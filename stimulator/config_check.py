@@ -13,6 +13,7 @@ from hal.gamepad import GamepadMap
 from hal.profile import HardwareProfile
 from hal.walker import WalkerScript
 from stimulator.dosimetry import dose
+from stimulator.evaluation_config import EvaluationScenario
 from stimulator.patient import PatientProfile
 
 HARDWARE_DIR = CONFIGS_DIR / "hardware"
@@ -69,12 +70,18 @@ def _check_walker_script(data: dict[str, object], source: str) -> list[str]:
     return []
 
 
+def _check_evaluation(data: dict[str, object], source: str) -> list[str]:
+    validate_model(EvaluationScenario, data, source)
+    return []
+
+
 def _check_gamepad(data: dict[str, object], source: str) -> list[str]:
     validate_model(GamepadMap, data, source)
     return []
 
 
 CHECKERS: dict[str, Callable[[dict[str, object], str], list[str]]] = {
+    "evaluation_scenario": _check_evaluation,
     "gamepad_map": _check_gamepad,
     "hardware_profile": _check_hardware,
     "patient_profile": _check_patient,

@@ -9,6 +9,7 @@ from typing import Literal, Self
 from pydantic import Field, model_validator
 
 from control.loop import ChannelPlan
+from control.muscle_model import FatigueModel, MuscleModel, RecruitmentCurve
 from hal.config_loader import ConfigError, FrozenModel
 from hal.profile import HardwareProfile
 from hal.protocol import Role
@@ -41,12 +42,90 @@ class ChannelSetup(FrozenModel):
         return Role[self.role.upper()]
 
 
+class _Fit(FrozenModel):
+    ci95: dict[str, float] = Field(default_factory=dict)
+    r2: float = Field(ge=0.0, le=1.0)
+    bench: str = Field(min_length=1, max_length=64)
+    date: str = Field(pattern=r"^\d{4}-\d{2}-\d{2}$")
+
+
+class RecruitmentCalibration(_Fit):
+    threshold_ma: float = Field(ge=0.0, le=400.0)
+    slope_per_ma: float = Field(gt=0.0, le=1.0)
+    midpoint_ma: float = Field(ge=0.0, le=800.0)
+    max_force_n: float = Field(gt=0.0, le=10_000.0)
+
+    @model_validator(mode="after")
+    def _threshold_below_midpoint(self) -> Self:
+        if self.threshold_ma >= self.midpoint_ma:
+            raise ValueError(
+                f"threshold_ma {self.threshold_ma:g} is not below midpoint_ma {self.midpoint_ma:g}"
+            )
+        return self
+
+    def curve(self) -> RecruitmentCurve:
+        return RecruitmentCurve(
+            self.threshold_ma, self.slope_per_ma, self.midpoint_ma, self.max_force_n
+        )
+
+
+class FatigueCalibration(_Fit):
+    tau_fatigue_s: float = Field(gt=0.0, le=5000.0)
+    floor: float = Field(ge=0.0, le=0.95)
+    tau_recovery_s: float = Field(gt=0.0, le=10_000.0)
+
+    def model(self) -> FatigueModel:
+        return FatigueModel(self.tau_fatigue_s, self.floor, self.tau_recovery_s)
+
+
+class PtpForceCalibration(FrozenModel):
+    a: float = Field(gt=0.0, le=10.0)
+    b: float = Field(gt=0.0, le=5.0)
+    a_sd: float = Field(ge=0.0)
+    b_sd: float = Field(ge=0.0)
+    bench: str = Field(min_length=1, max_length=64)
+    date: str = Field(pattern=r"^\d{4}-\d{2}-\d{2}$")
+
+
+class ChannelCalibration(FrozenModel):
+    """What ``fes calibrate`` stored for a channel (stimulator/calibrate.py)."""
+
+    channel: int = Field(ge=1, le=6)
+    recruitment: RecruitmentCalibration | None = None
+    fatigue: FatigueCalibration | None = None
+    ptp_force: PtpForceCalibration | None = None
+
+
 class PatientProfile(FrozenModel):
     schema_version: Literal[1]
     kind: Literal["patient_profile"]
     patient_id: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")
     hardware_profile: str = Field(min_length=1, description="name of the hardware profile")
     channels: list[ChannelSetup] = Field(min_length=1, max_length=6)
+    calibration: list[ChannelCalibration] = Field(default_factory=list, max_length=6)
+
+    @model_validator(mode="after")
+    def _calibrated_channels_exist(self) -> Self:
+        mapped = {c.channel for c in self.channels}
+        seen: set[int] = set()
+        for cal in self.calibration:
+            if cal.channel not in mapped:
+                raise ValueError(f"calibration for channel {cal.channel}, which is not mapped")
+            if cal.channel in seen:
+                raise ValueError(f"channel {cal.channel} is calibrated twice")
+            seen.add(cal.channel)
+        return self
+
+    def calibration_for(self, channel: int) -> ChannelCalibration | None:
+        return next((c for c in self.calibration if c.channel == channel), None)
+
+    def muscle_model(self, channel: int) -> MuscleModel | None:
+        """The controller's model of this channel's muscle, once both the
+        ramp and the fatigue test have been fitted."""
+        cal = self.calibration_for(channel)
+        if cal is None or cal.recruitment is None or cal.fatigue is None:
+            return None
+        return MuscleModel(cal.recruitment.curve(), cal.fatigue.model())
 
     @model_validator(mode="after")
     def _unique_and_complete(self) -> Self:

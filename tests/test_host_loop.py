@@ -3,6 +3,8 @@ through conditioning, state machine, supervisor and link."""
 
 from __future__ import annotations
 
+import itertools
+
 import pytest
 
 from control.loop import HostLoop
@@ -80,3 +82,40 @@ def test_walker_estop_chord(loop) -> None:  # type: ignore[no-untyped-def]
     assert any(e["kind"] == "estop" for e in loop.events)
     loop.reset_emergency_stop()
     assert loop.state is WalkerState.STANDBY
+
+
+def test_fatigue_controller_runs_in_the_loop_behind_the_supervisor() -> None:
+    """Stance intensity of both quadriceps from the controller, fed by the
+    bench's force transducers (the embedded device's muscles); the stand-up
+    ramp stays the state machine's and the supervisor still bounds every
+    command (ceiling 220 mA, rise rate)."""
+    from control.intensity import ControllerSettings, IntensityController
+    from control.loop import ControlledMuscle
+    from control.muscle_model import FatigueModel, MuscleModel, RecruitmentCurve
+
+    hardware = load_model(HardwareProfile, DEFAULT_HARDWARE)
+    patient = load_model(PatientProfile, DEFAULT_PATIENT)
+    model = MuscleModel(RecruitmentCurve(31.0, 0.02, 112.0, 448.0), FatigueModel(70.0, 0.0, 300.0))
+    with StimulatorClient.open("sim:can?plant=1", hardware) as stim:
+        bank = stim.link.endpoint.transport.device.plants  # type: ignore[attr-defined]
+        host = HostLoop(stim, channel_plans(patient), FAST)
+        host.program_device()
+        for ch in (1, 2):
+            ctrl = IntensityController(
+                model, 400.0, "feedforward_feedback", ControllerSettings(max_rise_ma_per_s=5000)
+            )
+            host.controlled.append(
+                ControlledMuscle(ch, ctrl, lambda _t: 200.0, lambda ch=ch: bank.force_n(ch))
+            )
+        host.script = ScriptedSource(press(0.2, R, Control.RUN))
+        host.run(until=lambda h: h.now_s() > 4.0)
+    stance = [r for r in host.timeline if r.state == "STANCE"]
+    assert stance
+    late = [r for r in stance if r.t_s > 3.0]
+    # the controller took the program's 160 mA down to what 200 N needs (~100 mA)
+    assert all(85 <= r.commanded_ma[1] <= 125 for r in late), [r.commanded_ma[1] for r in late]
+    assert all(r.commanded_ma[c] <= 220 for r in host.timeline for c in (1, 2))
+    assert abs(bank.force_n(1) - 200.0) < 20.0
+    # the supervisor's rise-rate limit (1200 mA/s) held although the controller allowed more
+    rises = [b.commanded_ma[1] - a.commanded_ma[1] for a, b in itertools.pairwise(stance)]
+    assert max(rises) <= 1200 * 0.03
