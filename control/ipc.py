@@ -7,19 +7,33 @@ Commands (stdin, one JSON object per line):
     {"cmd": "press", "handle": "left", "control": "swing", "hold_s": 0.1}
                       handle left|right; control run|swing|lateral|medial|forward|backward
     {"cmd": "status"}                                 answer with one status line
+    {"cmd": "arm"} / {"cmd": "disarm"}                disarm is refused unless seated (STANDBY)
+    {"cmd": "set_ceiling", "channel": 1, "ceiling_ma": 180}
+                      refused with the reason if out of range; applied to host and device
     {"cmd": "stop"}                                   leave the loop (outputs off, disarmed)
+
+When stdin closes (the console went away) the loop does *not* stop a standing
+patient: it carries on with the walker's controls and stops, and leaves once
+the patient is seated.
 
 Output (stdout, one JSON object per line): {"type": "ready", ...} once the
 device is programmed and armed; {"type": "event", ...} for every loop event
 (transitions, refusals, supervisor corrections, faults); {"type": "status",
 ...} on request; {"type": "error", "detail": ...} for a command that could
-not be parsed (nothing else happens); {"type": "done", "stats": ...} at exit.
+not be parsed (nothing else happens); {"type": "done", "stats": ...} at exit; and, for the
+session record, {"type": "command", ...} for every command's outcome,
+{"type": "telemetry", ...} at 20 Hz, {"type": "mwave", ...} per pulse with EMG.
 
-A malformed line is reported and ignored: the loop never stops for it."""
+A malformed line is reported and ignored: the loop never stops for it.
+Sending never blocks the loop: lines go through a bounded queue to a writer
+thread (each flushed as written); if the reader stops reading, lines beyond
+the bound are dropped and counted (``dropped``), the loop runs on."""
 
 from __future__ import annotations
 
 import json
+import math
+import queue
 import threading
 from collections.abc import Callable
 from typing import IO, Any
@@ -41,8 +55,20 @@ def parse_command(line: str) -> dict[str, Any]:
     if not isinstance(msg, dict) or not isinstance(msg.get("cmd"), str):
         raise IpcError("expected an object with a string 'cmd'")
     cmd = msg["cmd"]
-    if cmd in ("estop", "reset", "status", "stop"):
+    if cmd in ("estop", "reset", "status", "stop", "arm", "disarm"):
         return {"cmd": cmd}
+    if cmd == "set_ceiling":
+        channel, ceiling = msg.get("channel"), msg.get("ceiling_ma")
+        if not isinstance(channel, int) or isinstance(channel, bool) or not 1 <= channel <= 6:
+            raise IpcError(f"set_ceiling: channel {channel!r} (allowed: 1-6)")
+        if (
+            not isinstance(ceiling, int | float)
+            or isinstance(ceiling, bool)
+            or not math.isfinite(ceiling)
+            or not 0 <= ceiling <= 400
+        ):
+            raise IpcError(f"set_ceiling: ceiling_ma {ceiling!r} (allowed: 0-400 mA)")
+        return {"cmd": "set_ceiling", "channel": channel, "ceiling_ma": float(ceiling)}
     if cmd == "press":
         handle, control = msg.get("handle"), msg.get("control")
         if handle not in ("left", "right"):
@@ -62,15 +88,41 @@ def parse_command(line: str) -> dict[str, Any]:
 
 
 class StdioIpc:
-    def __init__(self, inp: IO[str], out: IO[str]) -> None:
+    def __init__(self, inp: IO[str], out: IO[str], max_backlog: int = 20_000) -> None:
         self.inp = inp
         self.out = out
-        self._lock = threading.Lock()
+        self.dropped = 0
+        self._queue: queue.Queue[str | None] = queue.Queue(maxsize=max_backlog)
+        self._writer = threading.Thread(target=self._write, name="loop-ipc-out", daemon=True)
+        self._writer.start()
 
     def send(self, msg_type: str, /, **payload: Any) -> None:
-        with self._lock:
-            self.out.write(json.dumps({"type": msg_type, **payload}, default=str) + "\n")
-            self.out.flush()
+        line = json.dumps({"type": msg_type, **payload}, default=str) + "\n"
+        try:
+            self._queue.put_nowait(line)
+        except queue.Full:
+            self.dropped += 1
+
+    def _write(self) -> None:
+        while True:
+            line = self._queue.get()
+            if line is None:
+                return
+            try:
+                self.out.write(line)
+                self.out.flush()
+            except (OSError, ValueError):
+                self.dropped += 1  # the reader is gone; keep draining
+
+    def flush(self, timeout_s: float = 2.0) -> None:
+        """Wait until everything sent so far is written (at exit, in tests)."""
+        try:
+            self._queue.put(None, timeout=timeout_s)
+        except queue.Full:
+            return
+        self._writer.join(timeout_s)
+        self._writer = threading.Thread(target=self._write, name="loop-ipc-out", daemon=True)
+        self._writer.start()
 
     def serve(self, handle: Callable[[dict[str, Any]], None]) -> threading.Thread:
         def reader() -> None:
@@ -81,7 +133,7 @@ class StdioIpc:
                     handle(parse_command(line))
                 except IpcError as exc:
                     self.send("error", detail=str(exc))
-            handle({"cmd": "stop"})  # stdin closed: the owner went away
+            handle({"cmd": "owner_gone"})  # stdin closed: the console went away
 
         thread = threading.Thread(target=reader, name="loop-ipc", daemon=True)
         thread.start()

@@ -106,6 +106,7 @@ class Stimulator(Protocol):
     def set_intensity(self, channel: int, current_ma: float) -> Any: ...
     def set_phase(self, phase: Phase) -> None: ...
     def arm(self) -> None: ...
+    def disarm(self) -> None: ...
     def emergency_stop(self, source: EStopSource = EStopSource.CLI) -> None: ...
     def reset_emergency_stop(self) -> None: ...
     def on_walker(self, listener: Callable[[Any], None]) -> None: ...
@@ -140,6 +141,16 @@ class TimelineRow:
     state: str
     commanded_ma: dict[int, float]
     reported_ma: dict[int, float]
+
+
+def raise_priority(nice: int = -10) -> str:
+    """Before any thread starts (threads inherit it): a higher CPU share than
+    the console, the browser and a simulated device beside the loop."""
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+        return f"nice {nice}"
+    except (AttributeError, OSError, PermissionError) as exc:
+        return f"no nice {nice} ({exc.__class__.__name__})"
 
 
 def try_realtime() -> list[str]:
@@ -267,6 +278,9 @@ class HostLoop:
             self.stim.emergency_stop(source)
         except CommandError as exc:
             self._event(t, "fault", f"e-stop not acknowledged: {exc}")
+        # The device has zeroed every output on its own; what the host now
+        # demands is nothing, until a reset.
+        self.sent_ma = dict.fromkeys(self.sent_ma, 0.0)
 
     def reset_emergency_stop(self) -> None:
         self.stim.reset_emergency_stop()
@@ -274,6 +288,37 @@ class HostLoop:
         self.stim.arm()
         self.sent_ma = dict.fromkeys(self.sent_ma, 0.0)
         self._event(self.now_s(), "reset", "e-stop reset, armed, standby")
+
+    def set_ceiling(self, channel: int, ceiling_ma: float) -> None:
+        """A clinician's new ceiling: the device stores it first (it may
+        refuse); only then do the supervisor and the state machine use it.
+        Lowering it below what a channel gets now brings that down too."""
+        t = self.now_s()
+        try:
+            self.stim.set_ceiling(channel, ceiling_ma)
+        except (CommandError, ValueError) as exc:
+            self._event(t, "refused", f"ceiling channel {channel} = {ceiling_ma:g} mA: {exc}")
+            return
+        self.supervisor.ceilings_ma[channel] = ceiling_ma
+        self.fsm.ceilings_ma[channel] = ceiling_ma
+        for m in self.controlled:
+            if m.channel == channel:
+                m.controller.ceiling_ma = ceiling_ma
+        self._event(t, "setting", f"ceiling channel {channel} = {ceiling_ma:g} mA")
+
+    def arm(self) -> None:
+        self.stim.arm()
+        self._event(self.now_s(), "setting", "armed")
+
+    def disarm(self) -> bool:
+        """Refused unless seated: disarming a standing patient drops him."""
+        t = self.now_s()
+        if self.fsm.state is not WalkerState.STANDBY:
+            self._event(t, "refused", f"disarm while {self.fsm.state.value}: sit down first")
+            return False
+        self.stim.disarm()
+        self._event(t, "setting", "disarmed")
+        return True
 
     def _event(self, t_s: float, kind: str, detail: str) -> None:
         self.events.append({"t_s": round(t_s, 4), "kind": kind, "detail": detail})

@@ -26,6 +26,23 @@ LinkListener = Callable[[bool], None]
 
 
 @dataclass(frozen=True)
+class CommandRecord:
+    """One command exchange as the session record keeps it."""
+
+    name: str
+    signals: dict[str, float | int]
+    seq: int
+    outcome: str  # "ack", "nack", "timeout"
+    code: str  # NackCode name ("ACK" for an ack, "" for a timeout)
+    field: str  # Field name a NACK is about
+    sent_ns: int  # host monotonic clock
+    done_ns: int
+
+
+CommandListener = Callable[[CommandRecord], None]
+
+
+@dataclass(frozen=True)
 class LinkTiming:
     heartbeat_period_s: float = 0.05
     device_timeout_s: float = 0.25
@@ -56,6 +73,7 @@ class HostLink:
         self._pending_lock = threading.Lock()
         self._listeners: list[Listener] = []
         self._link_listeners: list[LinkListener] = []
+        self._command_listeners: list[CommandListener] = []
         self._stop = threading.Event()
         self._heartbeat_paused = threading.Event()
         self._threads: list[threading.Thread] = []
@@ -95,6 +113,30 @@ class HostLink:
     def on_link_change(self, listener: LinkListener) -> None:
         self._link_listeners.append(listener)
 
+    def on_command(self, listener: CommandListener) -> None:
+        """Told of every command's outcome (ack, NACK or timeout), after it."""
+        self._command_listeners.append(listener)
+
+    def _tell(
+        self, name: str, signals: Mapping[str, float | int], seq: int, sent_ns: int, result: object
+    ) -> None:
+        if not self._command_listeners:
+            return
+        if isinstance(result, CommandRejected):
+            outcome, code, fld = "nack", result.code.name, result.field.name
+        elif isinstance(result, CommandTimeout):
+            outcome, code, fld = "timeout", "", ""
+        else:
+            outcome, code, fld = "ack", "ACK", ""
+        record = CommandRecord(
+            name, dict(signals), seq, outcome, code, fld, sent_ns, time.monotonic_ns()
+        )
+        for listener in list(self._command_listeners):
+            try:
+                listener(record)
+            except Exception:
+                self.counters.bump("command_listener_errors")
+
     # ------------------------------------------------------------- commands
     def _next_seq(self) -> int:
         with self._seq_lock:
@@ -122,6 +164,18 @@ class HostLink:
         self, name: str, signals: Mapping[str, float | int], attempts: int, copies: int = 1
     ) -> Decoded:
         seq = self._next_seq()
+        sent_ns = time.monotonic_ns()
+        try:
+            ack = self._exchange_seq(name, signals, attempts, copies, seq)
+        except (CommandRejected, CommandTimeout) as exc:
+            self._tell(name, signals, seq, sent_ns, exc)
+            raise
+        self._tell(name, signals, seq, sent_ns, ack)
+        return ack
+
+    def _exchange_seq(
+        self, name: str, signals: Mapping[str, float | int], attempts: int, copies: int, seq: int
+    ) -> Decoded:
         frame = self.catalog.encode(name, signals, seq)
         pending = _Pending(frame[0], seq, threading.Event())
         with self._pending_lock:

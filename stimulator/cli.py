@@ -44,6 +44,24 @@ def _load_session(
     return hardware, patient, program, script
 
 
+def _console_main(argv: list[str]) -> int:
+    from stimulator.console.main import main as console_main  # starlette only when asked
+
+    return console_main(argv)
+
+
+def _sessions_main(argv: list[str]) -> int:
+    from stimulator.sessions import main as sessions_main
+
+    return sessions_main(argv)
+
+
+def _report_main(argv: list[str]) -> int:
+    from stimulator.report import main as report_main
+
+    return report_main(argv)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="fes", description="FES stimulator host")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -75,6 +93,9 @@ def build_parser() -> argparse.ArgumentParser:
     lim.add_argument("--patient", type=Path, default=demo.DEFAULT_PATIENT)
     lim.add_argument("--stance-s", type=float, default=2.0)
 
+    sub.add_parser("console", help="host loop + clinician web console", add_help=False)
+    sub.add_parser("sessions", help="recorded sessions: list|show|export", add_help=False)
+    sub.add_parser("report", help="a session's PNG/HTML report", add_help=False)
     sub.add_parser("evaluate", help="standing task with each intensity strategy", add_help=False)
     sub.add_parser(
         "calibrate", help="recruitment ramp / fatigue test -> patient profile", add_help=False
@@ -90,7 +111,13 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     plugins = _plugins()
-    own = {"evaluate": evaluation.main, "calibrate": calibrate.main}
+    own = {
+        "evaluate": evaluation.main,
+        "calibrate": calibrate.main,
+        "console": _console_main,
+        "sessions": _sessions_main,
+        "report": _report_main,
+    }
     if argv and argv[0] in own:
         return own[argv[0]](argv[1:])
     if argv and argv[0] in plugins:

@@ -6,16 +6,20 @@ from __future__ import annotations
 import argparse
 import sys
 import threading
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from control.emg_gating import GatingSettings
 from control.emg_monitor import EmgMonitor
 from control.ipc import StdioIpc
-from control.loop import ChannelPlan, HostLoop, try_realtime
+from control.loop import ChannelPlan, HostLoop, raise_priority, try_realtime
 from control.program import WalkingProgram
+from control.walker_fsm import WalkerState
 from hal.catalog import CONFIGS_DIR
 from hal.config_loader import ConfigError, load_model
+from hal.emg_source import EmgBlock
 from hal.errors import LinkError
 from hal.profile import HardwareProfile
 from hal.protocol import EStopSource
@@ -44,6 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--emg-rate-hz", type=int, default=2500)
     args = parser.parse_args(argv)
+    priority = raise_priority()
     ipc = StdioIpc(sys.stdin, sys.stdout)
     try:
         hardware = load_model(HardwareProfile, args.hardware)
@@ -61,25 +66,53 @@ def main(argv: list[str] | None = None) -> int:
         return 3
     loop = HostLoop(stim, plans, program, rate_hz=args.rate_hz)
     lock = threading.Lock()
+    clock = _DeviceClock()
+    stim.on_pulse(clock.on_pulse)
+    stim.link.on_command(
+        lambda r: ipc.send(
+            "command",
+            name=r.name,
+            signals=r.signals,
+            seq=r.seq,
+            outcome=r.outcome,
+            code=r.code,
+            field=r.field,
+            t_host_ns=r.done_ns,
+            rtt_ms=round((r.done_ns - r.sent_ns) / 1e6, 3),
+            t_device_us=clock.estimate_us(r.done_ns),
+        )
+    )
+    owner_gone = threading.Event()
 
     def handle(cmd: dict[str, Any]) -> None:
         with lock:
-            if cmd["cmd"] == "stop":
+            name = cmd["cmd"]
+            if name == "stop":
                 loop.stop_requested = True
-            elif cmd["cmd"] == "estop":
+            elif name == "owner_gone":
+                owner_gone.set()  # the loop leaves once the patient is seated
+            elif name == "estop":
                 loop.emergency_stop(EStopSource.CONSOLE, "console")
-            elif cmd["cmd"] == "reset":
+            elif name == "reset":
                 loop.reset_emergency_stop()
-            elif cmd["cmd"] == "status":
+            elif name == "arm":
+                loop.arm()
+            elif name == "disarm":
+                loop.disarm()
+            elif name == "set_ceiling":
+                loop.set_ceiling(cmd["channel"], cmd["ceiling_ma"])
+            elif name == "status":
                 ipc.send(
                     "status",
                     state=loop.state.value,
                     steps=loop.fsm.steps,
                     latched=loop.supervisor.latched,
                     commanded_ma=loop.sent_ma,
+                    ceilings_ma=loop.supervisor.ceilings_ma,
                     stats=loop.stats.summary(),
+                    ipc_dropped=ipc.dropped,
                 )
-            elif cmd["cmd"] == "press":
+            elif name == "press":
                 t = loop.now_s()
                 loop.press(RawInput(t, cmd["handle"], cmd["control"], True))
                 timer = threading.Timer(
@@ -91,27 +124,94 @@ def main(argv: list[str] | None = None) -> int:
                 timer.daemon = True
                 timer.start()
 
+    bench = _bench_forces(stim)
     try:
         loop.program_device()
         if args.emg:
             _start_emg(stim, loop, plans, args.emg, args.emg_rate_hz, ipc)
-        ipc.send("ready", realtime=try_realtime(), link=args.link)
+        ipc.send(
+            "ready",
+            realtime=[priority, *try_realtime()],
+            link=args.link,
+            patient=patient.patient_id,
+            channels={
+                p.channel: {
+                    "role": p.role,
+                    "ceiling_ma": p.ceiling_ma,
+                    "pulse_width_us": p.pulse_width_us,
+                    "frequency_hz": p.frequency_hz,
+                }
+                for p in plans
+            },
+            bench_force=bench is not None,
+        )
         ipc.serve(handle)
         shown = 0
+        next_telemetry_ns = 0
 
-        def forward_events(h: HostLoop) -> bool:
-            nonlocal shown
+        def each_tick(h: HostLoop) -> bool:
+            nonlocal shown, next_telemetry_ns
             for ev in h.events[shown:]:
                 ipc.send("event", **ev)
             shown = len(h.events)
-            return False
+            now = time.monotonic_ns()
+            if now >= next_telemetry_ns:
+                next_telemetry_ns = now + TELEMETRY_PERIOD_NS
+                ipc.send(
+                    "telemetry",
+                    t_s=round(h.now_s(), 4),
+                    t_host_ns=now,
+                    t_device_us=clock.estimate_us(now),
+                    state=h.state.value,
+                    steps=h.fsm.steps,
+                    latched=h.supervisor.latched,
+                    commanded_ma=dict(h.sent_ma),
+                    reported_ma={c: r.current_ma for c, r in stim.channel_reports.items()},
+                    force_n=bench() if bench is not None else None,
+                    device_alive=stim.device_alive,
+                    device_state=stim.device_state.name if stim.device_state else None,
+                )
+            return owner_gone.is_set() and h.state is WalkerState.STANDBY
 
-        stats = loop.run(until=forward_events)
+        stats = loop.run(until=each_tick)
         stim.disarm()
-        ipc.send("done", stats=stats.summary())
+        ipc.send("done", stats=stats.summary(), ipc_dropped=ipc.dropped)
+        ipc.flush()
     finally:
         stim.close()
     return 0
+
+
+TELEMETRY_PERIOD_NS = 50_000_000  # 20 Hz: the pulse rate of the default programs
+
+
+class _DeviceClock:
+    """Host monotonic time -> device microseconds, from the latest pulse
+    report (its device stamp and when it arrived): good to the link latency,
+    and marked as an estimate in the record."""
+
+    def __init__(self) -> None:
+        self._pair: tuple[int, int] | None = None
+
+    def on_pulse(self, ev: Any) -> None:
+        self._pair = (int(ev.device_time_us), int(ev.host_rx_ns))
+
+    def estimate_us(self, host_ns: int) -> int | None:
+        if self._pair is None:
+            return None
+        device_us, rx_ns = self._pair
+        return device_us + (host_ns - rx_ns) // 1000
+
+
+def _bench_forces(stim: StimulatorClient) -> Callable[[], dict[int, float]] | None:
+    """The embedded virtual patient's muscle forces (a bench transducer);
+    None on a real device, whose force the host cannot see."""
+    device = getattr(stim.link.endpoint.transport, "device", None)
+    bank = getattr(device, "plants", None)
+    if bank is None:
+        return None
+    channels = sorted(bank.plants)
+    return lambda: {c: round(bank.force_n(c), 1) for c in channels}
 
 
 def _start_emg(
@@ -130,7 +230,20 @@ def _start_emg(
     stim.set_emg_stream(channels, rate_hz)
     monitor = EmgMonitor(rate_hz, settings)
     monitor.subscribe(lambda f: ipc.send("mwave", **f.as_dict()))
-    loop.attach_emg(monitor, stim.emg.drain, stim.on_pulse)
+
+    def drain_and_record() -> list[EmgBlock]:
+        blocks = stim.emg.drain()
+        for b in blocks:
+            ipc.send(
+                "emg",
+                channel=b.channel,
+                t0_s=b.t0_s,
+                sample_rate_hz=b.sample_rate_hz,
+                samples_mv=[None if v != v else round(float(v), 4) for v in b.samples_mv],
+            )
+        return blocks
+
+    loop.attach_emg(monitor, drain_and_record, stim.on_pulse)
 
 
 if __name__ == "__main__":

@@ -22,6 +22,10 @@ from hal.protocol import Control, Handle
         ('{"cmd": "press", "handle": "left", "control": "jump"}', "control 'jump'"),
         ('{"cmd": "press", "handle": "left", "control": "run", "hold_s": -1}', "hold_s -1"),
         ('{"cmd": "press", "handle": "left", "control": "run", "hold_s": "long"}', "hold_s 'long'"),
+        ('{"cmd": "set_ceiling", "channel": 9, "ceiling_ma": 100}', "channel 9"),
+        ('{"cmd": "set_ceiling", "channel": 1, "ceiling_ma": 500}', "ceiling_ma 500"),
+        ('{"cmd": "set_ceiling", "channel": 1, "ceiling_ma": "lots"}', "ceiling_ma 'lots'"),
+        ('{"cmd": "set_ceiling", "channel": true, "ceiling_ma": 100}', "channel True"),
     ],
 )
 def test_bad_commands(line: str, expected: str) -> None:
@@ -44,7 +48,23 @@ def test_serve_reports_errors_and_carries_on() -> None:
     inp = io.StringIO('garbage\n\n{"cmd": "status"}\n')
     out = io.StringIO()
     got: list[dict] = []  # type: ignore[type-arg]
-    StdioIpc(inp, out).serve(got.append).join(timeout=2)
-    assert got == [{"cmd": "status"}, {"cmd": "stop"}], "EOF on stdin means stop"
+    ipc = StdioIpc(inp, out)
+    ipc.serve(got.append).join(timeout=2)
+    ipc.flush()
+    assert got == [{"cmd": "status"}, {"cmd": "owner_gone"}], "EOF on stdin: the owner went away"
     errors = [json.loads(x) for x in out.getvalue().splitlines()]
     assert errors[0]["type"] == "error" and "not JSON" in errors[0]["detail"]
+
+
+def test_a_reader_that_stops_reading_never_blocks_the_sender() -> None:
+    import os
+    import time
+
+    r, w = os.pipe()  # nobody reads r: the pipe fills after 64 KiB
+    ipc = StdioIpc(io.StringIO(""), os.fdopen(w, "w"), max_backlog=100)
+    t0 = time.monotonic()
+    for k in range(5000):
+        ipc.send("telemetry", k=k, pad="x" * 100)
+    assert time.monotonic() - t0 < 1.0
+    assert ipc.dropped > 0
+    os.close(r)

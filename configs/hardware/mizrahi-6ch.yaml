@@ -9,7 +9,7 @@ ranges:
   frequency: {min_hz: 10, max_hz: 50}
   pulse_width: {min_us: 100, max_us: 300}
 link:
-  serial_baudrate: 115200
+  serial_baudrate: 1000000     # USB serial at 1 Mbaud: room for one or two EMG monitoring channels
   can_bitrate: 500000
   heartbeat_period_ms: 50     # host -> device HostHeartbeat
   status_period_ms: 50        # device -> host DeviceStatus (the device heartbeat)

@@ -1,0 +1,114 @@
+"""The host loop as a child process of the console, spoken to over its
+JSON-lines IPC (control/ipc.py). Every line it prints goes to the session
+record first and then to the page; the console never sits between the loop
+and the device, so the loop and the device's stops work with the console
+closed or crashed."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import subprocess
+import sys
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import IO, Any
+
+Message = dict[str, Any]
+
+
+class LoopProcess:
+    def __init__(
+        self,
+        link: str,
+        hardware: Path,
+        patient: Path,
+        program: Path,
+        emg: str | None,
+        on_message: Callable[[Message], None],
+        stderr: IO[str] | None = None,
+    ) -> None:
+        argv = [
+            sys.executable,
+            "-m",
+            "stimulator.loop_main",
+            "--link",
+            link,
+            "--hardware",
+            str(hardware),
+            "--patient",
+            str(patient),
+            "--program",
+            str(program),
+        ]
+        if emg:
+            argv += ["--emg", emg]
+        self.argv = argv
+        self._on_message = on_message
+        self.proc = subprocess.Popen(
+            argv,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=stderr if stderr is not None else subprocess.DEVNULL,
+            text=True,
+            bufsize=1,
+            # Its own session: a Ctrl-C meant for the console must not reach
+            # the loop that is holding a patient up.
+            start_new_session=True,
+        )
+        self.ready = threading.Event()
+        self.ended = threading.Event()
+        self.malformed = 0
+        self._send_lock = threading.Lock()
+        self._reader = threading.Thread(target=self._read, name="loop-reader", daemon=True)
+        self._reader.start()
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            try:
+                msg = json.loads(line)
+            except json.JSONDecodeError:
+                self.malformed += 1
+                continue
+            if not isinstance(msg, dict):
+                self.malformed += 1
+                continue
+            if msg.get("type") == "ready":
+                self.ready.set()
+            self._on_message(msg)
+        self.ended.set()
+        self._on_message({"type": "loop_exit", "returncode": self.proc.wait()})
+
+    def send(self, **cmd: Any) -> bool:
+        """False if the loop is gone (nothing to command)."""
+        with self._send_lock:
+            if self.proc.poll() is not None or self.proc.stdin is None:
+                return False
+            try:
+                self.proc.stdin.write(json.dumps(cmd) + "\n")
+                self.proc.stdin.flush()
+            except (BrokenPipeError, OSError):
+                return False
+            return True
+
+    def detach(self) -> None:
+        """Leave the loop running on its own (it exits once the patient is seated)."""
+        with self._send_lock:
+            if self.proc.stdin is not None:
+                with contextlib.suppress(OSError):
+                    self.proc.stdin.close()
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        self.send(cmd="stop")
+        try:
+            self.proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            self.proc.terminate()
+            self.proc.wait(timeout=5)
+        self._reader.join(timeout=2)

@@ -1,0 +1,226 @@
+"""The console's web server (Starlette on uvicorn), 127.0.0.1 only.
+
+Every request must carry the per-launch token (``Authorization: Bearer`` or
+``?token=``), a Host header naming this server (no DNS rebinding), and, for
+anything that changes something, an Origin of this server (no cross-site
+requests; browsers always send Origin on a POST). Refusals: 400 bad Host,
+401 no or wrong token, 403 wrong or missing Origin."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import secrets
+from collections.abc import AsyncIterator, Awaitable, Callable, MutableMapping
+from pathlib import Path
+from typing import Any
+
+import yaml
+from starlette.applications import Starlette
+from starlette.requests import Request
+from starlette.responses import HTMLResponse, JSONResponse, Response, StreamingResponse
+from starlette.routing import Route
+
+from stimulator.console.state import CONTROLS, ConsoleState, Subscriber
+from stimulator.recorder import json_safe
+
+STATIC = Path(__file__).resolve().parent / "static"
+Scope = MutableMapping[str, Any]
+ASGIApp = Callable[[Scope, Any, Any], Awaitable[None]]
+UNSAFE = {"POST", "PUT", "PATCH", "DELETE"}
+
+
+class Guard:
+    """Token, Host and Origin checks in front of everything."""
+
+    def __init__(self, app: ASGIApp, token: str, port: Callable[[], int]) -> None:
+        self.app, self.token, self.port = app, token, port
+
+    async def __call__(self, scope: Scope, receive: Any, send: Any) -> None:
+        if scope["type"] not in ("http", "websocket"):
+            await self.app(scope, receive, send)
+            return
+        headers = {k.decode("latin-1").lower(): v.decode("latin-1") for k, v in scope["headers"]}
+        port = self.port()
+        allowed_hosts = {f"127.0.0.1:{port}", f"localhost:{port}"}
+        allowed_origins = {f"http://{h}" for h in allowed_hosts}
+        problem = None
+        if headers.get("host") not in allowed_hosts:
+            problem = 400, f"Host {headers.get('host')!r} is not this console"
+        elif not self._token_ok(scope, headers):
+            problem = 401, "missing or wrong token: open the URL fes console printed"
+        else:
+            origin = headers.get("origin")
+            if origin is not None and origin not in allowed_origins:
+                problem = 403, f"cross-site request from {origin!r} refused"
+            elif scope.get("method") in UNSAFE and origin is None:
+                problem = 403, "a request that changes something must carry an Origin"
+            elif headers.get("sec-fetch-site") == "cross-site":
+                problem = 403, "cross-site request refused"
+        if problem is not None:
+            response = JSONResponse({"error": problem[1]}, status_code=problem[0])
+            await response(scope, receive, send)
+            return
+        await self.app(scope, receive, send)
+
+    def _token_ok(self, scope: Scope, headers: dict[str, str]) -> bool:
+        auth = headers.get("authorization", "")
+        supplied = auth.removeprefix("Bearer ").strip() if auth.startswith("Bearer ") else ""
+        if not supplied:
+            query = scope.get("query_string", b"").decode("latin-1")
+            for part in query.split("&"):
+                key, _, value = part.partition("=")
+                if key == "token":
+                    supplied = value
+        return bool(supplied) and secrets.compare_digest(supplied, self.token)
+
+
+def _error(message: str, status: int = 422) -> JSONResponse:
+    return JSONResponse({"error": message}, status_code=status)
+
+
+async def _body(request: Request) -> dict[str, Any]:
+    try:
+        data = await request.json()
+    except (json.JSONDecodeError, ValueError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def create_app(state: ConsoleState, token: str, port: Callable[[], int]) -> ASGIApp:
+    page = (STATIC / "index.html").read_text()
+
+    async def index(_request: Request) -> Response:
+        return HTMLResponse(page, headers={"Cache-Control": "no-store"})
+
+    async def get_state(_request: Request) -> Response:
+        return JSONResponse(json_safe(state.snapshot()))
+
+    async def loop_status(_request: Request) -> Response:
+        status = await asyncio.to_thread(state.request_loop_status)
+        if status is None:
+            return _error("the host loop did not answer", 503)
+        return JSONResponse(json_safe(status))
+
+    async def simple(request: Request) -> Response:
+        action = request.path_params["action"]
+        if state.command(cmd=action):
+            return JSONResponse({"ok": True, "sent": action})
+        return _error("the host loop is not running", 503)
+
+    async def press(request: Request) -> Response:
+        body = await _body(request)
+        handle, control = body.get("handle"), body.get("control")
+        hold = body.get("hold_s", 0.15)
+        if handle not in ("left", "right") or control not in CONTROLS:
+            return _error(f"press: handle {handle!r} / control {control!r} not known")
+        if not isinstance(hold, int | float) or not 0 < hold <= 10:
+            return _error(f"press: hold_s {hold!r} (allowed: >0-10 s)")
+        if state.command(cmd="press", handle=handle, control=control, hold_s=hold):
+            return JSONResponse({"ok": True})
+        return _error("the host loop is not running", 503)
+
+    async def profiles(_request: Request) -> Response:
+        return JSONResponse(
+            {"profiles": state.list_profiles(), "active": state.config.patient.name}
+        )
+
+    async def profile(request: Request) -> Response:
+        try:
+            path = state.profile_path(request.path_params["name"])
+        except ValueError as exc:
+            return _error(str(exc), 400)
+        if request.method == "GET":
+            if not path.exists():
+                return _error(f"no profile {path.name}", 404)
+            return JSONResponse(yaml.safe_load(path.read_text()))
+        body = await _body(request)
+        if not body:
+            return _error("expected the profile as a JSON object")
+        old = yaml.safe_load(path.read_text()) if path.exists() else None
+        saved, why = state.save_profile(path.name, body)
+        if saved is None:
+            state.console_event(f"profile {path.name} refused: {why}")
+            return _error(why)
+        if path == state.config.patient and old is not None:
+            # Ceilings take effect now; the device stores each one first.
+            before = {c["channel"]: c["ceiling_ma"] for c in old.get("channels", [])}
+            for ch in saved.channels:
+                if before.get(ch.channel) != ch.ceiling_ma:
+                    state.command(cmd="set_ceiling", channel=ch.channel, ceiling_ma=ch.ceiling_ma)
+        return JSONResponse({"ok": True, "saved": path.name})
+
+    async def use_profile(request: Request) -> Response:
+        try:
+            path = state.profile_path(request.path_params["name"])
+        except ValueError as exc:
+            return _error(str(exc), 400)
+        why = await asyncio.to_thread(state.switch_patient, path)
+        return _error(why, 409) if why else JSONResponse({"ok": True, "active": path.name})
+
+    async def calibrate(request: Request) -> Response:
+        body = await _body(request)
+        routine, channel = body.get("routine"), body.get("channel")
+        if routine not in ("ramp", "fatigue") or not isinstance(channel, int):
+            return _error("calibrate: routine ramp|fatigue and an integer channel")
+        why = state.start_calibration(routine, channel)
+        return _error(why, 409) if why else JSONResponse({"ok": True})
+
+    async def stream(request: Request) -> Response:
+        sub = Subscriber(asyncio.Queue(maxsize=2000), asyncio.get_running_loop())
+        state.subscribers.append(sub)
+
+        async def events() -> AsyncIterator[str]:
+            try:
+                yield "retry: 1000\n\n"
+                while True:
+                    try:
+                        msg = await asyncio.wait_for(sub.queue.get(), timeout=5.0)
+                    except TimeoutError:
+                        yield ": keep-alive\n\n"
+                        continue
+                    if await request.is_disconnected():
+                        return
+                    yield f"data: {json.dumps(json_safe(msg))}\n\n"
+            finally:
+                if sub in state.subscribers:
+                    state.subscribers.remove(sub)
+
+        return StreamingResponse(
+            events(),
+            media_type="text/event-stream",
+            headers={"Cache-Control": "no-store", "X-Accel-Buffering": "no"},
+        )
+
+    app = Starlette(
+        routes=[
+            Route("/", index),
+            Route("/api/state", get_state),
+            Route("/api/loop_status", loop_status),
+            Route("/api/stream", stream),
+            Route("/api/press", press, methods=["POST"]),
+            Route("/api/calibrate", calibrate, methods=["POST"]),
+            Route("/api/profiles", profiles),
+            Route("/api/profiles/{name}", profile, methods=["GET", "PUT"]),
+            Route("/api/profiles/{name}/use", use_profile, methods=["POST"]),
+            Route("/api/{action:str}", simple, methods=["POST"]),
+        ]
+    )
+    allowed = {"arm", "disarm", "estop", "reset"}
+
+    async def only_known_actions(scope: Scope, receive: Any, send: Any) -> None:
+        path = scope.get("path", "")
+        if (
+            scope["type"] == "http"
+            and scope.get("method") == "POST"
+            and path.startswith("/api/")
+            and path.count("/") == 2
+            and path[5:] not in allowed | {"press", "calibrate"}
+        ):
+            await JSONResponse({"error": f"no action {path[5:]!r}"}, status_code=404)(
+                scope, receive, send
+            )
+            return
+        await app(scope, receive, send)
+
+    return Guard(only_known_actions, token, port)

@@ -1,0 +1,334 @@
+"""What the console knows and does: the loop process, the session record,
+the latest telemetry for the page, the patient profiles, calibration jobs.
+
+Every message from the loop is recorded before anything else happens to it;
+then it updates the page's view and goes to the page's live stream."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from control.calibration import CalibrationError
+from hal.bench import open_bench_muscle
+from hal.config_loader import ConfigError, load_model, validate_model
+from hal.profile import HardwareProfile
+from stimulator.calibrate import (
+    fatigue_record,
+    ptp_record,
+    recruitment_record,
+    run_fatigue,
+    run_ramp,
+    store,
+)
+from stimulator.console.device_process import BenchTail, DeviceProcess
+from stimulator.console.loop_process import LoopProcess, Message
+from stimulator.patient import PatientProfile
+from stimulator.recorder import Recorder
+
+CONTROLS = ("run", "swing", "lateral", "medial", "forward", "backward")
+LIVE_KINDS = (
+    "telemetry",
+    "event",
+    "mwave",
+    "command",
+    "ready",
+    "loop_exit",
+    "calibration",
+    "bench",
+)
+
+
+@dataclass
+class Subscriber:
+    queue: asyncio.Queue[Message]
+    loop: asyncio.AbstractEventLoop
+    dropped: int = 0
+
+
+@dataclass
+class ConsoleConfig:
+    link: str
+    hardware: Path
+    patient: Path
+    program: Path
+    db: Path
+    patients_dir: Path
+    emg: str | None = None
+    bench: str = "giat"
+    own_device: bool = False  # start the virtual stimulator in a process of its own
+
+
+@dataclass
+class ConsoleState:
+    config: ConsoleConfig
+    hardware: HardwareProfile = field(init=False)
+    recorder: Recorder = field(init=False)
+    loop: LoopProcess | None = None
+    device: DeviceProcess | None = None
+    bench_tail: BenchTail | None = None
+    telemetry: deque[Message] = field(default_factory=lambda: deque(maxlen=1200))
+    events: deque[Message] = field(default_factory=lambda: deque(maxlen=500))
+    mwaves: deque[Message] = field(default_factory=lambda: deque(maxlen=600))
+    inputs: deque[Message] = field(default_factory=lambda: deque(maxlen=10))
+    ready: Message | None = None
+    loop_status: Message | None = None
+    _status_seen: threading.Event = field(default_factory=threading.Event)
+    calibration: dict[str, Any] = field(default_factory=dict)
+    subscribers: list[Subscriber] = field(default_factory=list)
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def __post_init__(self) -> None:
+        self.hardware = load_model(HardwareProfile, self.config.hardware)
+        self.recorder = Recorder(self.config.db)
+
+    # ------------------------------------------------------------ loop
+    def start(self) -> None:
+        patient = load_model(PatientProfile, self.config.patient)
+        patient.check_against(self.hardware, str(self.config.patient))
+        session = self.recorder.start_session(
+            patient.patient_id,
+            self.config.link,
+            {"patient_file": str(self.config.patient), "program": str(self.config.program)},
+        )
+        if self.config.own_device:
+            log = self.config.db.resolve().parent / f"device-{session}.jsonl"
+            self.device = DeviceProcess(self.config.hardware, log)
+            self.config.link = self.device.address
+            self.bench_tail = BenchTail(log, self._on_bench)
+        self._spawn()
+
+    def _on_bench(self, reading: dict[str, Any]) -> None:
+        self.on_loop_message({"type": "bench", **reading})
+
+    def _spawn(self) -> None:
+        self.ready = None
+        self.loop = LoopProcess(
+            self.config.link,
+            self.config.hardware,
+            self.config.patient,
+            self.config.program,
+            self.config.emg,
+            self.on_loop_message,
+        )
+
+    def on_loop_message(self, msg: Message) -> None:
+        kind = str(msg.get("type", "unknown"))
+        # The record first: a console that dies after this line still kept it.
+        self.recorder.record(
+            kind,
+            {k: v for k, v in msg.items() if k != "type"},
+            t_host_ns=msg.get("t_host_ns"),
+            t_device_us=msg.get("t_device_us"),
+        )
+        with self._lock:
+            if kind == "telemetry":
+                self.telemetry.append(msg)
+            elif kind == "event":
+                self.events.append(msg)
+                if msg.get("kind") == "input":
+                    self.inputs.append(msg)
+            elif kind == "mwave":
+                self.mwaves.append(msg)
+            elif kind == "ready":
+                self.ready = msg
+            elif kind == "status":
+                self.loop_status = msg
+                self._status_seen.set()
+        if kind in LIVE_KINDS:
+            self.publish(msg)
+
+    def command(self, **cmd: Any) -> bool:
+        self.recorder.record("console", {"action": cmd.get("cmd"), **cmd})
+        return self.loop is not None and self.loop.send(**cmd)
+
+    def request_loop_status(self, timeout_s: float = 2.0) -> Message | None:
+        """The loop's own status (state, steps, lateness statistics), fresh."""
+        self._status_seen.clear()
+        if not self.command(cmd="status"):
+            return None
+        return self.loop_status if self._status_seen.wait(timeout_s) else None
+
+    def console_event(self, detail: str, **extra: Any) -> None:
+        msg = {"type": "event", "t_s": None, "kind": "console", "detail": detail, **extra}
+        self.recorder.record("console", {"detail": detail, **extra})
+        with self._lock:
+            self.events.append(msg)
+        self.publish(msg)
+
+    def switch_patient(self, path: Path) -> str | None:
+        """Restart the loop with another profile; only while seated and disarmed."""
+        latest = self.telemetry[-1] if self.telemetry else None
+        if latest is not None and latest.get("state") != "STANDBY":
+            return f"the patient is not seated ({latest.get('state')}): sit down first"
+        try:
+            patient = load_model(PatientProfile, path)
+            patient.check_against(self.hardware, str(path))
+        except ConfigError as exc:
+            return str(exc)
+        if self.loop is not None:
+            self.loop.stop()
+        self.config.patient = path
+        self.console_event(f"patient profile {path.name} in use ({patient.patient_id})")
+        self._spawn()
+        return None
+
+    def close(self) -> None:
+        """A seated patient: stop the loop. A standing one: leave the loop
+        running on its own; it exits when he is seated."""
+        if self.loop is not None:
+            latest = self.telemetry[-1] if self.telemetry else None
+            if latest is None or latest.get("state") == "STANDBY":
+                self.loop.stop()
+            else:
+                self.console_event("console closing while standing: the loop carries on")
+                self.loop.detach()
+        if self.bench_tail is not None:
+            self.bench_tail.stop()
+        if self.device is not None and (self.loop is None or self.loop.ended.is_set()):
+            self.device.stop()  # a loop still holding a patient keeps its device
+        self.recorder.flush()
+        self.recorder.close()
+
+    # ---------------------------------------------------------- stream
+    def publish(self, msg: Message) -> None:
+        for sub in list(self.subscribers):
+            try:
+                sub.loop.call_soon_threadsafe(_offer, sub, msg)
+            except RuntimeError:
+                self.subscribers.remove(sub)  # its event loop is gone
+
+    def snapshot(self) -> dict[str, Any]:
+        with self._lock:
+            return {
+                "link": self.config.link,
+                "patient_file": self.config.patient.name,
+                "ready": self.ready,
+                "telemetry": self.telemetry[-1] if self.telemetry else None,
+                "events": list(self.events)[-100:],
+                "inputs": list(self.inputs),
+                "mwaves": list(self.mwaves)[-50:],
+                "calibration": dict(self.calibration),
+                "hardware": {
+                    "max_ma": self.hardware.ranges.current.max_ma,
+                    "frequency_hz": [
+                        self.hardware.ranges.frequency.min_hz,
+                        self.hardware.ranges.frequency.max_hz,
+                    ],
+                    "pulse_width_us": [
+                        self.hardware.ranges.pulse_width.min_us,
+                        self.hardware.ranges.pulse_width.max_us,
+                    ],
+                },
+                "recorded": self.recorder.written,
+                "session_id": self.recorder.session_id,
+            }
+
+    # -------------------------------------------------------- profiles
+    def profile_path(self, name: str) -> Path:
+        if not name.endswith(".yaml") or "/" in name or name.startswith("."):
+            raise ValueError(f"profile name {name!r}: a file name ending .yaml")
+        return self.config.patients_dir / name
+
+    def list_profiles(self) -> list[str]:
+        return sorted(p.name for p in self.config.patients_dir.glob("*.yaml"))
+
+    def save_profile(self, name: str, data: dict[str, Any]) -> tuple[PatientProfile | None, str]:
+        """Validate (the schema, then against the hardware) and write
+        atomically; on any problem nothing is written and the reason is
+        returned."""
+        path = self.profile_path(name)
+        try:
+            profile = validate_model(PatientProfile, data, name)
+            profile.check_against(self.hardware, name)
+        except ConfigError as exc:
+            return None, str(exc)
+        tmp = path.with_suffix(".yaml.tmp")
+        tmp.write_text(yaml.safe_dump(data, sort_keys=False))
+        tmp.replace(path)
+        self.console_event(f"patient profile {name} saved")
+        return profile, ""
+
+    # ----------------------------------------------------- calibration
+    def start_calibration(self, routine: str, channel: int) -> str | None:
+        if self.calibration.get("running"):
+            return "a calibration is already running"
+        try:
+            patient = load_model(PatientProfile, self.config.patient)
+            setup = patient.channel(channel)
+        except (ConfigError, KeyError):
+            return f"channel {channel} is not in the active profile"
+        stored = patient.calibration_for(channel)
+        if routine == "fatigue" and (stored is None or stored.recruitment is None):
+            return f"channel {channel} has no recruitment calibration: run the ramp first"
+        self.calibration = {"running": True, "routine": routine, "channel": channel, "progress": 0}
+        thread = threading.Thread(
+            target=self._calibrate, args=(routine, channel, setup, stored), daemon=True
+        )
+        thread.start()
+        return None
+
+    def _calibrate(self, routine: str, channel: int, setup: Any, stored: Any) -> None:
+        last = [0.0]
+
+        def progress(fraction: float, what: str) -> None:
+            now = time.monotonic()
+            if now - last[0] < 0.1 and fraction < 1.0:
+                return
+            last[0] = now
+            self.calibration = {**self.calibration, "progress": round(100 * fraction), "what": what}
+            self.publish({"type": "calibration", **self.calibration})
+
+        muscle = open_bench_muscle(self.config.bench, channel)
+        path = self.config.patient
+        try:
+            if routine == "ramp":
+                rec = run_ramp(
+                    muscle, setup.ceiling_ma, setup.frequency_hz, setup.pulse_width_us, progress
+                )
+                store(path, channel, "recruitment", recruitment_record(rec), self.config.bench)
+                result = (
+                    f"threshold {rec.curve.threshold_ma:.1f} mA, midpoint "
+                    f"{rec.curve.midpoint_ma:.1f} mA, saturation {rec.curve.max_force_n:.0f} N"
+                )
+            else:
+                fat, ptp, why_not = run_fatigue(
+                    muscle,
+                    stored.recruitment.curve(),
+                    0.7 * setup.ceiling_ma,
+                    60.0,
+                    setup.frequency_hz,
+                    setup.pulse_width_us,
+                    progress,
+                )
+                store(path, channel, "fatigue", fatigue_record(fat), self.config.bench)
+                if ptp is not None:
+                    store(path, channel, "ptp_force", ptp_record(ptp), self.config.bench)
+                result = f"fatigue tau {fat.model.tau_fatigue_s:.0f} s, floor {fat.model.floor:.2f}"
+                if why_not:
+                    result += f"; PTP-force not fitted: {why_not}"
+            self.calibration = {
+                **self.calibration,
+                "running": False,
+                "progress": 100,
+                "result": result,
+            }
+            self.console_event(f"calibration {routine} channel {channel}: {result}")
+        except (CalibrationError, ConfigError) as exc:
+            self.calibration = {**self.calibration, "running": False, "error": str(exc)}
+            self.console_event(f"calibration {routine} channel {channel} refused: {exc}")
+        self.publish({"type": "calibration", **self.calibration})
+
+
+def _offer(sub: Subscriber, msg: Message) -> None:
+    try:
+        sub.queue.put_nowait(msg)
+    except asyncio.QueueFull:
+        sub.dropped += 1  # a slow tab loses samples, never stalls anyone

@@ -1,0 +1,193 @@
+"""The session record: every command and its ack/NACK, state change, input,
+fault, setting change and the telemetry, in an embedded SQLite database.
+
+* WAL journal with ``synchronous=FULL``: a committed transaction survives a
+  killed process and a power cut; a reader never blocks the writer.
+* Append-only: triggers refuse UPDATE and DELETE on every table; a session's
+  end is one more record, not an edit.
+* Each record carries the host's monotonic clock (``t_host_ns``, the same
+  clock in every process of the machine) and, where known, the device clock
+  (``t_device_us``: exact for what the device stamped, estimated from the
+  latest pulse report for the rest).
+* Records are queued by the caller and committed by a writer thread in small
+  transactions (at most ``BATCH_S`` old), so the loop's messages never wait
+  for the disk; ``flush()`` waits for the commit."""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import math
+import queue
+import sqlite3
+import threading
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+SCHEMA_VERSION = 1
+BATCH_S = 0.02
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS sessions (
+    id INTEGER PRIMARY KEY,
+    started_wall TEXT NOT NULL,
+    started_host_ns INTEGER NOT NULL,
+    patient TEXT NOT NULL,
+    link TEXT NOT NULL,
+    meta TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS records (
+    id INTEGER PRIMARY KEY,
+    session_id INTEGER NOT NULL REFERENCES sessions(id),
+    t_host_ns INTEGER NOT NULL,
+    t_device_us INTEGER,
+    kind TEXT NOT NULL,
+    payload TEXT NOT NULL
+);
+CREATE INDEX IF NOT EXISTS records_by_session_kind ON records(session_id, kind, id);
+CREATE TRIGGER IF NOT EXISTS records_no_update BEFORE UPDATE ON records
+    BEGIN SELECT RAISE(ABORT, 'the session record is append-only'); END;
+CREATE TRIGGER IF NOT EXISTS records_no_delete BEFORE DELETE ON records
+    BEGIN SELECT RAISE(ABORT, 'the session record is append-only'); END;
+CREATE TRIGGER IF NOT EXISTS sessions_no_update BEFORE UPDATE ON sessions
+    BEGIN SELECT RAISE(ABORT, 'the session record is append-only'); END;
+CREATE TRIGGER IF NOT EXISTS sessions_no_delete BEFORE DELETE ON sessions
+    BEGIN SELECT RAISE(ABORT, 'the session record is append-only'); END;
+"""
+
+
+class RecordError(RuntimeError):
+    pass
+
+
+def json_safe(value: Any) -> Any:
+    """JSON without NaN/inf (not JSON; a reader's JSON.parse rejects them):
+    a non-finite number becomes null."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    return value
+
+
+def connect(path: Path | str, readonly: bool = False) -> sqlite3.Connection:
+    if readonly:
+        conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True, isolation_level=None)
+    else:
+        conn = sqlite3.connect(str(path), isolation_level=None, check_same_thread=False)
+        conn.execute("PRAGMA journal_mode=WAL")
+        conn.execute("PRAGMA synchronous=FULL")
+        conn.executescript(SCHEMA)
+        version = conn.execute("PRAGMA user_version").fetchone()[0]
+        if version == 0:
+            conn.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
+        elif version != SCHEMA_VERSION:
+            raise RecordError(f"{path}: session database schema {version}, expected 1")
+    conn.execute("PRAGMA foreign_keys=ON")
+    return conn
+
+
+class Recorder:
+    def __init__(self, path: Path | str) -> None:
+        self.path = Path(path)
+        self._conn = connect(self.path)
+        self._queue: queue.Queue[tuple[int, int | None, str, str] | None] = queue.Queue()
+        self.session_id: int | None = None
+        self.written = 0
+        self.errors = 0
+        self.failed_rows = 0
+        self._enqueued = 0
+        self._count_lock = threading.Lock()
+        self._thread: threading.Thread | None = None
+
+    def start_session(self, patient: str, link: str, meta: Mapping[str, Any]) -> int:
+        cur = self._conn.execute(
+            "INSERT INTO sessions (started_wall, started_host_ns, patient, link, meta) "
+            "VALUES (?, ?, ?, ?, ?)",
+            (
+                dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
+                time.monotonic_ns(),
+                patient,
+                link,
+                json.dumps(dict(meta), default=str),
+            ),
+        )
+        self.session_id = int(cur.lastrowid or 0)
+        self._thread = threading.Thread(target=self._write, name="recorder", daemon=True)
+        self._thread.start()
+        return self.session_id
+
+    def record(
+        self,
+        kind: str,
+        payload: Mapping[str, Any],
+        t_host_ns: int | None = None,
+        t_device_us: int | None = None,
+    ) -> None:
+        if self.session_id is None:
+            raise RecordError("record() before start_session()")
+        with self._count_lock:
+            self._enqueued += 1
+        self._queue.put(
+            (
+                time.monotonic_ns() if t_host_ns is None else int(t_host_ns),
+                None if t_device_us is None else int(t_device_us),
+                kind,
+                json.dumps(json_safe(dict(payload)), default=str, allow_nan=False),
+            )
+        )
+
+    def _write(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            batch = [item]
+            deadline = time.monotonic() + BATCH_S
+            while len(batch) < 500:
+                try:
+                    nxt = self._queue.get(timeout=max(0.0, deadline - time.monotonic()))
+                except queue.Empty:
+                    break
+                if nxt is None:
+                    self._commit(batch)
+                    return
+                batch.append(nxt)
+            self._commit(batch)
+
+    def _commit(self, batch: list[tuple[int, int | None, str, str]]) -> None:
+        try:
+            self._conn.execute("BEGIN IMMEDIATE")
+            self._conn.executemany(
+                "INSERT INTO records (session_id, t_host_ns, t_device_us, kind, payload) "
+                "VALUES (?, ?, ?, ?, ?)",
+                [(self.session_id, *row) for row in batch],
+            )
+            self._conn.execute("COMMIT")
+            self.written += len(batch)
+        except sqlite3.Error:
+            self.errors += 1
+            self.failed_rows += len(batch)
+            if self._conn.in_transaction:
+                self._conn.execute("ROLLBACK")
+
+    def flush(self, timeout_s: float = 5.0) -> bool:
+        """Wait until everything recorded so far is committed (or failed)."""
+        with self._count_lock:
+            target = self._enqueued
+        deadline = time.monotonic() + timeout_s
+        while self.written + self.failed_rows < target:
+            if time.monotonic() > deadline:
+                return False
+            time.sleep(0.002)
+        return True
+
+    def close(self) -> None:
+        if self.session_id is not None and self._thread is not None:
+            self.record("session_end", {"written": self.written})
+            self._queue.put(None)
+            self._thread.join(timeout=5.0)
+        self._conn.close()

@@ -1,0 +1,127 @@
+"""A recorded session read back (read-only) from the session database."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from stimulator.recorder import connect
+
+
+class SessionNotFound(LookupError):
+    pass
+
+
+@dataclass
+class SessionData:
+    id: int
+    started_wall: str
+    patient: str
+    link: str
+    meta: dict[str, Any]
+    records: list[tuple[int, int | None, str, dict[str, Any]]] = field(default_factory=list)
+
+    def of(self, kind: str) -> list[tuple[int, int | None, dict[str, Any]]]:
+        return [(t, d, p) for t, d, k, p in self.records if k == kind]
+
+    @property
+    def duration_s(self) -> float:
+        if not self.records:
+            return 0.0
+        return (self.records[-1][0] - self.records[0][0]) / 1e9
+
+    @property
+    def ended_cleanly(self) -> bool:
+        return any(k == "session_end" for _t, _d, k, _p in self.records)
+
+    def steps(self) -> int:
+        tele = self.of("telemetry")
+        return int(tele[-1][2].get("steps", 0)) if tele else 0
+
+    def events(self, *kinds: str) -> list[dict[str, Any]]:
+        return [p for _t, _d, p in self.of("event") if not kinds or p.get("kind") in kinds]
+
+    def channel_series(self, key: str) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        """Telemetry ``key`` (commanded_ma, reported_ma, force_n) per channel
+        against session time in seconds."""
+        tele = self.of("telemetry")
+        if not tele:
+            return {}
+        t0 = self.records[0][0]
+        out: dict[int, tuple[list[float], list[float]]] = {}
+        for t, _d, p in tele:
+            for ch, v in (p.get(key) or {}).items():
+                if v is None:
+                    continue
+                ts, vs = out.setdefault(int(ch), ([], []))
+                ts.append((t - t0) / 1e9)
+                vs.append(float(v))
+        return {ch: (np.array(ts), np.array(vs)) for ch, (ts, vs) in out.items()}
+
+    def charge_mc(self) -> dict[int, float]:
+        """Delivered charge per channel from the device-reported current
+        (20 Hz telemetry) and the channel's settings: I × width × f × dt."""
+        ready = self.of("ready")
+        settings = ready[0][2].get("channels", {}) if ready else {}
+        out: dict[int, float] = {}
+        for ch, (t, ma) in self.channel_series("reported_ma").items():
+            if t.size < 2:
+                continue
+            width_us = float(settings.get(str(ch), {}).get("pulse_width_us", 300.0))
+            freq_hz = float(settings.get(str(ch), {}).get("frequency_hz", 20.0))
+            nc = np.sum(ma[:-1] * np.diff(t)) * width_us * freq_hz
+            out[ch] = float(nc / 1e6)
+        return out
+
+
+def open_db(path: Path | str) -> sqlite3.Connection:
+    if not Path(path).exists():
+        raise SessionNotFound(f"no session database at {path}")
+    return connect(path, readonly=True)
+
+
+def list_sessions(path: Path | str) -> list[dict[str, Any]]:
+    conn = open_db(path)
+    rows = conn.execute(
+        "SELECT s.id, s.started_wall, s.patient, s.link, COUNT(r.id), "
+        "MIN(r.t_host_ns), MAX(r.t_host_ns), "
+        "SUM(CASE WHEN r.kind = 'session_end' THEN 1 ELSE 0 END) "
+        "FROM sessions s LEFT JOIN records r ON r.session_id = s.id GROUP BY s.id ORDER BY s.id"
+    ).fetchall()
+    conn.close()
+    return [
+        {
+            "id": r[0],
+            "started": r[1],
+            "patient": r[2],
+            "link": r[3],
+            "records": r[4],
+            "duration_s": round(((r[6] or 0) - (r[5] or 0)) / 1e9, 1),
+            "ended_cleanly": bool(r[7]),
+        }
+        for r in rows
+    ]
+
+
+def load_session(path: Path | str, session_id: int) -> SessionData:
+    conn = open_db(path)
+    row = conn.execute(
+        "SELECT id, started_wall, patient, link, meta FROM sessions WHERE id = ?", (session_id,)
+    ).fetchone()
+    if row is None:
+        conn.close()
+        raise SessionNotFound(f"no session {session_id} in {path}")
+    data = SessionData(row[0], row[1], row[2], row[3], json.loads(row[4]))
+    for t, d, kind, payload in conn.execute(
+        "SELECT t_host_ns, t_device_us, kind, payload FROM records WHERE session_id = ? "
+        "ORDER BY id",
+        (session_id,),
+    ):
+        data.records.append((t, d, kind, json.loads(payload)))
+    conn.close()
+    return data

@@ -1,0 +1,104 @@
+"""``fes console`` in a process of its own, for the API, security, browser and
+durability tests."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager, suppress
+from dataclasses import dataclass
+from pathlib import Path
+from urllib.parse import parse_qs, urlparse
+
+import yaml
+
+from hal.catalog import CONFIGS_DIR
+
+
+@dataclass
+class Console:
+    proc: subprocess.Popen[str]
+    url: str
+    token: str
+    port: int
+    db: Path
+    patients: Path
+
+    @property
+    def base(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+
+def fast_patient_dir(tmp: Path) -> Path:
+    """The demo patient and a second one, in a directory the console may edit."""
+    d = tmp / "patients"
+    d.mkdir()
+    data = yaml.safe_load((CONFIGS_DIR / "patients" / "demo-patient.yaml").read_text())
+    (d / "demo-patient.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    data["patient_id"] = "demo-002"
+    (d / "second-patient.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    return d
+
+
+def fast_program(tmp: Path) -> Path:
+    prog = yaml.safe_load((CONFIGS_DIR / "programs" / "standard-walk.yaml").read_text())
+    prog["stand_up"]["ramp_s"] = 0.6
+    prog["sit_down"]["ramp_s"] = 0.6
+    prog["step"]["swing_s"] = 0.4
+    path = tmp / "program.yaml"
+    path.write_text(yaml.safe_dump(prog))
+    return path
+
+
+@contextmanager
+def console(tmp: Path, *extra: str) -> Iterator[Console]:
+    patients = fast_patient_dir(tmp)
+    db = tmp / "sessions.sqlite"
+    proc = subprocess.Popen(
+        [
+            sys.executable, "-m", "stimulator.cli", "console", "--no-browser",
+            "--db", str(db), "--patient", str(patients / "demo-patient.yaml"),
+            "--program", str(fast_program(tmp)), *extra,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp,
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        line = proc.stdout.readline()
+        if not line.startswith("CONSOLE "):
+            proc.kill()
+            raise RuntimeError(
+                f"console did not start: {line!r} {proc.stderr.read() if proc.stderr else ''}"
+            )
+        url = line.split()[1]
+        parsed = urlparse(url)
+        token = parse_qs(parsed.query)["token"][0]
+        c = Console(proc, url, token, int(parsed.port or 0), db, patients)
+        yield c
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        _reap_loops(tmp)
+
+
+def _reap_loops(tmp: Path) -> None:
+    """A loop left holding a 'standing' patient keeps running by design; a
+    test must not leave one behind."""
+    for pattern in (f"stimulator.loop_main.*{tmp}", f"stimulator.cli device.*{tmp}"):
+        out = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True)
+        for pid in out.stdout.split():
+            with suppress(ProcessLookupError):
+                os.kill(int(pid), signal.SIGKILL)
+    time.sleep(0.1)

@@ -1,0 +1,172 @@
+"""The session record: append-only, durable across kill -9 of the host loop
+and of the console, and read back by fes sessions and fes report."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sqlite3
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from hal.emg_source import EdfReplay
+from hal.protocol import COMMANDS
+from stimulator.cli import main as fes
+from stimulator.recorder import Recorder
+from tests.console_fixture import Console, console
+
+CONFIGS = Path(__file__).resolve().parent.parent / "configs"
+
+
+def records(db: Path, kind: str | None = None) -> list[tuple[str, dict]]:  # type: ignore[type-arg]
+    conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    q = "SELECT kind, payload FROM records" + (" WHERE kind = ?" if kind else "") + " ORDER BY id"
+    rows = conn.execute(q, (kind,) if kind else ()).fetchall()
+    conn.close()
+    return [(k, json.loads(p)) for k, p in rows]
+
+
+def loop_pid(tmp: Path) -> int:
+    out = subprocess.run(
+        ["pgrep", "-f", f"stimulator.loop_main.*{tmp}"], capture_output=True, text=True
+    ).stdout.split()
+    assert len(out) == 1, out
+    return int(out[0])
+
+
+def post(c: Console, path: str, body: dict) -> int:  # type: ignore[type-arg]
+    import httpx2
+
+    r = httpx2.post(
+        c.base + path,
+        json=body,
+        headers={"Authorization": f"Bearer {c.token}", "Origin": c.base},
+        timeout=5,
+    )
+    return r.status_code
+
+
+def wait_records(db: Path, pred, timeout: float = 15.0):  # type: ignore[no-untyped-def]
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            rows = records(db)
+        except sqlite3.Error:
+            rows = []
+        if pred(rows):
+            return rows
+        time.sleep(0.1)
+    raise AssertionError("the record never showed it")
+
+
+def test_the_record_is_append_only(tmp_path: Path) -> None:
+    rec = Recorder(tmp_path / "r.sqlite")
+    rec.start_session("p", "sim", {})
+    rec.record("event", {"detail": "x", "nan": float("nan")})
+    assert rec.flush()
+    rec.close()
+    conn = sqlite3.connect(tmp_path / "r.sqlite")
+    for sql in ("UPDATE records SET kind = 'y'", "DELETE FROM records", "DELETE FROM sessions"):
+        with pytest.raises(sqlite3.DatabaseError, match="append-only"):
+            conn.execute(sql)
+    assert conn.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    payload = json.loads(
+        conn.execute("SELECT payload FROM records WHERE kind='event'").fetchone()[0]
+    )
+    assert payload == {"detail": "x", "nan": None}  # NaN is not JSON: stored as null
+
+
+def test_kill_9_of_the_host_loop_keeps_every_acknowledged_command(tmp_path: Path) -> None:
+    device_log = tmp_path / "device.jsonl"
+    hardware = CONFIGS / "hardware" / "mizrahi-6ch.yaml"
+    link = f"sim:serial?plant=1&profile={hardware}&log={device_log}"
+    with console(tmp_path, "--link", link) as c:
+        wait_records(c.db, lambda rows: any(k == "ready" for k, _ in rows))
+        assert post(c, "/api/press", {"handle": "right", "control": "run"}) == 200
+        time.sleep(1.5)
+        for side in ("left", "right"):
+            post(c, "/api/press", {"handle": side, "control": "swing"})
+            time.sleep(0.3)  # mid-swing: commands in flight
+        os.kill(loop_pid(tmp_path), signal.SIGKILL)
+        wait_records(c.db, lambda rows: any(k == "loop_exit" for k, _ in rows))
+    acked = [p for k, p in records(c.db, "command") if p["outcome"] == "ack"]
+    applied = [
+        json.loads(line)["event"]
+        for line in device_log.read_text().splitlines()
+        # The session's Connect precedes the loop's recording; the rest counts.
+        if line.endswith("}") and json.loads(line)["event"] in COMMANDS | {"estop"}
+    ]
+    acked_names = [p["name"] for p in acked]
+    # The client's own set-up (SetSafetyTiming) precedes the loop's
+    # recording; from the first recorded command on, the record and the
+    # device's log agree command for command. The device applies, then acks;
+    # the host records on receipt: at most the exchanges in flight at the
+    # kill (one command, plus an e-stop) are applied but not recorded, and
+    # nothing is recorded that was not applied.
+    start = next(k for k in range(4) if applied[k : k + len(acked)] == acked_names)
+    assert len(applied) - (start + len(acked)) in (0, 1, 2), (len(applied), start, len(acked))
+    assert len(acked) > 20
+
+
+def test_kill_9_of_the_console_leaves_a_clean_record_and_the_patient_standing(
+    tmp_path: Path,
+) -> None:
+    with console(tmp_path) as c:
+        wait_records(c.db, lambda rows: any(k == "ready" for k, _ in rows))
+        post(c, "/api/press", {"handle": "right", "control": "run"})
+        wait_records(
+            c.db,
+            lambda rows: any(k == "telemetry" and p["state"] == "STANCE" for k, p in rows),
+        )
+        pid = loop_pid(tmp_path)
+        c.proc.kill()
+        c.proc.wait()
+        time.sleep(1.0)
+        # the loop, its owner gone, goes on holding the patient up
+        assert subprocess.run(["kill", "-0", str(pid)]).returncode == 0
+    rows = records(c.db)
+    assert rows and not any(k == "session_end" for k, _ in rows)
+    assert any(k == "telemetry" and p["state"] == "STANCE" for k, p in rows)
+
+
+def test_sessions_and_report_read_a_session_back(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    with console(tmp_path) as c:
+        wait_records(c.db, lambda rows: any(k == "ready" for k, _ in rows))
+        post(c, "/api/press", {"handle": "right", "control": "run"})
+        time.sleep(1.5)
+        post(c, "/api/press", {"handle": "left", "control": "swing"})
+        time.sleep(1.0)
+        post(c, "/api/press", {"handle": "left", "control": "swing"})  # refused? no: right stance
+        time.sleep(0.8)
+        post(c, "/api/press", {"handle": "right", "control": "run"})
+        wait_records(
+            c.db,
+            lambda rows: (
+                [p["state"] for k, p in rows if k == "telemetry"][-1:] == ["STANDBY"]
+                and any(k == "emg" for k, _ in rows)
+            ),
+        )
+    db = c.db
+    assert fes(["sessions", "list", "--db", str(db)]) == 0
+    assert "demo-001" in capsys.readouterr().out
+    assert fes(["sessions", "show", "1", "--db", str(db)]) == 0
+    shown = capsys.readouterr().out
+    assert "steps 2" in shown and "records by kind" in shown
+    out = tmp_path / "export"
+    assert fes(["sessions", "export", "1", "--db", str(db), "--out", str(out)]) == 0
+    for name in ("records.csv", "telemetry.csv", "mwave.csv", "emg.csv", "emg.edf"):
+        assert (out / name).stat().st_size > 100, name
+    blocks = list(EdfReplay(out / "emg.edf", 2500.0).blocks())
+    assert blocks and blocks[0].channel == 1
+    report = tmp_path / "report"
+    assert fes(["report", "1", "--db", str(db), "--out", str(report)]) == 0
+    summary = json.loads((report / "summary.json").read_text())
+    assert summary["steps"] == 2 and summary["charge_mc"]["1"] > 0
+    assert (report / "report.png").stat().st_size > 10_000
+    assert "FES session 1" in (report / "report.html").read_text()
+    assert fes(["sessions", "show", "99", "--db", str(db)]) == 1
