@@ -71,9 +71,9 @@ def parse_command(line: str) -> dict[str, Any]:
         return {"cmd": "set_ceiling", "channel": channel, "ceiling_ma": float(ceiling)}
     if cmd == "press":
         handle, control = msg.get("handle"), msg.get("control")
-        if handle not in ("left", "right"):
+        if not isinstance(handle, str) or handle not in ("left", "right"):
             raise IpcError(f"press: handle {handle!r} (allowed: left, right)")
-        if control not in CONTROLS:
+        if not isinstance(control, str) or control not in CONTROLS:  # fuzz: a dict is unhashable
             raise IpcError(f"press: control {control!r} (allowed: {', '.join(sorted(CONTROLS))})")
         hold = msg.get("hold_s", 0.1)
         if not isinstance(hold, int | float) or not 0 < hold <= 60:
@@ -133,6 +133,10 @@ class StdioIpc:
                     handle(parse_command(line))
                 except IpcError as exc:
                     self.send("error", detail=str(exc))
+                except Exception as exc:
+                    # A bug in a handler must not take the command channel
+                    # (and with it the console's e-stop) down.
+                    self.send("error", detail=f"command failed: {exc!r}")
             handle({"cmd": "owner_gone"})  # stdin closed: the console went away
 
         thread = threading.Thread(target=reader, name="loop-ipc", daemon=True)

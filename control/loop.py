@@ -30,9 +30,9 @@ from control.program import WalkingProgram
 from control.supervisor import Approved, SafetySupervisor
 from control.walker_fsm import WalkerState, WalkerStateMachine
 from hal.emg_source import EmgBlock
-from hal.errors import CommandError
+from hal.errors import CommandError, CommandTimeout
 from hal.profile import HardwareProfile
-from hal.protocol import Control, EStopSource, Handle, Phase, Role
+from hal.protocol import Control, DeviceState, EStopSource, Handle, Phase, Role
 from hal.walker import (
     ConditionerSettings,
     InputConditioner,
@@ -45,6 +45,10 @@ from hal.walker import (
 )
 
 SPIN_S = 0.0005
+TAKEOVER_RETRY_S = 0.5
+SETUP_TRIES = 3
+EVENTS_KEPT = 5_000
+TIMELINE_KEPT = 30_000  # 10 min at 50 Hz
 ESTOP_CHORD_S = 0.3
 
 
@@ -114,7 +118,10 @@ class Stimulator(Protocol):
 
 @dataclass
 class LoopStats:
-    lateness_ns: list[int] = field(default_factory=list)
+    """Lateness of the latest ticks (bounded: 5 minutes at 50 Hz); the
+    percentiles describe that window."""
+
+    lateness_ns: deque[int] = field(default_factory=lambda: deque(maxlen=15_000))
     ticks: int = 0
     commands: int = 0
     command_errors: int = 0
@@ -206,8 +213,11 @@ class HostLoop:
         self.conditioner = InputConditioner(ConditionerSettings(debounce_s=0.0))
         self.inbox = RawQueue()
         self.stats = LoopStats()
-        self.events: list[dict[str, Any]] = []
-        self.timeline: list[TimelineRow] = []
+        # Bounded: the session record is the durable log; these serve reports
+        # and tests, and must not grow through a day-long session.
+        self.events: deque[dict[str, Any]] = deque(maxlen=EVENTS_KEPT)
+        self.timeline: deque[TimelineRow] = deque(maxlen=TIMELINE_KEPT)
+        self.event_listeners: list[Callable[[dict[str, Any]], None]] = []
         self.sent_ma: dict[int, float] = dict.fromkeys(ceilings, 0.0)
         self.sent_phase: Phase | None = None
         self._swing_pressed: dict[Handle, float] = {}
@@ -219,6 +229,9 @@ class HostLoop:
         self._emg_pulses: deque[tuple[int, float]] = deque(maxlen=10_000)
         self.features: deque[MWaveFeature] = deque(maxlen=20_000)
         self.controlled: list[ControlledMuscle] = []
+        self._last_takeover_s = -1e9
+        self._disarmed_by_us = False
+        self._device_alive = True
         stim.on_walker(self._on_link_walker)
 
     def attach_emg(
@@ -235,26 +248,45 @@ class HostLoop:
     # ------------------------------------------------------------- set-up
     def program_device(self) -> None:
         """Ceilings, fallback roles and channel settings from the patient
-        profile; the device stores and enforces them on its own."""
+        profile; the device stores and enforces them on its own. Each set-up
+        command is idempotent and nothing is armed until all have been
+        acknowledged, so on a lossy link each gets ``SETUP_TRIES`` timed-out
+        exchanges before the set-up gives up (a NACK is never retried)."""
         period_us = round(1e6 / max(ch.frequency_hz for ch in self.plans))
         stance: dict[str, float] = dict(self.program.stance.current_ma.items())
+        setup = self._setup_call
         for i, ch in enumerate(self.plans):
-            self.stim.set_ceiling(ch.channel, ch.ceiling_ma)
+            setup(self.stim.set_ceiling, ch.channel, ch.ceiling_ma)
             role = Role[ch.role.upper()]
             hold = ch.hold_current_ma or stance.get(ch.role, 0.0)
-            self.stim.configure_fallback(
-                ch.channel, role, min(hold, ch.ceiling_ma) if role is not Role.NONE else 0.0
-            )
-            self.stim.set_sequence(ch.channel, i * period_us // len(self.plans))
-            self.stim.set_channel(
+            setup(
+                self.stim.configure_fallback,
                 ch.channel,
-                current_ma=0.0,
-                pulse_width_us=ch.pulse_width_us,
-                frequency_hz=ch.frequency_hz,
+                role,
+                min(hold, ch.ceiling_ma) if role is not Role.NONE else 0.0,
             )
-        self.stim.set_phase(Phase.STANDBY)
+            setup(self.stim.set_sequence, ch.channel, i * period_us // len(self.plans))
+            setup(
+                lambda c=ch: self.stim.set_channel(
+                    c.channel,
+                    current_ma=0.0,
+                    pulse_width_us=c.pulse_width_us,
+                    frequency_hz=c.frequency_hz,
+                )
+            )
+        setup(self.stim.set_phase, Phase.STANDBY)
         self.sent_phase = Phase.STANDBY
-        self.stim.arm()
+        setup(self.stim.arm)
+
+    def _setup_call(self, call: Callable[..., Any], *args: Any) -> None:
+        for attempt in range(SETUP_TRIES):
+            try:
+                call(*args)
+                return
+            except CommandTimeout:
+                if attempt == SETUP_TRIES - 1:
+                    raise
+                self.stats.command_errors += 1
 
     # --------------------------------------------------------------- input
     def now_s(self) -> float:
@@ -308,6 +340,7 @@ class HostLoop:
 
     def arm(self) -> None:
         self.stim.arm()
+        self._disarmed_by_us = False
         self._event(self.now_s(), "setting", "armed")
 
     def disarm(self) -> bool:
@@ -317,15 +350,50 @@ class HostLoop:
             self._event(t, "refused", f"disarm while {self.fsm.state.value}: sit down first")
             return False
         self.stim.disarm()
+        self._disarmed_by_us = True
         self._event(t, "setting", "disarmed")
         return True
 
     def _event(self, t_s: float, kind: str, detail: str) -> None:
-        self.events.append({"t_s": round(t_s, 4), "kind": kind, "detail": detail})
+        event = {"t_s": round(t_s, 4), "kind": kind, "detail": detail}
+        self.events.append(event)
+        for listener in self.event_listeners:
+            listener(event)
 
     # ----------------------------------------------------------------- tick
+    def _recover_from_fallback(self, t: float) -> None:
+        """The device ran its link-loss fallback (the link was cut). Once it
+        hears us again: during the hold or the ramp, re-arm so the host takes
+        over at the device's levels (no jump: the device starts from its
+        present output, the supervisor bounds the rise); after it has sat the
+        patient down, the program restarts from standby, armed."""
+        state = getattr(self.stim, "device_state", None)
+        if state is None or self.supervisor.latched or not getattr(self.stim, "device_alive", True):
+            return
+        standing = self.fsm.state is not WalkerState.STANDBY
+        if state in (DeviceState.FALLBACK_HOLD, DeviceState.FALLBACK_RAMP):
+            why = f"device in {state.name} after a link loss: taking over"
+        elif state is DeviceState.DISARMED and standing and not self._disarmed_by_us:
+            self.fsm.emergency_stop(t, "the device's fallback sat the patient down")
+            why = "device disarmed itself after a link loss: standby, re-armed"
+        else:
+            return
+        if t - self._last_takeover_s < TAKEOVER_RETRY_S:
+            return
+        self._last_takeover_s = t
+        self._event(t, "fault", why)
+        try:
+            self.stim.arm()
+        except CommandError as exc:
+            self._event(t, "fault", f"take-over failed: {exc}")
+            return
+        # Resend everything: the device's outputs are its fallback levels now.
+        self.sent_ma = dict.fromkeys(self.sent_ma, -1.0)
+        self.sent_phase = None
+
     def tick(self) -> Approved:
         t = self.now_s()
+        self._recover_from_fallback(t)
         for raw in self.inbox.drain():
             self.conditioner.feed(raw)
         if self.script is not None:
@@ -401,6 +469,21 @@ class HostLoop:
 
     def _send(self, approved: Approved) -> None:
         if approved.latched:
+            return
+        alive = getattr(self.stim, "device_alive", True)
+        if alive != self._device_alive:
+            self._device_alive = alive
+            self._event(
+                approved.t_s,
+                "fault" if not alive else "link",
+                "DEVICE LOST: commands held until it answers again"
+                if not alive
+                else "device answering again",
+            )
+        if not alive:
+            # Each command would wait out its retries (300 ms) against a
+            # silent device and stall the loop; the device is on its own
+            # fallback anyway.
             return
         try:
             if approved.phase is not self.sent_phase:

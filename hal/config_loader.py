@@ -17,6 +17,9 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 M = TypeVar("M", bound=BaseModel)
 
 
+MAX_CONFIG_CHARS = 1_000_000
+
+
 class FrozenModel(BaseModel):
     """Base of every config model: immutable, unknown keys refused."""
 
@@ -141,6 +144,12 @@ def read_yaml(path: Path) -> dict[str, Any]:
         raise ConfigError(source, [f"cannot read file: {exc.strerror or exc}"]) from exc
     except UnicodeDecodeError as exc:
         raise ConfigError(source, [f"not UTF-8 text: {exc}"]) from exc
+    return parse_yaml(text, source)
+
+
+def parse_yaml(text: str, source: str) -> dict[str, Any]:
+    if len(text) > MAX_CONFIG_CHARS:
+        raise ConfigError(source, [f"{len(text)} characters: larger than any configuration"])
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
@@ -148,6 +157,8 @@ def read_yaml(path: Path) -> dict[str, Any]:
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
         problem = getattr(exc, "problem", None) or str(exc)
         raise ConfigError(source, [f"{where}YAML syntax error: {problem}"]) from exc
+    except RecursionError as exc:
+        raise ConfigError(source, ["nested too deeply to be a configuration"]) from exc
     if not isinstance(data, dict):
         raise ConfigError(source, [f"top level must be a mapping, got {type(data).__name__}"])
     return data

@@ -185,7 +185,13 @@ class HostLink:
                 if attempt:
                     self.counters.bump("retries")
                 for _ in range(copies):
-                    self.endpoint.send_frame(frame)
+                    try:
+                        self.endpoint.send_frame(frame)
+                    except OSError:
+                        # The port went away (device unplugged or dead): an
+                        # attempt that failed, like a lost frame; the caller
+                        # gets CommandTimeout, never an OSError mid-loop.
+                        self.counters.bump("tx_errors")
                 if pending.done.wait(self.timing.ack_timeout_s):
                     break
             else:
@@ -263,10 +269,13 @@ class HostLink:
             if msg is None:
                 continue
             now = time.monotonic_ns()
+            lost_before = self._tracker.lost
             verdict = self._tracker.accept(msg.frame_id, msg.counter)
             if verdict is not Verdict.NEW:
                 self.counters.bump(verdict.value)
                 continue
+            if self._tracker.lost != lost_before:
+                self.counters.bump("lost_frames", self._tracker.lost - lost_before)
             if msg.name == "CommandAck":
                 self._on_ack(msg)
                 continue

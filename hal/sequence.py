@@ -32,10 +32,14 @@ class CounterTracker:
 
     def __init__(self) -> None:
         self._last: dict[object, int] = {}
+        self.lost = 0  # frames missing between accepted ones (counter gaps)
 
     def accept(self, key: object, counter: int) -> Verdict:
-        verdict = judge(self._last.get(key), counter)
+        last = self._last.get(key)
+        verdict = judge(last, counter)
         if verdict is Verdict.NEW:
+            if last is not None:
+                self.lost += ((counter - last) & 0xFF) - 1
             self._last[key] = counter
         return verdict
 

@@ -52,6 +52,9 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     parser.add_argument(
         "--plant", action="store_true", help="attach a Giat/Mizrahi muscle to every channel"
     )
+    parser.add_argument(
+        "--faults", help="link_faults YAML: the device's side of the link misbehaves (frames)"
+    )
     return parser
 
 
@@ -97,7 +100,18 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(exc, file=sys.stderr)
         return 2
+    faults = None
+    if args.faults:
+        from sim.fault_proxy import FaultyTransport, load_faults
+
+        try:
+            faults = load_faults(args.faults)
+        except ConfigError as exc:
+            print(exc, file=sys.stderr)
+            return 2
     transport, address = open_device_transport(args)
+    if faults is not None:
+        transport = FaultyTransport(transport, faults)
     plants = None
     if args.plant:
         from sim.plant.giat import GiatMizrahiPlant

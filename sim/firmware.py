@@ -245,6 +245,10 @@ class Firmware:
         if verdict is not Verdict.NEW:
             self._count(verdict.value)
             return
+        if self._last_hb_counter is not None:
+            gap = ((msg.counter - self._last_hb_counter) & 0xFF) - 1
+            if gap:
+                self.counts["lost_heartbeats"] = self.counts.get("lost_heartbeats", 0) + gap
         self._last_hb_counter = msg.counter
         if self.last_heartbeat_us is None:
             self._log(now_us, "heartbeat_monitoring_started")
@@ -289,7 +293,7 @@ class Firmware:
         if handler is None:
             raise Nack(NackCode.UNSUPPORTED, Field.MESSAGE)
         handler(s, now_us)
-        self._log(now_us, name, **dict(s))
+        self._log(now_us, name, seq=msg.counter, **dict(s))
 
     def _set_channel(self, s: Mapping[str, float | int], now_us: int) -> None:
         ch = self._channel(s["channel"])

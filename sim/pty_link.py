@@ -29,3 +29,10 @@ def open_pty() -> PtyPair:
     # The device holds the slave open too, so the pty survives host restarts
     # (no hang-up, no EIO) and the host can reconnect to the same path.
     return PtyPair(master, slave, os.ttyname(slave))
+
+
+def open_raw(path: str) -> int:
+    """Open an existing pty (the device's) as a peer would, raw."""
+    fd = os.open(path, os.O_RDWR | os.O_NOCTTY)
+    tty.setraw(fd)
+    return fd

@@ -20,6 +20,25 @@ from stimulator.walk_session import plot_session, run_session
 SETUP_MARGIN_S = 1.0
 
 
+def _start_proxy(
+    device_address: str, faults: Path, stats: Path
+) -> tuple[subprocess.Popen[str] | None, str]:
+    proxy = subprocess.Popen(
+        [sys.executable, "-m", "stimulator.cli", "fault-proxy",
+         "--device", device_address.removeprefix("serial:"),
+         "--faults", str(faults), "--stats", str(stats)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )  # fmt: skip
+    assert proxy.stdout is not None
+    line = proxy.stdout.readline().split()
+    if len(line) != 2 or line[0] != "READY":
+        proxy.wait(timeout=10)
+        print("fes bench: the fault proxy did not start (see above)", file=sys.stderr)
+        return None, ""
+    return proxy, line[1]
+
+
 def run(
     script_path: Path,
     script: WalkerScript,
@@ -29,10 +48,15 @@ def run(
     patient: PatientProfile,
     program: WalkingProgram,
     png: bool,
+    faults: Path | None = None,
 ) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         device_log = Path(tmp) / "device.jsonl"
         where = ["--can", "slcan"] if can else ["--serial", "pty"]
+        # On CAN the device's side of the link misbehaves; on serial a proxy
+        # process sits between the two ptys.
+        if faults is not None and can:
+            where += ["--faults", str(faults)]
         proc = subprocess.Popen(
             [
                 sys.executable,
@@ -55,6 +79,12 @@ def run(
                 print("fes bench: the virtual stimulator did not start", file=sys.stderr)
                 return 3
             address = line[1]
+            proxy = None
+            stats = Path(tmp) / "faults.json"
+            if faults is not None and not can:
+                proxy, address = _start_proxy(address, faults, stats)
+                if proxy is None:
+                    return 2
             print(f"device on {address}; running '{script.name}' for {script.duration_s:g} s")
             report = run_session(
                 address,
@@ -65,6 +95,10 @@ def run(
                 device_log,
                 print,
             )
+            if proxy is not None:
+                proxy.terminate()
+                proxy.wait(timeout=10)
+                report["faults_injected"] = json.loads(stats.read_text())
         finally:
             proc.terminate()
             proc.wait(timeout=10)

@@ -81,6 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--report", type=Path, required=True)
     b.add_argument("--can", action="store_true", help="SLCAN over a pty instead of serial")
     b.add_argument("--png", action="store_true", help="also write the PNG timeline")
+    b.add_argument("--faults", type=Path, help="link_faults YAML: a misbehaving link")
     _session_args(b)
 
     lim = sub.add_parser("limits-demo", help="link, three layers of limits and the e-stop")
@@ -135,7 +136,15 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "bench":
             hardware, patient, program, script = _load_session(args)
             return bench.run(
-                args.script, script, args.report, args.can, hardware, patient, program, args.png
+                args.script,
+                script,
+                args.report,
+                args.can,
+                hardware,
+                patient,
+                program,
+                args.png,
+                args.faults,
             )
     except ConfigError as exc:
         print(exc, file=sys.stderr)

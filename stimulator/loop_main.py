@@ -146,14 +146,11 @@ def main(argv: list[str] | None = None) -> int:
             bench_force=bench is not None,
         )
         ipc.serve(handle)
-        shown = 0
+        loop.event_listeners.append(lambda ev: ipc.send("event", **ev))
         next_telemetry_ns = 0
 
         def each_tick(h: HostLoop) -> bool:
-            nonlocal shown, next_telemetry_ns
-            for ev in h.events[shown:]:
-                ipc.send("event", **ev)
-            shown = len(h.events)
+            nonlocal next_telemetry_ns
             now = time.monotonic_ns()
             if now >= next_telemetry_ns:
                 next_telemetry_ns = now + TELEMETRY_PERIOD_NS

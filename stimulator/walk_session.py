@@ -77,14 +77,14 @@ def run_session(
     ) as stim:
         loop = HostLoop(stim, channel_plans(patient), program)
         loop.program_device()
-        shown = 0
+
+        def show(ev: dict[str, Any]) -> None:
+            if ev["kind"] in ("transition", "refused", "estop", "fault"):
+                progress(f"{ev['t_s']:7.2f} s  {ev['kind']:<10} {ev['detail']}")
+
+        loop.event_listeners.append(show)
 
         def until(h: HostLoop) -> bool:
-            nonlocal shown
-            for ev in h.events[shown:]:
-                if ev["kind"] in ("transition", "refused", "estop", "fault"):
-                    progress(f"{ev['t_s']:7.2f} s  {ev['kind']:<10} {ev['detail']}")
-            shown = len(h.events)
             return h.now_s() >= duration_s
 
         stats = loop.run(until=until)
@@ -114,7 +114,7 @@ def run_session(
         "refused": [e for e in loop.events if e["kind"] == "refused"],
         "faults": [e for e in loop.events if e["kind"] in ("fault", "estop", "stuck")],
         "supervisor": [e for e in loop.events if e["kind"] == "supervisor"],
-        "events": loop.events,
+        "events": list(loop.events),
         "device": {
             "fallbacks": [r for r in log if r["event"].startswith(("fallback", "host_link"))],
             "plant_force_n": [r for r in log if r["event"] == "plant_force_n"],

@@ -68,3 +68,20 @@ def test_a_reader_that_stops_reading_never_blocks_the_sender() -> None:
     assert time.monotonic() - t0 < 1.0
     assert ipc.dropped > 0
     os.close(r)
+
+
+def test_a_handler_that_raises_does_not_end_the_command_channel() -> None:
+    inp = io.StringIO('{"cmd": "status"}\n{"cmd": "estop"}\n')
+    out = io.StringIO()
+    got: list[str] = []
+
+    def handle(cmd: dict) -> None:  # type: ignore[type-arg]
+        if cmd["cmd"] == "status":
+            raise RuntimeError("bug in status")
+        got.append(cmd["cmd"])
+
+    ipc = StdioIpc(inp, out)
+    ipc.serve(handle).join(timeout=2)
+    ipc.flush()
+    assert got == ["estop", "owner_gone"], "the e-stop after the failing command still arrives"
+    assert "bug in status" in out.getvalue()

@@ -1,0 +1,134 @@
+"""Every benchmark of the project, one after another (never side by side: each
+measures time on a 2-core machine), and one markdown table: each figure, its
+target, and the reference it is compared with in the same run.
+
+    python bench/run_all.py [--quick]
+
+--quick shortens each benchmark (fewer samples) for a smoke run; the README's
+table comes from a full run."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+Row = list[str]
+Figure = tuple[str, str, str, str]  # figure, value, target, reference
+
+
+def table(text: str) -> list[Row]:
+    rows = []
+    for line in text.splitlines():
+        if line.startswith("|") and not line.startswith("|---"):
+            rows.append([c.strip() for c in line.strip().strip("|").split("|")])
+    return rows[1:] if rows else []  # without the header
+
+
+def link_latency(rows: list[Row]) -> list[Figure]:
+    return [
+        (f"command round trip p99, {r[0]}", f"{r[2]} ms", "—", f"wire floor {r[4]} ms")
+        for r in rows
+    ] + [
+        (
+            f"host pause -> fallback seen, {rows[1][0]}",
+            f"{rows[1][5]} ms",
+            "timeout + loop",
+            "device timeout 100 ms",
+        )
+    ]
+
+
+def plant_speed(rows: list[Row]) -> list[Figure]:
+    return [
+        (f"plant speed, {r[0]} ({r[1]} muscles)", r[2], r[3],
+         f"solve_ivp {r[4]}, max diff {r[5]}")
+        for r in rows
+    ]  # fmt: skip
+
+
+def walker_latency(rows: list[Row]) -> list[Figure]:
+    out: list[Figure] = []
+    base = rows[0]
+    for r in rows:
+        out.append((f"walker input -> device p50/p99/max, {r[0]}", f"{r[2]} ms", f"p99 {r[3]} ms",
+                    f"no neighbour: {base[2]} ms"))  # fmt: skip
+        out.append((f"loop lateness p50/p99/max, {r[0]}", f"{r[4]} ms", f"p99 {r[5]} ms",
+                    f"no neighbour: {base[4]} ms"))  # fmt: skip
+    return out
+
+
+def gating_cost(rows: list[Row]) -> list[Figure]:
+    base = rows[0]
+    return [
+        (f"EMG gating per pulse, {r[0]} (6 ch, 50 Hz, 10 kHz)", f"p50 {r[2]} / p99 {r[3]} ms",
+         r[5], f"exclusion p99 {base[3]} ms")
+        for r in rows
+    ]  # fmt: skip
+
+
+def controller_cost(rows: list[Row]) -> list[Figure]:
+    ref = rows[-1]
+    return [
+        (f"{r[0]} per tick (6 ch)", f"p50 {r[1]} / p99 {r[2]} ms", r[4],
+         f"supervisor check p99 {ref[2]} ms")
+        for r in rows[:-1]
+    ]  # fmt: skip
+
+
+def console_load(rows: list[Row]) -> list[Figure]:
+    ref = rows[0]
+    return [
+        (f"loop lateness with the console, {r[0]}", f"p99 {r[3]} / max {r[4]} ms", r[5],
+         f"no page: p99 {ref[3]} ms")
+        for r in rows[1:]
+    ]  # fmt: skip
+
+
+BENCHMARKS: list[tuple[str, list[str], list[str], Callable[[list[Row]], list[Figure]]]] = [
+    ("link_latency.py", [], ["--n", "100", "--trials", "2"], link_latency),
+    ("plant_speed.py", [], ["--seconds", "30", "--reference-s", "10"], plant_speed),
+    ("walker_latency.py", [], ["--events", "200"], walker_latency),
+    ("gating_cost.py", [], ["--seconds", "5"], gating_cost),
+    ("controller_cost.py", [], ["--seconds", "20"], controller_cost),
+    ("console_load.py", [], ["--seconds", "10"], console_load),
+]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args()
+    figures: list[Figure] = []
+    failed = []
+    for script, full, quick, parse in BENCHMARKS:
+        t0 = time.monotonic()
+        proc = subprocess.run(
+            [sys.executable, str(ROOT / "bench" / script), *(quick if args.quick else full)],
+            capture_output=True, text=True, cwd=ROOT,
+        )  # fmt: skip
+        took = time.monotonic() - t0
+        print(f"{script}: {took:.0f} s, exit {proc.returncode}", file=sys.stderr, flush=True)
+        try:
+            figures += parse(table(proc.stdout))
+        except (IndexError, ValueError) as exc:
+            failed.append(f"{script}: could not read its table ({exc}); exit {proc.returncode}")
+            continue
+        if proc.returncode != 0:
+            tail = proc.stderr.strip().splitlines()[-1:] or [""]
+            failed.append(f"{script}: exit {proc.returncode} after its table: {tail[0]}")
+    print("| figure | value | target | reference (same run) |")
+    print("|---|---|---|---|")
+    for fig, value, target, ref in figures:
+        print(f"| {fig} | {value} | {target} | {ref} |")
+    for f in failed:
+        print(f"\n{f}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,199 @@
+"""One scripted walk through the fault-injecting proxy: the virtual device
+(walker script played by its handle units) on one pty, the proxy between it
+and a second pty, the host loop on that. Scored against the device's own log.
+
+Used by tests/test_fault_campaigns.py (a short campaign) and
+bench/campaign.py (the full table)."""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+from control.loop import HostLoop
+from control.program import WalkingProgram
+from hal.errors import CommandError
+from hal.host_link import CommandRecord
+from hal.profile import HardwareProfile
+from hal.protocol import COMMANDS
+from hal.streams import FdStream
+from hal.transport import SerialFrameTransport
+from hal.walker import WalkerScript
+from sim.device_runner import DeviceRunner
+from sim.fault_proxy import LinkFaults, SerialFaultProxy
+from sim.pty_link import open_pty, open_raw
+from stimulator.client import StimulatorClient
+from stimulator.patient import PatientProfile, channel_plans
+
+
+@dataclass
+class WalkResult:
+    kind: str
+    rate: float
+    setup_ok: bool
+    walk_completed: bool
+    steps: int
+    final_state: str
+    safe_stops: int
+    commands_rejected: int
+    corrupted_applied: int
+    stale_applied: int
+    injected: dict[str, int]
+    detected: dict[str, int]
+    recovered: bool
+    notes: list[str] = field(default_factory=list)
+    host_faults: list[str] = field(default_factory=list)
+
+    def row(self) -> dict[str, Any]:
+        return {k: v for k, v in self.__dict__.items() if k not in ("notes", "host_faults")}
+
+
+def _same(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    if set(a) != set(b):
+        return False
+    return all(math.isclose(float(a[k]), float(b[k]), abs_tol=0.051) for k in a)
+
+
+def score_commands(
+    sent: list[CommandRecord], applied: list[dict[str, Any]]
+) -> tuple[int, int, list[str]]:
+    """(corrupted, stale) among the commands the device applied: each must be
+    one the host sent (same name, sequence number and values), and they must
+    come in the host's order, each at most once."""
+    corrupted = stale = 0
+    notes: list[str] = []
+    cursor = -1
+    for entry in applied:
+        name, seq = entry["event"], int(entry["seq"])
+        signals = {k: v for k, v in entry.items() if k not in ("t_us", "event", "seq")}
+        match = next(
+            (
+                i
+                for i in range(cursor + 1, len(sent))
+                if sent[i].name == name and sent[i].seq == seq and _same(sent[i].signals, signals)
+            ),
+            None,
+        )
+        if match is not None:
+            cursor = match
+            continue
+        earlier = any(
+            s.name == name and s.seq == seq and _same(s.signals, signals)
+            for s in sent[: cursor + 1]
+        )
+        if earlier:
+            stale += 1
+            notes.append(f"stale: {name} seq {seq} applied again")
+        elif cursor >= 0 or name != "SetSafetyTiming":  # the client's own set-up precedes recording
+            corrupted += 1
+            notes.append(f"not sent by the host: {name} seq {seq} {signals}")
+    return corrupted, stale, notes
+
+
+def run_walk(
+    kind: str,
+    rate: float,
+    faults: LinkFaults,
+    script: WalkerScript,
+    hardware: HardwareProfile,
+    patient: PatientProfile,
+    program: WalkingProgram,
+    margin_s: float = 2.0,
+) -> WalkResult:
+    device_pty = open_pty()
+    device = DeviceRunner(SerialFrameTransport(FdStream(device_pty.master_fd)), hardware)
+    device.play_walker_script(script)
+    device.start()
+    proxy_fd = open_raw(device_pty.slave_path)
+    host_pty = open_pty()
+    proxy = SerialFaultProxy(FdStream(proxy_fd), FdStream(host_pty.master_fd), faults).start()
+    sent: list[CommandRecord] = []
+    setup_ok, steps, final_state, rejected = False, 0, "STANDBY", 0
+    host_counters: dict[str, int] = {}
+    host_faults: list[str] = []
+    recovered = True
+    notes: list[str] = []
+    try:
+        with StimulatorClient.open(f"serial:{host_pty.slave_path}", hardware) as stim:
+            stim.link.on_command(sent.append)
+            loop = HostLoop(stim, channel_plans(patient), program)
+            try:
+                loop.program_device()
+                setup_ok = True
+            except CommandError as exc:
+                notes.append(f"set-up failed, device never armed: {exc}")
+            if setup_ok:
+                end = script.duration_s + margin_s
+                loop.run(until=lambda h: h.now_s() >= end)
+                steps, final_state = loop.fsm.steps, loop.state.value
+            host_faults = [e["detail"] for e in loop.events if e["kind"] == "fault"]
+            if faults.cuts:
+                # after the last cut the host must hear the device again
+                recovered = stim.wait_for(lambda s: s.device_alive, 2.0)
+            host_counters = stim.link.counters.snapshot()
+    except CommandError as exc:
+        notes.append(f"could not connect: {exc}")
+    finally:
+        time.sleep(0.05)
+        proxy.stop()
+        device.close()
+        for fd in (device_pty.slave_fd, host_pty.slave_fd, host_pty.master_fd):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+    rejected = sum(1 for r in sent if r.outcome != "ack")
+    log = list(device.firmware.log)
+    applied = [e.detail | {"event": e.event, "t_us": e.t_us} for e in log if e.event in COMMANDS]
+    corrupted, stale, why = score_commands(sent, applied)
+    notes += why
+    safe_stops = sum(1 for e in log if e.event in ("fallback_hold", "fallback_outputs_off"))
+    device_counters = device.counters
+    injected: dict[str, int] = {}
+    for direction in proxy.counts().values():
+        for k, v in direction.items():
+            if k != "frames":
+                injected[k] = injected.get(k, 0) + v
+    # Events, not bytes (garbage_bytes would count a bad frame many times).
+    detected_keys = ("crc", "cobs", "length", "oversize", "unknown", "decode",
+                     "duplicates", "stale", "lost_frames", "lost_heartbeats", "retries",
+                     "ack_timeouts", "device_lost", "wrong_direction")  # fmt: skip
+    detected = {}
+    for source in (host_counters, device_counters):
+        for k, v in source.items():
+            if v and any(key in k for key in detected_keys):
+                detected[k] = detected.get(k, 0) + v
+    completed = setup_ok and final_state == "STANDBY" and steps >= _expected_steps(script)
+    return WalkResult(
+        kind, rate, setup_ok, completed, steps, final_state, safe_stops, rejected,
+        corrupted, stale, injected, detected, recovered, notes, host_faults,
+    )  # fmt: skip
+
+
+def _expected_steps(script: WalkerScript) -> int:
+    return sum(1 for e in script.events if e.control == "swing")
+
+
+def campaign_script(steps: int = 2) -> WalkerScript:
+    """Stand, ``steps`` alternating steps, sit: about 4 s with fast ramps."""
+    events = [{"t_s": 0.3, "handle": "right", "control": "run"}]
+    for k in range(steps):
+        events.append(
+            {"t_s": 1.3 + k, "handle": "left" if k % 2 == 0 else "right", "control": "swing"}
+        )
+    events.append({"t_s": 1.3 + steps, "handle": "right", "control": "run"})
+    return WalkerScript.model_validate(
+        {"schema_version": 1, "kind": "walker_script", "name": "campaign", "settle_s": 1.0,
+         "events": events}
+    )  # fmt: skip
+
+
+def faults_of(kind: str, rate: float, seed: int = 1, cut_at_s: float | None = None) -> LinkFaults:
+    data: dict[str, Any] = {"schema_version": 1, "kind": "link_faults", "seed": seed}
+    if kind == "cut":
+        data["cuts"] = [{"at_s": cut_at_s if cut_at_s is not None else 2.0, "duration_s": rate}]
+    else:
+        data[kind] = rate
+    return LinkFaults.model_validate(data)

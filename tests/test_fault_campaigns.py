@@ -1,0 +1,104 @@
+"""Fault campaigns (short version; the full table: bench/campaign.py). For
+each fault kind at 0.1 %, 5 % and 20 % of frames, in both directions, during
+a scripted walk through the fault-injecting proxy:
+
+* no corrupted or stale command is ever applied by the device (every command
+  in the device's own log is one the host sent, in the host's order, once);
+* the losses are detected and counted (CRC and framing errors, alive-counter
+  gaps, retries, duplicates, stale frames), never silent;
+* at 0.1 % the walk completes; at any rate the loop runs to the end;
+* a cut link runs the device's fallback and the host takes over when the
+  link returns."""
+
+from __future__ import annotations
+
+import contextlib
+import uuid
+
+import can
+import pytest
+
+from hal.config_loader import load_model
+from hal.errors import CommandError
+from hal.profile import HardwareProfile
+from hal.transport import CanFrameTransport
+from sim.device_runner import DeviceRunner
+from sim.fault_proxy import FaultyTransport, LinkFaults
+from stimulator.client import StimulatorClient
+from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
+from stimulator.patient import PatientProfile
+from tests.fault_campaign import campaign_script, faults_of, run_walk, score_commands
+from tests.test_host_loop import FAST
+
+HARDWARE = load_model(HardwareProfile, DEFAULT_HARDWARE)
+PATIENT = load_model(PatientProfile, DEFAULT_PATIENT)
+KINDS = ("drop", "bitflip", "duplicate", "delay", "reorder", "truncate")
+RATES = (0.001, 0.05, 0.2)
+CORRUPTION = ("crc", "oversize", "cobs", "length")
+
+
+@pytest.mark.parametrize("rate", RATES)
+@pytest.mark.parametrize("kind", KINDS)
+def test_campaign(kind: str, rate: float) -> None:
+    r = run_walk(kind, rate, faults_of(kind, rate, seed=7), campaign_script(), HARDWARE,
+                 PATIENT, FAST)  # fmt: skip
+    assert r.corrupted_applied == 0 and r.stale_applied == 0, r.notes
+    injected = sum(r.injected.values())
+    if rate <= 0.001:
+        assert r.walk_completed, (r.row(), r.notes)
+    if kind in ("bitflip", "truncate") and injected:
+        caught = sum(v for k, v in r.detected.items() if any(c in k for c in CORRUPTION))
+        # a corrupted delimiter can merge two frames into one error: >= half
+        assert caught >= injected / 2, (r.injected, r.detected)
+    if kind == "drop" and injected:
+        assert r.detected.get("lost_frames", 0) + r.detected.get("retries", 0) > 0
+    if kind == "duplicate" and injected:
+        assert r.detected.get("duplicates", 0) > 0
+    if kind == "reorder" and injected > 5:
+        assert r.detected.get("stale", 0) > 0
+    # never silent: either the walk went through or the host reports why
+    assert r.walk_completed or r.commands_rejected or r.detected or r.host_faults
+
+
+def test_a_cut_link_runs_the_fallback_and_the_host_takes_over() -> None:
+    faults = faults_of("cut", 0.6, seed=1, cut_at_s=2.0)
+    r = run_walk("cut", 0.6, faults, campaign_script(steps=3), HARDWARE, PATIENT, FAST)
+    assert r.safe_stops >= 1, "the device held the stance on its own"
+    assert r.recovered, "the host hears the device again"
+    assert any("taking over" in f for f in r.host_faults), r.host_faults
+    assert r.corrupted_applied == 0 and r.stale_applied == 0
+    assert r.final_state == "STANDBY", "the walk ended seated"
+
+
+def test_can_frames_with_faults_never_apply_a_corrupted_command() -> None:
+    """The frame-level wrapper on the device's CAN side: 10 % bit flips and
+    drops in both directions; the E2E CRC-8 catches every flip."""
+    channel = f"faulty-{uuid.uuid4().hex[:6]}"
+    faults = LinkFaults.model_validate(
+        {"schema_version": 1, "kind": "link_faults", "seed": 3, "bitflip": 0.1, "drop": 0.05}
+    )
+    faulty = FaultyTransport(CanFrameTransport(can.Bus(interface="virtual", channel=channel)),
+                             faults)  # fmt: skip
+    device = DeviceRunner(faulty, HARDWARE).start()
+    sent = []
+    try:
+        with StimulatorClient.open(f"can:virtual:{channel}", HARDWARE) as stim:
+            stim.link.on_command(sent.append)
+            for k in range(40):
+                # a timed-out command is the link's to lose
+                with contextlib.suppress(CommandError):
+                    stim.set_ceiling(1 + k % 6, 50.0 + k)
+            counters = stim.link.counters.snapshot()
+    finally:
+        device.close()
+    applied = [
+        e.detail | {"event": e.event, "t_us": e.t_us}
+        for e in device.firmware.log
+        if e.event == "SetCeiling"
+    ]
+    corrupted, stale, notes = score_commands(sent, applied)
+    assert corrupted == 0 and stale == 0, notes
+    flips = sum(c.get("bitflip", 0) for c in faulty.counts().values())
+    caught = counters.get("e2e_crc_errors", 0) + device.counters.get("e2e_crc_errors", 0)
+    caught += counters.get("unknown_ids", 0) + device.counters.get("unknown_ids", 0)
+    assert flips > 5 and caught == flips, (flips, counters, device.counters)
