@@ -51,9 +51,7 @@ def seeds(target: str, corpus: Path) -> None:
 def child(target: str, seconds: int, corpus: Path, crashes: Path) -> None:
     import atheris
 
-    with atheris.instrument_imports(
-        include=["hal", "control", "stimulator", "yaml", "sim.scenario"]
-    ):
+    with atheris.instrument_imports(include=["hal", "control", "stimulator", "yaml"]):
         from tests.fuzz_targets import TARGETS
     fn = TARGETS[target]
     crashes.mkdir(parents=True, exist_ok=True)
