@@ -24,6 +24,7 @@ from sim.firmware import Firmware, Outgoing
 from sim.plant_bank import PlantBank, StandingModel
 
 POLL_S = 0.0005
+SENT_TWICE = frozenset({"WalkerInput"})
 
 
 class DeviceRunner:
@@ -168,7 +169,13 @@ class DeviceRunner:
                 if self.plants is not None:
                     self.plants.on_pulse(*pulse)
                 self.emg.on_pulse(*pulse)
-            self.endpoint.send(name, signals)
+            frame = self.endpoint.send(name, signals)
+            if name in SENT_TWICE:
+                # A press is an event, not a state the next status repeats:
+                # a second copy with the same alive counter costs one frame,
+                # and the host drops it as a duplicate unless the first was
+                # lost (fault campaigns: a lost press was a lost step).
+                self.endpoint.send_frame(frame)
 
     def _handle(self, msg: Decoded) -> None:
         with self._lock:

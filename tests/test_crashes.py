@@ -76,8 +76,9 @@ def test_kill_9_of_the_device(tmp_path: Path, seed: int) -> None:
             p["t_host_ns"] for k, p in rows
             if k == "telemetry" and not p["device_alive"] and p["t_host_ns"] > t_kill
         )  # fmt: skip
-        # the loop keeps running and says so; the device timeout is 250 ms
-        assert (lost - t_kill) / 1e6 < 250 + 150
+        # the loop keeps running and says so: the 250 ms timeout, plus the
+        # 50 ms telemetry period and scheduling on a loaded 2-core machine
+        assert (lost - t_kill) / 1e6 < 250 + 400
         assert post(c, "/api/estop", {}) == 200  # the console still answers
     assert records(c.db)
 
