@@ -14,14 +14,23 @@ stimulator.loop_main, SCHED_FIFO when permitted: the row says which).
 Targets (issue "host robustness"): lateness p99 <= 0.1 ms and max <= 2 ms,
 tick p99 <= 2 ms, heartbeat interval max <= half the device timeout (125 ms).
 The longest gap the device saw includes heartbeats the faulty link dropped
-(one lost beat: a 100 ms gap)."""
+(one lost beat: a 100 ms gap).
+
+Beside each condition, if rt-tests' ``cyclictest`` is installed (``apt
+install rt-tests``) and real-time priority is permitted, a C thread at
+SCHED_FIFO 99 (above every thread of ours) wakes every 1 ms for the same
+window: its worst wake-up is what the machine itself gives a real-time
+thread. A loop stall that cyclictest shares in the same window is the
+platform's (the VM's vCPU descheduled, a kernel section), not the loop's."""
 
 from __future__ import annotations
 
 import argparse
 import contextlib
 import json
+import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -54,6 +63,31 @@ def busy_neighbour(on: bool) -> Iterator[None]:
             proc.wait()
 
 
+@contextlib.contextmanager
+def platform_probe(into: dict[str, Any]) -> Iterator[None]:
+    """cyclictest over the block's window; its worst wake-up (ms) lands in
+    ``into["platform_max_ms"]`` (None when it cannot run here)."""
+    exe = shutil.which("cyclictest")
+    proc = None
+    if exe is not None:
+        proc = subprocess.Popen(
+            [exe, "-m", "-p", "99", "-i", "1000", "-t", "1", "-q"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+    try:
+        yield
+    finally:
+        into["platform_max_ms"] = None
+        if proc is not None:
+            proc.send_signal(signal.SIGINT)
+            out, _ = proc.communicate(timeout=10)
+            found = re.search(r"Max:\s*(\d+)", out)
+            if found:
+                into["platform_max_ms"] = int(found.group(1)) / 1000.0
+
+
 def walk(session: Session, seconds: float) -> None:
     session.send(cmd="press", handle="right", control="run")
     session.transition("STANCE")
@@ -78,7 +112,8 @@ def heartbeat_gap_ms(log: Path) -> float | None:
 
 
 def process_run(seconds: float, busy: bool) -> dict[str, Any]:
-    with tempfile.TemporaryDirectory() as tmp, busy_neighbour(busy):
+    probe: dict[str, Any] = {}
+    with tempfile.TemporaryDirectory() as tmp, busy_neighbour(busy), platform_probe(probe):
         faults = Path(tmp) / "faults.yaml"
         faults.write_text(FAULTS)
         session = Session(Path(tmp), device_args=("--faults", str(faults)))
@@ -93,11 +128,13 @@ def process_run(seconds: float, busy: bool) -> dict[str, Any]:
             time.sleep(0.3)
         finally:
             session.close()
-        return {
-            **stats,
-            "heartbeat_gap_max_ms": heartbeat_gap_ms(session.log),
-            "realtime": ", ".join(ready.get("realtime", [])),
-        }
+        gap = heartbeat_gap_ms(session.log)
+    return {
+        **stats,
+        **probe,
+        "heartbeat_gap_max_ms": gap,
+        "realtime": ", ".join(ready.get("realtime", [])),
+    }
 
 
 def console_run(seconds: float) -> dict[str, Any] | None:
@@ -111,7 +148,13 @@ def console_run(seconds: float) -> dict[str, Any] | None:
 
     args = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
             "--disable-component-update", "--disable-sync", "--no-first-run"]  # fmt: skip
-    with tempfile.TemporaryDirectory() as tmp, console(Path(tmp)) as c, sync_playwright() as p:
+    probe: dict[str, Any] = {}
+    with (
+        tempfile.TemporaryDirectory() as tmp,
+        platform_probe(probe),
+        console(Path(tmp)) as c,
+        sync_playwright() as p,
+    ):
         headers = {"Authorization": f"Bearer {c.token}", "Origin": c.base}
         for _ in range(100):
             if httpx2.get(c.base + "/api/state", headers=headers, timeout=5).json().get("ready"):
@@ -142,10 +185,10 @@ def console_run(seconds: float) -> dict[str, Any] | None:
         browser.close()
         press("right", "run")  # seated again before the console closes
         time.sleep(1.5)
-    logs = list(Path(tmp).glob("**/device-*.jsonl"))
-    gap = max((g for g in (heartbeat_gap_ms(p) for p in logs) if g is not None), default=None)
+        logs = list(Path(tmp).glob("**/device-*.jsonl"))
+        gap = max((g for g in (heartbeat_gap_ms(p) for p in logs) if g is not None), default=None)
     return {**status["stats"], "worst": status.get("worst"), "heartbeat_gap_max_ms": gap,
-            "realtime": "console's loop"}  # fmt: skip
+            "realtime": "console's loop", **probe}  # fmt: skip
 
 
 def main() -> int:
@@ -167,18 +210,20 @@ def main() -> int:
     print(
         "| condition | ticks | lateness p50 / p99 / max ms | tick p50 / p99 / max ms | "
         "overruns | heartbeat sent every p99 / max ms | longest gap at the device ms | "
-        "real time |"
+        "cyclictest max ms (same window) | real time |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for name, s in rows:
         gap = s.get("heartbeat_gap_max_ms")
+        probe_ms = s.get("platform_max_ms")
+        platform = "n/a" if probe_ms is None else f"{probe_ms:.3f}"
         print(
             f"| {name} | {s.get('ticks', 0):.0f} | {s['lateness_p50_ms']:.3f} / "
             f"{s['lateness_p99_ms']:.3f} / {s['lateness_max_ms']:.3f} | "
             f"{s.get('tick_p50_ms', 0):.3f} / {s.get('tick_p99_ms', 0):.3f} / "
             f"{s.get('tick_max_ms', 0):.3f} | {s.get('overruns', 0):.0f} | "
             f"{s.get('heartbeat_p99_ms', 0):.1f} / {s.get('heartbeat_max_ms', 0):.1f} | "
-            f"{gap if gap is not None else 'n/a'} | {s.get('realtime', '')} |",
+            f"{gap if gap is not None else 'n/a'} | {platform} | {s.get('realtime', '')} |",
             flush=True,
         )
     print("\nThe worst wake-ups (late) and ticks (slow) past 1 ms, and where the loop "
