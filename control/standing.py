@@ -69,8 +69,13 @@ class NominalLeg:
     quad_moment_arm_m: float
     posture_offset_deg: float
     load_share: float = 0.5
+    # Measured standing on the calibration day (stimulator/holding_test.py):
+    # when set, it is the holding force, and the assumed geometry is not used.
+    measured_holding_n: float | None = None
 
     def holding_force_n(self) -> float:
+        if self.measured_holding_n is not None:
+            return self.measured_holding_n
         weight = self.body_mass_kg * GRAVITY * (1.0 - self.walker_share) * self.load_share
         torque = weight * self.shank_length_m * math.sin(math.radians(self.posture_offset_deg))
         return torque / self.quad_moment_arm_m

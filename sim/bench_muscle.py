@@ -416,15 +416,16 @@ class GiatStandingBench:
         frequency_hz: float,
         pulse_width_us: float,
         seed: int,
+        day: Day = "use",
     ) -> StandingRig:
         p = self._patient(index)
-        params = p.params("use", self.drift_pct)
+        params = p.params(day, self.drift_pct)
         plants = (GiatMizrahiPlant(params), GiatMizrahiPlant(params))
         if index not in self._lengths:
             self._lengths[index] = _LengthTable(plants[0])
         return StandingRig(
             plants,
-            p.emg_params("use", self.drift_pct),
+            p.emg_params(day, self.drift_pct),
             _leg(dict(leg)),
             _sensor_specs(sensors),
             force_scale_n,
@@ -464,7 +465,9 @@ class DingStandingBench:
         frequency_hz: float,
         pulse_width_us: float,
         seed: int,
+        day: Day = "use",
     ) -> StandingRig:
+        # The published muscle has no days: calibration and use are the same.
         return StandingRig(
             (DingPlant(), DingPlant()),
             load_emg(),

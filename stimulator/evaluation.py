@@ -27,7 +27,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from importlib.metadata import entry_points
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol
 
 import numpy as np
 
@@ -51,10 +51,12 @@ from stimulator.calibrate import (
     run_ramp,
 )
 from stimulator.evaluation_config import Disturbance, EvaluationScenario
+from stimulator.holding_test import HoldingPlan, HoldingResult, run_holding_test
 
 BENCH_GROUP = "fes.standing_benches"
 TRACE_EVERY = 2  # pulses between trace samples
 MAX_EVENTS = 12  # per result row
+HOLDING_UNLOCK_DEG = 5.0  # the holding test's "a knee gives"
 
 
 # ------------------------------------------------------------------ the rig
@@ -96,6 +98,7 @@ class StandingBench(Protocol):
         frequency_hz: float,
         pulse_width_us: float,
         seed: int,
+        day: Literal["calibration", "use"] = "use",
     ) -> StandingRig: ...
 
 
@@ -117,6 +120,7 @@ class Calibration:
     model: MuscleModel
     emg: EmgCalibration | None
     report: dict[str, Any]
+    holding_n: float | None = None  # from the holding test, if it ran
 
 
 class _Recorder:
@@ -183,7 +187,49 @@ def calibrate(sc: EvaluationScenario, bench: StandingBench, index: int) -> Calib
         "fatigue": fatigue_record(fat),
         "ptp_force": ptp_record(ptp_fit) if ptp_fit else {"refused": why_not},
     }
-    return Calibration(MuscleModel(rec.curve, fat.model), emg, report)
+    holding: HoldingResult | None = None
+    if sc.calibration.holding_test:
+        holding = holding_test(sc, bench, index, base + 4)
+        report["holding"] = holding.record()
+    return Calibration(
+        MuscleModel(rec.curve, fat.model),
+        emg,
+        report,
+        None if holding is None else holding.holding_force_n,
+    )
+
+
+def holding_test(
+    sc: EvaluationScenario, bench: StandingBench, index: int, seed: int
+) -> HoldingResult:
+    """The holding test standing on the calibration day: the calibration-day
+    muscles, the scenario's sensors, the walker as set up, no disturbance."""
+    stim = sc.stimulation
+    geometry = bench.leg_geometry()
+    rig = bench.rig(
+        index,
+        sc.standing.leg.model_dump(),
+        [s.model_dump() for s in sc.sensors],
+        task_force_scale_n(sc, geometry),
+        stim.frequency_hz,
+        stim.pulse_width_us,
+        seed,
+        day="calibration",
+    )
+    start = sc.calibration.holding_start_ma
+    # The goniometer's noise as the controller is told it (its data sheet):
+    # the unlock mean spans enough readings that noise alone seldom crosses
+    # the threshold (4 SD of the mean), and each level lasts 1.5 windows.
+    knee_sd_deg = standing_settings(sc).estimator.knee_noise_deg
+    window = max(6, math.ceil((4.0 * knee_sd_deg / HOLDING_UNLOCK_DEG) ** 2))
+    plan = HoldingPlan(
+        start_ma=0.9 * stim.ceiling_ma if start is None else start,
+        warmup_s=sc.standing.warmup_s,
+        unlock_deg=HOLDING_UNLOCK_DEG,
+        unlock_window=window,
+        dwell_s=max(1.0, 1.5 * window / stim.frequency_hz),
+    )
+    return run_holding_test(rig, plan, stim.frequency_hz)
 
 
 # ----------------------------------------------------------------- mismatch
@@ -232,12 +278,17 @@ def mismatched_model(model: MuscleModel, factors: Mapping[str, float]) -> Muscle
 
 
 def nominal_leg(
-    sc: EvaluationScenario, geometry: Mapping[str, float], factors: Mapping[str, float]
+    sc: EvaluationScenario,
+    geometry: Mapping[str, float],
+    factors: Mapping[str, float],
+    measured_holding_n: float | None = None,
 ) -> NominalLeg:
     """The leg as the clinic assumes it: the scenario's body mass and walker
-    share, the rig's measured geometry, each off by its mismatch."""
+    share, the rig's measured geometry, each off by its mismatch; and the
+    holding force if the holding test measured it."""
     leg = sc.standing.leg
     return NominalLeg(
+        measured_holding_n=measured_holding_n,
         body_mass_kg=leg.body_mass_kg,
         walker_share=min(0.95, leg.walker_share * factors.get("walker_share", 1.0)),
         shank_length_m=geometry["shank_length_m"],
@@ -410,7 +461,7 @@ def controllers_for(
     calibration (put off by the mismatch), the assumed leg, the sensor kinds."""
     factors = mismatch_factors(sc, index)
     model = mismatched_model(cal.model, factors)
-    nominal = nominal_leg(sc, geometry, factors)
+    nominal = nominal_leg(sc, geometry, factors, cal.holding_n)
     kinds = [s.kind for s in sc.sensors]
     settings = standing_settings(sc)
     return [

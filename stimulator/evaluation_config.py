@@ -148,6 +148,11 @@ class Mismatch(FrozenModel):
 class CalibrationPlan(FrozenModel):
     fatigue_test_ma: float = Field(160.0, gt=30.0, le=CURRENT_MA.hi)
     fatigue_test_s: float = Field(90.0, ge=20.0, le=300.0)
+    # The holding test (stimulator/holding_test.py): the force that just
+    # keeps the knees locked, measured standing on the calibration day, in
+    # place of the one computed from the assumed leg.
+    holding_test: bool = False
+    holding_start_ma: float | None = Field(None, gt=30.0, le=CURRENT_MA.hi)
 
 
 class ControllerConfig(FrozenModel):
@@ -225,6 +230,17 @@ class EvaluationScenario(FrozenModel):
             raise ValueError(
                 f"calibration.fatigue_test_ma {self.calibration.fatigue_test_ma:g} is above "
                 f"the ceiling {self.stimulation.ceiling_ma:g}"
+            )
+        if self.calibration.holding_test and not {"force", "knee_angle"} <= set(kinds):
+            raise ValueError(
+                "calibration.holding_test needs a force and a knee_angle sensor "
+                f"(the scenario has {', '.join(kinds)})"
+            )
+        start = self.calibration.holding_start_ma
+        if start is not None and start > self.stimulation.ceiling_ma:
+            raise ValueError(
+                f"calibration.holding_start_ma {start:g} is above the ceiling "
+                f"{self.stimulation.ceiling_ma:g}"
             )
         for d in self.disturbances:
             if d.t_s + d.duration_s > self.duration_s:

@@ -84,6 +84,13 @@ BAD = [
     ({"plant": "ding", "drift_pct": 10}, "Ding plant", ""),
     ({"controller": {"knee_kp_per_deg": 3}}, "controller.knee_kp_per_deg", "3"),
     ({"strategies": ["pid_magic"]}, "strategies", "pid_magic"),
+    (
+        {"calibration": {"holding_test": True}, "sensor": {"kind": "force"}},
+        "holding_test needs a force and a knee_angle sensor",
+        "force",
+    ),
+    ({"calibration": {"holding_start_ma": 300}}, "holding_start_ma 300", "ceiling"),
+    ({"calibration": {"holding_test": "maybe"}}, "calibration.holding_test", "maybe"),
 ]
 
 

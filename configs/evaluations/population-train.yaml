@@ -11,7 +11,7 @@ drift_pct: 10                # every drifting trait 10 % off between calibration
 duration_s: 400
 stimulation: {frequency_hz: 20, pulse_width_us: 300, ceiling_ma: 220}
 standing:
-  margin: 0.3                # target = assumed holding force x 1.3: covers the largest unannounced shift below
+  margin: 0.3                # target = holding force (measured, calibration below) x 1.3: covers the largest unannounced shift below
   warmup_s: 3
   leg: {body_mass_kg: 70, walker_share: 0.4}
 random_disturbances:         # drawn per patient, the same for every strategy; nobody tells the controller
@@ -19,7 +19,10 @@ random_disturbances:         # drawn per patient, the same for every strategy; n
   duration_s: [2, 5]
   left_share_dev: 0.1        # weight shifts up to 0.6 / 0.4 between the legs
   walker_share_dev: 0.05     # the arms take 0.35-0.45 of the body weight
-calibration: {fatigue_test_ma: 160, fatigue_test_s: 90}
+calibration:                 # on the calibration day: the ramp, the fatigue test, and
+  fatigue_test_ma: 160       # the holding test (standing, the current lowered until a
+  fatigue_test_s: 90         # knee gives: the load measured, not assumed)
+  holding_test: true
 mismatch:                    # the controller's values off the calibrated / true ones, signs random per patient
   signs: random
   pct: {threshold_ma: 10, slope_per_ma: 10, midpoint_ma: 10, max_force_n: 10, tau_fatigue_s: 20,
