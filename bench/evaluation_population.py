@@ -1,6 +1,6 @@
 """Issue 15's figures: the population evaluation of the standing controller.
 
-    python bench/evaluation_population.py [--only headline,sensors,noise,speed] [--quick]
+    python bench/evaluation_population.py [--only headline,sensors,noise,bound,speed] [--quick]
 
 * headline: configs/evaluations/population-giat.yaml (30 virtual patients
   never used for training, 10 % sensor noise, 10 % drift, per-parameter
@@ -13,6 +13,12 @@
   angle alone, knee angle and EMG, a good goniometer);
 * noise: the headline with every sensor's noise at 0-25 %: standing time
   and RMS error per strategy, docs/figures/evaluation-noise.png;
+* bound: what a controller that sees the truth reaches on the same
+  patients and disturbances (the true force and the true holding force of
+  each leg at every period, no sensor, no model): the ratio to
+  open_loop_max at a 5 % and at the scenario's margin over the true need.
+  Not a strategy (no clinic has it): the ceiling of what knowing the load
+  is worth on this plant;
 * speed: 30 patients x 5 strategies x 400 s of standing (run to the end,
   past any buckle), on 2 worker processes and on 1 (target: <= 60 s on 2
   cores).
@@ -119,10 +125,18 @@ def sensors(base: EvaluationScenario) -> None:
     print("| sensors | strategy | standing time median / p10 (s) | ratio to open_loop_max "
           "median / p10 | RMS error median (%) |")  # fmt: skip
     print("|---|---|---|---|---|")
-    for name, spec in SENSOR_SETS.items():
+    sets = [(name, spec, base.calibration.holding_test) for name, spec in SENSOR_SETS.items()]
+    sets.insert(1, ("force 10 % + knee 10 %, no holding test (the assumed leg)",
+                    SENSOR_SETS["force 10 % + knee 10 % (headline)"], False))  # fmt: skip
+    for name, spec, holding in sets:
         good = any(s["kind"] == "knee_angle" and s["noise_sd_pct"] <= 3 for s in spec)
         controller = {**base.controller.model_dump(), **(GOOD_GONIOMETER if good else {})}
-        sc = variant(base, sensor=spec, controller=controller,
+        # The holding test needs a transducer and a goniometer: sets without
+        # both use the assumed leg.
+        kinds = {s["kind"] for s in spec}
+        calibration = {**base.calibration.model_dump(),
+                       "holding_test": holding and {"force", "knee_angle"} <= kinds}  # fmt: skip
+        sc = variant(base, sensor=spec, controller=controller, calibration=calibration,
                      strategies=["open_loop_max", "feedback", "feedforward_feedback"])  # fmt: skip
         summary, _ = evaluate(sc)
         for strategy in ("feedback", "feedforward_feedback"):
@@ -192,6 +206,57 @@ def noise(base: EvaluationScenario, figure: Path | None) -> None:
     print(f"\nfigure: {figure.relative_to(ROOT)}")
 
 
+def _truth_stand(base: EvaluationScenario, bench: Any, index: int, margin: float | None) -> float:
+    """One stand driven from the truth: margin None = the ceiling (open
+    loop max); else an integral law on the true force against the true
+    holding force x (1 + margin). Returns the standing time."""
+    from stimulator import evaluation as E
+
+    stim = base.stimulation
+    geometry = bench.leg_geometry()
+    seed = 1_000_003 * base.seed + 7919 * index + 3  # run_stand's: the same noise draws
+    scale = E.task_force_scale_n(base, geometry)
+    rig = bench.rig(index, base.standing.leg.model_dump(), [], scale, stim.frequency_hz,
+                    stim.pulse_width_us, seed)  # fmt: skip
+    schedule = E._Schedule(base, geometry, index)
+    currents = [0.9 * stim.ceiling_ma] * 2
+    truth = None
+    n = round(base.duration_s * stim.frequency_hz)
+    for k in range(n):
+        t = k / stim.frequency_hz
+        rig.set_load(*schedule.at(t))
+        if not rig.standing and t >= base.standing.warmup_s:
+            rig.standing = True
+        if margin is None:
+            currents = [stim.ceiling_ma] * 2
+        elif truth is not None and rig.standing:
+            for i in range(2):
+                need = truth[i].holding_n * (1.0 + margin)
+                error = (need - truth[i].force_n) / max(need, 1.0)
+                currents[i] = min(stim.ceiling_ma, max(0.0, currents[i] + 40.0 * error))
+        truth = rig.pulse(t, (currents[0], currents[1])).truth
+        if truth[0].buckled or truth[1].buckled:
+            return t
+    return base.duration_s
+
+
+def bound(base: EvaluationScenario) -> None:
+    import numpy as np
+
+    from stimulator import evaluation as E
+
+    bench = E.open_standing_bench(base)
+    print(f"\n### bound: a controller that sees the truth, {base.population.size} patients\n")
+    print("| margin over the true need | ratio to open_loop_max median / p10 / worst |")
+    print("|---|---|")
+    reference = [_truth_stand(base, bench, i, None) for i in range(base.population.size)]
+    for margin in (0.05, base.standing.margin):
+        ratios = np.array([_truth_stand(base, bench, i, margin) / reference[i]
+                           for i in range(base.population.size)])  # fmt: skip
+        print(f"| {margin:g} | {np.median(ratios):.2f} / {np.percentile(ratios, 10):.2f} / "
+              f"{ratios.min():.2f} |")  # fmt: skip
+
+
 def speed(base: EvaluationScenario) -> None:
     sc = variant(base, run_to_end=True, duration_s=400.0)
     n_runs = sc.population.size * len(sc.strategies)
@@ -211,7 +276,7 @@ def speed(base: EvaluationScenario) -> None:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--only", default="headline,sensors,noise,speed")
+    parser.add_argument("--only", default="headline,sensors,noise,bound,speed")
     parser.add_argument("--quick", action="store_true", help="8 patients, 120 s (smoke run)")
     parser.add_argument("--no-figures", action="store_true")
     args = parser.parse_args()
@@ -227,6 +292,8 @@ def main() -> int:
         sensors(base)
     if "noise" in parts:
         noise(base, FIGURES / "evaluation-noise.png" if figures else None)
+    if "bound" in parts:
+        bound(base)
     if "speed" in parts:
         speed(base)
     return 0
