@@ -14,6 +14,8 @@ that catch those)::
     +-- RecordError (RuntimeError)            the session record (stimulator.recorder)
     +-- DeviceStartError (RuntimeError)       the console's virtual device did not start
     +-- LinkUnavailable (RuntimeError)        the console cannot reach the stimulator
+    +-- HoldingTestError (CalibrationError)   the holding test could not measure
+                                              (stimulator.holding_test)
 
 ``Refused`` is ``hal.errors.Refused``, shared with the device's NACK
 (``hal.errors.CommandRejected``).

@@ -32,10 +32,13 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from control.calibration import CalibrationError
+from stimulator.errors import StimulatorError
 
 
-class HoldingTestError(CalibrationError):
-    """The holding test could not measure the holding force."""
+class HoldingTestError(StimulatorError, CalibrationError):
+    """The holding test could not measure the holding force (a
+    CalibrationError too: the evaluation refuses the patient as it does for
+    a failed ramp or fatigue test)."""
 
 
 class _Step(Protocol):
