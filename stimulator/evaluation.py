@@ -199,23 +199,35 @@ def calibrate(sc: EvaluationScenario, bench: StandingBench, index: int) -> Calib
     )
 
 
+def scenario_rig(
+    sc: EvaluationScenario,
+    bench: StandingBench,
+    index: int,
+    seed: int,
+    day: Literal["calibration", "use"],
+) -> StandingRig:
+    """Patient ``index`` on the standing rig with the scenario's leg,
+    sensors and stimulation, on the given day."""
+    stim = sc.stimulation
+    return bench.rig(
+        index,
+        sc.standing.leg.model_dump(),
+        [s.model_dump() for s in sc.sensors],
+        task_force_scale_n(sc, bench.leg_geometry()),
+        stim.frequency_hz,
+        stim.pulse_width_us,
+        seed,
+        day=day,
+    )
+
+
 def holding_test(
     sc: EvaluationScenario, bench: StandingBench, index: int, seed: int
 ) -> HoldingResult:
     """The holding test standing on the calibration day: the calibration-day
     muscles, the scenario's sensors, the walker as set up, no disturbance."""
     stim = sc.stimulation
-    geometry = bench.leg_geometry()
-    rig = bench.rig(
-        index,
-        sc.standing.leg.model_dump(),
-        [s.model_dump() for s in sc.sensors],
-        task_force_scale_n(sc, geometry),
-        stim.frequency_hz,
-        stim.pulse_width_us,
-        seed,
-        day="calibration",
-    )
+    rig = scenario_rig(sc, bench, index, seed, "calibration")
     start = sc.calibration.holding_start_ma
     # The goniometer's noise as the controller is told it (its data sheet):
     # the unlock mean spans enough readings that noise alone seldom crosses
@@ -499,15 +511,7 @@ def run_stand(
 ) -> StandResult:
     stim = sc.stimulation
     geometry = bench.leg_geometry()
-    rig = bench.rig(
-        index,
-        sc.standing.leg.model_dump(),
-        [s.model_dump() for s in sc.sensors],
-        task_force_scale_n(sc, geometry),
-        stim.frequency_hz,
-        stim.pulse_width_us,
-        1_000_003 * sc.seed + 7919 * index + 3,
-    )
+    rig = scenario_rig(sc, bench, index, 1_000_003 * sc.seed + 7919 * index + 3, "use")
     ctrls = controllers_for(sc, cal, strategy, geometry, index)
     schedule = _Schedule(sc, geometry, index)
     margin = 1.0 + sc.standing.margin
