@@ -91,6 +91,7 @@ class IntensityController:
         # carries transient boosts (the standing controller's knee catch).
         self.plan_target_n: float | None = None
         self.integral = 0.0
+        self._integrated = 0.0  # this period's integration step
         self.current_ma = 0.0
         self._t_last: float | None = None
         self._last_valid_s: float | None = None
@@ -153,8 +154,10 @@ class IntensityController:
                 pushing_up = error > 0
                 at_top = self.current_ma >= self.ceiling_ma - 1e-9
                 at_bottom = self.current_ma <= 0.0
+                self._integrated = 0.0
                 if not ((at_top and pushing_up) or (at_bottom and not pushing_up)):
-                    self.integral += s.ki_per_s * error * dt
+                    self._integrated = s.ki_per_s * error * dt
+                    self.integral += self._integrated
                 fraction = ff + self.integral + s.kp * error
             else:
                 if self._uses_feedback and self._sensor_ok and not sensor_ok:
@@ -237,9 +240,26 @@ class IntensityController:
         self.integral = present - ff
 
     def _back_calculate(self, applied_ma: float, wanted_ma: float) -> None:
-        if applied_ma != wanted_ma:
-            curve = self.model.recruitment
-            self.integral -= curve.fraction(wanted_ma) - curve.fraction(applied_ma)
+        """Conditional integration: when the rate limit or the ceiling clipped
+        the command, this period's integration in the clipped direction is
+        taken back (up to what was clipped), so the integrator does not wind
+        up while the output cannot follow. Only this period's own step: the
+        rest of a clipped command is the feed-forward's or the P term's (a
+        target that jumped for a period or two: a knee catch, a noisy knee
+        reading). Absorbed into the integrator, it would outlive its cause as
+        a correction of the opposite sign and hold the current low after the
+        target came back (found in review: a 0.05 s target spike, then a
+        force reading gated out as implausible, left a standing quadriceps
+        at 0 mA until the knee gave)."""
+        if applied_ma == wanted_ma:
+            return
+        curve = self.model.recruitment
+        clipped = curve.fraction(wanted_ma) - curve.fraction(applied_ma)
+        step = self._integrated
+        if clipped > 0 and step > 0:
+            self.integral -= min(step, clipped)
+        elif clipped < 0 and step < 0:
+            self.integral -= max(step, clipped)
 
     def _check_reachable(
         self, t_s: float, target_n: float, measured_n: float | None, steady: bool = True

@@ -126,6 +126,50 @@ def test_saturates_at_the_ceiling_without_winding_up() -> None:
     assert later[5].current_ma < 170.0
 
 
+@settings(max_examples=40, deadline=None)
+@given(
+    spike_n=st.floats(250.0, 2000.0),
+    spike_periods=st.integers(1, 10),
+    dropout_periods=st.integers(0, 12),
+    strategy=st.sampled_from(["feedback", "feedforward_feedback"]),
+)
+def test_a_target_transient_leaves_no_correction_behind(
+    spike_n: float, spike_periods: int, dropout_periods: int, strategy: str
+) -> None:
+    """A target that jumps for a few periods (a knee catch, a noisy knee
+    reading) is clipped by the rise limit or the ceiling. What was clipped is
+    the feed-forward's and the P term's, not the integrator's: once the
+    target is back the command returns to where it was, not held low by a
+    correction stored during the jump, not even when the readings stop right
+    after it. The property, on a static muscle; the case the review found
+    (a knee loop's boost that left a standing quadriceps at 0 mA) is
+    tests/test_evaluation.py::test_a_twitchy_knee_loop_never_lets_a_standing_quadriceps_go."""
+    gains = ControllerSettings(kp=0.15, ki_per_s=0.5, max_rise_ma_per_s=200.0)
+    ctrl = IntensityController(MODEL, 220.0, strategy, gains)  # type: ignore[arg-type]
+    curve = MODEL.recruitment
+
+    def plant_n(current_ma: float) -> float:  # a muscle 20 % weaker than modelled, no fatigue
+        return 0.8 * curve.max_force_n * curve.fraction(current_ma)
+
+    def run(t_s: float, target_n: float, periods: int, read: bool = True) -> list[float]:
+        out = []
+        for k in range(periods):
+            reading = plant_n(ctrl.current_ma) if read else None
+            out.append(ctrl.update(t_s + k * 0.05, target_n, reading).current_ma)
+        return out
+
+    ctrl.begin(0.0, 180.0)
+    settled = run(0.0, 180.0, 200)[-1]
+    run(10.0, spike_n, spike_periods)
+    t_s = 10.0 + spike_periods * 0.05
+    after = run(t_s, 180.0, dropout_periods, read=False)
+    after += run(t_s + dropout_periods * 0.05, 180.0, 60)
+    # Back near the settled current within 3 s, and never far below it on
+    # the way (a correction stored during the jump would hold it low).
+    assert min(after) > 0.7 * settled
+    assert after[-1] == pytest.approx(settled, rel=0.05)
+
+
 def test_sensor_loss_falls_back_to_feedforward_and_reports_it() -> None:
     ctrl = IntensityController(MODEL, 220.0, "feedforward_feedback")
     ctrl.begin(0.0, 200.0)

@@ -198,3 +198,29 @@ def test_a_fatigue_end_is_announced_before_the_knee_buckles() -> None:
         assert r["unreachable_s"] is not None, r
         assert r["sit_down_warning_s"] is not None, r
         assert r["sit_down_warning_s"] < r["unreachable_s"] < r["standing_time_s"], r
+
+
+def test_a_twitchy_knee_loop_never_lets_a_standing_quadriceps_go() -> None:
+    """A knee loop close to its noise (deadband 4 deg at a 3 deg goniometer)
+    boosts the target for a period now and then. Found in review: one such
+    boost, clipped by the rise limit, was stored in the PI integrator as a
+    large negative correction; when the target came back both the command and
+    the force went to 0 and the knee gave 3.6 s into the stand. Whatever the
+    knee loop does, a standing leg's current never falls to nothing."""
+    base = load_model(EvaluationScenario, EVAL_DIR / "population-giat.yaml")
+    data = base.model_dump()
+    data.update(
+        population={"size": 1, "seed": 2015},
+        duration_s=15,
+        strategies=["feedforward_feedback"],
+        standing={**data["standing"], "margin": 0.15},
+        controller={**data["controller"], "knee_deadband_deg": 4.0, "knee_kp_per_deg": 0.6},
+    )
+    sc = EvaluationScenario.model_validate(data)
+    bench = E.open_standing_bench(sc)
+    cal = E.calibrate(sc, bench, 0)
+    currents: list[tuple[float, float]] = []
+    stand = E.run_stand(sc, bench, cal, "feedforward_feedback", 0, currents_out=currents)
+    assert not stand.buckled, stand.events
+    standing = currents[round(sc.standing.warmup_s * sc.stimulation.frequency_hz) :]
+    assert min(min(pair) for pair in standing) > 30.0
