@@ -10,6 +10,7 @@ once."""
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 import time
 from pathlib import Path
@@ -25,6 +26,21 @@ def marker(channel: int, amplitude_ma: float, width_us: float | None) -> str:
     return text if width_us is None else f"{text} {width_us:g} us"
 
 
+def _stop_on_signals() -> None:
+    """Ctrl-C and SIGTERM end the tailing with the published count. Set
+    explicitly: Python installs its Ctrl-C handler only if SIGINT was not
+    ignored when it started, and a shell ignores SIGINT for the jobs it starts
+    in the background (``fes capture-lsl ... &``, a lab's launcher): such a
+    publisher could then only be killed, without its last line (found when
+    the tests ran from a background job)."""
+
+    def stop(_signum: int, _frame: object) -> None:
+        raise KeyboardInterrupt
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, stop)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="fes capture-lsl", description=__doc__)
     parser.add_argument("capture", type=Path, help="capture file (raw with sidecar, or WAV)")
@@ -37,6 +53,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fes capture-lsl: {exc}", file=sys.stderr)
         return 2
     from hal.lsl import pylsl  # only when a capture opened
+
+    _stop_on_signals()
 
     info = pylsl.StreamInfo(
         args.name, "Markers", 1, pylsl.IRREGULAR_RATE, pylsl.cf_string, args.name

@@ -149,15 +149,19 @@ def test_lsl_pulse_stream_from_a_capture(tmp_path: Path, script: Path) -> None:
     pytest.importorskip("pylsl")
     name = f"fes-test-capture-{os.getpid()}"
     with device_with_daq(tmp_path) as (address, capture):
+        # Started as a shell starts a background job (SIGINT ignored): its
+        # Ctrl-C must still end it with its count.
         publisher = subprocess.Popen(
             [sys.executable, "-m", "stimulator.capture_publisher", str(capture), "--name", name],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
         )  # fmt: skip
         try:
             rc, out, report = bench(script, address, f"lsl:{name}", tmp_path / "r.json")
         finally:
             publisher.send_signal(signal.SIGINT)  # its Ctrl-C: it says what it published
             published = publisher.communicate(timeout=10)
+    assert "pulses published" in published[0], published
     assert report is not None, out
     failed = [c for c in report["device_checks"] if not c["passed"]]
     if rc != 0 or failed:  # printed whole: an assertion message is cut short
