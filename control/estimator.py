@@ -52,6 +52,9 @@ class EstimatorSettings:
     # ever would leave the model wrong for the rest of the stand.
     gate_patience: int = 10
     activation_s: float = 0.12
+    # How wrong the activation model may be in a transient, as a fraction of
+    # the gap between commanded and modelled recruitment (measurement SD).
+    activation_sd: float = 1.0
     sensor_delay_s: float = 0.0  # assumed latency of the force-like sensors
     knee_noise_deg: float = 2.0  # assumed goniometer noise SD
     knee_accel_sd: float = 5.0  # rad/s² per √Hz: how abruptly the knee may move
@@ -66,7 +69,7 @@ class CapacityEstimator:
         self.var = settings.initial_gain_sd**2
         self.r_act = 0.0
         self._t: float | None = None
-        self._history: deque[tuple[float, float]] = deque()
+        self._history: deque[tuple[float, float, float]] = deque()
         self._history_s = max(history_s, settings.sensor_delay_s + 0.2)
         self.rejected = 0
         self.accepted = 0
@@ -80,27 +83,40 @@ class CapacityEstimator:
         a = 1.0 - math.exp(-dt / self.s.activation_s) if dt > 0 else 0.0
         self.r_act += a * (recruited - self.r_act)
         self.var += self.s.gain_drift_per_sqrt_s**2 * dt
-        self._history.append((t_s, model_force_per_gain_n * self.r_act))
+        # The gap between the commanded recruitment and the modelled
+        # activation: the force in a transient, whose size the activation
+        # model (one time constant for every patient) gets only roughly.
+        gap_n = model_force_per_gain_n * abs(recruited - self.r_act)
+        self._history.append((t_s, model_force_per_gain_n * self.r_act, gap_n))
         while self._history and self._history[0][0] < t_s - self._history_s:
             self._history.popleft()
 
-    def _h(self, t_s: float) -> float:
-        """The model's force per unit gain at ``t_s`` minus the latency (the
-        latest entry at or before it; searched from the newest end, where
-        it is within a step or two)."""
+    def _at(self, t_s: float) -> tuple[float, float]:
+        """The model's force per unit gain, and the activation gap, at
+        ``t_s`` minus the latency (the latest entry at or before it; searched
+        from the newest end, where it is within a step or two)."""
         when = t_s - self.s.sensor_delay_s + 1e-9
         history = self._history
         for i in range(len(history) - 1, -1, -1):
             if history[i][0] <= when:
-                return history[i][1]
-        return history[0][1] if history else 0.0
+                return history[i][1], history[i][2]
+        return (history[0][1], history[0][2]) if history else (0.0, 0.0)
+
+    def _h(self, t_s: float) -> float:
+        return self._at(t_s)[0]
 
     def update(self, t_s: float, z_n: float, sd_n: float) -> bool:
         """One force-like reading with standard deviation ``sd_n``; False if
         rejected (gate) or uninformative (no force expected)."""
-        h = self._h(t_s)
+        h, gap_n = self._at(t_s)
         if h <= 1e-6 or not math.isfinite(z_n) or sd_n <= 0:
             return False
+        # In a transient (a take-over, a knee catch) the reading says more
+        # about the activation's speed than about the muscle's capacity: its
+        # variance grows with the gap (review of issue 15: the first 0.1 s of
+        # a stand, read as a muscle 60 % stronger than modelled, sent one
+        # quadriceps to 0 mA and the knee gave when the load came).
+        sd_n = math.hypot(sd_n, self.s.activation_sd * self.gain * gap_n)
         innovation = z_n - h * self.gain
         s = h * h * self.var + sd_n * sd_n
         if innovation * innovation > self.s.gate_sigma**2 * s:

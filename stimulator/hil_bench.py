@@ -236,9 +236,14 @@ def _play(
     presses = sorted(script.events, key=lambda e: e.t_s)
     done: dict[str, float] = {"start_s": t0}
     stopped = False
+    state: str | None = None
     end = t0 + script.duration_s + END_MARGIN_S
     while time.monotonic() < end:
         now = time.monotonic() - t0
+        # The script played and settled, the patient seated: nothing more
+        # to see (the margin is for a sit-down still under way).
+        if not presses and now >= script.duration_s and state == "STANDBY":
+            break
         while presses and presses[0].t_s <= now:
             ev = presses.pop(0)
             _send(loop, {"cmd": "press", "handle": ev.handle, "control": ev.control,
@@ -255,7 +260,7 @@ def _play(
         if estop_at_s is not None and "estop_s" not in done and now >= estop_at_s:
             _send(loop, {"cmd": "estop"})
             done["estop_s"] = time.monotonic()
-        _relay(loop_lines, bench_lines, bench, pulses, plans)
+        state = _relay(loop_lines, bench_lines, bench, pulses, plans) or state
         time.sleep(0.005)
     return done
 
@@ -266,14 +271,19 @@ def _relay(
     bench: subprocess.Popen[str],
     pulses: str,
     plans: list[ChannelPlan],
-) -> None:
+) -> str | None:
+    """Relay what the bench plant needs; return the walker state of the last
+    telemetry line (None if there was none)."""
     widths = {p.channel: p.pulse_width_us for p in plans}
+    state: str | None = None
     for msg in loop_lines.drain():
         kind = msg.get("type")
         if kind == "telemetry" and msg.get("device_state") == "FALLBACK":
             _send(bench, {"type": "phase", "phase": "DEVICE_FALLBACK"})
+            state = "DEVICE_FALLBACK"
         elif kind == "telemetry":
             _send(bench, {"type": "phase", "phase": msg["state"]})
+            state = msg["state"]
         elif kind == "pulse" and pulses == "pulsesync":
             _send(bench, {"type": "pulse", "channel": msg["channel"],
                           "t_s": msg["t_device_us"] / 1e6, "current_ma": msg["current_ma"],

@@ -16,6 +16,7 @@ from hypothesis import strategies as st
 from control.calibration import CalibrationError, fit_fatigue, fit_recruitment, ramp_schedule
 from control.intensity import ControllerSettings, IntensityController
 from control.muscle_model import FatigueModel, MuscleModel, RecruitmentCurve
+from control.standing import trained_intensity
 from hal.bench import open_bench_muscle
 from stimulator.calibrate import run_fatigue, run_ramp
 
@@ -144,7 +145,7 @@ def test_a_target_transient_leaves_no_correction_behind(
     after it. The property, on a static muscle; the case the review found
     (a knee loop's boost that left a standing quadriceps at 0 mA) is
     tests/test_evaluation.py::test_a_twitchy_knee_loop_never_lets_a_standing_quadriceps_go."""
-    gains = ControllerSettings(kp=0.15, ki_per_s=0.5, max_rise_ma_per_s=200.0)
+    gains = trained_intensity()
     ctrl = IntensityController(MODEL, 220.0, strategy, gains)  # type: ignore[arg-type]
     curve = MODEL.recruitment
 

@@ -80,6 +80,33 @@ def test_the_knee_observer_converges_on_a_step_and_filters_noise() -> None:
     assert np.std(est[200:]) < 0.5 * 2.0  # steadier than one reading
 
 
+@pytest.mark.parametrize("true_activation_s", [0.03, 0.12, 0.3])
+def test_a_take_over_transient_is_not_read_as_a_stronger_or_weaker_muscle(
+    true_activation_s: float,
+) -> None:
+    """A stand starts: the recruitment steps from 0 to 0.6 and the muscle's
+    force builds with its own activation time, which the model's 0.12 s gets
+    only roughly. The readings of the transient must not move the estimated
+    capacity far: the muscle is as modelled (gain 1). Found in review: a
+    muscle activating in 0.03 s was read as 60 % stronger within 0.1 s, the
+    feed-forward halved the current and one quadriceps went to 0 mA."""
+    est = CapacityEstimator(EstimatorSettings(sensor_delay_s=0.02))
+    rng = np.random.default_rng(4)
+    r, dt, force, sd = 0.6, 0.05, 0.0, 0.1 * 225.0
+    gains = []
+    for k in range(40):
+        t = k * dt
+        est.predict(t, CURVE.max_force_n, r)
+        force += (1 - math.exp(-dt / true_activation_s)) * (CURVE.max_force_n * r - force)
+        est.update(t, force + sd * float(rng.standard_normal()), sd)
+        gains.append(est.gain)
+    # Read as stronger is the dangerous side (less current): within 25 %.
+    # A muscle slower than the model looks weaker for a moment, which costs
+    # some current, not a knee: within 30 %.
+    assert min(gains) > 0.7 and max(gains) < 1.25, [round(g, 2) for g in gains[:8]]
+    assert gains[-1] == pytest.approx(1.0, abs=0.1)
+
+
 def test_a_spike_is_rejected_and_a_lasting_change_is_believed() -> None:
     est = CapacityEstimator(EstimatorSettings(activation_s=1e-3))
     for k in range(100):
