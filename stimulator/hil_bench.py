@@ -289,6 +289,7 @@ def _relay(
                           "t_s": msg["t_device_us"] / 1e6, "current_ma": msg["current_ma"],
                           "width_us": widths.get(msg["channel"])})  # fmt: skip
     bench_lines.drain()
+    return state
 
 
 def _report(
