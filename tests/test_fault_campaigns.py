@@ -31,6 +31,10 @@ from stimulator.patient import PatientProfile
 from tests.fault_campaign import campaign_script, faults_of, run_walk, score_commands
 from tests.walker_fixtures import FAST
 
+# The device, a fault proxy and the host as threads of this process on the
+# protocol's real timeouts: run alone (python -m tests, phase 2).
+pytestmark = pytest.mark.exclusive
+
 HARDWARE = load_model(HardwareProfile, DEFAULT_HARDWARE)
 PATIENT = load_model(PatientProfile, DEFAULT_PATIENT)
 # Nothing is lost: the sequence numbers and the device's stale check absorb

@@ -29,6 +29,10 @@ from stimulator.lsl_publisher import attach_lsl
 from stimulator.patient import PatientProfile, channel_plans
 from tests.walker_fixtures import FAST
 
+# The device and the host as threads of this process, LSL discovery and clock
+# alignment on real timeouts: run alone (python -m tests, phase 2).
+pytestmark = pytest.mark.exclusive
+
 
 @pytest.fixture(scope="module", autouse=True)
 def liblsl() -> None:

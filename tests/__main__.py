@@ -1,0 +1,66 @@
+"""``python -m tests [PYTEST ARGS]``: the whole suite in two phases, the test
+command of the README and of ``.ci/run``.
+
+1. Everything not marked ``exclusive``, on two worker processes
+   (pytest-xdist, ``--dist loadfile``: a module's tests stay on one worker,
+   so a module-scoped device is started once).
+2. The ``exclusive`` tests, alone: the ones that run the device, a fault
+   proxy and the host as threads of the test process on the protocol's real
+   timeouts (fault campaigns, LSL clock alignment). Beside a second busy
+   worker they miss a 100 ms ack now and then, which is what a loaded machine
+   does, not what they test.
+
+Why two phases: the suite is mostly waiting (real processes on real time),
+so two workers on two cores take about 40 % off the wall time, which keeps
+``.ci/run`` inside its 15 minutes. ``python -m pytest`` still runs
+everything in one process, as before.
+
+Exit status: pytest's, the worse of the two; 5 (nothing collected) only if
+neither phase ran a test, so a filter that selects tests of one phase is
+fine, a run that tests nothing is not."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+NO_TESTS = 5
+
+
+def split_marker(args: list[str]) -> tuple[str | None, list[str]]:
+    """The caller's ``-m EXPR`` (combined with each phase's) and the rest."""
+    rest, expr = [], None
+    it = iter(args)
+    for a in it:
+        if a == "-m":
+            expr = next(it, None)
+        elif a.startswith("-m") and len(a) > 2:
+            expr = a[2:]
+        else:
+            rest.append(a)
+    return expr, rest
+
+
+def phase(marker: str, user_marker: str | None, args: list[str], extra: list[str]) -> int:
+    expr = marker if user_marker is None else f"({user_marker}) and {marker}"
+    return subprocess.call([sys.executable, "-m", "pytest", "-m", expr, *args, *extra])
+
+
+def main(argv: list[str]) -> int:
+    user_marker, extra = split_marker(argv)
+    workers = os.environ.get("FES_TEST_WORKERS", "2")
+    try:
+        parallel = phase("not exclusive", user_marker, ["-n", workers, "--dist", "loadfile"], extra)
+        alone = phase("exclusive", user_marker, [], extra)
+    except KeyboardInterrupt:  # pytest got the Ctrl-C too and said what it stopped
+        return 130
+    codes = [parallel, alone]
+    if all(c == NO_TESTS for c in codes):
+        return NO_TESTS
+    failed = [c for c in codes if c not in (0, NO_TESTS)]
+    return max(failed) if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
