@@ -106,7 +106,7 @@ def trained_intensity() -> ControllerSettings:
     """The intensity controller behind the estimator: PI gains for the
     filtered force (bench/train_gains.py), gentler than the raw-sample
     defaults of control/intensity.py that control/loop.py keeps using."""
-    return ControllerSettings(kp=0.15, ki_per_s=0.5, max_rise_ma_per_s=200.0)
+    return ControllerSettings(kp=0.05, ki_per_s=0.5, max_rise_ma_per_s=200.0)
 
 
 @dataclass(frozen=True)
@@ -116,7 +116,7 @@ class StandingSettings:
     estimator: EstimatorSettings = field(default_factory=EstimatorSettings)
     knee: KneeSettings = field(default_factory=KneeSettings)
     knee_feedback: bool = True
-    feedback_filter_s: float = 0.5  # ``feedback``'s low-pass of the readings
+    feedback_filter_s: float = 0.2  # ``feedback``'s low-pass of the readings
 
 
 class StandingController:
