@@ -30,6 +30,12 @@ from tests.backends import device_process
 from tests.raw_peer import RawPeer
 from tests.safety_configs import standard_config
 
+# The CAN device and two peers (receive and heartbeat threads each) are
+# threads of this process on the protocol's real timeouts: run alone
+# (python -m tests, phase 2). Beside a busy second worker the owner's reset
+# went unanswered for 3 s twice in a row in CI.
+pytestmark = pytest.mark.exclusive
+
 SWING_MAX_S = 1.5
 
 
