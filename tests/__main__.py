@@ -28,18 +28,29 @@ import sys
 NO_TESTS = 5
 
 
-def split_marker(args: list[str]) -> tuple[str | None, list[str]]:
-    """The caller's ``-m EXPR`` (combined with each phase's) and the rest."""
-    rest, expr = [], None
+def split_args(args: list[str]) -> tuple[str | None, str | None, list[str]]:
+    """The caller's ``-m EXPR`` (combined with each phase's), ``-n N`` (the
+    first phase's workers; the second runs alone whatever is asked) and the
+    rest, for both phases."""
+    rest: list[str] = []
+    expr = workers = None
     it = iter(args)
     for a in it:
-        if a == "-m":
-            expr = next(it, None)
+        if a in ("-m", "-n", "--numprocesses"):
+            value = next(it, None)
+            if a == "-m":
+                expr = value
+            else:
+                workers = value
         elif a.startswith("-m") and len(a) > 2:
             expr = a[2:]
+        elif a.startswith("-n") and len(a) > 2:
+            workers = a[2:]
+        elif a.startswith("--numprocesses="):
+            workers = a.split("=", 1)[1]
         else:
             rest.append(a)
-    return expr, rest
+    return expr, workers, rest
 
 
 def phase(marker: str, user_marker: str | None, args: list[str], extra: list[str]) -> int:
@@ -48,8 +59,8 @@ def phase(marker: str, user_marker: str | None, args: list[str], extra: list[str
 
 
 def main(argv: list[str]) -> int:
-    user_marker, extra = split_marker(argv)
-    workers = os.environ.get("FES_TEST_WORKERS", "2")
+    user_marker, asked_workers, extra = split_args(argv)
+    workers = asked_workers or os.environ.get("FES_TEST_WORKERS", "2")
     try:
         parallel = phase("not exclusive", user_marker, ["-n", workers, "--dist", "loadfile"], extra)
         alone = phase("exclusive", user_marker, [], extra)
