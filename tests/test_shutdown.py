@@ -198,7 +198,7 @@ def test_ctrl_c_in_the_demo_while_seated(tmp_path: Path) -> None:
 def test_ctrl_c_in_a_command_that_does_not_stimulate(tmp_path: Path) -> None:
     """No traceback anywhere: a long simulation interrupted says so."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "stimulator.cli", "simulate", "configs/scenarios/recovery.yaml",
+        [sys.executable, "-m", "stimulator", "simulate", "configs/scenarios/recovery.yaml",
          "--out", str(tmp_path / "r.json")],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -218,6 +218,43 @@ def test_ctrl_c_in_a_command_that_does_not_stimulate(tmp_path: Path) -> None:
         pytest.skip("the simulation finished before the Ctrl-C")
     assert code == exit_codes.INTERRUPTED and "Traceback" not in err
     assert err.strip() == "fes simulate: interrupted (Ctrl-C)"
+
+
+@pytest.mark.parametrize(
+    ("sig", "code", "words"),
+    [
+        (signal.SIGINT, exit_codes.INTERRUPTED, "interrupted (Ctrl-C)"),
+        (signal.SIGTERM, exit_codes.TERMINATED, "terminated (SIGTERM)"),
+    ],
+)
+def test_a_signal_while_the_command_is_still_loading_is_one_line(
+    tmp_path: Path, sig: signal.Signals, code: int, words: str
+) -> None:
+    """Ctrl-C in the first second, while ``fes`` is still importing numpy,
+    scipy and its backends: the same one line and exit code as later, not a
+    KeyboardInterrupt traceback (found in CI: an early Ctrl-C ended the
+    command with one, exit -2). Sent at 0.15 s of CPU: past Python's own
+    start, well inside the imports (about 1 s of CPU)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "stimulator", "simulate", "configs/scenarios/recovery.yaml",
+         "--out", str(tmp_path / "r.json")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+        cwd=Path(__file__).resolve().parent.parent,
+    )  # fmt: skip
+    eventually(lambda: _cpu_s(proc.pid) >= 0.15 or proc.poll() is not None, 60.0)
+    os.killpg(proc.pid, sig)
+    status, _out, err = _finish(proc)
+    assert (status, err.strip()) == (code, f"fes simulate: {words}")
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_the_entry_points_exit_codes_are_the_commands() -> None:
+    from stimulator import entry
+
+    assert (entry.INTERRUPTED, entry.TERMINATED) == (
+        exit_codes.INTERRUPTED,
+        exit_codes.TERMINATED,
+    )
 
 
 # ------------------------------------------------------------ addresses
