@@ -223,6 +223,9 @@ def test_emergency_stop_latches_until_reset(device_address: str) -> None:
         )
 
 
+# A 100 ms heartbeat timeout judged on the device's own pulses: beside a busy
+# second worker every backend's first try failed once in CI. Run alone.
+@pytest.mark.exclusive
 def test_heartbeat_loss_while_standing_runs_safe_behaviour(device_address: str) -> None:
     timeout_ms, grace_ms, ramp_ms = 100, 300, 600
     config = standard_config(

@@ -29,6 +29,7 @@ from stimulator.client import StimulatorClient
 from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
 from stimulator.patient import PatientProfile
 from tests.fault_campaign import campaign_script, faults_of, run_walk, score_commands
+from tests.waiting import eventually
 from tests.walker_fixtures import FAST
 
 # The device, a fault proxy and the host as threads of this process on the
@@ -111,6 +112,15 @@ def test_can_frames_with_faults_never_apply_a_corrupted_command() -> None:
                              faults)  # fmt: skip
     device = DeviceRunner(faulty, HARDWARE).start()
     sent: list[CommandRecord] = []
+    kinds = ("e2e_crc_errors", "foreign_frames", "commands_without_session",
+             "unbound_in_session", "unknown_ids", "decode_errors")  # fmt: skip
+
+    def flips() -> int:
+        return sum(c.get("bitflip", 0) for c in faulty.counts().values())
+
+    def caught(host: dict[str, int]) -> int:
+        return sum(host.get(k, 0) + device.counters.get(k, 0) for k in kinds)
+
     try:
         with StimulatorClient.open(f"can:virtual:{channel}", HARDWARE) as stim:
             stim.link.on_command(sent.append)
@@ -118,10 +128,16 @@ def test_can_frames_with_faults_never_apply_a_corrupted_command() -> None:
                 # a timed-out command is the link's to lose
                 with contextlib.suppress(CommandError):
                     stim.set_sequence(1 + k % 6, 50 + k)
-            host_counters = stim.link.counters
+            # Stop flipping, both ends still listening: a flipped frame still
+            # in flight is then received and judged, not lost in the close
+            # (a status frame flipped after the host closed was counted as a
+            # flip nobody caught, 29 of 30, in a loaded CI run).
+            for injector in faulty.injectors.values():
+                injector.active = False
+            eventually(lambda: caught(stim.link.counters.snapshot()) >= flips(), 10.0)
+            counters = stim.link.counters.snapshot()
     finally:
         device.close()
-    counters = host_counters.snapshot()  # after the close: its frames count too
     applied = [
         {**e.detail, "event": e.event, "t_us": e.t_us}
         for e in device.firmware.log
@@ -129,11 +145,8 @@ def test_can_frames_with_faults_never_apply_a_corrupted_command() -> None:
     ]
     corrupted, stale, notes = score_commands(sent, applied)
     assert corrupted == 0 and stale == 0, notes
-    flips = sum(c.get("bitflip", 0) for c in faulty.counts().values())
     # Caught at the E2E check: a flipped frame fails its session (and mostly
     # the session-less check too; the few that pass that are refused
     # NOT_OWNER by the device, dropped by the host, never applied).
-    kinds = ("e2e_crc_errors", "foreign_frames", "commands_without_session",
-             "unbound_in_session", "unknown_ids", "decode_errors")  # fmt: skip
-    caught = sum(counters.get(k, 0) + device.counters.get(k, 0) for k in kinds)
-    assert flips > 5 and caught == flips, (flips, counters, device.counters)
+    flipped = flips()
+    assert flipped > 5 and caught(counters) == flipped, (flipped, counters, device.counters)
