@@ -134,6 +134,10 @@ class IntensityController:
             s.sensor_timeout_s
         )
         mode: str = self.strategy
+        # Set by the feedback branch only: a period without a reading (the
+        # sensor still within its timeout) integrates nothing, so the
+        # back-calculation must not take back the last period's step again.
+        self._integrated = 0.0
         if self.strategy == "open_loop_max":
             wanted = self.ceiling_ma
         elif self.strategy == "open_loop_constant":
@@ -154,7 +158,6 @@ class IntensityController:
                 pushing_up = error > 0
                 at_top = self.current_ma >= self.ceiling_ma - 1e-9
                 at_bottom = self.current_ma <= 0.0
-                self._integrated = 0.0
                 if not ((at_top and pushing_up) or (at_bottom and not pushing_up)):
                     self._integrated = s.ki_per_s * error * dt
                     self.integral += self._integrated
