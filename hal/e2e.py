@@ -81,6 +81,9 @@ class Check:
     verdict: Verdict | None
     freshness: int = 0
     lost: int = 0  # frames skipped on this stream before this one (NEW only)
+    # A catch-up value was found for this frame and is held for the stream's
+    # next frame to confirm; this frame itself is not used.
+    held: bool = False
 
 
 @dataclass
@@ -93,6 +96,8 @@ class Freshness:
     session_id: int | None = None
     _last_rx: dict[Hashable, int] = field(default_factory=dict)
     _next_tx: dict[Hashable, int] = field(default_factory=dict)
+    # catch-up values awaiting the stream's next frame (see check)
+    _held_rx: dict[Hashable, int] = field(default_factory=dict)
 
     # -------------------------------------------------------------- sending
     def next_tx(self, stream: Hashable) -> int:
@@ -126,9 +131,14 @@ class Freshness:
         further on, is tried too (``last + delta + 256 k``, k = 0…epochs, or
         ``low + 256 k`` before the stream's first frame), each only if its CRC
         verifies. Each try is another 1-in-256 chance for a wrong frame to
-        pass: call it last, after every cheaper reading failed. The device
-        never does this for commands (a host that lost its place opens a new
-        session); the host does it for telemetry, whose loss it survives."""
+        pass (measured: about 1 in 400 single-bit flips of a bound frame
+        verified for one of them), so a value found so is only *held*: that
+        frame is dropped (``held``), and the stream resumes when its next
+        frame verifies against the held value by the ordinary rule. A
+        corrupted frame then needs a second coincidence to be used. Call it
+        last, after every cheaper reading failed. The device never does this
+        for commands (a host that lost its place opens a new session); the
+        host does it for telemetry, whose loss it survives."""
         if len(data) != MESSAGE_LENGTH:
             return Check(None)
         key = frame_id if stream is None else stream
@@ -139,23 +149,39 @@ class Freshness:
             if not intact(frame_id, data):
                 return Check(None)
         elif value < 0 or not intact(frame_id, data, self.session_id, value):
-            found = self._resync(frame_id, data, last, resync_epochs)
-            if found is None:
+            if resync_epochs <= 0:
                 return Check(None)
-            verdict, value = Verdict.NEW, found
+            confirmed = self._confirm_held(key, frame_id, data)
+            if confirmed is None:
+                found = self._resync(frame_id, data, last, resync_epochs)
+                if found is not None:
+                    self._held_rx[key] = found
+                    return Check(None, found, held=True)
+                return Check(None)
+            verdict, value = Verdict.NEW, confirmed
         lost = 0
         if verdict is Verdict.NEW:
             if last is not None:
                 span = value - last if self.session_id is not None else (value - last) & 0xFF
                 lost = span - 1
             self._last_rx[key] = value
+            self._held_rx.pop(key, None)
         return Check(verdict, value, lost)
+
+    def _confirm_held(self, key: Hashable, frame_id: int, data: bytes | bytearray) -> int | None:
+        """This frame's freshness if it follows the held catch-up value by
+        the ordinary rule (1..127 ahead) and verifies with it."""
+        held = self._held_rx.get(key)
+        if held is None:
+            return None
+        verdict, value = rebuild(held, data[1])
+        if verdict is Verdict.NEW and intact(frame_id, data, self.session_id, value):
+            return value
+        return None
 
     def _resync(
         self, frame_id: int, data: bytes | bytearray, last: int | None, epochs: int
     ) -> int | None:
-        if epochs <= 0:
-            return None
         if last is None:
             # The stream's first frames were all lost: its value is low + 256 k.
             tried, ahead, floor = data[1], data[1], -1
@@ -176,3 +202,4 @@ class Freshness:
     def accept(self, stream: Hashable, value: int) -> None:
         """Start a stream at a known value (a command stream opened at 0)."""
         self._last_rx[stream] = value
+        self._held_rx.pop(stream, None)

@@ -509,11 +509,16 @@ class HostLink:
         if check.verdict is None:
             # Last, the catch-up after a one-way outage (each try costs
             # another 1-in-256 chance of a wrong frame passing).
+            # A value found so is held until the stream's next frame confirms
+            # it; the frame that found it is dropped (hal/e2e.py).
             for candidate in bound:
                 caught_up = candidate.check(frame_id, data, resync_epochs=TELEMETRY_RESYNC_EPOCHS)
                 if caught_up.verdict is not None:
                     self.counters.bump("resyncs")
                     return self._bound(frame_id, data, name, caught_up)
+                if caught_up.held:
+                    self.counters.bump("resyncs_held")
+                    return None
             self.counters.bump("e2e_crc_errors")
             return None
         if session is None or self._closing:

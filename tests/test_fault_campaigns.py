@@ -110,10 +110,22 @@ def test_can_frames_with_faults_never_apply_a_corrupted_command() -> None:
     )
     faulty = FaultyTransport(CanFrameTransport(can.Bus(interface="virtual", channel=channel)),
                              faults)  # fmt: skip
+    # Faults start once the host listens and holds its session: a frame
+    # flipped before the host's bus existed reached nobody (counted as a
+    # flip nobody caught), and a connect handshake through 15 % losses per
+    # frame failed its three tries in about 1 run of 20. The claim is about
+    # commands in a session.
+    for injector in faulty.injectors.values():
+        injector.active = False
     device = DeviceRunner(faulty, HARDWARE).start()
     sent: list[CommandRecord] = []
+    # Every reason an end drops a frame for its content. A flip of id bit 0
+    # turns HostHeartbeat (0x080) and DeviceStatus (0x081) into each other
+    # (wrong_direction); a flipped frame that verifies at another epoch is
+    # held, not used (resyncs_held).
     kinds = ("e2e_crc_errors", "foreign_frames", "commands_without_session",
-             "unbound_in_session", "unknown_ids", "decode_errors")  # fmt: skip
+             "unbound_in_session", "unknown_ids", "decode_errors", "wrong_direction",
+             "length_errors", "resyncs_held")  # fmt: skip
 
     def flips() -> int:
         return sum(c.get("bitflip", 0) for c in faulty.counts().values())
@@ -124,6 +136,8 @@ def test_can_frames_with_faults_never_apply_a_corrupted_command() -> None:
     try:
         with StimulatorClient.open(f"can:virtual:{channel}", HARDWARE) as stim:
             stim.link.on_command(sent.append)
+            for injector in faulty.injectors.values():
+                injector.active = True
             for k in range(40):
                 # a timed-out command is the link's to lose
                 with contextlib.suppress(CommandError):
@@ -147,6 +161,9 @@ def test_can_frames_with_faults_never_apply_a_corrupted_command() -> None:
     assert corrupted == 0 and stale == 0, notes
     # Caught at the E2E check: a flipped frame fails its session (and mostly
     # the session-less check too; the few that pass that are refused
-    # NOT_OWNER by the device, dropped by the host, never applied).
+    # NOT_OWNER by the device, dropped by the host, never applied). Such a
+    # refusal is itself session-less, so the host counts it too
+    # (unbound_in_session): one flip, two counts, hence ">=". That each flip
+    # is dropped and counted once at the host: tests/test_e2e_catch_up.py.
     flipped = flips()
-    assert flipped > 5 and caught(counters) == flipped, (flipped, counters, device.counters)
+    assert flipped > 5 and caught(counters) >= flipped, (flipped, counters, device.counters)
