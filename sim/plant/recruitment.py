@@ -26,7 +26,8 @@ def effective_intensity_ma(
 ) -> NDArray[np.float64]:
     w = np.asarray(pulse_width_us, dtype=float)
     scale = (w / (w + chronaxie_us)) / (reference_width_us / (reference_width_us + chronaxie_us))
-    return np.asarray(current_ma, dtype=float) * scale
+    effective: NDArray[np.float64] = np.asarray(current_ma, dtype=np.float64) * scale
+    return effective
 
 
 def recruited_fraction(
