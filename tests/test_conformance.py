@@ -275,8 +275,13 @@ def test_heartbeat_loss_while_standing_runs_safe_behaviour(device_address: str) 
         # loaded host sees both ends late by different amounts). The ramp is
         # linear from the hold level, so a pulse of c mA at t says the ramp
         # ends at t + c / hold x ramp: each must say grace + ramp after the
-        # fallback began (t_fallback_us is its first pulse, up to a 20 Hz
-        # period late). A stalled device thread sends the pulses it owes
+        # fallback began. When it began (T0, the device tick that saw the
+        # heartbeat missing) is bounded from below by the swing's last full
+        # peroneal pulse, less one peroneal period (the fall may start at the
+        # tick after T0): T0 >= swing_end - 40 ms. (The first quadriceps pulse
+        # after T0 is no bound: it waits for its own 25 Hz train and the
+        # channel's offset in the sequence, and came up to 78 ms after T0 on
+        # a loaded CI machine.) A stalled device thread sends the pulses it owes
         # stamped with their scheduled times but all at the current of the
         # later tick (and none once that is 0: the last pulse's time alone came
         # out 100 ms short so); of such a run of equal currents only the last
@@ -285,13 +290,14 @@ def test_heartbeat_loss_while_standing_runs_safe_behaviour(device_address: str) 
         held_until_us = max(p.device_time_us for p in quad_l_pulses if p.current_ma == 160)
         ramp = [p for p in quad_l_pulses if p.device_time_us > held_until_us]
         assert len(ramp) >= 3, ramp
-        period_ms = 1000 / 25  # stand() runs the quadriceps at 25 Hz
+        period_ms = 1000 / 25  # stand() runs the quadriceps and the peroneal at 25 Hz
+        tick_ms = 20  # the device's tick, at which the grace and the ramp are judged
         for k, p in enumerate(ramp):
             if k + 1 < len(ramp) and ramp[k + 1].current_ma == p.current_ma:
                 continue  # owed by a stalled tick: the run's last one is judged
             stalled = k > 0 and ramp[k - 1].current_ma == p.current_ma
-            ends_ms = (p.device_time_us - t_fallback_us) / 1000 + p.current_ma / 160 * ramp_ms
-            allowed_ms = grace_ms + ramp_ms - 50 - 20 - (period_ms if stalled else 0)
+            ends_ms = (p.device_time_us - swing_end_us) / 1000 + p.current_ma / 160 * ramp_ms
+            allowed_ms = grace_ms + ramp_ms - period_ms - tick_ms - (period_ms if stalled else 0)
             assert ends_ms >= allowed_ms, (p, ends_ms, ramp)
         time.sleep(0.15)
         assert all(r.current_ma == 0 for r in stim.channel_reports.values())
