@@ -1,7 +1,8 @@
 """End-to-end protection of every message (protocol 2), the same code at both
-ends: a CRC-8/AUTOSAR over the data ID, the payload and, for messages bound to
-a session, an implicit extension that is never sent: the session id and the
-high bits of a 32-bit freshness counter whose low byte travels in byte 1.
+ends: a CRC-8/AUTOSAR over the data ID and the payload, followed, for
+messages bound to a session, by an implicit extension that is never sent: the
+session id XOR the high bits of a 32-bit freshness counter whose low byte
+travels in byte 1.
 
 Why implicit bits (the way AUTOSAR E2E data IDs and SecOC truncated freshness
 values work): classic CAN leaves 6 payload bytes, none to spare, yet a frame
@@ -31,6 +32,9 @@ from hal.sequence import Verdict
 
 MESSAGE_LENGTH = 8
 FRESHNESS_MASK = 0xFFFFFFFF
+# catch-up values held per stream: a replayed frame that finds its own value
+# again each time must not displace the genuine stream's (see Freshness.check)
+MAX_HELD = 4
 
 
 def e2e_crc(
@@ -39,9 +43,17 @@ def e2e_crc(
     """CRC byte of ``data`` (bytes 1..7 are covered; byte 0 is the CRC itself)."""
     body = frame_id.to_bytes(2, "little") + bytes(data[1:MESSAGE_LENGTH])
     if session_id is not None:
-        body += session_id.to_bytes(4, "little") + ((freshness >> 8) & 0xFFFFFF).to_bytes(
-            3, "little"
-        )
+        # One 32-bit word, the session id XOR the freshness bits 8-31, after
+        # the bytes that travel. Why folded: 13 input bytes and the CRC make a
+        # 112-bit codeword, inside the 127 bits over which CRC-8/0x2F =
+        # (x+1)·p(x) keeps Hamming distance 4 (with the id and the freshness
+        # apart, 16 bytes, two flips 127 bits apart cancelled). Why after:
+        # implicit bytes *before* the message only change the register's
+        # start, so the bound and the session-less CRC of every message would
+        # differ by one constant, zero in 1 of 256 (session, epoch) pairs:
+        # then every session-less frame would verify bound.
+        implicit = (session_id ^ (freshness >> 8)) & FRESHNESS_MASK
+        body += implicit.to_bytes(4, "little")
     return crc8_autosar(body)
 
 
@@ -96,8 +108,8 @@ class Freshness:
     session_id: int | None = None
     _last_rx: dict[Hashable, int] = field(default_factory=dict)
     _next_tx: dict[Hashable, int] = field(default_factory=dict)
-    # catch-up values awaiting the stream's next frame (see check)
-    _held_rx: dict[Hashable, int] = field(default_factory=dict)
+    # catch-up values awaiting the stream's next frame (see check), newest last
+    _held_rx: dict[Hashable, list[int]] = field(default_factory=dict)
 
     # -------------------------------------------------------------- sending
     def next_tx(self, stream: Hashable) -> int:
@@ -122,6 +134,8 @@ class Freshness:
         data: bytes | bytearray,
         stream: Hashable | None = None,
         resync_epochs: int = 0,
+        max_ahead: int | None = None,
+        min_ahead: int = 0,
     ) -> Check:
         """Verify and judge; the stream's last value moves only on NEW.
 
@@ -131,14 +145,31 @@ class Freshness:
         further on, is tried too (``last + delta + 256 k``, k = 0…epochs, or
         ``low + 256 k`` before the stream's first frame), each only if its CRC
         verifies. Each try is another 1-in-256 chance for a wrong frame to
-        pass (measured: about 1 in 400 single-bit flips of a bound frame
+        pass (measured: about 1 in 90 single-bit flips of a bound frame
         verified for one of them), so a value found so is only *held*: that
         frame is dropped (``held``), and the stream resumes when its next
         frame verifies against the held value by the ordinary rule. A
-        corrupted frame then needs a second coincidence to be used. Call it
-        last, after every cheaper reading failed. The device never does this
-        for commands (a host that lost its place opens a new session); the
-        host does it for telemetry, whose loss it survives."""
+        corrupted frame then needs a second coincidence to be used. Up to
+        ``MAX_HELD`` values are held per stream and any of them may be
+        confirmed, so a frame found again and again (replayed, or stuck in a
+        buffer) cannot displace the genuine stream's value.
+
+        ``max_ahead`` bounds how far past ``last`` (past 0 before the first
+        frame) a candidate may be: as many frames as the stream can have
+        sent while it was not heard (the host's ``StreamPace``). Without it a
+        fixed error pattern (a stuck bit) that verifies at one epoch for one
+        frame verifies for the next too (the CRC is linear): the hold alone
+        cannot tell it from an outage, the time since the stream was heard
+        can. ``min_ahead`` (1 + the frames of the stream that arrived since it
+        was last read and failed: each was sent, so the stream is at least
+        that far on) applies to every new reading, the ordinary one too: once
+        a stream has failed for more than 127 frames its rebuilt high bits are
+        wrong, and a stuck bit then verifies, by the ordinary rule, about once
+        in 128 frames (an even number of differing bits), always *behind*
+        where the arrivals put the stream. Call it last, after every cheaper
+        reading failed. The device
+        never does this for commands (a host that lost its place opens a new
+        session); the host does it for telemetry, whose loss it survives."""
         if len(data) != MESSAGE_LENGTH:
             return Check(None)
         key = frame_id if stream is None else stream
@@ -148,14 +179,19 @@ class Freshness:
             value &= 0xFF
             if not intact(frame_id, data):
                 return Check(None)
-        elif value < 0 or not intact(frame_id, data, self.session_id, value):
+        elif not (
+            value >= 0
+            and intact(frame_id, data, self.session_id, value)
+            and (verdict is not Verdict.NEW or last is None or value - last >= min_ahead)
+        ):
             if resync_epochs <= 0:
                 return Check(None)
             confirmed = self._confirm_held(key, frame_id, data)
             if confirmed is None:
-                found = self._resync(frame_id, data, last, resync_epochs)
+                found = self._resync(frame_id, data, last, resync_epochs, max_ahead, min_ahead)
                 if found is not None:
-                    self._held_rx[key] = found
+                    held = [v for v in self._held_rx.get(key, []) if v != found] + [found]
+                    self._held_rx[key] = held[-MAX_HELD:]
                     return Check(None, found, held=True)
                 return Check(None)
             verdict, value = Verdict.NEW, confirmed
@@ -171,25 +207,33 @@ class Freshness:
     def _confirm_held(self, key: Hashable, frame_id: int, data: bytes | bytearray) -> int | None:
         """This frame's freshness if it follows the held catch-up value by
         the ordinary rule (1..127 ahead) and verifies with it."""
-        held = self._held_rx.get(key)
-        if held is None:
-            return None
-        verdict, value = rebuild(held, data[1])
-        if verdict is Verdict.NEW and intact(frame_id, data, self.session_id, value):
-            return value
+        for held in reversed(self._held_rx.get(key, [])):
+            verdict, value = rebuild(held, data[1])
+            if verdict is Verdict.NEW and intact(frame_id, data, self.session_id, value):
+                return value
         return None
 
     def _resync(
-        self, frame_id: int, data: bytes | bytearray, last: int | None, epochs: int
+        self,
+        frame_id: int,
+        data: bytes | bytearray,
+        last: int | None,
+        epochs: int,
+        max_ahead: int | None,
+        min_ahead: int,
     ) -> int | None:
         if last is None:
             # The stream's first frames were all lost: its value is low + 256 k.
             tried, ahead, floor = data[1], data[1], -1
         else:
             tried, ahead, floor = rebuild(last, data[1])[1], last + ((data[1] - last) & 0xFF), last
+        ceiling = None if max_ahead is None else floor + max_ahead
         for candidate in (ahead + 256 * k for k in range(epochs + 1)):
+            if ceiling is not None and candidate > ceiling:
+                break
             if (
                 candidate > floor
+                and candidate >= floor + min_ahead
                 and candidate != tried
                 and intact(frame_id, data, self.session_id, candidate)
             ):
@@ -198,6 +242,13 @@ class Freshness:
 
     def last_rx(self, stream: Hashable) -> int | None:
         return self._last_rx.get(stream)
+
+    def forget_rx(self) -> None:
+        """Judge every stream's next frame as its first (the sender may have
+        restarted its counters: a device reset, a new session); what this end
+        sends is not affected."""
+        self._last_rx.clear()
+        self._held_rx.clear()
 
     def accept(self, stream: Hashable, value: int) -> None:
         """Start a stream at a known value (a command stream opened at 0)."""

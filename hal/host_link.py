@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 from hal.catalog import Decoded, load_catalog
 from hal.deadline import wait_until
-from hal.e2e import Check, Freshness, seal
+from hal.e2e import Check, Freshness, intact, seal
 from hal.errors import CommandRejected, CommandTimeout
 from hal.protocol import (
     DEVICE_TO_HOST,
@@ -36,6 +36,7 @@ from hal.protocol import (
     NackField,
 )
 from hal.sequence import Verdict
+from hal.stream_pace import StreamPace
 from hal.transport import FrameTransport
 
 Listener = Callable[[Decoded, int], None]
@@ -75,6 +76,9 @@ class LinkTiming:
     ack_timeout_s: float = 0.1
     max_retries: int = 2
     estop_copies: int = 3  # an e-stop is sent this many times back to back
+    # The most frames per second one device stream can carry (EMG at CAN
+    # 1 Mbit/s: 3 703): bounds the catch-up of a stream whose pace is unknown.
+    max_stream_rate_hz: float = 4000.0
 
 
 @dataclass
@@ -114,10 +118,18 @@ class HostLink:
         self._session: Freshness | None = None
         self._opening: Freshness | None = None
         self._sessionless = Freshness()
+        # session-less statuses with the host link down heard in this session
+        self._evidence = Freshness()
         self._unbound_status = 0
+        self._estop_id = self.catalog.frame_id("EmergencyStop")
+        # per device stream of this session: how fast it came (the catch-up's bound)
+        self._pace: dict[int, StreamPace] = {}
+        self._session_start_ns = time.monotonic_ns()
         self._closing = False
         self.session_id: int | None = None
         self.session_lost = False
+        # when the device last ended our session (monotonic ns; None: never)
+        self.session_ended_ns: int | None = None
         self._cmd_lock = threading.Lock()
         self._seal_lock = threading.Lock()
         self._pending: dict[tuple[int, int], _Pending] = {}
@@ -183,6 +195,10 @@ class HostLink:
             with self._seal_lock:
                 self._session, self.session_id, self.session_lost = session, challenge, False
                 self._unbound_status = 0
+                self._evidence = Freshness()
+                # Whatever the device sent session-less before is history.
+                self._sessionless.forget_rx()
+                self._pace, self._session_start_ns = {}, time.monotonic_ns()
         self._tell_session(True)
         return ack
 
@@ -294,7 +310,8 @@ class HostLink:
 
     def emergency_stop(self, source: int) -> Decoded:
         """Does not queue behind a command in progress: the device acts on an
-        intact EmergencyStop whatever its counter, from anyone."""
+        intact EmergencyStop whatever its counter, from anyone. In a session
+        the copies alternate bound and session-less (``_exchange_sealed``)."""
         return self._exchange(
             "EmergencyStop",
             {"source": source},
@@ -338,9 +355,17 @@ class HostLink:
         strict: bool = True,
     ) -> Decoded:
         frame_id, data, counter = self._seal_command(name, signals, session, strict)
+        frames = [(frame_id, data)] * copies
+        if name == "EmergencyStop" and session is not None:
+            # Every other copy session-less: the device honours that one from
+            # anyone, so the stop still lands when the device has already
+            # ended the session we believe we hold (a stalled host, before
+            # two session-less statuses told it so) or another host owns it.
+            unbound = frame_id, seal(frame_id, data, counter)
+            frames = [(frame_id, data) if i % 2 == 0 else unbound for i in range(max(copies, 2))]
         sent_ns = time.monotonic_ns()
         try:
-            ack = self._await_ack(name, signals, (frame_id, data), counter, attempts, copies)
+            ack = self._await_ack(name, signals, frames, counter, attempts)
         except (CommandRejected, CommandTimeout) as exc:
             self._tell(name, signals, counter, sent_ns, exc)
             raise
@@ -360,20 +385,20 @@ class HostLink:
         self,
         name: str,
         signals: Mapping[str, float | int],
-        frame: tuple[int, bytes],
+        frames: list[tuple[int, bytes]],
         counter: int,
         attempts: int,
-        copies: int,
     ) -> Decoded:
-        key = (frame[0], counter & 0xFF)
-        pending = _Pending(frame[0], counter, threading.Event())
+        frame_id = frames[0][0]
+        key = (frame_id, counter & 0xFF)
+        pending = _Pending(frame_id, counter, threading.Event())
         with self._pending_lock:
             self._pending[key] = pending
         try:
             for attempt in range(attempts):
                 if attempt:
                     self.counters.bump("retries")
-                for _ in range(copies):
+                for frame in frames:
                     self._send_frame(frame)
                 if pending.done.wait(self.timing.ack_timeout_s):
                     break
@@ -482,9 +507,11 @@ class HostLink:
             self._guarded(lambda listener=listener: listener(alive))  # type: ignore[misc]
 
     # ------------------------------------------------------------- receive
-    def _accept(self, frame_id: int, data: bytes) -> Decoded | None:
+    def _accept(self, frame_id: int, data: bytes, now_ns: int | None = None) -> Decoded | None:
         """The frame as a message if it passes its end-to-end check and is new;
-        otherwise counted under why it was dropped."""
+        otherwise counted under why it was dropped. ``now_ns``: when it
+        arrived (monotonic; tests pass their own clock)."""
+        now = time.monotonic_ns() if now_ns is None else now_ns
         if not self.catalog.is_known(frame_id):
             self.counters.bump("unknown_ids")
             return None
@@ -501,46 +528,110 @@ class HostLink:
             if name not in SESSIONLESS
             else []
         )
+        pace = self._pace_of(frame_id) if session is not None and bound else None
+        # A new reading must be at least as far on as the frames that arrived
+        # and failed since the stream was last read (hal/stream_pace.py).
+        min_new = pace.min_new(now, self._session_start_ns) if pace is not None else 0
         for candidate in bound:
-            check = candidate.check(frame_id, data)
+            check = candidate.check(
+                frame_id, data, min_ahead=min_new if candidate is session else 0
+            )
             if check.verdict is not None:
-                return self._bound(frame_id, data, name, check)
-        check = self._sessionless.check(frame_id, data)
-        if check.verdict is None:
-            # Last, the catch-up after a one-way outage (each try costs
-            # another 1-in-256 chance of a wrong frame passing).
-            # A value found so is held until the stream's next frame confirms
-            # it; the frame that found it is dropped (hal/e2e.py).
-            for candidate in bound:
-                caught_up = candidate.check(frame_id, data, resync_epochs=TELEMETRY_RESYNC_EPOCHS)
-                if caught_up.verdict is not None:
-                    self.counters.bump("resyncs")
-                    return self._bound(frame_id, data, name, caught_up)
-                if caught_up.held:
-                    self.counters.bump("resyncs_held")
-                    return None
-            self.counters.bump("e2e_crc_errors")
-            return None
-        if session is None or self._closing:
-            return self._judged(frame_id, data, check.verdict, check.freshness, check.lost, False)
-        # In a session, a session-less frame is either the device saying it
-        # ended the session (its status, host link down) or a corrupt bound
-        # frame that happens to pass the session-less check (1 in 256): only
-        # two such statuses in a row end the session, nothing else is used.
-        msg = self._judged(frame_id, data, check.verdict, check.freshness, check.lost, False)
-        if msg is None:
+                return self._bound(frame_id, data, name, check, now)
+        in_session = session is not None and not self._closing
+        if name == "SessionChallenge" or in_session:
+            # Judged by its CRC alone, its counter never: a challenge is
+            # matched by our fresh nonce (a device that reset restarts its
+            # counters, and must still be heard); in a session, reading a
+            # session-less frame must not move the session-less state, or one
+            # corrupt frame that passes the 8-bit check (1 in 256) puts the
+            # host's window ahead of the device's genuine statuses.
+            if intact(frame_id, data):
+                return self._unbound(frame_id, data, name, in_session)
+        else:
+            check = self._sessionless.check(frame_id, data)
+            if check.verdict is not None:
+                return self._judged(
+                    frame_id, data, check.verdict, check.freshness, check.lost, False
+                )
+        # Last, the catch-up after a one-way outage (each try costs
+        # another 1-in-256 chance of a wrong frame passing).
+        # A value found so is held until the stream's next frame confirms
+        # it; the frame that found it is dropped (hal/e2e.py).
+        if pace is not None:
+            pace.missed()
+        for candidate in bound:
+            paced = pace is not None and candidate is session
+            caught_up = candidate.check(
+                frame_id,
+                data,
+                resync_epochs=TELEMETRY_RESYNC_EPOCHS,
+                max_ahead=(
+                    pace.max_ahead(now, self._session_start_ns)
+                    if paced and pace is not None
+                    else None
+                ),
+                min_ahead=min_new if paced else 0,
+            )
+            if caught_up.verdict is not None:
+                self.counters.bump("resyncs")
+                return self._bound(frame_id, data, name, caught_up, now)
+            if caught_up.held:
+                self.counters.bump("resyncs_held")
+                return None
+        self.counters.bump("e2e_crc_errors")
+        return None
+
+    def _pace_of(self, frame_id: int) -> StreamPace:
+        pace = self._pace.get(frame_id)
+        if pace is None:
+            pace = self._pace[frame_id] = StreamPace(self.timing.max_stream_rate_hz)
+        return pace
+
+    def _unbound(self, frame_id: int, data: bytes, name: str, in_session: bool) -> Decoded | None:
+        """A session-less frame whose CRC verified, judged without its counter."""
+        if not in_session:  # a SessionChallenge before a session
+            return self._judged(frame_id, data, Verdict.NEW, data[1], 0, False)
+        try:
+            msg = self.catalog.unpack(frame_id, data, data[1], False)
+        except ValueError:
+            self.counters.bump("decode_errors")
             return None
         if name == "DeviceStatus" and not int(msg.signals["host_link_ok"]):
-            self._unbound_status += 1
-            if self._unbound_status >= SESSION_END_EVIDENCE:
-                self._device_ended_session()
-                return msg
+            # The device saying it ended the session (heartbeat timeout, a
+            # reset): two in a row, the second newer than the first, with no
+            # new bound status between, end it. Counted from this session's
+            # first such status, so a device that reset and restarted its
+            # counters at 0 is believed within two status periods.
+            check = self._evidence.check(frame_id, data)
+            if check.verdict is Verdict.NEW:
+                self._unbound_status += 1
+                if self._unbound_status >= SESSION_END_EVIDENCE:
+                    self._device_ended_session()
+                    self._sessionless.accept(frame_id, check.freshness)
+                    self.counters.bump("frames_rx")
+                    return msg
+            elif check.verdict is not None:
+                self.counters.bump(check.verdict.value)
+        elif name == "CommandAck" and int(msg.signals["acked_id"]) == self._estop_id:
+            # The ack of an EmergencyStop copy sent session-less (the device
+            # had ended our session): the stop must not look unanswered.
+            self.counters.bump("frames_rx")
+            return msg
         self.counters.bump("unbound_in_session")
         return None
 
-    def _bound(self, frame_id: int, data: bytes, name: str, check: Check) -> Decoded | None:
-        if name == "DeviceStatus":
-            self._unbound_status = 0
+    def _bound(
+        self, frame_id: int, data: bytes, name: str, check: Check, now_ns: int
+    ) -> Decoded | None:
+        if check.verdict is Verdict.NEW:
+            self._pace_of(frame_id).heard(now_ns, check.freshness)
+            if name == "DeviceStatus":
+                # Only a new status proves the session lives: a duplicate or
+                # a replayed old one between the device's session-less
+                # statuses must not hide the session's end.
+                self._unbound_status = 0
+                self._evidence = Freshness()
         return self._judged(frame_id, data, check.verdict, check.freshness, check.lost, True)
 
     def _judged(
@@ -570,6 +661,7 @@ class HostLink:
             if self._session is None:
                 return
             self._session, self.session_id, self.session_lost = None, None, True
+            self.session_ended_ns = time.monotonic_ns()
         self.counters.bump("sessions_lost")
         self._tell_session(False)
 
@@ -595,10 +687,10 @@ class HostLink:
                     frame = None
 
     def _on_frame(self, frame_id: int, data: bytes) -> None:
-        msg = self._accept(frame_id, data)
+        now = time.monotonic_ns()
+        msg = self._accept(frame_id, data, now)
         if msg is None:
             return
-        now = time.monotonic_ns()
         if msg.name == "CommandAck":
             self._on_ack(msg)
             return

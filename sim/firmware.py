@@ -1043,9 +1043,11 @@ class Firmware:
     def _estop(self, source: EStopSource, now_us: int, by_owner: bool) -> None:
         if self.state is not DeviceState.ESTOP:
             self._log(now_us, "estop", source=source.name, by_owner=int(by_owner))
+            # The stop that entered ESTOP is the one reported: a later copy
+            # (the host's session-less one) must not rewrite whose it was.
+            self.estop_source, self.estop_by_owner = source, by_owner
         self._power_down(DeviceState.ESTOP, now_us)
         self.battery_sit_down = False
-        self.estop_source, self.estop_by_owner = source, by_owner
         if self.executor is not None:
             self.executor.core.armed = False
             self.executor.core.emergency_stop(now_us / 1e6, f"emergency stop ({source.name})")

@@ -67,7 +67,8 @@ from tests.doc_peer.configs import (
     walking_config,
     with_record,
 )
-from tests.doc_peer.e2e import StreamReceiver, Verdict, e2e_input, seal, verifies
+from tests.doc_peer.e2e import MAX_HELD, StreamReceiver, Verdict, e2e_input, seal, verifies
+from tests.doc_peer.pace import StreamPace
 from tests.doc_peer.peer import Ack, HostPeer, Received, SessionRefused, pulses, unwrap_us
 from tests.doc_peer.safety_image import SafetyConfig, chunks
 
@@ -120,9 +121,9 @@ def test_worked_session_bytes() -> None:
     )
     assert session_open == h("ff 00 42 ee ff c0 02 00")
     ack = seal(0x020, _word("CommandAck", acked_id=0x0F2), 0, session)
-    assert ack == h("f5 00 f2 00 00 00 00 00")
+    assert ack == h("3a 00 f2 00 00 00 00 00")
     heartbeat = seal(0x080, _word("HostHeartbeat", host_time_ms=1000), 0, session)
-    assert heartbeat == h("61 00 e8 03 00 00 00 00")
+    assert heartbeat == h("e6 00 e8 03 00 00 00 00")
 
 
 def test_worked_set_channel_bytes() -> None:
@@ -131,14 +132,14 @@ def test_worked_set_channel_bytes() -> None:
     assert word >> 16 == 0x0000C8963E81
     message = seal(0x100, word, 261, session)
     assert e2e_input(0x100, message[1:], session, 261) == h(
-        "00 01 05 81 3e 96 c8 00 00 42 ee ff c0 01 00 00"
+        "00 01 05 81 3e 96 c8 00 00 43 ee ff c0"
     )
-    assert message == h("c3 05 81 3e 96 c8 00 00")
+    assert message == h("8b 05 81 3e 96 c8 00 00")
     assert encode_frame(0x100, message) == h(
-        "00 01 09 01 08 c3 05 81 3e 96 c8 01 05 f1 cd 72 d8 00"
+        "00 01 09 01 08 8b 05 81 3e 96 c8 01 05 19 02 49 80 00"
     )
     slcan = f"t{0x100:03X}8{message.hex().upper()}\r"
-    assert slcan == "t1008C305813E96C80000\r"
+    assert slcan == "t10088B05813E96C80000\r"
     assert unpack_signals(BY_NAME["SetChannel"], message) == {
         "channel": 1,
         "current_ma": 2000,
@@ -158,7 +159,7 @@ def test_worked_set_channel_bytes() -> None:
         17,
         session,
     )
-    assert nack == h("4c 11 00 01 05 02 02 01")
+    assert nack == h("76 11 00 01 05 02 02 01")
 
 
 def test_worked_version_1_connect_and_its_refusal() -> None:
@@ -181,7 +182,7 @@ def test_worked_version_1_connect_and_its_refusal() -> None:
 
 def test_a_bound_frame_fails_for_another_session_and_another_wrap() -> None:
     session = 0xC0FFEE42
-    message = h("c3 05 81 3e 96 c8 00 00")
+    message = h("8b 05 81 3e 96 c8 00 00")
     assert verifies(0x100, message, session, 261)
     assert not verifies(0x100, message, session + 1, 261)  # neighbouring session id
     assert not verifies(0x100, message, session, 261 + 256)  # one wrap later
@@ -264,13 +265,293 @@ def test_resynchronisation_after_an_outage_finds_the_wrap_by_crc() -> None:
 
         assert rx.judge(message[1], check).verdict in (Verdict.FAILED, Verdict.STALE)
         judged = rx.judge_after_outage(message[1], check)
-        assert (judged.verdict, judged.freshness) == (Verdict.NEW, true_freshness)
+        # "A value found so is held, not used": the frame is dropped...
+        assert (judged.verdict, judged.freshness) == (Verdict.HELD, true_freshness)
+        assert rx.last == 1000 and rx.held == [true_freshness]
+        # ...and the stream's next frame confirms it (delta 1-127 against it).
+        following = seal(0x200, word, true_freshness + 1, session)
+
+        def check_next(f: int, m: bytes = following) -> bool:
+            return verifies(0x200, m, session, f)
+
+        assert rx.judge(following[1], check_next).verdict is not Verdict.NEW
+        confirmed = rx.judge_after_outage(following[1], check_next)
+        assert (confirmed.verdict, confirmed.freshness) == (Verdict.NEW, true_freshness + 1)
+        assert confirmed.lost == true_freshness - 1000  # the held frame is lost too
+        assert rx.last == true_freshness + 1 and rx.held == []
     beyond = seal(0x200, word, 1000 + 6 * 256 + 1, session)
     rx.last = 1000
     assert (
         rx.judge_after_outage(beyond[1], lambda f: verifies(0x200, beyond, session, f)).verdict
         is Verdict.FAILED
     )
+
+
+def test_catch_up_candidates_are_the_page_s_k_0_to_4() -> None:
+    rx = StreamReceiver(bound=True, last=1000)  # low byte 0xE8
+    # delta 1-127: the rebuilt value was tried, k = 1…4 remain.
+    assert rx.outage_candidates(0xE8 + 5 & 0xFF) == [1005 + 256 * k for k in range(1, 5)]
+    # delta 128-255: the table read it as stale, so k = 0 is ahead and untried.
+    assert rx.outage_candidates(1000 + 200 & 0xFF) == [1200 + 256 * k for k in range(5)]
+    # delta 0: `last` itself is not above `last`.
+    assert rx.outage_candidates(0xE8) == [1000 + 256 * k for k in range(1, 5)]
+    # No frame yet in the session: low + 256·k (k = 0 is the "no last" row).
+    assert StreamReceiver(bound=True).outage_candidates(7) == [7 + 256 * k for k in range(1, 5)]
+    assert StreamReceiver(bound=False, last=3).outage_candidates(200) == []
+
+
+def test_held_values_need_a_confirming_frame_and_a_normal_reading_drops_them() -> None:
+    ok = lambda _f: True  # noqa: E731 - the CRC is not under test here
+    rx = StreamReceiver(bound=True, last=1000)
+    held = rx.judge_after_outage(1300 & 0xFF, lambda f: f == 1300)
+    assert (held.verdict, rx.held, rx.last) == (Verdict.HELD, [1300], 1000)
+    # A second copy of the held frame (delta 0 against it) confirms nothing
+    # and holds the same value once.
+    again = rx.judge_after_outage(1300 & 0xFF, lambda f: f == 1300)
+    assert again.verdict is Verdict.HELD and rx.held == [1300]
+
+    # Up to MAX_HELD values, the oldest dropped; any of them may be confirmed.
+    def only(value: int) -> Callable[[int], bool]:
+        return lambda f: f == value
+
+    for extra in (1301 + 256, 1302 + 256, 1303 + 512, 1304 + 768):
+        rx.accept(rx.peek_after_outage(extra & 0xFF, only(extra)))
+    assert len(rx.held) == MAX_HELD and 1300 not in rx.held
+    confirmed = rx.judge_after_outage(1815 + 3 & 0xFF, lambda f: f == 1815 + 3)
+    assert (confirmed.verdict, confirmed.freshness) == (Verdict.NEW, 1818)
+    assert rx.last == 1818 and rx.held == []
+    # "A frame that reads normally against last drops the held value."
+    rx.judge_after_outage(1818 + 400 & 0xFF, lambda f: f == 1818 + 400)
+    assert rx.held == [2218]
+    assert rx.judge(1819 & 0xFF, ok).verdict is Verdict.NEW and rx.held == []
+
+
+def test_the_pace_bound_of_our_host() -> None:
+    second = 1_000_000_000
+    pace = StreamPace(read_ns=0)
+    # Pace unknown: 4 000 frames/s, times 1.2, plus 16.
+    assert pace.catch_up_reach(second // 10) == pytest.approx(1.2 * 4000 * 0.1 + 16)
+    for n in range(201):  # 200 frames/s for a second
+        pace.read(n, n * second // 200)
+    assert pace.per_second() == pytest.approx(200.0)
+    read_ns = 200 * second // 200
+    assert pace.catch_up_reach(read_ns + 2 * second) == pytest.approx(1.2 * 200 * 2 + 16)
+    assert pace.admits(496, read_ns + 2 * second, catch_up=True)
+    assert not pace.admits(497, read_ns + 2 * second, catch_up=True)
+    assert pace.admits(5000, read_ns + 2 * second, catch_up=False)  # the ordinary reading
+    # More than 127 arrived and failed: every new reading at least that many on.
+    for _ in range(127):
+        pace.failed()
+    assert pace.admits(1, read_ns, catch_up=False)
+    pace.failed()
+    assert not pace.admits(127, read_ns, catch_up=False)
+    assert pace.admits(128, read_ns + second, catch_up=False)
+    pace.read(400, read_ns + second)
+    assert pace.failed_arrivals == 0
+
+
+# -- the peer's receiving rules, fed by hand (no device) ---------------------
+
+OFFLINE_SESSION = 0x5EED0001
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.ns = 1_000_000_000_000
+
+    def __call__(self) -> int:
+        return self.ns
+
+    def advance(self, seconds: float) -> None:
+        self.ns += round(seconds * 1e9)
+
+
+def frame(name: str, freshness: int, session_id: int | None, **raw: int) -> tuple[int, bytes]:
+    message = BY_NAME[name]
+    return message.frame_id, seal(
+        message.frame_id, pack_signals(message, raw), freshness, session_id
+    )
+
+
+def offline_peer(clock: FakeClock, session_id: int | None = OFFLINE_SESSION) -> HostPeer:
+    peer = HostPeer("/dev/null", clock_ns=clock)
+    if session_id is not None:
+        peer.adopt_session(session_id)
+    return peer
+
+
+def pulse(freshness: int, session_id: int = OFFLINE_SESSION) -> tuple[int, bytes]:
+    return frame("PulseSync", freshness, session_id, channel=1, current_ma=500, device_time_us=7)
+
+
+def failing(frame_id: int, low: int, session_id: int) -> bytes:
+    """A frame of the stream that verifies neither session-less nor at any freshness < 8192."""
+    body = bytes([low, 1, 2, 3, 4, 5, 6])
+    for crc in range(256):
+        message = bytes([crc]) + body
+        if not verifies(frame_id, message, None, 0) and not any(
+            verifies(frame_id, message, session_id, f) for f in range(low, 8192, 256)
+        ):
+            return message
+    raise AssertionError("no failing CRC byte")
+
+
+def at_200_per_s(peer: HostPeer, clock: FakeClock, freshness: range) -> None:
+    for f in freshness:
+        peer.receive(*pulse(f))
+        clock.advance(0.005)
+
+
+def test_peer_holds_a_caught_up_value_until_the_stream_s_next_frame() -> None:
+    clock = FakeClock()
+    peer = offline_peer(clock)
+    at_200_per_s(peer, clock, range(150))  # pace 200 frames/s, last 149
+    clock.advance(2.0)  # a one-way outage: 400 frames lost
+    start = peer.mark()
+    peer.receive(*pulse(549))
+    assert peer.counters.held == 1 and peer.since(start, "PulseSync") == []
+    # A frame replayed again and again holds its own value; it cannot
+    # displace the genuine stream's.
+    for _ in range(6):
+        peer.receive(*pulse(449))
+    assert peer.counters.held == 7 and peer.since(start, "PulseSync") == []
+    lost = peer.counters.lost
+    peer.receive(*pulse(550))
+    assert [f.freshness for f in peer.since(start, "PulseSync")] == [550]
+    assert peer.counters.lost - lost == 550 - 149 - 1  # the held frame is lost too
+    peer.receive(*pulse(551))
+    assert [f.freshness for f in peer.since(start, "PulseSync")] == [550, 551]
+    assert peer.counters.crc_failures == 0
+
+
+def test_peer_drops_its_held_value_when_the_stream_reads_normally() -> None:
+    clock = FakeClock()
+    peer = offline_peer(clock)
+    at_200_per_s(peer, clock, range(150))
+    clock.advance(2.0)
+    peer.receive(*pulse(549))
+    start = peer.mark()
+    peer.receive(*pulse(150))  # reads normally against last
+    # 550 would have confirmed 549; now it is a catch-up of 400 frames, 0 s
+    # after the stream was last read: beyond the pace bound.
+    peer.receive(*pulse(550))
+    assert [f.freshness for f in peer.since(start, "PulseSync")] == [150]
+    assert (peer.counters.held, peer.counters.crc_failures) == (1, 1)
+
+
+def test_peer_catches_up_no_further_than_the_stream_s_pace() -> None:
+    clock = FakeClock()
+    peer = offline_peer(clock)
+    at_200_per_s(peer, clock, range(150))
+    clock.advance(0.5)  # reach: 1.2 · 200 · 0.5 + 16 = 136 frames past last
+    start = peer.mark()
+    for f in (149 + 300, 149 + 301):  # a fixed error pattern 256 on, say
+        peer.receive(*pulse(f))
+    assert peer.counters.held == 0 and peer.counters.crc_failures == 2
+    clock.advance(1.5)  # reach now 496
+    peer.receive(*pulse(149 + 302))
+    peer.receive(*pulse(149 + 303))
+    assert [f.freshness for f in peer.since(start, "PulseSync")] == [452]
+
+
+def test_peer_reads_nothing_short_of_the_frames_that_arrived_and_failed() -> None:
+    clock = FakeClock()
+    peer = offline_peer(clock)
+    at_200_per_s(peer, clock, range(150))
+    for n in range(130):  # 130 frames of the stream arrive and fail
+        peer.receive(0x200, failing(0x200, n & 0xFF, OFFLINE_SESSION))
+    assert peer.counters.crc_failures == 130
+    clock.advance(1.0)
+    start = peer.mark()
+    peer.receive(*pulse(150))  # verifies, but only 1 frame on: refused
+    assert peer.counters.paced_out == 1
+    peer.receive(*pulse(149 + 131))  # caught up (delta 131: k = 0) and held
+    peer.receive(*pulse(149 + 132))
+    assert peer.counters.held == 1
+    assert [f.freshness for f in peer.since(start, "PulseSync")] == [281]
+
+
+def _status(freshness: int, session_id: int | None, host_link_ok: int, **raw: int) -> bytes:
+    return frame("DeviceStatus", freshness, session_id, host_link_ok=host_link_ok, **raw)[1]
+
+
+def test_peer_takes_a_frame_that_verifies_both_ways_as_bound() -> None:
+    # Whether a session-less frame also verifies for the session depends on
+    # the frame (1 in 256 of them, the implicit word after the message): so a
+    # session is searched for which the session-less status with counter 9
+    # verifies bound at 265 and the others of this sequence do not.
+    def both_ways(counter: int, s: int, freshness: int) -> bool:
+        return verifies(0x081, _status(counter, None, 0), s, freshness)
+
+    session = next(
+        s
+        for s in itertools.count(1)
+        if both_ways(9, s, 265) and not any(both_ways(c, s, c) for c in (150, 200, 201))
+    )
+    peer = offline_peer(FakeClock(), session)
+    start = peer.mark()
+    peer.receive(0x081, _status(200, session, 1))  # bound: last 200
+    peer.receive(0x081, _status(150, None, 0))  # rebuilt 150, epoch 0: session-less, 1st
+    # Counter 9 rebuilds to 265 (epoch 1): it verifies for the session too and
+    # is taken as bound, a new bound status, which sets the count back.
+    peer.receive(0x081, _status(9, None, 0))
+    peer.receive(0x081, _status(200, None, 0))  # rebuilt 200 (stale): session-less, 1st again
+    statuses = peer.since(start, "DeviceStatus")
+    assert [(f.bound, f.freshness) for f in statuses] == [
+        (True, 200),
+        (False, 150),
+        (True, 265),
+        (False, 200),
+    ]
+    assert peer.session_id == session  # one since the bound one: not two
+    peer.receive(0x081, _status(201, None, 0))
+    assert peer.session_id is None and peer.session_ended_s is not None
+
+
+def test_peer_judges_session_less_frames_in_its_session_by_crc_alone() -> None:
+    peer = offline_peer(FakeClock())
+    start = peer.mark()
+    # Used in a session: a status with host_link_ok 0, an EmergencyStop's ack.
+    peer.receive(*frame("CommandAck", 40, None, acked_id=0x010, acked_seq=2))
+    # Not used: any other session-less frame.
+    peer.receive(*frame("CommandAck", 41, None, acked_id=0x100, acked_seq=5))
+    peer.receive(0x081, _status(60, None, 1))
+    peer.receive(*pulse(0, OFFLINE_SESSION ^ 1))  # another session's: verifies neither way
+    assert [(f.name, f.used) for f in peer.frames[start:]] == [
+        ("CommandAck", True),
+        ("CommandAck", False),
+        ("DeviceStatus", False),
+    ]
+    assert peer.wait_ack(0x010, 2, 0.0, start) is not None
+    assert peer.wait_ack(0x100, 5, 0.0, start) is None
+    assert peer.wait_ack(0x100, 5, 0.0, start, unused_too=True) is not None
+    assert peer.latest("DeviceStatus") is None and peer.last_status_s is None
+    # A device that reset restarts its counters at 0 and must be believed at
+    # once: the same counter twice is no duplicate here, and the two statuses
+    # that end the session count from this session's first one.
+    peer.receive(0x081, _status(0, None, 0))
+    assert peer.session_id == OFFLINE_SESSION
+    peer.receive(0x081, _status(0, None, 0))
+    assert peer.session_id is None
+    assert peer.counters.duplicates == 0 and peer.counters.crc_failures == 1
+    # After the session the table applies again, from no `last`.
+    after = peer.mark()
+    peer.receive(0x081, _status(0, None, 0))
+    peer.receive(0x081, _status(0, None, 0))
+    assert len(peer.since(after, "DeviceStatus")) == 1 and peer.counters.duplicates == 1
+
+
+def test_peer_matches_a_session_challenge_by_nonce_never_by_counter() -> None:
+    peer = offline_peer(FakeClock(), session_id=None)
+    start = peer.mark()
+    for counter, nonce in ((7, 0x1111), (7, 0x2222), (3, 0x3333)):
+        peer.receive(*frame("SessionChallenge", counter, None, host_nonce=nonce, challenge=5))
+    answers = peer.since(start, "SessionChallenge")
+    assert [f.signals["host_nonce"] for f in answers] == [0x1111, 0x2222, 0x3333]
+    for counter in (7, 7, 3):  # any other stream before a session: the table
+        peer.receive(*frame("SafetyStatus", counter, None))
+    assert [f.freshness for f in peer.since(start, "SafetyStatus")] == [7]
+    assert (peer.counters.duplicates, peer.counters.stale) == (1, 1)
 
 
 def test_packing_refuses_values_the_bits_cannot_hold() -> None:
@@ -844,14 +1125,21 @@ def test_a_new_session_takes_over_the_fallback_without_a_jump(port: str) -> None
 
 def test_only_the_owner_commands_and_anyone_can_stop(peer: HostPeer) -> None:
     configured(peer)
+    # The peer holds the session and plays another host here: the device's
+    # session-less answers are frames the page's host does not use in its
+    # session (Sessions 7a and 8), so they are looked for among the unused.
     with pytest.raises(SessionRefused) as refused:
-        peer.request_challenge(0x4242)
-    assert refused.value.ack.code == Code.NOT_OWNER
+        peer.request_challenge(0x4242, unused_too=True)
+    assert refused.value.ack.code == Code.NOT_OWNER and not refused.value.ack.bound
     start = peer.mark()
     session_less = seal(0x103, _word("Arm", armed=1), 9, None)
     peer.send_message(0x103, session_less)
-    ack = peer.wait_ack(0x103, 9, 1.0, start)
-    assert ack is not None and ack.code == Code.NOT_OWNER
+    ack = peer.wait_ack(0x103, 9, 1.0, start, unused_too=True)
+    assert ack is not None and ack.code == Code.NOT_OWNER and not ack.bound
+    # "In a session our host uses a session-less CommandAck only if it acks
+    # an EmergencyStop": the session's own view never had it.
+    assert peer.wait_ack(0x103, 9, 0.0, start) is None
+    assert peer.session_id is not None
     latest = peer.latest("DeviceStatus")
     assert latest is not None and latest.signals["state"] == State.DISARMED
     # EmergencyStop from anyone (session-less) is honoured, but not by the owner.
@@ -873,7 +1161,10 @@ def test_emergency_stop_while_standing_and_its_reset(peer: HostPeer) -> None:
     start = peer.mark()
     counters = peer.emergency_stop(EstopSource.CONSOLE)
     acks = [peer.wait_ack(0x010, counter, 1.0, start) for counter in counters]
-    assert all(a is not None and a.ok and a.bound for a in acks)
+    assert all(a is not None and a.ok for a in acks)
+    # Sent bound, session-less, bound; each acked as it came, and the
+    # session-less ack of an EmergencyStop is used in the session.
+    assert [a is not None and a.bound for a in acks] == [True, False, True]
     stopped = wait_status(peer, State.ESTOP, Phase.STANDBY, 1.0, start)
     assert stopped.signals["estop_source"] == EstopSource.CONSOLE
     assert stopped.signals["error_flags"] & ErrorFlag.ESTOP_LATCHED
@@ -914,6 +1205,10 @@ def test_telemetry_survives_a_one_way_outage_of_more_than_256_frames(
         peer.deaf_to = frozenset({0x200})
     # 4 channels at 50 Hz: 200 PulseSync/s
     standing(peer, frequency_hz=50.0, until_delivered=heard_before)
+    if heard_before:
+        # Long enough for the peer to measure the stream's pace (tests/doc_peer/
+        # pace.py): the catch-up then has to pass the page's pace bound too.
+        time.sleep(1.0)
     peer.deaf_to = frozenset({0x200})
     time.sleep(2.0)  # about 400 PulseSync lost: beyond one wrap of the counter byte
     start = peer.mark()
@@ -928,6 +1223,9 @@ def test_telemetry_survives_a_one_way_outage_of_more_than_256_frames(
         range(received[0].freshness, received[0].freshness + len(received))
     )
     assert peer.counters.crc_failures == crc_failures
+    # The first frame after the outage was held, not used (page: "the outage
+    # then costs one frame more").
+    assert peer.counters.held >= 1
     assert peer.session_id is not None
     assert_ack(peer.set_channel(QUAD_L, 55.0, 300, 50.0), Code.ACK)
 

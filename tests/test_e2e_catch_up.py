@@ -11,6 +11,7 @@ that verified at another epoch was taken as new telemetry."""
 from __future__ import annotations
 
 import itertools
+import time
 
 import numpy as np
 import pytest
@@ -37,12 +38,19 @@ class _NoWire:
         self.counters = LinkCounters()
 
 
-def _host_in_session(last: dict[int, int]) -> HostLink:
+# How long the streams have not been heard when a test starts: an hour lets
+# the catch-up look its full 4 epochs ahead (hal/stream_pace.py bounds it by
+# the time a stream was silent), so the hold is tested on its own, at its worst.
+AN_HOUR_S = 3600.0
+
+
+def _host_in_session(last: dict[int, int], silent_s: float = AN_HOUR_S) -> HostLink:
     link = HostLink(_NoWire())  # type: ignore[arg-type]
     session = Freshness(SESSION)
     for frame_id, value in last.items():
         session.accept(frame_id, value)
     link._session, link.session_id = session, SESSION
+    link._session_start_ns = time.monotonic_ns() - int(silent_s * 1e9)
     return link
 
 
@@ -69,7 +77,8 @@ def _drops(link: HostLink) -> int:
 def test_no_single_bit_flip_of_a_bound_device_frame_is_used(name: str) -> None:
     """Every bit of the id and the payload, at freshness values across the
     epochs: the frame is dropped and counted once, never handed on (the old
-    catch-up used about 1 in 400 of these).
+    catch-up used about 1 in 400 of these; 1 in 90 with the folded implicit
+    word of the final E2E input).
 
     The host has heard every stream up to the same epoch here. A flip of the
     id onto another stream whose freshness has other high bits differs from
@@ -99,22 +108,40 @@ def test_no_single_bit_flip_of_a_bound_device_frame_is_used(name: str) -> None:
 
 
 def test_a_one_way_outage_is_recovered_on_the_second_frame_after_it() -> None:
+    """PulseSync at 100 frames/s for 1 s, then 7 s not heard (700 frames
+    lost, beyond two wraps of the low byte): back on the second frame."""
     rng = np.random.default_rng(7)
-    link = _host_in_session({})
+    link = _host_in_session({}, silent_s=0.0)
     frame_id = catalog.frame_id("PulseSync")
-    for freshness in range(0, 10):
-        assert link._accept(*_sealed("PulseSync", freshness, rng)) is not None
-    # 700 frames lost (beyond two wraps of the low byte), then the stream returns.
-    first = _sealed("PulseSync", 710, rng)
-    assert link._accept(*first) is None
+    t0 = time.monotonic_ns()
+    for freshness in range(0, 101):
+        now = t0 + freshness * 10_000_000
+        assert link._accept(*_sealed("PulseSync", freshness, rng), now) is not None
+    at = t0 + 100 * 10_000_000 + 7_000_000_000
+    first = _sealed("PulseSync", 800, rng)
+    assert link._accept(*first, at) is None
     assert link.counters["resyncs_held"] == 1
-    second = link._accept(*_sealed("PulseSync", 711, rng))
-    assert second is not None and second.counter == 711
+    second = link._accept(*_sealed("PulseSync", 801, rng), at + 10_000_000)
+    assert second is not None and second.counter == 801
     assert link.counters["resyncs"] == 1
-    assert link.counters["lost_frames"] == 701  # 10..709 and the held 710
-    third = link._accept(*_sealed("PulseSync", 712, rng))
-    assert third is not None and third.counter == 712
-    assert link._session is not None and link._session.last_rx(frame_id) == 712
+    assert link.counters["lost_frames"] == 700  # 101..799 and the held 800
+    third = link._accept(*_sealed("PulseSync", 802, rng), at + 20_000_000)
+    assert third is not None and third.counter == 802
+    assert link._session is not None and link._session.last_rx(frame_id) == 802
+
+
+def test_the_catch_up_looks_no_further_than_the_stream_can_have_gone() -> None:
+    """The same stream heard 60 ms ago: a frame that verifies only 256 or
+    more frames on is not a catch-up, whatever its CRC says (hal/stream_pace.py)."""
+    rng = np.random.default_rng(9)
+    link = _host_in_session({}, silent_s=0.0)
+    t0 = time.monotonic_ns()
+    for freshness in range(0, 101):
+        link._accept(*_sealed("PulseSync", freshness, rng), t0 + freshness * 10_000_000)
+    soon = t0 + 106 * 10_000_000
+    assert link._accept(*_sealed("PulseSync", 100 + 256 + 6, rng), soon) is None
+    assert link.counters["resyncs_held"] == 0
+    assert link._accept(*_sealed("PulseSync", 106, rng), soon) is not None
 
 
 def test_a_stream_whose_first_frames_were_all_lost_is_found_too() -> None:
@@ -131,7 +158,7 @@ def test_a_held_value_from_a_corrupted_frame_does_not_stop_the_stream() -> None:
     session = Freshness(SESSION)
     frame_id, packed = catalog.pack("DeviceStatus", {}, strict=False)
     session.accept(frame_id, 500)
-    session._held_rx[frame_id] = 500 + 3 * 256 + 1  # as if a corrupt frame had found it
+    session._held_rx[frame_id] = [500 + 3 * 256 + 1]  # as if a corrupt frame had found it
     good = session.check(frame_id, seal(frame_id, packed, 501, SESSION), resync_epochs=4)
     assert (good.verdict, good.freshness) == (Verdict.NEW, 501)
     assert session._held_rx == {}

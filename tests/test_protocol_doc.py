@@ -60,10 +60,7 @@ def test_worked_command_and_nack() -> None:
     assert data == hexbytes("message", "`SetChannel` channel 1")
     assert encode_frame(0x100, data) == hexbytes("serial on wire", "`SetChannel` channel 1")
     crc_input = (
-        (0x100).to_bytes(2, "little")
-        + data[1:]
-        + SESSION.to_bytes(4, "little")
-        + (261 >> 8).to_bytes(3, "little")
+        (0x100).to_bytes(2, "little") + data[1:] + (SESSION ^ 261 >> 8).to_bytes(4, "little")
     )
     assert crc_input == hexbytes("E2E CRC input")
     assert f"t1008{data.hex().upper()}\\r" in DOC

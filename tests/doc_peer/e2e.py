@@ -1,35 +1,37 @@
 """The message layer's E2E check and the receiver rule (docs/protocol.md, "Message layer").
 
 Byte 0 is CRC-8/AUTOSAR over the E2E input, byte 1 the low byte of the
-freshness. Bound to a session, the input also carries the session id and the
-freshness' bits 8-31, which never travel.
+freshness. Bound to a session, the input is the session-less one (data ID,
+bytes 1-7) followed by one word that never travels: the session id XOR the
+freshness' bits 8-31.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 
 from tests.doc_peer.codec import crc8_autosar
 
 FRESHNESS_MASK = 0xFFFFFFFF
-# The page lets a telemetry receiver try 4 more wraps of 256 after an outage.
+# The page's catch-up after an outage: `last + delta + 256·k` for k = 0…4.
 MAX_EXTRA_WRAPS = 4
+# "Up to 4 held values are kept per stream."
+MAX_HELD = 4
 
 
 def e2e_input(frame_id: int, body: bytes, session_id: int | None, freshness: int) -> bytes:
     """`body` is message bytes 1-7 (counter byte first)."""
     if len(body) != 7:
         raise ValueError(f"E2E body must be message bytes 1-7, got {len(body)} bytes")
-    head = frame_id.to_bytes(2, "little") + body
+    transmitted = frame_id.to_bytes(2, "little") + body
     if session_id is None:
-        return head
-    return (
-        head
-        + session_id.to_bytes(4, "little")
-        + ((freshness >> 8) & 0xFFFFFF).to_bytes(3, "little")
-    )
+        return transmitted
+    # The same 9 bytes as session-less, then one 32-bit word: the session id
+    # XOR the freshness' bits 8-31, little-endian: 13 bytes.
+    word = (session_id ^ ((freshness >> 8) & 0xFFFFFF)) & 0xFFFFFFFF
+    return transmitted + word.to_bytes(4, "little")
 
 
 def seal(frame_id: int, signals_word: int, freshness: int, session_id: int | None) -> bytes:
@@ -51,6 +53,9 @@ class Verdict(Enum):
     DUPLICATE = "duplicate"
     STALE = "stale"
     FAILED = "failed"  # the CRC did not verify with the rebuilt freshness
+    # Found by the catch-up after an outage: "held, not used" (the frame is
+    # dropped; the stream's next frame must confirm the value).
+    HELD = "held"
 
 
 @dataclass(frozen=True)
@@ -60,17 +65,23 @@ class Judgement:
     lost: int = 0
 
 
+def _anything(_freshness: int) -> bool:
+    return True
+
+
 @dataclass
 class StreamReceiver:
     """Receiver rule for one stream at one end; `last` moves only on NEW.
 
-    `peek` judges without changing anything, `accept` commits a judgement:
-    a peer that must choose between two readings of one frame (bound or
-    session-less) peeks at both first.
+    `peek*` judge without changing anything, `accept` commits a judgement:
+    a peer that must choose between readings of one frame (bound, session-less,
+    caught up) peeks first. `held` are the values found by the catch-up after
+    an outage and not used yet (at most MAX_HELD, oldest first).
     """
 
     bound: bool
     last: int | None = None
+    held: list[int] = field(default_factory=list)
 
     @property
     def _modulus(self) -> int:
@@ -92,39 +103,79 @@ class StreamReceiver:
             return Judgement(Verdict.FAILED, None)
         return Judgement(verdict, candidate, self._lost(candidate, verdict))
 
-    def peek_after_outage(self, low: int, check: Callable[[int], bool]) -> Judgement:
-        """The page's optional resynchronisation after more than 127 lost frames.
+    def outage_candidates(self, low: int) -> list[int]:
+        """The catch-up's values, in the order they are tried (smallest first).
 
-        The page writes `last + delta + 256·k` for k = 1…4. Counted from the
-        raw delta that misses 128-255 lost frames (delta >= 128 is "stale" in
-        the table, and k = 0 is not in the page's range), so every forward
-        candidate up to 4 wraps beyond the raw delta is tried here. With no
-        `last` yet (the stream's first frames were lost) the page offers
-        nothing: freshness `low + 256·k` is tried, k = 1…4.
-        Each candidate is one more 1/256 chance for a frame that is not of
-        this stream at all to pass: call it only after the frame failed every
-        other check (the peer calls it after the session-less check).
+        The page: `last + delta + 256·k` for k = 0…4, every such value above
+        `last` that was not already tried (so k = 0 only when delta is
+        128-255, which the table read as stale), or `low + 256·k` when the
+        stream had no frame yet in the session (k = 0 is the table's "no
+        last" reading, already tried).
         """
         if not self.bound:
-            return Judgement(Verdict.FAILED, None)
+            return []
         if self.last is None:
-            base, skip = low, {low}
+            base, tried = low, {low}
         else:
             delta = (low - self.last) % 256
             base = self.last + delta
-            skip = {self.last, (self.last + delta) if delta <= 127 else (base - 256)}
+            tried = {self.last + delta} if 1 <= delta <= 127 else set()
+        out = []
         for k in range(MAX_EXTRA_WRAPS + 1):
-            forward = base + 256 * k
-            if forward in skip:
+            value = base + 256 * k
+            if value in tried or (self.last is not None and value <= self.last):
                 continue
-            if check(forward % self._modulus):
-                freshness = forward % self._modulus
-                return Judgement(Verdict.NEW, freshness, self._lost(freshness, Verdict.NEW))
+            if value < self._modulus:
+                out.append(value)
+        return out
+
+    def peek_after_outage(
+        self,
+        low: int,
+        check: Callable[[int], bool],
+        admissible: Callable[[int], bool] = _anything,
+    ) -> Judgement:
+        """The page's catch-up after more than 127 lost frames: HELD if a value is found.
+
+        Each candidate is one more 1/256 chance for a frame that is not of
+        this stream at all to pass: call it only after the frame failed the
+        rebuilt value and the session-less check. `admissible(freshness)`
+        leaves out the values a host's own bounds refuse (see pace.py).
+        """
+        for candidate in self.outage_candidates(low):
+            if admissible(candidate) and check(candidate):
+                return Judgement(Verdict.HELD, candidate)
+        return Judgement(Verdict.FAILED, None)
+
+    def peek_confirmation(
+        self,
+        low: int,
+        check: Callable[[int], bool],
+        admissible: Callable[[int], bool] = _anything,
+    ) -> Judgement:
+        """NEW if the frame verifies against a held value by the table with delta 1-127.
+
+        Any held value may be confirmed (the page); they are tried oldest first.
+        """
+        for held in self.held:
+            delta = (low - held) % 256
+            if not 1 <= delta <= 127:
+                continue
+            candidate = (held + delta) % self._modulus
+            if admissible(candidate) and check(candidate):
+                return Judgement(Verdict.NEW, candidate, self._lost(candidate, Verdict.NEW))
         return Judgement(Verdict.FAILED, None)
 
     def accept(self, judgement: Judgement) -> None:
-        if judgement.verdict is Verdict.NEW and judgement.freshness is not None:
+        """Commit: NEW moves `last` and drops every held value; HELD keeps the value."""
+        if judgement.freshness is None:
+            return
+        if judgement.verdict is Verdict.NEW:
             self.last = judgement.freshness
+            self.held = []
+        elif judgement.verdict is Verdict.HELD and judgement.freshness not in self.held:
+            # A frame replayed again and again holds one value, not four.
+            self.held = [*self.held, judgement.freshness][-MAX_HELD:]
 
     def judge(self, low: int, check: Callable[[int], bool]) -> Judgement:
         judgement = self.peek(low, check)
@@ -132,17 +183,12 @@ class StreamReceiver:
         return judgement
 
     def judge_after_outage(self, low: int, check: Callable[[int], bool]) -> Judgement:
-        judgement = self.peek_after_outage(low, check)
+        """Confirm a held value, else look for a new one to hold (the frame is then dropped)."""
+        judgement = self.peek_confirmation(low, check)
+        if judgement.verdict is Verdict.FAILED:
+            judgement = self.peek_after_outage(low, check)
         self.accept(judgement)
         return judgement
-
-    def expects(self, judgement: Judgement) -> bool:
-        """NEW with nothing lost: the frame the stream would send next."""
-        if judgement.verdict is not Verdict.NEW:
-            return False
-        if self.last is None:
-            return not self.bound or judgement.freshness == 0
-        return judgement.lost == 0
 
     def _lost(self, freshness: int, verdict: Verdict) -> int:
         if verdict is not Verdict.NEW or self.last is None:

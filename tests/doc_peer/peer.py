@@ -1,7 +1,9 @@
 """A protocol-2 host peer over the serial transport, written from docs/protocol.md alone.
 
-One reader thread deframes, verifies and judges every device frame; one
-heartbeat thread sends HostHeartbeat while a session is open. Commands are
+One reader thread deframes, verifies and judges every device frame (the
+receiver rule, the catch-up after an outage with its held values and our
+host's pace bound, "Which reading wins", Sessions 7a); one heartbeat thread
+sends HostHeartbeat while a session is open. Commands are
 sent one at a time, sealed for the session on the shared command stream, and
 matched to their CommandAck by (`acked_id`, `acked_seq`); a missing ack makes
 the peer re-send the identical frame up to `max_retries` times.
@@ -29,6 +31,7 @@ from tests.doc_peer.catalog import (
 )
 from tests.doc_peer.codec import Deframer, crc32c, encode_frame
 from tests.doc_peer.e2e import Judgement, StreamReceiver, Verdict, seal, verifies
+from tests.doc_peer.pace import StreamPace, distance_past
 from tests.doc_peer.safety_image import chunks
 
 BAUD_RATE = 1_000_000
@@ -37,11 +40,20 @@ DEVICE_TIMEOUT_S = 0.25
 REGION_SAFETY = 0
 # The page: "our host waits for two in a row" session-less DeviceStatus with host_link_ok 0.
 SESSION_END_STATUSES = 2
+ESTOP_ID = 0x010
 
 
 @dataclass(frozen=True)
 class Received:
-    """One device frame that verified and was judged new."""
+    """One device frame that verified and was judged new.
+
+    `used` False: a session-less frame that arrived during the peer's session
+    and verified by its CRC alone (page, Sessions 7a: never judged by the
+    table), but which the page's host does not use there ("Which reading
+    wins": only a DeviceStatus with host_link_ok 0; Sessions 8: a CommandAck
+    of an EmergencyStop). The peer keeps it for observation only (what a
+    second host on the line would get); nothing of its own acts on it.
+    """
 
     name: str
     frame_id: int
@@ -50,6 +62,7 @@ class Received:
     freshness: int
     t_host_s: float
     message: bytes
+    used: bool = True
 
 
 @dataclass(frozen=True)
@@ -108,6 +121,10 @@ class Counters:
     lost: int = 0
     unknown_ids: int = 0
     retries: int = 0
+    # Catch-up values found and held (their frames dropped, see e2e.py).
+    held: int = 0
+    # Readings that verified but that the pace bound refused (see pace.py).
+    paced_out: int = 0
 
 
 class HostPeer:
@@ -118,7 +135,9 @@ class HostPeer:
         ack_timeout_s: float = 0.1,
         max_retries: int = 2,
         heartbeat_period_s: float = 0.05,
+        clock_ns: Callable[[], int] = time.monotonic_ns,
     ) -> None:
+        """`clock_ns` is the clock of the pace bound (pace.py); a test may give its own."""
         # The page's "Timing defaults" table: what a host may be configured to.
         for name, value, low, high in (
             ("ack_timeout_s", ack_timeout_s, 0.005, 1.0),
@@ -131,6 +150,7 @@ class HostPeer:
         self.ack_timeout_s = ack_timeout_s
         self.max_retries = max_retries
         self.heartbeat_period_s = heartbeat_period_s
+        self._clock_ns = clock_ns
         self.counters = Counters()
         self.frames: list[Received] = []
         self.heartbeats_enabled = True
@@ -158,6 +178,8 @@ class HostPeer:
         self._command_next = 0
         self._heartbeat_next = 0
         self._bound_rx: dict[int, StreamReceiver] = {}
+        self._pace: dict[int, StreamPace] = {}
+        self._session_start_ns = 0
         self._sessionless_rx: dict[int, StreamReceiver] = {}
         self._link_down_statuses = 0
         self._connect_counter = 0
@@ -222,11 +244,21 @@ class HostPeer:
         self.open_session(challenge, protocol_version)
         return challenge
 
-    def request_challenge(self, host_nonce: int, protocol_version: int = PROTOCOL_VERSION) -> int:
+    def request_challenge(
+        self,
+        host_nonce: int,
+        protocol_version: int = PROTOCOL_VERSION,
+        *,
+        unused_too: bool = False,
+    ) -> int:
         """Send Connect until a challenge (or a refusal) comes back.
 
         A retry is a *new* Connect (next alive counter): "a new Connect
-        replaces any earlier challenge", so nothing is lost by it.
+        replaces any earlier challenge", so nothing is lost by it. The
+        SessionChallenge is matched by its nonce, never by its counter (page,
+        Sessions 7a). `unused_too`: the peer holds a session and plays another
+        host here, whose answer is a session-less frame its own session does
+        not use (see Received.used).
         """
         start = self.mark()
         sent: set[int] = set()
@@ -249,7 +281,7 @@ class HostPeer:
             )
             sent.add(counter)
             self.send_message(0x0F0, seal(0x0F0, word, counter, None))
-            answer = self.wait_for(answers, self.ack_timeout_s, start)
+            answer = self.wait_for(answers, self.ack_timeout_s, start, unused_too=unused_too)
             if answer is None:
                 self.counters.retries += 1
                 continue
@@ -282,12 +314,24 @@ class HostPeer:
                 self._clear_session()
         return ack
 
+    def adopt_session(self, session_id: int) -> None:
+        """Hold `session_id` as opened and acked, without a handshake.
+
+        For frames fed by hand through `receive` (no device): a test of the
+        peer's own receiving rules.
+        """
+        with self._cond:
+            self._begin_session(session_id)
+            self._session_confirmed = True
+
     def _begin_session(self, session_id: int) -> None:
         self._session_id = session_id
         self._session_confirmed = False
         self._command_next = 1  # SessionOpen is command 0
         self._heartbeat_next = 0
         self._bound_rx = {}
+        self._pace = {}
+        self._session_start_ns = self._clock_ns()
         self._sessionless_rx = {}
         self._link_down_statuses = 0
         self.session_ended_s = None
@@ -296,6 +340,7 @@ class HostPeer:
         self._session_id = None
         self._session_confirmed = False
         self._bound_rx = {}
+        self._pace = {}
         self._sessionless_rx = {}
         self._link_down_statuses = 0
 
@@ -365,16 +410,21 @@ class HostPeer:
     def emergency_stop(self, source: int, *, bound: bool = True, copies: int = 3) -> list[int]:
         """Send EmergencyStop `copies` times back to back; returns their counter bytes.
 
-        Bound to the session it carries the session id and freshness bits 8-31 = 0.
+        Page, Sessions 8: our host sends it "3 times back to back, bound,
+        session-less, bound" (more copies go on alternating). Without a
+        session, or with `bound` False (the peer plays another host), every
+        copy is session-less. Bound to the session a copy carries the session
+        id and freshness bits 8-31 = 0; the counter byte is one alive counter
+        for every copy (never judged by the device).
         """
         word = pack_signals(BY_NAME["EmergencyStop"], {"source": source})
         counters = []
-        for _ in range(copies):
+        for copy in range(copies):
             with self._cond:
                 counter = self._estop_counter
                 self._estop_counter = (counter + 1) % 256
-                session_id = self._session_id if bound else None
-            self.send_message(0x010, seal(0x010, word, counter, session_id))
+                session_id = self._session_id if bound and copy % 2 == 0 else None
+            self.send_message(ESTOP_ID, seal(ESTOP_ID, word, counter, session_id))
             counters.append(counter)
         return counters
 
@@ -396,7 +446,15 @@ class HostPeer:
             self.counters.retries += 1
         raise AckTimeout(f"no ack for 0x{frame_id:03X} seq {seq}")
 
-    def wait_ack(self, frame_id: int, seq: int, timeout_s: float, start: int = 0) -> Ack | None:
+    def wait_ack(
+        self,
+        frame_id: int,
+        seq: int,
+        timeout_s: float,
+        start: int = 0,
+        *,
+        unused_too: bool = False,
+    ) -> Ack | None:
         answer = self.wait_for(
             lambda r: (
                 r.name == "CommandAck"
@@ -405,6 +463,7 @@ class HostPeer:
             ),
             timeout_s,
             start,
+            unused_too=unused_too,
         )
         return None if answer is None else Ack.of(answer)
 
@@ -454,74 +513,127 @@ class HostPeer:
                         continue
                     self._accept(frame_id, payload)
 
+    def receive(self, frame_id: int, message: bytes) -> None:
+        """Judge one deframed device frame, as the reader thread does."""
+        self._accept(frame_id, message)
+
     def _accept(self, frame_id: int, message: bytes) -> None:
         catalog = BY_ID.get(frame_id)
         if catalog is None or catalog.host_to_device or len(message) != 8:
             self.counters.unknown_ids += 1
             return
         now = time.monotonic()
+        now_ns = self._clock_ns()
+        name = catalog.name
+        low = message[1]
         with self._cond:
             session_id = self._session_id
-            free_rx = self._sessionless_rx.setdefault(frame_id, StreamReceiver(bound=False))
-            free = (
-                free_rx.peek(message[1], lambda _f: True)
-                if verifies(frame_id, message, None, 0)
-                else Judgement(Verdict.FAILED, None)
-            )
+            sessionless = verifies(frame_id, message, None, 0)
             if session_id is None:
-                self._settle(free_rx, free, catalog.name, frame_id, message, False, now)
+                self._accept_sessionless(name, frame_id, message, sessionless, now)
                 return
-            bound_rx = self._bound_rx.setdefault(frame_id, StreamReceiver(bound=True))
+            # Page, "Which reading wins": first the session (the rebuilt
+            # value), then session-less, then the catch-up; the first that
+            # verifies is the reading. A session-less frame that verifies for
+            # the session too is so taken as bound.
+            rx = self._bound_rx.setdefault(frame_id, StreamReceiver(bound=True))
+            pace = self._pace.setdefault(frame_id, StreamPace(read_ns=self._session_start_ns))
 
             def check(freshness: int) -> bool:
                 return verifies(frame_id, message, session_id, freshness)
 
-            bound = bound_rx.peek(message[1], check)
-            if bound.verdict is Verdict.FAILED and free.verdict is Verdict.FAILED:
-                # Tried last: each extra candidate is another 1/256 for a
-                # foreign frame to pass as bound (see e2e.peek_after_outage).
-                bound = bound_rx.peek_after_outage(message[1], check)
-            if self._prefer_sessionless(bound_rx, bound, free_rx, free):
-                self._settle(free_rx, free, catalog.name, frame_id, message, False, now)
+            def admits(freshness: int) -> bool:
+                return pace.admits(distance_past(rx.last, freshness), now_ns, catch_up=False)
+
+            def admits_catch_up(freshness: int) -> bool:
+                return pace.admits(distance_past(rx.last, freshness), now_ns, catch_up=True)
+
+            judgement = rx.peek(low, check)
+            refused = False
+            if judgement.verdict is Verdict.NEW:
+                assert judgement.freshness is not None
+                if not admits(judgement.freshness):
+                    refused = True
+                    judgement = Judgement(Verdict.FAILED, None)
+            if judgement.verdict is not Verdict.FAILED:
+                self._settle_bound(rx, pace, judgement, name, frame_id, message, now, now_ns)
+                return
+            if sessionless:
+                if self._session_confirmed:
+                    self._accept_sessionless_in_session(name, frame_id, message, now)
+                else:  # SessionOpen not acked yet: still before the session
+                    self._accept_sessionless(name, frame_id, message, True, now)
+                return
+            # The catch-up, tried last: a held value confirmed by this frame,
+            # else a new value to hold (see e2e.StreamReceiver).
+            judgement = rx.peek_confirmation(low, check, admits)
+            if judgement.verdict is Verdict.FAILED:
+                judgement = rx.peek_after_outage(low, check, admits_catch_up)
+            if judgement.verdict is Verdict.HELD:
+                rx.accept(judgement)  # held, not used: this frame is dropped
+                self.counters.held += 1
+                return
+            if judgement.verdict is Verdict.NEW:
+                self._settle_bound(rx, pace, judgement, name, frame_id, message, now, now_ns)
+                return
+            pace.failed()
+            if refused:
+                self.counters.paced_out += 1
             else:
-                self._settle(bound_rx, bound, catalog.name, frame_id, message, True, now)
+                self.counters.crc_failures += 1
 
-    @staticmethod
-    def _prefer_sessionless(
-        bound_rx: StreamReceiver, bound: Judgement, free_rx: StreamReceiver, free: Judgement
-    ) -> bool:
-        """Which reading of a frame that may verify both ways (1/256 of frames do by chance).
-
-        The page does not say; the peer takes the reading that is new rather
-        than a duplicate, then the one that is the stream's expected next
-        frame, then the bound one.
-        """
-        if bound.verdict is Verdict.FAILED:
-            return True
-        if free.verdict is Verdict.FAILED:
-            return False
-        if (bound.verdict is Verdict.NEW) != (free.verdict is Verdict.NEW):
-            return free.verdict is Verdict.NEW
-        return free_rx.expects(free) and not bound_rx.expects(bound)
-
-    def _settle(
+    def _settle_bound(
         self,
-        receiver: StreamReceiver,
+        rx: StreamReceiver,
+        pace: StreamPace,
         judgement: Judgement,
         name: str,
         frame_id: int,
         message: bytes,
-        bound: bool,
         now: float,
+        now_ns: int,
     ) -> None:
-        """Commit, count and deliver a judged frame."""
-        if judgement.verdict is Verdict.FAILED or judgement.freshness is None:
-            self.counters.crc_failures += 1
-            return
-        receiver.accept(judgement)
+        """Commit, count and deliver a bound reading (NEW, DUPLICATE or STALE)."""
+        assert judgement.freshness is not None
+        rx.accept(judgement)
         self._count(judgement.verdict, judgement.lost)
         if judgement.verdict is Verdict.NEW:
-            self._deliver(name, frame_id, message, bound, judgement.freshness, now)
+            pace.read(judgement.freshness, now_ns)
+            self._deliver(name, frame_id, message, True, judgement.freshness, now)
+
+    def _accept_sessionless(
+        self, name: str, frame_id: int, message: bytes, verified: bool, now: float
+    ) -> None:
+        """A frame before a session: session-less, judged by the table (page, Sessions 7a)."""
+        if not verified:
+            self.counters.crc_failures += 1
+            return
+        if name == "SessionChallenge":
+            # "matches by its fresh nonce and never by its counter": its
+            # counter is neither judged nor moves the stream's `last`.
+            self._deliver(name, frame_id, message, False, message[1], now)
+            return
+        rx = self._sessionless_rx.setdefault(frame_id, StreamReceiver(bound=False))
+        judgement = rx.judge(message[1], lambda _f: True)
+        assert judgement.freshness is not None
+        self._count(judgement.verdict, judgement.lost)
+        if judgement.verdict is Verdict.NEW:
+            self._deliver(name, frame_id, message, False, judgement.freshness, now)
+
+    def _accept_sessionless_in_session(
+        self, name: str, frame_id: int, message: bytes, now: float
+    ) -> None:
+        """A session-less frame during the session: its CRC alone, the counters never move.
+
+        Used only as the page says: a DeviceStatus with host_link_ok 0 ("Which
+        reading wins", Sessions 7 and 7a) and a CommandAck of an EmergencyStop
+        (Sessions 8); every other one is kept unused (see Received.used).
+        """
+        signals = unpack_signals(BY_ID[frame_id], message)
+        used = (name == "DeviceStatus" and signals["host_link_ok"] == 0) or (
+            name == "CommandAck" and signals["acked_id"] == ESTOP_ID
+        )
+        self._deliver(name, frame_id, message, False, message[1], now, used=used)
 
     def _count(self, verdict: Verdict, lost: int) -> None:
         if verdict is Verdict.DUPLICATE:
@@ -531,20 +643,30 @@ class HostPeer:
         self.counters.lost += lost
 
     def _deliver(
-        self, name: str, frame_id: int, message: bytes, bound: bool, freshness: int, now: float
+        self,
+        name: str,
+        frame_id: int,
+        message: bytes,
+        bound: bool,
+        freshness: int,
+        now: float,
+        *,
+        used: bool = True,
     ) -> None:
         signals = unpack_signals(BY_ID[frame_id], message)
-        self.frames.append(Received(name, frame_id, signals, bound, freshness, now, message))
-        if name == "DeviceStatus":
+        self.frames.append(Received(name, frame_id, signals, bound, freshness, now, message, used))
+        if used and name == "DeviceStatus":
             self.last_status_s = now
-        if name == "DeviceStatus" and self._session_confirmed:
-            if bound:
-                self._link_down_statuses = 0
-            elif signals["host_link_ok"] == 0:
-                self._link_down_statuses += 1
-                if self._link_down_statuses >= SESSION_END_STATUSES:
-                    self._clear_session()
-                    self.session_ended_s = now
+            if self._session_confirmed:
+                # Sessions 7a: counted from this session's first session-less
+                # host_link_ok 0 status; only a new bound status sets it back.
+                if bound:
+                    self._link_down_statuses = 0
+                elif signals["host_link_ok"] == 0:
+                    self._link_down_statuses += 1
+                    if self._link_down_statuses >= SESSION_END_STATUSES:
+                        self._clear_session()
+                        self.session_ended_s = now
         self._cond.notify_all()
 
     # -- observation -----------------------------------------------------
@@ -554,9 +676,17 @@ class HostPeer:
             return len(self.frames)
 
     def wait_for(
-        self, predicate: Callable[[Received], bool], timeout_s: float, start: int = 0
+        self,
+        predicate: Callable[[Received], bool],
+        timeout_s: float,
+        start: int = 0,
+        *,
+        unused_too: bool = False,
     ) -> Received | None:
-        """The first delivered frame from index `start` on that satisfies `predicate`."""
+        """The first delivered frame from index `start` on that satisfies `predicate`.
+
+        Only used frames (see Received.used) unless `unused_too`.
+        """
         deadline = time.monotonic() + timeout_s
         index = start
         with self._cond:
@@ -564,7 +694,7 @@ class HostPeer:
                 while index < len(self.frames):
                     frame = self.frames[index]
                     index += 1
-                    if predicate(frame):
+                    if (frame.used or unused_too) and predicate(frame):
                         return frame
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
@@ -586,12 +716,12 @@ class HostPeer:
 
     def since(self, start: int, name: str) -> list[Received]:
         with self._cond:
-            return [frame for frame in self.frames[start:] if frame.name == name]
+            return [f for f in self.frames[start:] if f.name == name and f.used]
 
     def latest(self, name: str) -> Received | None:
         with self._cond:
             for frame in reversed(self.frames):
-                if frame.name == name:
+                if frame.name == name and frame.used:
                     return frame
         return None
 
