@@ -46,6 +46,9 @@ class DeviceView:
     battery_low: bool = False  # DeviceStatus error flag bit 2
     battery_critical: bool = False  # bit 7: the device sits a standing patient down itself
     battery_time_left_min: float | None = None  # BatteryStatus, at the present load
+    # a SafetyStatus (its reset_reason) has arrived since the device last
+    # ended our session: until then a reset cannot be told from a link loss
+    safety_current: bool = True
 
 
 class Finding(Enum):
@@ -121,6 +124,11 @@ class DeviceWatch:
             out.append(Observation(Finding.FALLBACK, f"device in {view.state.name}"))
             return out
         if view.state is DeviceState.DISARMED:
+            if not view.safety_current:
+                # Disarmed and our session gone: a reset (outputs cut, arm
+                # only when asked) or a link loss (take over, re-arm)? The
+                # device's next SafetyStatus says which; wait for it.
+                return out
             if host_standing and not disarmed_by_host and not host_latched:
                 out.append(Observation(Finding.DEVICE_DISARMED, "device disarmed itself"))
             elif not view.session_open and not disarmed_by_host and not host_latched:

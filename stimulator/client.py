@@ -548,7 +548,13 @@ class StimulatorClient:
             battery_time_left_min=(
                 self.battery_report.time_left_min if self.battery_report is not None else None
             ),
+            safety_current=self._safety_current(),
         )
+
+    def _safety_current(self) -> bool:
+        ended = self.link.session_ended_ns
+        report = self.safety_report
+        return ended is None or (report is not None and report.host_rx_ns > ended)
 
     def _reports_age_s(self) -> float:
         reports = list(self.channel_reports.values())

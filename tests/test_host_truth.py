@@ -17,7 +17,7 @@ from typing import Any
 
 import pytest
 
-from control.device_watch import DeviceView
+from control.device_watch import DeviceView, DeviceWatch, Finding
 from control.ipc import StdioIpc
 from control.loop import HostLoop
 from hal.config_loader import load_model
@@ -381,3 +381,34 @@ def test_a_critical_battery_is_the_devices_sit_down_not_a_link_loss(running: Run
     assert stim.wait_for(lambda s: s.device_state is DeviceState.ARMED, 5.0)
     press_run(loop, taken=lambda: said("battery critical: charge the stimulator first"))
     assert loop.state is WalkerState.STANDBY
+
+
+def test_a_disarmed_device_without_our_session_is_judged_only_on_its_safety_word() -> None:
+    """The device ended our session and reports DISARMED: a reset (outputs
+    cut, arm only when asked) or a link loss (take over, re-arm)? Only the
+    device's next SafetyStatus (its reset_reason) can say; until it has come
+    the watch decides nothing. (Once the host saw a session end within two
+    status periods, it re-armed a device that had just reset, before the
+    SafetyStatus saying so arrived.)"""
+    start = DeviceView(True, DeviceState.ARMED, Phase.STANCE, reset_reason=ResetReason.POWER_ON)
+    watch = DeviceWatch()
+    watch.start(start)
+    lost = DeviceView(True, DeviceState.DISARMED, None, session_open=False, safety_current=False)
+
+    def findings(view: DeviceView, standing: bool) -> list[Finding]:
+        return [
+            o.finding
+            for o in watch.check(0.0, view, {}, standing, None, False, disarmed_by_host=False)
+        ]
+
+    for standing in (True, False):
+        assert findings(lost, standing) == []
+    told_reset = DeviceView(
+        True, DeviceState.DISARMED, None, session_open=False, reset_reason=ResetReason.WATCHDOG
+    )
+    assert findings(told_reset, True) == [Finding.DEVICE_RESET]
+    told_loss = DeviceView(
+        True, DeviceState.DISARMED, None, session_open=False, reset_reason=ResetReason.WATCHDOG
+    )
+    assert findings(told_loss, False) == [Finding.SESSION_LOST]
+    assert findings(told_loss, True) == [Finding.DEVICE_DISARMED]
