@@ -9,8 +9,11 @@ values work): classic CAN leaves 6 payload bytes, none to spare, yet a frame
 of another session, or one recorded 256 commands ago, must fail its check
 instead of counting as new. A receiver rebuilds the full freshness from the
 last value it accepted on that stream and the low byte; a frame sealed with
-other high bits or another session fails the CRC (probability 255/256 per
-frame; single-bit differences, which a counter increment mostly is, always).
+other high bits fails the CRC (single-bit differences, which a counter
+increment mostly is, always; others 255/256 of the (session, epoch) pairs,
+for every frame of the pair: the CRC is linear). Session ids must be random:
+the word is ``session_id ^ (freshness >> 8)``, so related ids share words at
+some epochs (docs/protocol.md, "Why this shape").
 
 Receiver rule per stream (``Freshness.check``), ``delta = (low - last) mod 256``:
 0 → duplicate, 1..127 → new (``last + delta``; a gap is a loss), 128..255 →
@@ -110,6 +113,8 @@ class Freshness:
     _next_tx: dict[Hashable, int] = field(default_factory=dict)
     # catch-up values awaiting the stream's next frame (see check), newest last
     _held_rx: dict[Hashable, list[int]] = field(default_factory=dict)
+    # session-less: the last stale value per stream (see check)
+    _stale_rx: dict[Hashable, int] = field(default_factory=dict)
 
     # -------------------------------------------------------------- sending
     def next_tx(self, stream: Hashable) -> int:
@@ -136,6 +141,7 @@ class Freshness:
         resync_epochs: int = 0,
         max_ahead: int | None = None,
         min_ahead: int = 0,
+        max_lost: int | None = None,
     ) -> Check:
         """Verify and judge; the stream's last value moves only on NEW.
 
@@ -166,8 +172,19 @@ class Freshness:
         a stream has failed for more than 127 frames its rebuilt high bits are
         wrong, and a stuck bit then verifies, by the ordinary rule, about once
         in 128 frames (an even number of differing bits), always *behind*
-        where the arrivals put the stream. Call it last, after every cheaper
-        reading failed. The device
+        where the arrivals put the stream (a stream with no frame read yet
+        counts from -1). Call it last, after every cheaper reading failed.
+
+        ``max_lost``: an ordinary new reading that skips more frames than
+        this is refused and nothing moves (the host passes 0 for a frame that
+        verifies session-less too: a session-less ack that happens to verify
+        bound with its counter up to 127 ahead would otherwise move the
+        stream past the device's genuine frames, 1 in 256 of them).
+
+        Session-less (8-bit) streams: two stale frames in a row, the second
+        one after the first, restart the stream there (a device that reset
+        restarts its counters at 0; out of a session nothing else would
+        tell). The device
         never does this for commands (a host that lost its place opens a new
         session); the host does it for telemetry, whose loss it survives."""
         if len(data) != MESSAGE_LENGTH:
@@ -175,14 +192,20 @@ class Freshness:
         key = frame_id if stream is None else stream
         last = self._last_rx.get(key)
         verdict, value = rebuild(last, data[1])
+        floor = last if last is not None else -1
         if self.session_id is None:
             value &= 0xFF
             if not intact(frame_id, data):
                 return Check(None)
+            if verdict is Verdict.STALE:
+                if self._stale_rx.get(key) == (value - 1) & 0xFF:
+                    verdict, last = Verdict.NEW, None  # restarted
+                else:
+                    self._stale_rx[key] = value
         elif not (
             value >= 0
             and intact(frame_id, data, self.session_id, value)
-            and (verdict is not Verdict.NEW or last is None or value - last >= min_ahead)
+            and (verdict is not Verdict.NEW or value - floor >= min_ahead)
         ):
             if resync_epochs <= 0:
                 return Check(None)
@@ -195,6 +218,8 @@ class Freshness:
                     return Check(None, found, held=True)
                 return Check(None)
             verdict, value = Verdict.NEW, confirmed
+        elif verdict is Verdict.NEW and max_lost is not None and value - floor - 1 > max_lost:
+            return Check(None)
         lost = 0
         if verdict is Verdict.NEW:
             if last is not None:
@@ -202,6 +227,7 @@ class Freshness:
                 lost = span - 1
             self._last_rx[key] = value
             self._held_rx.pop(key, None)
+            self._stale_rx.pop(key, None)
         return Check(verdict, value, lost)
 
     def _confirm_held(self, key: Hashable, frame_id: int, data: bytes | bytearray) -> int | None:
@@ -249,6 +275,7 @@ class Freshness:
         sends is not affected."""
         self._last_rx.clear()
         self._held_rx.clear()
+        self._stale_rx.clear()
 
     def accept(self, stream: Hashable, value: int) -> None:
         """Start a stream at a known value (a command stream opened at 0)."""

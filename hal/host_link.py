@@ -95,6 +95,7 @@ class _ChallengeWait:
     done: threading.Event
     challenge: int | None = None
     refusal: Decoded | None = None
+    counter: int = -1  # our Connect's alive counter: a refusal must name it
 
 
 class HostLink:
@@ -209,19 +210,22 @@ class HostLink:
             if attempt:
                 self.counters.bump("retries")
             wait = _ChallengeWait(secrets.randbelow(1 << 16), threading.Event())
-            self._challenge_wait = wait
             frame_id, packed = self.catalog.pack(
                 "Connect", {"host_nonce": wait.nonce, "protocol_version": PROTOCOL_VERSION}
             )
             with self._seal_lock:
                 frame = frame_id, self._sessionless.seal(frame_id, packed)
+            wait.counter = frame[1][1]
+            self._challenge_wait = wait
             self._send_frame(frame)
             answered = wait.done.wait(self.timing.ack_timeout_s)
             self._challenge_wait = None
-            if wait.refusal is not None:
-                raise _rejection("Connect", wait.refusal, None)
+            # A challenge for our nonce wins over a refusal: on a shared bus
+            # another node's refused Connect may carry our counter byte too.
             if answered and wait.challenge is not None:
                 return wait.challenge
+            if wait.refusal is not None:
+                raise _rejection("Connect", wait.refusal, None)
         self.counters.bump("ack_timeouts")
         raise CommandTimeout(f"Connect: no challenge after {attempts} attempt(s)")
 
@@ -532,11 +536,21 @@ class HostLink:
         # A new reading must be at least as far on as the frames that arrived
         # and failed since the stream was last read (hal/stream_pace.py).
         min_new = pace.min_new(now, self._session_start_ns) if pace is not None else 0
+        # A frame that verifies session-less too may only continue a bound
+        # stream, never skip ahead on it (hal/e2e.py max_lost): the device's
+        # session-less acks (another host's refused Connect, our e-stop's
+        # session-less copy) verify bound 1 in 256.
+        sessionless_ok = intact(frame_id, data)
         for candidate in bound:
             check = candidate.check(
-                frame_id, data, min_ahead=min_new if candidate is session else 0
+                frame_id,
+                data,
+                min_ahead=min_new if candidate is session else 0,
+                max_lost=0 if sessionless_ok else None,
             )
             if check.verdict is not None:
+                if pace is not None and candidate is session and check.verdict is not Verdict.NEW:
+                    pace.missed(data[1])
                 return self._bound(frame_id, data, name, check, now)
         in_session = session is not None and not self._closing
         if name == "SessionChallenge" or in_session:
@@ -546,7 +560,7 @@ class HostLink:
             # session-less frame must not move the session-less state, or one
             # corrupt frame that passes the 8-bit check (1 in 256) puts the
             # host's window ahead of the device's genuine statuses.
-            if intact(frame_id, data):
+            if sessionless_ok:
                 return self._unbound(frame_id, data, name, in_session)
         else:
             check = self._sessionless.check(frame_id, data)
@@ -559,13 +573,15 @@ class HostLink:
         # A value found so is held until the stream's next frame confirms
         # it; the frame that found it is dropped (hal/e2e.py).
         if pace is not None:
-            pace.missed()
+            pace.missed(data[1])
         for candidate in bound:
             paced = pace is not None and candidate is session
             caught_up = candidate.check(
                 frame_id,
                 data,
-                resync_epochs=TELEMETRY_RESYNC_EPOCHS,
+                resync_epochs=(
+                    TELEMETRY_RESYNC_EPOCHS if pace is None or pace.may_catch_up() else 0
+                ),
                 max_ahead=(
                     pace.max_ahead(now, self._session_start_ns)
                     if paced and pace is not None
@@ -604,6 +620,13 @@ class HostLink:
             # first such status, so a device that reset and restarted its
             # counters at 0 is believed within two status periods.
             check = self._evidence.check(frame_id, data)
+            if check.verdict is Verdict.STALE:
+                # Behind the first one heard: that one was forged, corrupt or
+                # sent before a reset. Count again from this one, so two
+                # genuine statuses in a row always end the session.
+                self._evidence = Freshness()
+                check = self._evidence.check(frame_id, data)
+                self._unbound_status = 0
             if check.verdict is Verdict.NEW:
                 self._unbound_status += 1
                 if self._unbound_status >= SESSION_END_EVIDENCE:
@@ -713,6 +736,10 @@ class HostLink:
         acked_id = int(msg.signals["acked_id"])
         wait = self._challenge_wait
         if wait is not None and acked_id == self.catalog.frame_id("Connect"):
+            if int(msg.signals["acked_seq"]) != wait.counter:
+                # another node's Connect refused (a second host, a v1 peer)
+                self.counters.bump("unmatched_acks")
+                return
             wait.refusal = msg
             wait.done.set()
             return

@@ -597,7 +597,13 @@ class Firmware:
     def _command(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
         session = self.session
         if session is not None:
-            check = session.freshness.check(frame_id, data, COMMAND_STREAM)
+            # A frame that verifies session-less too and would skip commands
+            # is ambiguous: another host's session-less command that happens
+            # to verify bound (1 in 256) must not run as the owner's, nor move
+            # the owner's stream past its genuine commands.
+            check = session.freshness.check(
+                frame_id, data, COMMAND_STREAM, max_lost=0 if intact(frame_id, data) else None
+            )
             if check.verdict is Verdict.NEW:
                 ack = self._remember(
                     frame_id, data, self._execute(frame_id, data, check.freshness, now_us)

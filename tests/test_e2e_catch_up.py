@@ -18,7 +18,7 @@ import pytest
 
 from hal.catalog import load_catalog
 from hal.counters import TRAFFIC, LinkCounters
-from hal.e2e import Freshness, seal
+from hal.e2e import Freshness, intact, seal
 from hal.host_link import HostLink
 from hal.protocol import DEVICE_TO_HOST, SESSIONLESS
 from hal.sequence import Verdict
@@ -102,8 +102,12 @@ def test_no_single_bit_flip_of_a_bound_device_frame_is_used(name: str) -> None:
             if link._accept(flipped_id, flipped) is not None:
                 used.append((last, step, bit))
             assert _drops(link) == before + 1, (name, last, step, bit, link.counters.snapshot())
-        # The intact frame is taken: the flips above were refused for their flip.
-        assert _host_in_session(dict.fromkeys(ALL_IDS, last))._accept(frame_id, data) is not None
+        # The intact frame is taken: the flips above were refused for their
+        # flip. (Unless it skips frames and verifies session-less too: that
+        # one is ambiguous and refused, 1 in 256, hal/e2e.py max_lost.)
+        if not (step > 1 and intact(frame_id, data)):
+            fresh = _host_in_session(dict.fromkeys(ALL_IDS, last))
+            assert fresh._accept(frame_id, data) is not None
     assert not used, f"{name}: corrupted frames used at (last, step, bit) {used[:5]}"
 
 
