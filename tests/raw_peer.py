@@ -12,7 +12,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from hal.catalog import Decoded, load_catalog
-from hal.e2e import Freshness, seal
+from hal.e2e import Freshness, intact, seal
 from hal.link import open_transport
 from hal.protocol import PROTOCOL_VERSION, NackCode, NackField
 from hal.sequence import Verdict
@@ -65,7 +65,13 @@ class RawPeer:
             msg = None
             session = self.session
             if session is not None:
-                check = session.check(fid, data, resync_epochs=4)
+                # docs/protocol.md "Which reading wins": a frame that verifies
+                # session-less too is bound only if it continues its stream
+                # (a session-less status after the session ended verifies
+                # bound 1 in 256, and was once taken as bound here).
+                check = session.check(
+                    fid, data, resync_epochs=4, max_lost=0 if intact(fid, data) else None
+                )
                 if check.verdict is Verdict.NEW:
                     msg = catalog.unpack(fid, data, check.freshness, True)
                 elif check.verdict is not None:
