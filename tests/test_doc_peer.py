@@ -19,6 +19,7 @@ import itertools
 import re
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import replace
@@ -69,7 +70,15 @@ from tests.doc_peer.configs import (
 )
 from tests.doc_peer.e2e import MAX_HELD, StreamReceiver, Verdict, e2e_input, seal, verifies
 from tests.doc_peer.pace import StreamPace
-from tests.doc_peer.peer import Ack, HostPeer, Received, SessionRefused, pulses, unwrap_us
+from tests.doc_peer.peer import (
+    Ack,
+    AckTimeout,
+    HostPeer,
+    Received,
+    SessionRefused,
+    pulses,
+    unwrap_us,
+)
 from tests.doc_peer.safety_image import SafetyConfig, chunks
 
 # A loaded 2-core machine (the lead's suite and another helper) can stall the
@@ -339,15 +348,17 @@ def test_the_pace_bound_of_our_host() -> None:
     assert pace.admits(496, read_ns + 2 * second, catch_up=True)
     assert not pace.admits(497, read_ns + 2 * second, catch_up=True)
     assert pace.admits(5000, read_ns + 2 * second, catch_up=False)  # the ordinary reading
-    # More than 127 arrived and failed: every new reading at least that many on.
-    for _ in range(127):
-        pace.failed()
-    assert pace.admits(1, read_ns, catch_up=False)
-    pace.failed()
-    assert not pace.admits(127, read_ns, catch_up=False)
+    # More than 127 counted (the stream's own next frames, arriving and not
+    # moving it): every new reading at least that many on. The count is
+    # judged a second on, when the stream can have sent them (1.2 · 200 + 16).
+    for n in range(127):
+        assert pace.arrived(201 + n & 0xFF)
+    assert pace.admits(1, read_ns + second, catch_up=False)
+    assert pace.arrived(201 + 127 & 0xFF)
+    assert not pace.admits(127, read_ns + second, catch_up=False)
     assert pace.admits(128, read_ns + second, catch_up=False)
     pace.read(400, read_ns + second)
-    assert pace.failed_arrivals == 0
+    assert pace.counted == 0
 
 
 # -- the peer's receiving rules, fed by hand (no device) ---------------------
@@ -458,8 +469,8 @@ def test_peer_reads_nothing_short_of_the_frames_that_arrived_and_failed() -> Non
     clock = FakeClock()
     peer = offline_peer(clock)
     at_200_per_s(peer, clock, range(150))
-    for n in range(130):  # 130 frames of the stream arrive and fail
-        peer.receive(0x200, failing(0x200, n & 0xFF, OFFLINE_SESSION))
+    for n in range(130):  # the stream's next 130 frames (150-279) arrive and fail
+        peer.receive(0x200, failing(0x200, 150 + n & 0xFF, OFFLINE_SESSION))
     assert peer.counters.crc_failures == 130
     clock.advance(1.0)
     start = peer.mark()
@@ -475,7 +486,12 @@ def _status(freshness: int, session_id: int | None, host_link_ok: int, **raw: in
     return frame("DeviceStatus", freshness, session_id, host_link_ok=host_link_ok, **raw)[1]
 
 
-def test_peer_takes_a_frame_that_verifies_both_ways_as_bound() -> None:
+def _session_where(condition: Callable[[int], bool]) -> int:
+    """The first session id (from 1) that meets `condition`."""
+    return next(s for s in itertools.count(1) if condition(s))
+
+
+def test_peer_takes_a_frame_that_verifies_both_ways_as_bound_only_if_it_continues() -> None:
     # Whether a session-less frame also verifies for the session depends on
     # the frame (1 in 256 of them, the implicit word after the message): so a
     # session is searched for which the session-less status with counter 9
@@ -483,29 +499,63 @@ def test_peer_takes_a_frame_that_verifies_both_ways_as_bound() -> None:
     def both_ways(counter: int, s: int, freshness: int) -> bool:
         return verifies(0x081, _status(counter, None, 0), s, freshness)
 
-    session = next(
-        s
-        for s in itertools.count(1)
-        if both_ways(9, s, 265) and not any(both_ways(c, s, c) for c in (150, 200, 201))
+    session = _session_where(
+        lambda s: (
+            both_ways(9, s, 265)
+            and not any(both_ways(c, s, c) for c in (150, 151))
+            and not verifies(0x081, _status(200, s, 1), None, 0)
+        )
     )
     peer = offline_peer(FakeClock(), session)
     start = peer.mark()
     peer.receive(0x081, _status(200, session, 1))  # bound: last 200
-    peer.receive(0x081, _status(150, None, 0))  # rebuilt 150, epoch 0: session-less, 1st
-    # Counter 9 rebuilds to 265 (epoch 1): it verifies for the session too and
-    # is taken as bound, a new bound status, which sets the count back.
+    # Counter 9 rebuilds to 265 (epoch 1) and verifies for the session too,
+    # but 65 frames on: ambiguous, so read session-less (the 1st end status),
+    # and the bound stream does not move...
     peer.receive(0x081, _status(9, None, 0))
-    peer.receive(0x081, _status(200, None, 0))  # rebuilt 200 (stale): session-less, 1st again
-    statuses = peer.since(start, "DeviceStatus")
-    assert [(f.bound, f.freshness) for f in statuses] == [
-        (True, 200),
-        (False, 150),
-        (True, 265),
-        (False, 200),
-    ]
-    assert peer.session_id == session  # one since the bound one: not two
-    peer.receive(0x081, _status(201, None, 0))
+    assert peer.counters.ambiguous == 1
+    # ...so 201 is new (nothing lost), and a new bound status sets the count back.
+    lost = peer.counters.lost
+    peer.receive(0x081, _status(201, session, 1))
+    assert peer.counters.lost == lost and peer.counters.stale == 0
+    for freshness in range(202, 265):
+        peer.receive(0x081, _status(freshness, session, 1))
+    # Now counter 9 continues the bound stream (delta 1 from 264): bound.
+    peer.receive(0x081, _status(9, None, 0))
+    assert peer.counters.ambiguous == 1
+    peer.receive(0x081, _status(150, None, 0))  # rebuilt 150 (stale): session-less, 1st
+    assert peer.session_id == session
+    statuses = [(f.bound, f.freshness) for f in peer.since(start, "DeviceStatus")]
+    assert statuses[:3] == [(True, 200), (False, 9), (True, 201)]
+    assert statuses[-2:] == [(True, 265), (False, 150)]
+    peer.receive(0x081, _status(151, None, 0))
     assert peer.session_id is None and peer.session_ended_s is not None
+
+
+def test_a_session_less_ack_never_moves_a_never_read_ack_stream_past_its_first_frame() -> None:
+    # The page's case: our e-stop's session-less copy verifies for the session
+    # too. As the ack stream's first frame it continues it only at freshness 0.
+    def estop_ack(counter: int, session_id: int | None) -> bytes:
+        return frame("CommandAck", counter, session_id, acked_id=0x010, acked_seq=counter)[1]
+
+    session = _session_where(lambda s: verifies(0x020, estop_ack(40, None), s, 40))
+    peer = offline_peer(FakeClock(), session)
+    start = peer.mark()
+    peer.receive(0x020, estop_ack(40, None))
+    ack = peer.wait_ack(0x010, 40, 0.0, start)
+    assert ack is not None and not ack.bound  # used: it acks an EmergencyStop
+    assert peer.counters.ambiguous == 1
+    peer.receive(*frame("CommandAck", 0, session, acked_id=0x100, acked_seq=1))
+    bound = peer.wait_ack(0x100, 1, 0.0, start)
+    assert bound is not None and bound.bound  # the genuine first ack, not stale
+    assert (peer.counters.stale, peer.counters.crc_failures) == (0, 0)
+
+    first = _session_where(lambda s: verifies(0x020, estop_ack(0, None), s, 0))
+    peer = offline_peer(FakeClock(), first)
+    start = peer.mark()
+    peer.receive(0x020, estop_ack(0, None))  # freshness 0 of a never-read stream: bound
+    taken = peer.wait_ack(0x010, 0, 0.0, start)
+    assert taken is not None and taken.bound and peer.counters.ambiguous == 0
 
 
 def test_peer_judges_session_less_frames_in_its_session_by_crc_alone() -> None:
@@ -552,6 +602,249 @@ def test_peer_matches_a_session_challenge_by_nonce_never_by_counter() -> None:
         peer.receive(*frame("SafetyStatus", counter, None))
     assert [f.freshness for f in peer.since(start, "SafetyStatus")] == [7]
     assert (peer.counters.duplicates, peer.counters.stale) == (1, 1)
+
+
+def test_the_pace_is_the_higher_of_the_last_5_s_and_the_last_second() -> None:
+    second = 1_000_000_000
+    for slow_first in (True, False):
+        pace = StreamPace(read_ns=0)
+        before, after = (100, 300) if slow_first else (300, 100)
+        for n in range(4 * before + 1):  # 4 s at one rate...
+            pace.read(n, n * second // before)
+        for m in range(1, after + 1):  # ...then a second at the other
+            pace.read(4 * before + m, 4 * second + m * second // after)
+        five_s, last_s = (4 * before + after) / 5, float(after)
+        assert pace.per_second() == pytest.approx(max(five_s, last_s))
+        expected = 1.2 * max(five_s, last_s) * 1 + 16
+        assert pace.catch_up_reach(6 * second) == pytest.approx(expected)
+
+
+def test_a_stream_not_read_for_a_second_starts_its_pace_afresh() -> None:
+    second = 1_000_000_000
+    step = second // 200
+    for pause_ms, restarted in ((1000, True), (900, False)):
+        pace = StreamPace(read_ns=0)
+        for n in range(401):  # 200 frames/s for 2 s
+            pace.read(n, n * step)
+        resumed = 2 * second + pause_ms * 1_000_000
+        pace.read(401, resumed)
+        assert (pace.per_second() is None) is restarted
+        if not restarted:
+            continue
+        # Unknown again (under 0.5 s of it): 4 000 frames/s.
+        assert pace.catch_up_reach(resumed + second // 10) == pytest.approx(1.2 * 4000 * 0.1 + 16)
+        for m in range(1, 100):
+            pace.read(401 + m, resumed + m * step)
+        assert pace.per_second() is None  # 0.495 s of it
+        pace.read(501, resumed + 100 * step)
+        assert pace.per_second() == pytest.approx(200.0)
+
+
+def test_arrivals_count_only_when_their_counter_byte_follows_on() -> None:
+    second = 1_000_000_000
+    pace = StreamPace(read_ns=0)  # never read: counts from -1
+    assert not pace.arrived(4)  # 5 past -1
+    assert pace.arrived(0) and pace.arrived(3)
+    assert not pace.arrived(3)  # a duplicate of the last counted
+    assert not pace.arrived(8)  # 5 past
+    assert not pace.arrived(2)  # behind
+    assert pace.arrived(7)  # 4 past
+    assert pace.counted == 3
+    pace.read(10, 0)  # a reading: counted again from its counter byte
+    assert pace.counted == 0 and not pace.arrived(10) and pace.arrived(11)
+
+    # No more than the stream can have sent since it was last read.
+    pace = StreamPace(read_ns=0)
+    for n in range(200):
+        assert pace.arrived(n)
+    assert pace.count(0) == 16  # pace unknown: 4 000/s · 1.2 · 0 s + 16
+    assert pace.count(second // 100) == 64  # 1.2 · 4 000 · 0.01 + 16
+    assert pace.admits(1, second // 100, catch_up=False)
+    assert pace.count(second) == 200
+    assert not pace.admits(199, second, catch_up=False)  # freshness 198, from -1
+    assert pace.admits(200, second, catch_up=False)
+    # A never-read stream with more than 127 counted is not caught up at all.
+    assert pace.may_catch_up(False, second) and not pace.may_catch_up(True, second)
+    assert pace.may_catch_up(True, 0)
+
+
+def test_peer_reads_nothing_behind_a_fixed_error_pattern() -> None:
+    # Frame f verifies 256 frames behind (a stuck bit): 600-726 fail, 727-854
+    # verify stale, 855 duplicate, 856 on would read 600 on. Every one of them
+    # arrives without moving the stream, its counter byte 1 past the last
+    # counted: counted, so the ordinary readings 256 behind are refused.
+    clock = FakeClock()
+    peer = offline_peer(clock)
+    at_200_per_s(peer, clock, range(600))
+    start = peer.mark()
+    for f in range(600, 900):
+        peer.receive(*pulse(f - 256))
+        clock.advance(0.005)
+    assert peer.since(start, "PulseSync") == []
+    assert peer.counters.stale > 100 and peer.counters.duplicates >= 1
+    assert peer.counters.paced_out >= 40 and peer.counters.held == 0
+
+
+def test_a_burst_cannot_push_the_bound_past_the_stream_s_genuine_frames() -> None:
+    clock = FakeClock()
+    peer = offline_peer(clock)
+    at_200_per_s(peer, clock, range(150))  # last 149
+    replayed = pulse(100)
+    injected = failing(0x200, 7, OFFLINE_SESSION)
+    for _ in range(300):  # counter bytes that do not follow on: not counted
+        peer.receive(*replayed)
+        peer.receive(0x200, injected)
+    # Bytes that do follow on, 200 of them within 10 ms: more than the stream
+    # can have sent since it was last read (1.2 · 200/s · 15 ms + 16 = 19).
+    for n in range(200):
+        peer.receive(0x200, failing(0x200, 150 + n & 0xFF, OFFLINE_SESSION))
+    clock.advance(0.01)
+    start = peer.mark()
+    peer.receive(*pulse(150))
+    peer.receive(*pulse(151))
+    assert [f.freshness for f in peer.since(start, "PulseSync")] == [150, 151]
+    assert peer.counters.paced_out == 0
+
+
+@pytest.mark.parametrize("failed", [127, 128])
+def test_a_never_read_stream_whose_frames_keep_failing_is_not_caught_up(failed: int) -> None:
+    clock = FakeClock()
+    peer = offline_peer(clock)
+    for n in range(failed):  # from the first: counter bytes 0, 1, ... (from -1)
+        peer.receive(0x200, failing(0x200, n, OFFLINE_SESSION))
+        clock.advance(1 / 300)
+    start = peer.mark()
+    peer.receive(*pulse(300))  # would be caught up (low 44 + 256) and held...
+    peer.receive(*pulse(301))  # ...and confirmed by the next
+    read = [f.freshness for f in peer.since(start, "PulseSync")]
+    if failed == 127:
+        assert read == [301] and peer.counters.held == 1
+        return
+    assert read == [] and peer.counters.held == 0
+    # Its ordinary readings must be at least 128 frames on (from -1).
+    peer.receive(*pulse(100))
+    assert peer.counters.paced_out == 1
+    peer.receive(*pulse(130))
+    assert [f.freshness for f in peer.since(start, "PulseSync")] == [130]
+
+
+def test_an_end_status_stale_against_the_first_counted_starts_the_count_again() -> None:
+    peer = offline_peer(FakeClock())
+    peer.receive(0x081, _status(100, None, 0))  # forged or corrupt, far ahead: 1st
+    peer.receive(0x081, _status(20, None, 0))  # stale against it: 1st again
+    assert peer.session_id == OFFLINE_SESSION
+    peer.receive(0x081, _status(21, None, 0))  # new against 20: the 2nd
+    assert peer.session_id is None and peer.session_ended_s is not None
+    # Judged against the first one counted, not the latest.
+    peer = offline_peer(FakeClock())
+    for counter in (30, 150):  # 150 is new against 30: the 2nd
+        peer.receive(0x081, _status(counter, None, 0))
+    assert peer.session_id is None
+    peer = offline_peer(FakeClock())
+    for counter in (30, 160):  # 160 is stale against 30: 1st again
+        peer.receive(0x081, _status(counter, None, 0))
+    assert peer.session_id == OFFLINE_SESSION
+    peer.receive(0x081, _status(161, None, 0))
+    assert peer.session_id is None
+
+
+class ScriptedPeer(HostPeer):
+    """A peer whose Connects are answered by `script(counter byte)`, not by a device."""
+
+    def __init__(
+        self, script: Callable[[int], list[tuple[int, bytes]]], ack_timeout_s: float = 0.02
+    ) -> None:
+        super().__init__("/dev/null", ack_timeout_s=ack_timeout_s, max_retries=0)
+        self.script = script
+
+    def send_message(self, frame_id: int, message: bytes) -> None:
+        assert frame_id == 0x0F0
+        for answer in self.script(message[1]):
+            self.receive(*answer)
+
+
+def _connect_refusal(counter: int, acked_seq: int) -> tuple[int, bytes]:
+    return frame(
+        "CommandAck",
+        counter,
+        None,
+        acked_id=0x0F0,
+        acked_seq=acked_seq,
+        code=Code.NOT_OWNER,
+        detail=Detail.MESSAGE,
+    )
+
+
+def _challenge(nonce: int) -> tuple[int, bytes]:
+    return frame("SessionChallenge", 3, None, host_nonce=nonce, challenge=0xABCD1234)
+
+
+def test_peer_takes_a_connect_refusal_only_if_it_acks_its_connect_and_no_challenge_came() -> None:
+    # Another node's refusal (acked_seq not our Connect's counter) is not ours.
+    peer = ScriptedPeer(lambda c: [_connect_refusal(5, c + 1), _challenge(0x77)])
+    assert peer.request_challenge(0x77) == 0xABCD1234
+    with pytest.raises(AckTimeout):
+        ScriptedPeer(lambda c: [_connect_refusal(5, c + 1)]).request_challenge(0x77)
+    # Ours, but a challenge for our nonce wins over it...
+    peer = ScriptedPeer(lambda c: [_connect_refusal(5, c), _challenge(0x77)])
+    assert peer.request_challenge(0x77) == 0xABCD1234
+    # ...even one that comes after it.
+    late = ScriptedPeer(lambda c: [_connect_refusal(5, c)], ack_timeout_s=1.0)
+    timer = threading.Timer(0.01, lambda: late.receive(*_challenge(0x77)))
+    timer.start()
+    try:
+        assert late.request_challenge(0x77) == 0xABCD1234
+    finally:
+        timer.join()
+    # A challenge for another nonce does not.
+    peer = ScriptedPeer(lambda c: [_connect_refusal(5, c), _challenge(0x78)])
+    with pytest.raises(SessionRefused) as refused:
+        peer.request_challenge(0x77)
+    assert refused.value.ack.code == Code.NOT_OWNER and not refused.value.ack.bound
+    # Matched by acked_seq, never by its counter: stale against the ack
+    # stream (a NOT_CONNECTED ack at 50 before it), it is still taken.
+    peer = ScriptedPeer(lambda c: [_connect_refusal(10, c)])
+    peer.receive(*frame("CommandAck", 50, None, acked_id=0x103, code=Code.NOT_CONNECTED))
+    with pytest.raises(SessionRefused):
+        peer.request_challenge(0x77)
+    assert peer.counters.stale == 0
+
+
+def test_two_stale_session_less_frames_in_a_row_restart_the_stream() -> None:
+    peer = offline_peer(FakeClock(), session_id=None)
+    start = peer.mark()
+
+    def feed(*counters: int) -> list[int]:
+        mark = peer.mark()
+        for counter in counters:
+            peer.receive(*frame("SafetyStatus", counter, None))
+        return [f.freshness for f in peer.since(mark, "SafetyStatus")]
+
+    assert feed(100, 101) == [100, 101]
+    # The device resets: its counters restart at 0. The second stale frame,
+    # after the first, restarts the stream there.
+    assert feed(0, 1, 2) == [1, 2]
+    assert (peer.counters.stale, peer.counters.restarts) == (1, 1)
+    # Not after the first (a replayed frame again, or an earlier one): no restart.
+    assert feed(200, 200, 199) == []
+    # A new frame between them: not in a row.
+    assert feed(150, 3, 151) == [3]
+    assert feed(152) == [152]  # in a row with 151, after it
+    assert peer.counters.restarts == 2
+    assert len(peer.since(start, "SafetyStatus")) == 6
+
+
+def test_a_device_that_reset_after_the_session_ended_is_heard_again() -> None:
+    peer = offline_peer(FakeClock())
+    for counter in (90, 91):  # the device ended the session
+        peer.receive(0x081, _status(counter, None, 0))
+    assert peer.session_id is None
+    start = peer.mark()
+    for counter in (92, 0, 1, 2):  # then reset: its counters restart at 0
+        peer.receive(0x081, _status(counter, None, 0))
+    assert [f.freshness for f in peer.since(start, "DeviceStatus")] == [92, 1, 2]
+    latest = peer.latest("DeviceStatus")
+    assert latest is not None and latest.freshness == 2
 
 
 def test_packing_refuses_values_the_bits_cannot_hold() -> None:

@@ -125,6 +125,11 @@ class Counters:
     held: int = 0
     # Readings that verified but that the pace bound refused (see pace.py).
     paced_out: int = 0
+    # Session-less frames that verified for the session too but did not
+    # continue its bound stream: read session-less ("Which reading wins").
+    ambiguous: int = 0
+    # Session-less streams restarted by two stale frames in a row (Sessions 7a).
+    restarts: int = 0
 
 
 class HostPeer:
@@ -181,7 +186,12 @@ class HostPeer:
         self._pace: dict[int, StreamPace] = {}
         self._session_start_ns = 0
         self._sessionless_rx: dict[int, StreamReceiver] = {}
+        # Per session-less stream: the counter byte of a stale frame that the
+        # stream's next judged frame may confirm as a restart (Sessions 7a).
+        self._sessionless_stale: dict[int, int] = {}
         self._link_down_statuses = 0
+        # The counter byte of the first end status counted (Sessions 7a).
+        self._link_down_first: int | None = None
         self._connect_counter = 0
         self._sessionless_command_counter = 0
         self._estop_counter = 0
@@ -256,17 +266,22 @@ class HostPeer:
         A retry is a *new* Connect (next alive counter): "a new Connect
         replaces any earlier challenge", so nothing is lost by it. The
         SessionChallenge is matched by its nonce, never by its counter (page,
-        Sessions 7a). `unused_too`: the peer holds a session and plays another
-        host here, whose answer is a session-less frame its own session does
-        not use (see Received.used).
+        Sessions 7a); a refusal is taken only if its `acked_seq` is the
+        counter byte of one of the Connects sent here, and a challenge for the
+        nonce wins over it: after a refusal the peer still waits one ack
+        timeout for a challenge (the refusal may be of another node's Connect
+        that shared the counter byte). `unused_too`: the peer holds a session
+        and plays another host here, whose answer is a session-less frame its
+        own session does not use (see Received.used).
         """
         start = self.mark()
         sent: set[int] = set()
 
+        def challenge(frame: Received) -> bool:
+            return frame.name == "SessionChallenge" and frame.signals["host_nonce"] == host_nonce
+
         def answers(frame: Received) -> bool:
-            if frame.name == "SessionChallenge":
-                return frame.signals["host_nonce"] == host_nonce
-            return (
+            return challenge(frame) or (
                 frame.name == "CommandAck"
                 and frame.signals["acked_id"] == 0x0F0
                 and frame.signals["acked_seq"] in sent
@@ -286,7 +301,10 @@ class HostPeer:
                 self.counters.retries += 1
                 continue
             if answer.name == "CommandAck":
-                raise SessionRefused(Ack.of(answer))
+                won = self.wait_for(challenge, self.ack_timeout_s, start, unused_too=unused_too)
+                if won is None:
+                    raise SessionRefused(Ack.of(answer))
+                answer = won
             return answer.signals["challenge"]
         raise AckTimeout("no SessionChallenge for Connect")
 
@@ -333,7 +351,9 @@ class HostPeer:
         self._pace = {}
         self._session_start_ns = self._clock_ns()
         self._sessionless_rx = {}
+        self._sessionless_stale = {}
         self._link_down_statuses = 0
+        self._link_down_first = None
         self.session_ended_s = None
 
     def _clear_session(self) -> None:
@@ -342,7 +362,9 @@ class HostPeer:
         self._bound_rx = {}
         self._pace = {}
         self._sessionless_rx = {}
+        self._sessionless_stale = {}
         self._link_down_statuses = 0
+        self._link_down_first = None
 
     # -- commands --------------------------------------------------------
 
@@ -535,7 +557,9 @@ class HostPeer:
             # Page, "Which reading wins": first the session (the rebuilt
             # value), then session-less, then the catch-up; the first that
             # verifies is the reading. A session-less frame that verifies for
-            # the session too is so taken as bound.
+            # the session too is taken as bound only if it continues its bound
+            # stream (see _continues); otherwise it is read session-less and
+            # the bound stream does not move.
             rx = self._bound_rx.setdefault(frame_id, StreamReceiver(bound=True))
             pace = self._pace.setdefault(frame_id, StreamPace(read_ns=self._session_start_ns))
 
@@ -555,28 +579,40 @@ class HostPeer:
                 if not admits(judgement.freshness):
                     refused = True
                     judgement = Judgement(Verdict.FAILED, None)
+            if (
+                judgement.verdict is not Verdict.FAILED
+                and sessionless
+                and not _continues(rx, judgement)
+            ):
+                self.counters.ambiguous += 1
+                judgement = Judgement(Verdict.FAILED, None)
             if judgement.verdict is not Verdict.FAILED:
                 self._settle_bound(rx, pace, judgement, name, frame_id, message, now, now_ns)
                 return
             if sessionless:
+                # Read session-less: not a frame of the bound stream, so
+                # neither a reading nor a counted arrival of it.
                 if self._session_confirmed:
                     self._accept_sessionless_in_session(name, frame_id, message, now)
                 else:  # SessionOpen not acked yet: still before the session
                     self._accept_sessionless(name, frame_id, message, True, now)
                 return
             # The catch-up, tried last: a held value confirmed by this frame,
-            # else a new value to hold (see e2e.StreamReceiver).
-            judgement = rx.peek_confirmation(low, check, admits)
-            if judgement.verdict is Verdict.FAILED:
-                judgement = rx.peek_after_outage(low, check, admits_catch_up)
+            # else a new value to hold (see e2e.StreamReceiver); none at all
+            # for a never-read stream whose frames keep failing (pace.py).
+            if pace.may_catch_up(rx.last is None, now_ns):
+                judgement = rx.peek_confirmation(low, check, admits)
+                if judgement.verdict is Verdict.FAILED:
+                    judgement = rx.peek_after_outage(low, check, admits_catch_up)
             if judgement.verdict is Verdict.HELD:
                 rx.accept(judgement)  # held, not used: this frame is dropped
+                pace.arrived(low)  # ... and did not move the stream
                 self.counters.held += 1
                 return
             if judgement.verdict is Verdict.NEW:
                 self._settle_bound(rx, pace, judgement, name, frame_id, message, now, now_ns)
                 return
-            pace.failed()
+            pace.arrived(low)
             if refused:
                 self.counters.paced_out += 1
             else:
@@ -600,21 +636,44 @@ class HostPeer:
         if judgement.verdict is Verdict.NEW:
             pace.read(judgement.freshness, now_ns)
             self._deliver(name, frame_id, message, True, judgement.freshness, now)
+        else:  # verified stale or duplicate: it arrived and did not move the stream
+            pace.arrived(message[1])
 
     def _accept_sessionless(
         self, name: str, frame_id: int, message: bytes, verified: bool, now: float
     ) -> None:
-        """A frame before a session: session-less, judged by the table (page, Sessions 7a)."""
+        """A frame before a session: session-less, judged by the table (page, Sessions 7a).
+
+        Except a SessionChallenge and a Connect's refusal, which are matched
+        by what they answer (request_challenge), never by their counter; and
+        two stale frames of a stream in a row, the second after the first,
+        restart that stream there (a device that reset restarts at 0).
+        """
         if not verified:
             self.counters.crc_failures += 1
             return
-        if name == "SessionChallenge":
-            # "matches by its fresh nonce and never by its counter": its
-            # counter is neither judged nor moves the stream's `last`.
+        signals = unpack_signals(BY_ID[frame_id], message)
+        if name == "SessionChallenge" or (name == "CommandAck" and signals["acked_id"] == 0x0F0):
+            # Its counter is neither judged nor moves the stream's `last`.
             self._deliver(name, frame_id, message, False, message[1], now)
             return
+        low = message[1]
         rx = self._sessionless_rx.setdefault(frame_id, StreamReceiver(bound=False))
-        judgement = rx.judge(message[1], lambda _f: True)
+        judgement = rx.peek(low, lambda _f: True)
+        if judgement.verdict is Verdict.STALE:
+            first = self._sessionless_stale.get(frame_id)
+            if first is not None and 1 <= (low - first) % 256 <= 127:
+                # The second stale frame in a row, after the first: the stream
+                # restarts there, with this frame as its first.
+                del self._sessionless_stale[frame_id]
+                rx.last, rx.held = low, []
+                self.counters.restarts += 1
+                self._deliver(name, frame_id, message, False, low, now)
+                return
+            self._sessionless_stale[frame_id] = low
+        else:
+            self._sessionless_stale.pop(frame_id, None)
+        rx.accept(judgement)
         assert judgement.freshness is not None
         self._count(judgement.verdict, judgement.lost)
         if judgement.verdict is Verdict.NEW:
@@ -659,11 +718,19 @@ class HostPeer:
             self.last_status_s = now
             if self._session_confirmed:
                 # Sessions 7a: counted from this session's first session-less
-                # host_link_ok 0 status; only a new bound status sets it back.
+                # host_link_ok 0 status; only a new bound status sets it back;
+                # one stale against the first counted starts the count again
+                # from it (a forged or corrupt first one cannot hide the end).
                 if bound:
                     self._link_down_statuses = 0
+                    self._link_down_first = None
                 elif signals["host_link_ok"] == 0:
-                    self._link_down_statuses += 1
+                    first = self._link_down_first
+                    if first is None or (message[1] - first) % 256 >= 128:
+                        self._link_down_first = message[1]
+                        self._link_down_statuses = 1
+                    else:
+                        self._link_down_statuses += 1
                     if self._link_down_statuses >= SESSION_END_STATUSES:
                         self._clear_session()
                         self.session_ended_s = now
@@ -724,6 +791,15 @@ class HostPeer:
                 if frame.name == name and frame.used:
                     return frame
         return None
+
+
+def _continues(rx: StreamReceiver, judgement: Judgement) -> bool:
+    """Does a bound reading continue its stream: delta 1, or freshness 0 for its first frame?"""
+    if judgement.verdict is not Verdict.NEW:
+        return False
+    if rx.last is None:
+        return judgement.freshness == 0
+    return judgement.freshness == rx.last + 1
 
 
 def unwrap_us(stamps: list[int]) -> list[int]:
