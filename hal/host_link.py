@@ -561,7 +561,7 @@ class HostLink:
             # corrupt frame that passes the 8-bit check (1 in 256) puts the
             # host's window ahead of the device's genuine statuses.
             if sessionless_ok:
-                return self._unbound(frame_id, data, name, in_session)
+                return self._unbound(frame_id, data, name, session if in_session else None)
         else:
             check = self._sessionless.check(frame_id, data)
             if check.verdict is not None:
@@ -604,9 +604,12 @@ class HostLink:
             pace = self._pace[frame_id] = StreamPace(self.timing.max_stream_rate_hz)
         return pace
 
-    def _unbound(self, frame_id: int, data: bytes, name: str, in_session: bool) -> Decoded | None:
-        """A session-less frame whose CRC verified, judged without its counter."""
-        if not in_session:  # a SessionChallenge before a session
+    def _unbound(
+        self, frame_id: int, data: bytes, name: str, session: Freshness | None
+    ) -> Decoded | None:
+        """A session-less frame whose CRC verified, judged without its counter
+        (``session``: the one the host held when the frame arrived)."""
+        if session is None:  # a SessionChallenge before a session
             return self._judged(frame_id, data, Verdict.NEW, data[1], 0, False)
         try:
             msg = self.catalog.unpack(frame_id, data, data[1], False)
@@ -630,7 +633,7 @@ class HostLink:
             if check.verdict is Verdict.NEW:
                 self._unbound_status += 1
                 if self._unbound_status >= SESSION_END_EVIDENCE:
-                    self._device_ended_session()
+                    self._device_ended_session(session)
                     self._sessionless.accept(frame_id, check.freshness)
                     self.counters.bump("frames_rx")
                     return msg
@@ -679,9 +682,11 @@ class HostLink:
         self.counters.bump("frames_rx")
         return msg
 
-    def _device_ended_session(self) -> None:
+    def _device_ended_session(self, session: Freshness) -> None:
         with self._seal_lock:
-            if self._session is None:
+            # Only the session the evidence was heard in: a connect() that
+            # opened a new one meanwhile (another thread) keeps it.
+            if self._session is not session:
                 return
             self._session, self.session_id, self.session_lost = None, None, True
             self.session_ended_ns = time.monotonic_ns()

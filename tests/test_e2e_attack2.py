@@ -771,3 +771,19 @@ def test_withstands_session_less_frames_in_a_session_that_do_not_end_it() -> Non
     assert link._session is not None
     link._on_frame(*_status(41, session=None))
     assert link._session is None and link.session_lost
+
+
+def test_withstands_a_session_end_heard_for_a_session_that_was_replaced() -> None:
+    """The helper's latent hazard: the receive thread counts the end of the
+    session it held when the frame arrived; if connect() on another thread
+    opened a new session meanwhile, that count must not end the new one."""
+    link = _host_in_session({STATUS: 500})
+    old = link._session
+    assert old is not None and link._accept(*_status(501)) is not None
+    link._accept(*_status(40, session=None))  # the first end status, counted
+    new = Freshness(0x0DDBA11)
+    link._session, link.session_id = new, 0x0DDBA11  # what connect() does, elsewhere
+    msg = catalog.unpack(*_status(41, session=None), 41, False)
+    assert msg.signals["host_link_ok"] == 0
+    link._unbound(*_status(41, session=None), "DeviceStatus", old)  # the second, for old
+    assert link._session is new and not link.session_lost
