@@ -181,12 +181,14 @@ class Freshness:
         bound with its counter up to 127 ahead would otherwise move the
         stream past the device's genuine frames, 1 in 256 of them).
 
+        The device never catches up on commands (a host that lost its place
+        opens a new session); the host does it for telemetry, whose loss it
+        survives.
+
         Session-less (8-bit) streams: two stale frames in a row, the second
         one after the first, restart the stream there (a device that reset
         restarts its counters at 0; out of a session nothing else would
-        tell). The device
-        never does this for commands (a host that lost its place opens a new
-        session); the host does it for telemetry, whose loss it survives."""
+        tell)."""
         if len(data) != MESSAGE_LENGTH:
             return Check(None)
         key = frame_id if stream is None else stream

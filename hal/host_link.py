@@ -582,11 +582,7 @@ class HostLink:
                 resync_epochs=(
                     TELEMETRY_RESYNC_EPOCHS if pace is None or pace.may_catch_up() else 0
                 ),
-                max_ahead=(
-                    pace.max_ahead(now, self._session_start_ns)
-                    if paced and pace is not None
-                    else None
-                ),
+                max_ahead=(pace.max_ahead(now, self._session_start_ns) if paced and pace else None),
                 min_ahead=min_new if paced else 0,
             )
             if caught_up.verdict is not None:

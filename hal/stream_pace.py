@@ -13,8 +13,8 @@ paused: no pulses while the device fell back), never many more than its pace
 over the last 5 s or the last second, whichever is higher (a pause of a
 second or more restarts the measurement). A stream whose
 pace rose during the outage beyond the margin is not caught up and stays lost
-until the session is opened again; the host sees that as a lost stream (safe),
-never as wrong data.
+for the rest of the session (nothing reconnects for one stream); the host sees
+a lost stream, never wrong data.
 
 The bound is two-sided in one way: the frames that arrived and failed were
 sent, so a reading that puts the stream behind their count is refused (a
@@ -129,6 +129,8 @@ class StreamPace:
         whose counter bytes follow on count (``missed``): frames injected on
         the id (replays, other sessions' frames) delay a stream's recovery by
         a few frames at most."""
+        if self.arrived < LOST_PLACE:
+            return 1  # every frame in the common case: no pace computed
         failed = min(self.arrived, self.max_ahead(now_ns, since_ns) - SLACK_FRAMES)
         return failed + 1 if failed >= LOST_PLACE else 1
 
