@@ -71,6 +71,9 @@ TIMELINE_KEPT = 30_000  # 10 min at 50 Hz
 ESTOP_CHORD_S = 0.3
 BATTERY_BLOCK = "battery critical: charge the stimulator first"
 ARM_ACK_TRUST_S = 0.3  # three status periods: by then the device has reported its state
+# After a reset's ack, the device's ESTOP reports are taken as old news until
+# one says otherwise, for at most this long (then an ESTOP is a new stop).
+RESET_REPORT_S = 0.3
 # The heartbeat stops when the loop has not ticked for this long: well
 # inside the device's 250 ms timeout, well above a loaded machine's jitter.
 LIVENESS_S = 0.1
@@ -253,6 +256,9 @@ class HostLoop:
         self._last_takeover_s = -1e9
         self._takeover_pending = False
         self._reset_pending = False
+        # When the device acked our reset (monotonic s): its status may say
+        # ESTOP a little longer
+        self._reset_acked_s: float | None = None
         # When the device last acked an Arm (monotonic s); None: no ack to trust
         self._arm_acked_s: float | None = None
         self._handed_over = False
@@ -548,7 +554,11 @@ class HostLoop:
     def _outcomes(self, t: float) -> None:
         for outcome in self.pipeline.outcomes():
             if outcome.key == ("reset",):
-                self._reset_pending = False
+                # Acked: pending until a report says the device is reset (its
+                # status sent before the reset still says ESTOP and is not a
+                # new stop). Failed: the device is still stopped, and says so.
+                self._reset_pending = outcome.ok
+                self._reset_acked_s = t if outcome.ok else None
             if outcome.ok:
                 if outcome.key == ("takeover",):
                     self._takeover_pending = False
@@ -570,6 +580,11 @@ class HostLoop:
     def _watch_device(self, t: float) -> None:
         view = self.stim.device_view()
         self._view = view
+        acked = self._reset_acked_s
+        if acked is not None and (
+            view.state is not DeviceState.ESTOP or t - acked > RESET_REPORT_S
+        ):
+            self._reset_pending, self._reset_acked_s = False, None
         # Armed by the device's word, or by the ack of an Arm whose status
         # has not arrived yet (the device acks first and reports next).
         # The ack stands in for one report period only: a disarm (ours, the

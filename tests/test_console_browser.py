@@ -257,12 +257,10 @@ def test_stop_esc_reset_and_styles(page_and_console: PageAndConsole) -> None:
     page.get_by_role("button", name="Reset stop").click()
     expect(page.locator("#device")).to_have_attribute("data-state", "DISARMED", timeout=5_000)
     page.wait_for_timeout(500)
-    if page.locator("#log .fault", has_text="emergency stop on the device (console)").count():
-        # control/loop.py clears its reset-pending flag on the reset's ack,
-        # before the device's next status stops saying ESTOP: the loop then
-        # takes its own latch for news and latches again (device DISARMED,
-        # host STOPPED; a second reset clears it). Reported; not this page's.
-        pytest.xfail("loop re-latches on the device's stale ESTOP status after a reset")
+    # The device's status sent before the reset still says ESTOP: the loop
+    # takes it for old news, not a new stop (it once latched again here).
+    stale = page.locator("#log .fault", has_text="emergency stop on the device (console)")
+    expect(stale).to_have_count(0)
     expect(page.locator("#walker")).to_have_text("STANDBY")
     page.keyboard.press("u")
     expect(page.locator("#log .warning", has_text="not armed")).to_have_count(1)
