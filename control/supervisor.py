@@ -12,8 +12,10 @@ of how they decide, and checks every demanded current set before it leaves:
    that quadriceps back at its floor);
 6. never both quadriceps off while standing: in STANCE and SWING every
    quadriceps not swinging stays at least at min_stance_ma;
-7. intensity rises at most max_rise_ma_per_s (rule 6 may override it: not
-   falling outranks comfort).
+7. intensity rises at most max_rise_ma_per_s (rule 6 may override it for a
+   quadriceps that has already stood, the landing leg after its swing: not
+   falling outranks comfort; one that has not stood yet rises to its floor
+   at the rise rate, so a stand-up cannot be skipped).
 
 Each correction is a violation string naming the rule, the channel and the
 values, so it can be logged and shown."""
@@ -68,6 +70,8 @@ class SafetySupervisor:
         self.limits = limits
         self.latched: str | None = None
         self._last: dict[int, float] = dict.fromkeys(self.role_of, 0.0)
+        # Quadriceps at their stance floor since they last sat (rule 7).
+        self._stood: dict[int, bool] = dict.fromkeys(self.role_of, False)
         self._last_t: float | None = None
         self._phase = Phase.STANDBY
         self._phase_since = 0.0
@@ -84,6 +88,7 @@ class SafetySupervisor:
         stop), not from what the host last demanded."""
         for ch in self._last:
             self._last[ch] = float(outputs_ma.get(ch, 0.0))
+            self._stood[ch] = self._last[ch] >= self.limits.min_stance_ma - RESOLUTION_MA
 
     def max_current_ma(self, channel: int) -> float:
         ceiling = min(self.ceilings_ma.get(channel, 0.0), self.hardware.ranges.current.max_ma)
@@ -100,6 +105,7 @@ class SafetySupervisor:
             out.currents_ma = dict.fromkeys(self.role_of, 0.0)
             out.latched = True
             out.violations.append(f"e-stop latched ({self.latched}): all outputs 0")
+            self._stood = dict.fromkeys(self.role_of, False)
             return self._commit(out, t_s)
         for ch in demand_ma:
             if ch not in self.role_of:
@@ -128,7 +134,8 @@ class SafetySupervisor:
                 value = 0.0
             rise_cap = self._last[ch] + self.limits.max_rise_ma_per_s * dt
             upright_quad = phase in UPRIGHT and role.startswith("quad") and role[-1] != swing_side
-            if upright_quad:
+            stood = self._stood.get(ch, False)
+            if upright_quad and stood:
                 # Reaching the stance floor at once is rule 6, not a rise to limit.
                 rise_cap = max(rise_cap, min(self.limits.min_stance_ma, cap))
             # Demand and last value are both on the 0.1 mA grid (each rounded
@@ -147,12 +154,27 @@ class SafetySupervisor:
                 and value < self.limits.min_stance_ma
             ):
                 floor = min(self.limits.min_stance_ma, cap)
-                out.violations.append(
-                    f"{role} (ch {ch}): {value:g} mA would let the knee "
-                    f"buckle while standing, held at {floor:g} mA"
-                )
-                value = floor
+                if stood:
+                    out.violations.append(
+                        f"{role} (ch {ch}): {value:g} mA would let the knee "
+                        f"buckle while standing, held at {floor:g} mA"
+                    )
+                    value = floor
+                elif value < min(floor, rise_cap) - RESOLUTION_MA:
+                    value = min(floor, rise_cap)
+                    out.violations.append(
+                        f"{role} (ch {ch}): not stood up yet, rising to its stance floor "
+                        f"{floor:g} mA at the rise rate ({value:.1f} mA now)"
+                    )
             out.currents_ma[ch] = round(value, 1)
+            if role.startswith("quad"):
+                own_swing = role[-1] == SWING_SIDE.get(phase)
+                if phase is Phase.STANDBY:
+                    self._stood[ch] = False
+                elif value >= self.limits.min_stance_ma - RESOLUTION_MA:
+                    self._stood[ch] = True
+                elif not own_swing:
+                    self._stood[ch] = False
         return self._commit(out, t_s)
 
     def _commit(self, out: Approved, t_s: float) -> Approved:

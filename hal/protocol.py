@@ -198,6 +198,7 @@ class ErrorFlag(IntEnum):
     FOREIGN_FRAMES = 1 << 6
     BATTERY_CRITICAL = 1 << 7
     LOCAL_MODE = 1 << 8
+    CLOCK_FAULT = 1 << 9
 
 
 class ConfigState(IntEnum):

@@ -22,6 +22,7 @@ device before the pack browns out."""
 
 from __future__ import annotations
 
+import logging
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -82,6 +83,7 @@ from sim.nv_store import MemoryStore, StoreHealth
 from sim.program_executor import LocalExecutor
 
 Outgoing = tuple[str, dict[str, float | int]]
+log = logging.getLogger(__name__)
 
 CATCH_UP_LIMIT_US = 500_000
 EMG_TIMEBASE_PERIOD_US = 1_000_000
@@ -136,6 +138,9 @@ class ChannelState:
     last_pulse_us: int | None = None  # the last pulse delivered (amplitude > 0)
     safety: ChannelSafety | None = None
     pre_swing_ma: float = 0.0
+    # At its stance minimum since it last sat (``kernel.still_stood``): only
+    # such a quadriceps may go back to the floor at once (the landing leg).
+    stood: bool = False
 
     @property
     def period_us(self) -> int:
@@ -196,6 +201,9 @@ class Firmware:
     estop_by_owner: bool = False
     session: DeviceSession | None = None
     fallback_started_us: int = 0
+    # The fallback's own timer: bounded steps, not the clock's difference, so
+    # a clock jump or a stalled loop cannot cut its hold short (item 8).
+    fallback_elapsed_us: int = 0
     fallback_grace_ms: int = 0
     fallback_ramp_ms: int = 0
     swing_ended_by_device: bool = False
@@ -220,6 +228,13 @@ class Firmware:
     _last_status_key: tuple[int, ...] | None = None
     _safety_changed: bool = True
     _last_tick_us: int | None = None
+    # The device's own time: the caller's clock, except that it never runs
+    # backwards (a step back counts as no time). In normal use the two are
+    # equal; a clock that jumps back cannot freeze the pulses, the status or
+    # the heartbeat timeout (item 8).
+    _raw_last_us: int | None = None
+    _device_us: int = 0
+    _step_us: int = 0  # this tick's bounded step (kernel.bounded_step_us)
     _next_timebase_us: int = 0
     _closing: bool = False
     _standby_pending: bool = False
@@ -296,6 +311,7 @@ class Firmware:
         for ch in self.channels.values():
             ch.target_ma = ch.output_ma = 0.0
             ch.next_pulse_us = ch.last_pulse_us = None
+            ch.stood = False
 
     def _set_phase(self, phase: Phase, now_us: int) -> None:
         if phase is not self.phase:
@@ -451,8 +467,35 @@ class Firmware:
         )
 
     # ------------------------------------------------------------ frame entry
+    def device_time_us(self, raw_us: int) -> int:
+        """The caller's clock reading as device time (see ``_device_us``)."""
+        last = self._raw_last_us
+        self._raw_last_us = raw_us
+        if last is None:
+            self._device_us = raw_us
+            return raw_us
+        step = raw_us - last
+        if step < 0:
+            self._clock_fault(step)
+            step = 0
+        self._device_us += step
+        return self._device_us
+
+    def _clock_fault(self, interval_us: int) -> None:
+        self._count("clock_faults")
+        if self.counts["clock_faults"] & (self.counts["clock_faults"] - 1) == 0:
+            # 1st, 2nd, 4th, 8th ...: a loaded machine stalls often, and a
+            # log line for each would bury the rest.
+            log.warning(
+                "device clock fault: tick interval %d us (%d so far)",
+                interval_us,
+                self.counts["clock_faults"],
+            )
+            self._log(self._device_us, "clock_fault", interval_us=interval_us)
+
     def receive_frame(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
         """One frame that passed the transport's own check."""
+        now_us = self.device_time_us(now_us)
         if not self.powered:
             return []
         if len(data) != 8:
@@ -1059,6 +1102,7 @@ class Firmware:
             self.executor.core.emergency_stop(now_us / 1e6, f"emergency stop ({source.name})")
 
     def press_device_estop(self, now_us: int) -> None:
+        now_us = self.device_time_us(now_us)
         self._estop(EStopSource.DEVICE_BUTTON, now_us, by_owner=False)
 
     def _end_session(self, now_us: int, reason: str) -> None:
@@ -1099,12 +1143,13 @@ class Firmware:
         self.state = DeviceState.FALLBACK_HOLD
         self._set_phase(Phase.STANCE, now_us)
         self.fallback_started_us = now_us
+        self.fallback_elapsed_us = 0
         grace = config.grace_ms if grace_ms is None else grace_ms
         self.fallback_grace_ms, self.fallback_ramp_ms = grace, config.ramp_down_ms
         self._log(now_us, "fallback_hold", grace_ms=grace)
 
     def _fallback_progress(self, now_us: int) -> None:
-        elapsed_us = now_us - self.fallback_started_us
+        elapsed_us = self.fallback_elapsed_us
         grace_us, ramp_us = self.fallback_grace_ms * 1000, self.fallback_ramp_ms * 1000
         if self.state is DeviceState.FALLBACK_HOLD and elapsed_us >= grace_us:
             self.state = DeviceState.FALLBACK_RAMP
@@ -1317,8 +1362,14 @@ class Firmware:
     # ------------------------------------------------------------------- tick
     def tick(self, now_us: int) -> list[Tx]:
         out: list[Tx] = []
+        now_us = self.device_time_us(now_us)
         if not self.powered:
             return out  # browned out: nothing runs until a charged restart
+        last = self._last_tick_us
+        interval_us = 0 if last is None else now_us - last
+        if kernel.clock_fault(interval_us):
+            self._clock_fault(interval_us)
+        self._step_us = kernel.bounded_step_us(interval_us)
         session = self.session
         timeout_ms = self.heartbeat_timeout_ms + self.faults.link_loss_delay_ms
         if session is not None and session.expired(now_us, timeout_ms):
@@ -1329,6 +1380,7 @@ class Firmware:
         if not self.powered:
             return out
         if self.state.in_fallback:
+            self.fallback_elapsed_us += self._step_us
             self._fallback_progress(now_us)
         if self.executor is not None:
             self._local_tick(now_us)
@@ -1355,18 +1407,19 @@ class Firmware:
         return out
 
     def _slew_outputs(self, now_us: int) -> None:
-        last = self._last_tick_us
-        dt_s = 0.0 if last is None else max(0, now_us - last) / 1e6
+        dt_s = self._step_us / 1e6
         outputs_on = self.state is DeviceState.ARMED or self.state.in_fallback
         sit_ms = self.config.min_sit_down_ms if self.config is not None else 1
         for ch in self.channels.values():
             if not outputs_on or ch.safety is None:
-                ch.output_ma = 0.0
+                ch.output_ma, ch.stood = 0.0, False
                 continue
             target = ch.target_ma * self.faults.output_scale.get(ch.channel, 1.0)
             ch.output_ma = round(
-                kernel.slew(ch.output_ma, target, dt_s, ch.safety, self.phase, sit_ms), 3
+                kernel.slew(ch.output_ma, target, dt_s, ch.safety, self.phase, sit_ms, ch.stood),
+                3,
             )
+            ch.stood = kernel.still_stood(ch.stood, ch.output_ma, ch.safety, self.phase)
 
     def _pulses(self, now_us: int) -> list[Tx]:
         out: list[Tx] = []
@@ -1412,6 +1465,8 @@ class Firmware:
             flags |= ErrorFlag.BATTERY_CRITICAL
         if self.mode is Mode.LOCAL:
             flags |= ErrorFlag.LOCAL_MODE
+        if self.counts.get("clock_faults"):  # since power-on, like the link loss
+            flags |= ErrorFlag.CLOCK_FAULT
         if self.state is DeviceState.ESTOP:
             flags |= ErrorFlag.ESTOP_LATCHED
         if self.config_state is not ConfigState.VALID:
@@ -1553,6 +1608,7 @@ class Firmware:
     def walker_event(self, handle: Handle, control: Control, pressed: bool, now_us: int) -> Tx:
         """A walker handle unit plugged into the device reports an input (to
         a host, and in local mode to the programme)."""
+        now_us = self.device_time_us(now_us)
         self._log(
             now_us, "walker_input", handle=handle.name, control=control.name, pressed=int(pressed)
         )

@@ -174,13 +174,58 @@ def fall_rate_ma_per_s(cfg: ChannelSafety, phase: Phase, min_sit_down_ms: int) -
 
 
 def slew(
-    output_ma: float, target_ma: float, dt_s: float, cfg: ChannelSafety, phase: Phase, sit_ms: int
+    output_ma: float,
+    target_ma: float,
+    dt_s: float,
+    cfg: ChannelSafety,
+    phase: Phase,
+    sit_ms: int,
+    stood: bool = False,
 ) -> float:
-    """The output one step on towards the demand, within the stored rates. A
-    quadriceps below its stance floor while upright jumps to the floor at
-    once: not buckling outranks comfort (the host supervisor's rule too)."""
+    """The output one step on towards the demand, within the stored rates.
+
+    A quadriceps that has already stood (``stood``: at its stance minimum
+    since it last sat) and is below its floor while upright (the landing leg
+    after its swing) goes back to the floor at once: not buckling outranks
+    comfort (the host supervisor's rule too). One that has not stood yet
+    rises at the stored rate like every other output, so no programme or
+    host can skip the stand-up by going to STANCE early (issue 25, item 1).
+    ``dt_s`` is the caller's bounded tick (``bounded_step_us``)."""
     if target_ma > output_ma:
-        floor = min(stance_floor_ma(cfg, phase), target_ma)
-        output_ma = max(output_ma, floor)
+        if stood:
+            floor = min(stance_floor_ma(cfg, phase), target_ma)
+            output_ma = max(output_ma, floor)
         return min(target_ma, output_ma + cfg.max_rise_ma_per_s * dt_s)
     return max(target_ma, output_ma - fall_rate_ma_per_s(cfg, phase, sit_ms) * dt_s)
+
+
+def still_stood(stood: bool, output_ma: float, cfg: ChannelSafety, phase: Phase) -> bool:
+    """Whether a channel counts as standing after this tick: a quadriceps
+    stands once its output reaches the stance minimum in a standing phase and
+    stops standing when it falls below it outside its own swing (a sit-down,
+    a fallback ramp, standby)."""
+    if not cfg.role.is_quadriceps or not phase.is_standing:
+        return False
+    if output_ma >= cfg.stance_min_ma - TOLERANCE_MA:
+        return True
+    return stood and exempt_swing_quad(cfg.role, phase)
+
+
+# The device loop runs every millisecond (NOMINAL_TICK_US). A tick interval
+# longer than MAX_STEP_US (a stalled loop, a clock that jumped) or below 0
+# (a clock that went back) is a clock fault: it is counted and reported, and
+# the outputs and the fallback's timers advance by MAX_STEP_US at most, so
+# no output moves more than its rate × MAX_STEP_US between two ticks,
+# whatever the clock says (issue 25, item 8). 5 ms is what the device loop
+# is specified to keep; a host-visible stall longer than that is reported.
+NOMINAL_TICK_US = 1_000
+MAX_STEP_US = 5_000
+
+
+def bounded_step_us(interval_us: int) -> int:
+    """The step the outputs and the safety timers take for a tick interval."""
+    return min(max(interval_us, 0), MAX_STEP_US)
+
+
+def clock_fault(interval_us: int) -> bool:
+    return interval_us < 0 or interval_us > MAX_STEP_US

@@ -172,11 +172,19 @@ class Tracker:
     outputs: dict[int, float]
     phase: Phase
     state: DeviceState
+    # Quadriceps that have stood since they last sat: only these may go back
+    # to the stance floor at once (issue 25, item 1).
+    stood: dict[int, bool]
 
 
 def snapshot(world: World) -> Tracker:
     fw = world.fw
-    return Tracker({c: ch.output_ma for c, ch in fw.channels.items()}, fw.phase, fw.state)
+    return Tracker(
+        {c: ch.output_ma for c, ch in fw.channels.items()},
+        fw.phase,
+        fw.state,
+        {c: ch.stood for c, ch in fw.channels.items()},
+    )
 
 
 def check_tick(world: World, before: Tracker) -> None:
@@ -214,15 +222,19 @@ def check_tick(world: World, before: Tracker) -> None:
         outputs_on = fw.state is DeviceState.ARMED or fw.state.in_fallback
         if not outputs_on:
             continue
+        prev = before.outputs.get(c, 0.0)
+        dt_s = TICK_US / 1e6
         if phase.is_upright and fw.state is DeviceState.ARMED:
             floor = kernel.stance_floor_ma(cfg, phase)
-            if out < floor - TOLERANCE_MA:
+            climbing = not before.stood.get(c, False) and out >= min(
+                ch.target_ma, prev + cfg.max_rise_ma_per_s * dt_s - 0.01
+            )
+            if out < floor - TOLERANCE_MA and not climbing:
                 raise Violation(
                     f"{cfg.role.label} at {out} mA below its floor {floor} in {phase.name}"
                 )
-        prev = before.outputs.get(c, 0.0)
-        dt_s = TICK_US / 1e6
-        rise = max(prev, kernel.stance_floor_ma(cfg, phase)) + cfg.max_rise_ma_per_s * dt_s
+        floor_now = kernel.stance_floor_ma(cfg, phase) if before.stood.get(c, False) else 0.0
+        rise = max(prev, floor_now) + cfg.max_rise_ma_per_s * dt_s
         if out > rise + 0.01:
             raise Violation(f"channel {c}: rose {prev} -> {out} mA in one tick")
         fall = max(

@@ -35,6 +35,9 @@ class FirmwareMachine(RuleBasedStateMachine):
         self.d.heartbeat()
         self.old_frames: list[tuple[int, bytes]] = []
         self.prev: dict[int, float] = {}
+        # The spec's "stood" (issue 25, item 1), kept here from the outputs
+        # alone: at the stance minimum in a standing phase since last seated.
+        self.stood: dict[int, bool] = {}
         self.prev_phase = Phase.STANDBY
 
     def _cmd(self, name: str, **signals: float) -> None:
@@ -162,7 +165,8 @@ class FirmwareMachine(RuleBasedStateMachine):
             ):
                 continue
             dt_s = TICK_US / 1e6
-            rise_cap = max(prev, kernel.stance_floor_ma(cfg, phase)) + cfg.max_rise_ma_per_s * dt_s
+            floor = kernel.stance_floor_ma(cfg, phase) if self.stood.get(c, False) else 0.0
+            rise_cap = max(prev, floor) + cfg.max_rise_ma_per_s * dt_s
             assert out <= rise_cap + 0.01, (c, prev, out)
             fall = kernel.fall_rate_ma_per_s(cfg, self.prev_phase, config.min_sit_down_ms)
             fall = max(fall, kernel.fall_rate_ma_per_s(cfg, phase, config.min_sit_down_ms))
@@ -175,6 +179,14 @@ class FirmwareMachine(RuleBasedStateMachine):
         if config is not None and phase.swing_side:
             assert fw.now_in_phase_us(self.d.now_us) <= config.max_swing_ms * 1000 + TICK_US
         self.prev = {c: ch.output_ma for c, ch in fw.channels.items()}
+        for c, ch in fw.channels.items():
+            cfg = ch.safety
+            if cfg is None or not cfg.role.is_quadriceps or not phase.is_standing:
+                self.stood[c] = False
+            elif ch.output_ma >= cfg.stance_min_ma - kernel.TOLERANCE_MA:
+                self.stood[c] = True
+            elif not kernel.exempt_swing_quad(cfg.role, phase):
+                self.stood[c] = False
         self.prev_phase = phase
 
     @invariant()
