@@ -44,11 +44,11 @@ from control.realtime import GcPolicy, where_other_threads_are
 from control.supervisor import Approved, SafetySupervisor
 from control.walker_fsm import WalkerState, WalkerStateMachine
 from hal.emg_source import EmgBlock
-from hal.errors import CommandError, CommandTimeout
+from hal.errors import CommandError, CommandRejected, CommandTimeout
 from hal.events import EventKind
 from hal.hardware_limits import CURRENT_RESOLUTION_MA
 from hal.profile import HardwareProfile
-from hal.protocol import Control, DeviceState, EStopSource, Handle, Phase, Role
+from hal.protocol import Control, DeviceState, EStopSource, Handle, NackCode, Phase, Role
 from hal.safety_config import SafetyConfig
 from hal.walker import (
     ConditionerSettings,
@@ -562,8 +562,24 @@ class HostLoop:
             if outcome.ok:
                 if outcome.key == ("takeover",):
                     self._takeover_pending = False
+                    self._resume_device_phase(t, "taken over")
                 continue
             self._failed(t, outcome)
+
+    def _resume_device_phase(self, t: float, why: str) -> None:
+        """After a take-over, or a SetPhase the device refused by its phase
+        rules: the device's phase is the truth (its fallback may have moved
+        from the hold to the ramp meanwhile), so the state machine resumes
+        from it instead of re-asserting its own (issue 25, item 6)."""
+        view = self.stim.device_view()
+        phase = view.phase
+        if not view.alive or phase is None or phase is self.fsm.state.phase:
+            return
+        if not phase.is_standing and self.fsm.state is WalkerState.STANDBY:
+            return
+        self._event(t, EventKind.LINK, f"{why}: resuming from the device's {phase.name}")
+        self.fsm.resume(t, phase, self._levels_by_role(view.reported_ma))
+        self.sent_phase = phase
 
     def _failed(self, t: float, outcome: Outcome) -> None:
         self.stats.command_errors += 1
@@ -573,6 +589,9 @@ class HostLoop:
             self.sent_ma[key[1]] = None  # unknown on the device: send again
         elif key == ("phase",):
             self.sent_phase = None
+            error = outcome.error
+            if isinstance(error, CommandRejected) and error.code is NackCode.PHASE_RULE:
+                self._resume_device_phase(t, f"device refused {outcome.label}")
         elif key == ("takeover",):
             self._takeover_pending = False
 
@@ -646,11 +665,18 @@ class HostLoop:
         elif finding is Finding.DEVICE_RESET:
             # The outputs were cut by the reset: whatever the patient did, the
             # program starts again from standby, armed only when asked.
+            latched = self.supervisor.latched
             self._event(
                 t, EventKind.FAULT, f"{obs.detail}: outputs were cut; standby, arm to continue"
             )
             self._stopped(obs.detail, None)
-            self.supervisor.reset()
+            if latched is None:
+                self.supervisor.reset()
+            else:
+                # A stop the device may have forgotten (a device without a
+                # stored latch): ours holds until the clinician resets it.
+                self.supervisor.latched = latched
+                self._event(t, EventKind.FAULT, f"e-stop still latched ({latched}): reset first")
             self._disarmed_by_us = True
         elif finding is Finding.FALLBACK and view.battery_critical:
             # The device's own sit-down before its pack gives out: it refuses

@@ -22,6 +22,7 @@ device before the pack browns out."""
 
 from __future__ import annotations
 
+import contextlib
 import logging
 from collections import deque
 from collections.abc import Callable, Mapping
@@ -93,6 +94,11 @@ COMMAND_ID_RANGE = range(0x100, 0x180)
 # Where the device keeps its mode and selected slot (not writable by a host:
 # the protocol's region field has 4 bits).
 SELECTION_REGION = 16
+# Where the device keeps its e-stop latch, so that a reset (watchdog,
+# brown-out) or a power cycle does not forget a stop (issue 25, item 7): one
+# byte 1 (latched) or 0, the source and whether the owner sent it. Anything
+# else read there is taken as latched: a latch is never guessed away.
+LATCH_REGION = 17
 # What a host may still send in local mode: it monitors and can stop; every
 # command that would drive or reconfigure the outputs is refused.
 LOCAL_MODE_ALLOWED = frozenset(
@@ -141,6 +147,7 @@ class ChannelState:
     # At its stance minimum since it last sat (``kernel.still_stood``): only
     # such a quadriceps may go back to the floor at once (the landing leg).
     stood: bool = False
+    ramp_from_ma: float = 0.0  # where a fallback's ramp starts (its hold level)
 
     @property
     def period_us(self) -> int:
@@ -269,6 +276,7 @@ class Firmware:
         }
         self._load_config()
         self._load_selection()
+        self._load_latch()
 
     # ------------------------------------------------------------------ helpers
     def _count(self, kind: str, n: int = 1) -> None:
@@ -424,6 +432,35 @@ class Firmware:
         self._log(
             now_us, "local_mode", slot=slot, program=image.core.name, kind=image.core.kind.label
         )
+
+    def _load_latch(self) -> None:
+        raw = self.store.read(LATCH_REGION)
+        if raw is None or raw == b"\x00":
+            return
+        source, by_owner = EStopSource.UNSPECIFIED, False
+        if len(raw) == 3 and raw[0] == 1:
+            with contextlib.suppress(ValueError):
+                source = EStopSource(raw[1])
+            by_owner = raw[2] == 1
+        self.state, self.estop_source, self.estop_by_owner = DeviceState.ESTOP, source, by_owner
+        if self.executor is not None:
+            self.executor.core.armed = False
+            self.executor.core.emergency_stop(0.0, "e-stop latched before the restart")
+        self._log(0, "estop_latch_kept", source=source.name, by_owner=int(by_owner))
+
+    def _persist_latch(self, latched: bool) -> None:
+        record = (
+            bytes([1, int(self.estop_source) & 0xFF, int(self.estop_by_owner)])
+            if latched
+            else b"\x00"
+        )
+        try:
+            self.store.write(LATCH_REGION, record)
+        except OSError as exc:
+            # The outputs are off already; a store that cannot be written is
+            # reported, and the latch still holds until this process ends.
+            self._count("store_errors")
+            log.error("e-stop latch not stored: %s", exc)
 
     def _persist_selection(self) -> None:
         slot = self.executor.slot if self.executor is not None else 0
@@ -895,6 +932,7 @@ class Firmware:
             raise Nack(NackCode.BAD_STATE, NackField.MESSAGE)
         self._power_down(DeviceState.DISARMED, now_us)
         self.estop_source, self.estop_by_owner = EStopSource.UNSPECIFIED, False
+        self._persist_latch(False)
 
     def _set_emg_stream(self, s: Mapping[str, float | int], now_us: int) -> None:
         mask, rate = int(s["channel_mask"]), int(s["sample_rate_hz"])
@@ -1095,6 +1133,8 @@ class Firmware:
             # The stop that entered ESTOP is the one reported: a later copy
             # (the host's session-less one) must not rewrite whose it was.
             self.estop_source, self.estop_by_owner = source, by_owner
+            self._power_down(DeviceState.ESTOP, now_us)
+            self._persist_latch(True)
         self._power_down(DeviceState.ESTOP, now_us)
         self.battery_sit_down = False
         if self.executor is not None:
@@ -1132,14 +1172,20 @@ class Firmware:
             return
         self._start_fallback(now_us)
 
-    def _start_fallback(self, now_us: int, grace_ms: int | None = None) -> None:
+    def _start_fallback(
+        self, now_us: int, grace_ms: int | None = None, never_raise: bool = False
+    ) -> None:
+        """``never_raise``: a patient already on his way down (SIT_DOWN) is
+        held and ramped from where he is, never pushed back up to the hold."""
         config = self.config
         assert config is not None  # armed implies a valid configuration
         self.battery_sit_down = False
         # End any swing: peroneal off, standing channels to their hold level.
         for ch in self.channels.values():
             cfg = ch.safety
-            ch.target_ma = cfg.hold_ma if cfg is not None and cfg.role.is_standing else 0.0
+            level = cfg.hold_ma if cfg is not None and cfg.role.is_standing else 0.0
+            ch.ramp_from_ma = min(level, ch.output_ma) if never_raise else level
+            ch.target_ma = ch.ramp_from_ma
         self.state = DeviceState.FALLBACK_HOLD
         self._set_phase(Phase.STANCE, now_us)
         self.fallback_started_us = now_us
@@ -1160,7 +1206,9 @@ class Firmware:
             for ch in self.channels.values():
                 cfg = ch.safety
                 ch.target_ma = (
-                    round(cfg.hold_ma * frac, 1) if cfg is not None and cfg.role.is_standing else 0
+                    round(ch.ramp_from_ma * frac, 1)
+                    if cfg is not None and cfg.role.is_standing
+                    else 0
                 )
             settled = all(ch.output_ma <= 0 for ch in self.channels.values())
             if elapsed_us >= grace_us + ramp_us and settled:
@@ -1249,8 +1297,10 @@ class Firmware:
             level is BatteryLevel.CRITICAL
             and self.state is DeviceState.ARMED
             and self.phase.is_standing
-            and self.phase is not Phase.SIT_DOWN
         ):
+            # Every armed standing phase, a sit-down included: a host that
+            # took over a fallback's ramp (SIT_DOWN) could hold him there
+            # until the pack browns out (issue 25, item 6).
             self._start_battery_sit_down(now_us)
 
     def _start_battery_sit_down(self, now_us: int) -> None:
@@ -1260,7 +1310,10 @@ class Firmware:
             phase=self.phase.name,
             usable_mah=round(self.battery.usable_mas() / 3600, 2),
         )
-        self._start_fallback(now_us, grace_ms=BATTERY_SIT_GRACE_MS)
+        # On the way up or down, he is sat down from where he is: never pushed
+        # up to the hold level first only to be ramped back down.
+        between = self.phase in (Phase.STAND_UP, Phase.SIT_DOWN)
+        self._start_fallback(now_us, grace_ms=BATTERY_SIT_GRACE_MS, never_raise=between)
         self.battery_sit_down = True
         if self.executor is not None:
             self.executor.core.emergency_stop(

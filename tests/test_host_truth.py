@@ -412,3 +412,31 @@ def test_a_disarmed_device_without_our_session_is_judged_only_on_its_safety_word
     )
     assert findings(told_loss, False) == [Finding.SESSION_LOST]
     assert findings(told_loss, True) == [Finding.DEVICE_DISARMED]
+
+
+def test_a_device_reset_while_latched_keeps_both_latches(running: Running) -> None:
+    """Issue 25, item 7: an e-stop survives a device reset on the device (its
+    stored latch) and on the host (the supervisor's latch is the clinician's,
+    not the device's); only the explicit reset clears them."""
+    loop, stim = running
+    press_run(loop)
+    assert eventually(lambda: loop.state.value == "STANCE", 3.0)
+    loop.post(loop.emergency_stop, EStopSource.CONSOLE, "test stop")
+    assert stim.wait_for(lambda s: s.device_state is DeviceState.ESTOP, 2.0)
+    transport = stim.link.transport
+    assert isinstance(transport, SimTransport)
+    # A device that forgot its latch (no stored copy): the host must not.
+    transport.device.store.regions.pop(17, None)
+    transport.device.restart(ResetReason.WATCHDOG)
+    assert eventually(
+        lambda: any("device reset (WATCHDOG)" in e["detail"] for e in loop.events), 2.0
+    ), list(loop.events)[-5:]
+    time.sleep(0.3)
+    assert loop.supervisor.latched is not None, "the host keeps its own latch"
+    assert any("still latched" in e["detail"] for e in loop.events)
+    loop.press(RawInput(loop.now_s(), Handle.RIGHT, Control.RUN, True))
+    time.sleep(0.3)
+    loop.press(RawInput(loop.now_s(), Handle.RIGHT, Control.RUN, False))
+    time.sleep(0.2)
+    assert loop.state is WalkerState.STANDBY, "no stand-up while latched"
+    assert all(v == 0 for v in loop.commanded_ma.values()), "nothing while latched"
