@@ -174,10 +174,9 @@ def test_the_latch_survives_a_watchdog_reset_until_the_owners_reset() -> None:
     assert d.cmd("Arm", armed=1) is NackCode.ESTOP_LATCHED
     assert d.phase(Phase.STAND_UP) is NackCode.ESTOP_LATCHED
     assert d.cmd("ResetEmergencyStop", confirm=RESET_CONFIRM) is NackCode.ACK
-    state = d.fw.state
-    assert state is DeviceState.DISARMED
+    assert d.fw.state in (DeviceState.DISARMED,)
     _restart(d)
-    assert d.fw.state is DeviceState.DISARMED, "and the reset is remembered too"
+    assert d.fw.state in (DeviceState.DISARMED,), "and the reset is remembered too"
 
 
 def test_the_latch_survives_a_power_cycle(tmp_path: Path) -> None:
