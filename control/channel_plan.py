@@ -80,4 +80,7 @@ def device_safety_config(
         ramp_down_ms=safe.ramp_down_ms,
         max_swing_ms=round(limits.max_swing_s * 1000),
         min_sit_down_ms=round(limits.min_sit_down_s * 1000),
+        min_double_stance_ms=round(limits.min_double_stance_s * 1000),
+        swing_window_ms=round(limits.swing_window_s * 1000),
+        max_swing_share_pct=limits.max_swing_share_pct,
     )

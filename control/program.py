@@ -66,6 +66,14 @@ class Limits(FrozenModel):
     min_sit_down_s: float = Field(
         2.0, ge=hw.MIN_SIT_DOWN_MS.lo / 1000, le=hw.MIN_SIT_DOWN_MS.hi / 1000
     )
+    # Swings over time (hal.swing_ledger): one leg cannot chain swings.
+    min_double_stance_s: float = Field(
+        0.2, ge=hw.MIN_DOUBLE_STANCE_MS.lo / 1000, le=hw.MIN_DOUBLE_STANCE_MS.hi / 1000
+    )
+    swing_window_s: float = Field(
+        10.0, ge=hw.SWING_WINDOW_MS.lo / 1000, le=hw.SWING_WINDOW_MS.hi / 1000
+    )
+    max_swing_share_pct: int = Field(60, ge=hw.MAX_SWING_SHARE_PCT.lo, le=hw.MAX_SWING_SHARE_PCT.hi)
 
 
 class WalkingProgram(FrozenModel):

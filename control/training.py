@@ -153,6 +153,9 @@ def core_program(program: TrainingProgram) -> CoreProgram:
         "repeat_every_s": adjust.repeat_every_s,
         "min_stance_ma": limits.min_stance_ma,
         "max_rise_ma_per_s": limits.max_rise_ma_per_s,
+        "min_double_stance_s": limits.min_double_stance_s,
+        "swing_window_s": limits.swing_window_s,
+        "max_swing_share_pct": limits.max_swing_share_pct,
     }
     if isinstance(program, WalkingProgram):
         levels: dict[str, float] = dict(program.stance.current_ma.items())

@@ -36,6 +36,11 @@ GRACE_MS = Span(0, 10_000)
 RAMP_DOWN_MS = Span(500, 10_000)
 MAX_SWING_MS = Span(200, 3000)
 MIN_SIT_DOWN_MS = Span(500, 10_000)
+# Swings over time (hal.swing_ledger): the least double stance between two
+# swings, the window a leg's swing share is judged over, and that share.
+MIN_DOUBLE_STANCE_MS = Span(100, 5000)
+SWING_WINDOW_MS = Span(2000, 60_000)
+MAX_SWING_SHARE_PCT = Span(10, 90)
 RISE_MA_PER_S = Span(1, 10_000)
 FALL_MA_PER_S = Span(1, 20_000)
 SEQUENCE_OFFSET_US = Span(0, 99_999)  # below one period at the lowest frequency

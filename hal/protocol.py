@@ -76,6 +76,8 @@ class NackField(IntEnum):
     SLOT = 37
     BATTERY = 38
     MODE = 39
+    DOUBLE_STANCE = 40
+    SWING_SHARE = 41
 
 
 class DeviceState(IntEnum):

@@ -2,7 +2,7 @@
 non-volatile store) and enforces it, whatever a host sends. The host builds it
 from the patient profile, the walking program and the hardware profile,
 checks it with ``problems`` and writes it in standby; the device checks it
-again with the same function before it commits it. Byte layout (version 1,
+again with the same function before it commits it. Byte layout (version 2,
 little endian; also in docs/protocol.md):
 
     offset size  field
@@ -13,7 +13,11 @@ little endian; also in docs/protocol.md):
     6      2     ramp_down_ms        then ramped to 0 over this
     8      2     max_swing_ms        the device ends a swing itself after this
     10     2     min_sit_down_ms     no standing channel falls faster than hold / this
-    12     16·N  one record per channel, channels 1..N in order:
+    12     2     min_double_stance_ms  a swing starts only this long after the last
+    14     2     swing_window_ms     a leg's swing share is judged over this window
+    16     1     max_swing_share_pct   at most this share of the window in swing
+    17     1     reserved (0)
+    18     16·N  one record per channel, channels 1..N in order:
       +0   1     channel
       +1   1     role (0 none, 1 quad_l, 2 quad_r, 3 peroneal_l, 4 peroneal_r,
                  5 gluteal_l, 6 gluteal_r)
@@ -36,9 +40,12 @@ from hal import hardware_limits as hw
 from hal.crc import crc32c
 from hal.errors import HalError
 from hal.protocol import NackField, Role
+from hal.swing_ledger import SwingBounds
 
-FORMAT_VERSION = 1
-HEADER = struct.Struct("<BBHHHHH")
+# Version 2 added the swing bounds over time (issue 25, item 2); a version-1
+# store reads as UNSUPPORTED_VERSION and the host writes the configuration again.
+FORMAT_VERSION = 2
+HEADER = struct.Struct("<BBHHHHHHHBB")
 RECORD = struct.Struct("<BBHHHHHHH")
 
 
@@ -93,7 +100,16 @@ class SafetyConfig:
     ramp_down_ms: int
     max_swing_ms: int
     min_sit_down_ms: int
+    min_double_stance_ms: int = 200
+    swing_window_ms: int = 10_000
+    max_swing_share_pct: int = 60
     version: int = FORMAT_VERSION
+
+    @property
+    def swing_bounds(self) -> SwingBounds:
+        return SwingBounds(
+            self.min_double_stance_ms * 1000, self.swing_window_ms * 1000, self.max_swing_share_pct
+        )
 
     # ------------------------------------------------------------ lookups
     def channel(self, number: int) -> ChannelSafety | None:
@@ -137,6 +153,10 @@ class SafetyConfig:
                 self.ramp_down_ms,
                 self.max_swing_ms,
                 self.min_sit_down_ms,
+                self.min_double_stance_ms,
+                self.swing_window_ms,
+                min(max(self.max_swing_share_pct, 0), 0xFF),
+                0,
             )
         )
         for ch in sorted(self.channels, key=lambda c: c.channel):
@@ -170,15 +190,17 @@ def from_bytes(data: bytes) -> SafetyConfig:
     by ``problems``)."""
     if len(data) < HEADER.size:
         raise ImageError(Problem(NackField.LENGTH, None, f"{len(data)} bytes is too short"))
-    version, count, hb, grace, ramp, swing, sit = HEADER.unpack_from(data)
-    if version != FORMAT_VERSION:
+    if data[0] != FORMAT_VERSION:
         raise ImageError(
             Problem(
                 NackField.IMAGE_VERSION,
                 None,
-                f"format version {version}; this device reads {FORMAT_VERSION}",
+                f"format version {data[0]}; this device reads {FORMAT_VERSION}",
             )
         )
+    version, count, hb, grace, ramp, swing, sit, double_stance, window, share, _ = (
+        HEADER.unpack_from(data)
+    )
     if not 1 <= count <= hw.MAX_CHANNELS:
         raise ImageError(
             Problem(NackField.CHANNEL_COUNT, None, f"{count} channels; allowed 1–{hw.MAX_CHANNELS}")
@@ -215,7 +237,18 @@ def from_bytes(data: bytes) -> SafetyConfig:
                 charge / 100,
             )
         )
-    return SafetyConfig(tuple(channels), hb, grace, ramp, swing, sit, version)
+    return SafetyConfig(
+        tuple(channels),
+        heartbeat_timeout_ms=hb,
+        grace_ms=grace,
+        ramp_down_ms=ramp,
+        max_swing_ms=swing,
+        min_sit_down_ms=sit,
+        min_double_stance_ms=double_stance,
+        swing_window_ms=window,
+        max_swing_share_pct=share,
+        version=version,
+    )
 
 
 def problems(config: SafetyConfig, channel_count: int, max_current_ma: float) -> list[Problem]:
@@ -243,11 +276,27 @@ def problems(config: SafetyConfig, channel_count: int, max_current_ma: float) ->
         ("ramp_down_ms", NackField.RAMP_DOWN, hw.RAMP_DOWN_MS),
         ("max_swing_ms", NackField.MAX_SWING, hw.MAX_SWING_MS),
         ("min_sit_down_ms", NackField.MIN_SIT_DOWN, hw.MIN_SIT_DOWN_MS),
+        ("min_double_stance_ms", NackField.DOUBLE_STANCE, hw.MIN_DOUBLE_STANCE_MS),
+        ("swing_window_ms", NackField.SWING_SHARE, hw.SWING_WINDOW_MS),
     )
     for name, fld, span in timing:
         value = getattr(config, name)
         if value not in span:
             bad(fld, None, f"{name} = {value}; allowed {span.text('ms')}")
+    if config.max_swing_share_pct not in hw.MAX_SWING_SHARE_PCT:
+        bad(
+            NackField.SWING_SHARE,
+            None,
+            f"max_swing_share_pct = {config.max_swing_share_pct}; allowed "
+            f"{hw.MAX_SWING_SHARE_PCT.text('%')}",
+        )
+    if config.swing_window_ms * config.max_swing_share_pct // 100 < config.max_swing_ms:
+        bad(
+            NackField.SWING_SHARE,
+            None,
+            f"a {config.max_swing_share_pct} % share of {config.swing_window_ms} ms is shorter "
+            f"than one swing of max_swing_ms {config.max_swing_ms}",
+        )
     if config.ramp_down_ms < config.min_sit_down_ms:
         bad(
             NackField.RAMP_DOWN,

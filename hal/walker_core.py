@@ -36,6 +36,7 @@ from enum import Enum, IntEnum
 
 from hal.events import EventKind
 from hal.protocol import Control, Handle, Phase
+from hal.swing_ledger import SwingBounds, SwingLedger
 from hal.walker import ConditionerSettings, InputEvent, InputEventKind
 
 SIDE = {Handle.LEFT: "l", Handle.RIGHT: "r"}
@@ -100,6 +101,10 @@ class CoreProgram:
     repeat_every_s: float = 0.25
     min_stance_ma: float = 60.0
     max_rise_ma_per_s: float = 1200.0
+    # Swings over time (hal.swing_ledger), as the device stores them.
+    min_double_stance_s: float = 0.2
+    swing_window_s: float = 10.0
+    max_swing_share_pct: int = 60
     # STAND: timed standing bouts and seated rests
     stand_s: float = 0.0
     rest_s: float = 0.0
@@ -113,6 +118,14 @@ class CoreProgram:
     repetitions: int = 0
     alternate: bool = False
     total_s: float = 0.0
+
+    @property
+    def swing_bounds(self) -> SwingBounds:
+        return SwingBounds(
+            round(self.min_double_stance_s * 1e6),
+            round(self.swing_window_s * 1e6),
+            self.max_swing_share_pct,
+        )
 
     @property
     def cycle_s(self) -> float:
@@ -197,6 +210,7 @@ class WalkerCore:
             if name in channels:
                 self.levels[name] = min(value, self._ceiling(name))
         self.selected: dict[Handle, str | None] = {Handle.LEFT: None, Handle.RIGHT: None}
+        self.swings = SwingLedger()
         self._sit_from: dict[str, float] = {}
         self._return_role: str | None = None
         self._return_since_s = 0.0
@@ -228,6 +242,13 @@ class WalkerCore:
 
     def _go(self, t_s: float, state: WalkerState, why: str) -> None:
         self._emit(t_s, EventKind.TRANSITION, f"{self.state.value} -> {state.value}: {why}")
+        now_us = round(t_s * 1e6)
+        if self.state.phase.swing_side:
+            self.swings.end(now_us)
+        if state.phase.swing_side:
+            self.swings.start(state.phase.swing_side, now_us)
+        if state is WalkerState.STANDBY:
+            self.swings.clear()
         self.state = state
         self.state_since_s = t_s
         self._onset_from_s = None
@@ -369,6 +390,10 @@ class WalkerCore:
             )
             return
         side = SIDE[ev.handle]
+        refused = self.swings.refusal(side, round(ev.t_s * 1e6), self.spec.swing_bounds)
+        if refused is not None:
+            self._emit(ev.t_s, EventKind.REFUSED, f"{name}: {refused[1]}")
+            return
         self._go(
             ev.t_s,
             WalkerState.SWING_LEFT if side == "l" else WalkerState.SWING_RIGHT,

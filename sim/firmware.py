@@ -68,6 +68,7 @@ from hal.safety_config import (
     problems,
 )
 from hal.sequence import Verdict
+from hal.swing_ledger import SwingLedger
 from hal.walker_core import ProgramKind
 from sim import kernel
 from sim.battery import LOW_PCT, Pack
@@ -214,6 +215,7 @@ class Firmware:
     fallback_grace_ms: int = 0
     fallback_ramp_ms: int = 0
     swing_ended_by_device: bool = False
+    swings: SwingLedger = field(default_factory=SwingLedger)
     battery: Pack = field(default_factory=Pack)
     train_epoch_us: int = 0
     log: deque[LogEntry] = field(default_factory=lambda: deque(maxlen=200_000))
@@ -323,6 +325,12 @@ class Firmware:
 
     def _set_phase(self, phase: Phase, now_us: int) -> None:
         if phase is not self.phase:
+            if self.phase.swing_side:
+                self.swings.end(now_us)
+            if phase.swing_side:
+                self.swings.start(phase.swing_side, now_us)
+            if phase is Phase.STANDBY:
+                self.swings.clear()
             self.phase, self.phase_since_us = phase, now_us
 
     def _power_down(self, state: DeviceState, now_us: int) -> None:
@@ -866,6 +874,14 @@ class Firmware:
         kernel's phase rules, then the battery's (no stand-up it cannot finish)."""
         outputs = {c: ch.output_ma for c, ch in self.channels.items()}
         kernel.check_phase(self.config, self.state, self.phase, new, targets, outputs)
+        side = new.swing_side
+        if side and self.phase is not new and self.config is not None:
+            refused = self.swings.refusal(side, now_us, self.config.swing_bounds)
+            if refused is not None:
+                kind, why = refused
+                self._log(now_us, "swing_refused", side=side, why=why)
+                fld = NackField.DOUBLE_STANCE if kind == "double_stance" else NackField.SWING_SHARE
+                raise Nack(NackCode.PHASE_RULE, fld)
         starting = new is Phase.STAND_UP and self.phase is not Phase.STAND_UP
         if starting and self.stand_up_block() is not None:
             raise Nack(NackCode.BATTERY, NackField.BATTERY)
@@ -1222,12 +1238,19 @@ class Firmware:
         config = self.config
         if config is None or not self.phase.swing_side or self.state is not DeviceState.ARMED:
             return
-        if now_us - self.phase_since_us < config.max_swing_ms * 1000:
+        too_long = now_us - self.phase_since_us >= config.max_swing_ms * 1000
+        over_share = self.swings.over_budget(now_us, config.swing_bounds)
+        if not too_long and not over_share:
             return
         self._enter_stance(restore=True)
         self.swing_ended_by_device = True
         self._count("swings_ended_by_device")
-        self._log(now_us, "swing_ended_by_device", max_swing_ms=config.max_swing_ms)
+        self._log(
+            now_us,
+            "swing_ended_by_device",
+            max_swing_ms=config.max_swing_ms,
+            why="max_swing" if too_long else "swing_share",
+        )
         self._set_phase(Phase.STANCE, now_us)
 
     # ---------------------------------------------------------------- battery

@@ -862,16 +862,19 @@ def test_packing_refuses_values_the_bits_cannot_hold() -> None:
 def test_safety_image_layout() -> None:
     config = walking_config()
     image = config.image()
-    assert len(image) == 12 + 16 * 6 == 108
-    assert image[0:2] == bytes([1, 6])
+    assert len(image) == 18 + 16 * 6 == 114
+    assert image[0:2] == bytes([2, 6])
     assert int.from_bytes(image[2:4], "little") == config.heartbeat_timeout_ms
-    quad_r = image[12 + 16 : 12 + 32]
+    assert int.from_bytes(image[12:14], "little") == config.min_double_stance_ms
+    assert int.from_bytes(image[14:16], "little") == config.swing_window_ms
+    assert image[16:18] == bytes([config.max_swing_share_pct, 0])
+    quad_r = image[18 + 16 : 18 + 32]
     assert quad_r[0:2] == bytes([QUAD_R, 2])
     assert int.from_bytes(quad_r[2:4], "little") == round(QUAD_CEILING_MA * 10)
     assert int.from_bytes(quad_r[4:6], "little") == round(QUAD_STANCE_MIN_MA * 10)
     assert int.from_bytes(quad_r[6:8], "little") == round(QUAD_HOLD_MA * 10)
     data = chunks(image)
-    assert len(data) == 27
+    assert len(data) == 29  # 114 bytes: 28 whole chunks and a half one
     assert data[3] == int.from_bytes(image[12:16], "little")
     assert chunks(b"\x01\x02\x03\x04\x05") == [0x04030201, 0x05]
 
@@ -1089,7 +1092,7 @@ def test_safety_configuration_stored_and_confirmed_by_its_crc(peer: HostPeer) ->
     assert device is not None and not device.signals["error_flags"] & ErrorFlag.NO_VALID_CONFIG
     assert_ack(peer.arm(True), Code.ACK)
     assert_ack(
-        peer.command("StoreBegin", region=0, length_bytes=108), Code.BAD_STATE, Detail.REGION
+        peer.command("StoreBegin", region=0, length_bytes=114), Code.BAD_STATE, Detail.REGION
     )
     assert_ack(peer.arm(False), Code.ACK)
 
@@ -1098,17 +1101,17 @@ def test_refused_images_leave_the_stored_one(peer: HostPeer) -> None:
     config = configured(peer)
     image = config.image()
     assert_ack(
-        peer.command("StoreBegin", region=9, length_bytes=108), Code.STORE_ERROR, Detail.REGION
+        peer.command("StoreBegin", region=9, length_bytes=114), Code.STORE_ERROR, Detail.REGION
     )
     assert_ack(
-        peer.command("StoreBegin", region=0, length_bytes=109), Code.STORE_ERROR, Detail.LENGTH
+        peer.command("StoreBegin", region=0, length_bytes=115), Code.STORE_ERROR, Detail.LENGTH
     )
     assert_ack(
         peer.command("StoreWrite", region=0, chunk=0, data=0), Code.STORE_ERROR, Detail.REGION
     )
     assert_ack(peer.command("StoreBegin", region=0, length_bytes=len(image)), Code.ACK)
     assert_ack(
-        peer.command("StoreWrite", region=0, chunk=27, data=0), Code.STORE_ERROR, Detail.CHUNK
+        peer.command("StoreWrite", region=0, chunk=29, data=0), Code.STORE_ERROR, Detail.CHUNK
     )
     assert_ack(peer.command("StoreWrite", region=0, chunk=0, data=chunks(image)[0]), Code.ACK)
     assert_ack(
@@ -1135,9 +1138,18 @@ def test_refused_images_leave_the_stored_one(peer: HostPeer) -> None:
     assert_ack(
         peer.store_safety_config(no_stance_min.image()), Code.STORE_ERROR, Detail.STANCE_MIN, QUAD_R
     )
-    bad_version = replace(config, format_version=2)
+    bad_version = replace(config, format_version=3)
     assert_ack(
         peer.store_safety_config(bad_version.image()), Code.STORE_ERROR, Detail.IMAGE_VERSION
+    )
+    # A version-1 image (the layout before the swing bounds) is refused too.
+    v1 = bytes([1]) + config.image()[1:12] + config.image()[18:]
+    assert_ack(peer.store_safety_config(v1), Code.STORE_ERROR, Detail.IMAGE_VERSION)
+    chained = replace(config, min_double_stance_ms=20)
+    assert_ack(peer.store_safety_config(chained.image()), Code.STORE_ERROR, Detail.DOUBLE_STANCE)
+    share_below_a_swing = replace(config, swing_window_ms=2000, max_swing_share_pct=10)
+    assert_ack(
+        peer.store_safety_config(share_below_a_swing.image()), Code.STORE_ERROR, Detail.SWING_SHARE
     )
     # Both within their own ranges, but ramp_down_ms < min_sit_down_ms.
     ramp_too_short = replace(config, ramp_down_ms=700, min_sit_down_ms=800)
@@ -1166,8 +1178,10 @@ def test_stand_up_with_pulse_sync_at_the_commanded_rate_and_sequence(peer: HostP
     time.sleep(1.2)
     left = pulses(peer.frames[start:], QUAD_L)
     right = pulses(peer.frames[start:], QUAD_R)
-    # ...and entering STANCE raises it to the stance minimum, at once.
-    assert right and all(current >= round(QUAD_STANCE_MIN_MA * 10) for _, current in right)
+    # ...and entering STANCE raises it to the stance minimum at its rise rate
+    # (it has not stood yet: "Output stage"), so from the second pulse on
+    # (40 ms at 25 Hz covers the 20 mA climb) it is at least that.
+    assert right and all(current >= round(QUAD_STANCE_MIN_MA * 10) for _, current in right[1:])
     assert left and all(current == 600 for _, current in left)
     period_us = 40_000  # 25 Hz
     for train in (left, right):

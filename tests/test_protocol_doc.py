@@ -85,7 +85,7 @@ def test_stated_sizes() -> None:
     assert f"longer than {MAX_ENCODED} bytes" in DOC
     assert f"Longest frame on the wire: {MAX_WIRE_BYTES} bytes" in DOC
     assert (
-        f"`12 + 16·N` bytes for N channels (N = the device's\nchannel count; {image_size(6)}" in DOC
+        f"`18 + 16·N` bytes for N channels (N = the device's\nchannel count; {image_size(6)}" in DOC
     )
     assert f"length 1–{MAX_IMAGE_BYTES} bytes" in DOC
     config = standard_config()

@@ -300,6 +300,12 @@ class Detail(IntEnum):
     IMAGE_INCOMPLETE = 33
     CHANNEL_COUNT = 34
     STORE = 35
+    PROGRAM = 36
+    SLOT = 37
+    BATTERY = 38
+    MODE = 39
+    DOUBLE_STANCE = 40
+    SWING_SHARE = 41
 
 
 class ConfigState(IntEnum):

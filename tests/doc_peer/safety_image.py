@@ -1,6 +1,6 @@
 """The safety configuration image, store region 0 (docs/protocol.md, "The safety configuration").
 
-Version 1, little-endian: a 12-byte device header, then one 16-byte record
+Version 2, little-endian: an 18-byte device header, then one 16-byte record
 per channel. Values are kept in the page's wire units (0.1 mA, mA/s,
 0.01 mA, 0.01 uC) so the image is exactly what the caller wrote.
 """
@@ -13,8 +13,8 @@ from dataclasses import dataclass
 from tests.doc_peer.catalog import Role
 from tests.doc_peer.codec import crc32c
 
-FORMAT_VERSION = 1
-HEADER = struct.Struct("<BBHHHHH")
+FORMAT_VERSION = 2
+HEADER = struct.Struct("<BBHHHHHHHBB")
 RECORD = struct.Struct("<BBHHHHHHH")
 CHUNK_BYTES = 4
 
@@ -53,6 +53,9 @@ class SafetyConfig:
     max_swing_ms: int
     min_sit_down_ms: int
     channels: tuple[ChannelRecord, ...]
+    min_double_stance_ms: int = 200
+    swing_window_ms: int = 10_000
+    max_swing_share_pct: int = 60
     format_version: int = FORMAT_VERSION
 
     def image(self) -> bytes:
@@ -64,6 +67,10 @@ class SafetyConfig:
             self.ramp_down_ms,
             self.max_swing_ms,
             self.min_sit_down_ms,
+            self.min_double_stance_ms,
+            self.swing_window_ms,
+            self.max_swing_share_pct,
+            0,
         )
         return header + b"".join(record.pack() for record in self.channels)
 
