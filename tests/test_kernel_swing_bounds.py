@@ -171,9 +171,8 @@ def test_the_host_walker_core_refuses_the_same_swings() -> None:
     fsm.tick(t)
     fsm.on_event(InputEvent(t, Handle.RIGHT, Control.SWING, InputEventKind.PRESS))
     demand = fsm.tick(t)
-    assert fsm.state is WalkerState.STANCE
+    assert demand.state is WalkerState.STANCE
     assert any("double stance" in e.detail for e in demand.events), demand.events
     t = round(landed + 0.25, 3)
     fsm.on_event(InputEvent(t, Handle.RIGHT, Control.SWING, InputEventKind.PRESS))
-    fsm.tick(t)
-    assert fsm.state is WalkerState.SWING_RIGHT
+    assert fsm.tick(t).state is WalkerState.SWING_RIGHT
