@@ -506,7 +506,9 @@ class HostLoop:
                 f"{ev.handle.name.lower()} {ev.control.name.lower()} {ev.kind.value}",
             )
             if self._is_estop_chord(ev):
-                self.emergency_stop(EStopSource.WALKER, "both swing buttons")
+                # Standing: a controlled sit-down (category 1); seated: a stop.
+                if self.fsm.walker_stop(t, "both swing buttons"):
+                    self.emergency_stop(EStopSource.WALKER, "both swing buttons")
                 continue
             self.fsm.on_event(ev)
         demand = self.fsm.tick(t)

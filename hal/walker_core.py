@@ -211,6 +211,7 @@ class WalkerCore:
                 self.levels[name] = min(value, self._ceiling(name))
         self.selected: dict[Handle, str | None] = {Handle.LEFT: None, Handle.RIGHT: None}
         self.swings = SwingLedger()
+        self._sit_after_return = False  # a walker stop during a swing
         self._sit_from: dict[str, float] = {}
         self._return_role: str | None = None
         self._return_since_s = 0.0
@@ -531,6 +532,12 @@ class WalkerCore:
             and t_s - self._return_since_s >= p.quad_return_ramp_s - EPS_S
         ):
             self._return_role = None
+        if self._sit_after_return and self.state is WalkerState.STANCE:
+            if self._return_role is None:
+                self._sit_after_return = False
+                self._sit_down(t_s, "walker stop: the landing leg is back on")
+        elif self._sit_after_return:
+            self._sit_after_return = False  # an e-stop or a take-over came first
         if self.exercising:
             self._exercise_time(t_s)
         if self._rest_until_s is not None and t_s >= self._rest_until_s - EPS_S:
@@ -582,6 +589,28 @@ class WalkerCore:
         self._exercise_from_s = self._stopping_from_s = None
         self._stop_levels = {}
         self._emit(t_s, EventKind.PROGRAMME, why)
+
+    def walker_stop(self, t_s: float, why: str) -> bool:
+        """The walker's two-button chord (docs/safety.md, "Two kinds of
+        stop"). A hurried step or a chattering contact makes it, so it must
+        not drop a standing patient: standing, it is a controlled sit-down on
+        the programme's sit-down ramp (stop category 1 of IEC 60204-1): from
+        a swing the swing ends first and the sit-down follows once the
+        landing quadriceps is back on; already sitting down, it changes
+        nothing. Seated (or in a seated exercise) it is a stop: True, the
+        caller cuts every output (category 0)."""
+        if self.state is WalkerState.STANDBY:
+            return True
+        if self.state is WalkerState.SIT_DOWN:
+            self._emit(t_s, EventKind.REFUSED, f"{why}: already sitting down")
+            return False
+        self._emit(t_s, EventKind.PROGRAMME, f"{why}: walker stop, sitting down")
+        if self.state in (WalkerState.SWING_LEFT, WalkerState.SWING_RIGHT):
+            self.end_swing_now(t_s, f"{why}: swing ended to sit down")
+            self._sit_after_return = True
+            return False
+        self._sit_down(t_s, why)
+        return False
 
     def end_swing_now(self, t_s: float, why: str) -> None:
         """Called when the supervisor cut a swing short."""

@@ -57,9 +57,11 @@ class LocalExecutor:
         for ev in self.conditioner.tick(t_s):
             step.inputs.append(ev)
             if self.chord.is_chord(ev):
-                step.estop = True
-                self.core.armed = False
-                self.core.emergency_stop(t_s, "both swing buttons")
+                # Standing: a controlled sit-down; seated: a stop (walker_stop).
+                if self.core.walker_stop(t_s, "both swing buttons"):
+                    step.estop = True
+                    self.core.armed = False
+                    self.core.emergency_stop(t_s, "both swing buttons")
                 continue
             if (
                 not self.core.armed

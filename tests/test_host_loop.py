@@ -68,10 +68,28 @@ def test_stand_step_sit_on_the_virtual_stimulator(loop: HostLoop) -> None:
     # Lateness is a benchmark figure (bench/loop_timing.py), not a test bound.
 
 
-def test_walker_estop_chord(loop: HostLoop) -> None:
+def test_walker_chord_while_standing_sits_the_patient_down(loop: HostLoop) -> None:
+    """Issue 25, item 4: the two-button chord a hurried step makes is a
+    controlled sit-down while standing (category 1), never a cut."""
     raws = press(0.1, R, Control.RUN) + press(1.0, L, Control.SWING) + press(1.1, R, Control.SWING)
     loop.script = ScriptedSource(sorted(raws, key=lambda r: r.t_s))
-    loop.run(until=lambda h: h.now_s() > 1.5)
+    loop.run(until=lambda h: h.now_s() > 2.4)
+    assert not loop.supervisor.latched
+    assert not any(e["kind"] == "estop" for e in loop.events)
+    assert any("walker stop, sitting down" in e["detail"] for e in loop.events)
+    assert loop.state is WalkerState.STANDBY, "sat down on the programme's ramp"
+    sitting = [r for r in loop.timeline if r.state == "SIT_DOWN"]
+    assert len(sitting) >= 5, "a ramp, not a cut"
+    quad = [r.commanded_ma[1] for r in sitting]
+    assert quad[0] > 0 and all(b <= a + 1e-9 for a, b in itertools.pairwise(quad))
+    assert isinstance(loop.stim, StimulatorClient)
+    assert loop.stim.device_state is not DeviceState.ESTOP
+
+
+def test_walker_chord_while_seated_is_a_stop(loop: HostLoop) -> None:
+    raws = press(0.1, L, Control.SWING) + press(0.2, R, Control.SWING)
+    loop.script = ScriptedSource(sorted(raws, key=lambda r: r.t_s))
+    loop.run(until=lambda h: h.now_s() > 0.6)
     assert loop.supervisor.latched
     assert isinstance(loop.stim, StimulatorClient)
     assert loop.stim.wait_for(lambda s: s.device_state is DeviceState.ESTOP, 1.0)

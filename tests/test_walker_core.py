@@ -214,8 +214,9 @@ def run_host(name: str, script: list[tuple[int, int, Handle, Control]], ticks: i
                 conditioner.feed(RawInput(t, handle, control, False))
         for ev in conditioner.tick(t):
             if chord.is_chord(ev):
-                fsm.emergency_stop(t, "both swing buttons")
-                fsm.armed = False
+                if fsm.walker_stop(t, "both swing buttons"):
+                    fsm.emergency_stop(t, "both swing buttons")
+                    fsm.armed = False
                 continue
             fsm.on_event(ev)
         demand = fsm.tick(t)

@@ -91,9 +91,23 @@ def test_host_killed_while_standing(session: Session) -> None:
     assert log["host_link_lost"]["phase"] == "STANCE"
 
 
-def test_walker_estop_sets_every_output_to_zero(session: Session) -> None:
+def test_walker_chord_while_standing_is_a_controlled_sit_down(session: Session) -> None:
+    """Issue 25, item 4, end to end (device in its own process over a pty):
+    the chord while standing sits the patient down on the programme's ramp;
+    no e-stop, no output cut."""
     session.send(cmd="press", handle="right", control="run")
     session.transition("STANCE")
+    session.send(cmd="press", handle="left", control="swing")
+    session.send(cmd="press", handle="right", control="swing")
+    session.transition("SIT_DOWN")
+    session.transition("STANDBY")
+    time.sleep(0.2)
+    log = session.device_log()
+    assert not [r for r in log if r["event"] == "estop"], "no stop: a sit-down"
+    assert not session.status()["latched"]
+
+
+def test_walker_chord_while_seated_sets_every_output_to_zero(session: Session) -> None:
     session.send(cmd="press", handle="left", control="swing")
     session.send(cmd="press", handle="right", control="swing")
     session.wait(lambda m: m.get("kind") == "estop")
