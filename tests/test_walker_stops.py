@@ -130,7 +130,7 @@ def test_in_local_mode_the_chord_sits_the_patient_down_on_the_device() -> None:
     events = [e.event for e in d.fw.log]
     assert "estop" not in events
     assert Phase.SIT_DOWN in phases
-    assert d.fw.phase is Phase.STANDBY and d.fw.state is DeviceState.ARMED
+    assert (d.fw.phase, d.fw.state) == (Phase.STANDBY, DeviceState.ARMED)
 
 
 def test_in_local_mode_the_chord_seated_is_a_stop() -> None:
