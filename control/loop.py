@@ -385,7 +385,15 @@ class HostLoop:
         if self.stim.device_view().state is DeviceState.ESTOP:
             # Until the device says it is reset, its latch is ours, not news.
             self._reset_pending = True
-            self._submit(("reset",), "reset e-stop", self.stim.reset_emergency_stop)
+
+            def reset_now() -> None:
+                # After a stall (the console's STOP while the loop was stopped)
+                # the device has ended our session: only its owner may reset.
+                if not self.stim.device_view().session_open:
+                    self.stim.connect(timeout_s=0.5)
+                self.stim.reset_emergency_stop()
+
+            self._submit(("reset",), "reset e-stop", reset_now)
         self.supervisor.reset()
         self._disarmed_by_us = True
         self._arm_acked_s = None

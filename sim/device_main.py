@@ -12,6 +12,8 @@
                                        selection, which arms)
     fes device ... --battery-pct P     start with the pack at P % charge
     kill -USR1 <pid>                   press the device's own emergency-stop button
+    fes device ... --stop-input PATH   serve the device's wired stop input on this Unix
+                                       socket (the console's STOP: hal/stop_input.py)
     fes device --rehastim2 pty         a RehaStim 2 emulator (ScienceMode2) on a pty
     fes device --rehastim2 --tcp 127.0.0.1:7001   ... on a TCP port (host: rehastim2:socket://...)
 
@@ -32,6 +34,7 @@ import can
 from hal.config_loader import ConfigError, load_model
 from hal.os_priority import realtime_or_nice
 from hal.profile import HardwareProfile, default_hardware_profile
+from hal.stop_input import DeviceReport, StopInputServer
 from hal.streams import FdStream
 from hal.transport import CanFrameTransport, FrameTransport, SerialFrameTransport
 from hal.walker import load_script
@@ -99,6 +102,12 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         help="write what a bench DAQ on the outputs would record (sampled current, live)",
     )
     parser.add_argument(
+        "--stop-input",
+        metavar="PATH",
+        help="serve the wired stop input (stop category 0, latched; answered with the "
+        "device's state once it took effect) on this Unix socket",
+    )
+    parser.add_argument(
         "--late-fallback-ms",
         type=int,
         default=0,
@@ -138,6 +147,26 @@ def open_device_transport(args: argparse.Namespace) -> tuple[FrameTransport, str
 # laptop must not starve it (its lateness would look like link faults). Below
 # the host loop's priority (20), above everything normal.
 DEVICE_FIFO_PRIORITY = 15
+
+
+def device_report(runner: DeviceRunner) -> DeviceReport:
+    """The stop input's feedback line: the device's state as its firmware
+    holds it (read from another thread; each field is one attribute read)."""
+    fw = runner.firmware
+    return DeviceReport(
+        state=fw.state.name,
+        estop_source=fw.estop_source.name,
+        max_output_ma=max((ch.output_ma for ch in list(fw.channels.values())), default=0.0),
+        device_time_us=runner.now_us(),
+    )
+
+
+def serve_stop_input(path: str, runner: DeviceRunner) -> StopInputServer:
+    """The wired stop input of the virtual stimulator: wired to the device's
+    stop circuit beside its own button (what ``kill -USR1`` presses), so the
+    device reports it as DEVICE_BUTTON; pressed on the device's own thread
+    at its next tick."""
+    return StopInputServer(path, runner.press_estop_button, lambda: device_report(runner))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -212,8 +241,16 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGUSR1, lambda signum, frame: runner.press_estop_button())
     runner.start()
+    try:
+        stop_input = serve_stop_input(args.stop_input, runner) if args.stop_input else None
+    except OSError as exc:
+        runner.close()
+        print(f"fes device: --stop-input {args.stop_input}: {exc.strerror}", file=sys.stderr)
+        return 2
     print(f"READY {address}", flush=True)
     done.wait()
+    if stop_input is not None:
+        stop_input.close()
     runner.close()
     if runner.daq is not None:
         runner.daq.close()
@@ -229,6 +266,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.rehastim2:
         if args.serial or args.can:
             parser.error("--rehastim2 serves a pty, or a TCP port with --tcp")
+        if args.stop_input:
+            parser.error("--stop-input: the RehaStim 2 emulator has no stop input")
         from sim.rehastim2_main import serve
 
         return serve(args.tcp, args.log)

@@ -134,6 +134,31 @@ def test_invalid_ceiling_is_refused_and_a_valid_one_reaches_the_device(live: Liv
     )
 
 
+def test_a_profile_not_in_use_is_refused_as_the_one_in_use_is(live: Live) -> None:
+    """Both quadriceps ceilings 0 (holds 0, so the schema alone passes it):
+    the device would refuse the configuration built from it (STANCE_MIN),
+    so the server refuses it, 422 naming the fields, for a profile not in
+    use exactly as for the one in use; nothing is saved."""
+    client, state = live
+    for name in ("second-patient.yaml", "demo-patient.yaml"):
+        path = state.config.patients_dir / name
+        before = path.read_text()
+        profile = client.get(f"/api/profiles/{name}").json()
+        for ch in profile["channels"]:
+            if ch["role"] in ("quad_l", "quad_r"):
+                ch["ceiling_ma"] = 0
+                ch["hold_current_ma"] = 0
+        r = client.put(f"/api/profiles/{name}", json=profile)
+        assert r.status_code == 422, (name, r.json())
+        error = r.json()["error"]
+        assert "channels[0].ceiling_ma = 0" in error and "channels[1].ceiling_ma = 0" in error
+        assert "stance minimum" in error and "STANCE_MIN" in error, error
+        assert path.read_text() == before, f"{name}: nothing saved"
+        assert any(f"profile {name} refused" in e.get("detail", "") for e in state.events), (
+            "the refusal is in the session's events"
+        )
+
+
 def standing(client: TestClient, state: ConsoleState) -> None:
     """Each test stands the patient up itself if the one before sat him down."""
     if state.telemetry and state.telemetry[-1]["state"] == "STANDBY":

@@ -242,7 +242,7 @@ def test_stop_esc_reset_and_styles(page_and_console: PageAndConsole) -> None:
         timeout=5_000,
     )
     note = page.locator("#log .note", has_text="rise to 160 mA limited")
-    fault = page.locator("#log .fault", has_text="estop: console").first
+    fault = page.locator("#log .fault", has_text="estop:").first
     expect(note.locator(".tag")).to_have_text("note")
     expect(fault.locator(".tag")).to_have_text("FAULT")
     note_color = note.evaluate("e => getComputedStyle(e).color")

@@ -95,7 +95,8 @@ def test_kill_9_of_the_device(tmp_path: Path, seed: int) -> None:
         # the loop keeps running and says so: the 250 ms timeout, plus the
         # 50 ms telemetry period and scheduling on a loaded 2-core machine
         assert (lost - t_kill) / 1e6 < 250 + 400
-        assert post(c, "/api/estop", {}) == 200  # the console still answers
+        # The console still answers: a dead device cannot confirm the stop.
+        assert post(c, "/api/estop", {}) == 504
     assert records(c.db)
 
 

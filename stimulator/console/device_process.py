@@ -12,6 +12,15 @@ standing patient down keeps its device until it has finished, and then
 neither the loop nor the device outlives the console. The keeper learns
 which loops to wait for from ``watch PID`` lines on its stdin.
 
+The console's STOP has a path of its own to this device, the way a wired
+stop input has on real hardware (hal/stop_input.py, docs/safety.md): the
+device serves its stop input on a Unix socket in a private directory the
+keeper makes (mode 0700, removed when the keeper ends), the keeper prints
+its path (``STOP-INPUT PATH``) after the device's ``READY`` line, and
+:meth:`DeviceProcess.press_stop` presses it and returns the device's own
+answer. The console checks at start that the input answers: a stop path
+never tried is no stop path.
+
 Its log (JSON lines, flushed per line) doubles as the bench's force
 transducers: ``BenchTail`` follows it and hands on each ``plant_force_n``."""
 
@@ -21,9 +30,11 @@ import argparse
 import contextlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -31,12 +42,14 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from hal import stop_input
 from hal.deadline import wait_until
 from stimulator import lifetime
 from stimulator.errors import StimulatorError
 
 LOOP_GRACE_S = 30.0  # longest a host loop may take to sit a patient down and leave
 DEVICE_STOP_S = 5.0
+STOP_INPUT_CHECK_S = 2.0  # the start-up check of the stop input (a loaded laptop)
 
 
 class DeviceStartError(StimulatorError, RuntimeError):
@@ -64,6 +77,16 @@ class DeviceProcess:
             self.proc.wait()
             raise DeviceStartError(f"the virtual stimulator did not start: {line!r}")
         self.address = line.removeprefix("READY ")
+        self.stop_input = self.proc.stdout.readline().strip().removeprefix("STOP-INPUT ")
+        check = stop_input.status(self.stop_input, STOP_INPUT_CHECK_S)
+        if check.report is None:
+            self.stop()
+            raise DeviceStartError(f"the virtual stimulator's stop input: {check.why}")
+
+    def press_stop(self, timeout_s: float) -> stop_input.StopAnswer:
+        """Press the device's stop input (not through the host loop) and
+        wait at most ``timeout_s`` for the device's own confirmation."""
+        return stop_input.press(self.stop_input, timeout_s)
 
     def watch(self, pid: int) -> None:
         """The keeper keeps the device until this loop has left."""
@@ -115,11 +138,19 @@ def keeper_main(argv: list[str] | None = None) -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    stop_dir = Path(tempfile.mkdtemp(prefix="fes-stop-"))  # 0700: the console user's alone
+    try:
+        return _keep(args, stop, stop_dir / "stop.sock")
+    finally:
+        shutil.rmtree(stop_dir, ignore_errors=True)
+
+
+def _keep(args: argparse.Namespace, stop: threading.Event, stop_path: Path) -> int:
     device = subprocess.Popen(
         lifetime.child_argv(
             [
                 sys.executable, "-m", "stimulator.cli", "device", "--serial", "pty", "--plant",
-                "--profile", args.profile, "--log", args.log,
+                "--profile", args.profile, "--log", args.log, "--stop-input", str(stop_path),
             ]
         ),
         stdout=subprocess.PIPE,
@@ -128,6 +159,7 @@ def keeper_main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     assert device.stdout is not None
     print(device.stdout.readline().strip(), flush=True)
+    print(f"STOP-INPUT {stop_path}", flush=True)
     watched: set[int] = set()
 
     def read_stdin() -> None:

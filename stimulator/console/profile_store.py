@@ -11,9 +11,13 @@ from typing import Any
 
 import yaml
 
-from hal.config_loader import ConfigError, validate_model
+from control.channel_plan import device_safety_config
+from control.program import WalkingProgram
+from hal.config_loader import ConfigError, load_model, validate_model
 from hal.profile import HardwareProfile
-from stimulator.patient import PatientProfile, load_patient
+from hal.protocol import NackField
+from hal.safety_config import problems
+from stimulator.patient import PatientProfile, channel_plans, load_patient
 from stimulator.progress import (
     COLUMNS,
     load_progress,
@@ -24,15 +28,29 @@ from stimulator.progress import (
     write_csv,
 )
 
+# The profile's field behind each field the device's configuration check
+# names (hal.safety_config): a ceiling below the stance minimum is the
+# ceiling's problem in the clinician's file.
+PROFILE_FIELD = {
+    NackField.CEILING: "ceiling_ma",
+    NackField.STANCE_MIN: "ceiling_ma",
+    NackField.HOLD_CURRENT: "hold_current_ma",
+    NackField.CHARGE: "pulse_width_us",
+}
+
 
 @dataclass
 class ProfileStore:
-    """Profiles in ``patients_dir``, checked against ``hardware`` before
-    anything is written; ``say`` puts a line in the session's events."""
+    """Profiles in ``patients_dir``, checked before anything is written
+    (schema, ``hardware``, and the safety configuration the device would
+    store from the profile and the session's walking ``program``: the same
+    check for every profile, the one in use or not); ``say`` puts a line in
+    the session's events."""
 
     patients_dir: Path
     hardware: HardwareProfile
     say: Callable[[str], None]
+    program: Path | None = None
 
     def profile_path(self, name: str) -> Path:
         if not name.endswith(".yaml") or "/" in name or name.startswith("."):
@@ -48,13 +66,49 @@ class ProfileStore:
         )
 
     def check_profile(self, name: str, data: dict[str, Any]) -> tuple[PatientProfile | None, str]:
-        """The schema, then against the hardware; nothing written."""
+        """The schema, against the hardware, then what the device would
+        refuse of the configuration built from it; nothing written."""
         try:
             profile = validate_model(PatientProfile, data, name)
             profile.check_against(self.hardware, name)
+            if self.program is not None:
+                self._check_device_config(profile, name)
         except ConfigError as exc:
             return None, str(exc)
         return profile, ""
+
+    def _check_device_config(self, profile: PatientProfile, name: str) -> None:
+        """The safety configuration the loop would program from this profile
+        and the walking program (control.channel_plan), checked by the
+        device's own rules (hal.safety_config.problems): e.g. a quadriceps
+        ceiling below the program's stance minimum, which the device refuses
+        (STANCE_MIN) whichever profile it comes from."""
+        assert self.program is not None
+        program = load_model(WalkingProgram, self.program)
+        config = device_safety_config(channel_plans(profile), program, self.hardware)
+        found = problems(config, self.hardware.channel_count, self.hardware.ranges.current.max_ma)
+        if not found:
+            return
+        index = {ch.channel: i for i, ch in enumerate(profile.channels)}
+        lines = []
+        ceiling_refused: set[int] = set()
+        for problem in found:
+            i = index.get(problem.channel) if problem.channel is not None else None
+            if i is None:
+                lines.append(f"{problem} (the stimulator would refuse it)")
+                continue
+            ch = profile.channels[i]
+            fld = PROFILE_FIELD.get(problem.field, "ceiling_ma")
+            if fld == "ceiling_ma":
+                ceiling_refused.add(i)
+            elif fld == "hold_current_ma" and i in ceiling_refused:
+                continue  # the stored hold follows the ceiling down: the ceiling's problem
+            lines.append(
+                f"channels[{i}].{fld} = {getattr(ch, fld):g} ({ch.label}): {problem.text} "
+                f"(walking program {self.program.name}; the stimulator would refuse it: "
+                f"{problem.field.name})"
+            )
+        raise ConfigError(name, lines)
 
     def save_profile(self, name: str, data: dict[str, Any]) -> tuple[PatientProfile | None, str]:
         """Validate (the schema, then against the hardware) and write

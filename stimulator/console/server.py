@@ -9,11 +9,13 @@ requests; browsers always send Origin on a POST). Refusals: 400 bad Host,
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import secrets
+import threading
 from collections.abc import AsyncIterator, Awaitable, Callable, MutableMapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import yaml
 from starlette.applications import Starlette
@@ -28,6 +30,7 @@ from starlette.responses import (
 from starlette.routing import Route
 
 from hal.config_loader import ConfigError
+from hal.os_priority import fifo
 from stimulator.console.state import CONTROLS, ConsoleState, Subscriber
 from stimulator.recorder import json_safe
 
@@ -35,6 +38,11 @@ STATIC = Path(__file__).resolve().parent / "static"
 Scope = MutableMapping[str, Any]
 ASGIApp = Callable[[Scope, Any, Any], Awaitable[None]]
 UNSAFE = {"POST", "PUT", "PATCH", "DELETE"}
+T = TypeVar("T")
+# The STOP's thread (it mostly waits on the device's answer) runs above the
+# host loop (20) and the virtual stimulator (15): on two busy cores a stop
+# must not queue behind anything of ours.
+STOP_FIFO_PRIORITY = 25
 
 
 class Guard:
@@ -94,6 +102,37 @@ async def _body(request: Request) -> dict[str, Any]:
     return data if isinstance(data, dict) else {}
 
 
+async def _in_own_thread(fn: Callable[[], T], fifo_priority: int | None = None) -> T:
+    """``fn()`` on a new thread (asyncio's shared pool may be busy with
+    requests that wait seconds for a stalled loop), at SCHED_FIFO
+    ``fifo_priority`` where permitted (that thread only; it ends with ``fn``)."""
+    loop = asyncio.get_running_loop()
+    future: asyncio.Future[T] = loop.create_future()
+
+    def settle(result: T | None, exc: BaseException | None) -> None:
+        if future.done():
+            return  # the request was cancelled (the page went away)
+        if exc is not None:
+            future.set_exception(exc)
+        else:
+            future.set_result(result)  # type: ignore[arg-type]
+
+    def run() -> None:
+        if fifo_priority is not None:
+            fifo(fifo_priority)  # best effort: a busy laptop must not delay the STOP
+        try:
+            result = fn()
+        except BaseException as exc:
+            with contextlib.suppress(RuntimeError):  # the server has stopped
+                loop.call_soon_threadsafe(settle, None, exc)
+            return
+        with contextlib.suppress(RuntimeError):
+            loop.call_soon_threadsafe(settle, result, None)
+
+    threading.Thread(target=run, name="console-stop", daemon=True).start()
+    return await future
+
+
 def create_app(state: ConsoleState, token: str, port: Callable[[], int]) -> ASGIApp:
     page = (STATIC / "index.html").read_text()
     progress_page = (STATIC / "progress.html").read_text()
@@ -131,9 +170,20 @@ def create_app(state: ConsoleState, token: str, port: Callable[[], int]) -> ASGI
             return _error("the host loop did not answer", 503)
         return JSONResponse(json_safe(status))
 
+    async def estop(_request: Request) -> Response:
+        # On a thread of its own, never queued behind other requests' work.
+        outcome = await _in_own_thread(state.emergency_stop, STOP_FIFO_PRIORITY)
+        if outcome.confirmed:
+            return JSONResponse({"ok": True, "sent": "estop", **outcome.page()})
+        no_path = state.device is None and (state.loop is None or state.loop.ended.is_set())
+        status = 503 if no_path else 504  # nothing to send it by / sent, not confirmed
+        return JSONResponse({"error": outcome.detail, **outcome.page()}, status_code=status)
+
     async def simple(request: Request) -> Response:
         action = request.path_params["action"]
         if state.command(cmd=action):
+            if action == "reset":
+                state.last_stop = None  # the page's STOP line is over with it
             return JSONResponse({"ok": True, "sent": action})
         return _error("the host loop is not running", 503)
 
@@ -247,6 +297,7 @@ def create_app(state: ConsoleState, token: str, port: Callable[[], int]) -> ASGI
             Route("/api/stream", stream),
             Route("/api/press", press, methods=["POST"]),
             Route("/api/calibrate", calibrate, methods=["POST"]),
+            Route("/api/estop", estop, methods=["POST"]),
             Route("/api/profiles", profiles),
             Route("/api/profiles/{name}", profile, methods=["GET", "PUT"]),
             Route("/api/profiles/{name}/use", use_profile, methods=["POST"]),

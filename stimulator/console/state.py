@@ -4,7 +4,14 @@ session safely. What the page shows is kept by ``view_cache``, the profiles
 by ``profile_store``, calibration jobs run in ``calibration_jobs``.
 
 Every message from the loop is recorded before anything else happens to it;
-then it updates the page's view and goes to the page's live stream."""
+then it updates the page's view and goes to the page's live stream.
+
+The STOP (:meth:`ConsoleState.emergency_stop`) does not depend on the loop:
+it goes to the device by the console's stop input where the console has one
+(the virtual stimulator's, hal/stop_input.py) *and* through the loop (belt
+and braces), and it counts as done only when the device has confirmed it:
+its answer on the stop input's feedback line, or its status in the loop's
+telemetry showing ESTOP."""
 
 from __future__ import annotations
 
@@ -15,7 +22,7 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +42,9 @@ from stimulator.patient import load_patient
 from stimulator.recorder import Recorder
 
 READY_TIMEOUT_S = 30.0  # the loop opens the link, connects and programs the device
+STOP_INPUT_WAIT_S = 0.5  # the device's answer on its stop input (it takes ~1 ms)
+STOP_CONFIRM_S = 1.0  # from STOP to the device's confirmation by any path, at most
+TELEMETRY_POLL_S = 0.005
 
 
 class LinkUnavailable(StimulatorError, RuntimeError):
@@ -61,6 +71,22 @@ class Subscriber:
     queue: asyncio.Queue[Message]
     loop: asyncio.AbstractEventLoop
     dropped: int = 0
+
+
+@dataclass(frozen=True)
+class StopOutcome:
+    """What a STOP came to: ``confirmed`` only when the device said so
+    (``by``: which path brought its word), ``ms`` from the press to that
+    word (or to giving up), ``detail`` the sentence for the page."""
+
+    confirmed: bool
+    by: str
+    ms: float
+    detail: str
+    record: dict[str, Any] = field(default_factory=dict)
+
+    def page(self) -> dict[str, Any]:
+        return {"confirmed": self.confirmed, "by": self.by, "ms": self.ms, "detail": self.detail}
 
 
 @dataclass
@@ -93,6 +119,7 @@ class ConsoleState:
     bench_tail: BenchTail | None = None
     patient_id: str = ""
     say: Callable[[str], None] = print
+    last_stop: StopOutcome | None = None
     _pending: list[Message] | None = field(default_factory=list)
     _ended: str | None = None
     subscribers: list[Subscriber] = field(default_factory=list)
@@ -101,7 +128,9 @@ class ConsoleState:
     def __post_init__(self) -> None:
         self.hardware = load_model(HardwareProfile, self.config.hardware)
         self.recorder = Recorder(self.config.db)
-        self.profiles = ProfileStore(self.config.patients_dir, self.hardware, self.console_event)
+        self.profiles = ProfileStore(
+            self.config.patients_dir, self.hardware, self.console_event, self.config.program
+        )
         self.calibrations = CalibrationJobs(self.config.bench, self.publish, self.console_event)
 
     # What the page and the tests read of the view.
@@ -232,6 +261,93 @@ class ConsoleState:
         self._record_console({"action": cmd.get("cmd"), **cmd})
         return self.loop is not None and self.loop.send(**cmd)
 
+    # ------------------------------------------------------------ STOP
+    def emergency_stop(self) -> StopOutcome:
+        """The console's STOP, by every path it has, at once: the loop is
+        told on a thread of its own (a stalled loop, or a full pipe to it,
+        never holds the rest up), the device's stop input is pressed on this
+        one. Confirmed only by the device: its answer on the stop input, or
+        else its ESTOP in the loop's telemetry within STOP_CONFIRM_S."""
+        t0 = time.monotonic_ns()
+        loop, device = self.loop, self.device
+        told: list[bool] = []
+
+        def tell_loop() -> None:
+            told.append(loop is not None and loop.send(cmd="estop"))
+
+        threading.Thread(target=tell_loop, name="estop-to-loop", daemon=True).start()
+        paths = (["stop input"] if device is not None else []) + ["host loop"]
+        self._record_console({"action": "estop", "cmd": "estop", "paths": paths})
+        answer = device.press_stop(STOP_INPUT_WAIT_S) if device is not None else None
+        record: dict[str, Any] = {}
+        if answer is not None:
+            record["stop_input"] = {
+                "round_trip_ms": round(answer.round_trip_ms, 3),
+                "report": None if answer.report is None else asdict(answer.report),
+                "why": answer.why,
+            }
+        if answer is not None and answer.confirmed:
+            assert answer.report is not None
+            outcome = StopOutcome(
+                True,
+                "stop input",
+                answer.round_trip_ms,
+                f"STOP confirmed by the device in {answer.round_trip_ms:.1f} ms (the console's "
+                "stop input, not through the host loop): every output 0, latched until Reset",
+            )
+        else:
+            seen = self._await_device_estop(t0, loop)
+            ms = (time.monotonic_ns() - t0) / 1e6
+            if seen:
+                outcome = StopOutcome(
+                    True,
+                    "host loop",
+                    ms,
+                    f"STOP confirmed by the device in {ms:.0f} ms (its status, through the "
+                    "host loop): every output 0, latched until Reset",
+                )
+            else:
+                why = [answer.why if answer is not None and answer.report is None else ""]
+                if answer is not None and answer.report is not None:
+                    why = [f"its stop input reports {answer.report.state}"]
+                if loop is None or loop.ended.is_set():
+                    why.append("the host loop is not running")
+                elif not told:
+                    why.append("the host loop does not read its commands")
+                else:
+                    why.append("no ESTOP in the device's status through the host loop")
+                outcome = StopOutcome(
+                    False,
+                    "",
+                    ms,
+                    f"STOP NOT CONFIRMED by the device within {STOP_CONFIRM_S:g} s "
+                    f"({'; '.join(w for w in why if w)}): press the stimulator's own stop "
+                    "button",
+                )
+        record |= {"loop_told": told[0] if told else None}
+        outcome = StopOutcome(outcome.confirmed, outcome.by, outcome.ms, outcome.detail, record)
+        self.last_stop = outcome
+        kind = EventKind.CONSOLE if outcome.confirmed else EventKind.FAULT
+        self.console_event(outcome.detail, event_kind=kind, stop={**outcome.page(), **record})
+        return outcome
+
+    def _await_device_estop(self, t0_ns: int, loop: LoopProcess | None) -> bool:
+        """The loop's telemetry, newer than the STOP, shows the device
+        (answering) in ESTOP, within STOP_CONFIRM_S of the press."""
+        deadline = Deadline(max(0.0, STOP_CONFIRM_S - (time.monotonic_ns() - t0_ns) / 1e9))
+        while True:
+            latest = self.view.latest_telemetry()
+            if (
+                latest is not None
+                and int(latest.get("t_host_ns") or 0) >= t0_ns
+                and latest.get("device_alive")
+                and latest.get("device_state") == "ESTOP"
+            ):
+                return True
+            if deadline.expired or loop is None or loop.ended.is_set():
+                return False
+            time.sleep(TELEMETRY_POLL_S)
+
     def request_loop_status(self, timeout_s: float = 2.0) -> Message | None:
         """The loop's own status (state, steps, lateness statistics), fresh."""
         self.view.status_seen.clear()
@@ -239,8 +355,10 @@ class ConsoleState:
             return None
         return self.view.loop_status if self.view.status_seen.wait(timeout_s) else None
 
-    def console_event(self, detail: str, **extra: Any) -> None:
-        msg = {"type": "event", "t_s": None, "kind": EventKind.CONSOLE, "detail": detail, **extra}
+    def console_event(
+        self, detail: str, event_kind: EventKind = EventKind.CONSOLE, **extra: Any
+    ) -> None:
+        msg = {"type": "event", "t_s": None, "kind": event_kind, "detail": detail, **extra}
         self._record_console({"detail": detail, **extra})
         self.view.add_event(msg)
         self.publish(msg)
@@ -362,6 +480,8 @@ class ConsoleState:
                 "link": self.config.link,
                 "link_words": self._link_words(),
                 "loop_running": self.loop is not None and not self.loop.ended.is_set(),
+                "stop_input": self.device is not None,
+                "last_stop": None if self.last_stop is None else self.last_stop.page(),
                 "session_over": self._ended,
                 "patient_file": self.config.patient.name,
                 **self.view.page_view(),
