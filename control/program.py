@@ -9,6 +9,8 @@ from pydantic import Field, model_validator
 
 from hal import hardware_limits as hw
 from hal.config_loader import FrozenModel, load_model
+from hal.program_image import Ramp, ramp_text
+from hal.walker_core import STAND_ROLES
 
 QuadRole = Literal["quad_l", "quad_r"]
 PeronealRole = Literal["peroneal_l", "peroneal_r"]
@@ -106,7 +108,65 @@ class WalkingProgram(FrozenModel):
                     f"stance.current_ma.{role} {level:g} is below "
                     f"limits.min_stance_ma {self.limits.min_stance_ma:g}"
                 )
+        too_fast = ramp_problems(self)
+        if too_fast:
+            raise ValueError("; ".join(too_fast))
         return self
+
+
+def _ms(seconds: float) -> float:
+    return round(seconds * 1000) / 1000
+
+
+def _dma(current_ma: float) -> float:
+    return round(current_ma * 10) / 10
+
+
+def ramp_problems(program: object) -> list[str]:
+    """Every ramp from 0 or to 0 in a programme file (any kind: a walking or
+    standing programme's stand-up, a sitting exercise's ramps up and down)
+    that is faster than its own ``limits`` allow, each naming the field and
+    the role: a stand-up that takes a role from 0 to its stance level in
+    ``stand_up.ramp_s`` needs level / ramp_s ≤ ``limits.max_rise_ma_per_s``
+    (the rise rate the device's safety configuration stores for every
+    channel); a standing role with a stance level outside ``stand_up.roles``
+    steps to it when the stand-up ends. Judged at the resolution the device
+    holds (ms, 0.1 mA, whole mA/s), so a file passes here exactly when its
+    image passes ``hal.program_image.problems``' same rule. Duck-typed over
+    ``control.training``'s kinds (this module cannot import them)."""
+    limits = getattr(program, "limits", None)
+    if not isinstance(limits, Limits):
+        return []
+    rise = float(round(limits.max_rise_ma_per_s))
+    fall = float(round(limits.max_fall_ma_per_s))
+    checks: list[tuple[Ramp, float, str]] = []
+    stand_up, stance = getattr(program, "stand_up", None), getattr(program, "stance", None)
+    if isinstance(stand_up, StandUp) and isinstance(stance, Stance):
+        for role, value in stance.current_ma.items():
+            level = _dma(value)
+            if level <= 0:
+                continue
+            if role in stand_up.roles:
+                ramp = Ramp("stand_up.ramp_s", role, _ms(stand_up.ramp_s), level)
+            elif role in STAND_ROLES:
+                why = f"stand_up.roles lacks {role}: it steps"
+                ramp = Ramp("stand_up.ramp_s", role, 0.0, level, step_why=why)
+            else:
+                continue
+            checks.append((ramp, rise, "limits.max_rise_ma_per_s"))
+    cycle, levels = getattr(program, "cycle", None), getattr(program, "current_ma", None)
+    roles = getattr(program, "roles", None)
+    if cycle is not None and isinstance(levels, dict) and isinstance(roles, list):
+        for role in dict.fromkeys(roles):
+            level = _dma(float(levels.get(role, 0.0)))
+            if level <= 0:
+                continue
+            up = Ramp("cycle.ramp_up_s", role, _ms(float(cycle.ramp_up_s)), level)
+            down = Ramp("cycle.ramp_down_s", role, _ms(float(cycle.ramp_down_s)), level, False)
+            checks.append((up, rise, "limits.max_rise_ma_per_s"))
+            checks.append((down, fall, "limits.max_fall_ma_per_s"))
+    reasons = (ramp_text(ramp, rate, rule) for ramp, rate, rule in checks)
+    return [why for why in reasons if why is not None]
 
 
 def load_program(path: str) -> WalkingProgram:

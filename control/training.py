@@ -15,7 +15,16 @@ from typing import Literal, Self
 
 from pydantic import Field, model_validator
 
-from control.program import Adjust, Limits, SitDown, Stance, StandRole, StandUp, WalkingProgram
+from control.program import (
+    Adjust,
+    Limits,
+    SitDown,
+    Stance,
+    StandRole,
+    StandUp,
+    WalkingProgram,
+    ramp_problems,
+)
 from hal import hardware_limits as hw
 from hal.config_loader import ConfigError, FrozenModel, read_yaml, validate_model
 from hal.program_image import quantized
@@ -47,6 +56,7 @@ class StandingProgram(FrozenModel):
     @model_validator(mode="after")
     def _consistent(self) -> Self:
         _sit_and_stance(self.sit_down, self.stance, self.limits)
+        _ramps_within_limits(self)
         return self
 
 
@@ -90,7 +100,16 @@ class SittingExercise(FrozenModel):
         extra = sorted(set(self.current_ma) - set(self.roles))
         if extra:
             raise ValueError(f"current_ma has {extra}, which roles does not exercise")
+        _ramps_within_limits(self)
         return self
+
+
+def _ramps_within_limits(program: object) -> None:
+    """A ramp faster than the programme's own rise or fall rate is refused as
+    the file loads, as the device refuses its image (issue 25, item 1)."""
+    too_fast = ramp_problems(program)
+    if too_fast:
+        raise ValueError("; ".join(too_fast))
 
 
 def _sit_and_stance(sit_down: SitDown, stance: Stance, limits: Limits) -> None:

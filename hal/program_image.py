@@ -43,12 +43,25 @@ at power-on, against the safety configuration it has stored then. Byte layout
       +6   2    frequency, 0.1 Hz
     end-4  4    CRC-32C of every byte before it
 
+The image's CRC (``ProgramImage.crc``, ``listed_crc``: what the slot listing
+and ``fes program list`` show) is that trailer, the CRC-32C of the body: two
+images that differ in one byte (in any burst of up to 32 bits) always list
+different CRCs. A CRC-32C over the whole image, trailer included, is the same
+for every intact image (CRC-32C's residue, ``RESIDUE``): it tells a corrupt
+image from an intact one, never one programme from another.
+
+Every parser here is total: ``from_bytes`` returns an image or raises
+``ImageError`` (naming the NACK field), whatever the bytes; ``problems``
+returns the reasons, never raises, for any image it returned and any safety
+configuration.
+
 Everything a programme times is held in whole milliseconds and every current
 in 0.1 mA, and the host runs the programme at that resolution too
 (``quantized``), so both ends compute the same demands."""
 
 from __future__ import annotations
 
+import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -58,7 +71,7 @@ from hal.crc import crc32c
 from hal.dose import charge_per_pulse_uc, rms_current_ma
 from hal.protocol import Handle, NackField, Role
 from hal.safety_config import ImageError, Problem, SafetyConfig
-from hal.walker_core import QUADS, CoreProgram, ProgramKind
+from hal.walker_core import QUADS, STAND_ROLES, CoreProgram, ProgramKind
 
 FORMAT_VERSION = 1
 HEADER = struct.Struct("<BBBBHBB16sIHHHHHHHHHBBHIIHHHII")
@@ -67,6 +80,8 @@ TRAILER = struct.Struct("<I")
 NAME_BYTES = 16
 SLOT_COUNT = 8  # store regions 1..8
 FLAG_ALTERNATE = 0x01
+# CRC-32C over any bytes followed by their own CRC-32C (little endian).
+RESIDUE = 0x48674BC7
 _Bad = Callable[[NackField, "int | None", str], None]
 
 
@@ -159,8 +174,21 @@ class ProgramImage:
         return bytes(body) + TRAILER.pack(crc32c(bytes(body)))
 
     def crc(self) -> int:
-        """CRC-32C of the whole image (what StoreCommit carries)."""
-        return crc32c(self.to_bytes())
+        """The image's own CRC: CRC-32C of its body, every byte before the
+        trailer (= the trailer's value). What the slot listing reports
+        (``listed_crc``); not what StoreCommit carries, which is CRC-32C over
+        every staged byte, trailer included (``RESIDUE`` for any intact image)."""
+        return crc32c(self.to_bytes()[: -TRAILER.size])
+
+
+def listed_crc(raw: bytes | bytearray) -> int:
+    """The CRC the slot listing reports for the stored bytes ``raw``: CRC-32C
+    of the body (every byte before the 4-byte trailer), computed, not read, so
+    it equals the trailer (and ``ProgramImage.crc``) for an intact image and
+    still names a corrupt one's content; 0 for an empty slot. Never raises."""
+    if not raw:
+        return 0
+    return crc32c(bytes(raw[: -TRAILER.size]) if len(raw) > TRAILER.size else bytes(raw))
 
 
 def _u16(value: float) -> int:
@@ -331,6 +359,67 @@ def from_bytes(data: bytes) -> ProgramImage:
 
 
 # ----------------------------------------------------------------- rules
+@dataclass(frozen=True)
+class Ramp:
+    """One change a programme makes between 0 and a channel's level: the
+    stand-up (0 to the stance level), an exercise's ramp up (0 to the
+    contraction level) and ramp down (back to 0). ``seconds`` 0 is a step."""
+
+    what: str  # how a reason names it: "stand-up ramp", "stand_up.ramp_s", ...
+    role: str
+    seconds: float
+    level_ma: float
+    rising: bool = True
+    step_why: str = ""  # for a step that is not a ramp of 0 s: why it steps
+
+
+def ramps(core: CoreProgram) -> list[Ramp]:
+    """Every ramp from 0 or to 0 that ``core``'s state machine
+    (``hal.walker_core``) makes, by role, at the levels it holds. A standing
+    role with a stance level that the stand-up does not ramp steps to it as
+    the stand-up ends (STANCE holds every standing role at its level)."""
+    levels = {r: v for r, v in core.levels_ma.items() if v > 0}
+    if core.kind is ProgramKind.SIT:
+        out = []
+        for role in dict.fromkeys(core.exercise_roles):
+            if role in levels:
+                out.append(Ramp("exercise ramp up", role, core.ramp_up_s, levels[role]))
+                out.append(Ramp("exercise ramp down", role, core.ramp_down_s, levels[role], False))
+        return out
+    out = [
+        Ramp("stand-up ramp", role, core.stand_up_ramp_s, levels[role])
+        for role in dict.fromkeys(core.stand_up_roles)
+        if role in levels
+    ]
+    for role in STAND_ROLES:
+        if role in levels and role not in core.stand_up_roles:
+            why = f"{role} is not among the stand-up roles: it steps"
+            out.append(Ramp("stand-up", role, 0.0, levels[role], step_why=why))
+    return out
+
+
+def ramp_text(ramp: Ramp, allowed_ma_per_s: float, rule: str) -> str | None:
+    """Why ``ramp`` is faster than ``allowed_ma_per_s`` (``rule`` names where
+    that rate comes from), or None if it is not. Never divides by zero."""
+    level = ramp.level_ma
+    if level <= max(allowed_ma_per_s, 0.0) * ramp.seconds * (1 + 1e-9):
+        return None
+    where = f"to {level:g} mA" if ramp.rising else f"from {level:g} mA to 0"
+    if ramp.step_why:
+        lead = f"{ramp.step_why} {where} at once as the stand-up ends"
+    elif ramp.seconds > 0:
+        lead = (
+            f"{ramp.what} {ramp.seconds:g} s takes {ramp.role} {where} "
+            f"at {level / ramp.seconds:.0f} mA/s"
+        )
+    else:
+        lead = f"{ramp.what} 0 s takes {ramp.role} {where} at once"
+    if allowed_ma_per_s > 0:
+        least = math.ceil(level / allowed_ma_per_s * 1000 - 1e-6) / 1000
+        return f"{lead}; {rule} allows {allowed_ma_per_s:g} mA/s (≥ {least:g} s)"
+    return f"{lead}; {rule} allows no change at all"
+
+
 def _span(
     bad: _Bad, fld: NackField, name: str, value: float, lo: float, hi: float, unit: str
 ) -> None:
@@ -350,7 +439,8 @@ def problems(
     lie inside the configuration: the same roles on the same channels, every
     level within its channel's ceiling and dose caps, the quadriceps' stance
     levels at or above their minimum, no swing longer and no sit-down quicker
-    than the configuration allows, no ramp faster than its rise rate."""
+    than the configuration allows, no ramp from or to 0 (``ramps``) faster
+    than the channel's stored rise or fall rate. Never raises."""
     out: list[Problem] = []
 
     def bad(fld: NackField, channel: int | None, text: str) -> None:
@@ -456,23 +546,15 @@ def _channel_problems(
             f"stance level {level:g} mA is below the stored stance minimum "
             f"{stored.stance_min_ma:g} mA",
         )
-    if standing and ch.role.label in core.stand_up_roles and level > 0:
-        rate = level / core.stand_up_ramp_s if core.stand_up_ramp_s > 0 else float("inf")
-        if rate > stored.max_rise_ma_per_s:
-            bad(
-                NackField.RISE_RATE,
-                n,
-                f"the stand-up ramps {level:g} mA in {core.stand_up_ramp_s:g} s "
-                f"({rate:.0f} mA/s), faster than the stored {stored.max_rise_ma_per_s:g} mA/s",
-            )
-    if not standing and ch.role.label in core.exercise_roles and level > 0:
-        rate = level / min(core.ramp_up_s, core.ramp_down_s) if core.ramp_up_s > 0 else float("inf")
-        if rate > min(stored.max_rise_ma_per_s, stored.max_fall_ma_per_s):
-            bad(
-                NackField.RISE_RATE,
-                n,
-                f"the exercise ramps {level:g} mA at {rate:.0f} mA/s, faster than the stored rates",
-            )
+    if ch.role is not Role.NONE and image.roles.get(ch.role.label) == n:
+        for ramp in ramps(core):
+            if ramp.role != ch.role.label:
+                continue
+            rising = ramp.rising
+            allowed = stored.max_rise_ma_per_s if rising else stored.max_fall_ma_per_s
+            why = ramp_text(ramp, allowed, f"the stored {'rise' if rising else 'fall'} rate")
+            if why is not None:
+                bad(NackField.RISE_RATE, n, why)
     if standing and ch.role.is_peroneal and core.max_rise_ma_per_s > stored.max_rise_ma_per_s:
         bad(
             NackField.RISE_RATE,

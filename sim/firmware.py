@@ -34,7 +34,7 @@ from hal.crc import crc32c
 from hal.e2e import Freshness, intact
 from hal.emg_link import LinkKind, stream_problem, suppressor_problem
 from hal.profile import HardwareProfile
-from hal.program_image import MAX_PROGRAM_BYTES, SLOT_COUNT, ProgramImage
+from hal.program_image import MAX_PROGRAM_BYTES, SLOT_COUNT, ProgramImage, listed_crc
 from hal.program_image import from_bytes as image_from_bytes
 from hal.program_image import problems as image_problems
 from hal.protocol import (
@@ -530,8 +530,11 @@ class Firmware:
         self._count("clock_faults")
         if self.counts["clock_faults"] & (self.counts["clock_faults"] - 1) == 0:
             # 1st, 2nd, 4th, 8th ...: a loaded machine stalls often, and a
-            # log line for each would bury the rest.
-            log.warning(
+            # log line for each would bury the rest. A clock that went back is
+            # a fault of the clock; a long interval is mostly the machine
+            # stalling the loop (counted and flagged all the same).
+            log.log(
+                logging.WARNING if interval_us < 0 else logging.INFO,
                 "device clock fault: tick interval %d us (%d so far)",
                 interval_us,
                 self.counts["clock_faults"],
@@ -1055,7 +1058,7 @@ class Firmware:
             slot=slot,
             program=image.core.name,
             kind=image.core.kind.label,
-            crc=crc32c(raw),
+            crc=listed_crc(raw),
         )
 
     # ----------------------------------------------------------- local mode
@@ -1119,7 +1122,7 @@ class Firmware:
                     "state": int(state),
                     "kind": min(kind, 15),
                     "version": min(version, 15),
-                    "image_crc": crc32c(raw) if raw else 0,
+                    "image_crc": listed_crc(raw),
                 },
             ),
             self.seal(

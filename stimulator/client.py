@@ -364,9 +364,10 @@ class StimulatorClient:
         for chunk in range(len(padded) // 4):
             word = int.from_bytes(padded[4 * chunk : 4 * chunk + 4], "little")
             self.link.command("StoreWrite", {"region": slot, "chunk": chunk, "data": word})
-        crc = crc32c(data)
-        self.link.command("StoreCommit", {"region": slot, "image_crc": crc})
-        return crc
+        # The transfer is checked over every byte sent; the listed CRC is the
+        # image's own (its trailer), the one `fes program list` shows.
+        self.link.command("StoreCommit", {"region": slot, "image_crc": crc32c(data)})
+        return image.crc()
 
     def list_slots(self, timeout_s: float = 2.0) -> list[SlotReport]:
         """Every program slot as the device reports it (ListSlots)."""

@@ -11,7 +11,14 @@
 ``upload`` compiles the programme with the patient's channel plan into a
 device program image, checks it against the patient's safety configuration
 (which it stores first if the device holds another one), and stores it in
-the slot. Exit codes: 0 done; 2 bad input (a file, a field, a value, an
+the slot. Every command that reads a programme file refuses one whose
+stand-up or exercise ramps are faster than its own limits allow
+(``control.program.ramp_problems``). The CRC ``upload`` prints and ``list``
+shows is the image's own CRC-32C, over its body (``ProgramImage.crc``,
+``hal.program_image.listed_crc``): two images that differ in a byte (any
+burst of up to 32 bits) always show different CRCs, so it tells which
+programme a slot holds.
+Exit codes: 0 done; 2 bad input (a file, a field, a value, an
 argument); 3 a bad or unreachable address; 4 the device did not answer;
 5 the device refused (the reason is printed). One line on stderr, never a
 traceback."""
@@ -29,6 +36,7 @@ from enum import IntEnum
 from pathlib import Path
 
 from control.channel_plan import device_safety_config
+from control.program import ramp_problems
 from control.training import TrainingProgram, load_training_program
 from hal.catalog import Decoded
 from hal.config_loader import ConfigError, load_model
@@ -116,6 +124,9 @@ def _load(
         patient.check_against(hardware, str(args.patient))
     if getattr(args, "program", None) is not None:
         program = load_training_program(args.program)
+        too_fast = ramp_problems(program)
+        if too_fast:
+            raise ConfigError(str(args.program), too_fast)
     return hardware, patient, program
 
 
@@ -168,10 +179,11 @@ def upload(args: argparse.Namespace) -> int:
                 f"stored the safety configuration of patient {patient.patient_id} "
                 f"(CRC 0x{config.crc():08x})"
             )
-        crc = stim.upload_program(args.slot, image)
+        stim.upload_program(args.slot, image)
+    # The image's own CRC (over its body), as ``list`` shows it.
     print(
         f"slot {args.slot}: {image.core.name} ({image.core.kind.label}), "
-        f"{len(image.to_bytes())} bytes, CRC 0x{crc:08x}, stored"
+        f"{len(image.to_bytes())} bytes, CRC 0x{image.crc():08x}, stored"
     )
     return 0
 

@@ -91,7 +91,7 @@ def test_a_good_image_is_stored_and_listed() -> None:
         "state": SlotState.VALID,
         "kind": 1,
         "version": 1,
-        "image_crc": crc32c(WALK.to_bytes()),
+        "image_crc": WALK.crc(),
     }
     assert info[3] == {"slot": 3, "size_bytes": MAX_PROGRAM_BYTES, "created_s": CREATED_S}
     parts = sorted((int(n["part"]), int(n["chars"])) for n in names if n["slot"] == 3)
@@ -154,7 +154,7 @@ def test_bad_images_are_refused_and_the_slot_keeps_its_old_image(
     assert slot_bytes(d, 1) == before, "the old image is kept"
     out = d.send(d.frame("ListSlots", {"slot": 1}))
     status = frames(d, out, "SlotStatus")[0]
-    assert status["image_crc"] == crc32c(WALK.to_bytes()) and status["state"] == SlotState.VALID
+    assert status["image_crc"] == WALK.crc() and status["state"] == SlotState.VALID
 
 
 def test_half_sent_wrong_crc_and_oversized_images_are_refused() -> None:
