@@ -18,6 +18,7 @@ from sim.tcp_link import TcpServerStream
 
 def serve(tcp: str | None, log_path: str | None) -> int:
     stream: ByteStream
+    slave_fd: int | None = None
     if tcp:
         host, _, port = tcp.rpartition(":")
         if host not in ("127.0.0.1", "localhost", "::1"):
@@ -29,8 +30,11 @@ def serve(tcp: str | None, log_path: str | None) -> int:
     else:
         pty = open_pty()
         stream, address = FdStream(pty.master_fd), f"rehastim2:{pty.slave_path}"
+        slave_fd = pty.slave_fd
     log_file = open(log_path, "a") if log_path else None  # noqa: SIM115 (closed below)
-    runner = RehaStim2Runner(stream, RehaStim2Emulator(log_file=log_file)).start()
+    runner = RehaStim2Runner(
+        stream, RehaStim2Emulator(log_file=log_file), pty_slave_fd=slave_fd
+    ).start()
     done = threading.Event()
 
     def on_signal(signum: int, frame: FrameType | None) -> None:

@@ -3,18 +3,33 @@ one thread reads, answers and ticks every 5 ms on the monotonic clock."""
 
 from __future__ import annotations
 
+import logging
+import termios
 import threading
 import time
 
 from hal.streams import ByteStream, read_available
+from sim.pty_link import reset_line_speed
 from sim.rehastim2 import RehaStim2Emulator
 
 TICK_S = 0.005
+# How often a pty's line speed is put back (sim.pty_link.reset_line_speed),
+# so the next client can open it: well below any client's reconnect time.
+LINE_RESET_S = 0.1
+log = logging.getLogger(__name__)
 
 
 class RehaStim2Runner:
-    def __init__(self, stream: ByteStream, emulator: RehaStim2Emulator | None = None) -> None:
+    def __init__(
+        self,
+        stream: ByteStream,
+        emulator: RehaStim2Emulator | None = None,
+        pty_slave_fd: int | None = None,
+    ) -> None:
+        """``pty_slave_fd``: the emulator's own hold on a pty's slave, whose
+        line speed it resets for the next client."""
         self.stream = stream
+        self.pty_slave_fd = pty_slave_fd
         self.emulator = emulator or RehaStim2Emulator()
         self.lock = threading.Lock()
         self._stop = threading.Event()
@@ -29,10 +44,16 @@ class RehaStim2Runner:
             self.stream.write(self.emulator.press_emergency_switch(time.monotonic()))
 
     def _run(self) -> None:
-        next_tick = time.monotonic()
+        next_tick = next_line_reset = time.monotonic()
         while not self._stop.is_set():
             chunk = read_available(self.stream)
             now = time.monotonic()
+            if self.pty_slave_fd is not None and now >= next_line_reset:
+                next_line_reset = now + LINE_RESET_S
+                try:
+                    reset_line_speed(self.pty_slave_fd)
+                except (termios.error, OSError) as exc:
+                    log.warning("cannot reset the pty's line speed: %s", exc)
             with self.lock:
                 out = self.emulator.receive(chunk, now) if chunk else b""
                 if now >= next_tick:

@@ -270,3 +270,28 @@ def test_emergency_switch_stops_and_reports(host: Host) -> None:
     (error,) = host.decoder.feed(host.dev.press_emergency_switch(host.t))
     assert error.command == Command.STIMULATION_ERROR and signed(error.data[0]) == -1
     assert host.dev.mode is StimulationMode.START and not host.dev.outputs
+
+
+def test_the_emulator_serves_a_new_client_after_the_last_one_closed() -> None:
+    """Issue 29, item 9: a pty keeps the last client's speed but not its
+    parity, and the next open at 460 800 8E1 failed with termios error 22."""
+    from stimulator.rehastim2_client import open_port
+
+    pty = open_pty()
+    runner = RehaStim2Runner(FdStream(pty.master_fd), pty_slave_fd=pty.slave_fd).start()
+    try:
+        for _ in range(3):
+            port = open_port(pty.slave_path)
+            port.close()
+            time.sleep(0.25)  # longer than the emulator's line reset period
+        port = open_port(pty.slave_path)
+        try:
+            deadline = time.monotonic() + 3.0
+            heard = b""
+            while not heard and time.monotonic() < deadline:
+                heard = port.read(64)  # the emulator's repeated Init
+            assert PacketDecoder().feed(heard), "the new client is served"
+        finally:
+            port.close()
+    finally:
+        runner.close()
