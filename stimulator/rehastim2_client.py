@@ -32,6 +32,7 @@ liveness) runs in ``hal.sciencemode2.link`` from the moment the link is up."""
 from __future__ import annotations
 
 import logging
+import termios
 import threading
 import time
 from collections.abc import Callable, Mapping
@@ -110,7 +111,8 @@ def open_port(url: str) -> serial.Serial:
             timeout=0.01,
             write_timeout=0.1,
         )
-    except (serial.SerialException, OSError, ValueError) as exc:
+    except (serial.SerialException, OSError, ValueError, termios.error) as exc:
+        # termios.error is no OSError: a port the kernel will not configure.
         raise LinkOpenError(f"cannot open rehastim2:{url}: {exc}") from exc
     port.reset_input_buffer()  # Inits queued before we attached: the device repeats them
     return port
