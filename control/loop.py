@@ -37,6 +37,7 @@ from typing import Any, Protocol
 from control.channel_plan import ChannelPlan, device_safety_config
 from control.device_watch import DeviceView, DeviceWatch, Finding, Observation
 from control.emg_monitor import EmgMonitor, MWaveFeature
+from control.input_age import MAX_INPUT_AGE_S, DeviceClockFloor
 from control.intensity import IntensityController
 from control.pipeline import CommandPipeline, Outcome
 from control.program import WalkingProgram
@@ -227,6 +228,10 @@ class HostLoop:
         # (gamepads) condition their own inputs.
         self.conditioner = InputConditioner(ConditionerSettings(debounce_s=0.0))
         self.inbox = RawQueue()
+        # Presses older than MAX_INPUT_AGE_S when a tick first sees them
+        # (made while the host stalled): dropped, counted, logged (issue 29).
+        self.inputs_dropped = 0
+        self._walker_clock = DeviceClockFloor()
         self.stats = LoopStats()
         self.pipeline = CommandPipeline()
         self.watch = DeviceWatch()
@@ -346,8 +351,17 @@ class HostLoop:
 
     def _on_link_walker(self, ev: LinkWalker) -> None:
         raw = from_link(ev.handle, ev.control, ev.pressed, 0)
-        if raw is not None:
-            self.inbox.put(RawInput(self.now_s(), raw.handle, raw.control, raw.pressed))
+        if raw is None:
+            return
+        # Stamped with when it was pressed, on the loop's clock: a host that
+        # was stopped whole reads the link's backlog at once, so the arrival
+        # says nothing; the device's own stamp does (control.input_age).
+        t = self.now_s()
+        device_us, rx_ns = getattr(ev, "device_time_us", None), getattr(ev, "host_rx_ns", None)
+        if isinstance(device_us, int) and isinstance(rx_ns, int):
+            happened_ns = self._walker_clock.happened_ns(device_us, rx_ns)
+            t -= max(0, time.monotonic_ns() - happened_ns) / 1e9
+        self.inbox.put(RawInput(t, raw.handle, raw.control, raw.pressed))
 
     def press(self, raw: RawInput) -> None:
         """Inputs from other sources (console keyboard, scripts); any thread."""
@@ -432,6 +446,14 @@ class HostLoop:
         is_standing_role = Role.from_label(role).is_standing
         if standing and is_standing_role and ceiling_ma < max(floor, CURRENT_RESOLUTION_MA):
             return f"below the stance minimum of {floor:g} mA while standing: sit down first"
+        present = max(self.commanded_ma.get(channel, 0.0), self._view.reported_ma.get(channel, 0.0))
+        if standing and ceiling_ma < present - CURRENT_RESOLUTION_MA:
+            # The device refuses it too (PHASE_RULE, ceiling): a ceiling under
+            # the output would cut it at once, past every stored rate.
+            return (
+                f"channel {channel} is at {present:g} mA while standing: "
+                "lower its intensity first, then its ceiling"
+            )
         return None
 
     def _ceiling_stored(self, channel: int, ceiling_ma: float) -> None:
@@ -503,10 +525,13 @@ class HostLoop:
         self._outcomes(t)
         self._watch_device(t)
         for raw in self.inbox.drain():
+            if not self._fresh(t, raw):
+                continue
             self.conditioner.feed(raw)
         if self.script is not None:
             for raw in self.script.due(t):
                 self.conditioner.feed(raw)
+        not_in_charge = self._input_refusal()
         for ev in self.conditioner.tick(t):
             self._event(
                 t,
@@ -517,6 +542,13 @@ class HostLoop:
                 # Standing: a controlled sit-down (category 1); seated: a stop.
                 if self.fsm.walker_stop(t, "both swing buttons"):
                     self.emergency_stop(EStopSource.WALKER, "both swing buttons")
+                continue
+            if not_in_charge is not None and ev.kind in (
+                InputEventKind.PRESS,
+                InputEventKind.REPEAT,
+            ):
+                name = f"{ev.handle.name.lower()} {ev.control.name.lower()}"
+                self._event(t, EventKind.REFUSED, f"{name}: {not_in_charge}")
                 continue
             self.fsm.on_event(ev)
         demand = self.fsm.tick(t)
@@ -547,6 +579,36 @@ class HostLoop:
         if took > LoopStats.NOTE_NS:
             self.stats.note(self.stats.worst_ticks, took)
         return approved
+
+    def _fresh(self, t: float, raw: RawInput) -> bool:
+        """False for a press older than MAX_INPUT_AGE_S (dropped, counted,
+        logged: it was made while the host could not act on it). A release
+        always passes: it starts nothing and says the control is up."""
+        age = t - raw.t_s
+        if not raw.pressed or age <= MAX_INPUT_AGE_S:
+            return True
+        self.inputs_dropped += 1
+        what = f"{raw.handle.name.lower()} {raw.control.name.lower()}"
+        self._event(
+            t,
+            EventKind.INPUT,
+            f"input dropped: {what} press {age:.1f} s old "
+            f"(older than {MAX_INPUT_AGE_S:g} s never acts)",
+        )
+        return False
+
+    def _input_refusal(self) -> str | None:
+        """Why a press may not act now (None: it may): the device, not the
+        host, has the patient, so the state machine's state is not his until
+        the take-over has resumed it from the device's phase (issue 29)."""
+        view = self._view
+        if not view.alive:
+            return "the device is not answering"
+        if self._takeover_pending:
+            return "taking over from the device's fallback"
+        if view.state is not None and view.state.in_fallback:
+            return "the device's fallback has the patient"
+        return None
 
     def _run_posted(self) -> None:
         while True:
@@ -675,6 +737,7 @@ class HostLoop:
         elif finding is Finding.DEVICE_RESET:
             # The outputs were cut by the reset: whatever the patient did, the
             # program starts again from standby, armed only when asked.
+            self._walker_clock.reset()  # its clock starts again
             latched = self.supervisor.latched
             self._event(
                 t, EventKind.FAULT, f"{obs.detail}: outputs were cut; standby, arm to continue"

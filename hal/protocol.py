@@ -201,6 +201,7 @@ class ErrorFlag(IntEnum):
     BATTERY_CRITICAL = 1 << 7
     LOCAL_MODE = 1 << 8
     CLOCK_FAULT = 1 << 9
+    STORE_FAULT = 1 << 10
 
 
 class ConfigState(IntEnum):

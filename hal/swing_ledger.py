@@ -50,10 +50,13 @@ class SwingLedger:
         self.last_end_us = now_us
 
     def clear(self) -> None:
-        """Seated: a new stand starts with a clean ledger."""
+        """Seated: a new stand starts with a clean window. The last swing's
+        end is kept: an e-stop, a reset and a stand-up sent in one burst must
+        not make a swing right after the last one."""
         self.spans = {"l": [], "r": []}
+        if self.current is not None:
+            self.last_end_us = self.current[1]
         self.current = None
-        self.last_end_us = None
 
     def swing_us(self, side: str, now_us: int, window_us: int) -> int:
         """How long ``side`` was in swing in the window ending now."""

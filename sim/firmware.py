@@ -241,9 +241,13 @@ class Firmware:
     # backwards (a step back counts as no time). In normal use the two are
     # equal; a clock that jumps back cannot freeze the pulses, the status or
     # the heartbeat timeout (item 8).
-    _raw_last_us: int | None = None
+    _raw_high_us: int | None = None  # the highest clock reading so far
+    _back_ticks: int = 0  # ticks in a row that read the clock below it
+    _still_ticks: int = 0  # ticks in a row that read the same time
     _device_us: int = 0
     _step_us: int = 0  # this tick's bounded step (kernel.bounded_step_us)
+    _timer_step_us: int = 0  # the fallback timers' bounded step
+    _latch_unwritten: bool = False  # latched, but the store has not taken it yet
     _next_timebase_us: int = 0
     _closing: bool = False
     _standby_pending: bool = False
@@ -443,6 +447,10 @@ class Firmware:
 
     def _load_latch(self) -> None:
         raw = self.store.read(LATCH_REGION)
+        if self.store.health is StoreHealth.CORRUPT:
+            # A store that cannot be read may hold a latch: never guessed
+            # away. Latched, and written again as soon as the store takes it.
+            raw, self._latch_unwritten = b"", True
         if raw is None or raw == b"\x00":
             return
         source, by_owner = EStopSource.UNSPECIFIED, False
@@ -464,11 +472,15 @@ class Firmware:
         )
         try:
             self.store.write(LATCH_REGION, record)
+            self._latch_unwritten = False
         except OSError as exc:
             # The outputs are off already; a store that cannot be written is
-            # reported, and the latch still holds until this process ends.
+            # reported (error flag), retried every tick while latched, and the
+            # latch holds in memory meanwhile.
             self._count("store_errors")
-            log.error("e-stop latch not stored: %s", exc)
+            if not self._latch_unwritten:
+                log.error("e-stop latch not stored: %s", exc)
+            self._latch_unwritten = latched
 
     def _persist_selection(self) -> None:
         slot = self.executor.slot if self.executor is not None else 0
@@ -512,18 +524,42 @@ class Firmware:
         )
 
     # ------------------------------------------------------------ frame entry
-    def device_time_us(self, raw_us: int) -> int:
-        """The caller's clock reading as device time (see ``_device_us``)."""
-        last = self._raw_last_us
-        self._raw_last_us = raw_us
-        if last is None:
-            self._device_us = raw_us
+    def device_time_us(self, raw_us: int, from_tick: bool = False) -> int:
+        """The caller's clock reading as device time (see ``_device_us``).
+
+        Only ticks move it, and only by progress past the highest reading so
+        far, so a reading that goes back (one bad tick) counts as no time and
+        its return is not counted again. Frames and walker events take the
+        time of the last tick (stamped early or late, they move nothing).
+        A tick that reads the clock back
+        is a clock fault, and two in a row re-base it (the clock stays back:
+        no time counted for the step). A clock that stops (the same reading
+        for FROZEN_TICKS ticks in a row) is a clock fault too; each further
+        tick then counts as the loop's nominal period, so the swing end, the
+        heartbeat timeout and the fallback's timers still run."""
+        high = self._raw_high_us
+        if high is None:
+            self._raw_high_us = self._device_us = raw_us
             return raw_us
-        step = raw_us - last
-        if step < 0:
-            self._clock_fault(step)
-            step = 0
-        self._device_us += step
+        if not from_tick:
+            return self._device_us  # frames and events take the time, never move it
+        if raw_us > high:
+            self._device_us += raw_us - high
+            self._raw_high_us = raw_us
+            if from_tick:
+                self._back_ticks = self._still_ticks = 0
+        elif from_tick and raw_us < high:
+            self._back_ticks += 1
+            if self._back_ticks == 1:
+                self._clock_fault(raw_us - high)
+            else:
+                self._raw_high_us = raw_us
+        elif from_tick:
+            self._still_ticks += 1
+            if self._still_ticks == kernel.FROZEN_TICKS:
+                self._clock_fault(0)
+            if self._still_ticks >= kernel.FROZEN_TICKS:
+                self._device_us += kernel.NOMINAL_TICK_US
         return self._device_us
 
     def _clock_fault(self, interval_us: int) -> None:
@@ -816,6 +852,13 @@ class Firmware:
             raise Nack(NackCode.OUT_OF_RANGE, NackField.CEILING, ch.channel)
         kernel.check_ceiling(self.config, self.state, ch.channel, ceiling)
         assert self.config is not None
+        if (
+            self.phase.is_standing
+            and ceiling < max(ch.output_ma, ch.target_ma) - kernel.TOLERANCE_MA
+        ):
+            # Lowering it would cut the output at once, past every stored
+            # rate: standing, the demand comes down first (through the slew).
+            raise Nack(NackCode.PHASE_RULE, NackField.CEILING, ch.channel)
         config = self.config.with_ceiling(ch.channel, ceiling)
         found = problems(config, self.profile.channel_count, self.profile.ranges.current.max_ma)
         if found:
@@ -841,9 +884,12 @@ class Firmware:
                 if self.battery_sit_down:
                     # The pack cannot keep him standing: no take-over.
                     raise Nack(NackCode.BATTERY, NackField.BATTERY)
-                # The host takes over where the fallback is, without a jump.
+                # The host takes over where the fallback is, without a jump;
+                # upright, a quadriceps below its floor is still on its way
+                # to it (at its rise rate: it has not stood).
                 for ch in self.channels.values():
-                    ch.target_ma = ch.output_ma
+                    floor = kernel.stance_floor_ma(ch.safety, self.phase) if ch.safety else 0.0
+                    ch.target_ma = min(max(ch.output_ma, floor), ch.ceiling_ma)
                 self._log(now_us, "fallback_taken_over", phase=self.phase.name)
             elif self.state is DeviceState.DISARMED:
                 self._arm_outputs(now_us)
@@ -878,6 +924,11 @@ class Firmware:
         outputs = {c: ch.output_ma for c, ch in self.channels.items()}
         kernel.check_phase(self.config, self.state, self.phase, new, targets, outputs)
         side = new.swing_side
+        if side and self.phase is not new:
+            for ch in self.channels.values():
+                if ch.role.is_quadriceps and not ch.stood:
+                    # The stand-up is not over until both knees are held.
+                    raise Nack(NackCode.PHASE_RULE, NackField.STANCE_MIN, ch.channel)
         if side and self.phase is not new and self.config is not None:
             refused = self.swings.refusal(side, now_us, self.config.swing_bounds)
             if refused is not None:
@@ -1205,12 +1256,21 @@ class Firmware:
             level = cfg.hold_ma if cfg is not None and cfg.role.is_standing else 0.0
             ch.ramp_from_ma = min(level, ch.output_ma) if never_raise else level
             ch.target_ma = ch.ramp_from_ma
-        self.state = DeviceState.FALLBACK_HOLD
-        self._set_phase(Phase.STANCE, now_us)
-        self.fallback_started_us = now_us
-        self.fallback_elapsed_us = 0
         grace = config.grace_ms if grace_ms is None else grace_ms
         self.fallback_grace_ms, self.fallback_ramp_ms = grace, config.ramp_down_ms
+        self.fallback_started_us = now_us
+        self.fallback_elapsed_us = 0
+        if self.phase is Phase.SIT_DOWN:
+            # On his way down: no hold (it would push him back up), the
+            # sit-down goes on at the fallback's ramp from where he is.
+            for ch in self.channels.values():
+                ch.ramp_from_ma = min(ch.ramp_from_ma, ch.output_ma)
+            self.state = DeviceState.FALLBACK_RAMP
+            self.fallback_elapsed_us = grace * 1000
+            self._log(now_us, "fallback_ramp", ramp_down_ms=self.fallback_ramp_ms, sitting=1)
+            return
+        self.state = DeviceState.FALLBACK_HOLD
+        self._set_phase(Phase.STANCE, now_us)
         self._log(now_us, "fallback_hold", grace_ms=grace)
 
     def _fallback_progress(self, now_us: int) -> None:
@@ -1379,7 +1439,12 @@ class Firmware:
         step = ex.tick(t_s)
         for ev in step.demand.events:
             self._log(now_us, f"local_{ev.kind}", detail=ev.detail)
-        if step.estop:
+        if step.estop and self.state.in_fallback and self.phase.is_standing:
+            # The device is sitting him down already (its battery or link
+            # fallback, which stopped the programme): the walker's chord is
+            # a category-1 stop, and that is what is happening.
+            self._log(now_us, "walker_stop_during_sit_down", phase=self.phase.name)
+        elif step.estop:
             self._estop(EStopSource.WALKER, now_us, by_owner=False)
             return
         if step.arm and self.state is DeviceState.DISARMED:
@@ -1441,7 +1506,7 @@ class Firmware:
     # ------------------------------------------------------------------- tick
     def tick(self, now_us: int) -> list[Tx]:
         out: list[Tx] = []
-        now_us = self.device_time_us(now_us)
+        now_us = self.device_time_us(now_us, from_tick=True)
         if not self.powered:
             return out  # browned out: nothing runs until a charged restart
         last = self._last_tick_us
@@ -1449,6 +1514,9 @@ class Firmware:
         if kernel.clock_fault(interval_us):
             self._clock_fault(interval_us)
         self._step_us = kernel.bounded_step_us(interval_us)
+        self._timer_step_us = kernel.bounded_step_us(interval_us, kernel.MAX_TIMER_STEP_US)
+        if self._latch_unwritten and self.state is DeviceState.ESTOP:
+            self._persist_latch(True)
         session = self.session
         timeout_ms = self.heartbeat_timeout_ms + self.faults.link_loss_delay_ms
         if session is not None and session.expired(now_us, timeout_ms):
@@ -1459,7 +1527,7 @@ class Firmware:
         if not self.powered:
             return out
         if self.state.in_fallback:
-            self.fallback_elapsed_us += self._step_us
+            self.fallback_elapsed_us += self._timer_step_us
             self._fallback_progress(now_us)
         if self.executor is not None:
             self._local_tick(now_us)
@@ -1546,6 +1614,8 @@ class Firmware:
             flags |= ErrorFlag.LOCAL_MODE
         if self.counts.get("clock_faults"):  # since power-on, like the link loss
             flags |= ErrorFlag.CLOCK_FAULT
+        if self.counts.get("store_errors"):
+            flags |= ErrorFlag.STORE_FAULT
         if self.state is DeviceState.ESTOP:
             flags |= ErrorFlag.ESTOP_LATCHED
         if self.config_state is not ConfigState.VALID:

@@ -220,11 +220,22 @@ def still_stood(stood: bool, output_ma: float, cfg: ChannelSafety, phase: Phase)
 # is specified to keep; a host-visible stall longer than that is reported.
 NOMINAL_TICK_US = 1_000
 MAX_STEP_US = 5_000
+# Ticks in a row that read the same clock: a clock that stopped (the loop
+# runs every millisecond, 50 equal readings are 50 ms of no time).
+FROZEN_TICKS = 50
 
 
-def bounded_step_us(interval_us: int) -> int:
-    """The step the outputs and the safety timers take for a tick interval."""
-    return min(max(interval_us, 0), MAX_STEP_US)
+# The fallback's hold and ramp timers take a longer step (a loaded machine
+# stalls the loop for tens of ms, and each stall would lengthen the hold),
+# still bounded: a clock that jumps 4.5 s moves the hold on by 50 ms. The
+# outputs never move faster for it: they follow the ramp through the slew.
+MAX_TIMER_STEP_US = 50_000
+
+
+def bounded_step_us(interval_us: int, bound_us: int = MAX_STEP_US) -> int:
+    """The step the outputs (or, with MAX_TIMER_STEP_US, the fallback's
+    timers) take for a tick interval."""
+    return min(max(interval_us, 0), bound_us)
 
 
 def clock_fault(interval_us: int) -> bool:

@@ -1735,15 +1735,16 @@ def test_a_swing_waits_until_the_other_peroneal_output_is_0(peer: HostPeer) -> N
     assert falling and 0 < falling[-1][1] < 300
 
 
-def test_a_lowered_ceiling_lowers_a_standing_output_at_once(peer: HostPeer) -> None:
+def test_a_ceiling_under_a_standing_output_is_refused(peer: HostPeer) -> None:
     configured(peer)
     standing(peer)
     start = peer.mark()
-    assert_ack(peer.set_ceiling(QUAD_L, 45.0), Code.ACK)
+    # "Ceilings": standing, a ceiling below the channel's output is refused; it
+    # would cut the output at once, past the stored rates.
+    assert_ack(peer.set_ceiling(QUAD_L, 45.0), Code.PHASE_RULE, Detail.CEILING, QUAD_L)
     time.sleep(0.15)
-    # Not at the standing channels' slow fall (50 mA per 0.5 s): the first pulse is at 45 mA.
     train = pulses(peer.frames[start:], QUAD_L)
-    assert train and all(current == 450 for _, current in train)
+    assert train and all(current > 450 for _, current in train), "nothing changed"
 
 
 def test_link_loss_while_seated_cuts_the_outputs_and_disarms(peer: HostPeer) -> None:

@@ -364,10 +364,22 @@ def test_ceilings_rise_only_while_disarmed_and_never_below_the_stance_minimum() 
     assert d.last_field is NackField.CEILING
     d.stand()
     assert d.cmd("SetCeiling", channel=1, ceiling_ma=0) is NackCode.STANCE_MIN
+    # Standing, a ceiling under the present output would cut it at once,
+    # past every stored rate: the demand comes down first (issue 25).
+    assert d.cmd("SetCeiling", channel=1, ceiling_ma=120) is NackCode.PHASE_RULE
+    assert d.last_field is NackField.CEILING
+    assert d.set(1, 120) is NackCode.ACK
+    d.advance(1_000_000)
     assert d.cmd("SetCeiling", channel=1, ceiling_ma=120) is NackCode.ACK
-    assert d.fw.channels[1].target_ma == 120, "a lowered ceiling pulls the demand down"
     stored = d.fw.config.channel(1) if d.fw.config is not None else None
-    assert stored is not None and stored.hold_ma == 120
+    assert stored is not None and stored.hold_ma == 120, "the hold level follows it down"
+    # Seated, a lowered ceiling pulls the demand and the output down at once.
+    d2 = Driver()
+    d2.connect_and_arm()
+    assert d2.set(1, 100) is NackCode.ACK
+    d2.advance(200_000)
+    assert d2.cmd("SetCeiling", channel=1, ceiling_ma=70) is NackCode.ACK
+    assert d2.fw.channels[1].target_ma == 70 and d2.fw.channels[1].output_ma == 70
 
 
 def test_phase_order() -> None:
@@ -475,6 +487,9 @@ def test_a_corrupt_store_refuses_to_arm_and_says_why(tmp_path: Path) -> None:
     d2 = Driver(store=FileStore(path))
     assert d2.fw.config_state is ConfigState.CORRUPT and "CRC" in d2.fw.config_why
     d2.open_session()
+    # It may have held an e-stop latch: latched until the owner resets it.
+    assert d2.cmd("Arm", armed=1) is NackCode.ESTOP_LATCHED
+    assert d2.cmd("ResetEmergencyStop", confirm=0x5A) is NackCode.ACK
     assert d2.cmd("Arm", armed=1) is NackCode.NOT_CONFIGURED
     assert d2.fw.error_flags() & ErrorFlag.NOT_CONFIGURED
 

@@ -126,6 +126,10 @@ def test_ceilings_are_not_lowered_below_the_stance_minimum_or_raised_while_armed
     session.send(cmd="set_ceiling", channel=2, ceiling_ma=400)
     refused = session.wait(lambda m: m.get("kind") == "refused", 2.0, since=n2)
     assert "only while disarmed" in refused["detail"]
+    n3 = len(session.seen)
+    session.send(cmd="set_ceiling", channel=1, ceiling_ma=100)  # under its 160 mA output
+    refused = session.wait(lambda m: m.get("kind") == "refused", 2.0, since=n3)
+    assert "lower its intensity first" in refused["detail"]
     session.send(cmd="set_ceiling", channel=1, ceiling_ma=180)  # above the minimum: applied
     session.wait(lambda m: m.get("detail") == "ceiling channel 1 = 180 mA", 2.0, since=n)
     time.sleep(0.3)

@@ -383,6 +383,13 @@ def test_the_stored_configuration_survives_a_restart_and_a_corrupt_store_refuses
         assert safety.signals["config_state"] == ConfigState.CORRUPT
         assert p.open_session() is NackCode.ACK
         p.start_heartbeats()
+        # A store that cannot be read may have held an e-stop latch: the
+        # device comes up latched (never guessed away), and the owner resets.
+        assert p.status().signals["state"] == DeviceState.ESTOP
+        code, fld = p.exchange(p.frame("Arm", {"armed": 1}))
+        assert code is NackCode.ESTOP_LATCHED
+        code, fld = p.exchange(p.frame("ResetEmergencyStop", {"confirm": 0x5A}))
+        assert code is NackCode.ACK
         code, fld = p.exchange(p.frame("Arm", {"armed": 1}))
         assert (code, fld) == (NackCode.NOT_CONFIGURED, NackField.STORE)
         assert int(p.status().signals["error_flags"]) & (1 << 4)
