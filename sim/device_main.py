@@ -23,6 +23,7 @@ scripts and tests can start it and connect."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import signal
 import sys
 import threading
@@ -233,8 +234,10 @@ def run(args: argparse.Namespace) -> int:
     if script is not None:
         runner.play_walker_script(script)
     done = threading.Event()
+    ended_by: list[int] = []
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
+        ended_by.append(signum)
         done.set()
 
     signal.signal(signal.SIGTERM, on_signal)
@@ -256,8 +259,10 @@ def run(args: argparse.Namespace) -> int:
         runner.daq.close()
     if log_file is not None:
         log_file.close()
-    print(f"device counters: {runner.counters}", file=sys.stderr, flush=True)
-    return 0
+    with contextlib.suppress(OSError):  # a closed pipe must not end it otherwise
+        print(f"device counters: {runner.counters}", file=sys.stderr, flush=True)
+    # The shell's convention, as the README says: 130 Ctrl-C, 143 SIGTERM.
+    return 128 + ended_by[0] if ended_by else 0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -363,3 +363,26 @@ def test_ctrl_c_in_the_bench_while_standing(tmp_path: Path) -> None:
     assert result["ended"] == "seated and disarmed"
     left = subprocess.run(["pgrep", "-f", f"sim.device_main.*{tmp_path}"], capture_output=True)
     assert left.stdout == b"", "the bench's device ended with it"
+
+
+@pytest.mark.parametrize(("sig", "code"), [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_fes_device_ends_with_the_documented_code(sig: int, code: int) -> None:
+    """Issue 29, item 3: Ctrl-C in `fes device` exits 130 (SIGTERM 143), as
+    the README's table says for every command; it returned 0."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "stimulator", "device", "--serial", "pty"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().startswith("READY ")
+        proc.send_signal(sig)
+        assert proc.wait(timeout=10) == code
+        assert proc.stderr is not None
+        assert "Traceback" not in proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
