@@ -37,6 +37,10 @@ LINK_EVENTS = frozenset(
         "inits",
         "mode_probe_failures",
         "stimulation_errors",
+        # device loop iterations that left input waiting in the OS buffer
+        # (their link budget spent: sim.device_runner); frames dropped over
+        # the budget are rejections (``rx_over_budget``)
+        "rx_backlog_ticks",
     }
 )
 

@@ -17,6 +17,7 @@ measures comes from CPU-bound threads). A listener that raises is counted
 
 from __future__ import annotations
 
+import logging
 import secrets
 import threading
 import time
@@ -43,6 +44,10 @@ Listener = Callable[[Decoded, int], None]
 LinkListener = Callable[[bool], None]
 SessionListener = Callable[[bool], None]
 COMMAND_STREAM = "commands"
+log = logging.getLogger(__name__)
+# Frames handled per pass of the receive loop before it looks at its stop
+# flag again (a device-side flood cannot keep it from closing).
+RX_FRAMES_PER_PASS = 64
 HEARTBEAT_STREAM = "heartbeats"
 # A one-way outage longer than 127 frames of one stream (PulseSync at 300/s:
 # 0.4 s) would lose its place; look this many times 256 frames ahead.
@@ -701,14 +706,22 @@ class HostLink:
                 # Whatever a transport raises, the receiver lives on: losing it
                 # would look like a dead device.
                 self.counters.bump("rx_errors")
+                log.exception("host link: the transport's receive raised")
                 continue
-            while frame is not None:
+            # At most RX_FRAMES_PER_PASS before looking at _stop again: a flood
+            # from the device side must not keep the receiver from closing.
+            handled = 0
+            while frame is not None and handled < RX_FRAMES_PER_PASS:
                 self._guarded(lambda frame=frame: self._on_frame(*frame))  # type: ignore[misc]
+                handled += 1
                 try:
                     frame = self.transport.recv(0.0)
                 except Exception:
                     self.counters.bump("rx_errors")
+                    log.exception("host link: the transport's receive raised")
                     frame = None
+            if frame is not None:
+                self._guarded(lambda frame=frame: self._on_frame(*frame))  # type: ignore[misc]
 
     def _on_frame(self, frame_id: int, data: bytes) -> None:
         now = time.monotonic_ns()

@@ -6,15 +6,14 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable, Iterable
 from typing import Any, Protocol
 
 import can
 
 from hal.counters import LinkCounters
 from hal.deadline import Deadline
-from hal.framing import FrameDecoder, encode_frame
-from hal.streams import ByteStream, read_available
+from hal.framing import FrameDecoder, FrameReceiver, encode_frame
+from hal.streams import ByteStream
 
 Frame = tuple[int, bytes]
 
@@ -34,28 +33,9 @@ class FrameTransport(Protocol):
     def close(self) -> None: ...
 
 
-class StreamReceiver:
-    """The receive loop of a transport that decodes frames from a byte
-    stream (our serial framing here, the SLCAN adapter's lines in sim):
-    the next decoded frame, reading and feeding the stream's bytes until one
-    comes or ``timeout_s`` has passed. ``feed`` turns bytes into frames."""
-
-    def __init__(self, stream: ByteStream, feed: Callable[[bytes], Iterable[Frame]]) -> None:
-        self.stream = stream
-        self.feed = feed
-        self.pending: list[Frame] = []
-
-    def recv(self, timeout_s: float) -> Frame | None:
-        deadline = Deadline(timeout_s)
-        while True:
-            if self.pending:
-                return self.pending.pop(0)
-            chunk = read_available(self.stream)
-            if chunk:
-                self.pending.extend(self.feed(chunk))
-                continue
-            if deadline.expired:
-                return None
+# The bounded receiver (hal.framing.FrameReceiver: it returns by its deadline
+# however fast bytes come); the old name kept for importers.
+StreamReceiver = FrameReceiver
 
 
 class SerialFrameTransport:
@@ -68,7 +48,7 @@ class SerialFrameTransport:
         self.description = description
         self.counters = counters or LinkCounters()
         self._decoder = FrameDecoder(self.counters)
-        self._rx = StreamReceiver(stream, self._decoder.feed)
+        self.receiver = FrameReceiver(stream, self._decoder.feed)
         self._tx_lock = threading.Lock()
 
     def send(self, frame_id: int, data: bytes) -> None:
@@ -81,7 +61,7 @@ class SerialFrameTransport:
             self.counters.bump("frames_tx")
 
     def recv(self, timeout_s: float) -> Frame | None:
-        return self._rx.recv(timeout_s)
+        return self.receiver.recv(timeout_s)
 
     def wire_bits(self, payload_len: int) -> int:
         # 8N1: 10 bits per byte; frame = 2 delimiters + COBS overhead + body.

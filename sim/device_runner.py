@@ -4,11 +4,23 @@ The device clock is its own monotonic microsecond counter from power-on,
 unrelated to the host's clock, as on real hardware. An exception in the
 firmware acts like a watchdog reset: the firmware restarts from its
 non-volatile store (DISARMED, every output 0, the reason reported) and the
-device keeps answering, as a real one would after its watchdog fired."""
+device keeps answering, as a real one would after its watchdog fired.
+
+Input can never starve the stimulation (issue 25, item 3): each iteration
+of the loop runs the tick first (pulses, safety timers, status), then a
+bounded amount of link work (``RX_BYTES_PER_TICK`` bytes read and decoded,
+``RX_FRAMES_PER_TICK`` frames handed to the firmware); frames decoded beyond
+that are dropped and counted (``rx_over_budget``), bytes beyond it stay in
+the OS buffer until the next tick, and a loop whose budget was spent waits
+out the rest of its millisecond instead of spinning. A byte flood, garbage
+or valid frames, at a line's full rate or a pty's, moves no pulse by more
+than one iteration (bench/link_flood.py, docs/reliability.md)."""
 
 from __future__ import annotations
 
 import json
+import logging
+import math
 import queue
 import threading
 import time
@@ -16,7 +28,8 @@ from collections.abc import Callable
 from typing import IO
 
 from hal.device_time import DeviceTimeUnwrapper
-from hal.profile import HardwareProfile, default_hardware_profile
+from hal.framing import MAX_WIRE_BYTES, FrameReceiver
+from hal.profile import SERIAL_BAUDRATES, HardwareProfile, default_hardware_profile
 from hal.protocol import Control, DeviceState, Handle, ResetReason, Role
 from hal.transport import CanFrameTransport, FrameTransport
 from hal.walker import WalkerScript
@@ -26,9 +39,76 @@ from sim.emg_device import DeviceEmg
 from sim.firmware import Firmware, Outgoing, Tx
 from sim.nv_store import MemoryStore
 from sim.plant_bank import PlantBank, StandingModel
+from sim.pty_link import nonblocking_reader
 
-POLL_S = 0.0005
+log = logging.getLogger(__name__)
+
+# The loop's idle wait for input: one nominal tick (sim.kernel.NOMINAL_TICK_US),
+# cut short by input and by the next pulse due, so a pulse leaves within the
+# loop's wake-up latency of its time, not within a tick of it.
+POLL_S = 0.001
 SENT_TWICE = frozenset({"WalkerInput"})
+
+# The link's budget per loop iteration (a "tick", nominally 1 ms: the poll
+# plus the tick's own work), chosen from the fastest line a hardware profile
+# allows: serial at 1 Mbaud 8N1 (hal.profile.SERIAL_BAUDRATES) carries
+# LINE_BYTES_PER_MS bytes a millisecond, 5.6 protocol frames of
+# MAX_WIRE_BYTES (18); CAN at 1 Mbit/s about 7.4 frames.
+LINE_BYTES_PER_MS = max(SERIAL_BAUDRATES) // 10 // 1000
+# 2.5 ms of a saturated 1 Mbaud line: the device keeps up with a full real
+# line even while an iteration takes 2.5 times its nominal length (so no
+# real line ever backs up), and decoding it costs at most ~0.3 ms (1.0-1.2 us
+# a byte for the worst input, measured on the 2-core machine). Beyond it the
+# bytes wait in the OS buffer: a pty or a socket, faster than any line, is
+# slowed to this rate (2.5 x the line) by back-pressure.
+RX_BYTES_PER_TICK = 256
+# Every protocol-size frame those bytes can hold (256 // 18 = 14), so no
+# frame of the protocol's size is ever dropped for the budget while the line
+# is within it, and 2 ms of a 1 Mbit/s CAN bus. Handing one to the firmware
+# costs ~10 us when it is rejected (a flood: replayed, foreign, another
+# session's), 50-100 us when it applies (only the session's owner can send
+# those, one at a time behind its ack). Shorter frames (valid framing,
+# payloads the protocol never uses) fit more per byte: those beyond the
+# budget are dropped and counted.
+RX_FRAMES_PER_TICK = 16
+# Frames taken from the transport per tick, handed or dropped: every frame
+# RX_BYTES_PER_TICK can decode (256 // 9 + 1 = 29) and the bound for
+# transports without a byte budget (CAN: the rest waits in the bus's queue).
+RX_PULLS_PER_TICK = 2 * RX_FRAMES_PER_TICK
+# A loop whose link budget was spent (input left waiting) sleeps out the rest
+# of its iteration (to the next pulse at most): a flood costs the device a
+# bounded share of its CPU, and the tick keeps its 1 ms pace.
+TICK_S = POLL_S
+# How the loop waits for input on a pty (a stream on a descriptor): sleeps
+# of at most this long between non-blocking reads, never select() or
+# FIONREAD, which on a pty wait in the kernel for its tty flush worker and
+# so for whatever holds that worker's CPU (measured: 65 and 100 ms on the
+# shared machine; hal.framing.FrameReceiver, sim.pty_link). A sleep ends on
+# time; a byte waits at most this much longer than with select.
+RX_POLL_S = 0.00025
+# At most one log line (and one firmware log entry) this often about input
+# over budget, with the counts of the interval: a flood must not log a line
+# per frame.
+OVERLOAD_LOG_US = 1_000_000
+
+assert RX_BYTES_PER_TICK >= 2 * LINE_BYTES_PER_MS * TICK_S * 1000
+assert RX_FRAMES_PER_TICK * MAX_WIRE_BYTES >= RX_BYTES_PER_TICK
+
+
+def stream_receivers(transport: object) -> list[FrameReceiver]:
+    """The byte-stream receivers inside ``transport`` (through wrappers that
+    keep theirs in ``inner``): each a bounded ``FrameReceiver`` that takes
+    the loop's per-tick byte allowance."""
+    found: list[FrameReceiver] = []
+    node: object | None = transport
+    seen: set[int] = set()
+    while node is not None and id(node) not in seen:
+        seen.add(id(node))
+        rx = getattr(node, "receiver", None)
+        if isinstance(rx, FrameReceiver):
+            found.append(rx)
+        node = getattr(node, "inner", None)
+    return found
 
 
 class DeviceRunner:
@@ -64,6 +144,21 @@ class DeviceRunner:
         self._pulse_clock = DeviceTimeUnwrapper()
         self.emg = DeviceEmg(self.firmware, plants)
         self.daq: DaqTap | None = None  # a bench's capture of the outputs
+        self._receivers = stream_receivers(transport)
+        for rx in self._receivers:
+            read_nowait = nonblocking_reader(rx.stream)
+            if read_nowait is not None:
+                rx.read_nowait, rx.poll_s = read_nowait, RX_POLL_S
+        self._estop_id = self.firmware.catalog.frame_id("EmergencyStop")
+        self._tick_now_us = 0
+        # Pulse lateness: a pulse leaves at the tick that finds it due; how
+        # far after its scheduled time (the loop's lateness as the patient
+        # feels it), the largest since start and in the current log window.
+        self.max_pulse_late_us = 0
+        self._window_late_us = 0
+        self._window_dropped = 0
+        self._window_backlog = 0
+        self._overload_logged_us: int | None = None
 
     @property
     def counters(self) -> dict[str, int]:
@@ -184,6 +279,10 @@ class DeviceRunner:
                     float(signals["current_ma"]),
                     float(self.firmware.channels[ch].pulse_width_us),
                 )
+                late = self._tick_now_us - pulse[1]
+                if late > self._window_late_us:
+                    self._window_late_us = late
+                    self.max_pulse_late_us = max(self.max_pulse_late_us, late)
                 if self.plants is not None:
                     self.plants.on_pulse(*pulse)
                 if self.daq is not None:
@@ -217,36 +316,135 @@ class DeviceRunner:
             self.restarts += 1
             self.firmware._log(self.now_us(), "device_reset", reason=reason.name)
 
+    def step(self, wait_s: float = 0.0) -> bool:
+        """One iteration of the device loop: the tick first (injected events,
+        the walker script, pulses, safety timers, status, plants, EMG), then
+        the link's bounded work, waiting up to ``wait_s`` for input when
+        there is none. True when the link budget was spent (input may be
+        left waiting). Tests drive this with an injected clock."""
+        self._tick()
+        return self._service_link(min(wait_s, self._until_next_pulse_s()))
+
+    def _until_next_pulse_s(self) -> float:
+        """Seconds until the firmware's next pulse is due (0 if it is)."""
+        due = [ch.next_pulse_us for ch in self.firmware.channels.values()]
+        soonest = min((t for t in due if t is not None), default=None)
+        if soonest is None:
+            return math.inf
+        return max(0.0, (soonest - self.now_us()) / 1e6)
+
+    def _tick(self) -> None:
+        with self._lock:
+            while not self._injected.empty():
+                self._send(self._injected.get_nowait()(self.now_us()))
+            # One clock reading for the tick and the plants: a later
+            # reading for the plants would move them past pulses that
+            # the next tick still has to emit.
+            now = self.now_us()
+            self._tick_now_us = now
+            self._send(self._script_due(now))
+            self._send(self.firmware.tick(now))
+            if self.plants is not None:
+                self.plants.advance(now)
+                self._log_forces(now)
+            if self.daq is not None:
+                self.daq.advance(now)
+            self._send(self._seal(self.emg.produce(now)))
+
+    def _service_link(self, wait_s: float) -> bool:
+        """At most RX_PULLS_PER_TICK frames from the transport (its byte
+        receivers granted RX_BYTES_PER_TICK), at most RX_FRAMES_PER_TICK of
+        them handed to the firmware; the rest dropped and counted. An
+        EmergencyStop is never dropped (it is one of the pulls, so this
+        stays bounded)."""
+        for rx in self._receivers:
+            rx.grant(RX_BYTES_PER_TICK)
+        pulls = handed = dropped = 0
+        timeout = wait_s
+        while pulls < RX_PULLS_PER_TICK:
+            frame = self.transport.recv(timeout)
+            timeout = 0.0
+            if frame is None:
+                break
+            pulls += 1
+            if handed < RX_FRAMES_PER_TICK or frame[0] == self._estop_id:
+                self._handle(*frame)
+                handed += 1
+            else:
+                dropped += 1
+        spent = dropped > 0 or pulls >= RX_PULLS_PER_TICK or any(rx.spent for rx in self._receivers)
+        if dropped:
+            # The firmware counts them, so the host sees them (REJECTED_FRAMES).
+            with self._lock:
+                self.firmware.link_dropped(dropped)
+        if spent:
+            self.transport.counters.bump("rx_backlog_ticks")
+        self._note_overload(dropped, spent)
+        return spent
+
+    def _note_overload(self, dropped: int, spent: bool) -> None:
+        """Rate-limited report of input over budget: the first at once, then
+        one line per OVERLOAD_LOG_US with the interval's counts (and one more
+        when a flood has ended, with its last counts)."""
+        self._window_dropped += dropped
+        self._window_backlog += int(spent)
+        if not (self._window_dropped or self._window_backlog):
+            self._window_late_us = 0
+            return
+        now = self._tick_now_us
+        last = self._overload_logged_us
+        if last is not None and now - last < OVERLOAD_LOG_US:
+            return
+        since_ms = 0 if last is None else (now - last) // 1000
+        # Dropped frames are a warning; input merely left waiting for the
+        # next tick (a burst faster than any line: back-pressure) is not.
+        log.log(
+            logging.WARNING if self._window_dropped else logging.INFO,
+            "link input over budget: %d frames dropped, %d ticks left input waiting "
+            "(in %d ms; pulses at most %d us late); %d dropped since start",
+            self._window_dropped,
+            self._window_backlog,
+            since_ms,
+            self._window_late_us,
+            self.firmware.counts.get("rx_over_budget", 0),
+        )
+        with self._lock:
+            self.firmware._log(
+                now,
+                "link_over_budget",
+                dropped=self._window_dropped,
+                backlog_ticks=self._window_backlog,
+                window_ms=since_ms,
+                max_pulse_late_us=self._window_late_us,
+            )
+        self._overload_logged_us = now
+        self._window_dropped = self._window_backlog = self._window_late_us = 0
+
     def _run(self) -> None:
         while not self._stop.is_set():
+            # A pulse due within the next tick: this tick waits for it, so
+            # whatever work is due now (the status round: the costliest
+            # tick) comes after that pulse in the same tick, not before it.
+            soon = self._until_next_pulse_s()
+            if 0 < soon < TICK_S:
+                time.sleep(soon)
+            started = time.monotonic()
             try:
-                frame = self.transport.recv(POLL_S)
-                while frame is not None:
-                    self._handle(*frame)
-                    frame = self.transport.recv(0.0)
-                with self._lock:
-                    while not self._injected.empty():
-                        self._send(self._injected.get_nowait()(self.now_us()))
-                    # One clock reading for the tick and the plants: a later
-                    # reading for the plants would move them past pulses that
-                    # the next tick still has to emit.
-                    now = self.now_us()
-                    self._send(self._script_due(now))
-                    self._send(self.firmware.tick(now))
-                    if self.plants is not None:
-                        self.plants.advance(now)
-                        self._log_forces(now)
-                    if self.daq is not None:
-                        self.daq.advance(now)
-                    self._send(self._seal(self.emg.produce(now)))
+                spent = self.step(POLL_S)
             except OSError:
                 if self._stop.is_set():
                     return
                 self.loop_errors += 1
                 time.sleep(0.01)
+                continue
             except Exception as exc:
                 # A firmware bug: the watchdog resets the device (outputs off,
                 # restart from the store, the reason reported); the cause is
                 # kept for whoever looks.
                 self.fault = exc
                 self.restart(ResetReason.WATCHDOG)
+                continue
+            if spent:
+                rest = min(TICK_S - (time.monotonic() - started), self._until_next_pulse_s())
+                if rest > 0:
+                    time.sleep(rest)

@@ -562,6 +562,11 @@ class Firmware:
                 self._device_us += kernel.NOMINAL_TICK_US
         return self._device_us
 
+    def link_dropped(self, n: int) -> None:
+        """Frames the device loop dropped over its per-tick link budget
+        (sim.device_runner): counted, and reported as rejected frames."""
+        self._count("rx_over_budget", n)
+
     def _clock_fault(self, interval_us: int) -> None:
         self._count("clock_faults")
         if self.counts["clock_faults"] & (self.counts["clock_faults"] - 1) == 0:
@@ -1604,7 +1609,8 @@ class Firmware:
         flags = 0
         if self.counts.get("host_link_lost"):  # since power-on, as documented
             flags |= ErrorFlag.HOST_LINK_LOST
-        if self.counts.get("nacks_sent", 0) or self.counts.get("stale", 0):
+        rejected = ("nacks_sent", "stale", "rx_over_budget")
+        if any(self.counts.get(kind, 0) for kind in rejected):
             flags |= ErrorFlag.REJECTED_FRAMES
         if self.battery.pct < LOW_PCT:
             flags |= ErrorFlag.LOW_BATTERY

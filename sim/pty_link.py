@@ -60,12 +60,13 @@ def open_raw(path: str) -> int:
 
 def nonblocking_reader(stream: object) -> Callable[[int], bytes] | None:
     """For a stream on a non-blocking descriptor (hal.streams.FdStream, the
-    device's pty master): a read of at most n bytes that never waits and
-    never asks FIONREAD first (b"" when nothing is there, or the host's
-    side is closed). On a pty, FIONREAD takes the termios lock for writing
-    and select() waits for the tty flush worker: either can hold the device
-    loop for as long as other real-time processes starve that kernel worker
-    (hal.framing.FrameReceiver). None for a stream without a descriptor."""
+    device's pty master): a read of at most n bytes that does not wait for
+    input and asks nothing first (b"" when nothing is there, or the host's
+    side is closed): one syscall where in_waiting + read take three. On a
+    pty, FIONREAD takes the termios lock for writing and select() waits for
+    the tty flush worker, each measured holding the device loop 65-100 ms
+    while that kernel worker's CPU was taken (hal.framing.FrameReceiver).
+    None for a stream without a descriptor."""
     fd = getattr(stream, "fd", None)
     if not isinstance(fd, int) or os.get_blocking(fd):
         return None

@@ -10,8 +10,9 @@ BEL (0x07), as the protocol says."""
 from __future__ import annotations
 
 from hal.counters import LinkCounters
+from hal.framing import FrameReceiver
 from hal.streams import ByteStream
-from hal.transport import Frame, StreamReceiver
+from hal.transport import Frame
 
 BITRATES = {
     0: 10_000,
@@ -35,7 +36,9 @@ class SlcanAdapterTransport:
         self.is_open = False
         self.bitrate: int | None = None
         self._line = bytearray()
-        self._rx = StreamReceiver(stream, self._feed)
+        # Bounded: returns by its deadline under a flood of lines, and takes
+        # the device loop's per-tick byte allowance (sim.device_runner).
+        self.receiver = FrameReceiver(stream, self._feed)
 
     def send(self, frame_id: int, data: bytes) -> None:
         if not self.is_open:
@@ -46,7 +49,7 @@ class SlcanAdapterTransport:
         self.counters.bump("frames_tx" if written is None or written == len(line) else "tx_dropped")
 
     def recv(self, timeout_s: float) -> Frame | None:
-        return self._rx.recv(timeout_s)
+        return self.receiver.recv(timeout_s)
 
     def _feed(self, chunk: bytes) -> list[Frame]:
         """A chunk of adapter lines: each CR-ended line a command; the
