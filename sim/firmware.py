@@ -530,7 +530,8 @@ class Firmware:
         Only ticks move it, and only by progress past the highest reading so
         far, so a reading that goes back (one bad tick) counts as no time and
         its return is not counted again. Frames and walker events take the
-        time of the last tick (stamped early or late, they move nothing).
+        time of the last tick plus their lead on its reading, at most
+        kernel.MAX_TIMER_STEP_US (stamped early or late, they move nothing).
         A tick that reads the clock back
         is a clock fault, and two in a row re-base it (the clock stays back:
         no time counted for the step). A clock that stops (the same reading
@@ -542,7 +543,11 @@ class Firmware:
             self._raw_high_us = self._device_us = raw_us
             return raw_us
         if not from_tick:
-            return self._device_us  # frames and events take the time, never move it
+            # Frames and events never move the clock: they take the last
+            # tick's time plus how far past its reading they came, at most
+            # the longest step a timer takes (a stamp from the future cannot
+            # keep a session alive for longer than that).
+            return self._device_us + min(max(raw_us - high, 0), kernel.MAX_TIMER_STEP_US)
         if raw_us > high:
             self._device_us += raw_us - high
             self._raw_high_us = raw_us
