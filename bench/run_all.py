@@ -105,6 +105,15 @@ def console_load(rows: list[Row]) -> list[Figure]:
     ]  # fmt: skip
 
 
+def console_stop(rows: list[Row]) -> list[Figure]:
+    ref = rows[0]
+    return [
+        (f"console STOP -> device confirmed on the page, {r[0]}", f"max {r[5]} ms", r[9],
+         f"loop running: max {ref[5]} ms; stop input max {r[7]} ms; {r[1]} confirmed")
+        for r in rows[1:]
+    ]  # fmt: skip
+
+
 def evaluation_population(rows: list[Row]) -> list[Figure]:
     """The issue 15 targets table and the speed table of the evaluation bench."""
     out: list[Figure] = [
@@ -136,6 +145,24 @@ def local_exhaustive(rows: list[Row]) -> list[Figure]:
     ]  # fmt: skip
 
 
+def link_flood(rows: list[Row]) -> list[Figure]:
+    base = rows[0]
+    return [
+        (f"stance pulse gap / interval error p50/p99/max under a flood, {r[0]}",
+         f"{r[4]} ms / {r[3]} ms", r[5], f"no flood: {base[4]} ms; {r[8]} frames dropped")
+        for r in rows[1:]
+    ]  # fmt: skip
+
+
+def takeover_repeat(rows: list[Row]) -> list[Figure]:
+    r = rows[0]  # the documented outcome; any other outcome is a row after it
+    stall = "take-over after a 3 s host stall"
+    return [
+        (f"{stall} (--cut-at 12 --cut-for 3)", f"{r[1]} {r[0]}", r[5],
+         f"presses dropped {r[2]} a run, seated {r[3]} s after the cut, {r[4]} s a run")
+    ] + [(f"{stall}: {o[0]}", o[1], o[5], "") for o in rows[1:]]  # fmt: skip
+
+
 BENCHMARKS: list[tuple[str, list[str], list[str], Callable[[list[Row]], list[Figure]]]] = [
     ("link_latency.py", [], ["--n", "100", "--trials", "2"], link_latency),
     ("plant_speed.py", [], ["--seconds", "30", "--reference-s", "10"], plant_speed),
@@ -143,7 +170,9 @@ BENCHMARKS: list[tuple[str, list[str], list[str], Callable[[list[Row]], list[Fig
     ("gating_cost.py", [], ["--seconds", "5"], gating_cost),
     ("controller_cost.py", [], ["--seconds", "20"], controller_cost),
     ("console_load.py", [], ["--seconds", "10"], console_load),
+    ("console_stop.py", [], ["--n", "5"], console_stop),
     ("loop_timing.py", [], ["--seconds", "8"], loop_timing),
+    ("link_flood.py", [], ["--seconds", "1.5"], link_flood),
     ("demo_repeat.py", [], ["--runs", "2"], demo_repeat),
     (
         "evaluation_population.py",
@@ -153,6 +182,7 @@ BENCHMARKS: list[tuple[str, list[str], list[str], Callable[[list[Row]], list[Fig
     ),
     ("battery_runtime.py", [], [], battery_runtime),
     ("local_exhaustive.py", [], ["--depth", "5", "--full-depth", "3"], local_exhaustive),
+    ("takeover_repeat.py", [], ["--runs", "2"], takeover_repeat),
 ]
 
 

@@ -4,8 +4,12 @@ Commands (stdin, one JSON object per line):
 
     {"cmd": "estop"}                                  all outputs 0, latched
     {"cmd": "reset"}                                  reset the e-stop (standby, disarmed: arm next)
-    {"cmd": "press", "handle": "left", "control": "swing", "hold_s": 0.1}
-                      handle left|right; control run|swing|lateral|medial|forward|backward
+    {"cmd": "press", "handle": "left", "control": "swing", "hold_s": 0.1, "t_host_ns": 123}
+                      handle left|right; control run|swing|lateral|medial|forward|backward;
+                      t_host_ns (optional): when it was pressed, the sender's
+                      time.monotonic_ns() (one host, one clock); a press older
+                      than control.input_age.MAX_INPUT_AGE_S when the loop
+                      sees it never acts. Without it: when the loop reads it.
     {"cmd": "status"}                                 answer with one status line
     {"cmd": "arm"} / {"cmd": "disarm"}                disarm is refused unless seated (STANDBY)
     {"cmd": "set_ceiling", "channel": 1, "ceiling_ma": 180}
@@ -95,12 +99,18 @@ def parse_command(line: str) -> dict[str, Any]:
         hold = msg.get("hold_s", 0.1)
         if not isinstance(hold, int | float) or not 0 < hold <= 60:
             raise IpcError(f"press: hold_s {hold!r} (allowed: >0-60 s)")
-        return {
+        pressed = msg.get("t_host_ns")
+        if pressed is not None and (
+            not isinstance(pressed, int) or isinstance(pressed, bool) or pressed < 0
+        ):
+            raise IpcError(f"press: t_host_ns {pressed!r} (allowed: the sender's monotonic ns)")
+        press = {
             "cmd": "press",
             "handle": Handle[handle.upper()],
             "control": Control[control.upper()],
             "hold_s": float(hold),
         }
+        return press if pressed is None else press | {"t_host_ns": pressed}
     raise IpcError(f"unknown cmd {cmd!r}")
 
 

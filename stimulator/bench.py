@@ -16,6 +16,7 @@ from hal.profile import HardwareProfile
 from hal.walker import WalkerScript
 from stimulator import lifetime
 from stimulator.patient import PatientProfile
+from stimulator.safe_output import safe_print
 from stimulator.session_end import EndRequest
 from stimulator.walk_session import plot_session, run_session
 
@@ -37,7 +38,7 @@ def _start_proxy(
     line = proxy.stdout.readline().split()
     if len(line) != 2 or line[0] != "READY":
         proxy.wait(timeout=10)
-        print("fes bench: the fault proxy did not start (see above)", file=sys.stderr)
+        safe_print("fes bench: the fault proxy did not start (see above)", file=sys.stderr)
         return None, ""
     return proxy, line[1]
 
@@ -83,7 +84,7 @@ def run(
             assert proc.stdout is not None
             line = proc.stdout.readline().split()
             if len(line) != 2 or line[0] != "READY":
-                print("fes bench: the virtual stimulator did not start", file=sys.stderr)
+                safe_print("fes bench: the virtual stimulator did not start", file=sys.stderr)
                 return 3
             address = line[1]
             proxy = None
@@ -92,7 +93,7 @@ def run(
                 proxy, address = _start_proxy(address, faults, stats)
                 if proxy is None:
                     return 2
-            print(f"device on {address}; running '{script.name}' for {script.duration_s:g} s")
+            safe_print(f"device on {address}; running '{script.name}' for {script.duration_s:g} s")
             report = run_session(
                 address,
                 hardware,
@@ -100,7 +101,7 @@ def run(
                 program,
                 script.duration_s + SETUP_MARGIN_S,
                 device_log,
-                print,
+                safe_print,
                 end=end,
             )
             if proxy is not None:
@@ -114,17 +115,17 @@ def run(
     report_path.parent.mkdir(parents=True, exist_ok=True)
     report_path.write_text(json.dumps(report, indent=1))
     timing = report["timing"]
-    print(
+    safe_print(
         f"steps {report['steps']}, final state {report['final_state']}, "
         f"refused {len(report['refused'])}, faults {len(report['faults'])}"
     )
-    print(
+    safe_print(
         f"loop lateness p99 {timing['loop']['lateness_p99_ms']:.3f} ms; input->device "
         f"{timing['input_to_device_ms']}"
     )
-    print(f"wrote {report_path}")
+    safe_print(f"wrote {report_path}")
     if png:
         roles: dict[int, str] = {c.channel: c.role for c in patient.channels}
         plot_session(report, report_path.with_suffix(".png"), roles)
-        print(f"wrote {report_path.with_suffix('.png')}")
+        safe_print(f"wrote {report_path.with_suffix('.png')}")
     return 0

@@ -24,12 +24,15 @@ from control.clock_align import Alignment, Pulse, align, device_to_host
 from hal.profile import BenchTolerances
 
 __all__ = ["Alignment", "Check", "Command", "FallbackExpectation", "Pulse", "align",
-           "device_to_host", "run_checks"]  # fmt: skip
+           "device_to_host", "fallback_not_cut", "run_checks"]  # fmt: skip
 
 HOLD_SETTLE_S = 0.3  # the output slews from the last command to the hold level
 TIMING_SLACK_S = 0.01
 SLEW_WINDOW_S = 0.2  # default: 160 mA at 1200 mA/s, and a pulse period
 WIDTH_MIN_MA = 10.0  # twice the detector's default threshold
+# A standing channel's pulse train has stopped when no pulse came for this
+# many of its periods (one missed by the detector is not a stop).
+STOPPED_PERIODS = 2.5
 
 
 @dataclass(frozen=True)
@@ -342,4 +345,95 @@ def _fallback(
         f"ramp from {want_start * 1000:.0f} ms ±{tol.fallback_ms:g} ms, hold then "
         f"{expect.ramp_s * 1000:.0f} ms ramp, 95 % of pulses",
         {"ramp_start_ms": None if start is None else round(start * 1000), "judged": judged},
+    )
+
+
+def fallback_not_cut(
+    pulses: Sequence[Pulse],
+    expect: FallbackExpectation,
+    tol: BenchTolerances,
+    periods_s: dict[int, float],
+    stops_s: Sequence[float] = (),
+    until_s: float | None = None,
+    record_end_s: float | None = None,
+) -> Check:
+    """Nobody cut the standing channels while the device's fallback had the
+    patient (issue 29: queued presses replayed as the two-button stop cut
+    them mid-fallback, and every check passed). From the hold's start
+    (``expect``) until the walk resumes (``until_s``: the host's first swing
+    after its return; None: the record's end), on the host clock:
+
+    * no standing channel falls faster than the fallback's own ramp (its
+      hold over the ramp time), whoever drives it, the device's fallback or
+      the host that took it over: each pulse at least the ramp's line down
+      from every earlier one, less the amplitude tolerance and the ramp's
+      fall over ``fallback_ms``;
+    * its pulses never stop above what one period of that ramp takes away
+      (a cut: 110 mA, then nothing);
+    * no e-stop (``stops_s``: when the device reported ESTOP).
+
+    ``record_end_s``: when the bench stopped looking (a train that ends
+    there has not stopped; default: the last pulse). A train that came down
+    at the ramp's rate and stopped may start again later (stood up again):
+    it is judged afresh."""
+    start = expect.cut_s + expect.hold_starts_s + HOLD_SETTLE_S
+    end = until_s if until_s is not None else float("inf")
+    record_end = (
+        record_end_s if record_end_s is not None else max((p.t_s for p in pulses), default=start)
+    )
+    stops = sorted(t for t in stops_s if expect.cut_s <= t <= end)
+    falls: dict[int, dict[str, Any]] = {}
+    cuts: list[str] = []
+    judged = 0
+    for ch, hold in sorted(expect.hold_ma.items()):
+        if hold <= 0:
+            continue
+        rate = hold / expect.ramp_s
+        amplitude = max(tol.amplitude_ma, tol.amplitude_pct / 100 * hold)
+        slack = amplitude + rate * tol.fallback_ms / 1000
+        period = periods_s.get(ch, 0.05)
+        gap = STOPPED_PERIODS * period
+        train = sorted((p for p in pulses if p.channel == ch and start <= p.t_s < end),
+                       key=lambda p: p.t_s)  # fmt: skip
+        if not train:
+            cuts.append(f"channel {ch}: no pulse from the hold on")
+            continue
+        top = -float("inf")  # max over the train so far of (amplitude + rate * t)
+        worst, bad = 0.0, 0
+        for k, p in enumerate(train):
+            lowest = top - rate * p.t_s - slack
+            judged += 1
+            if p.amplitude_ma < lowest:
+                bad += 1
+                worst = max(worst, lowest - p.amplitude_ma)
+            top = max(top, p.amplitude_ma + rate * p.t_s)
+            following = train[k + 1].t_s if k + 1 < len(train) else None
+            stopped = (following is not None and following - p.t_s > gap) or (
+                following is None and min(end, record_end) - p.t_s > gap
+            )
+            if stopped:
+                # Down to 0 by the next period: no more than the ramp allows.
+                excess = top - rate * (p.t_s + period) - slack
+                if excess > 0:
+                    cuts.append(
+                        f"channel {ch}: {p.amplitude_ma:g} mA, then nothing "
+                        f"({p.t_s - expect.cut_s:.2f} s after the cut)"
+                    )
+                top = -float("inf")  # a later train (stood up again) is judged afresh
+        falls[ch] = {"ramp_ma_per_s": round(rate, 1), "too_fast": bad, "worst_ma": round(worst, 1)}
+    too_fast = {ch: f for ch, f in falls.items() if f["too_fast"]}
+    ok = not cuts and not too_fast and not stops
+    said = [f"e-stop {stops[0] - expect.cut_s:.2f} s after the cut"] if stops else []
+    said += cuts[:3]
+    said += [
+        f"channel {ch} fell faster than the ramp by {f['worst_ma']:g} mA"
+        for ch, f in sorted(too_fast.items())
+    ]
+    return Check(
+        "no cut during the fallback",
+        ok,
+        "; ".join(said) if said else f"{judged} pulses no faster than the fallback's ramp, no stop",
+        "standing channels no faster than hold / ramp time (± amplitude tolerance, "
+        f"{tol.fallback_ms:g} ms), never stopped above one period of it, no e-stop",
+        {"channels": falls, "cuts": cuts, "estops_s": [round(t - expect.cut_s, 3) for t in stops]},
     )

@@ -34,6 +34,7 @@ from stimulator import (
     walk_demo,
 )
 from stimulator.patient import PatientProfile, load_patient
+from stimulator.safe_output import safe_print, settle_output
 from stimulator.session_end import EndRequest, end_on_signals
 
 PLUGIN_GROUP = "fes.cli_commands"
@@ -219,10 +220,10 @@ def _interruptible(name: str, run: Callable[[], int]) -> int:
     try:
         return run()
     except KeyboardInterrupt:
-        print(f"fes {name}: interrupted (Ctrl-C)", file=sys.stderr)
+        safe_print(f"fes {name}: interrupted (Ctrl-C)", file=sys.stderr)
         return exit_codes.INTERRUPTED
     except _Terminated:
-        print(f"fes {name}: terminated (SIGTERM)", file=sys.stderr)
+        safe_print(f"fes {name}: terminated (SIGTERM)", file=sys.stderr)
         return exit_codes.TERMINATED
     except BrokenPipeError:
         # The reader went away (``fes progress ... | head``): no traceback, and
@@ -232,6 +233,9 @@ def _interruptible(name: str, run: Callable[[], int]) -> int:
         return exit_codes.FAILED
     finally:
         signal.signal(signal.SIGTERM, previous)
+        # A reader gone by now (``fes demo | tee`` and a Ctrl-C): the exit
+        # flush must not turn the command's exit code into 120.
+        settle_output()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -285,7 +289,7 @@ def _dispatch(argv: list[str]) -> int:
             )
         if args.command == "bench":
             hardware, patient, program, script = _load_session(args)
-            end = EndRequest(say=lambda text: print(f"fes bench: {text}", flush=True))
+            end = EndRequest(say=lambda text: safe_print(f"fes bench: {text}"))
             with end_on_signals(end):
                 code = bench.run(
                     args.script,

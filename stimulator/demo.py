@@ -30,6 +30,7 @@ from stimulator.client import PulseEvent, StimulatorClient
 from stimulator.dosimetry import dose
 from stimulator.limits import LimitError
 from stimulator.patient import ChannelSetup, channel_plans, load_patient
+from stimulator.safe_output import safe_print
 from stimulator.session_end import EndRequest, end_on_signals
 
 DEFAULT_HARDWARE = CONFIGS_DIR / "hardware" / "mizrahi-6ch.yaml"
@@ -39,7 +40,7 @@ RAMP_STEPS = 10
 
 
 def say(text: str) -> None:
-    print(f"[{time.strftime('%H:%M:%S')}] {text}", flush=True)
+    safe_print(f"[{time.strftime('%H:%M:%S')}] {text}")
 
 
 def _wait(end: EndRequest, seconds: float) -> bool:
@@ -158,12 +159,12 @@ def _run(
         stim.wait_for(lambda s: s.device_state is DeviceState.DISARMED, 1.0)
         say(f"reset: device {DeviceState(stim.device_state or 0).name}")
 
-        print()
-        print(
+        safe_print()
+        safe_print(
             "| ch | role | ceiling mA | hold mA | pulses in stance | rate Hz | µC/pulse |"
             " mA r.m.s. | mA/cm² r.m.s. |"
         )
-        print("|---|---|---|---|---|---|---|---|---|")
+        safe_print("|---|---|---|---|---|---|---|---|---|")
         for ch in sorted(patient.channels, key=lambda c: c.channel):
             in_window = [
                 p
@@ -174,14 +175,14 @@ def _run(
                 ch.hold_current_ma, ch.pulse_width_us, ch.frequency_hz, ch.electrode_area_cm2
             )
             rate = len(in_window) / window_s if in_window else 0.0
-            print(
+            safe_print(
                 f"| {ch.channel} | {ch.role} | {ch.ceiling_ma:g} | {ch.hold_current_ma:g} | "
                 f"{len(in_window)} | {rate:.1f} | {figures.charge_per_pulse_uc:.1f} | "
                 f"{figures.rms_current_ma:.1f} | "
                 f"{figures.rms_density_ma_per_cm2 or 0:.3f} |"
             )
-        print()
-        print(f"host link counters: {stim.link.counters.snapshot()}")
+        safe_print()
+        safe_print(f"host link counters: {stim.link.counters.snapshot()}")
         ok = stopped and after == 0
         say("demo finished: " + ("all checks passed" if ok else "A CHECK FAILED"))
         if end.why is not None:

@@ -6,7 +6,8 @@ signal death), which no user may see. Here it ends with the command's one
 line and its exit code, as it does once the command runs (stimulator/cli.py).
 Nothing has started then: there is nothing to stop or sit down.
 
-Only this module's imports are cheap (signal, sys): the exit codes are
+Only this module's imports are cheap (signal, sys, stimulator.safe_output:
+os and logging): the exit codes are
 repeated here, not imported (stimulator/exit_codes.py pulls in pydantic);
 tests/test_shutdown.py checks they agree."""
 
@@ -15,6 +16,8 @@ from __future__ import annotations
 import signal
 import sys
 from types import FrameType
+
+from stimulator.safe_output import safe_print
 
 INTERRUPTED = 130  # = stimulator.exit_codes.INTERRUPTED
 TERMINATED = 143  # = stimulator.exit_codes.TERMINATED
@@ -31,7 +34,7 @@ def main() -> int:
 
     def starting(signum: int, _frame: FrameType | None) -> None:
         words, code = WORDS[signal.Signals(signum)]
-        print(f"{name}: {words}", file=sys.stderr)
+        safe_print(f"{name}: {words}", file=sys.stderr)
         raise SystemExit(code)
 
     # A signal ignored at start (a background job) stays ignored.

@@ -31,11 +31,13 @@ from hal.profile import HardwareProfile
 from hal.walker import WalkerScript
 from stimulator.bench_checks import (
     Alignment,
+    Check,
     Command,
     FallbackExpectation,
     Pulse,
     align,
     device_to_host,
+    fallback_not_cut,
     run_checks,
 )
 from stimulator.patient import PatientProfile, channel_plans
@@ -43,6 +45,7 @@ from stimulator.patient import PatientProfile, channel_plans
 READY_S = 30.0
 ARM_S = 5.0
 END_MARGIN_S = 3.0
+WATCH_AFTER_S = 1.0  # after a cut has ended the walk (seated again)
 
 
 class _Lines:
@@ -246,8 +249,11 @@ def _play(
             break
         while presses and presses[0].t_s <= now:
             ev = presses.pop(0)
+            # When it was pressed: one that waits in the pipe of a stopped
+            # host is old when the host reads it, and never acts.
             _send(loop, {"cmd": "press", "handle": ev.handle, "control": ev.control,
-                         "hold_s": ev.hold_s})  # fmt: skip
+                         "hold_s": ev.hold_s,
+                         "t_host_ns": int((t0 + ev.t_s) * 1e9)})  # fmt: skip
         if cut is not None and not stopped and now >= cut[0]:
             os.kill(loop.pid, signal.SIGSTOP)  # the host stalls: heartbeat and all
             done["cut_s"], stopped = time.monotonic(), True
@@ -261,6 +267,15 @@ def _play(
             _send(loop, {"cmd": "estop"})
             done["estop_s"] = time.monotonic()
         state = _relay(loop_lines, bench_lines, bench, pulses, plans) or state
+        if "resumed_s" in done and "walk_ended_s" not in done and state == "STANDBY":
+            # The cut ended the walk: the host is back and he is seated (the
+            # device's fallback or the host's take-over of it sat him down).
+            # The patient presses no more of the script (its last run press
+            # would stand him up again); the bench watches one more second.
+            done["walk_ended_s"] = time.monotonic()
+            presses.clear()
+        if "walk_ended_s" in done and time.monotonic() - done["walk_ended_s"] >= WATCH_AFTER_S:
+            break
         time.sleep(0.005)
     return done
 
@@ -278,7 +293,7 @@ def _relay(
     state: str | None = None
     for msg in loop_lines.drain():
         kind = msg.get("type")
-        if kind == "telemetry" and msg.get("device_state") == "FALLBACK":
+        if kind == "telemetry" and str(msg.get("device_state")).startswith("FALLBACK"):
             _send(bench, {"type": "phase", "phase": "DEVICE_FALLBACK"})
             state = "DEVICE_FALLBACK"
         elif kind == "telemetry":
@@ -370,6 +385,8 @@ def _report(
     )  # fmt: skip
     sensors = [m for m in bench_msgs if m.get("type") == "sensors"]
     telemetry = [m for m in loop_msgs if m.get("type") == "telemetry"]
+    if fallback is not None:
+        checks.append(_no_cut(pulses, fallback, hardware, plans, telemetry, events))
     done = next((m for m in loop_msgs if m.get("type") == "done"), {})
     steps = max((t.get("steps", 0) for t in telemetry), default=0)
     final = telemetry[-1]["state"] if telemetry else "unknown"
@@ -380,6 +397,7 @@ def _report(
     ages = [t["sensor_age_s"] for t in read if t.get("sensor_age_s") is not None]
     mwaves = [m for m in loop_msgs if m.get("type") == "mwave"]
     faulted = "cut_s" in events or "estop_s" in events
+    played_until = events.get("walk_ended_s", float("inf")) - events["start_s"]
     return {
         "script": script.name,
         "walk": {
@@ -392,6 +410,11 @@ def _report(
             # seated (the device's fallback or the stop), never buckled.
             "completed": final == "STANDBY" and not buckled and (faulted or steps >= expected),
             "ended": done.get("ended"),
+            # Presses older than the loop's input age (made while it was
+            # stopped): dropped by the loop, never acted on.
+            "inputs_dropped": done.get("inputs_dropped"),
+            # After a cut that ended the walk, the script's rest is not played.
+            "presses_not_played": sum(1 for e in script.events if e.t_s > played_until),
         },
         "host_sensors": {
             "readings": len(read),
@@ -444,6 +467,34 @@ def _report(
     }
 
 
+def _no_cut(
+    pulses: list[Pulse],
+    fallback: FallbackExpectation,
+    hardware: HardwareProfile,
+    plans: list[ChannelPlan],
+    telemetry: list[dict[str, Any]],
+    events: dict[str, float],
+) -> Check:
+    """``fallback_not_cut`` on this run: the device's ESTOP reports (the
+    bench's own ``--estop-at`` excepted: that stop is the scenario's), until
+    the host's first swing after its return (the walk resumed)."""
+    own_stop = events.get("estop_s", float("inf")) - IN_CHARGE_MARGIN_S
+    times = [(m["t_host_ns"] / 1e9, m) for m in telemetry]
+    stops = [t for t, m in times if m.get("device_state") == "ESTOP" and t < own_stop]
+    back = fallback.host_back_s if fallback.host_back_s is not None else fallback.cut_s
+    swings = [t for t, m in times if t >= back and str(m.get("state")).startswith("SWING")]
+    until = min([*swings[:1], own_stop + IN_CHARGE_MARGIN_S], default=None)
+    return fallback_not_cut(
+        pulses,
+        fallback,
+        hardware.bench,
+        {p.channel: 1.0 / p.frequency_hz for p in plans},
+        stops,
+        until if until is not None and until != float("inf") else None,
+        max((t for t, _ in times), default=None),
+    )
+
+
 IN_CHARGE_MARGIN_S = 0.3
 
 
@@ -458,7 +509,9 @@ def _device_in_charge(loop_msgs: list[dict[str, Any]]) -> list[tuple[float, floa
         if m.get("type") != "telemetry":
             continue
         t = m["t_host_ns"] / 1e9
-        device_runs = m.get("latched") or m.get("device_state") in ("FALLBACK", "ESTOP")
+        device_runs = m.get("latched") or str(m.get("device_state")).startswith(
+            ("FALLBACK", "ESTOP")
+        )  # FALLBACK_HOLD, FALLBACK_RAMP
         if device_runs and start is None:
             start = t
         elif not device_runs and start is not None:

@@ -10,6 +10,7 @@ console starts this process with a parent-death SIGTERM
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 import threading
 import time
@@ -37,6 +38,8 @@ from stimulator.open_stimulator import AnyStimulator, open_stimulator
 from stimulator.patient import PatientProfile, channel_plans
 from stimulator.session_end import EndRequest, end_on_signals
 from stimulator.session_feed import bench_forces
+
+log = logging.getLogger(__name__)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -131,6 +134,7 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
             stats={**loop.stats.summary(), **stim.link_summary()},
             worst=loop.stats.worst(),
             ipc_dropped=ipc.dropped,
+            inputs_dropped=loop.inputs_dropped,
         )
 
     def handle(cmd: dict[str, Any]) -> None:
@@ -155,11 +159,19 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
         elif name == "status":
             loop.post(status)
         elif name == "press":
-            t = loop.now_s()
+            # Stamped with when it was pressed (the sender's clock, the same
+            # monotonic clock on one host), not when it was read: a press
+            # that waited in the pipe while this process was stopped is old
+            # and never acts (control.input_age); its release is due hold_s
+            # after the press.
+            now = loop.now_s()
+            sent_ns = cmd.get("t_host_ns")
+            t = now if sent_ns is None else now - max(0, time.monotonic_ns() - sent_ns) / 1e9
             loop.press(RawInput(t, cmd["handle"], cmd["control"], True))
+            released = t + cmd["hold_s"]
             timer = threading.Timer(
-                cmd["hold_s"],
-                lambda: loop.press(RawInput(loop.now_s(), cmd["handle"], cmd["control"], False)),
+                max(0.0, released - now),
+                lambda: loop.press(RawInput(released, cmd["handle"], cmd["control"], False)),
             )
             timer.daemon = True
             timer.start()
@@ -218,6 +230,21 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
         next_telemetry_ns = 0
 
         def each_tick(h: HostLoop) -> bool:
+            # Telemetry, LSL and the sensors never stand between a signal
+            # and the sit-down: whatever fails is logged, end.step runs.
+            try:
+                _telemetry(h)
+            except Exception:
+                telemetry_errors[0] += 1
+                if telemetry_errors[0] == 1:
+                    log.exception("telemetry failed (the loop goes on)")
+            if end.step(h):
+                return True
+            return owner_gone.is_set() and h.state is WalkerState.STANDBY
+
+        telemetry_errors = [0]
+
+        def _telemetry(h: HostLoop) -> None:
             nonlocal next_telemetry_ns
             now = time.monotonic_ns()
             if lsl is not None:
@@ -251,9 +278,6 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
                     battery_time_left_min=h.view.battery_time_left_min,
                     **extra,
                 )
-            if end.step(h):
-                return True
-            return owner_gone.is_set() and h.state is WalkerState.STANDBY
 
         stats = loop.run(until=each_tick)
         loop.settle(1.0)
@@ -266,6 +290,7 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
             ended=ended,
             reason=end.why,
             sat_down=end.outcome == "sat down",
+            inputs_dropped=loop.inputs_dropped,
         )
         ipc.flush()
     finally:

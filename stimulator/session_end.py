@@ -11,10 +11,18 @@ the patient to the device's own fallback (hold, then a controlled ramp).
 
 Signal handlers only set a flag (:meth:`EndRequest.request`, one attribute
 written: safe in a handler); the loop's ``until`` callback calls
-:meth:`EndRequest.step`, which acts on it."""
+:meth:`EndRequest.step`, which acts on it.
+
+Nothing on this path depends on the terminal or a file (issue 29): what it
+says goes through ``say`` (by default :func:`stimulator.safe_output.safe_print`,
+which never raises; a ``say`` that raises anyway is logged and the sit-down
+goes on), and a step that fails is logged and tried again on the next tick
+until the sit-down's time is up, when the loop leaves and the device's
+fallback takes the patient, as for a sit-down that does not finish."""
 
 from __future__ import annotations
 
+import logging
 import signal
 import time
 from collections.abc import Callable, Iterator
@@ -26,6 +34,9 @@ from control.loop import HostLoop
 from control.walker_fsm import WalkerState
 from hal.protocol import Control
 from hal.walker import InputEvent, InputEventKind
+from stimulator.safe_output import safe_print
+
+log = logging.getLogger(__name__)
 
 SIT_DOWN_MARGIN_S = 2.0
 EXIT_CODES = {signal.SIGINT: 130, signal.SIGTERM: 143}
@@ -38,12 +49,13 @@ class EndRequest:
 
     why: str | None = None
     signum: int | None = None
-    say: Callable[[str], None] = print
+    say: Callable[[str], None] = safe_print
     repeats: int = 0
     started_s: float | None = None
     from_state: str | None = None
     outcome: str | None = None
     notes: list[str] = field(default_factory=list)
+    failures: int = 0  # steps that raised (logged); the sit-down went on
 
     def request(self, why: str, signum: int | None = None) -> None:
         if self.why is None:
@@ -57,9 +69,26 @@ class EndRequest:
 
     def step(self, loop: HostLoop) -> bool:
         """On the loop's thread between ticks: True once the loop may leave
-        (seated, or the sit-down's time is up)."""
+        (seated, or the sit-down's time is up). Never raises: a step that
+        fails is logged and the next tick tries again, until the sit-down's
+        time is up (then the loop leaves and hands a standing patient to the
+        device's fallback)."""
         if self.why is None:
             return False
+        try:
+            return self._step(loop)
+        except Exception:
+            self.failures += 1
+            log.exception("ending the session (%s): a sit-down step failed", self.why)
+            started = self.started_s
+            if started is None:
+                self.started_s = started = time.monotonic()
+            if time.monotonic() - started > self._bound_s(loop):
+                self.outcome = "sit-down not finished in time"
+                return True
+            return False
+
+    def _step(self, loop: HostLoop) -> bool:
         state = loop.state
         now = time.monotonic()
         if self.started_s is None:
@@ -110,7 +139,10 @@ class EndRequest:
 
     def _note(self, text: str) -> None:
         self.notes.append(text)
-        self.say(text)
+        try:
+            self.say(text)
+        except Exception:  # the words are lost, not the sit-down
+            log.exception("ending the session: could not say %r", text)
 
 
 @contextmanager

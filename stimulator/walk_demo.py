@@ -10,7 +10,9 @@ console's sessions (stimulator/data_dir.py); ``--db`` names the record.
 
 Ctrl-C (or SIGTERM) ends it safely: a standing patient is sat down by the
 program first, then the device is disarmed, and it says so (exit code 130,
-143 for SIGTERM); the record's ``session_end`` says how it ended."""
+143 for SIGTERM); the record's ``session_end`` says how it ended. Its output
+may go to a pipe whose reader the same Ctrl-C ended (``fes demo | tee``):
+every line goes through ``safe_print``, which never raises (issue 29)."""
 
 from __future__ import annotations
 
@@ -27,6 +29,7 @@ from stimulator import exit_codes
 from stimulator.data_dir import SESSIONS_DB, demo_dir, sessions_db
 from stimulator.patient import PatientProfile
 from stimulator.recorder import Recorder
+from stimulator.safe_output import safe_print
 from stimulator.session_end import EndRequest, end_on_signals
 from stimulator.walk_session import plot_session, run_session
 
@@ -52,15 +55,14 @@ def run(
     out_dir, db = output_places(out, db)
     out_dir.mkdir(parents=True, exist_ok=True)
     db.parent.mkdir(parents=True, exist_ok=True)
-    end = EndRequest(say=lambda text: print(f"fes demo: {text}", flush=True))
+    end = EndRequest(say=lambda text: safe_print(f"fes demo: {text}"))
     with end_on_signals(end), tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "device.jsonl"
         address = f"sim:serial?plant=1&script={quote(str(script_path))}&log={quote(str(log))}"
-        print(
+        safe_print(
             f"embedded virtual stimulator, patient {patient.patient_id}, program "
             f"{program.name}, script '{script.name}' ({script.duration_s:g} s); "
-            "Ctrl-C ends it safely (a standing patient is sat down first)",
-            flush=True,
+            "Ctrl-C ends it safely (a standing patient is sat down first)"
         )
         recorder = Recorder(db)
         session = recorder.start_session(
@@ -77,7 +79,7 @@ def run(
                 program,
                 script.duration_s + 1.0,
                 log,
-                lambda text: print(text, flush=True),
+                safe_print,
                 recorder,
                 lsl,
                 end,
@@ -92,11 +94,11 @@ def run(
     plot_session(report, out_dir / "demo-timeline.png", roles)
     _summary(report, patient, out_dir, db, session)
     if end.why is not None:
-        print(f"demo interrupted: {ended}")
+        safe_print(f"demo interrupted: {ended}")
         return end.exit_code
     swings = sum(1 for ev in script.events if ev.control == "swing")
     ok = report["steps"] == swings and report["final_state"] == "STANDBY" and not report["faults"]
-    print("demo finished: " + ("ok" if ok else "NOT AS EXPECTED"))
+    safe_print("demo finished: " + ("ok" if ok else "NOT AS EXPECTED"))
     return exit_codes.OK if ok else exit_codes.FAILED
 
 
@@ -120,22 +122,22 @@ def _summary(
         default=0.0,
     )
     timing = report["timing"]
-    print()
-    print(f"steps taken          {report['steps']}")
-    print(f"final state          {report['final_state']}")
-    print(f"how it ended         {report['ended']}")
-    print(f"refused inputs       {len(report['refused'])}")
-    print(f"faults               {len(report['faults'])}")
-    print(f"peak quadriceps force {quad_peak:.0f} N (simulated)")
+    safe_print()
+    safe_print(f"steps taken          {report['steps']}")
+    safe_print(f"final state          {report['final_state']}")
+    safe_print(f"how it ended         {report['ended']}")
+    safe_print(f"refused inputs       {len(report['refused'])}")
+    safe_print(f"faults               {len(report['faults'])}")
+    safe_print(f"peak quadriceps force {quad_peak:.0f} N (simulated)")
     buckled = any(f.get("buckled_l") or f.get("buckled_r") for f in forces)
     flex = max((max(f.get("knee_l_deg", 0), f.get("knee_r_deg", 0)) for f in forces), default=0)
-    print(f"knees                {'BUCKLED' if buckled else 'held'} (max flexion {flex:.1f}°)")
-    print(
+    safe_print(f"knees                {'BUCKLED' if buckled else 'held'} (max flexion {flex:.1f}°)")
+    safe_print(
         f"loop lateness        p50 {timing['loop']['lateness_p50_ms']:.3f} ms, "
         f"p99 {timing['loop']['lateness_p99_ms']:.3f} ms"
     )
-    print(f"input -> device      {timing['input_to_device_ms']}")
-    print(f"wrote {out_dir / 'demo-report.json'} and {out_dir / 'demo-timeline.png'}")
-    print(f"session {session} recorded in {db}")
-    print(f"  fes sessions --db {db} export {session} --out DIR   (CSV and EDF+)")
-    print(f"  fes report {session} --db {db} --out DIR            (HTML report)")
+    safe_print(f"input -> device      {timing['input_to_device_ms']}")
+    safe_print(f"wrote {out_dir / 'demo-report.json'} and {out_dir / 'demo-timeline.png'}")
+    safe_print(f"session {session} recorded in {db}")
+    safe_print(f"  fes sessions --db {db} export {session} --out DIR   (CSV and EDF+)")
+    safe_print(f"  fes report {session} --db {db} --out DIR            (HTML report)")

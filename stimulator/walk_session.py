@@ -11,6 +11,7 @@ measured on the device clock (input event -> first command applied after it).
 from __future__ import annotations
 
 import json
+import logging
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -25,6 +26,8 @@ from stimulator.patient import PatientProfile, channel_plans
 from stimulator.recorder import Recorder
 from stimulator.session_end import EndRequest
 from stimulator.session_feed import SessionFeed
+
+logger = logging.getLogger(__name__)
 
 ACTING = {"RUN", "SWING", "FORWARD", "BACKWARD"}
 
@@ -106,13 +109,22 @@ def run_session(
         loop.event_listeners.append(show)
 
         def until(h: HostLoop) -> bool:
-            if feed is not None:
-                feed.tick()
-            if publisher is not None:
-                publisher.tick(h, stim)
+            # The record (a file) and the LSL outlet never stand between a
+            # Ctrl-C and the sit-down: a failure is logged, the loop goes on.
+            try:
+                if feed is not None:
+                    feed.tick()
+                if publisher is not None:
+                    publisher.tick(h, stim)
+            except Exception:
+                failures["record"] += 1
+                if failures["record"] == 1:
+                    logger.exception("the session record or LSL failed (the loop goes on)")
             if end is not None and end.step(h):
                 return True
             return h.now_s() >= duration_s
+
+        failures = {"record": 0}
 
         stats = loop.run(until=until)
         loop.settle(1.0)

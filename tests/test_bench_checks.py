@@ -2,7 +2,8 @@
 a faithful device passes; each class of device fault (an output stage off its
 demand, pulses nobody asked for, a late fallback, outputs on after an e-stop,
 a wrong width, a wrong rate) fails the one check that names it, on the
-channel it is on."""
+channel it is on. And a host that cut the outputs while the device's
+fallback had the patient fails "no cut during the fallback" (issue 29)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,14 @@ import pytest
 
 from control.clock_align import device_to_host
 from hal.profile import BenchTolerances
-from stimulator.bench_checks import Command, FallbackExpectation, Pulse, align, run_checks
+from stimulator.bench_checks import (
+    Command,
+    FallbackExpectation,
+    Pulse,
+    align,
+    fallback_not_cut,
+    run_checks,
+)
 
 PERIOD_S = 0.05
 OFFSETS_US = {1: 0, 2: 8333, 3: 16666}
@@ -165,3 +173,70 @@ def test_device_clock_through_a_stalled_host() -> None:
     fit = device_to_host(list(d), list(h))
     assert (fit.ratio - 1) * 1e6 == pytest.approx(-30, abs=5)
     assert fit.to_host(10.0) == pytest.approx(10.0 * (1 - 30e-6) + 100.0005, abs=0.0005)
+
+
+# ------------------------------------------- no cut during the fallback
+def taken_over(host: str, back_s: float = 8.0, end_s: float = 14.0) -> list[Pulse]:
+    """Two standing channels, a link cut at 5 s: the device's hold, its ramp
+    from 7.25 s (2.2 % a period) and, from ``back_s``, what the host does:
+    ``ramp``: carries the sit-down on from the level it found, over the
+    programme's 3 s (slower than the fallback's); ``stop``: every output 0
+    at once (the two-button stop as it was); ``fast``: a 0.5 s sit-down;
+    ``stand``: carries the ramp on to 0, then stands him up again at 12 s."""
+    pulses = []
+    for ch, hold in ((1, 160.0), (2, 120.0)):
+        t, found = 5.0, None
+        while t < end_s:
+            since = t - 5.25
+            level = hold if since < 2.0 else hold * max(0.0, 1 - (since - 2.0) / 3.0)
+            if t >= back_s:
+                found = level if found is None else found
+                left = {"ramp": 3.0, "fast": 0.5, "stand": 3.0}.get(host, 0.0)
+                level = found * max(0.0, 1 - (t - back_s) / left) if left else 0.0
+                if host == "stand" and t >= 12.0:
+                    level = min(hold, 1200.0 * (t - 12.0))
+            if level > 4.0:  # the detector's threshold
+                pulses.append(Pulse(ch, round(t, 4), round(level, 1), 300.0))
+            t += PERIOD_S
+    return pulses
+
+
+CUT = FallbackExpectation(5.0, 0.25, 2.0, 3.0, {1: 160.0, 2: 120.0}, 8.0)
+PERIODS = {1: PERIOD_S, 2: PERIOD_S}
+
+
+def test_a_fallback_the_host_takes_over_and_sits_down_is_not_a_cut() -> None:
+    for host in ("ramp", "stand"):
+        check = fallback_not_cut(taken_over(host), CUT, TOL, PERIODS, record_end_s=14.0)
+        assert check.passed, (host, check)
+        assert check.detail["channels"][1]["ramp_ma_per_s"] == pytest.approx(53.3, abs=0.1)
+
+
+def test_outputs_cut_mid_fallback_fail_and_say_where() -> None:
+    """The two-button stop replayed from the stall: every output 0 at once
+    while the device ramps him down (and the device in ESTOP)."""
+    check = fallback_not_cut(taken_over("stop"), CUT, TOL, PERIODS, record_end_s=14.0)
+    assert not check.passed
+    assert len(check.detail["cuts"]) == 2
+    assert check.detail["cuts"][0] == "channel 1: 120 mA, then nothing (3.00 s after the cut)"
+    stopped = fallback_not_cut(taken_over("ramp"), CUT, TOL, PERIODS, stops_s=[8.02])
+    assert not stopped.passed and stopped.measured.startswith("e-stop 3.02 s after the cut")
+    # An e-stop before the cut, or after the walk resumed, is not this check's.
+    assert fallback_not_cut(taken_over("ramp"), CUT, TOL, PERIODS, stops_s=[4.0]).passed
+
+
+def test_a_sit_down_faster_than_the_fallback_ramp_fails() -> None:
+    check = fallback_not_cut(taken_over("fast"), CUT, TOL, PERIODS, record_end_s=14.0)
+    assert not check.passed
+    assert check.detail["channels"][1]["too_fast"] > 0
+
+
+def test_the_walk_resumed_after_the_take_over_is_not_judged() -> None:
+    """Back during the hold, the host takes over the stance and the patient
+    steps: the swing leg's quadriceps off at once from the first swing on
+    (``until_s``) is walking, not a cut."""
+    expect = FallbackExpectation(5.0, 0.25, 2.0, 3.0, {1: 160.0}, 6.0)
+    pulses = [Pulse(1, round(5.0 + k * PERIOD_S, 4), 160.0, 300.0) for k in range(60)]
+    pulses += [Pulse(1, round(9.0 + k * PERIOD_S, 4), 160.0, 300.0) for k in range(20)]
+    assert not fallback_not_cut(pulses, expect, TOL, {1: PERIOD_S}).passed
+    assert fallback_not_cut(pulses, expect, TOL, {1: PERIOD_S}, until_s=7.9).passed

@@ -124,6 +124,13 @@ def test_link_cut_fallback_on_time_and_late(tmp_path: Path, script: Path) -> Non
         results[name] = checks(report)["link-loss fallback on the outputs"]
         # Seated by the device's fallback, not buckled.
         assert report["walk"]["final_state"] == "STANDBY" and not report["walk"]["buckled"]
+        # The two swings pressed during the stall reached the host in one go
+        # when it ran again: too old, dropped, never the two-button chord
+        # (issue 29); nobody cut the outputs while the fallback had him.
+        details = [e["detail"] for e in report["events"]]
+        assert report["walk"]["inputs_dropped"] == 2, details
+        assert not any("both swing buttons" in d for d in details)
+        assert checks(report)["no cut during the fallback"]["passed"], checks(report)
     assert results["on time"]["passed"], results["on time"]
     assert not results["late"]["passed"], results["late"]
     late_by = (

@@ -28,6 +28,9 @@ from hal.protocol import Control, Handle
         ('{"cmd": "set_ceiling", "channel": 1, "ceiling_ma": 500}', "ceiling_ma 500"),
         ('{"cmd": "set_ceiling", "channel": 1, "ceiling_ma": "lots"}', "ceiling_ma 'lots'"),
         ('{"cmd": "set_ceiling", "channel": true, "ceiling_ma": 100}', "channel True"),
+        ('{"cmd": "press", "handle": "left", "control": "run", "t_host_ns": -5}', "t_host_ns -5"),
+        ('{"cmd": "press", "handle": "left", "control": "run", "t_host_ns": 1.5}', "t_host_ns 1.5"),
+        ('{"cmd": "press", "handle": "left", "control": "run", "t_host_ns": true}', "t_host_ns"),
     ],
 )
 def test_bad_commands(line: str, expected: str) -> None:
@@ -44,6 +47,9 @@ def test_good_commands() -> None:
         "control": Control.SWING,
         "hold_s": 0.1,
     }
+    # When it was pressed (the sender's monotonic clock): the loop ages it.
+    stamped = parse_command('{"cmd": "press", "handle": "left", "control": "run", "t_host_ns": 7}')
+    assert stamped["t_host_ns"] == 7
 
 
 def test_serve_reports_errors_and_carries_on() -> None:

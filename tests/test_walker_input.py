@@ -1,13 +1,21 @@
 from __future__ import annotations
 
 import itertools
+import time
+from collections.abc import Iterator
 from pathlib import Path
+from types import SimpleNamespace
 
 import pytest
 import yaml
 
-from hal.config_loader import ConfigError
-from hal.protocol import Control, Handle
+from control.device_watch import DeviceView
+from control.input_age import MAX_INPUT_AGE_S, REANCHOR_S, DeviceClockFloor
+from control.loop import HostLoop
+from control.walker_fsm import WalkerState
+from hal.config_loader import ConfigError, load_model
+from hal.profile import HardwareProfile
+from hal.protocol import Control, DeviceState, Handle, Phase
 from hal.walker import (
     ConditionerSettings,
     InputConditioner,
@@ -18,6 +26,11 @@ from hal.walker import (
     from_link,
     load_script,
 )
+from stimulator.client import StimulatorClient
+from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
+from stimulator.patient import PatientProfile, channel_plans
+from tests.waiting import eventually
+from tests.walker_fixtures import FAST
 
 L, R = Handle.LEFT, Handle.RIGHT
 
@@ -133,3 +146,170 @@ def test_bad_script_is_refused(tmp_path: Path) -> None:
     )
     with pytest.raises(ConfigError, match=r"events\[0\].handle = 'middle'"):
         load_script(str(path))
+
+
+# ------------------------------------------- input age (issue 29, item 2)
+# The loop driven tick by tick (not its thread): each test decides when a
+# tick sees what.
+@pytest.fixture
+def loop() -> Iterator[HostLoop]:
+    hardware = load_model(HardwareProfile, DEFAULT_HARDWARE)
+    patient = load_model(PatientProfile, DEFAULT_PATIENT)
+    with StimulatorClient.open("sim:can", hardware) as stim:
+        host = HostLoop(stim, channel_plans(patient), FAST)
+        host.program_device()
+        yield host
+
+
+def _ticks_until(loop: HostLoop, state: WalkerState, timeout_s: float = 10.0) -> None:
+    def reached() -> bool:
+        loop.tick()
+        return loop.state is state
+
+    assert eventually(reached, timeout_s, 0.01), (loop.state, list(loop.events)[-5:])
+
+
+def _stand(loop: HostLoop) -> None:
+    loop.press(RawInput(loop.now_s(), R, Control.RUN, True))
+    _ticks_until(loop, WalkerState.STAND_UP)
+    loop.press(RawInput(loop.now_s(), R, Control.RUN, False))
+    _ticks_until(loop, WalkerState.STANCE)
+
+
+def _details(loop: HostLoop) -> list[str]:
+    return [e["detail"] for e in loop.events]
+
+
+def test_a_press_older_than_the_stated_age_never_acts_and_is_counted(loop: HostLoop) -> None:
+    """A run press made 2 s before the tick that first sees it (the host
+    was stopped meanwhile): dropped, counted, logged; the patient stays
+    seated. The same press, fresh, stands him up."""
+    loop.press(RawInput(loop.now_s() - 2.0, R, Control.RUN, True))
+    loop.tick()
+    loop.tick()
+    assert loop.state is WalkerState.STANDBY
+    assert loop.inputs_dropped == 1
+    (dropped,) = [d for d in _details(loop) if d.startswith("input dropped")]
+    assert dropped.startswith("input dropped: right run press 2.0 s old"), dropped
+    # Just inside the age, it acts.
+    loop.press(RawInput(loop.now_s() - (MAX_INPUT_AGE_S - 0.1), R, Control.RUN, False))
+    loop.press(RawInput(loop.now_s() - (MAX_INPUT_AGE_S - 0.1), R, Control.RUN, True))
+    _ticks_until(loop, WalkerState.STAND_UP)
+    assert loop.inputs_dropped == 1
+
+
+def test_swing_presses_queued_during_a_stall_never_form_the_chord(loop: HostLoop) -> None:
+    """The bench's stall (issue 29): a left swing pressed 1.5 s into a 3 s
+    stall and a right swing pressed as the host resumes reach one tick. The
+    old press is dropped; the two never make the two-button chord (which
+    sat him down, or, before, stopped every output mid-fallback); the fresh
+    one steps as usual."""
+    _stand(loop)
+    now = loop.now_s()
+    loop.press(RawInput(now - 1.5, L, Control.SWING, True))
+    loop.press(RawInput(now - 1.4, L, Control.SWING, False))
+    loop.press(RawInput(now, R, Control.SWING, True))
+    loop.tick()
+    assert loop.state is WalkerState.SWING_RIGHT
+    assert loop.inputs_dropped == 1
+    assert not any("both swing buttons" in d for d in _details(loop))
+    assert loop.supervisor.latched is None
+
+
+def test_a_stale_release_still_says_the_control_is_up(loop: HostLoop) -> None:
+    """A press taken before a stall and its release made during it: the
+    release is not dropped (it starts nothing), so the control is up and
+    its next press acts; had it been dropped, the control would stay held
+    and that press would be lost."""
+    _stand(loop)
+    loop.press(RawInput(loop.now_s(), R, Control.SWING, True))
+    _ticks_until(loop, WalkerState.SWING_RIGHT)
+    loop.press(RawInput(loop.now_s() - 2.0, R, Control.SWING, False))
+    loop.tick()
+    assert loop.conditioner.held() == []
+    assert loop.inputs_dropped == 0
+    _ticks_until(loop, WalkerState.STANCE)
+    time.sleep(FAST.limits.min_double_stance_s + 0.05)  # the device's double stance
+    loop.press(RawInput(loop.now_s(), R, Control.SWING, True))
+    _ticks_until(loop, WalkerState.SWING_RIGHT)
+
+
+def test_a_link_report_made_during_a_stall_is_dated_by_the_devices_clock(
+    loop: HostLoop,
+) -> None:
+    """A walker report from the device arrives when the host reads it; a
+    host stopped whole reads its backlog at once, every report stamped
+    fresh. Its age comes from the device's own stamp: 2 s before the device
+    time its arrival says, it is 2 s old and dropped."""
+    rx = time.monotonic_ns()
+    device_us = 5_000_000
+    fresh = SimpleNamespace(handle=1, control=int(Control.LATERAL), pressed=True,
+                            device_time_us=device_us, host_rx_ns=rx)  # fmt: skip
+    loop._on_link_walker(fresh)
+    rx2 = time.monotonic_ns()
+    made_us = device_us + (rx2 - rx) // 1000 - 2_000_000  # made 2 s before it arrived
+    late = SimpleNamespace(handle=1, control=int(Control.RUN), pressed=True,
+                           device_time_us=made_us, host_rx_ns=rx2)  # fmt: skip
+    loop._on_link_walker(late)
+    loop.tick()
+    loop.tick()
+    assert loop.inputs_dropped == 1, _details(loop)
+    (dropped,) = [d for d in _details(loop) if d.startswith("input dropped")]
+    assert dropped.startswith("input dropped: right run press 2.0 s old"), dropped
+    assert "right lateral press" in _details(loop)
+    assert loop.state is WalkerState.STANDBY
+
+
+def test_presses_while_the_device_has_the_patient_are_refused(loop: HostLoop) -> None:
+    """Until the take-over has resumed the device's phase, the state
+    machine's state is not the patient's: a fresh press is refused with the
+    reason (a swing from a stale STANCE while the device ramps him down)."""
+    _stand(loop)
+    stim = loop.stim
+    lost = DeviceView(alive=False, state=DeviceState.ARMED, phase=Phase.STANCE)
+    stim.device_view = lambda: lost  # type: ignore[method-assign]
+    loop.press(RawInput(loop.now_s(), L, Control.SWING, True))
+    loop.tick()
+    assert loop.state is WalkerState.STANCE
+    assert "left swing: the device is not answering" in _details(loop)
+    loop.press(RawInput(loop.now_s(), L, Control.SWING, False))
+    holding = DeviceView(alive=True, state=DeviceState.FALLBACK_HOLD, phase=Phase.STANCE,
+                         session_open=False)  # fmt: skip
+    stim.device_view = lambda: holding  # type: ignore[method-assign]
+    loop.tick()
+    loop.press(RawInput(loop.now_s(), L, Control.SWING, True))
+    loop.tick()
+    assert loop.state is WalkerState.STANCE
+    refusals = [d for d in _details(loop) if d.startswith("left swing: ")]
+    assert refusals[-1] in (
+        "left swing: taking over from the device's fallback",
+        "left swing: the device's fallback has the patient",
+    ), refusals
+
+
+def test_the_device_clock_floor() -> None:
+    """Fresh reports are dated at their arrival; one delayed by a backlog
+    by its delay; the clocks' drift is allowed for; a clock that jumps
+    (a restart not seen) is re-learnt after a second of delayed reports."""
+    floor = DeviceClockFloor()
+    s, ms = 1_000_000_000, 1_000_000
+
+    def near(got: int, want: int) -> bool:
+        return abs(got - want) <= ms  # the floor rises 200 µs/s for the drift
+
+    assert floor.happened_ns(1_000_000, 10 * s) == 10 * s  # offset 9 s
+    assert near(floor.happened_ns(2_000_000, 11 * s + ms), 11 * s)  # 1 ms transit
+    # A report made at device 3 s, read 2 s late: made at host 12 s.
+    assert near(floor.happened_ns(3_000_000, 14 * s), 12 * s)
+    # Drift: 10 minutes later the device's clock is 50 ppm behind (30 ms):
+    # fresh, not 30 ms old.
+    later_us = 2_000_000 + 600_000_000 - 30_000
+    assert floor.happened_ns(later_us, 611 * s) == 611 * s
+    # A jump: the device's clock is 60 s behind from now on. The first
+    # second of reports looks delayed; then the floor follows.
+    jumped = [floor.happened_ns((611 + k) * 1_000_000 - 60_000_000 - 30_000, (611 + k) * s)
+              for k in (1, 2)]  # fmt: skip
+    assert jumped[0] < 562 * s  # dated 51 s before it arrived
+    assert REANCHOR_S <= 1.0 and near(jumped[1], 613 * s)
+    floor.reset()
+    assert floor.happened_ns(0, 700 * s) == 700 * s

@@ -13,13 +13,21 @@ second Ctrl-C does not cut the sit-down short; STOP on the walker or the
 page stops at once). The emergency stops never depend on the page: the
 walker's (both swing buttons) and the device's own work with the console
 closed. Session records and device logs go to the data folder
-(stimulator/data_dir.py) unless --db says otherwise."""
+(stimulator/data_dir.py) unless --db says otherwise.
+
+The sit-down never depends on the terminal (issue 29): with the output in a
+pipe whose reader died of the same Ctrl-C (``fes console | tee log``), every
+line goes through ``safe_print`` (never raises), the thread that ends the
+session catches and logs whatever fails and the console still leaves once
+the session has ended, and a later Ctrl-C or SIGTERM is still answered (a
+failed end is tried again)."""
 
 from __future__ import annotations
 
 import argparse
 import asyncio
 import contextlib
+import logging
 import secrets
 import signal
 import socket
@@ -37,7 +45,10 @@ from stimulator import exit_codes
 from stimulator.console.server import create_app
 from stimulator.console.state import ConsoleConfig, ConsoleState, LinkUnavailable
 from stimulator.data_dir import sessions_db
+from stimulator.safe_output import safe_print
 from stimulator.session_end import EXIT_CODES, SIGNAL_WORDS
+
+log = logging.getLogger(__name__)
 
 DEFAULT_HARDWARE = CONFIGS_DIR / "hardware" / "mizrahi-6ch.yaml"
 DEFAULT_PATIENT = CONFIGS_DIR / "patients" / "demo-patient.yaml"
@@ -114,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     problem = _address_problem(args)
     if problem is not None:
-        print(f"fes console: {problem}", file=sys.stderr)
+        safe_print(f"fes console: {problem}", file=sys.stderr)
         return exit_codes.LINK
     db = args.db if args.db is not None else sessions_db()
     config = ConsoleConfig(
@@ -140,22 +151,56 @@ def main(argv: list[str] | None = None) -> int:
 
     previous = {sig: signal.signal(sig, early_stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        state = ConsoleState(config, say=lambda text: print(f"fes console: {text}", flush=True))
+        state = ConsoleState(config, say=lambda text: safe_print(f"fes console: {text}"))
         state.start()
     except ConfigError as exc:
         return exit_codes.config_failure(exc)
     except LinkUnavailable as exc:
         where = config.link or "the virtual stimulator"
-        print(f"fes console: cannot reach the stimulator at {where}: {exc}", file=sys.stderr)
+        safe_print(f"fes console: cannot reach the stimulator at {where}: {exc}", file=sys.stderr)
         return exit_codes.LINK
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
     if interrupted:
         signum = signal.Signals(interrupted[0])
-        print(f"fes console: {state.end_session(SIGNAL_WORDS[signum], signum)}")
+        with _signals_noted():
+            safe_print(f"fes console: {_end(state, SIGNAL_WORDS[signum], signum)}")
         return EXIT_CODES[signum]
     return _serve(args, state, db)
+
+
+def _end(state: ConsoleState, why: str, signum: int = signal.SIGTERM) -> str:
+    """``state.end_session``, which never fails here: should it raise, the
+    loop is told again (a standing patient is sat down by it; a repeated
+    signal only says so) and waited for, and the line says what failed."""
+    try:
+        return state.end_session(why, signum)
+    except Exception as exc:
+        log.exception("ending the session (%s) failed", why)
+        loop = state.loop
+        if loop is not None:
+            with contextlib.suppress(Exception):
+                loop.end(signum)
+                if not loop.wait_ended(state.sit_down_bound_s()):
+                    loop.kill()
+        return f"{why}: ending the session failed ({exc!r}); the host loop was told to end"
+
+
+@contextlib.contextmanager
+def _signals_noted() -> Iterator[None]:
+    """While the session ends outside the event loop: Ctrl-C and SIGTERM do
+    not cut it short (Python's defaults would raise or kill)."""
+
+    def note(_signum: int, _frame: object) -> None:
+        return None  # the session is already ending
+
+    previous = {sig: signal.signal(sig, note) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 def _serve(args: argparse.Namespace, state: ConsoleState, db: Path) -> int:
@@ -176,29 +221,46 @@ def _serve(args: argparse.Namespace, state: ConsoleState, db: Path) -> int:
         )
     )
     url = f"http://127.0.0.1:{port}/?token={token}"
-    print(f"CONSOLE {url}", flush=True)
-    print(f"session {state.recorder.session_id} recorded in {db}", flush=True)
-    print("Ctrl-C ends the session safely (a standing patient is sat down first)", flush=True)
+    safe_print(f"CONSOLE {url}")
+    safe_print(f"session {state.recorder.session_id} recorded in {db}")
+    safe_print("Ctrl-C ends the session safely (a standing patient is sat down first)")
     if not args.no_browser:
         threading.Thread(target=webbrowser.open, args=(url,), daemon=True).start()
     ending: list[int] = []
+    ender: list[threading.Thread] = []
 
     def finish(signum: int) -> None:
-        summary = state.end_session(SIGNAL_WORDS[signal.Signals(signum)], signum)
-        print(f"fes console: {summary}", flush=True)
-        server.should_exit = True
+        # Whatever fails here is caught and logged (_end), and the server
+        # is told to leave in any case: the session has ended by then.
+        try:
+            safe_print(f"fes console: {_end(state, SIGNAL_WORDS[signal.Signals(signum)], signum)}")
+        finally:
+            server.should_exit = True
 
     def on_signal(signum: int) -> None:
-        # On the event loop (not inside a signal handler): free to start a thread.
-        if ending:
-            print(
-                "fes console: still ending the session (the sit-down is under way; STOP on "
-                "the walker or the page stops at once)",
-                flush=True,
+        # On the event loop (not inside a signal handler): free to start a
+        # thread. Never raises, so the next signal is handled the same way.
+        try:
+            if ender and ender[0].is_alive():
+                safe_print(
+                    "fes console: still ending the session (the sit-down is under way; STOP "
+                    "on the walker or the page stops at once)"
+                )
+                return
+            if ending and state.session_over:
+                server.should_exit = True  # ended; the server is on its way out
+                return
+            if not ending:
+                ending.append(signum)
+            # The first signal's, or a retry if the last attempt died.
+            thread = threading.Thread(
+                target=finish, args=(ending[0],), name="end-session", daemon=True
             )
-            return
-        ending.append(signum)
-        threading.Thread(target=finish, args=(signum,), name="end-session", daemon=True).start()
+            ender[:] = [thread]
+            thread.start()
+        except Exception:
+            log.exception("handling signal %s", signum)
+            server.should_exit = True  # the session is ended below, on this thread
 
     async def serve() -> None:
         loop = asyncio.get_running_loop()
@@ -209,6 +271,17 @@ def _serve(args: argparse.Namespace, state: ConsoleState, db: Path) -> int:
     try:
         asyncio.run(serve())
     finally:
-        if not ending:
-            print(f"fes console: {state.end_session('console stopped')}", flush=True)
+        # However the server stopped: the session ends (sat down first)
+        # before the console does, and no signal cuts that short.
+        if ender and ender[0].is_alive():
+            with _signals_noted():
+                ender[0].join(state.sit_down_bound_s() + 10.0)
+        if not state.session_over:
+            with _signals_noted():
+                if ending:
+                    signum = signal.Signals(ending[0])
+                    summary = _end(state, SIGNAL_WORDS[signum], signum)
+                else:
+                    summary = _end(state, "console stopped")
+                safe_print(f"fes console: {summary}")
     return EXIT_CODES[signal.Signals(ending[0])] if ending else exit_codes.OK

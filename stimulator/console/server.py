@@ -13,6 +13,7 @@ import contextlib
 import json
 import secrets
 import threading
+import time
 from collections.abc import AsyncIterator, Awaitable, Callable, MutableMapping
 from pathlib import Path
 from typing import Any, TypeVar
@@ -188,6 +189,9 @@ def create_app(state: ConsoleState, token: str, port: Callable[[], int]) -> ASGI
         return _error("the host loop is not running", 503)
 
     async def press(request: Request) -> Response:
+        # When the page's press reached the console: one that then waits in
+        # a stopped loop's pipe is old when the loop reads it, and never acts.
+        pressed_ns = time.monotonic_ns()
         body = await _body(request)
         handle, control = body.get("handle"), body.get("control")
         hold = body.get("hold_s", 0.15)
@@ -195,7 +199,9 @@ def create_app(state: ConsoleState, token: str, port: Callable[[], int]) -> ASGI
             return _error(f"press: handle {handle!r} / control {control!r} not known")
         if not isinstance(hold, int | float) or not 0 < hold <= 10:
             return _error(f"press: hold_s {hold!r} (allowed: >0-10 s)")
-        if state.command(cmd="press", handle=handle, control=control, hold_s=hold):
+        if state.command(
+            cmd="press", handle=handle, control=control, hold_s=hold, t_host_ns=pressed_ns
+        ):
             return JSONResponse({"ok": True})
         return _error("the host loop is not running", 503)
 

@@ -16,6 +16,7 @@ telemetry showing ESTOP."""
 from __future__ import annotations
 
 import asyncio
+import logging
 import os
 import signal
 import threading
@@ -40,6 +41,9 @@ from stimulator.data_dir import device_logs_dir
 from stimulator.errors import StimulatorError
 from stimulator.patient import load_patient
 from stimulator.recorder import Recorder
+from stimulator.safe_output import safe_print
+
+log = logging.getLogger(__name__)
 
 READY_TIMEOUT_S = 30.0  # the loop opens the link, connects and programs the device
 STOP_INPUT_WAIT_S = 0.5  # the device's answer on its stop input (it takes ~1 ms)
@@ -64,6 +68,16 @@ LIVE_KINDS = (
     "session_end",
     "done",
 )
+
+
+def _tolerate(what: str, fn: Callable[..., Any], *args: Any) -> Any:
+    """``fn(*args)``, or None if it raised (logged): on the way to a
+    sit-down nothing may raise past the point the loop was told."""
+    try:
+        return fn(*args)
+    except Exception:
+        log.exception("ending the session: %s failed", what)
+        return None
 
 
 @dataclass
@@ -118,7 +132,7 @@ class ConsoleState:
     device: DeviceProcess | None = None
     bench_tail: BenchTail | None = None
     patient_id: str = ""
-    say: Callable[[str], None] = print
+    say: Callable[[str], None] = safe_print
     last_stop: StopOutcome | None = None
     _pending: list[Message] | None = field(default_factory=list)
     _ended: str | None = None
@@ -405,35 +419,45 @@ class ConsoleState:
     def end_session(self, why: str, signum: int = signal.SIGTERM) -> str:
         """End the session safely and say how: the loop is asked to end (it
         sits a standing patient down, then disarms the seated device), then
-        the device and the record are closed. Returns the line to print."""
+        the device and the record are closed. Returns the line to print.
+
+        The loop is told first and nothing after it can stop the sit-down
+        (issue 29): the words, the record and the page are each tried, and
+        a failure is logged, never raised."""
         if self._ended is not None:
             return self._ended
-        standing = self.view.standing_state()
-        if standing is not None:
-            self.say(
-                f"{why}: the patient is standing ({standing}): sitting him down before the "
-                "console exits"
-            )
-        self.console_event(f"{why}: ending the session")
-        how = "no host loop was running"
         loop = self.loop
-        if loop is not None and not loop.ended.is_set():
-            loop.end(signum)
-            if loop.wait_ended(self._sit_down_bound_s()):
+        running = loop is not None and not loop.ended.is_set()
+        standing = _tolerate("reading the walker state", self.view.standing_state)
+        if running:
+            assert loop is not None
+            _tolerate("telling the host loop to end", loop.end, signum)
+        if standing is not None:
+            _tolerate(
+                "saying so",
+                self.say,
+                f"{why}: the patient is standing ({standing}): sitting him down before the "
+                "console exits",
+            )
+        _tolerate("recording the end", self.console_event, f"{why}: ending the session")
+        how = "no host loop was running"
+        if running:
+            assert loop is not None
+            if loop.wait_ended(self.sit_down_bound_s()):
                 how = self._how_it_ended()
             else:
-                loop.kill()
+                _tolerate("killing the host loop", loop.kill)
                 how = (
                     "the host loop did not end in time and was killed: the device's own "
                     "fallback takes the patient"
                 )
         elif loop is not None:
             how = self._how_it_ended()
-        self._close_device()
+        _tolerate("stopping the device", self._close_device)
         summary = f"{why}: {how}"
-        self.publish({"type": "session_end", "detail": summary})
-        self.recorder.flush()
-        self.recorder.close({"ended": how, "reason": why})
+        _tolerate("telling the page", self.publish, {"type": "session_end", "detail": summary})
+        _tolerate("flushing the record", self.recorder.flush)
+        _tolerate("closing the record", self.recorder.close, {"ended": how, "reason": why})
         self._ended = summary
         return summary
 
@@ -448,7 +472,7 @@ class ConsoleState:
     def session_over(self) -> bool:
         return self._ended is not None
 
-    def _sit_down_bound_s(self) -> float:
+    def sit_down_bound_s(self) -> float:
         try:
             program = load_model(WalkingProgram, self.config.program)
         except ConfigError:

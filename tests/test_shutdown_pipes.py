@@ -1,0 +1,330 @@
+"""Ctrl-C with the output in a pipe (issue 29, item 1): ``fes console
+--no-browser | tee log`` and ``fes demo | tee log``, as a shell runs them:
+the command and ``tee`` in one process group, so the terminal's Ctrl-C
+(SIGINT to the group) ends ``tee`` too and every later write of the command
+meets a closed pipe. The sit-down must not depend on those writes: the
+patient is sat down by the program, the record and the device log say so,
+the command exits with its documented code (130), and a second signal is
+still handled. Two ways of piping: stdout alone (``| tee``, stderr on the
+terminal, here a file the test reads: no traceback in it) and both
+(``2>&1 | tee``: nothing of the command's can be read afterwards, so the
+record, the device log and the exit code say what happened).
+
+The sit-down used to die on the first write: the console's end-session
+thread on ``BrokenPipeError`` before it told the loop (the loop then held
+the patient at 160 mA until the knees buckled; further Ctrl-C and SIGTERM
+were ignored); the demo's loop left on the exception and handed the
+patient to the device's fallback."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager, suppress
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+from urllib.parse import parse_qs, urlparse
+
+import pytest
+import yaml
+
+from control.walker_fsm import WalkerState
+from hal.protocol import Control, Phase
+from stimulator import exit_codes
+from stimulator.safe_output import safe_print
+from stimulator.session_end import EndRequest
+from tests.console_fixture import Console, _reap_loops, children_of, fast_patient_dir, fast_program
+from tests.session_records import records, stand, wait_records
+from tests.waiting import eventually
+
+END_S = 60.0  # a loaded 2-core machine; the sit-down itself takes a few seconds
+PIPINGS = ["stdout", "stdout+stderr"]
+
+
+@dataclass
+class Piped:
+    """A command whose output goes into ``tee LOG`` in its process group."""
+
+    proc: subprocess.Popen[bytes]
+    tee: subprocess.Popen[bytes]
+    log: Path
+    stderr: Path | None  # the terminal's stderr when only stdout is piped
+
+    def text(self) -> str:
+        return self.log.read_text(errors="replace") if self.log.exists() else ""
+
+    def wait_for(self, words: str, timeout_s: float = 60.0) -> None:
+        if not eventually(lambda: words in self.text(), timeout_s, 0.05):
+            raise AssertionError(f"never printed {words!r}: {self.text()}")
+
+    def ctrl_c(self) -> None:
+        os.killpg(self.tee.pid, signal.SIGINT)  # the group, as a terminal does
+
+    def err(self) -> str:
+        return self.stderr.read_text(errors="replace") if self.stderr is not None else ""
+
+
+@contextmanager
+def piped(argv: list[str], tmp: Path, piping: str, cwd: Path | None = None) -> Iterator[Piped]:
+    log = tmp / "tee.log"
+    r, w = os.pipe()
+    # tee first: the group leader, as the shell makes the pipeline's first
+    # process; the command joins its group.
+    tee = subprocess.Popen(["tee", str(log)], stdin=r, stdout=subprocess.DEVNULL, process_group=0)
+    err_path = tmp / "stderr.txt" if piping == "stdout" else None
+    err = err_path.open("wb") if err_path is not None else None
+    try:
+        proc = subprocess.Popen(
+            argv,
+            stdin=subprocess.DEVNULL,
+            stdout=w,
+            stderr=err if err is not None else w,
+            process_group=tee.pid,
+            cwd=cwd,
+        )
+    finally:
+        os.close(r)
+        os.close(w)
+        if err is not None:
+            err.close()
+    try:
+        yield Piped(proc, tee, log, err_path)
+    finally:
+        for p in (proc, tee):
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+
+
+def _ended(p: Piped) -> int:
+    try:
+        code = p.proc.wait(timeout=END_S)
+    except subprocess.TimeoutExpired:
+        # The bug: still holding the patient up. SIGTERM must still end it.
+        p.proc.send_signal(signal.SIGTERM)
+        try:
+            p.proc.wait(timeout=END_S)
+        except subprocess.TimeoutExpired:
+            raise AssertionError("the command ignored Ctrl-C and SIGTERM") from None
+        raise AssertionError(
+            f"Ctrl-C did not end the command (SIGTERM did: {p.proc.returncode})"
+        ) from None
+    assert p.tee.wait(timeout=5) != 0, "tee died of the Ctrl-C, as in a terminal"
+    return code
+
+
+def _device_log(tmp: Path) -> list[dict[str, Any]]:
+    (log,) = (tmp / "device-logs").glob("device-*.jsonl")
+    return [json.loads(line) for line in log.read_text().splitlines() if line.endswith("}")]
+
+
+def _console_argv(tmp: Path) -> list[str]:
+    patients = fast_patient_dir(tmp)
+    return [
+        sys.executable, "-m", "stimulator.cli", "console", "--no-browser",
+        "--db", str(tmp / "sessions.sqlite"), "--patient", str(patients / "demo-patient.yaml"),
+        "--program", str(fast_program(tmp)),
+    ]  # fmt: skip
+
+
+def _console(p: Piped, tmp: Path) -> Console:
+    p.wait_for("CONSOLE ")
+    line = next(x for x in p.text().splitlines() if x.startswith("CONSOLE "))
+    url = line.split()[1]
+    parsed = urlparse(url)
+    return Console(
+        p.proc,  # type: ignore[arg-type]  # only .pid and .poll() are used
+        url,
+        parse_qs(parsed.query)["token"][0],
+        int(parsed.port or 0),
+        tmp / "sessions.sqlite",
+        tmp / "patients",
+    )
+
+
+@pytest.mark.slow  # real processes, a stand-up and a sit-down
+@pytest.mark.parametrize("piping", PIPINGS)
+def test_ctrl_c_in_a_piped_console_while_standing_sits_the_patient_down(
+    tmp_path: Path, piping: str
+) -> None:
+    try:
+        with piped(_console_argv(tmp_path), tmp_path, piping, cwd=tmp_path) as p:
+            c = _console(p, tmp_path)
+            stand(c)
+            wait_records(
+                c.db,
+                lambda rows: any(k == "telemetry" and p["state"] == "STANCE" for k, p in rows),
+            )
+            p.ctrl_c()
+            code = _ended(p)
+            err = p.err()
+    finally:
+        _reap_loops(tmp_path)
+    assert code == exit_codes.INTERRUPTED, (code, err)
+    assert "Traceback" not in err and "Exception" not in err, err
+    assert children_of(tmp_path) == []
+    rows = records(c.db)
+    moves = [p["detail"] for k, p in rows if k == "event" and p["kind"] == "transition"]
+    assert moves[-2:] == [
+        "STANCE -> SIT_DOWN: run button",
+        "SIT_DOWN -> STANDBY: sit-down ramp complete",
+    ]
+    (end,) = [p for k, p in rows if k == "session_end"]
+    assert end["ended"] == "sat the patient down first; seated and disarmed", end
+    assert end["reason"] == "Ctrl-C (SIGINT)"
+    device = _device_log(tmp_path)
+    phases = [r["phase"] for r in device if r["event"] == "SetPhase"]
+    assert phases[-3:] == [Phase.STANCE, Phase.SIT_DOWN, Phase.STANDBY]
+    assert [r["armed"] for r in device if r["event"] == "Arm"][-1] == 0
+    assert not any(r["event"].startswith("fallback") for r in device)
+
+
+@pytest.mark.slow
+def test_a_second_signal_to_a_piped_console_is_still_handled(tmp_path: Path) -> None:
+    """Ctrl-C (``tee`` dies), then SIGTERM while the sit-down runs: the
+    console answers it (its words go nowhere: the pipe is closed), the
+    sit-down is not cut short, the exit code is the first signal's."""
+    try:
+        with piped(_console_argv(tmp_path), tmp_path, "stdout+stderr", cwd=tmp_path) as p:
+            c = _console(p, tmp_path)
+            stand(c)
+            wait_records(
+                c.db,
+                lambda rows: any(k == "telemetry" and p["state"] == "STANCE" for k, p in rows),
+            )
+            p.ctrl_c()
+            wait_records(
+                c.db,
+                lambda rows: any(k == "event" and "STANCE -> SIT_DOWN" in p["detail"]
+                                 for k, p in rows),
+            )  # fmt: skip
+            with suppress(ProcessLookupError):
+                p.proc.send_signal(signal.SIGTERM)
+            code = _ended(p)
+    finally:
+        _reap_loops(tmp_path)
+    assert code == exit_codes.INTERRUPTED
+    (end,) = [p for k, p in records(c.db) if k == "session_end"]
+    assert end["ended"] == "sat the patient down first; seated and disarmed", end
+    assert children_of(tmp_path) == []
+
+
+def _script(tmp: Path) -> Path:
+    path = tmp / "walk.yaml"
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "schema_version": 1,
+                "kind": "walker_script",
+                "name": "long",
+                "settle_s": 60.0,
+                "events": [{"t_s": 0.3, "handle": "right", "control": "run"}],
+            }
+        )
+    )
+    return path
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("piping", PIPINGS)
+def test_ctrl_c_in_a_piped_demo_while_standing_sits_the_patient_down(
+    tmp_path: Path, piping: str
+) -> None:
+    out = tmp_path / "out"
+    argv = [sys.executable, "-m", "stimulator.cli", "demo", "--script", str(_script(tmp_path)),
+            "--out", str(out)]  # fmt: skip
+    with piped(argv, tmp_path, piping) as p:
+        p.wait_for("-> STANCE")
+        p.ctrl_c()
+        code = _ended(p)
+        err = p.err()
+    assert code == exit_codes.INTERRUPTED, (code, err)
+    assert "Traceback" not in err and "Exception" not in err, err
+    (end,) = [q for k, q in records(out / "fes-sessions.sqlite") if k == "session_end"]
+    assert end["reason"] == "Ctrl-C (SIGINT)"
+    assert end["ended"] == "Ctrl-C (SIGINT): sat the patient down first; seated and disarmed", end
+    report = json.loads((out / "demo-report.json").read_text())
+    assert report["final_state"] == "STANDBY" and report["sat_down_first"]
+    moves = [e["detail"] for e in report["events"] if e["kind"] == "transition"]
+    assert moves[-2:] == [
+        "STANCE -> SIT_DOWN: run button",
+        "SIT_DOWN -> STANDBY: sit-down ramp complete",
+    ]
+    assert not report["device"]["fallbacks"], "the program sat him down, not the fallback"
+
+
+# ------------------------------------------------------------ the parts
+def test_safe_print_on_a_pipe_whose_reader_has_gone() -> None:
+    """No exception; the descriptor then points at /dev/null, so the next
+    write (and the interpreter's flush at exit) succeeds into nothing."""
+    r, w = os.pipe()
+    os.close(r)
+    stream = os.fdopen(w, "w")
+    try:
+        safe_print("the reader has gone", file=stream)
+        assert os.readlink(f"/proc/self/fd/{w}") == os.devnull
+        safe_print("still nothing raised", file=stream)
+        stream.write("buffered" * 1000)
+        stream.flush()
+    finally:
+        stream.close()
+    closed = os.fdopen(os.open(os.devnull, os.O_WRONLY), "w")
+    closed.close()
+    safe_print("a closed file", file=closed)
+
+
+def _standing_loop() -> Any:
+    presses: list[Any] = []
+    fsm = SimpleNamespace(run_handle=1, on_event=presses.append, presses=presses)
+    program = SimpleNamespace(
+        sit_down=SimpleNamespace(ramp_s=3.0),
+        limits=SimpleNamespace(max_swing_s=1.5),
+        step=SimpleNamespace(quad_return_ramp_s=0.5),
+    )
+    return SimpleNamespace(state=WalkerState.STANCE, fsm=fsm, now_s=lambda: 1.0, program=program)
+
+
+def test_a_say_that_raises_never_stops_the_sit_down() -> None:
+    """The words go to a closed pipe (a ``say`` that raises, as ``print``
+    did): the run button's sit-down is still asked for, the words kept."""
+
+    def say(_text: str) -> None:
+        raise BrokenPipeError(32, "Broken pipe")
+
+    end = EndRequest(say=say)
+    loop = _standing_loop()
+    end.request("Ctrl-C (SIGINT)", signal.SIGINT)
+    assert end.step(loop) is False  # not seated yet: the loop goes on
+    assert [ev.control for ev in loop.fsm.presses] == [Control.RUN]
+    assert end.notes and "sitting him down" in end.notes[0]
+    assert end.failures == 0
+    loop.state = WalkerState.STANDBY
+    assert end.step(loop) is True and end.outcome == "sat down"
+
+
+def test_a_sit_down_step_that_fails_is_tried_again_then_handed_over() -> None:
+    """A step that raises is logged and counted, never raised into the
+    loop; the next tick tries again; past the sit-down's time the loop
+    leaves (a standing patient goes to the device's fallback)."""
+    end = EndRequest()
+    loop = _standing_loop()
+    calls = []
+
+    def broken(_ev: Any) -> None:
+        calls.append(1)
+        raise RuntimeError("a bug on the sit-down path")
+
+    loop.fsm.on_event = broken
+    end.request("SIGTERM", signal.SIGTERM)
+    assert end.step(loop) is False and end.step(loop) is False
+    assert len(calls) == 2 and end.failures == 2
+    assert end.started_s is not None
+    end.started_s -= 60.0  # the sit-down's time is up
+    assert end.step(loop) is True
+    assert end.outcome == "sit-down not finished in time"
