@@ -255,7 +255,11 @@ def test_a_subscriber_that_raises_is_counted_and_the_others_still_get_features()
 
 
 # ------------------------------------------------------------- end to end
+# Alone (the exclusive phase): the device process samples EMG on its real
+# clock, and beside a busy second worker its first M-wave windows were cut
+# by late ticks (errors of 15-98 % on one pulse in 3 loaded runs here).
 @pytest.mark.slow
+@pytest.mark.exclusive
 def test_emg_through_a_pty_from_a_device_process_matches_its_ground_truth(
     tmp_path: Path,
 ) -> None:
