@@ -11,6 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from hal.protocol import Phase
 from tests.console_fixture import Console
 
 Rows = list[tuple[str, dict[str, Any]]]
@@ -72,3 +73,19 @@ def force_panel_drawn(png: Path) -> bool:
     panel = img[int(0.36 * h) : int(0.62 * h), int(0.1 * w) : int(0.95 * w)]
     coloured = (panel.max(axis=2) - panel.min(axis=2)) > 0.3  # not white, grey or black
     return float(coloured.any(axis=0).mean()) > 0.5
+
+
+def device_log(folder: Path) -> list[dict[str, Any]]:
+    """The one device log a run left in ``folder``/device-logs, its whole lines."""
+    (log,) = (folder / "device-logs").glob("device-*.jsonl")
+    return [json.loads(line) for line in log.read_text().splitlines() if line.endswith("}")]
+
+
+def assert_the_device_sat_him_down(folder: Path) -> None:
+    """The device's own log: stance, the sit-down and standby, then disarmed,
+    and no fallback (the host sat him down, not the device's link loss)."""
+    device = device_log(folder)
+    phases = [r["phase"] for r in device if r["event"] == "SetPhase"]
+    assert phases[-3:] == [Phase.STANCE, Phase.SIT_DOWN, Phase.STANDBY]
+    assert [r["armed"] for r in device if r["event"] == "Arm"][-1] == 0
+    assert not any(r["event"].startswith("fallback") for r in device)

@@ -19,10 +19,14 @@ from typing import Any
 import pytest
 import yaml
 
-from hal.protocol import Phase
 from stimulator import exit_codes
 from tests.console_fixture import children_of, console
-from tests.session_records import records, stand, wait_records
+from tests.session_records import (
+    assert_the_device_sat_him_down,
+    records,
+    stand,
+    wait_records,
+)
 from tests.waiting import eventually
 
 
@@ -37,11 +41,6 @@ def _cpu_s(pid: int) -> float:
     except OSError:
         return 0.0
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def _device_log(tmp: Path) -> list[dict[str, Any]]:
-    (log,) = (tmp / "device-logs").glob("device-*.jsonl")
-    return [json.loads(line) for line in log.read_text().splitlines() if line.endswith("}")]
 
 
 def _finish(proc: subprocess.Popen[str], timeout_s: float = 30) -> tuple[int, str, str]:
@@ -93,11 +92,7 @@ def test_ctrl_c_in_the_console_while_standing_sits_the_patient_down_first(tmp_pa
     assert done["sat_down"] and done["ended"] == "seated and disarmed"
     (end,) = [p for k, p in rows if k == "session_end"]
     assert end["ended"] == "sat the patient down first; seated and disarmed"
-    device = _device_log(tmp_path)
-    phases = [r["phase"] for r in device if r["event"] == "SetPhase"]
-    assert phases[-3:] == [Phase.STANCE, Phase.SIT_DOWN, Phase.STANDBY]
-    assert [r["armed"] for r in device if r["event"] == "Arm"][-1] == 0
-    assert not any(r["event"].startswith("fallback") for r in device)
+    assert_the_device_sat_him_down(tmp_path)
 
 
 @pytest.mark.slow

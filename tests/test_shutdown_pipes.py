@@ -35,12 +35,17 @@ import pytest
 import yaml
 
 from control.walker_fsm import WalkerState
-from hal.protocol import Control, Phase
+from hal.protocol import Control
 from stimulator import exit_codes
 from stimulator.safe_output import safe_print
 from stimulator.session_end import EndRequest
 from tests.console_fixture import Console, _reap_loops, children_of, fast_patient_dir, fast_program
-from tests.session_records import records, stand, wait_records
+from tests.session_records import (
+    assert_the_device_sat_him_down,
+    records,
+    stand,
+    wait_records,
+)
 from tests.waiting import eventually
 
 END_S = 60.0  # a loaded 2-core machine; the sit-down itself takes a few seconds
@@ -119,11 +124,6 @@ def _ended(p: Piped) -> int:
     return code
 
 
-def _device_log(tmp: Path) -> list[dict[str, Any]]:
-    (log,) = (tmp / "device-logs").glob("device-*.jsonl")
-    return [json.loads(line) for line in log.read_text().splitlines() if line.endswith("}")]
-
-
 def _console_argv(tmp: Path) -> list[str]:
     patients = fast_patient_dir(tmp)
     return [
@@ -178,11 +178,7 @@ def test_ctrl_c_in_a_piped_console_while_standing_sits_the_patient_down(
     (end,) = [p for k, p in rows if k == "session_end"]
     assert end["ended"] == "sat the patient down first; seated and disarmed", end
     assert end["reason"] == "Ctrl-C (SIGINT)"
-    device = _device_log(tmp_path)
-    phases = [r["phase"] for r in device if r["event"] == "SetPhase"]
-    assert phases[-3:] == [Phase.STANCE, Phase.SIT_DOWN, Phase.STANDBY]
-    assert [r["armed"] for r in device if r["event"] == "Arm"][-1] == 0
-    assert not any(r["event"].startswith("fallback") for r in device)
+    assert_the_device_sat_him_down(tmp_path)
 
 
 @pytest.mark.slow
