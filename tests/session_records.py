@@ -89,3 +89,12 @@ def assert_the_device_sat_him_down(folder: Path) -> None:
     assert phases[-3:] == [Phase.STANCE, Phase.SIT_DOWN, Phase.STANDBY]
     assert [r["armed"] for r in device if r["event"] == "Arm"][-1] == 0
     assert not any(r["event"].startswith("fallback") for r in device)
+
+
+def assert_sat_down_by_the_run_button(rows: Rows) -> None:
+    """The record's last two transitions: the program's own sit-down."""
+    moves = [p["detail"] for k, p in rows if k == "event" and p["kind"] == "transition"]
+    assert moves[-2:] == [
+        "STANCE -> SIT_DOWN: run button",
+        "SIT_DOWN -> STANDBY: sit-down ramp complete",
+    ]

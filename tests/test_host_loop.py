@@ -18,7 +18,7 @@ from hal.walker import RawInput, ScriptedSource
 from stimulator.client import StimulatorClient
 from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
 from stimulator.patient import PatientProfile, channel_plans
-from tests.walker_fixtures import FAST
+from tests.walker_fixtures import FAST, programmed_loop
 
 R, L = Handle.RIGHT, Handle.LEFT
 
@@ -29,12 +29,7 @@ def press(t: float, handle: Handle, control: Control, hold: float = 0.1) -> list
 
 @pytest.fixture
 def loop() -> Iterator[HostLoop]:
-    hardware = load_model(HardwareProfile, DEFAULT_HARDWARE)
-    patient = load_model(PatientProfile, DEFAULT_PATIENT)
-    with StimulatorClient.open("sim:can", hardware) as stim:
-        host = HostLoop(stim, channel_plans(patient), FAST)
-        host.program_device()
-        yield host
+    yield from programmed_loop()
 
 
 def test_stand_step_sit_on_the_virtual_stimulator(loop: HostLoop) -> None:

@@ -22,6 +22,7 @@ import yaml
 from stimulator import exit_codes
 from tests.console_fixture import children_of, console
 from tests.session_records import (
+    assert_sat_down_by_the_run_button,
     assert_the_device_sat_him_down,
     records,
     stand,
@@ -83,11 +84,7 @@ def test_ctrl_c_in_the_console_while_standing_sits_the_patient_down_first(tmp_pa
     assert "Ctrl-C (SIGINT): sat the patient down first; seated and disarmed" in out
     assert children_of(tmp_path) == []
     rows = records(c.db)
-    moves = [p["detail"] for k, p in rows if k == "event" and p["kind"] == "transition"]
-    assert moves[-2:] == [
-        "STANCE -> SIT_DOWN: run button",
-        "SIT_DOWN -> STANDBY: sit-down ramp complete",
-    ]
+    assert_sat_down_by_the_run_button(rows)
     (done,) = [p for k, p in rows if k == "done"]
     assert done["sat_down"] and done["ended"] == "seated and disarmed"
     (end,) = [p for k, p in rows if k == "session_end"]

@@ -41,6 +41,7 @@ from stimulator.safe_output import safe_print
 from stimulator.session_end import EndRequest
 from tests.console_fixture import Console, _reap_loops, children_of, fast_patient_dir, fast_program
 from tests.session_records import (
+    assert_sat_down_by_the_run_button,
     assert_the_device_sat_him_down,
     records,
     stand,
@@ -170,11 +171,7 @@ def test_ctrl_c_in_a_piped_console_while_standing_sits_the_patient_down(
     assert "Traceback" not in err and "Exception" not in err, err
     assert children_of(tmp_path) == []
     rows = records(c.db)
-    moves = [p["detail"] for k, p in rows if k == "event" and p["kind"] == "transition"]
-    assert moves[-2:] == [
-        "STANCE -> SIT_DOWN: run button",
-        "SIT_DOWN -> STANDBY: sit-down ramp complete",
-    ]
+    assert_sat_down_by_the_run_button(rows)
     (end,) = [p for k, p in rows if k == "session_end"]
     assert end["ended"] == "sat the patient down first; seated and disarmed", end
     assert end["reason"] == "Ctrl-C (SIGINT)"

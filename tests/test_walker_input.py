@@ -13,8 +13,7 @@ from control.device_watch import DeviceView
 from control.input_age import MAX_INPUT_AGE_S, REANCHOR_S, DeviceClockFloor
 from control.loop import HostLoop
 from control.walker_fsm import WalkerState
-from hal.config_loader import ConfigError, load_model
-from hal.profile import HardwareProfile
+from hal.config_loader import ConfigError
 from hal.protocol import Control, DeviceState, Handle, Phase
 from hal.walker import (
     ConditionerSettings,
@@ -26,11 +25,8 @@ from hal.walker import (
     from_link,
     load_script,
 )
-from stimulator.client import StimulatorClient
-from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
-from stimulator.patient import PatientProfile, channel_plans
 from tests.waiting import eventually
-from tests.walker_fixtures import FAST
+from tests.walker_fixtures import FAST, programmed_loop
 
 L, R = Handle.LEFT, Handle.RIGHT
 
@@ -153,12 +149,7 @@ def test_bad_script_is_refused(tmp_path: Path) -> None:
 # tick sees what.
 @pytest.fixture
 def loop() -> Iterator[HostLoop]:
-    hardware = load_model(HardwareProfile, DEFAULT_HARDWARE)
-    patient = load_model(PatientProfile, DEFAULT_PATIENT)
-    with StimulatorClient.open("sim:can", hardware) as stim:
-        host = HostLoop(stim, channel_plans(patient), FAST)
-        host.program_device()
-        yield host
+    yield from programmed_loop()
 
 
 def _ticks_until(loop: HostLoop, state: WalkerState, timeout_s: float = 10.0) -> None:

@@ -1,10 +1,14 @@
 from __future__ import annotations
 
+from collections.abc import Iterator
+
+from control.loop import HostLoop
 from control.program import load_program
 from control.supervisor import SafetySupervisor
 from control.walker_fsm import WalkerStateMachine
+from hal.config_loader import load_model
 from hal.configs import CONFIGS_DIR
-from hal.profile import default_hardware_profile
+from hal.profile import HardwareProfile, default_hardware_profile
 
 PROGRAM = load_program(str(CONFIGS_DIR / "programs" / "standard-walk.yaml"))
 CHANNELS = {
@@ -40,3 +44,18 @@ FAST = PROGRAM.model_copy(
         "step": PROGRAM.step.model_copy(update={"swing_s": 0.3, "quad_return_ramp_s": 0.1}),
     }
 )
+
+
+def programmed_loop() -> Iterator[HostLoop]:
+    """The demo patient's host loop on the in-process virtual device, the
+    device programmed, driven tick by tick by the test (not its thread)."""
+    from stimulator.client import StimulatorClient
+    from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
+    from stimulator.patient import PatientProfile, channel_plans
+
+    hardware = load_model(HardwareProfile, DEFAULT_HARDWARE)
+    patient = load_model(PatientProfile, DEFAULT_PATIENT)
+    with StimulatorClient.open("sim:can", hardware) as stim:
+        host = HostLoop(stim, channel_plans(patient), FAST)
+        host.program_device()
+        yield host
