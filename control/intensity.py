@@ -80,7 +80,8 @@ class IntensityController:
     events: list[tuple[float, str]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
-        self.phi_hat = 1.0
+        # The model's fatigue state, propagated with what is commanded.
+        self.fatigue = self.model.fatigue.state()
         # The state estimator's correction of the model's force capacity
         # (control.estimator.CapacityEstimator); 1 without one.
         self.capacity_gain = 1.0
@@ -104,13 +105,23 @@ class IntensityController:
         self._next_forecast_s = -math.inf
         self._settled_s = -math.inf
 
+    @property
+    def phi_hat(self) -> float:
+        """The model's fatigue factor of the fibres recruited now."""
+        return self.fatigue.effective_phi(self.model.recruitment.fraction(self.current_ma))
+
+    @property
+    def last_update_s(self) -> float | None:
+        """When the controller last commanded or followed the muscle."""
+        return self._t_last
+
     # ----------------------------------------------------------- helpers
     def _event(self, t_s: float, what: str) -> None:
         self.events.append((round(t_s, 3), what))
 
     def _fraction_for(self, target_n: float) -> float:
-        fmax = self.model.recruitment.max_force_n * max(self.phi_hat * self.capacity_gain, 1e-6)
-        return target_n / fmax
+        fmax = self.model.recruitment.max_force_n * max(self.capacity_gain, 1e-6)
+        return self.fatigue.recruitment_for(target_n / fmax)
 
     def _current_for(self, fraction: float) -> float:
         if fraction <= 0:
@@ -182,9 +193,7 @@ class IntensityController:
         if self._uses_feedback and sensor_ok:
             self._back_calculate(new, wanted)
         self.current_ma = new
-        self.phi_hat = self.model.fatigue.step(
-            self.phi_hat, dt, self.model.recruitment.fraction(self.current_ma)
-        )
+        self.fatigue.step(dt, self.model.recruitment.fraction(self.current_ma))
         plan = target_n if self.plan_target_n is None else self.plan_target_n
         # The measured reserve means something only while the target is the
         # sustained one (not during a transient boost of the command).
@@ -222,9 +231,7 @@ class IntensityController:
         sent, so taking over again is bumpless and planned with the true
         state."""
         dt = 0.0 if self._t_last is None else max(0.0, t_s - self._t_last)
-        self.phi_hat = self.model.fatigue.step(
-            self.phi_hat, dt, self.model.recruitment.fraction(self.current_ma)
-        )
+        self.fatigue.step(dt, self.model.recruitment.fraction(self.current_ma))
         self.current_ma = min(max(current_ma, 0.0), self.ceiling_ma)
         self._t_last = t_s
         self._sensor_ok = False  # re-initialise the integrator on the next valid sample
@@ -271,7 +278,7 @@ class IntensityController:
         if t_s >= self._next_forecast_s:
             self._next_forecast_s = t_s + 1.0  # a forecast a second is plenty
             self._seconds_left = self.model.seconds_left(
-                self.phi_hat, target_n / max(self.capacity_gain, 1e-6), self.ceiling_ma
+                self.fatigue, target_n / max(self.capacity_gain, 1e-6), self.ceiling_ma
             )
             if self._seconds_left <= s.warn_s and "sit_down_soon" not in self.faults:
                 self.faults.add("sit_down_soon")
