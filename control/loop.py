@@ -38,10 +38,10 @@ from control.channel_plan import ChannelPlan, device_safety_config
 from control.device_watch import DeviceView, DeviceWatch, Finding, Observation
 from control.emg_monitor import EmgMonitor, MWaveFeature
 from control.input_age import MAX_INPUT_AGE_S, DeviceClockFloor
-from control.intensity import IntensityController
 from control.pipeline import CommandPipeline, Outcome
 from control.program import WalkingProgram
 from control.realtime import GcPolicy, where_other_threads_are
+from control.stance_control import StanceControl, StanceReading
 from control.supervisor import Approved, SafetySupervisor
 from control.walker_fsm import WalkerState, WalkerStateMachine
 from hal.emg_source import EmgBlock
@@ -62,7 +62,9 @@ from hal.walker import (
     from_link,
 )
 
-__all__ = ["ChannelPlan", "ControlledMuscle", "HostLoop", "LoopStats", "Stimulator"]
+PULSES_KEPT = 200  # 10 s at 20 Hz: far more than an M-wave's delay
+
+__all__ = ["ChannelPlan", "HostLoop", "LoopStats", "Stimulator"]
 
 SPIN_S = 0.0005
 TAKEOVER_RETRY_S = 0.5
@@ -78,19 +80,6 @@ RESET_REPORT_S = 0.3
 # The heartbeat stops when the loop has not ticked for this long: well
 # inside the device's 250 ms timeout, well above a loaded machine's jitter.
 LIVENESS_S = 0.1
-
-
-@dataclass
-class ControlledMuscle:
-    """A channel whose stance intensity the fatigue controller sets: the
-    target force now, and the latest measurement (bench transducer or EMG
-    estimate; None when there is none)."""
-
-    channel: int
-    controller: IntensityController
-    target_n: Callable[[float], float]
-    measured_n: Callable[[], float | None]
-    faults_seen: set[str] = field(default_factory=set)
 
 
 class LinkWalker(Protocol):
@@ -252,9 +241,17 @@ class HostLoop:
         self.script: ScriptedSource | None = None
         self.emg: EmgMonitor | None = None
         self._emg_blocks: Callable[[], list[EmgBlock]] | None = None
-        self._emg_pulses: deque[tuple[int, float]] = deque(maxlen=10_000)
+        self._emg_pulses: deque[tuple[int, float, float]] = deque(maxlen=10_000)
+        # Per channel, (device time, current) of the latest pulses: an
+        # M-wave is read against its own pulse's current.
+        self._pulse_ma: dict[int, deque[tuple[float, float]]] = {}
         self.features: deque[MWaveFeature] = deque(maxlen=20_000)
-        self.controlled: list[ControlledMuscle] = []
+        # The fatigue controller of the quadriceps in STANCE (issue 26);
+        # None: the programme's levels stand the patient.
+        self.stance: StanceControl | None = None
+        # The session's other sensors (goniometers, a bench transducer):
+        # whatever arrived since the last tick.
+        self.stance_sensors: Callable[[], list[StanceReading]] | None = None
         self._posted: queue.SimpleQueue[tuple[Callable[..., Any], tuple[Any, ...]]] = (
             queue.SimpleQueue()
         )
@@ -283,7 +280,20 @@ class HostLoop:
         """Gate the EMG on the device's pulse reports inside the loop; each
         tick's M-wave features go to the monitor's subscribers."""
         self.emg, self._emg_blocks = monitor, drain_blocks
-        subscribe_pulses(lambda ev: self._emg_pulses.append((ev.channel, ev.device_time_us / 1e6)))
+        subscribe_pulses(self._on_emg_pulse)
+
+    def _on_emg_pulse(self, ev: Any) -> None:
+        # The link's receive thread: one atomic append, read on the loop's.
+        self._emg_pulses.append((ev.channel, ev.device_time_us / 1e6, float(ev.current_ma)))
+
+    def _pulse_current_ma(self, channel: int, t_s: float) -> float | None:
+        """The current of ``channel``'s pulse at device time ``t_s``."""
+        for at, current in reversed(self._pulse_ma.get(channel, ())):
+            if abs(at - t_s) < 1e-4:
+                return current
+            if at < t_s:
+                break
+        return None
 
     # ------------------------------------------------------------- set-up
     def program_device(self) -> None:
@@ -459,9 +469,8 @@ class HostLoop:
     def _ceiling_stored(self, channel: int, ceiling_ma: float) -> None:
         self.supervisor.ceilings_ma[channel] = ceiling_ma
         self.fsm.ceilings_ma[channel] = ceiling_ma
-        for m in self.controlled:
-            if m.channel == channel:
-                m.controller.ceiling_ma = ceiling_ma
+        if self.stance is not None:
+            self.stance.set_ceiling(channel, ceiling_ma)
         self._event(
             self.now_s(), EventKind.SETTING, f"ceiling channel {channel} = {ceiling_ma:g} mA"
         )
@@ -550,11 +559,15 @@ class HostLoop:
                 name = f"{ev.handle.name.lower()} {ev.control.name.lower()}"
                 self._event(t, EventKind.REFUSED, f"{name}: {not_in_charge}")
                 continue
+            if self._stance_adjust(t, ev):
+                continue
             self.fsm.on_event(ev)
         demand = self.fsm.tick(t)
         for fe in demand.events:
             self._event(fe.t_s, fe.kind, fe.detail)
-        currents = self._intensity_control(t, demand.phase, demand.currents_ma)
+        currents = self._intensity_control(
+            t, demand.phase, demand.currents_ma, not_in_charge is None
+        )
         # The supervisor stands between every demand, the controller's too, and the link.
         approved = self.supervisor.check(t, demand.phase, currents)
         for v in approved.violations:
@@ -563,8 +576,9 @@ class HostLoop:
         if approved.swing_cut:
             self.fsm.end_swing_now(t, "supervisor: swing too long")
         self.commanded_ma = dict(approved.currents_ma)
+        self._controller_applied(t, demand.phase, approved)
         self._send(approved)
-        self._poll_emg()
+        self._feed_stance(t, self._poll_emg())
         view = self._view
         self.timeline.append(
             TimelineRow(
@@ -833,34 +847,71 @@ class HostLoop:
 
     # ------------------------------------------------------------- control
     def _intensity_control(
-        self, t: float, phase: Phase, currents: dict[int, float]
+        self, t: float, phase: Phase, currents: dict[int, float], in_charge: bool
     ) -> dict[int, float]:
-        """In STANCE the controller sets its channels' intensity; in every
-        other phase the state machine does and the controller follows."""
-        if not self.controlled:
+        """In STANCE the standing controller sets its quadriceps' intensity;
+        in every other phase the state machine does and the controller
+        follows (control.stance_control)."""
+        if self.stance is None:
             return currents
-        out = dict(currents)
-        for m in self.controlled:
-            if phase is not Phase.STANCE:
-                m.controller.follow(t, currents.get(m.channel, 0.0))
-                continue
-            result = m.controller.update(t, m.target_n(t), m.measured_n())
-            out[m.channel] = result.current_ma
-            for fault in set(result.faults) - m.faults_seen:
-                m.faults_seen.add(fault)
-                why = m.controller.events[-1][1] if m.controller.events else fault
-                self._event(t, EventKind.CONTROLLER, f"channel {m.channel}: {why}")
+        programme = {
+            ch: self.fsm.levels.get(role, 0.0)
+            for role, ch in self.channels.items()
+            if role.startswith("quad")
+        }
+        out = self.stance.step(t, phase if in_charge else None, currents, programme)
+        for text in self.stance.drain_events():
+            self._event(t, EventKind.CONTROLLER, text)
         return out
 
-    def _poll_emg(self) -> None:
-        if self.emg is None or self._emg_blocks is None:
+    def _controller_applied(self, t: float, phase: Phase, approved: Approved) -> None:
+        if self.stance is None or phase is not Phase.STANCE:
             return
+        self.stance.applied(t, approved.currents_ma)
+        self.fsm.hold_levels(self.stance.levels_by_role(approved.currents_ma))
+
+    def _feed_stance(self, t: float, features: list[MWaveFeature]) -> None:
+        if self.stance is None:
+            return
+        for f in features:
+            pulse_ma = self._pulse_current_ma(f.channel, f.t_s)
+            if f.valid and pulse_ma is not None:
+                self.stance.on_mwave(f.channel, t, f.ptp_mv, pulse_ma)
+        if self.stance_sensors is not None:
+            for reading in self.stance_sensors():
+                reading.deliver(self.stance, t)
+
+    def _poll_emg(self) -> list[MWaveFeature]:
+        if self.emg is None or self._emg_blocks is None:
+            return []
         # Pulses first: a block's windows are cut at the next pulse's onset.
         while self._emg_pulses:
-            self.emg.add_pulse(*self._emg_pulses.popleft())
+            channel, t_s, current_ma = self._emg_pulses.popleft()
+            self.emg.add_pulse(channel, t_s)
+            kept = self._pulse_ma.setdefault(channel, deque(maxlen=PULSES_KEPT))
+            kept.append((t_s, current_ma))
         for block in self._emg_blocks():
             self.emg.add_block(block)
-        self.features.extend(self.emg.poll())
+        new = self.emg.poll()
+        self.features.extend(new)
+        return new
+
+    def _stance_adjust(self, t: float, ev: InputEvent) -> bool:
+        """Forward/backward on a quadriceps the controller stands: a margin
+        step (control.stance_control), not a current step."""
+        if (
+            self.stance is None
+            or ev.control not in (Control.FORWARD, Control.BACKWARD)
+            or ev.kind not in (InputEventKind.PRESS, InputEventKind.REPEAT)
+            or self.fsm.state is not WalkerState.STANCE
+        ):
+            return False
+        sign = 1 if ev.control is Control.FORWARD else -1
+        text = self.stance.adjust(self.fsm.selected[ev.handle], sign)
+        if text is None:
+            return False
+        self._event(t, EventKind.ADJUST, text)
+        return True
 
     def _is_estop_chord(self, ev: InputEvent) -> bool:
         if ev.control is not Control.SWING or ev.kind is not InputEventKind.PRESS:

@@ -57,6 +57,10 @@ class SensorFrame:
     force_n: float | None = None
     knee_deg: float | None = None
     ptp_mv: float | None = None
+    # The current of the pulse the M-wave answered, when known (the
+    # product: the M-wave arrives a few pulses after its pulse); None: the
+    # present command.
+    ptp_current_ma: float | None = None
 
 
 @dataclass(frozen=True)
@@ -72,6 +76,12 @@ class NominalLeg:
     # Measured standing on the calibration day (stimulator/holding_test.py):
     # when set, it is the holding force, and the assumed geometry is not used.
     measured_holding_n: float | None = None
+
+    @classmethod
+    def measured(cls, holding_n: float) -> NominalLeg:
+        """The holding test's result alone (the product's setup): the
+        assumed geometry is never used then."""
+        return cls(0.0, 0.0, 0.0, 1.0, 0.0, measured_holding_n=holding_n)
 
     def holding_force_n(self) -> float:
         if self.measured_holding_n is not None:
@@ -117,6 +127,9 @@ class StandingSettings:
     knee: KneeSettings = field(default_factory=KneeSettings)
     knee_feedback: bool = True
     feedback_filter_s: float = 0.2  # ``feedback``'s low-pass of the readings
+    # The feed-forward's fatigue law per motor-unit pool (control.muscle_model);
+    # 1: the whole-muscle law the calibration fitted.
+    fatigue_pools: int = 1
 
 
 class StandingController:
@@ -129,21 +142,30 @@ class StandingController:
         sensors: Iterable[str],
         settings: StandingSettings | None = None,
         emg: EmgCalibration | None = None,
+        emg_reference_at_stance: bool = False,
     ) -> None:
         self.settings = s = settings or StandingSettings()
         self.sensors = frozenset(sensors)
         unknown = self.sensors - set(SENSOR_KINDS)
         if unknown:
             raise ValueError(f"sensors {sorted(unknown)}: allowed {', '.join(SENSOR_KINDS)}")
+        if s.fatigue_pools != model.fatigue.pools:
+            model = replace(model, fatigue=replace(model.fatigue, pools=s.fatigue_pools))
         self.model = model
         self.strategy = strategy
-        self.nominal_target_n = nominal.holding_force_n() * (1.0 + s.margin)
+        self.holding_n = nominal.holding_force_n()
+        self.margin = s.margin
+        self.nominal_target_n = self.holding_n * (1.0 + s.margin)
         self.target_n = self.nominal_target_n
         closed = strategy in ("feedback", "feedforward_feedback")
         self.emg = (
             EmgForceEstimate(model, emg) if closed and emg and "emg" in self.sensors else None
         )
-        self.uses_force = closed and ("force" in self.sensors or self.emg is not None)
+        # ``emg_reference_at_stance``: the EMG's reference comes later (the
+        # product takes it from the session's first stance pulses, see
+        # ``calibrate_emg``); the force path is planned for and waits.
+        emg_later = emg_reference_at_stance and "emg" in self.sensors
+        self.uses_force = closed and ("force" in self.sensors or self.emg is not None or emg_later)
         inner_model, inner_strategy = model, strategy
         if strategy == "feedback" and not self.uses_force:
             # Knee angle only: no force to feed back, no fatigue model to
@@ -175,9 +197,41 @@ class StandingController:
     def ceiling_ma(self) -> float:
         return self.intensity.ceiling_ma
 
-    def begin(self, t_s: float) -> None:
-        self.intensity.begin(t_s, self.target_n)
+    def begin(self, t_s: float, current_ma: float | None = None) -> None:
+        """Take the muscle over at ``current_ma`` (the level the programme
+        reached: bumpless) or, by default, at what the strategy would
+        command now."""
+        self.intensity.begin(t_s, self.target_n, current_ma)
         self._t = t_s
+
+    def follow(self, t_s: float, current_ma: float) -> None:
+        """The programme commands the muscle (stand-up, a swing, the
+        sit-down, a sensor fallback): the fatigue model tracks what is
+        sent, so that taking over again is bumpless and planned with the
+        muscle's true history."""
+        self.intensity.follow(t_s, current_ma)
+        self._t = t_s
+
+    def set_margin(self, margin: float) -> None:
+        """The clinician's adjustment while the controller stands the
+        patient: more (or less) force above the holding force, not more
+        current; the controller finds the current."""
+        self.margin = margin
+        self.nominal_target_n = self.holding_n * (1.0 + margin)
+
+    def calibrate_emg(self, calibration: EmgCalibration) -> None:
+        """The M-wave reference per recruited fraction, once known (the
+        product takes it from the first stance pulses of the session)."""
+        if "emg" in self.sensors and self.strategy in ("feedback", "feedforward_feedback"):
+            self.emg = EmgForceEstimate(self.model, calibration)
+
+    def capacity_n(self) -> float:
+        """The force the muscle could give at the ceiling now, as the
+        controller estimates it (model fatigue × the estimator's correction)."""
+        ctrl = self.intensity
+        recruited = ctrl.model.recruitment.fraction(ctrl.ceiling_ma)
+        fraction = ctrl.fatigue.force_fraction(recruited)
+        return ctrl.model.recruitment.max_force_n * fraction * ctrl.capacity_gain
 
     # ------------------------------------------------------------ readings
     def _force_readings(self, frame: SensorFrame) -> list[tuple[float, float]]:
@@ -187,7 +241,10 @@ class StandingController:
         if "force" in self.sensors and frame.force_n is not None and math.isfinite(frame.force_n):
             out.append((frame.force_n, max(sd_force, 1e-3)))
         if self.emg is not None:
-            z = self.emg.estimate(frame.ptp_mv, self.intensity.current_ma)
+            at_ma = (
+                self.intensity.current_ma if frame.ptp_current_ma is None else frame.ptp_current_ma
+            )
+            z = self.emg.estimate(frame.ptp_mv, at_ma)
             if z is not None:
                 sd = self.settings.estimator.emg_noise_sd * max(z, 0.05 * self.nominal_target_n)
                 out.append((z, sd))

@@ -233,6 +233,11 @@ class WalkerCore:
         self._stopping_from_s: float | None = None
         self._stop_levels: dict[str, float] = {}
         self._rep_announced = -1
+        # The levels a standing controller has reached, by role (the host's,
+        # issue 26): a swing's stance leg, the landing leg's return and the
+        # sit-down continue from them. The programme's ``levels`` stay what
+        # the next stand-up and the device's fallback use. Empty: none.
+        self._held: dict[str, float] = {}
 
     # ------------------------------------------------------------ helpers
     def _ceiling(self, role: str) -> float:
@@ -250,6 +255,7 @@ class WalkerCore:
             self.swings.start(state.phase.swing_side, now_us)
         if state is WalkerState.STANDBY:
             self.swings.clear()
+            self._held.clear()
         self.state = state
         self.state_since_s = t_s
         self._onset_from_s = None
@@ -441,12 +447,12 @@ class WalkerCore:
         elif self.state in (WalkerState.STANCE, WalkerState.SWING_LEFT, WalkerState.SWING_RIGHT):
             for name in STAND_ROLES:
                 if name in out:
-                    out[name] = self.levels.get(name, 0.0)
+                    out[name] = self._stance_level(name)
             if self._return_role is not None and p.quad_return_ramp_s > 0:
                 # The landing leg's quadriceps is back at the stance floor at
                 # once (the supervisor insists on it), then ramps to its level.
                 frac = min(1.0, (t_s - self._return_since_s) / p.quad_return_ramp_s)
-                level = self.levels[self._return_role]
+                level = self._stance_level(self._return_role)
                 floor = min(p.min_stance_ma, level)
                 out[self._return_role] = round(floor + frac * (level - floor), 1)
             if self.state is not WalkerState.STANCE:
@@ -611,6 +617,17 @@ class WalkerCore:
             return False
         self._sit_down(t_s, why)
         return False
+
+    def hold_levels(self, levels: Mapping[str, float]) -> None:
+        """Take the standing controller's levels (by role) as this stance's:
+        what comes after STANCE starts from them, without a step. Bounded
+        by the ceilings; roles that do not stand are ignored."""
+        for role, value in levels.items():
+            if role in STAND_ROLES and role in self.channels:
+                self._held[role] = min(max(value, 0.0), self._ceiling(role))
+
+    def _stance_level(self, role: str) -> float:
+        return self._held.get(role, self.levels.get(role, 0.0))
 
     def end_swing_now(self, t_s: float, why: str) -> None:
         """Called when the supervisor cut a swing short."""

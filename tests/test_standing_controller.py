@@ -202,11 +202,21 @@ def test_the_frame_carries_readings_only() -> None:
         "force_n": "float | None",
         "knee_deg": "float | None",
         "ptp_mv": "float | None",
+        "ptp_current_ma": "float | None",
     }
     assert dataclasses.is_dataclass(SensorFrame) and SensorFrame.__dataclass_params__.frozen  # type: ignore[attr-defined]
     # the controller is built from the clinic's numbers and a list of kinds
     params = list(inspect.signature(StandingController).parameters)
-    assert params == ["model", "nominal", "ceiling_ma", "strategy", "sensors", "settings", "emg"]
+    assert params == [
+        "model",
+        "nominal",
+        "ceiling_ma",
+        "strategy",
+        "sensors",
+        "settings",
+        "emg",
+        "emg_reference_at_stance",
+    ]
     assert list(inspect.signature(StandingController.step).parameters) == ["self", "t_s", "frame"]
 
 

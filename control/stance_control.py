@@ -1,0 +1,288 @@
+"""The fatigue controller standing the patient in the product (issue 26):
+the host loop's STANCE intensity of each quadriceps comes from its
+``control.standing.StandingController`` (the one ``fes evaluate`` scores),
+fed by the sensors the session has; every other phase is the programme's.
+
+Hand-overs are bumpless both ways:
+
+* into STANCE (after the stand-up ramp, a swing, a take-over from the
+  device) the controller starts from the level the programme reached;
+* out of STANCE the programme continues from the controller's level
+  (``WalkerCore.hold_levels``): the swing's stance leg, the landing leg's
+  return, the sit-down ramp;
+* outside STANCE the controller follows what is sent, so its fatigue model
+  knows the muscle's history (a swing rests the quadriceps).
+
+A clinician's joystick adjustment of a controlled quadriceps while it runs
+changes the margin (force above the holding force), not the current: the
+controller finds the current for it.
+
+Sensor dropout: when no reading of the strategy's sensors has arrived for
+``dropout_s``, the command moves to the programme's level at
+``fallback_rate_ma_per_s`` (no step) and stays there; when readings return
+the controller takes over again from that level.
+
+The EMG path needs the M-wave per recruited fraction of this session's
+fresh muscle: the median of the first stance pulses' PTP / recruitment gives
+it (the calibration day's fit maps its ratio to force). Until then the
+controller runs on its model alone."""
+
+from __future__ import annotations
+
+import math
+import statistics
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+from control.estimator import EmgCalibration
+from control.intensity import ControlOutput, Strategy
+from control.ptp_force import PtpForceFit
+from control.standing import SensorFrame, StandingController
+from hal.protocol import Phase
+
+CLOSED_LOOP: tuple[Strategy, ...] = ("feedback", "feedforward_feedback")
+
+
+@dataclass(frozen=True)
+class StanceSettings:
+    margin_step: float = 0.05  # one joystick step
+    min_margin: float = 0.0
+    max_margin: float = 0.6
+    # Longer than the EMG's own path (device blocks, gating: a few hundred
+    # ms), so a slow block is not a dropout.
+    dropout_s: float = 1.0
+    fallback_rate_ma_per_s: float = 20.0
+    emg_reference_pulses: int = 10
+
+
+@dataclass(frozen=True)
+class KneeReading:
+    side: str  # "l" or "r"
+    flexion_deg: float
+
+    def deliver(self, stance: StanceControl, t_s: float) -> None:
+        stance.on_knee(self.side, t_s, self.flexion_deg)
+
+
+@dataclass(frozen=True)
+class ForceReading:
+    channel: int
+    force_n: float
+
+    def deliver(self, stance: StanceControl, t_s: float) -> None:
+        stance.on_force(self.channel, t_s, self.force_n)
+
+
+StanceReading = KneeReading | ForceReading
+
+
+@dataclass
+class ControlledQuad:
+    """One quadriceps under the controller; ``side`` is "l" or "r"."""
+
+    channel: int
+    side: str
+    controller: StandingController
+    ptp_fit: PtpForceFit | None = None
+    active: bool = False
+    in_fallback: bool = False
+    last_reading_s: float | None = None
+    last_output: ControlOutput | None = None
+    _pending: dict[str, float] = field(default_factory=dict)
+    _emg_reference: list[float] = field(default_factory=list)
+    _emg_calibrated: bool = False
+    _events_seen: int = 0
+
+    @property
+    def role(self) -> str:
+        return f"quad_{self.side}"
+
+
+class StanceControl:
+    def __init__(
+        self,
+        quads: list[ControlledQuad],
+        strategy: Strategy,
+        settings: StanceSettings | None = None,
+    ) -> None:
+        if not quads:
+            raise ValueError("no quadriceps to control")
+        self.quads = {q.channel: q for q in quads}
+        self.strategy = strategy
+        self.settings = settings or StanceSettings()
+        self.sensors = sorted({k for q in quads for k in q.controller.sensors})
+        self._events: list[str] = []
+
+    # ------------------------------------------------------------ readings
+    def on_mwave(self, channel: int, t_s: float, ptp_mv: float, pulse_ma: float) -> None:
+        """A gated M-wave of ``channel`` (host time ``t_s`` of its arrival)
+        answering a pulse of ``pulse_ma``."""
+        q = self.quads.get(channel)
+        if q is None or "emg" not in q.controller.sensors or not math.isfinite(ptp_mv):
+            return
+        if not q._emg_calibrated and q.active and q.ptp_fit is not None:
+            r = q.controller.model.recruitment.fraction(pulse_ma)
+            if r >= 0.05 and ptp_mv > 0:
+                q._emg_reference.append(ptp_mv / r)
+            if len(q._emg_reference) >= self.settings.emg_reference_pulses:
+                ref = statistics.median(q._emg_reference)
+                q.controller.calibrate_emg(EmgCalibration(q.ptp_fit, ref))
+                q._emg_calibrated = True
+                self._events.append(
+                    f"channel {channel}: EMG reference {ref:.2f} mV per recruited fraction "
+                    "from the first stance pulses"
+                )
+        q._pending["ptp_mv"] = ptp_mv
+        q._pending["ptp_current_ma"] = pulse_ma
+        q.last_reading_s = t_s
+
+    def on_knee(self, side: str, t_s: float, flexion_deg: float) -> None:
+        for q in self.quads.values():
+            wants = q.side == side and "knee_angle" in q.controller.sensors
+            if wants and math.isfinite(flexion_deg):
+                q._pending["knee_deg"] = flexion_deg
+                q.last_reading_s = t_s
+
+    def on_force(self, channel: int, t_s: float, force_n: float) -> None:
+        """A bench transducer (never a patient's sensor)."""
+        q = self.quads.get(channel)
+        if q is not None and "force" in q.controller.sensors and math.isfinite(force_n):
+            q._pending["force_n"] = force_n
+            q.last_reading_s = t_s
+
+    # ---------------------------------------------------------------- tick
+    def step(
+        self,
+        t_s: float,
+        phase: Phase | None,
+        currents_ma: Mapping[int, float],
+        programme_ma: Mapping[int, float],
+    ) -> dict[int, float]:
+        """The currents to send: in STANCE the controller's for its
+        channels, else the programme's (``currents_ma``). ``phase`` None:
+        the host is not in charge (the device's fallback has the patient)."""
+        out = dict(currents_ma)
+        for ch, q in self.quads.items():
+            present = currents_ma.get(ch, 0.0)
+            if phase is not Phase.STANCE:
+                if q.active:
+                    q.active = False
+                q.controller.follow(t_s, present)
+                q._pending.clear()
+                continue
+            if not q.active:
+                q.active = True
+                q.controller.begin(t_s, present)
+                # A grace of one dropout time for the first readings.
+                q.last_reading_s = t_s if q.last_reading_s is None else max(q.last_reading_s, t_s)
+                q.in_fallback = False
+            out[ch] = self._stance(t_s, q, programme_ma.get(ch, present))
+            self._relay_events(q)
+        return out
+
+    def _stance(self, t_s: float, q: ControlledQuad, programme_ma: float) -> float:
+        s = self.settings
+        frame = SensorFrame(
+            force_n=q._pending.pop("force_n", None),
+            knee_deg=q._pending.pop("knee_deg", None),
+            ptp_mv=q._pending.pop("ptp_mv", None),
+            ptp_current_ma=q._pending.pop("ptp_current_ma", None),
+        )
+        stale = (
+            self.strategy in CLOSED_LOOP
+            and bool(q.controller.sensors)
+            and q.last_reading_s is not None
+            and t_s - q.last_reading_s > s.dropout_s
+        )
+        ctrl = q.controller
+        if stale:
+            if not q.in_fallback:
+                q.in_fallback = True
+                self._events.append(
+                    f"channel {q.channel}: no {'/'.join(sorted(q.controller.sensors))} reading for "
+                    f"{s.dropout_s:g} s: back to the programme's {programme_ma:g} mA"
+                )
+            now = ctrl.intensity.current_ma
+            last = ctrl.intensity.last_update_s
+            dt = 0.0 if last is None else max(0.0, t_s - last)
+            step = s.fallback_rate_ma_per_s * dt
+            level = min(max(programme_ma, now - step), now + step)
+            ctrl.follow(t_s, level)
+            return ctrl.intensity.current_ma
+        if q.in_fallback:
+            q.in_fallback = False
+            ctrl.begin(t_s, ctrl.intensity.current_ma)
+            self._events.append(f"channel {q.channel}: readings back: the controller resumes")
+        q.last_output = ctrl.step(t_s, frame)
+        return q.last_output.current_ma
+
+    def applied(self, t_s: float, currents_ma: Mapping[int, float]) -> None:
+        """What the supervisor let through: the controller continues from
+        it, never from a level that did not go out."""
+        for ch, q in self.quads.items():
+            if q.active and ch in currents_ma:
+                q.controller.intensity.current_ma = min(
+                    max(currents_ma[ch], 0.0), q.controller.ceiling_ma
+                )
+
+    def _relay_events(self, q: ControlledQuad) -> None:
+        events = q.controller.events
+        for _t, text in events[q._events_seen :]:
+            self._events.append(f"channel {q.channel}: {text}")
+        q._events_seen = len(events)
+
+    def drain_events(self) -> list[str]:
+        out, self._events = self._events, []
+        return out
+
+    # ---------------------------------------------------------- clinician
+    def adjust(self, role: str | None, sign: int) -> str | None:
+        """The joystick on a controlled quadriceps while the controller
+        stands it: one margin step. None: not this module's (the role is
+        not controlled, or the programme has the channel now)."""
+        q = next((q for q in self.quads.values() if q.role == role), None)
+        if q is None or not q.active or q.in_fallback:
+            return None
+        s = self.settings
+        old = q.controller.margin
+        new = round(min(max(old + sign * s.margin_step, s.min_margin), s.max_margin), 3)
+        if new == old:
+            bound = "maximum" if sign > 0 else "minimum"
+            return f"{role}: margin already at its {bound} of {100 * new:.0f} %"
+        q.controller.set_margin(new)
+        return (
+            f"{role}: margin {100 * old:.0f} % -> {100 * new:.0f} % "
+            f"(target {q.controller.nominal_target_n:.0f} N; the controller sets the current)"
+        )
+
+    def set_ceiling(self, channel: int, ceiling_ma: float) -> None:
+        q = self.quads.get(channel)
+        if q is not None:
+            q.controller.intensity.ceiling_ma = ceiling_ma
+
+    def levels_by_role(self, currents_ma: Mapping[int, float]) -> dict[str, float]:
+        return {q.role: currents_ma.get(ch, 0.0) for ch, q in self.quads.items() if q.active}
+
+    def status(self) -> dict[str, object]:
+        """What the clinician sees per quadriceps (console, reports)."""
+        per: dict[str, object] = {}
+        for ch, q in self.quads.items():
+            c = q.controller
+            out = q.last_output
+            left = None if out is None or not math.isfinite(out.seconds_left) else out.seconds_left
+            per[str(ch)] = {
+                "role": q.role,
+                "sensors": sorted(c.sensors),
+                "active": q.active,
+                "mode": (
+                    "programme (sensors lost)"
+                    if q.in_fallback
+                    else (out.mode if out is not None and q.active else "programme")
+                ),
+                "target_n": round(c.target_n, 1),
+                "capacity_n": round(c.capacity_n(), 1),
+                "margin_pct": round(100 * c.margin, 1),
+                "seconds_left": None if left is None else round(left, 1),
+                "faults": list(out.faults) if out is not None else [],
+            }
+        return {"strategy": self.strategy, "channels": per}

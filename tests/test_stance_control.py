@@ -1,0 +1,141 @@
+"""The standing controller's product wrapper (control.stance_control) in
+simulated time: hand-over into and out of STANCE without a step, a sensor
+dropout back to the programme's level without a step, the clinician's
+margin, and what it refuses to do."""
+
+from __future__ import annotations
+
+import itertools
+
+import pytest
+
+from control.stance_control import StanceControl, StanceSettings
+from hal.configs import CONFIGS_DIR
+from hal.protocol import Phase
+from stimulator.patient import PatientProfile, load_patient
+from stimulator.stance_setup import on_both_quads, stance_control_for
+
+PATIENT = CONFIGS_DIR / "patients" / "demo-patient.yaml"
+PERIOD_S = 0.02
+PROGRAMME = {1: 160.0, 2: 160.0}
+
+
+def _control(sensors: list[str], strategy: str | None = None) -> StanceControl:
+    patient = load_patient(PATIENT)
+    choice = stance_control_for(patient, on_both_quads(patient, sensors), strategy)  # type: ignore[arg-type]
+    assert choice.control is not None, choice.summary
+    return choice.control
+
+
+def _run(
+    control: StanceControl,
+    t0: float,
+    t1: float,
+    phase: Phase | None,
+    currents: dict[int, float],
+    mwave: bool = False,
+) -> list[tuple[float, dict[int, float]]]:
+    """Ticks from t0 to t1; with ``mwave`` each tick brings both quadriceps'
+    M-wave for a pulse at the present command."""
+    out = []
+    n = round((t1 - t0) / PERIOD_S)
+    present = dict(currents)
+    for k in range(n):
+        t = t0 + k * PERIOD_S
+        if mwave:
+            for ch in (1, 2):
+                control.on_mwave(ch, t, 4.0 * present[ch] / 160.0, present[ch])
+        sent = control.step(t, phase, currents if phase is not Phase.STANCE else present, PROGRAMME)
+        control.applied(t, sent)
+        present = sent
+        out.append((t, sent))
+    return out
+
+
+def test_into_stance_the_controller_starts_from_the_programme_level_and_moves_at_its_rate() -> None:
+    control = _control(["emg"])
+    _run(control, 0.0, 1.0, Phase.STAND_UP, {1: 120.0, 2: 120.0})
+    rows = _run(control, 1.0, 4.0, Phase.STANCE, {1: 120.0, 2: 120.0}, mwave=True)
+    assert rows[0][1][1] == pytest.approx(120.0)
+    rise = control.quads[1].controller.intensity.settings.max_rise_ma_per_s
+    fall = control.quads[1].controller.intensity.settings.max_fall_ma_per_s
+    for (ta, a), (tb, b) in itertools.pairwise(rows):
+        step = b[1] - a[1]
+        assert -fall * (tb - ta) - 1e-6 <= step <= rise * (tb - ta) + 1e-6
+    assert rows[-1][1][1] != pytest.approx(120.0), "the controller never acted"
+    assert control.quads[1].active
+
+
+def test_out_of_stance_the_controller_follows_what_the_programme_sends() -> None:
+    control = _control(["emg"])
+    _run(control, 0.0, 3.0, Phase.STANCE, {1: 160.0, 2: 160.0}, mwave=True)
+    phi_before = control.quads[1].controller.intensity.phi_hat
+    rows = _run(control, 3.0, 5.0, Phase.SWING_LEFT, {1: 0.0, 2: 140.0})
+    assert all(sent == {1: 0.0, 2: 140.0} for _t, sent in rows), "the programme has the swing"
+    assert not control.quads[1].active
+    # The rested quadriceps recovers in the model: planned with its history.
+    assert control.quads[1].controller.intensity.phi_hat > phi_before
+    assert control.quads[1].controller.intensity.current_ma == 0.0
+
+
+def test_a_sensor_dropout_goes_back_to_the_programme_level_without_a_step() -> None:
+    control = _control(["emg"])
+    rows = _run(control, 0.0, 3.0, Phase.STANCE, {1: 160.0, 2: 160.0}, mwave=True)
+    before = rows[-1][1][1]
+    assert abs(before - PROGRAMME[1]) > 10, "the test needs the controller away from 160 mA"
+    rows = _run(control, 3.0, 12.0, Phase.STANCE, {1: 160.0, 2: 160.0}, mwave=False)
+    events = control.drain_events()
+    assert any("no emg reading for 1 s: back to the programme's 160 mA" in e for e in events)
+    rate = StanceSettings().fallback_rate_ma_per_s
+    seq = [(3.0 - PERIOD_S, before), *((t, sent[1]) for t, sent in rows)]
+    for (ta, a), (tb, b) in itertools.pairwise(seq):
+        assert abs(b - a) <= max(rate, 200.0) * (tb - ta) + 1e-6, (ta, a, b)
+    late = [sent[1] for t, sent in rows if t > 4.0 + 0.1]
+    for a, b in itertools.pairwise(late):
+        assert abs(b - a) <= rate * PERIOD_S + 1e-6
+    assert late[-1] == pytest.approx(PROGRAMME[1]), "it ends at the programme's level"
+    assert control.status()["channels"]["1"]["mode"] == "programme (sensors lost)"  # type: ignore[index]
+    # Readings back: the controller takes over from the programme's level.
+    rows = _run(control, 12.0, 12.5, Phase.STANCE, {1: 160.0, 2: 160.0}, mwave=True)
+    assert any("readings back: the controller resumes" in e for e in control.drain_events())
+    assert abs(rows[0][1][1] - PROGRAMME[1]) <= 200.0 * PERIOD_S + 1e-6
+
+
+def test_feedforward_has_no_sensor_to_lose() -> None:
+    control = _control([], "feedforward")
+    _run(control, 0.0, 5.0, Phase.STANCE, {1: 160.0, 2: 160.0})
+    assert not any("back to the programme" in e for e in control.drain_events())
+
+
+def test_the_joystick_changes_the_margin_not_the_current() -> None:
+    control = _control(["emg"])
+    assert control.adjust("quad_l", +1) is None, "not standing on the controller yet"
+    _run(control, 0.0, 1.0, Phase.STANCE, {1: 160.0, 2: 160.0}, mwave=True)
+    c = control.quads[1].controller
+    target = c.nominal_target_n
+    text = control.adjust("quad_l", +1)
+    assert text is not None and "margin 20 % -> 25 %" in text
+    assert c.nominal_target_n == pytest.approx(target * 1.25 / 1.2)
+    assert control.quads[2].controller.margin == pytest.approx(0.2), "one leg only"
+    for _ in range(20):
+        control.adjust("quad_l", -1)
+    assert c.margin == 0.0
+    assert "minimum" in (control.adjust("quad_l", -1) or "")
+    assert control.adjust("peroneal_l", +1) is None, "not a controlled channel"
+
+
+def test_without_a_setup_or_a_calibration_the_programme_stands_the_patient() -> None:
+    patient = load_patient(PATIENT)
+    bare = PatientProfile.model_validate({**patient.model_dump(), "standing": None})
+    choice = stance_control_for(bare, on_both_quads(bare, ["emg"]))
+    assert choice.control is None and "no standing: setup" in choice.summary
+    uncalibrated = PatientProfile.model_validate({**patient.model_dump(), "calibration": []})
+    choice = stance_control_for(uncalibrated, on_both_quads(uncalibrated, ["emg"]))
+    assert choice.control is None
+    assert "channel 1 (left quadriceps) has no recruitment and fatigue calibration" in (
+        choice.summary
+    )
+    off = stance_control_for(patient, on_both_quads(patient, []), "off")
+    assert off.control is None and "off" in off.summary
+    with pytest.raises(ValueError, match="insole"):
+        stance_control_for(patient, on_both_quads(patient, ["insole"]))
