@@ -285,6 +285,7 @@ def mismatched_model(model: MuscleModel, factors: Mapping[str, float]) -> Muscle
         f.tau_fatigue_s * g["tau_fatigue_s"],
         min(0.95, f.floor * g["floor"]),
         f.tau_recovery_s * g["tau_recovery_s"],
+        f.pools,
     )
     return MuscleModel(curve, fatigue)
 
@@ -357,6 +358,7 @@ def standing_settings(sc: EvaluationScenario) -> StandingSettings:
         knee=knee,
         knee_feedback=pick(c.knee_feedback, base.knee_feedback),
         feedback_filter_s=pick(c.feedback_filter_s, base.feedback_filter_s),
+        fatigue_pools=pick(c.fatigue_pools, base.fatigue_pools),
     )
 
 

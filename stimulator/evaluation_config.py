@@ -177,6 +177,7 @@ class ControllerConfig(FrozenModel):
     knee_leak_s: float | None = Field(None, gt=0.0, le=600.0)
     knee_relief_per_s: float | None = Field(None, ge=0.0, le=0.5)
     feedback_filter_s: float | None = Field(None, gt=0.0, le=10.0)
+    fatigue_pools: int | None = Field(None, ge=1, le=50)
 
 
 class EvaluationScenario(FrozenModel):

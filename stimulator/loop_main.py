@@ -10,6 +10,7 @@ console starts this process with a parent-death SIGTERM
 from __future__ import annotations
 
 import argparse
+import functools
 import logging
 import sys
 import threading
@@ -19,12 +20,11 @@ from pathlib import Path
 from typing import Any
 
 from control.channel_plan import ChannelPlan
-from control.emg_gating import GatingSettings
-from control.emg_monitor import EmgMonitor
 from control.ipc import StdioIpc
 from control.loop import HostLoop
 from control.program import WalkingProgram
 from control.realtime import prepare_process
+from control.stance_control import ForceReading, KneeReading, StanceReading
 from control.walker_fsm import WalkerState
 from hal.config_loader import ConfigError, load_model
 from hal.configs import CONFIGS_DIR
@@ -35,11 +35,14 @@ from hal.profile import HardwareProfile
 from hal.protocol import DeviceState, EStopSource, Phase
 from hal.walker import RawInput
 from stimulator.open_stimulator import AnyStimulator, open_stimulator
-from stimulator.patient import PatientProfile, channel_plans
+from stimulator.patient import PatientProfile, channel_plans, load_patient
+from stimulator.session_emg import attach_emg
 from stimulator.session_end import EndRequest, end_on_signals
 from stimulator.session_feed import bench_forces
+from stimulator.stance_setup import stance_control_for
 
 log = logging.getLogger(__name__)
+SENSOR_FRESH_S = 0.3  # an LSL reading older than this is no reading
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -73,6 +76,16 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--lsl", action="store_true", help="publish the session on LSL")
     parser.add_argument(
+        "--controller",
+        choices=("off", "feedforward", "feedback", "feedforward_feedback"),
+        help="the standing controller in STANCE (default: the patient profile's standing:)",
+    )
+    parser.add_argument(
+        "--controller-force",
+        action="store_true",
+        help="bench only: feed the bench's force transducers to the standing controller",
+    )
+    parser.add_argument(
         "--allow-no-fallback",
         action="store_true",
         help="allow standing on a stimulator with no staged fallback (RehaStim 2)",
@@ -91,7 +104,7 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
     try:
         hardware = load_model(HardwareProfile, args.hardware)
         program = load_model(WalkingProgram, args.program)
-        patient = load_model(PatientProfile, args.patient)
+        patient = load_patient(args.patient)
         patient.check_against(hardware, str(args.patient))
         plans = channel_plans(patient)
     except ConfigError as exc:
@@ -202,6 +215,7 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
             return 4
         if args.emg:
             _start_emg(stim, loop, plans, args.emg, args.emg_rate_hz, ipc, emg_lsl)
+        controller = _standing_controller(args, patient, loop, sensors, bench)
         lsl = _lsl(stim, loop) if args.lsl else None
         ipc.send(
             "ready",
@@ -221,6 +235,7 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
             allow_no_fallback=args.allow_no_fallback,
             lsl=args.lsl,
             sensors=args.sensors,
+            controller=controller,
         )
         ipc.serve(handle)
         loop.event_listeners.append(lambda ev: ipc.send("event", **ev))
@@ -276,6 +291,7 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
                         else "ok"
                     ),
                     battery_time_left_min=h.view.battery_time_left_min,
+                    stance=h.stance.status() if h.stance is not None else None,
                     **extra,
                 )
 
@@ -296,6 +312,52 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
     finally:
         stim.close()
     return 0
+
+
+def _standing_controller(
+    args: argparse.Namespace,
+    patient: PatientProfile,
+    loop: HostLoop,
+    sensors: Any,
+    bench: Callable[[], dict[int, float]] | None,
+) -> str:
+    """The standing controller on the sensors this session has (issue 26):
+    the device's gated M-wave of each quadriceps streamed with ``--emg``,
+    the goniometers of ``--sensors``; the bench's transducers only with
+    ``--controller-force``. Returns what stands the patient, in one line."""
+    emg = {int(c) for c in args.emg.split(",")} if args.emg else set()
+    kinds: dict[int, list[str]] = {}
+    for side in ("l", "r"):
+        ch = patient.by_role(f"quad_{side}").channel
+        kinds[ch] = [
+            k for k, has in (("emg", ch in emg), ("knee_angle", sensors is not None)) if has
+        ]
+        if args.controller_force and (sensors is not None or bench is not None):
+            kinds[ch].append("force")
+    choice = stance_control_for(patient, kinds, args.controller)
+    loop.stance = choice.control
+    if choice.control is not None and (sensors is not None or bench is not None):
+        loop.stance_sensors = functools.partial(_stance_readings, sensors, bench)
+    return choice.summary
+
+
+def _stance_readings(
+    sensors: Any, bench: Callable[[], dict[int, float]] | None
+) -> list[StanceReading]:
+    """The goniometers' and transducers' latest readings, if fresh: a
+    stream that stopped delivers nothing (the controller's dropout)."""
+    out: list[StanceReading] = []
+    if sensors is not None:
+        reading = sensors.read()
+        age = reading.get("sensor_age_s")
+        if age is not None and age <= SENSOR_FRESH_S:
+            for side, deg in reading.get("knee_flexion_deg", {}).items():
+                out.append(KneeReading(side, float(deg)))
+            for ch, force in reading.get("force_n", {}).items():
+                out.append(ForceReading(int(ch), float(force)))
+    elif bench is not None:
+        out.extend(ForceReading(ch, force) for ch, force in bench().items())
+    return out
 
 
 def _leave(stim: AnyStimulator, loop: HostLoop) -> str:
@@ -370,45 +432,25 @@ def _start_emg(
     ipc: StdioIpc,
     lsl_source: Any = None,
 ) -> None:
-    """From the device: its hardware suppressor gets the same timing the
-    host gate uses. From an LSL amplifier (``lsl_source``): the amplifier's
-    own suppressor, its clock aligned on the blanks (control.external_emg)."""
-    channels = [int(c) for c in channels_arg.split(",")]
-    freq = {p.channel: p.frequency_hz for p in plans}
-    period_ms = 1000.0 / min(freq.get(c, 20.0) for c in channels)
-    settings = GatingSettings(nominal_period_ms=period_ms)
-    drain: Callable[[], list[EmgBlock]]
-    subscribe: Callable[[Callable[[Any], None]], None]
-    if lsl_source is None:
-        stim.set_suppressor(round(settings.blank_ms * 1000), round(settings.guard_ms * 1000))
-        stim.set_emg_stream(channels, rate_hz)
-        drain, subscribe = stim.emg.drain, stim.on_pulse
-    else:
-        from control.external_emg import AlignedExternalEmg
-
-        source = lsl_source
-        rate_hz = round(source.sample_rate_hz)
-        aligned = AlignedExternalEmg(
-            source.pull, source.sample_rate_hz, period_ms / 1000, align_channel=channels[0]
+    def record(b: EmgBlock) -> None:
+        ipc.send(
+            "emg",
+            channel=b.channel,
+            t0_s=b.t0_s,
+            sample_rate_hz=b.sample_rate_hz,
+            samples_mv=b.samples_mv,  # listed by the IPC writer, not here
         )
-        stim.on_pulse(aligned.on_pulse)
-        drain, subscribe = aligned.drain, aligned.subscribe_pulses
-    monitor = EmgMonitor(rate_hz, settings)
-    monitor.subscribe(lambda f: ipc.send("mwave", **f.as_dict()))
 
-    def drain_and_record() -> list[EmgBlock]:
-        blocks = drain()
-        for b in blocks:
-            ipc.send(
-                "emg",
-                channel=b.channel,
-                t0_s=b.t0_s,
-                sample_rate_hz=b.sample_rate_hz,
-                samples_mv=b.samples_mv,  # listed by the IPC writer, not here
-            )
-        return blocks
-
-    loop.attach_emg(monitor, drain_and_record, subscribe)
+    attach_emg(
+        stim,
+        loop,
+        plans,
+        [int(c) for c in channels_arg.split(",")],
+        rate_hz,
+        lsl_source,
+        on_feature=lambda f: ipc.send("mwave", **f.as_dict()),
+        on_block=record,
+    )
 
 
 if __name__ == "__main__":

@@ -109,6 +109,21 @@ class ChannelCalibration(FrozenModel):
     ptp_force: PtpForceCalibration | None = None
 
 
+StandingStrategy = Literal["off", "feedforward", "feedback", "feedforward_feedback"]
+
+
+class StandingSetup(FrozenModel):
+    """How the fatigue controller stands this patient (issue 26,
+    docs/controllers.md "In the product"). ``holding_force_n``: the
+    quadriceps force that just holds a straight knee, per leg, as the
+    holding test measured it (stimulator/holding_test.py); the controller
+    aims ``margin`` above it. ``off``: the programme's fixed levels."""
+
+    strategy: StandingStrategy = "feedforward_feedback"
+    holding_force_n: float = Field(gt=0.0, le=2000.0)
+    margin: float = Field(default=0.2, ge=0.0, le=0.6)
+
+
 class PatientProfile(FrozenModel):
     schema_version: Literal[1]
     kind: Literal["patient_profile"]
@@ -116,6 +131,7 @@ class PatientProfile(FrozenModel):
     hardware_profile: str = Field(min_length=1, description="name of the hardware profile")
     channels: list[ChannelSetup] = Field(min_length=1, max_length=6)
     calibration: list[ChannelCalibration] = Field(default_factory=list, max_length=6)
+    standing: StandingSetup | None = None
 
     @model_validator(mode="after")
     def _calibrated_channels_exist(self) -> Self:

@@ -3,7 +3,6 @@ through conditioning, state machine, supervisor and link."""
 
 from __future__ import annotations
 
-import functools
 import itertools
 from collections.abc import Iterator
 
@@ -17,7 +16,7 @@ from hal.protocol import Control, DeviceState, Handle
 from hal.walker import RawInput, ScriptedSource
 from stimulator.client import StimulatorClient
 from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
-from stimulator.patient import PatientProfile, channel_plans
+from stimulator.patient import channel_plans
 from tests.walker_fixtures import FAST, programmed_loop
 
 R, L = Handle.RIGHT, Handle.LEFT
@@ -94,39 +93,36 @@ def test_walker_chord_while_seated_is_a_stop(loop: HostLoop) -> None:
 
 
 def test_fatigue_controller_runs_in_the_loop_behind_the_supervisor() -> None:
-    """Stance intensity of both quadriceps from the controller, fed by the
-    bench's force transducers (the embedded device's muscles); the stand-up
-    ramp stays the state machine's and the supervisor still bounds every
-    command (ceiling 220 mA, rise rate)."""
-    from control.intensity import ControllerSettings, IntensityController
-    from control.loop import ControlledMuscle
-    from control.muscle_model import FatigueModel, MuscleModel, RecruitmentCurve
+    """Stance intensity of both quadriceps from the standing controller, fed
+    by the bench's force transducers (the embedded device's muscles); the
+    stand-up ramp stays the state machine's and the supervisor still bounds
+    every command (ceiling 220 mA, rise rate)."""
+    from control.stance_control import ForceReading
+    from stimulator.patient import load_patient
+    from stimulator.stance_setup import on_both_quads, stance_control_for
 
     hardware = load_model(HardwareProfile, DEFAULT_HARDWARE)
-    patient = load_model(PatientProfile, DEFAULT_PATIENT)
-    model = MuscleModel(RecruitmentCurve(31.0, 0.02, 112.0, 448.0), FatigueModel(70.0, 0.0, 300.0))
+    patient = load_patient(DEFAULT_PATIENT)
     with StimulatorClient.open("sim:can?plant=1", hardware) as stim:
         bank = stim.bench_muscles()
         assert bank is not None
         host = HostLoop(stim, channel_plans(patient), FAST)
         host.program_device()
-        for ch in (1, 2):
-            ctrl = IntensityController(
-                model, 400.0, "feedforward_feedback", ControllerSettings(max_rise_ma_per_s=5000)
-            )
-            host.controlled.append(
-                ControlledMuscle(ch, ctrl, lambda _t: 200.0, functools.partial(bank.force_n, ch))
-            )
+        choice = stance_control_for(patient, on_both_quads(patient, ["force"]))
+        assert choice.control is not None, choice.summary
+        host.stance = choice.control
+        host.stance_sensors = lambda: [ForceReading(ch, bank.force_n(ch)) for ch in (1, 2)]
         host.script = ScriptedSource(press(0.2, R, Control.RUN))
-        host.run(until=lambda h: h.now_s() > 4.0)
+        host.run(until=lambda h: h.now_s() > 5.0)
     stance = [r for r in host.timeline if r.state == "STANCE"]
     assert stance
-    late = [r for r in stance if r.t_s > 3.0]
-    # the controller took the program's 160 mA down to what 200 N needs (~100 mA)
-    assert late, "still standing after 3 s"
-    assert all(85 <= r.commanded_ma[1] <= 125 for r in late), [r.commanded_ma[1] for r in late]
+    late = [r for r in stance if r.t_s > 4.0]
+    # the controller took the program's 160 mA down to what 1.2 x 188.5 N
+    # needs (about 105 mA on the fresh muscle)
+    assert late, "still standing after 4 s"
+    assert all(90 <= r.commanded_ma[1] <= 130 for r in late), [r.commanded_ma[1] for r in late]
     assert all(r.commanded_ma[c] <= 220 for r in host.timeline for c in (1, 2))
-    assert abs(bank.force_n(1) - 200.0) < 20.0
+    assert abs(bank.force_n(1) - 226.2) < 30.0, bank.force_n(1)
     # The supervisor's rise-rate limit (1200 mA/s) held although the controller
     # allowed more: per tick, against the time the tick actually took (a
     # loaded machine stretches ticks, and the limit with them). The slack is

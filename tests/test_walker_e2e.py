@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import signal
 import time
+from pathlib import Path
 
 import pytest
 
@@ -52,7 +53,17 @@ def test_swing_pressed_while_sitting_is_refused(session: Session) -> None:
     ]
 
 
-def test_intensity_raised_past_the_ceiling_stops_at_it(session: Session) -> None:
+def test_intensity_raised_past_the_ceiling_stops_at_it(tmp_path: Path) -> None:
+    """On the programme's levels (the standing controller off: with it, the
+    joystick moves its margin, tests/test_stance_e2e.py)."""
+    session = Session(tmp_path, host_args=("--controller", "off"))
+    try:
+        _raise_past_the_ceiling(session)
+    finally:
+        session.close()
+
+
+def _raise_past_the_ceiling(session: Session) -> None:
     session.send(cmd="press", handle="right", control="run")
     session.transition("STANCE")
     session.send(cmd="press", handle="left", control="lateral")

@@ -24,3 +24,11 @@ channels:
      frequency_hz: 20, pulse_width_us: 300, electrode_area_cm2: 80, hold_current_ma: 100}
   - {channel: 6, role: gluteal_r, label: right gluteus maximus, ceiling_ma: 180,
      frequency_hz: 20, pulse_width_us: 300, electrode_area_cm2: 80, hold_current_ma: 100}
+# The standing controller (issue 26, docs/controllers.md "In the product"): the
+# holding force is the virtual patient's (sim/plant/leg.yaml: 70 kg, walker 30 %,
+# centre of mass 5 deg behind the knee, 0.05 m moment arm), the force that just
+# holds a straight knee per leg; a holding test on a real patient measures it.
+standing:
+  strategy: feedforward_feedback
+  holding_force_n: 188.5
+  margin: 0.2
