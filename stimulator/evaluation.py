@@ -652,16 +652,31 @@ def run_population(
             out.append(evaluate_patient(sc, i))
             progress(len(out), total, time.monotonic() - t0)
         return out
-    import multiprocessing as mp
 
     _warm_up(sc)
-    ctx = mp.get_context("fork")
     payload = sc.model_dump_json()
-    with ctx.Pool(workers) as pool:
+    with worker_pool(workers) as pool:
         for result in pool.imap_unordered(_task, [(payload, i) for i in range(total)]):
             out.append(result)
             progress(len(out), total, time.monotonic() - t0)
     return sorted(out, key=lambda r: r.patient)
+
+
+def worker_pool(workers: int) -> Any:
+    """Fork: the compiled plant kernels are inherited, not recompiled."""
+    import multiprocessing as mp
+
+    return mp.get_context("fork").Pool(workers, initializer=_worker_signals)
+
+
+def _worker_signals() -> None:
+    """A forked worker inherits the command's handlers (stimulator.cli
+    raises on SIGTERM to print one line): the pool's own shutdown sends
+    SIGTERM, which must end a worker quietly; Ctrl-C is the parent's."""
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _warm_up(sc: EvaluationScenario) -> None:

@@ -224,3 +224,30 @@ def test_a_twitchy_knee_loop_never_lets_a_standing_quadriceps_go() -> None:
     assert not stand.buckled, stand.events
     standing = currents[round(sc.standing.warmup_s * sc.stimulation.frequency_hz) :]
     assert min(min(pair) for pair in standing) > 30.0
+
+
+def _handler_names() -> tuple[str, str]:
+    import signal
+
+    def name(h: object) -> str:
+        return getattr(h, "name", None) or str(h)
+
+    return name(signal.getsignal(signal.SIGTERM)), name(signal.getsignal(signal.SIGINT))
+
+
+def test_evaluation_workers_do_not_inherit_the_commands_signal_handlers() -> None:
+    """The pool's shutdown SIGTERMs its workers: a worker that inherited
+    ``fes``'s raising SIGTERM handler printed a traceback after a
+    successful run (issue 26)."""
+    import signal
+
+    def raising(_signum: int, _frame: object) -> None:
+        raise RuntimeError("the command's handler")
+
+    previous = signal.signal(signal.SIGTERM, raising)
+    try:
+        with E.worker_pool(1) as pool:
+            term, intr = pool.apply(_handler_names)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert (term, intr) == ("SIG_DFL", "SIG_IGN")
