@@ -296,6 +296,17 @@ class DeviceRunner:
                 # lost (fault campaigns: a lost press was a lost step).
                 self.transport.send(*tx.frame)
 
+    def _deliver_unreported(self) -> None:
+        fw = self.firmware
+        for ch, t_us, current_ma in fw.unreported_pulses:
+            pulse = (ch, t_us, current_ma, float(fw.channels[ch].pulse_width_us))
+            if self.plants is not None:
+                self.plants.on_pulse(*pulse)
+            if self.daq is not None:
+                self.daq.on_pulse(*pulse)
+            self.emg.on_pulse(*pulse)
+        fw.unreported_pulses.clear()
+
     def _handle(self, frame_id: int, data: bytes) -> None:
         with self._lock:
             self._send(self.firmware.receive_frame(frame_id, data, self.now_us()))
@@ -343,7 +354,9 @@ class DeviceRunner:
             now = self.now_us()
             self._tick_now_us = now
             self._send(self._script_due(now))
-            self._send(self.firmware.tick(now))
+            out = self.firmware.tick(now)
+            self._deliver_unreported()  # older than the tick's reported pulses
+            self._send(out)
             if self.plants is not None:
                 self.plants.advance(now)
                 self._log_forces(now)

@@ -221,6 +221,9 @@ class Firmware:
     log: deque[LogEntry] = field(default_factory=lambda: deque(maxlen=200_000))
     log_sink: Callable[[LogEntry], object] | None = None
     counts: dict[str, int] = field(default_factory=dict)
+    # (channel, device time, mA) of pulses the output stage gave while the
+    # loop stalled (_pulses): the bench's muscles get them, the host does not.
+    unreported_pulses: list[tuple[int, int, float]] = field(default_factory=list)
     link_kind: LinkKind = "serial"
     emg_mask: int = 0
     emg_rate_hz: int = 0
@@ -1584,8 +1587,17 @@ class Firmware:
             if ch.next_pulse_us is None:
                 continue
             if now_us - ch.next_pulse_us > CATCH_UP_LIMIT_US:
+                # The loop stalled (a starved virtual device): the output
+                # stage's timer kept pulsing at the last output, as a real
+                # one does, so the muscle got those pulses; the host hears
+                # of the last CATCH_UP_LIMIT_US of them only.
                 self._count("pulse_overruns")
-                ch.next_pulse_us = self._first_pulse(ch, now_us)
+                amplitude = round(ch.output_ma, 1)
+                while ch.next_pulse_us < now_us - CATCH_UP_LIMIT_US:
+                    if amplitude > 0:
+                        self.battery.pulse(amplitude, ch.pulse_width_us)
+                        self.unreported_pulses.append((ch.channel, ch.next_pulse_us, amplitude))
+                    ch.next_pulse_us += ch.period_us
             while ch.next_pulse_us <= now_us:
                 amplitude = round(ch.output_ma, 1)
                 if amplitude > 0:

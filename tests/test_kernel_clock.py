@@ -6,6 +6,8 @@ reported (DeviceStatus bit CLOCK_FAULT)."""
 
 from __future__ import annotations
 
+import itertools
+
 import hypothesis
 from hypothesis import strategies as st
 
@@ -142,3 +144,32 @@ def test_the_swing_ends_on_its_time_after_the_clock_goes_back() -> None:
     assert config is not None
     d.advance(config.max_swing_ms * 1000)
     assert d.fw.phase is Phase.STANCE, "the device still ends the swing at its maximum"
+
+
+def test_a_stalled_loop_leaves_no_gap_in_the_pulses_the_muscle_gets() -> None:
+    """A virtual device starved for longer than its catch-up window: the
+    output stage's timer kept pulsing (as a real one does), so the muscle
+    gets every pulse; the host is told of the last CATCH_UP_LIMIT_US only."""
+    from sim.firmware import CATCH_UP_LIMIT_US
+
+    d = _standing()
+    for _ in range(20):
+        _tick(d, 1_000)
+    d.sent.clear()
+    d.fw.unreported_pulses.clear()
+    period = d.fw.channels[1].period_us
+    before = d.fw.channels[1].next_pulse_us
+    assert before is not None
+    _tick(d, 2_000_000)
+    silent = [t for ch, t, _ma in d.fw.unreported_pulses if ch == 1]
+    reported = [
+        int(tx.signals["device_time_us"])
+        for tx in d.sent
+        if tx.name == "PulseSync" and tx.signals["channel"] == 1
+    ]
+    times = silent + reported
+    assert silent and reported
+    assert all(b - a == period for a, b in itertools.pairwise(times)), "a gap"
+    assert times[0] == before
+    assert d.now_us - reported[0] <= CATCH_UP_LIMIT_US
+    assert d.fw.counts.get("pulse_overruns", 0) >= 1
