@@ -252,6 +252,7 @@ class HostLoop:
         # The session's other sensors (goniometers, a bench transducer):
         # whatever arrived since the last tick.
         self.stance_sensors: Callable[[], list[StanceReading]] | None = None
+        self._stance_in_charge = True
         self._posted: queue.SimpleQueue[tuple[Callable[..., Any], tuple[Any, ...]]] = (
             queue.SimpleQueue()
         )
@@ -859,7 +860,11 @@ class HostLoop:
             for role, ch in self.channels.items()
             if role.startswith("quad")
         }
-        out = self.stance.step(t, phase if in_charge else None, currents, programme)
+        # What the muscles get now: the last command if it was ours to send,
+        # else (the device's fallback had them) what the device reports.
+        output = self.commanded_ma if self._stance_in_charge else self._view.reported_ma
+        self._stance_in_charge = in_charge
+        out = self.stance.step(t, phase if in_charge else None, currents, programme, output)
         for text in self.stance.drain_events():
             self._event(t, EventKind.CONTROLLER, text)
         return out

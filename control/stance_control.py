@@ -157,26 +157,33 @@ class StanceControl:
         phase: Phase | None,
         currents_ma: Mapping[int, float],
         programme_ma: Mapping[int, float],
+        output_ma: Mapping[int, float] | None = None,
     ) -> dict[int, float]:
         """The currents to send: in STANCE the controller's for its
         channels, else the programme's (``currents_ma``). ``phase`` None:
-        the host is not in charge (the device's fallback has the patient)."""
+        the host is not in charge (the device's fallback has the patient).
+        ``output_ma``: what the muscles get now (the last command sent, or
+        what the device reports after its fallback): a hand-over starts
+        there, or at the demand if that is higher (default: the demand)."""
         out = dict(currents_ma)
         for ch, q in self.quads.items():
-            present = currents_ma.get(ch, 0.0)
+            demand = currents_ma.get(ch, 0.0)
             if phase is not Phase.STANCE:
                 if q.active:
                     q.active = False
-                q.controller.follow(t_s, present)
+                q.controller.follow(t_s, demand)
                 q._pending.clear()
                 continue
             if not q.active:
                 q.active = True
+                # Never below the demand: the landing leg's quadriceps goes
+                # back to the stance floor at once (its output was 0).
+                present = demand if output_ma is None else max(output_ma.get(ch, 0.0), demand)
                 q.controller.begin(t_s, present)
                 # A grace of one dropout time for the first readings.
                 q.last_reading_s = t_s if q.last_reading_s is None else max(q.last_reading_s, t_s)
                 q.in_fallback = False
-            out[ch] = self._stance(t_s, q, programme_ma.get(ch, present))
+            out[ch] = self._stance(t_s, q, programme_ma.get(ch, demand))
             self._relay_events(q)
         return out
 

@@ -458,6 +458,19 @@ class WalkerCore:
             if self.state is not WalkerState.STANCE:
                 side = "l" if self.state is WalkerState.SWING_LEFT else "r"
                 out[f"quad_{side}"] = 0.0
+                # One leg carries the load a controller's double-stance
+                # level was set for by two: the stance leg gets at least
+                # the programme's level, the clinician's for stepping.
+                stance_quad = f"quad_{'r' if side == 'l' else 'l'}"
+                if stance_quad in out:
+                    # From the first tick of the swing at the programme's
+                    # rise rate, as the peroneal onset below.
+                    if self._onset_from_s is None:
+                        self._onset_from_s = t_s
+                    held = out[stance_quad]
+                    raised = held + p.max_rise_ma_per_s * (t_s - self._onset_from_s)
+                    level = max(held, self.levels.get(stance_quad, 0.0))
+                    out[stance_quad] = round(min(level, raised), 1)
                 # Onset as fast as the program allows, so the supervisor's rise
                 # limit is a backstop, not the normal path.
                 # From the first tick of the swing, not the press (which may

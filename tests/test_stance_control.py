@@ -139,3 +139,41 @@ def test_without_a_setup_or_a_calibration_the_programme_stands_the_patient() -> 
     assert off.control is None and "off" in off.summary
     with pytest.raises(ValueError, match="insole"):
         stance_control_for(patient, on_both_quads(patient, ["insole"]))
+
+
+def test_a_hand_over_starts_from_what_the_muscle_gets_not_from_the_demand() -> None:
+    """Back from a swing the stance leg was at the programme's level: the
+    controller starts there, not from the double-stance level it held."""
+    control = _control(["emg"])
+    _run(control, 0.0, 2.0, Phase.STANCE, {1: 160.0, 2: 160.0}, mwave=True)
+    held = control.quads[2].controller.intensity.current_ma
+    assert held < 150
+    _run(control, 2.0, 2.4, Phase.SWING_LEFT, {1: 0.0, 2: 160.0})
+    sent = control.step(2.4, Phase.STANCE, {1: 60.0, 2: held}, PROGRAMME, {1: 60.0, 2: 160.0})
+    assert sent[2] == pytest.approx(160.0), "no step down at the hand-over"
+
+
+def test_a_swing_raises_the_stance_leg_to_the_programme_level_at_its_rise_rate() -> None:
+    """The controller's level held for two legs is not enough for one."""
+    from control.program import load_program
+    from control.walker_fsm import WalkerState, WalkerStateMachine
+    from hal.protocol import Control, Handle
+    from hal.walker import InputEvent, InputEventKind
+
+    program = load_program(str(CONFIGS_DIR / "programs" / "standard-walk.yaml"))
+    patient = load_patient(PATIENT)
+    channels = {c.role: c.channel for c in patient.channels if c.role != "none"}
+    fsm = WalkerStateMachine(program, channels, {c.channel: c.ceiling_ma for c in patient.channels})
+    fsm.on_event(InputEvent(0.0, Handle.RIGHT, Control.RUN, InputEventKind.PRESS))
+    t = 0.0
+    while fsm.state is not WalkerState.STANCE:
+        t += 0.02
+        fsm.tick(t)
+    fsm.hold_levels({"quad_l": 100.0, "quad_r": 100.0})
+    assert fsm.tick(t + 0.02).currents_ma[2] == 100.0
+    fsm.on_event(InputEvent(t + 0.04, Handle.LEFT, Control.SWING, InputEventKind.PRESS))
+    rise = program.limits.max_rise_ma_per_s
+    seen = [fsm.tick(t + 0.04 + k * 0.01).currents_ma[2] for k in range(12)]
+    assert seen[0] == 100.0 and seen[-1] == 160.0
+    for a, b in itertools.pairwise(seen):
+        assert 0 <= b - a <= rise * 0.01 + 0.1
