@@ -270,7 +270,15 @@ def _dispatch(argv: list[str]) -> int:
         if args.command == "demo":
             hardware, patient, program, script = _load_session(args)
             return walk_demo.run(
-                args.script, script, args.out, hardware, patient, program, args.lsl, args.db
+                args.script,
+                script,
+                args.out,
+                hardware,
+                patient,
+                program,
+                args.lsl,
+                args.db,
+                args.hardware,
             )
         if args.command == "bench" and args.link:
             hardware, patient, program, script = _load_session(args)

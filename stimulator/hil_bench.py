@@ -153,6 +153,7 @@ def run(
             print(f"fes bench: the host loop: {why}", file=sys.stderr)
             return 3
         print(f"bench: host loop on {link}, pulses from {pulses} ({b_ready['clock']} clock)")
+        print(f"bench: {l_ready.get('controller')}")
         # The script's times are from arming, as on the device's walker units.
         _send(loop, {"cmd": "arm"})
         if not _wait_event(loop_lines, "armed", ARM_S):
@@ -189,6 +190,7 @@ def run(
         events,
         b_ready.get("width_resolution_us"),
     )
+    report["controller"] = l_ready.get("controller")
     report_path.parent.mkdir(parents=True, exist_ok=True)
     report_path.write_text(json.dumps(report, indent=1))
     # Everything both processes said, for whoever checks the report's figures.

@@ -334,7 +334,7 @@ def _standing_controller(
         ]
         if args.controller_force and (sensors is not None or bench is not None):
             kinds[ch].append("force")
-    choice = stance_control_for(patient, kinds, args.controller)
+    choice = stance_control_for(patient, kinds, args.controller, loop.program.limits)
     loop.stance = choice.control
     if choice.control is not None and (sensors is not None or bench is not None):
         loop.stance_sensors = functools.partial(_stance_readings, sensors, bench)

@@ -122,6 +122,9 @@ class StandingSetup(FrozenModel):
     strategy: StandingStrategy = "feedforward_feedback"
     holding_force_n: float = Field(gt=0.0, le=2000.0)
     margin: float = Field(default=0.2, ge=0.0, le=0.6)
+    # The feed-forward's fatigue law per motor-unit pool (control.muscle_model):
+    # 1 is the whole-muscle law the fatigue test fitted.
+    fatigue_pools: int = Field(default=1, ge=1, le=50)
 
 
 class PatientProfile(FrozenModel):

@@ -7,10 +7,11 @@ patient instead, in one line the clinician can act on."""
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 from control.intensity import Strategy
+from control.program import Limits
 from control.ptp_force import PtpForceFit
 from control.stance_control import ControlledQuad, StanceControl
 from control.standing import SENSOR_KINDS, NominalLeg, StandingController, StandingSettings
@@ -31,9 +32,14 @@ def stance_control_for(
     patient: PatientProfile,
     sensors: Mapping[int, Iterable[str]],
     strategy: Strategy | Literal["off"] | None = None,
+    limits: Limits | None = None,
 ) -> StanceChoice:
     """``strategy`` None: the profile's. ``sensors``: the kinds this session
-    delivers readings of (control.standing.SENSOR_KINDS), by channel."""
+    delivers readings of (control.standing.SENSOR_KINDS), by channel.
+    ``limits``: the programme's, which the device enforces: the controller
+    moves no faster than the device will follow (a standing quadriceps
+    falls no faster than its hold level over the minimum sit-down time),
+    so what it commands is what the muscle gets."""
     by_channel = {ch: sorted(set(kinds)) for ch, kinds in sensors.items()}
     for kinds_of in by_channel.values():
         unknown = set(kinds_of) - set(SENSOR_KINDS)
@@ -62,13 +68,25 @@ def stance_control_for(
         cal = patient.calibration_for(ch.channel)
         ptp = cal.ptp_force if cal is not None else None
         fit = None if ptp is None else PtpForceFit(ptp.a, ptp.b, ptp.a_sd, ptp.b_sd, 0.0, 0.0, 0)
+        settings = StandingSettings(margin=setup.margin, fatigue_pools=setup.fatigue_pools)
+        if limits is not None:
+            fall = max(ch.hold_current_ma, limits.min_stance_ma) / limits.min_sit_down_s
+            i = settings.intensity
+            settings = replace(
+                settings,
+                intensity=replace(
+                    i,
+                    max_rise_ma_per_s=min(i.max_rise_ma_per_s, limits.max_rise_ma_per_s),
+                    max_fall_ma_per_s=min(i.max_fall_ma_per_s, limits.max_fall_ma_per_s, fall),
+                ),
+            )
         controller = StandingController(
             model,
             NominalLeg.measured(setup.holding_force_n),
             ch.ceiling_ma,
             chosen,
             [k for k in kinds if k != "emg" or fit is not None],
-            StandingSettings(margin=setup.margin),
+            settings,
             emg_reference_at_stance=True,
         )
         quads.append(ControlledQuad(ch.channel, side, controller, fit))

@@ -51,6 +51,7 @@ def run(
     program: WalkingProgram,
     lsl: bool = False,
     db: Path | None = None,
+    hardware_path: Path | None = None,
 ) -> int:
     out_dir, db = output_places(out, db)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -59,6 +60,10 @@ def run(
     with end_on_signals(end), tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "device.jsonl"
         address = f"sim:serial?plant=1&script={quote(str(script_path))}&log={quote(str(log))}"
+        if hardware_path is not None:
+            # The virtual device runs the same profile as the host (its link
+            # speed sets what EMG the device may stream).
+            address += f"&profile={quote(str(hardware_path))}"
         safe_print(
             f"embedded virtual stimulator, patient {patient.patient_id}, program "
             f"{program.name}, script '{script.name}' ({script.duration_s:g} s); "

@@ -19,15 +19,20 @@ from typing import Any
 from control.loop import HostLoop
 from control.program import WalkingProgram
 from control.realtime import prepare_process
+from hal.errors import CommandError
 from hal.profile import HardwareProfile
 from stimulator.client import StimulatorClient
+from stimulator.limits import LimitError
 from stimulator.loop_main import _leave as leave
-from stimulator.patient import PatientProfile, channel_plans
+from stimulator.patient import PatientProfile, StandingStrategy, channel_plans
 from stimulator.recorder import Recorder
+from stimulator.session_emg import attach_emg
 from stimulator.session_end import EndRequest
 from stimulator.session_feed import SessionFeed
+from stimulator.stance_setup import stance_control_for
 
 logger = logging.getLogger(__name__)
+EMG_RATE_HZ = 1000  # both quadriceps on the serial link's EMG budget
 
 ACTING = {"RUN", "SWING", "FORWARD", "BACKWARD"}
 
@@ -88,18 +93,24 @@ def run_session(
     recorder: Recorder | None = None,
     lsl: bool = False,
     end: EndRequest | None = None,
+    controller: StandingStrategy | None = None,
 ) -> dict[str, Any]:
     """``end``: set by Ctrl-C or SIGTERM (stimulator.session_end): a standing
-    patient is sat down before the session ends early."""
+    patient is sat down before the session ends early. ``controller``: the
+    standing controller's strategy (None: the profile's); its sensor is the
+    device's gated M-wave of each quadriceps."""
     # Before the link's threads start, so they inherit it (docs/realtime.md).
     realtime = prepare_process()
     progress(f"real time: {', '.join(realtime)}")
     with StimulatorClient.open(
         address, hardware, {c.channel: c.electrode_area_cm2 for c in patient.channels}
     ) as stim:
-        loop = HostLoop(stim, channel_plans(patient), program)
+        plans = channel_plans(patient)
+        loop = HostLoop(stim, plans, program)
         feed = SessionFeed(recorder, stim, loop) if recorder is not None else None
         loop.program_device()
+        standing = _standing_controller(stim, loop, patient, controller)
+        progress(standing)
         publisher = _lsl(stim, loop) if lsl else None
 
         def show(ev: dict[str, Any]) -> None:
@@ -144,6 +155,8 @@ def run_session(
         "sat_down_first": end is not None and end.outcome == "sat down",
         "steps": loop.fsm.steps,
         "final_state": loop.state.value,
+        "controller": standing,
+        "stance_control": loop.stance.status() if loop.stance is not None else None,
         "states": states,
         "timeline": [
             {
@@ -169,6 +182,28 @@ def run_session(
         },
         "link_counters": counters,
     }
+
+
+def _standing_controller(
+    stim: StimulatorClient,
+    loop: HostLoop,
+    patient: PatientProfile,
+    strategy: StandingStrategy | None,
+) -> str:
+    """The standing controller on the device's gated M-waves of both
+    quadriceps, if the device streams EMG at a rate the link carries; what
+    stands the patient, in one line."""
+    quads = [patient.by_role(f"quad_{side}").channel for side in ("l", "r")]
+    kinds: dict[int, list[str]] = {ch: [] for ch in quads}
+    if strategy != "off":
+        try:
+            attach_emg(stim, loop, channel_plans(patient), quads, EMG_RATE_HZ)
+            kinds = {ch: ["emg"] for ch in quads}
+        except (LimitError, CommandError) as exc:
+            logger.warning("no EMG for the standing controller: %s", exc)
+    choice = stance_control_for(patient, kinds, strategy, loop.program.limits)
+    loop.stance = choice.control
+    return choice.summary
 
 
 def _lsl(stim: StimulatorClient, loop: HostLoop) -> Any:

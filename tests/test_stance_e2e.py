@@ -17,7 +17,7 @@ from tests.walker_session import Session
 
 pytestmark = pytest.mark.slow
 
-EMG = ("--emg", "1,2", "--emg-rate-hz", "1000")
+EMG = ("--controller", "feedforward_feedback", "--emg", "1,2", "--emg-rate-hz", "1000")
 
 
 @pytest.fixture

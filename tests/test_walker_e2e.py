@@ -56,7 +56,7 @@ def test_swing_pressed_while_sitting_is_refused(session: Session) -> None:
 def test_intensity_raised_past_the_ceiling_stops_at_it(tmp_path: Path) -> None:
     """On the programme's levels (the standing controller off: with it, the
     joystick moves its margin, tests/test_stance_e2e.py)."""
-    session = Session(tmp_path, host_args=("--controller", "off"))
+    session = Session(tmp_path)
     try:
         _raise_past_the_ceiling(session)
     finally:

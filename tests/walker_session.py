@@ -44,6 +44,11 @@ class Session:
         host_args: tuple[str, ...] = (),
         baudrate: int | None = None,
     ) -> None:
+        # The programme's fixed levels unless a test asks for the standing
+        # controller (tests/test_stance_e2e.py): these sessions test the
+        # programme, the link and the take-over against known levels.
+        if "--controller" not in host_args:
+            host_args = ("--controller", "off", *host_args)
         self.log = tmp / "device.jsonl"
         hw, prog = fast_configs(tmp, baudrate)
         self.device = subprocess.Popen(
