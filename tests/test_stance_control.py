@@ -162,7 +162,7 @@ def test_a_swing_raises_the_stance_leg_to_the_programme_level_at_its_rise_rate()
 
     program = load_program(str(CONFIGS_DIR / "programs" / "standard-walk.yaml"))
     patient = load_patient(PATIENT)
-    channels = {c.role: c.channel for c in patient.channels if c.role != "none"}
+    channels: dict[str, int] = {c.role: c.channel for c in patient.channels if c.role != "none"}
     fsm = WalkerStateMachine(program, channels, {c.channel: c.ceiling_ma for c in patient.channels})
     fsm.on_event(InputEvent(0.0, Handle.RIGHT, Control.RUN, InputEventKind.PRESS))
     t = 0.0
