@@ -130,6 +130,14 @@ class StandingSettings:
     # The feed-forward's fatigue law per motor-unit pool (control.muscle_model);
     # 1: the whole-muscle law the calibration fitted.
     fatigue_pools: int = 1
+    # The M-wave as an upper bound on the force, never as evidence of a
+    # stronger muscle: a falling M-wave (excitation failure) means less
+    # force, but metabolic fatigue lowers the force with a steady M-wave
+    # (measured on the virtual device: at 105 mA the force fell 40 % in 30 s
+    # while the PTP stayed within 5 %; used both ways, the EMG held the
+    # current flat and the knee buckled at 25 s, against 96 s on the model
+    # alone, docs/controllers.md "In the product").
+    emg_upper_bound: bool = True
 
 
 class StandingController:
@@ -246,9 +254,18 @@ class StandingController:
             )
             z = self.emg.estimate(frame.ptp_mv, at_ma)
             if z is not None:
+                if self.settings.emg_upper_bound:
+                    z = min(z, self._predicted_n(at_ma))
                 sd = self.settings.estimator.emg_noise_sd * max(z, 0.05 * self.nominal_target_n)
                 out.append((z, sd))
         return out
+
+    def _predicted_n(self, current_ma: float) -> float:
+        """The force the model (with its correction so far) expects at
+        ``current_ma`` now."""
+        ctrl = self.intensity
+        fraction = ctrl.fatigue.force_fraction(ctrl.model.recruitment.fraction(current_ma))
+        return ctrl.model.recruitment.max_force_n * fraction * ctrl.capacity_gain
 
     def _measured(self, t_s: float, dt: float, frame: SensorFrame) -> float | None:
         readings = self._force_readings(frame) if self.uses_force else []
