@@ -91,7 +91,10 @@ def stance_control_for(
         )
         quads.append(ControlledQuad(ch.channel, side, controller, fit))
     control = StanceControl(quads, chosen)
-    used = ", ".join(control.sensors) if control.sensors else "no sensor (the model alone)"
+    closed = chosen in ("feedback", "feedforward_feedback")
+    used = (
+        ", ".join(control.sensors) if control.sensors and closed else "no sensor (the model alone)"
+    )
     return StanceChoice(
         control,
         f"standing controller {chosen} on {used}, margin {100 * setup.margin:.0f} % "
