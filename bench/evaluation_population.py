@@ -1,6 +1,7 @@
 """Issue 15's figures: the population evaluation of the standing controller.
 
-    python bench/evaluation_population.py [--only headline,sensors,noise,bound,speed] [--quick]
+    python bench/evaluation_population.py [--only headline,sensors,noise,bound,speed,wearable]
+        [--quick]
 
 * headline: configs/evaluations/population-giat.yaml (30 virtual patients
   never used for training, 10 % sensor noise, 10 % drift, per-parameter
@@ -19,6 +20,13 @@
   open_loop_max at a 5 % and at the scenario's margin over the true need.
   Not a strategy (no clinic has it): the ceiling of what knowing the load
   is worth on this plant;
+* wearable (issue 26): configs/evaluations/wearable-giat.yaml, no force
+  transducer (a 0.3 deg goniometer and the gated M-wave), against the
+  yardsticks (the truth-seeing oracle, open_loop_max, open_loop_80pct), on
+  the headline need (walker share 0.4) and a lighter (0.5) and a heavier
+  (0.3) one; the issue's targets checked per population (ffb / open_loop_max
+  median >= 1.3 and p10 >= 1.0; ffb >= 0.85 of the oracle's time, median;
+  the oracle never below open_loop_max);
 * speed: 30 patients x 5 strategies x 400 s of standing (run to the end,
   past any buckle), on 2 worker processes and on 1 (target: <= 60 s on 2
   cores).
@@ -42,6 +50,9 @@ from stimulator.evaluation import evaluate, plot  # noqa: E402
 from stimulator.evaluation_config import EvaluationScenario  # noqa: E402
 
 SCENARIO = ROOT / "configs" / "evaluations" / "population-giat.yaml"
+WEARABLE = ROOT / "configs" / "evaluations" / "wearable-giat.yaml"
+NEEDS = {"headline need (walker 0.4)": 0.4, "lighter need (walker 0.5)": 0.5,
+         "heavier need (walker 0.3)": 0.3}  # fmt: skip
 FIGURES = ROOT / "docs" / "figures"
 NOISE_PCT = [0, 5, 10, 15, 20, 25]
 SENSOR_SETS: dict[str, list[dict[str, Any]]] = {
@@ -274,6 +285,60 @@ def speed(base: EvaluationScenario) -> None:
               f"| {wall:.1f} | {simulated:.0f} | {simulated / wall:.0f} | {target} |")  # fmt: skip
 
 
+def _per_patient(rows: list[dict[str, Any]], a: str, b: str) -> list[float]:
+    by: dict[int, dict[str, float]] = {}
+    for r in rows:
+        by.setdefault(r["patient"], {})[r["strategy"]] = r["standing_time_s"]
+    return [v[a] / v[b] for v in by.values() if v.get(b)]
+
+
+def wearable(quick: bool) -> None:
+    import statistics
+
+    base = load_model(EvaluationScenario, WEARABLE)
+    if quick:
+        base = variant(base, population={"size": 8, "seed": base.population.seed},
+                       duration_s=120.0)  # fmt: skip
+    for label, share in NEEDS.items():
+        leg = {**base.standing.leg.model_dump(), "walker_share": share}
+        sc = variant(base, standing={**base.standing.model_dump(), "leg": leg})
+        t0 = time.monotonic()
+        summary, _ = evaluate(sc)
+        took = time.monotonic() - t0
+        print(f"\n### wearable sensors, {label}: {sc.population.size} patients, {took:.0f} s\n")
+        print("| strategy | standing time (s) median / p10 / worst | KM median (s) "
+              "| ratio to open_loop_max median / p10 / worst | RMS (%) median (tail) "
+              "| charge per min (mC) | buckled / censored / refused |")  # fmt: skip
+        print("|---|---|---|---|---|---|---|")
+        for strategy, st in summary["summary"].items():
+            tail = st["rms_tail_pct"]["median"]
+            print(
+                f"| {strategy} | {fmt(st['standing_time_s'], ('median', 'p10', 'worst'), '.1f')} "
+                f"| {st['km_median_s'] if st['km_median_s'] is not None else '> run'} "
+                f"| {fmt(st['ratio_to_open_loop_max'], ('median', 'p10', 'worst'), '.2f')} "
+                f"| {fmt(st['rms_error_pct'], ('median',), '.1f')} "
+                f"({'—' if tail is None else format(tail, '.0f')}) "
+                f"| {fmt(st['charge_per_min_mc'], ('median',), '.0f')} "
+                f"| {st['buckled']} / {st['censored']} / {st['refused']} |"
+            )
+        rows = summary["results"]
+        ffb = summary["summary"]["feedforward_feedback"]["ratio_to_open_loop_max"]
+        oracle = summary["summary"]["oracle"]["ratio_to_open_loop_max"]
+        efficiency = statistics.median(_per_patient(rows, "feedforward_feedback", "oracle"))
+        checks = [
+            ("ffb / open_loop_max, median", ffb["median"], ">=", 1.3),
+            ("ffb / open_loop_max, p10", ffb["p10"], ">=", 1.0),
+            ("ffb / oracle, median", efficiency, ">=", 0.85),
+            ("oracle / open_loop_max, worst", oracle["worst"], ">=", 1.0),
+            ("oracle / open_loop_max, median (the headroom)", oracle["median"], ">=", 1.3),
+        ]
+        print("\n| target | value | goal | met |")
+        print("|---|---|---|---|")
+        for what, value, op, goal in checks:
+            met = value >= goal if op == ">=" else value <= goal
+            print(f"| {what} | {value:.2f} | {op} {goal:g} | {'yes' if met else 'NO'} |")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--only", default="headline,sensors,noise,bound,speed")
@@ -296,6 +361,8 @@ def main() -> int:
         bound(base)
     if "speed" in parts:
         speed(base)
+    if "wearable" in parts:
+        wearable(args.quick)
     return 0
 
 

@@ -50,6 +50,12 @@ from stimulator.calibrate import (
     run_fatigue,
     run_ramp,
 )
+from stimulator.evaluation_baselines import (
+    ClinicianPolicy,
+    ConstantLevel,
+    EvalStrategy,
+    Oracle,
+)
 from stimulator.evaluation_config import Disturbance, EvaluationScenario
 from stimulator.holding_test import HoldingPlan, HoldingResult, run_holding_test
 
@@ -376,7 +382,7 @@ class Trace:
 @dataclass
 class StandResult:
     patient: int
-    strategy: Strategy
+    strategy: EvalStrategy
     standing_time_s: float
     buckled: bool
     buckled_leg: str | None
@@ -387,6 +393,10 @@ class StandResult:
     unreachable_s: float | None
     events: list[tuple[float, str]]
     trace: Trace | None = None
+    rms_tail_pct: float | None = None  # after the ceiling stopped reaching the need
+    ceiling_short_s: float | None = None  # when that happened
+    censored: bool = False  # still standing at duration_s
+    refused: str | None = None  # the calibration refused the patient: a failure
 
     @property
     def charge_per_min_mc(self) -> float:
@@ -408,6 +418,10 @@ class StandResult:
             "sit_down_warning_s": self.sit_down_warning_s,
             "unreachable_s": self.unreachable_s,
             "events": [list(e) for e in self.events[:MAX_EVENTS]],
+            "rms_tail_pct": None if self.rms_tail_pct is None else round(self.rms_tail_pct, 2),
+            "ceiling_short_s": self.ceiling_short_s,
+            "censored": self.censored,
+            "refused": self.refused,
         }
 
 
@@ -486,6 +500,38 @@ def controllers_for(
     ]
 
 
+class StandStrategy(Protocol):
+    """A standing controller or a yardstick, as run_stand drives it."""
+
+    target_n: float
+    events: list[tuple[float, str]]
+
+    def begin(self, t_s: float) -> None: ...
+    def step(self, t_s: float, frame: SensorFrame) -> Any: ...
+
+
+def strategy_for(
+    sc: EvaluationScenario,
+    cal: Calibration,
+    strategy: EvalStrategy,
+    geometry: Mapping[str, float],
+    index: int,
+) -> list[StandStrategy]:
+    """Both legs' controllers or yardsticks (stimulator.evaluation_baselines)."""
+    stim = sc.stimulation
+    if strategy == "open_loop_80pct":
+        return [ConstantLevel(0.8 * stim.ceiling_ma) for _leg in range(2)]
+    if strategy == "clinician":
+        held = (cal.report.get("holding") or {}).get("held_ma")
+        if held is None:
+            raise ValueError("strategy clinician needs calibration.holding_test: true")
+        return [ClinicianPolicy(float(held), stim.ceiling_ma) for _leg in range(2)]
+    if strategy == "oracle":
+        curve = cal.model.recruitment
+        return [Oracle(curve, stim.ceiling_ma, 1.0 / stim.frequency_hz) for _leg in range(2)]
+    return list(controllers_for(sc, cal, strategy, geometry, index))
+
+
 def frame_of(readings: Mapping[str, float | None]) -> SensorFrame:
     """The only thing the controller gets: the sensors' readings."""
     return SensorFrame(
@@ -505,21 +551,25 @@ def run_stand(
     sc: EvaluationScenario,
     bench: StandingBench,
     cal: Calibration,
-    strategy: Strategy,
+    strategy: EvalStrategy,
     index: int,
     trace: bool = False,
     frames_out: list[tuple[float, SensorFrame, SensorFrame]] | None = None,
     currents_out: list[tuple[float, float]] | None = None,
 ) -> StandResult:
+    """``strategy``: a controller's, or one of the yardsticks of
+    stimulator.evaluation_baselines."""
     stim = sc.stimulation
     geometry = bench.leg_geometry()
     rig = scenario_rig(sc, bench, index, 1_000_003 * sc.seed + 7919 * index + 3, "use")
-    ctrls = controllers_for(sc, cal, strategy, geometry, index)
+    ctrls = strategy_for(sc, cal, strategy, geometry, index)
     schedule = _Schedule(sc, geometry, index)
     margin = 1.0 + sc.standing.margin
     frames = (SensorFrame(), SensorFrame())
     tr = Trace() if trace else None
     sq_error, sq_need, n_error, charge_nc = 0.0, 0.0, 0, 0.0
+    sq_tail, n_tail = 0.0, 0
+    unreachable_from: float | None = None  # the ceiling no longer reached the need
     buckled_leg: str | None = None
     n = round(sc.duration_s * stim.frequency_hz)
     t = t_end = 0.0
@@ -540,12 +590,25 @@ def run_stand(
             currents_out.append(currents)
         aims = (ctrls[0].target_n, ctrls[1].target_n)
         step = rig.pulse(t, currents)
+        for i, oracle in enumerate(ctrls):
+            if isinstance(oracle, Oracle):
+                oracle.observe(step.truth[i])
         frames = (frame_of(step.readings[0]), frame_of(step.readings[1]))
         if buckled_leg is None:
             charge_nc += (currents[0] + currents[1]) * stim.pulse_width_us
         if rig.standing and buckled_leg is None:
-            for leg, aim in zip(step.truth, aims, strict=True):
+            for leg, aim, ma in zip(step.truth, aims, currents, strict=True):
                 need = leg.holding_n * margin
+                aim = need if not math.isfinite(aim) else aim  # a baseline aims at nothing
+                at_top = ma >= stim.ceiling_ma - 1e-6 and leg.force_n < need
+                if at_top and unreachable_from is None:
+                    unreachable_from = t
+                if unreachable_from is not None:
+                    # Past the point where the ceiling cannot reach the need:
+                    # no strategy could track there, reported apart.
+                    sq_tail += ((leg.force_n - need) / need) ** 2 if need > 0 else 0.0
+                    n_tail += 1
+                    continue
                 sq_error += ((leg.force_n - aim) / aim) ** 2
                 sq_need += ((leg.force_n - need) / need) ** 2 if need > 0 else 0.0
                 n_error += 1
@@ -584,6 +647,9 @@ def run_stand(
         unreachable[0] if unreachable else None,
         events,
         tr,
+        rms_tail_pct=100.0 * math.sqrt(sq_tail / n_tail) if n_tail else None,
+        ceiling_short_s=unreachable_from,
+        censored=buckled_leg is None,
     )
 
 
@@ -614,7 +680,15 @@ def evaluate_patient(sc: EvaluationScenario, index: int) -> PatientResult:
     try:
         cal = calibrate(sc, bench, index)
     except CalibrationError as exc:
-        return PatientResult(index, description, None, [], refused=str(exc))
+        # A patient the calibration refuses stands on no strategy: a
+        # failure of each, never a patient left out of the statistics.
+        failed = [
+            StandResult(
+                index, st, 0.0, False, None, None, None, 0.0, None, None, [], refused=str(exc)
+            )
+            for st in sc.strategies
+        ]
+        return PatientResult(index, description, None, failed, refused=str(exc))
     results = [
         run_stand(sc, bench, cal, strategy, index, trace=index == sc.trace_patient)
         for strategy in sc.strategies
@@ -700,13 +774,29 @@ def _stats(values: list[float], worst: str) -> dict[str, float | None]:
     }
 
 
+def km_median(times: list[tuple[float, bool]]) -> float | None:
+    """The Kaplan-Meier median of (time, event) pairs (event False: still
+    standing when the run ended); None if more than half never fell."""
+    survival = 1.0
+    at_risk = len(times)
+    for t, event in sorted(times, key=lambda x: (x[0], not x[1])):
+        if event:
+            survival *= 1.0 - 1.0 / at_risk
+            if survival <= 0.5:
+                return round(t, 2)
+        at_risk -= 1
+    return None
+
+
 def summarise(sc: EvaluationScenario, patients: list[PatientResult]) -> dict[str, Any]:
     rows = [r.row() for p in patients for r in p.results]
     by: dict[tuple[int, str], dict[str, Any]] = {(r["patient"], r["strategy"]): r for r in rows}
     for r in rows:
         ref = by.get((r["patient"], "open_loop_max"))
         r["ratio_to_open_loop_max"] = (
-            round(r["standing_time_s"] / ref["standing_time_s"], 3) if ref else None
+            round(r["standing_time_s"] / ref["standing_time_s"], 3)
+            if ref and ref["standing_time_s"] > 0
+            else None
         )
     summary: dict[str, Any] = {}
     for strategy in sc.strategies:
@@ -729,7 +819,15 @@ def summarise(sc: EvaluationScenario, patients: list[PatientResult]) -> dict[str
                 ],
                 "min",
             ),
+            "rms_tail_pct": _stats(
+                [r["rms_tail_pct"] for r in mine if r["rms_tail_pct"] is not None], "max"
+            ),
             "buckled": sum(1 for r in mine if r["buckled"]),
+            "censored": sum(1 for r in mine if r["censored"]),
+            "refused": sum(1 for r in mine if r["refused"]),
+            # Runs still standing at duration_s are censored, not failures at
+            # duration_s: the Kaplan-Meier median says how long half stand.
+            "km_median_s": km_median([(r["standing_time_s"], not r["censored"]) for r in mine]),
         }
     return {
         "scenario": sc.name,
@@ -768,8 +866,8 @@ def table(summary: dict[str, Any]) -> str:
         f"drift {summary['drift_pct']} %, sensors: {sensors})",
         "| strategy | standing_time_s median / p10 / worst "
         "| ratio to open_loop_max median / p10 / worst | rms_error_pct median / p90 / worst "
-        "| charge per standing min (mC) median | buckled |",
-        "|---|---|---|---|---|---|",
+        "| charge per standing min (mC) median | buckled | censored | refused |",
+        "|---|---|---|---|---|---|---|---|",
     ]
 
     def f(stats: dict[str, Any], keys: tuple[str, ...], fmt: str) -> str:
@@ -783,7 +881,7 @@ def table(summary: dict[str, Any]) -> str:
             f"| {f(s['ratio_to_open_loop_max'], ('median', 'p10', 'worst'), '.2f')} "
             f"| {f(s['rms_error_pct'], ('median', 'p90', 'worst'), '.1f')} "
             f"| {f(s['charge_per_min_mc'], ('median',), '.0f')} "
-            f"| {s['buckled']}/{s['standing_time_s']['n']} |"
+            f"| {s['buckled']}/{s['standing_time_s']['n']} | {s['censored']} | {s['refused']} |"
         )
     return "\n".join(lines)
 

@@ -9,9 +9,10 @@ from typing import Literal, Self
 
 from pydantic import Field, model_validator
 
-from control.intensity import STRATEGIES, Strategy
+from control.intensity import STRATEGIES
 from hal.config_loader import FrozenModel
 from hal.hardware_limits import CURRENT_MA
+from stimulator.evaluation_baselines import EvalStrategy
 
 # The population the shipped controller gains were chosen on
 # (bench/train_gains.py). An evaluation on it would grade the gains on the
@@ -180,6 +181,10 @@ class ControllerConfig(FrozenModel):
     fatigue_pools: int | None = Field(None, ge=1, le=50)
 
 
+def _controllers() -> list[EvalStrategy]:
+    return [*STRATEGIES]
+
+
 class EvaluationScenario(FrozenModel):
     schema_version: Literal[2]
     kind: Literal["evaluation_scenario"]
@@ -196,7 +201,7 @@ class EvaluationScenario(FrozenModel):
     random_disturbances: RandomDisturbances | None = None
     calibration: CalibrationPlan = CalibrationPlan()
     mismatch: Mismatch = Mismatch()
-    strategies: list[Strategy] = Field(default_factory=lambda: list(STRATEGIES), min_length=1)
+    strategies: list[EvalStrategy] = Field(default_factory=_controllers, min_length=1)
     sensor: SensorConfig | list[SensorConfig] = Field(
         default_factory=lambda: SensorConfig(kind="force")
     )
@@ -236,6 +241,11 @@ class EvaluationScenario(FrozenModel):
             raise ValueError(
                 "calibration.holding_test needs a force and a knee_angle sensor "
                 f"(the scenario has {', '.join(kinds)})"
+            )
+        if "clinician" in self.strategies and not self.calibration.holding_test:
+            raise ValueError(
+                "strategies: clinician starts from the holding test's level "
+                "(set calibration.holding_test: true)"
             )
         start = self.calibration.holding_start_ma
         if start is not None and start > self.stimulation.ceiling_ma:

@@ -1,0 +1,40 @@
+# Issue 26: the standing controller on sensors a patient can wear, against
+# the yardsticks: the population of population-giat.yaml (30 virtual
+# patients never used to choose the gains, 10 % drift, the same unannounced
+# weight shifts, the controller's model and leg off per parameter), with no
+# force transducer: a 0.3 deg knee goniometer and the gated M-wave. No
+# holding test (it needs the transducer): the holding force is the assumed
+# leg's, off by the mismatch. The oracle sees the truth (the upper
+# yardstick); open_loop_max and open_loop_80pct are the clinic's fixed levels.
+schema_version: 2
+kind: evaluation_scenario
+name: wearable-giat
+plant: giat
+population: {size: 30, seed: 2015}
+drift_pct: 10
+duration_s: 400
+stimulation: {frequency_hz: 20, pulse_width_us: 300, ceiling_ma: 220}
+standing:
+  margin: 0.3
+  warmup_s: 3
+  leg: {body_mass_kg: 70, walker_share: 0.4}
+random_disturbances:
+  every_s: 20
+  duration_s: [2, 5]
+  left_share_dev: 0.1
+  walker_share_dev: 0.05
+calibration: {fatigue_test_ma: 160, fatigue_test_s: 90}
+mismatch:
+  signs: random
+  pct: {threshold_ma: 10, slope_per_ma: 10, midpoint_ma: 10, max_force_n: 10, tau_fatigue_s: 20,
+        floor: 20, tau_recovery_s: 30, walker_share: 10, posture_offset_deg: 10, quad_moment_arm_m: 5}
+strategies: [open_loop_max, open_loop_80pct, feedforward, feedforward_feedback, oracle]
+sensor:
+  - {kind: emg, noise_sd_pct: 10, delay_ms: 20}          # PTP SD 10 % of the reading
+  - {kind: knee_angle, noise_sd_pct: 1, delay_ms: 20}    # 1 % of the 30 deg buckle angle: 0.3 deg
+controller:                  # the knee gains bench/train_gains.py chose for a 1 deg goniometer
+  sensor_delay_ms: 20
+  knee_noise_deg: 0.3
+  knee_deadband_deg: 2
+  knee_kp_per_deg: 0.3
+  max_rise_ma_per_s: 1000
