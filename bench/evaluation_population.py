@@ -332,6 +332,10 @@ def wearable(quick: bool) -> None:
             ("oracle / open_loop_max, worst", oracle["worst"], ">=", 1.0),
             ("oracle / open_loop_max, median (the headroom)", oracle["median"], ">=", 1.3),
         ]
+        forecast = summary["summary"]["feedforward_feedback"]["forecast_error_pct"]
+        if forecast["median"] is not None:
+            checks.append(("ffb forecast error 30 s before the end, median (%)",
+                           forecast["median"], "<=", 15.0))  # fmt: skip
         print("\n| target | value | goal | met |")
         print("|---|---|---|---|")
         for what, value, op, goal in checks:

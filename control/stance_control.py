@@ -55,6 +55,30 @@ class StanceSettings:
     emg_reference_pulses: int = 10
 
 
+class EmgReference:
+    """The M-wave per recruited fraction of this session's fresh muscle:
+    the median over its first ``pulses`` stance pulses (PTP / recruitment
+    at each pulse's own current), with the calibration day's PTP-force fit
+    the EMG force estimate's calibration. Day-to-day changes of electrode
+    and skin move the PTP by more than fatigue does: a reference from
+    another day would read as fatigue (or as strength)."""
+
+    def __init__(self, fit: PtpForceFit, pulses: int) -> None:
+        self.fit, self.pulses = fit, pulses
+        self._seen: list[float] = []
+        self.calibration: EmgCalibration | None = None
+
+    def add(self, ptp_mv: float, recruited: float) -> EmgCalibration | None:
+        """The calibration once this pulse completes it (once), else None."""
+        if self.calibration is not None or recruited < 0.05 or not ptp_mv > 0:
+            return None
+        self._seen.append(ptp_mv / recruited)
+        if len(self._seen) < self.pulses:
+            return None
+        self.calibration = EmgCalibration(self.fit, statistics.median(self._seen))
+        return self.calibration
+
+
 @dataclass(frozen=True)
 class KneeReading:
     side: str  # "l" or "r"
@@ -89,8 +113,7 @@ class ControlledQuad:
     last_reading_s: float | None = None
     last_output: ControlOutput | None = None
     _pending: dict[str, float] = field(default_factory=dict)
-    _emg_reference: list[float] = field(default_factory=list)
-    _emg_calibrated: bool = False
+    _reference: EmgReference | None = None
     _events_seen: int = 0
 
     @property
@@ -120,17 +143,16 @@ class StanceControl:
         q = self.quads.get(channel)
         if q is None or "emg" not in q.controller.sensors or not math.isfinite(ptp_mv):
             return
-        if not q._emg_calibrated and q.active and q.ptp_fit is not None:
+        if q.active and q.ptp_fit is not None:
+            if q._reference is None:
+                q._reference = EmgReference(q.ptp_fit, self.settings.emg_reference_pulses)
             r = q.controller.model.recruitment.fraction(pulse_ma)
-            if r >= 0.05 and ptp_mv > 0:
-                q._emg_reference.append(ptp_mv / r)
-            if len(q._emg_reference) >= self.settings.emg_reference_pulses:
-                ref = statistics.median(q._emg_reference)
-                q.controller.calibrate_emg(EmgCalibration(q.ptp_fit, ref))
-                q._emg_calibrated = True
+            cal = q._reference.add(ptp_mv, r)
+            if cal is not None:
+                q.controller.calibrate_emg(cal)
                 self._events.append(
-                    f"channel {channel}: EMG reference {ref:.2f} mV per recruited fraction "
-                    "from the first stance pulses"
+                    f"channel {channel}: EMG reference {cal.ptp_per_recruited_mv:.2f} mV per "
+                    "recruited fraction from the first stance pulses"
                 )
         q._pending["ptp_mv"] = ptp_mv
         q._pending["ptp_current_ma"] = pulse_ma

@@ -35,6 +35,7 @@ from control.calibration import CalibrationError
 from control.estimator import EmgCalibration
 from control.intensity import ControllerSettings, Strategy
 from control.muscle_model import FatigueModel, MuscleModel, RecruitmentCurve
+from control.stance_control import EmgReference, StanceSettings
 from control.standing import (
     NominalLeg,
     SensorFrame,
@@ -396,6 +397,8 @@ class StandResult:
     rms_tail_pct: float | None = None  # after the ceiling stopped reaching the need
     ceiling_short_s: float | None = None  # when that happened
     censored: bool = False  # still standing at duration_s
+    # |forecast - 30 s| / 30 s of the standing time left, 30 s before the end
+    forecast_error_pct: float | None = None
     refused: str | None = None  # the calibration refused the patient: a failure
 
     @property
@@ -422,6 +425,9 @@ class StandResult:
             "ceiling_short_s": self.ceiling_short_s,
             "censored": self.censored,
             "refused": self.refused,
+            "forecast_error_pct": (
+                None if self.forecast_error_pct is None else round(self.forecast_error_pct, 1)
+            ),
         }
 
 
@@ -492,12 +498,40 @@ def controllers_for(
     nominal = nominal_leg(sc, geometry, factors, cal.holding_n)
     kinds = [s.kind for s in sc.sensors]
     settings = standing_settings(sc)
+    # "session": the M-wave reference from the first standing pulses, as the
+    # product takes it (control.stance_control.EmgReference, run_stand).
+    session = sc.controller.emg_reference == "session"
+    emg = None if session else cal.emg
     return [
         StandingController(
-            model, nominal, sc.stimulation.ceiling_ma, strategy, kinds, settings, cal.emg
+            model,
+            nominal,
+            sc.stimulation.ceiling_ma,
+            strategy,
+            kinds,
+            settings,
+            emg,
+            emg_reference_at_stance=session and cal.emg is not None,
         )
         for _leg in range(2)
     ]
+
+
+FORECAST_LEAD_S = 30.0
+
+
+def forecast_error_pct(forecasts: list[tuple[float, float | None]], t_end: float) -> float | None:
+    """How far the controller's "standing time left", FORECAST_LEAD_S
+    before the knee buckled, was from the FORECAST_LEAD_S that were left,
+    in % of them (an infinite forecast counts as the run's length)."""
+    at = t_end - FORECAST_LEAD_S
+    if at < 0:
+        return None
+    near = [f for t, f in forecasts if t <= at]
+    if not near or near[-1] is None:
+        return None
+    forecast = min(near[-1], t_end + 1.0)
+    return 100.0 * abs(forecast - FORECAST_LEAD_S) / FORECAST_LEAD_S
 
 
 class StandStrategy(Protocol):
@@ -563,12 +597,19 @@ def run_stand(
     geometry = bench.leg_geometry()
     rig = scenario_rig(sc, bench, index, 1_000_003 * sc.seed + 7919 * index + 3, "use")
     ctrls = strategy_for(sc, cal, strategy, geometry, index)
+    references = [
+        EmgReference(cal.emg.fit, StanceSettings().emg_reference_pulses)
+        if isinstance(c, StandingController) and c.emg is None and c.uses_force and cal.emg
+        else None
+        for c in ctrls
+    ]
     schedule = _Schedule(sc, geometry, index)
     margin = 1.0 + sc.standing.margin
     frames = (SensorFrame(), SensorFrame())
     tr = Trace() if trace else None
     sq_error, sq_need, n_error, charge_nc = 0.0, 0.0, 0, 0.0
     sq_tail, n_tail = 0.0, 0
+    forecasts: list[tuple[float, float | None]] = []  # (t, standing time left), 1 a second
     unreachable_from: float | None = None  # the ceiling no longer reached the need
     buckled_leg: str | None = None
     n = round(sc.duration_s * stim.frequency_hz)
@@ -586,13 +627,23 @@ def run_stand(
             frames_out.append((t, frames[0], frames[1]))
         out = [ctrls[i].step(t, frames[i]) for i in range(2)]
         currents = (out[0].current_ma, out[1].current_ma)
+        if k % round(stim.frequency_hz) == 0:
+            told = [getattr(o, "seconds_left", None) for o in out]
+            known = [float(x) for x in told if x is not None]
+            forecasts.append((t, min(known) if known else None))
         if currents_out is not None:
             currents_out.append(currents)
         aims = (ctrls[0].target_n, ctrls[1].target_n)
         step = rig.pulse(t, currents)
-        for i, oracle in enumerate(ctrls):
-            if isinstance(oracle, Oracle):
-                oracle.observe(step.truth[i])
+        for i, ctrl in enumerate(ctrls):
+            if isinstance(ctrl, Oracle):
+                ctrl.observe(step.truth[i])
+            ref, ptp = references[i], step.readings[i].get("emg")
+            if ref is not None and rig.standing and ptp is not None and math.isfinite(ptp):
+                assert isinstance(ctrl, StandingController)
+                done = ref.add(ptp, ctrl.model.recruitment.fraction(currents[i]))
+                if done is not None:
+                    ctrl.calibrate_emg(done)
         frames = (frame_of(step.readings[0]), frame_of(step.readings[1]))
         if buckled_leg is None:
             charge_nc += (currents[0] + currents[1]) * stim.pulse_width_us
@@ -650,6 +701,7 @@ def run_stand(
         rms_tail_pct=100.0 * math.sqrt(sq_tail / n_tail) if n_tail else None,
         ceiling_short_s=unreachable_from,
         censored=buckled_leg is None,
+        forecast_error_pct=forecast_error_pct(forecasts, t_end) if buckled_leg else None,
     )
 
 
@@ -821,6 +873,10 @@ def summarise(sc: EvaluationScenario, patients: list[PatientResult]) -> dict[str
             ),
             "rms_tail_pct": _stats(
                 [r["rms_tail_pct"] for r in mine if r["rms_tail_pct"] is not None], "max"
+            ),
+            "forecast_error_pct": _stats(
+                [r["forecast_error_pct"] for r in mine if r["forecast_error_pct"] is not None],
+                "max",
             ),
             "buckled": sum(1 for r in mine if r["buckled"]),
             "censored": sum(1 for r in mine if r["censored"]),

@@ -179,6 +179,10 @@ class ControllerConfig(FrozenModel):
     knee_relief_per_s: float | None = Field(None, ge=0.0, le=0.5)
     feedback_filter_s: float | None = Field(None, gt=0.0, le=10.0)
     fatigue_pools: int | None = Field(None, ge=1, le=50)
+    # Where the EMG estimate's M-wave reference comes from: the first
+    # standing pulses of the session, as the product takes it, or the
+    # calibration day's fatigue test (issue 15's evaluations).
+    emg_reference: Literal["session", "calibration_day"] = "session"
 
 
 def _controllers() -> list[EvalStrategy]:

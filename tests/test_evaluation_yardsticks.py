@@ -79,3 +79,12 @@ def test_the_clinician_policy_needs_the_holding_test() -> None:
     trace = summary["results"][0]
     assert trace["strategy"] == "clinician" and trace["standing_time_s"] > 0
     assert held > 0
+
+
+def test_the_forecast_error_is_measured_30_s_before_the_end() -> None:
+    forecasts = [(float(t), 60.0 - t) for t in range(0, 60)]  # a perfect forecast
+    assert E.forecast_error_pct(forecasts, 60.0) == pytest.approx(0.0)
+    late = [(float(t), 2 * (60.0 - t)) for t in range(0, 60)]  # twice what was left
+    assert E.forecast_error_pct(late, 60.0) == pytest.approx(100.0)
+    assert E.forecast_error_pct(forecasts, 20.0) is None, "not 30 s long"
+    assert E.forecast_error_pct([(0.0, None)], 45.0) is None, "no forecast"
