@@ -520,7 +520,9 @@ def controllers_for(
 FORECAST_LEAD_S = 30.0
 
 
-def forecast_error_pct(forecasts: list[tuple[float, float | None]], t_end: float) -> float | None:
+def forecast_error_pct(
+    forecasts: Sequence[tuple[float, float | None]], t_end: float
+) -> float | None:
     """How far the controller's "standing time left", FORECAST_LEAD_S
     before the knee buckled, was from the FORECAST_LEAD_S that were left,
     in % of them (an infinite forecast counts as the run's length)."""
