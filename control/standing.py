@@ -46,7 +46,7 @@ from control.intensity import ControllerSettings, ControlOutput, IntensityContro
 from control.muscle_model import FatigueModel, MuscleModel
 
 GRAVITY = 9.81
-SENSOR_KINDS = ("force", "knee_angle", "emg")
+SENSOR_KINDS = ("force", "knee_angle", "emg", "handle_load")
 
 
 @dataclass(frozen=True)
@@ -61,6 +61,9 @@ class SensorFrame:
     # product: the M-wave arrives a few pulses after its pulse); None: the
     # present command.
     ptp_current_ma: float | None = None
+    # The walker's handle load cells (N): this leg's side and the other's.
+    handle_n: float | None = None
+    other_handle_n: float | None = None
 
 
 @dataclass(frozen=True)
@@ -120,6 +123,17 @@ def trained_intensity() -> ControllerSettings:
 
 
 @dataclass(frozen=True)
+class LoadSettings:
+    """The handle load cells' feed-forward (issue 26)."""
+
+    arm_coupling: float = 0.5  # how far the arms follow a weight shift (assumed)
+    filter_s: float = 0.15  # the load's low-pass: a step of the handles, not their noise
+    hold_s: float = 5.0  # a lost reading's ratio leaks back to the set-up's over this
+    min_ratio: float = 0.5
+    max_ratio: float = 2.0
+
+
+@dataclass(frozen=True)
 class StandingSettings:
     margin: float = 0.1
     intensity: ControllerSettings = field(default_factory=trained_intensity)
@@ -138,6 +152,7 @@ class StandingSettings:
     # current flat and the knee buckled at 25 s, against 96 s on the model
     # alone, docs/controllers.md "In the product").
     emg_upper_bound: bool = True
+    load: LoadSettings = field(default_factory=LoadSettings)
 
 
 class StandingController:
@@ -193,6 +208,16 @@ class StandingController:
             if closed and s.knee_feedback and "knee_angle" in self.sensors
             else None
         )
+        # The handle load cells: the target follows the leg's load (1: the
+        # set-up's). Needs the body mass and the walker share assumed.
+        self.load = s.load if closed and "handle_load" in self.sensors else None
+        self.load_ratio = 1.0
+        self._weight_n = nominal.body_mass_kg * GRAVITY
+        self._nominal_leg_n = max(
+            self._weight_n * (1.0 - nominal.walker_share) * nominal.load_share, 1e-6
+        )
+        if self.load is not None and self._weight_n <= 0:
+            raise ValueError("handle_load needs the patient's body mass")
         self.boost = 0.0
         self.unlocking = False
         self._integral = 0.0
@@ -287,6 +312,32 @@ class StandingController:
             self._filtered += a * (z - self._filtered)
         return self._filtered
 
+    def _load_loop(self, dt: float, frame: SensorFrame) -> None:
+        """The handles' load feeds the target forward: what the walker does
+        not carry, on this leg's share of it, against what the set-up
+        assumed. The leg's share is read from the handles' difference with
+        an assumed arm coupling (LoadSettings); a reading that is missing
+        or implausible leaves the ratio where it is (and it leaks back to 1
+        over ``hold_s``)."""
+        k = self.load
+        assert k is not None
+        own, other = frame.handle_n, frame.other_handle_n
+        ratio = None
+        if own is not None and other is not None and math.isfinite(own + other):
+            total = own + other
+            weight = self._weight_n
+            if 0.0 <= total < 0.95 * weight and total > 1.0:
+                share = 0.5 + (own - other) / (2.0 * k.arm_coupling * total)
+                share = min(max(share, 0.2), 0.8)
+                ratio = (weight - total) * share / self._nominal_leg_n
+                ratio = min(max(ratio, k.min_ratio), k.max_ratio)
+        if ratio is None:
+            if dt > 0:
+                self.load_ratio += (1.0 - self.load_ratio) * (1.0 - math.exp(-dt / k.hold_s))
+            return
+        a = 1.0 - math.exp(-dt / k.filter_s) if dt > 0 else 0.0
+        self.load_ratio += a * (ratio - self.load_ratio)
+
     def _knee_loop(self, t_s: float, dt: float, reading_deg: float | None) -> None:
         assert self.knee is not None
         k = self.settings.knee
@@ -334,7 +385,11 @@ class StandingController:
             measured = self._measured(t_s, dt, frame)
             if self.knee is not None:
                 self._knee_loop(t_s, dt, frame.knee_deg)
-        self.target_n = self.nominal_target_n * (1.0 + self.boost)
-        self.intensity.plan_target_n = self.nominal_target_n * (1.0 + max(self._integral, 0.0))
+        if self.load is not None:
+            self._load_loop(dt, frame)
+        self.target_n = self.nominal_target_n * self.load_ratio * (1.0 + self.boost)
+        self.intensity.plan_target_n = (
+            self.nominal_target_n * self.load_ratio * (1.0 + max(self._integral, 0.0))
+        )
         self.intensity.hold_floor_ma = self.intensity.current_ma if self.unlocking else 0.0
         return self.intensity.update(t_s, self.target_n, measured)

@@ -292,7 +292,18 @@ class StandingRig:
         from sim.plant.knee import Knee
 
         # What each sensor's noise and bias are percentages of (sim.sensors).
-        scales = {"force": force_scale_n, "knee_angle": leg.buckle_angle_deg, "emg": 1.0}
+        weight_n = leg.body_mass_kg * 9.81
+        scales = {
+            "force": force_scale_n,
+            "knee_angle": leg.buckle_angle_deg,
+            "emg": 1.0,
+            "handle_load": weight_n * leg.walker_share / 2,
+        }
+        self.weight_n = weight_n
+        # How far the arms follow a weight shift between the legs onto that
+        # side's handle: a trait of the patient (0.25-0.75), not known to
+        # the controller (it assumes 0.5).
+        self.arm_coupling = float(np.random.default_rng([seed, 26]).uniform(0.25, 0.75))
         with_emg = any(spec.kind == "emg" for spec in sensors)
 
         self.leg = leg
@@ -349,7 +360,13 @@ class StandingRig:
                 holding = holding_force_n(self.leg, *key)
                 self._holding[key] = holding
             truths.append(LegTruth(mean_force, knee.flexion_deg, knee.buckled, holding, load))
-            values = {"force": mean_force, "knee_angle": knee.flexion_deg, "emg": ptp}
+            handle_n = self.weight_n * self.walker_share * (0.5 + self.arm_coupling * (share - 0.5))
+            values = {
+                "force": mean_force,
+                "knee_angle": knee.flexion_deg,
+                "emg": ptp,
+                "handle_load": handle_n,
+            }
             readings.append(
                 {
                     s.spec.kind: s.read(t_end, values[s.spec.kind], self.period_s)

@@ -8,7 +8,10 @@ instead of the plant's state.
   and bias in % of its scale (the buckle angle: 10 % of 30° is 3° SD),
   additive;
 * ``emg``: the M-wave peak-to-peak of each pulse after the gate; noise and
-  bias in % of the reading (electrode and gate error scale with the signal).
+  bias in % of the reading (electrode and gate error scale with the signal);
+* ``handle_load``: the vertical force on that leg's side of the walker (a
+  load cell in each handle, issue 26); noise and bias in % of its scale
+  (the nominal force on one handle), additive.
 
 Each may lag (``delay_ms``: the reading at t is the value at t − delay,
 held between samples) and drop out (given windows, and random ones at a
@@ -23,8 +26,8 @@ from typing import Literal
 
 import numpy as np
 
-SensorKind = Literal["force", "knee_angle", "emg"]
-SENSOR_KINDS: tuple[SensorKind, ...] = ("force", "knee_angle", "emg")
+SensorKind = Literal["force", "knee_angle", "emg", "handle_load"]
+SENSOR_KINDS: tuple[SensorKind, ...] = ("force", "knee_angle", "emg", "handle_load")
 
 
 @dataclass(frozen=True)

@@ -196,7 +196,7 @@ def calibrate(sc: EvaluationScenario, bench: StandingBench, index: int) -> Calib
     }
     holding: HoldingResult | None = None
     if sc.calibration.holding_test:
-        holding = holding_test(sc, bench, index, base + 4)
+        holding = holding_test(sc, bench, index, base + 4, MuscleModel(rec.curve, fat.model))
         report["holding"] = holding.record()
     return Calibration(
         MuscleModel(rec.curve, fat.model),
@@ -229,7 +229,11 @@ def scenario_rig(
 
 
 def holding_test(
-    sc: EvaluationScenario, bench: StandingBench, index: int, seed: int
+    sc: EvaluationScenario,
+    bench: StandingBench,
+    index: int,
+    seed: int,
+    model: MuscleModel | None = None,
 ) -> HoldingResult:
     """The holding test standing on the calibration day: the calibration-day
     muscles, the scenario's sensors, the walker as set up, no disturbance."""
@@ -248,7 +252,9 @@ def holding_test(
         unlock_window=window,
         dwell_s=max(1.0, 1.5 * window / stim.frequency_hz),
     )
-    return run_holding_test(rig, plan, stim.frequency_hz)
+    kinds = {s.kind for s in sc.sensors}
+    # Without a transducer the calibrated model turns the level into a force.
+    return run_holding_test(rig, plan, stim.frequency_hz, None if "force" in kinds else model)
 
 
 # ----------------------------------------------------------------- mismatch
@@ -495,14 +501,24 @@ def controllers_for(
     calibration (put off by the mismatch), the assumed leg, the sensor kinds."""
     factors = mismatch_factors(sc, index)
     model = mismatched_model(cal.model, factors)
-    nominal = nominal_leg(sc, geometry, factors, cal.holding_n)
+    holding_n = cal.holding_n
+    holding = cal.report.get("holding")
+    if holding_n is not None and holding and "force" not in {s.kind for s in sc.sensors}:
+        # The goniometer found the level; without a transducer the force at
+        # it is the model's, and the controller's model is the one that
+        # plans: its own force at the held level (its errors cancel there).
+        held = float(holding["held_ma"])
+        calibrated = cal.model.recruitment.force_n(held)
+        if calibrated > 0:
+            holding_n *= model.recruitment.force_n(held) / calibrated
+    nominal = nominal_leg(sc, geometry, factors, holding_n)
     kinds = [s.kind for s in sc.sensors]
     settings = standing_settings(sc)
     # "session": the M-wave reference from the first standing pulses, as the
     # product takes it (control.stance_control.EmgReference, run_stand).
     session = sc.controller.emg_reference == "session"
     emg = None if session else cal.emg
-    return [
+    ctrls = [
         StandingController(
             model,
             nominal,
@@ -515,6 +531,7 @@ def controllers_for(
         )
         for _leg in range(2)
     ]
+    return ctrls
 
 
 FORECAST_LEAD_S = 30.0
@@ -568,12 +585,17 @@ def strategy_for(
     return list(controllers_for(sc, cal, strategy, geometry, index))
 
 
-def frame_of(readings: Mapping[str, float | None]) -> SensorFrame:
-    """The only thing the controller gets: the sensors' readings."""
+def frame_of(
+    readings: Mapping[str, float | None], other: Mapping[str, float | None] | None = None
+) -> SensorFrame:
+    """The only thing the controller gets: the sensors' readings (and the
+    other side's handle load cell, which the walker reports too)."""
     return SensorFrame(
         force_n=readings.get("force"),
         knee_deg=readings.get("knee_angle"),
         ptp_mv=readings.get("emg"),
+        handle_n=readings.get("handle_load"),
+        other_handle_n=None if other is None else other.get("handle_load"),
     )
 
 
@@ -646,7 +668,10 @@ def run_stand(
                 done = ref.add(ptp, ctrl.model.recruitment.fraction(currents[i]))
                 if done is not None:
                     ctrl.calibrate_emg(done)
-        frames = (frame_of(step.readings[0]), frame_of(step.readings[1]))
+        frames = (
+            frame_of(step.readings[0], step.readings[1]),
+            frame_of(step.readings[1], step.readings[0]),
+        )
         if buckled_leg is None:
             charge_nc += (currents[0] + currents[1]) * stim.pulse_width_us
         if rig.standing and buckled_leg is None:

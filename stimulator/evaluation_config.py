@@ -47,7 +47,7 @@ MismatchParameter = Literal[
     "posture_offset_deg",
     "quad_moment_arm_m",
 ]
-SensorKind = Literal["force", "knee_angle", "emg"]
+SensorKind = Literal["force", "knee_angle", "emg", "handle_load"]
 
 
 class Stimulation(FrozenModel):
@@ -241,9 +241,9 @@ class EvaluationScenario(FrozenModel):
                 f"calibration.fatigue_test_ma {self.calibration.fatigue_test_ma:g} is above "
                 f"the ceiling {self.stimulation.ceiling_ma:g}"
             )
-        if self.calibration.holding_test and not {"force", "knee_angle"} <= set(kinds):
+        if self.calibration.holding_test and "knee_angle" not in kinds:
             raise ValueError(
-                "calibration.holding_test needs a force and a knee_angle sensor "
+                "calibration.holding_test needs a knee_angle sensor "
                 f"(the scenario has {', '.join(kinds)})"
             )
         if "clinician" in self.strategies and not self.calibration.holding_test:

@@ -21,8 +21,12 @@ force transducer's mean at the last level that held and the level that
 did not, averaged (each reading noisy; the knee gives between the two).
 It reads sensor readings only, like the controller it calibrates.
 
-Needs a force transducer and a goniometer; refuses (``HoldingTestError``)
-if the knee never unlocks down to ``floor_ma`` or unlocks at the start."""
+Needs a goniometer; refuses (``HoldingTestError``) if the knee never
+unlocks down to ``floor_ma`` or unlocks at the start. Without a force
+transducer (sensors a patient wears, issue 26) the force at a level is the
+calibrated muscle model's at that current, with the fatigue the test itself
+caused propagated by the model (``model``): the goniometer finds the level,
+the model turns it into a force."""
 
 from __future__ import annotations
 
@@ -32,6 +36,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from control.calibration import CalibrationError
+from control.muscle_model import MuscleModel
 from stimulator.errors import StimulatorError
 
 
@@ -87,22 +92,33 @@ def _mean(values: list[float]) -> float | None:
     return sum(good) / len(good) if good else None
 
 
-def run_holding_test(rig: HoldingRig, plan: HoldingPlan, frequency_hz: float) -> HoldingResult:
+def run_holding_test(
+    rig: HoldingRig, plan: HoldingPlan, frequency_hz: float, model: MuscleModel | None = None
+) -> HoldingResult:
     period_s = 1.0 / frequency_hz
     per_level = max(1, round(plan.dwell_s * frequency_hz))
     t = 0.0
     current = plan.start_ma
+    fatigue = model.fatigue.state() if model is not None else None
 
     def pulse(ma: float) -> Sequence[Mapping[str, float | None]]:
         nonlocal t
         step = rig.pulse(t, (ma, ma))
         t += period_s
         readings: Sequence[Mapping[str, float | None]] = step.readings
+        if model is not None and fatigue is not None:
+            r = model.recruitment.fraction(ma)
+            fatigue.step(period_s, r)
+            modelled = model.recruitment.max_force_n * fatigue.force_fraction(r)
         for leg in readings:
-            if "force" not in leg or "knee_angle" not in leg:
+            if "knee_angle" not in leg:
+                raise HoldingTestError("the holding test needs a knee goniometer")
+            if "force" not in leg and model is None:
                 raise HoldingTestError(
-                    "the holding test needs a force transducer and a knee goniometer"
+                    "the holding test needs a force transducer or the calibrated muscle model"
                 )
+        if model is not None and any("force" not in leg for leg in readings):
+            readings = [{**leg, "force": modelled} for leg in readings]
         return readings
 
     for _ in range(round(plan.warmup_s * frequency_hz)):

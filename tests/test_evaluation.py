@@ -86,7 +86,7 @@ BAD = [
     ({"strategies": ["pid_magic"]}, "strategies", "pid_magic"),
     (
         {"calibration": {"holding_test": True}, "sensor": {"kind": "force"}},
-        "holding_test needs a force and a knee_angle sensor",
+        "holding_test needs a knee_angle sensor",
         "force",
     ),
     ({"calibration": {"holding_start_ma": 300}}, "holding_start_ma 300", "ceiling"),

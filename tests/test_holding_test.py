@@ -162,3 +162,34 @@ def test_the_procedure_reads_readings_only() -> None:
     attributes = {node.attr for node in ast.walk(tree) if isinstance(node, ast.Attribute)}
     assert "readings" in attributes
     assert not attributes & {"truth", "holding_n", "force_n_true", "load_n", "knees", "muscles"}
+
+
+def test_without_a_transducer_the_goniometer_finds_the_level_and_the_model_the_force() -> None:
+    """Issue 26: the holding test on sensors a patient wears. The level is
+    the goniometer's; the force at it is the calibrated model's, with the
+    fatigue the test itself caused."""
+    sc = small(
+        population={"size": 1, "seed": 5},
+        sensor=[{"kind": "knee_angle", "noise_sd_pct": 1}],
+        calibration={"holding_test": True},
+    )
+    bench = E.open_standing_bench(sc)
+    cal = E.calibrate(sc, bench, 0)
+    holding = cal.report["holding"]
+    assert cal.holding_n is not None and cal.holding_n > 0
+    fresh = cal.model.recruitment.force_n(holding["held_ma"])
+    # The test fatigued the muscle: the model's force at the held level now
+    # is below its fresh force there.
+    assert cal.holding_n < fresh
+    with pytest.raises(HoldingTestError, match="force transducer or the calibrated muscle model"):
+        run_holding_test(_KneeOnlyRig(), HoldingPlan(start_ma=150.0), 20.0)
+
+
+class _KneeOnlyRig:
+    standing = False
+
+    def pulse(self, t_s: float, currents_ma: tuple[float, float]) -> object:
+        class Step:
+            readings = ({"knee_angle": 0.0}, {"knee_angle": 0.0})
+
+        return Step()

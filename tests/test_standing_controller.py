@@ -203,6 +203,8 @@ def test_the_frame_carries_readings_only() -> None:
         "knee_deg": "float | None",
         "ptp_mv": "float | None",
         "ptp_current_ma": "float | None",
+        "handle_n": "float | None",
+        "other_handle_n": "float | None",
     }
     assert dataclasses.is_dataclass(SensorFrame) and SensorFrame.__dataclass_params__.frozen  # type: ignore[attr-defined]
     # the controller is built from the clinic's numbers and a list of kinds
