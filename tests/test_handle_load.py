@@ -1,0 +1,62 @@
+"""Issue 26: the walker's handle load cells feed the standing controller's
+target forward: what the walker does not carry, on this leg's share of it
+(from the handles' difference), against what the set-up assumed."""
+
+from __future__ import annotations
+
+import pytest
+
+from control.muscle_model import FatigueModel, MuscleModel, RecruitmentCurve
+from control.standing import GRAVITY, NominalLeg, SensorFrame, StandingController
+
+MODEL = MuscleModel(RecruitmentCurve(30.0, 0.02, 105.0, 500.0), FatigueModel(30.0, 0.26, 300.0))
+LEG = NominalLeg(70.0, 0.4, 0.45, 0.05, 5.0)
+WEIGHT = 70.0 * GRAVITY
+
+
+def _controller() -> StandingController:
+    c = StandingController(MODEL, LEG, 220.0, "feedforward_feedback", ["handle_load"])
+    c.begin(0.0)
+    return c
+
+
+def _stand(c: StandingController, t0: float, t1: float, frame: SensorFrame) -> float:
+    t = t0
+    while t < t1:
+        c.step(t, frame)
+        t += 0.05
+    return c.target_n
+
+
+def test_the_handles_carrying_less_raise_the_legs_target() -> None:
+    c = _controller()
+    nominal = c.nominal_target_n
+    half = WEIGHT * 0.4 / 2  # the set-up's walker share, even on both handles
+    assert _stand(c, 0.0, 2.0, SensorFrame(handle_n=half, other_handle_n=half)) == pytest.approx(
+        nominal, rel=1e-3
+    )
+    # The arms take 30 % of the weight instead of 40 %: the legs carry more.
+    less = WEIGHT * 0.3 / 2
+    target = _stand(c, 2.0, 4.0, SensorFrame(handle_n=less, other_handle_n=less))
+    assert target == pytest.approx(nominal * 0.7 / 0.6, rel=0.01)
+    # A lean onto this side's handle (and leg): this leg's share grows.
+    lean = _stand(c, 4.0, 6.0, SensorFrame(handle_n=1.2 * half, other_handle_n=0.8 * half))
+    assert lean > nominal * 1.1
+
+
+def test_a_lost_handle_reading_leaks_back_to_the_set_up_without_a_step() -> None:
+    c = _controller()
+    less = WEIGHT * 0.3 / 2
+    raised = _stand(c, 0.0, 2.0, SensorFrame(handle_n=less, other_handle_n=less))
+    before = c.target_n
+    c.step(2.0, SensorFrame())
+    assert c.target_n == pytest.approx(before, rel=0.02), "no step when the reading goes"
+    later = _stand(c, 2.05, 30.0, SensorFrame())
+    assert raised > later and later == pytest.approx(c.nominal_target_n, rel=0.02)
+
+
+def test_the_load_feed_forward_needs_the_body_mass() -> None:
+    with pytest.raises(ValueError, match="body mass"):
+        StandingController(
+            MODEL, NominalLeg.measured(150.0), 220.0, "feedforward_feedback", ["handle_load"]
+        )
