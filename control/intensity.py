@@ -123,6 +123,14 @@ class IntensityController:
         fmax = self.model.recruitment.max_force_n * max(self.capacity_gain, 1e-6)
         return self.fatigue.recruitment_for(target_n / fmax)
 
+    def current_for_force(self, force_n: float) -> float:
+        """The current the model (with its correction) plans for
+        ``force_n`` now; the ceiling if it cannot reach it."""
+        fraction = self._fraction_for(force_n)
+        if fraction >= self.model.recruitment.fraction(self.ceiling_ma):
+            return self.ceiling_ma
+        return self._current_for(fraction)
+
     def _current_for(self, fraction: float) -> float:
         if fraction <= 0:
             return 0.0

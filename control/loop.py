@@ -864,7 +864,10 @@ class HostLoop:
         # else (the device's fallback had them) what the device reports.
         output = self.commanded_ma if self._stance_in_charge else self._view.reported_ma
         self._stance_in_charge = in_charge
-        out = self.stance.step(t, phase if in_charge else None, currents, programme, output)
+        out = self.stance.step(
+            t, phase if in_charge else None, currents, programme, output, self.fsm.preloading
+        )
+        self.fsm.carrier_ready(self.stance.ready_to_carry(t))
         for text in self.stance.drain_events():
             self._event(t, EventKind.CONTROLLER, text)
         return out
@@ -874,6 +877,7 @@ class HostLoop:
             return
         self.stance.applied(t, approved.currents_ma)
         self.fsm.hold_levels(self.stance.levels_by_role(approved.currents_ma))
+        self.fsm.support_levels(self.stance.support_by_role(), self.stance.cannot_carry())
 
     def _feed_stance(self, t: float, features: list[MWaveFeature]) -> None:
         if self.stance is None:

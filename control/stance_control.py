@@ -41,6 +41,7 @@ from control.standing import SensorFrame, StandingController
 from hal.protocol import Phase
 
 CLOSED_LOOP: tuple[Strategy, ...] = ("feedback", "feedforward_feedback")
+FORCE_SETTLE_S = 0.3
 
 
 @dataclass(frozen=True)
@@ -53,6 +54,13 @@ class StanceSettings:
     dropout_s: float = 1.0
     fallback_rate_ma_per_s: float = 20.0
     emg_reference_pulses: int = 10
+    # A swing's carrier rises this fast before the swing (the supervisor
+    # bounds it by the programme's rise rate as every other demand).
+    preload_rise_ma_per_s: float = 1000.0
+    # M-waves of pulses this far from the present command are a transient's
+    # (a swing, a load-up): the PTP per recruited fraction is not the
+    # force's there, so they are not read as force.
+    emg_steady_pct: float = 10.0
 
 
 class EmgReference:
@@ -115,6 +123,7 @@ class ControlledQuad:
     _pending: dict[str, float] = field(default_factory=dict)
     _reference: EmgReference | None = None
     _events_seen: int = 0
+    ready_since_s: float | None = None  # at the single-stance level since
 
     @property
     def role(self) -> str:
@@ -154,9 +163,13 @@ class StanceControl:
                     f"channel {channel}: EMG reference {cal.ptp_per_recruited_mv:.2f} mV per "
                     "recruited fraction from the first stance pulses"
                 )
+        q.last_reading_s = t_s  # the sensor is there, whatever its reading says
+        present = q.controller.intensity.current_ma
+        steady = abs(pulse_ma - present) <= self.settings.emg_steady_pct / 100 * max(present, 1.0)
+        if not steady or q.ready_since_s is not None:
+            return
         q._pending["ptp_mv"] = ptp_mv
         q._pending["ptp_current_ma"] = pulse_ma
-        q.last_reading_s = t_s
 
     def on_knee(self, side: str, t_s: float, flexion_deg: float) -> None:
         for q in self.quads.values():
@@ -180,13 +193,19 @@ class StanceControl:
         currents_ma: Mapping[int, float],
         programme_ma: Mapping[int, float],
         output_ma: Mapping[int, float] | None = None,
+        preload: str | None = None,
     ) -> dict[int, float]:
         """The currents to send: in STANCE the controller's for its
         channels, else the programme's (``currents_ma``). ``phase`` None:
         the host is not in charge (the device's fallback has the patient).
         ``output_ma``: what the muscles get now (the last command sent, or
         what the device reports after its fallback): a hand-over starts
-        there, or at the demand if that is higher (default: the demand)."""
+        there, or at the demand if that is higher (default: the demand).
+        ``preload``: the quadriceps (role) a pending swing will put the whole
+        load on: it rises to what it must carry alone (support_by_role)
+        at the controller's rise rate before the swing starts, faster than
+        its force could follow once the leg is alone (measured, a knee gave
+        0.35 s into a swing from the controller's 105 mA)."""
         out = dict(currents_ma)
         for ch, q in self.quads.items():
             demand = currents_ma.get(ch, 0.0)
@@ -205,7 +224,12 @@ class StanceControl:
                 # A grace of one dropout time for the first readings.
                 q.last_reading_s = t_s if q.last_reading_s is None else max(q.last_reading_s, t_s)
                 q.in_fallback = False
-            out[ch] = self._stance(t_s, q, programme_ma.get(ch, demand))
+            level = programme_ma.get(ch, demand)
+            if preload == q.role:
+                out[ch] = self._preload(t_s, q, level)
+            else:
+                q.ready_since_s = None
+                out[ch] = self._stance(t_s, q, level)
             self._relay_events(q)
         return out
 
@@ -244,6 +268,31 @@ class StanceControl:
             self._events.append(f"channel {q.channel}: readings back: the controller resumes")
         q.last_output = ctrl.step(t_s, frame)
         return q.last_output.current_ma
+
+    def _preload(self, t_s: float, q: ControlledQuad, programme_ma: float) -> float:
+        """Up to the single-stance level (at least the programme's), at the
+        controller's rise rate; ``ready_since_s`` once there."""
+        c = q.controller.intensity
+        goal = max(c.current_for_force(2.0 * q.controller.target_n), programme_ma)
+        goal = min(goal, c.ceiling_ma)
+        last = c.last_update_s
+        dt = 0.0 if last is None else max(0.0, t_s - last)
+        level = min(goal, c.current_ma + self.settings.preload_rise_ma_per_s * dt)
+        q.controller.follow(t_s, max(level, c.current_ma))
+        if c.current_ma >= goal - 0.5:
+            q.ready_since_s = t_s if q.ready_since_s is None else q.ready_since_s
+        else:
+            q.ready_since_s = None
+        return c.current_ma
+
+    def ready_to_carry(self, t_s: float) -> set[str]:
+        """Quadriceps at their single-stance level for FORCE_SETTLE_S (the
+        force follows the current with the muscle's activation lag)."""
+        return {
+            q.role
+            for q in self.quads.values()
+            if q.ready_since_s is not None and t_s - q.ready_since_s >= FORCE_SETTLE_S
+        }
 
     def applied(self, t_s: float, currents_ma: Mapping[int, float]) -> None:
         """What the supervisor let through: the controller continues from
@@ -288,6 +337,30 @@ class StanceControl:
         q = self.quads.get(channel)
         if q is not None:
             q.controller.intensity.ceiling_ma = ceiling_ma
+
+    def support_by_role(self) -> dict[str, float]:
+        """Per quadriceps the current its model says carries twice its
+        target (the patient on one leg, a swing), at the ceiling at most."""
+        out = {}
+        for q in self.quads.values():
+            if q.active:
+                c = q.controller.intensity
+                out[q.role] = c.current_for_force(2.0 * q.controller.target_n)
+        return out
+
+    def cannot_carry(self) -> dict[str, str]:
+        """Quadriceps whose estimated capacity at the ceiling is below twice
+        the holding force: on that leg alone the knee would give."""
+        out = {}
+        for q in self.quads.values():
+            c = q.controller
+            need = 2.0 * c.holding_n
+            if q.active and not q.in_fallback and c.capacity_n() < need:
+                out[q.role] = (
+                    f"{q.role} could not carry you alone now (about {c.capacity_n():.0f} N "
+                    f"at its ceiling for {need:.0f} N): stand on both legs, or sit down"
+                )
+        return out
 
     def levels_by_role(self, currents_ma: Mapping[int, float]) -> dict[str, float]:
         return {q.role: currents_ma.get(ch, 0.0) for ch, q in self.quads.items() if q.active}

@@ -47,6 +47,9 @@ QUADS = ("quad_l", "quad_r")
 ESTOP_CHORD_S = 0.3
 
 
+PRELOAD_MAX_S = 1.5  # a pending swing waits this long for its carrier
+
+
 class ProgramKind(IntEnum):
     WALK = 1
     STAND = 2
@@ -238,6 +241,14 @@ class WalkerCore:
         # sit-down continue from them. The programme's ``levels`` stay what
         # the next stand-up and the device's fallback use. Empty: none.
         self._held: dict[str, float] = {}
+        self._support: dict[str, float] = {}  # support_levels
+        self._cannot_carry: dict[str, str] = {}
+        # A swing pressed while its carrier was below what it must carry
+        # alone (a standing controller's double-stance level): (handle,
+        # press time); the swing starts once the owner says the carrier is
+        # ready (carrier_ready), or is refused after PRELOAD_MAX_S.
+        self._pending_swing: tuple[Handle, float] | None = None
+        self._carrier_ready: set[str] = set()
 
     # ------------------------------------------------------------ helpers
     def _ceiling(self, role: str) -> float:
@@ -256,6 +267,9 @@ class WalkerCore:
         if state is WalkerState.STANDBY:
             self.swings.clear()
             self._held.clear()
+            self._support.clear()
+            self._cannot_carry.clear()
+            self._pending_swing = None
         self.state = state
         self.state_since_s = t_s
         self._onset_from_s = None
@@ -397,16 +411,57 @@ class WalkerCore:
             )
             return
         side = SIDE[ev.handle]
+        carrier = f"quad_{'r' if side == 'l' else 'l'}"
+        if carrier in self._cannot_carry:
+            self._emit(ev.t_s, EventKind.REFUSED, f"{name}: {self._cannot_carry[carrier]}")
+            return
+        if self._pending_swing is not None:
+            self._emit(ev.t_s, EventKind.REFUSED, f"{name}: a step is being prepared")
+            return
         refused = self.swings.refusal(side, round(ev.t_s * 1e6), self.spec.swing_bounds)
         if refused is not None:
             self._emit(ev.t_s, EventKind.REFUSED, f"{name}: {refused[1]}")
             return
-        self._go(
-            ev.t_s,
-            WalkerState.SWING_LEFT if side == "l" else WalkerState.SWING_RIGHT,
-            f"{name} button",
-        )
+        if carrier in self._support and carrier not in self._carrier_ready:
+            # The carrier's force must be there before its leg is alone:
+            # a swing onto a double-stance level gives the knee (measured,
+            # 0.35 s into the swing); the owner raises it, then says so.
+            self._pending_swing = (ev.handle, ev.t_s)
+            self._emit(ev.t_s, EventKind.PROGRAMME, f"{name}: {carrier} up to carry you first")
+            return
+        self._start_swing(ev.t_s, side, f"{name} button")
+
+    def _start_swing(self, t_s: float, side: str, why: str) -> None:
+        self._go(t_s, WalkerState.SWING_LEFT if side == "l" else WalkerState.SWING_RIGHT, why)
         self.steps += 1
+
+    @property
+    def preloading(self) -> str | None:
+        """The quadriceps raised now so that it may carry a pending swing."""
+        if self._pending_swing is None:
+            return None
+        return f"quad_{'l' if SIDE[self._pending_swing[0]] == 'r' else 'r'}"
+
+    def _pending_swing_step(self, t_s: float) -> None:
+        pending, carrier = self._pending_swing, self.preloading
+        if pending is None or carrier is None:
+            return
+        handle, pressed_s = pending
+        name = f"{handle.name.lower()} swing"
+        if self.state is not WalkerState.STANCE:
+            self._pending_swing = None  # a sit-down, a stop, a take-over came first
+            return
+        if carrier in self._carrier_ready:
+            self._pending_swing = None
+            self._start_swing(t_s, SIDE[handle], f"{name} button, {carrier} ready")
+        elif t_s - pressed_s > PRELOAD_MAX_S:
+            self._pending_swing = None
+            self._emit(t_s, EventKind.REFUSED, f"{name}: {carrier} did not get ready in time")
+
+    def carrier_ready(self, roles: set[str]) -> None:
+        """The quadriceps that could carry the patient alone now (the owner
+        knows their output and its force's settling)."""
+        self._carrier_ready = set(roles)
 
     def _adjust(self, ev: InputEvent, name: str, sign: int) -> None:
         role = self.selected[ev.handle]
@@ -469,7 +524,11 @@ class WalkerCore:
                         self._onset_from_s = t_s
                     held = out[stance_quad]
                     raised = held + p.max_rise_ma_per_s * (t_s - self._onset_from_s)
-                    level = max(held, self.levels.get(stance_quad, 0.0))
+                    level = max(
+                        held,
+                        self.levels.get(stance_quad, 0.0),
+                        self._support.get(stance_quad, 0.0),
+                    )
                     out[stance_quad] = round(min(level, raised), 1)
                 # Onset as fast as the program allows, so the supervisor's rise
                 # limit is a backstop, not the normal path.
@@ -546,6 +605,7 @@ class WalkerCore:
             and dt >= p.stand_s - EPS_S
         ):
             self._sit_down(t_s, f"bout {self.bouts_done + 1} of {p.bouts}: standing time over")
+        self._pending_swing_step(t_s)
         if (
             self._return_role is not None
             and t_s - self._return_since_s >= p.quad_return_ramp_s - EPS_S
@@ -638,6 +698,19 @@ class WalkerCore:
         for role, value in levels.items():
             if role in STAND_ROLES and role in self.channels:
                 self._held[role] = min(max(value, 0.0), self._ceiling(role))
+
+    def support_levels(
+        self, levels: Mapping[str, float], cannot_carry: Mapping[str, str] | None = None
+    ) -> None:
+        """What each quadriceps needs to carry the patient alone (the
+        standing controller's estimate for a doubled load): a swing's
+        stance leg gets at least this, besides the programme's level.
+        ``cannot_carry``: quadriceps that could not carry him alone even at
+        the ceiling, and why: no swing is started onto them."""
+        for role, value in levels.items():
+            if role in STAND_ROLES and role in self.channels:
+                self._support[role] = min(max(value, 0.0), self._ceiling(role))
+        self._cannot_carry = dict(cannot_carry or {})
 
     def _stance_level(self, role: str) -> float:
         return self._held.get(role, self.levels.get(role, 0.0))

@@ -10,6 +10,7 @@ import itertools
 import pytest
 
 from control.stance_control import StanceControl, StanceSettings
+from control.walker_fsm import WalkerState, WalkerStateMachine
 from hal.configs import CONFIGS_DIR
 from hal.protocol import Phase
 from stimulator.patient import PatientProfile, load_patient
@@ -177,3 +178,103 @@ def test_a_swing_raises_the_stance_leg_to_the_programme_level_at_its_rise_rate()
     assert seen[0] == 100.0 and seen[-1] == 160.0
     for a, b in itertools.pairwise(seen):
         assert 0 <= b - a <= rise * 0.01 + 0.1
+
+
+def _state(fsm: WalkerStateMachine) -> WalkerState:
+    """Read afresh (mypy narrows an attribute read once)."""
+    return fsm.state
+
+
+def _standing_fsm() -> tuple[WalkerStateMachine, float]:
+    from control.program import load_program
+    from hal.protocol import Control, Handle
+    from hal.walker import InputEvent, InputEventKind
+
+    program = load_program(str(CONFIGS_DIR / "programs" / "standard-walk.yaml"))
+    patient = load_patient(PATIENT)
+    channels: dict[str, int] = {c.role: c.channel for c in patient.channels if c.role != "none"}
+    fsm = WalkerStateMachine(program, channels, {c.channel: c.ceiling_ma for c in patient.channels})
+    fsm.on_event(InputEvent(0.0, Handle.RIGHT, Control.RUN, InputEventKind.PRESS))
+    t = 0.0
+    while fsm.state is not WalkerState.STANCE:
+        t += 0.02
+        fsm.tick(t)
+    return fsm, t
+
+
+def test_a_swing_waits_for_its_carrier_to_be_ready_then_starts() -> None:
+    """A swing pressed while the other quadriceps is at the controller's
+    double-stance level: the carrier first, then the swing; refused if it
+    does not get ready in time. Without an owner's support levels (the
+    device's local mode) a swing starts at once, as before."""
+    from control.walker_fsm import WalkerState
+    from hal.protocol import Control, Handle
+    from hal.walker import InputEvent, InputEventKind
+    from hal.walker_core import PRELOAD_MAX_S
+
+    fsm, t = _standing_fsm()
+    fsm.hold_levels({"quad_l": 100.0, "quad_r": 100.0})
+    fsm.support_levels({"quad_l": 200.0, "quad_r": 200.0})
+    fsm.on_event(InputEvent(t, Handle.LEFT, Control.SWING, InputEventKind.PRESS))
+    fsm.tick(t + 0.02)
+    assert _state(fsm) is WalkerState.STANCE and fsm.preloading == "quad_r"
+    fsm.carrier_ready({"quad_r"})
+    fsm.tick(t + 0.04)
+    assert _state(fsm) is WalkerState.SWING_LEFT
+
+    fsm, t = _standing_fsm()
+    fsm.support_levels({"quad_l": 200.0, "quad_r": 200.0})
+    fsm.on_event(InputEvent(t, Handle.LEFT, Control.SWING, InputEventKind.PRESS))
+    demand = fsm.tick(t + PRELOAD_MAX_S + 0.1)
+    assert _state(fsm) is WalkerState.STANCE and fsm.preloading is None
+    assert any("did not get ready in time" in e.detail for e in demand.events)
+
+    fsm, t = _standing_fsm()  # no owner: no support levels
+    fsm.on_event(InputEvent(t, Handle.LEFT, Control.SWING, InputEventKind.PRESS))
+    assert _state(fsm) is WalkerState.SWING_LEFT
+
+
+def test_no_swing_onto_a_leg_that_could_not_carry_alone() -> None:
+    from control.walker_fsm import WalkerState
+    from hal.protocol import Control, Handle
+    from hal.walker import InputEvent, InputEventKind
+
+    control = _control(["emg"])
+    _run(control, 0.0, 1.0, Phase.STANCE, {1: 160.0, 2: 160.0}, mwave=True)
+    assert control.cannot_carry() == {}
+    control.quads[2].controller.intensity.capacity_gain = 0.3  # a tired right quadriceps
+    why = control.cannot_carry()
+    assert set(why) == {"quad_r"} and "could not carry you alone" in why["quad_r"]
+    fsm, t = _standing_fsm()
+    fsm.support_levels({}, why)
+    fsm.on_event(InputEvent(t, Handle.LEFT, Control.SWING, InputEventKind.PRESS))
+    demand = fsm.tick(t + 0.02)
+    assert _state(fsm) is WalkerState.STANCE
+    assert any("quad_r could not carry you alone" in e.detail for e in demand.events)
+
+
+def test_the_carrier_rises_at_the_preload_rate_and_is_ready_after_its_force_settles() -> None:
+    from control.stance_control import FORCE_SETTLE_S
+
+    control = _control(["emg"])
+    rows = _run(control, 0.0, 2.0, Phase.STANCE, {1: 160.0, 2: 160.0}, mwave=True)
+    start = rows[-1][1][2]
+    t, seen = 2.0, []
+    while t < 3.5:
+        sent = control.step(t, Phase.STANCE, {1: 160.0, 2: 160.0}, PROGRAMME, None, "quad_r")
+        control.applied(t, sent)
+        seen.append((t, sent[2], "quad_r" in control.ready_to_carry(t)))
+        t += PERIOD_S
+    rate = StanceSettings().preload_rise_ma_per_s
+    levels = [start] + [v for _t, v, _r in seen]
+    for a, b in itertools.pairwise(levels):
+        assert 0 <= b - a <= rate * PERIOD_S + 1e-6
+    assert seen[-1][1] >= 160.0, "at least the programme's level"
+    first_ready = next(tt for tt, _v, r in seen if r)
+    # Where the rise stopped (the goal reached): ready only a settling later.
+    reached = next(
+        seen[k][0]
+        for k in range(1, len(seen))
+        if seen[k][1] - seen[k - 1][1] < 0.5 * rate * PERIOD_S
+    )
+    assert first_ready - reached >= FORCE_SETTLE_S - PERIOD_S - 1e-9
