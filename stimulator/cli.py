@@ -44,7 +44,7 @@ def _plugins() -> dict[str, object]:
     return {ep.name: ep for ep in entry_points(group=PLUGIN_GROUP)}
 
 
-DEFAULT_SCRIPT = CONFIGS_DIR / "walker" / "short-walk.yaml"
+DEFAULT_SCRIPT = CONFIGS_DIR / "walker" / "walk-then-stand.yaml"
 DEFAULT_PROGRAM = CONFIGS_DIR / "programs" / "standard-walk.yaml"
 
 
@@ -125,15 +125,16 @@ def build_parser() -> argparse.ArgumentParser:
         "demo",
         help="scripted walker session on the embedded virtual stimulator",
         description="A scripted walker session on the embedded virtual stimulator (muscles on "
-        "every channel): stand up, intensity adjustments, ten steps, sit down. Ctrl-C ends it "
-        "safely: a standing patient is sat down first.",
+        "every channel): stand up, six steps, 40 s on the standing controller with a margin step, "
+        "sit down. Ctrl-C ends it safely: a standing patient is sat down first.",
     )
     _session_args(d)
     d.add_argument(
         "--script",
         type=Path,
         default=DEFAULT_SCRIPT,
-        help="walker_script YAML: what the walker's handles press, and when (default: short-walk)",
+        help="walker_script YAML: what the walker's handles press, and when "
+        "(default: walk-then-stand)",
     )
     d.add_argument(
         "--out",

@@ -102,7 +102,14 @@ def run(
         safe_print(f"demo interrupted: {ended}")
         return end.exit_code
     swings = sum(1 for ev in script.events if ev.control == "swing")
-    ok = report["steps"] == swings and report["final_state"] == "STANDBY" and not report["faults"]
+    forces = report["device"]["plant_force_n"]
+    held = not any(f.get("buckled_l") or f.get("buckled_r") for f in forces)
+    ok = (
+        report["steps"] == swings
+        and report["final_state"] == "STANDBY"
+        and not report["faults"]
+        and held
+    )
     safe_print("demo finished: " + ("ok" if ok else "NOT AS EXPECTED"))
     return exit_codes.OK if ok else exit_codes.FAILED
 
@@ -111,6 +118,36 @@ def _how(report: dict[str, Any], end: EndRequest) -> str:
     first = "sat the patient down first; " if report.get("sat_down_first") else ""
     how = f"{first}{report.get('ended')}"
     return f"{end.why}: {how}" if end.why else how
+
+
+def stance_current_lines(report: dict[str, Any], patient: PatientProfile) -> list[str]:
+    """Each quadriceps' current at the start and the end of the longest
+    stance: on the standing controller it rises as the muscle tires."""
+    rows = report["timeline"]
+    spans: list[tuple[int, int]] = []
+    start: int | None = None
+    for i, r in enumerate(rows):
+        if r["state"] == "STANCE" and start is None:
+            start = i
+        elif r["state"] != "STANCE" and start is not None:
+            spans.append((start, i - 1))
+            start = None
+    if start is not None:
+        spans.append((start, len(rows) - 1))
+    if not spans:
+        return []
+    a, b = max(spans, key=lambda s: rows[s[1]]["t_s"] - rows[s[0]]["t_s"])
+    # A second in: the hand-over's first moves are the controller finding its level.
+    first = next((i for i in range(a, b + 1) if rows[i]["t_s"] >= rows[a]["t_s"] + 1.0), a)
+    out = []
+    for ch in sorted(c.channel for c in patient.channels if c.role.startswith("quad")):
+        key = str(ch) if str(ch) in rows[first]["commanded_ma"] else ch
+        out.append(
+            f"  channel {ch} in stance  {rows[first]['commanded_ma'][key]:.0f} mA at "
+            f"{rows[first]['t_s']:.0f} s -> {rows[b]['commanded_ma'][key]:.0f} mA at "
+            f"{rows[b]['t_s']:.0f} s"
+        )
+    return out
 
 
 def _summary(
@@ -134,6 +171,9 @@ def _summary(
     safe_print(f"refused inputs       {len(report['refused'])}")
     safe_print(f"faults               {len(report['faults'])}")
     safe_print(f"peak quadriceps force {quad_peak:.0f} N (simulated)")
+    safe_print(f"standing             {report.get('controller')}")
+    for line in stance_current_lines(report, patient):
+        safe_print(line)
     buckled = any(f.get("buckled_l") or f.get("buckled_r") for f in forces)
     flex = max((max(f.get("knee_l_deg", 0), f.get("knee_r_deg", 0)) for f in forces), default=0)
     safe_print(f"knees                {'BUCKLED' if buckled else 'held'} (max flexion {flex:.1f}°)")
