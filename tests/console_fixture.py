@@ -33,12 +33,17 @@ class Console:
         return f"http://127.0.0.1:{self.port}"
 
 
-def fast_patient_dir(tmp: Path) -> Path:
-    """The demo patient and a second one, in a directory the console may edit."""
+def fast_patient_dir(tmp: Path, calibrated: bool = False) -> Path:
+    """The demo patient and a second one, in a directory the console may edit;
+    ``calibrated``: with the demo patient's calibration beside it (the
+    standing controller stands him; without it the programme's levels do)."""
     d = tmp / "patients"
     d.mkdir()
     data = yaml.safe_load((CONFIGS_DIR / "patients" / "demo-patient.yaml").read_text())
     (d / "demo-patient.yaml").write_text(yaml.safe_dump(data, sort_keys=False))
+    if calibrated:
+        calibration = CONFIGS_DIR / "patients" / "demo-patient.calibration.yaml"
+        (d / "demo-patient.calibration.yaml").write_text(calibration.read_text())
     history = CONFIGS_DIR / "patients" / "demo-patient.progress.yaml"
     (d / "demo-patient.progress.yaml").write_text(history.read_text())
     data["patient_id"] = "demo-002"
@@ -58,8 +63,8 @@ def fast_program(tmp: Path) -> Path:
 
 
 @contextmanager
-def console(tmp: Path, *extra: str) -> Iterator[Console]:
-    patients = fast_patient_dir(tmp)
+def console(tmp: Path, *extra: str, calibrated: bool = False) -> Iterator[Console]:
+    patients = fast_patient_dir(tmp, calibrated)
     db = tmp / "sessions.sqlite"
     proc = subprocess.Popen(
         [

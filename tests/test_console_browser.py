@@ -352,3 +352,38 @@ def test_the_progress_page_plots_the_history_and_a_new_test_joins_it(
     page.get_by_role("link", name="training progress").click()
     expect(page.locator("#span")).to_contain_text("38 sessions", timeout=10_000)
     assert (c.patients / "demo-patient.progress.yaml").read_text().count("session: 38") == 1
+
+
+def test_the_standing_controller_panel_shows_target_capacity_margin_and_time_left(
+    tmp_path: Path,
+) -> None:
+    """Issue 26: a calibrated patient stands on the controller; the page
+    shows per quadriceps what it aims at and estimates, and the joystick
+    moves the margin, not the current."""
+    with console(tmp_path, calibrated=True) as c, sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=LAUNCH_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1400, "height": 1000})
+            page.goto(c.url)
+            expect(page.locator("#stance-summary")).to_contain_text(
+                "standing controller feedforward_feedback on emg", timeout=15_000
+            )
+            arm_and_stand(page)
+            left = page.locator("#stance-table tr[data-channel='1']")
+            expect(left.locator("[data-field='mode']")).to_contain_text("feedforward", timeout=5000)
+            expect(left.locator("[data-field='target']")).to_have_text("226")
+            expect(left.locator("[data-field='margin']")).to_have_text("20 %")
+            capacity = float(left.locator("[data-field='capacity']").inner_text())
+            assert 100 < capacity < 600
+            expect(left.locator("[data-field='left']")).to_contain_text("s")
+            page.keyboard.press("a")  # left joystick lateral: quad L
+            page.keyboard.press("w")  # forward: one margin step
+            expect(left.locator("[data-field='margin']")).to_have_text("25 %", timeout=5000)
+            expect(left.locator("[data-field='target']")).to_have_text("236")
+            right = page.locator("#stance-table tr[data-channel='2']")
+            expect(right.locator("[data-field='margin']")).to_have_text("20 %")
+            commanded = row(page, 1, "commanded")
+            assert commanded < 150, "the controller, not the programme's 160 mA"
+            shot(page, "console-standing-controller.png")
+        finally:
+            browser.close()
