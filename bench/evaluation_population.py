@@ -292,6 +292,23 @@ def _per_patient(rows: list[dict[str, Any]], a: str, b: str) -> list[float]:
     return [v[a] / v[b] for v in by.values() if v.get(b)]
 
 
+def yardsticks(base: EvaluationScenario) -> None:
+    """The headline scenario (transducer, holding test) with the yardsticks."""
+    sc = variant(base, strategies=["open_loop_max", "open_loop_80pct", "clinician",
+                                   "feedforward_feedback", "oracle"])  # fmt: skip
+    summary, _ = evaluate(sc)
+    print(f"\n### {sc.name} with the yardsticks: {sc.population.size} patients\n")
+    print("| strategy | standing time (s) median / p10 / worst | ratio to open_loop_max "
+          "median / p10 / worst | charge per min (mC) |")  # fmt: skip
+    print("|---|---|---|---|")
+    for strategy, st in summary["summary"].items():
+        print(
+            f"| {strategy} | {fmt(st['standing_time_s'], ('median', 'p10', 'worst'), '.1f')} "
+            f"| {fmt(st['ratio_to_open_loop_max'], ('median', 'p10', 'worst'), '.2f')} "
+            f"| {fmt(st['charge_per_min_mc'], ('median',), '.0f')} |"
+        )
+
+
 def wearable(quick: bool) -> None:
     import statistics
 
@@ -366,6 +383,7 @@ def main() -> int:
     if "speed" in parts:
         speed(base)
     if "wearable" in parts:
+        yardsticks(base)
         wearable(args.quick)
     return 0
 

@@ -2,11 +2,13 @@
 # the yardsticks: the population of population-giat.yaml (30 virtual
 # patients never used to choose the gains, 10 % drift, the same unannounced
 # weight shifts, the controller's model and leg off per parameter), with no
-# force transducer: a 0.3 deg knee goniometer and the gated M-wave. The
-# holding test runs on the goniometer alone (the level where a knee gives;
-# the calibrated model turns it into a force). The oracle sees the truth
-# (the upper yardstick); open_loop_max and open_loop_80pct are the clinic's
-# fixed levels, clinician its rule of thumb from the holding test's level.
+# force transducer: a 0.3 deg knee goniometer and the gated M-wave. No
+# holding test: on the goniometer alone (holding_test: true runs it so, the
+# calibrated model turning the level into a force) it made the weakest
+# patients buckle at the stand's start (p10 0.17 against 1.00 without it,
+# docs/controllers.md), so the holding force is the assumed leg's, off by
+# the mismatch. The oracle sees the truth (the upper yardstick);
+# open_loop_max and open_loop_80pct are the clinic's fixed levels.
 schema_version: 2
 kind: evaluation_scenario
 name: wearable-giat
@@ -24,12 +26,12 @@ random_disturbances:
   duration_s: [2, 5]
   left_share_dev: 0.1
   walker_share_dev: 0.05
-calibration: {fatigue_test_ma: 160, fatigue_test_s: 90, holding_test: true}
+calibration: {fatigue_test_ma: 160, fatigue_test_s: 90}
 mismatch:
   signs: random
   pct: {threshold_ma: 10, slope_per_ma: 10, midpoint_ma: 10, max_force_n: 10, tau_fatigue_s: 20,
         floor: 20, tau_recovery_s: 30, walker_share: 10, posture_offset_deg: 10, quad_moment_arm_m: 5}
-strategies: [open_loop_max, open_loop_80pct, clinician, feedforward, feedforward_feedback, oracle]
+strategies: [open_loop_max, open_loop_80pct, feedforward, feedforward_feedback, oracle]
 sensor:
   - {kind: emg, noise_sd_pct: 10, delay_ms: 20}          # PTP SD 10 % of the reading
   - {kind: knee_angle, noise_sd_pct: 1, delay_ms: 20}    # 1 % of the 30 deg buckle angle: 0.3 deg
