@@ -154,32 +154,6 @@ def test_a_hand_over_starts_from_what_the_muscle_gets_not_from_the_demand() -> N
     assert sent[2] == pytest.approx(160.0), "no step down at the hand-over"
 
 
-def test_a_swing_raises_the_stance_leg_to_the_programme_level_at_its_rise_rate() -> None:
-    """The controller's level held for two legs is not enough for one."""
-    from control.program import load_program
-    from control.walker_fsm import WalkerState, WalkerStateMachine
-    from hal.protocol import Control, Handle
-    from hal.walker import InputEvent, InputEventKind
-
-    program = load_program(str(CONFIGS_DIR / "programs" / "standard-walk.yaml"))
-    patient = load_patient(PATIENT)
-    channels: dict[str, int] = {c.role: c.channel for c in patient.channels if c.role != "none"}
-    fsm = WalkerStateMachine(program, channels, {c.channel: c.ceiling_ma for c in patient.channels})
-    fsm.on_event(InputEvent(0.0, Handle.RIGHT, Control.RUN, InputEventKind.PRESS))
-    t = 0.0
-    while fsm.state is not WalkerState.STANCE:
-        t += 0.02
-        fsm.tick(t)
-    fsm.hold_levels({"quad_l": 100.0, "quad_r": 100.0})
-    assert fsm.tick(t + 0.02).currents_ma[2] == 100.0
-    fsm.on_event(InputEvent(t + 0.04, Handle.LEFT, Control.SWING, InputEventKind.PRESS))
-    rise = program.limits.max_rise_ma_per_s
-    seen = [fsm.tick(t + 0.04 + k * 0.01).currents_ma[2] for k in range(12)]
-    assert seen[0] == 100.0 and seen[-1] == 160.0
-    for a, b in itertools.pairwise(seen):
-        assert 0 <= b - a <= rise * 0.01 + 0.1
-
-
 def _state(fsm: WalkerStateMachine) -> WalkerState:
     """Read afresh (mypy narrows an attribute read once)."""
     return fsm.state
@@ -200,6 +174,22 @@ def _standing_fsm() -> tuple[WalkerStateMachine, float]:
         t += 0.02
         fsm.tick(t)
     return fsm, t
+
+
+def test_a_swing_raises_the_stance_leg_to_the_programme_level_at_its_rise_rate() -> None:
+    """The controller's level held for two legs is not enough for one."""
+    from hal.protocol import Control, Handle
+    from hal.walker import InputEvent, InputEventKind
+
+    fsm, t = _standing_fsm()
+    fsm.hold_levels({"quad_l": 100.0, "quad_r": 100.0})
+    assert fsm.tick(t + 0.02).currents_ma[2] == 100.0
+    fsm.on_event(InputEvent(t + 0.04, Handle.LEFT, Control.SWING, InputEventKind.PRESS))
+    rise = fsm.program.limits.max_rise_ma_per_s
+    seen = [fsm.tick(t + 0.04 + k * 0.01).currents_ma[2] for k in range(12)]
+    assert seen[0] == 100.0 and seen[-1] == 160.0
+    for a, b in itertools.pairwise(seen):
+        assert 0 <= b - a <= rise * 0.01 + 0.1
 
 
 def test_a_swing_waits_for_its_carrier_to_be_ready_then_starts() -> None:
