@@ -26,6 +26,7 @@ class SourcePulse:
     channel: int
     device_time_us: int  # the name the gate's subscribers read; source clock here
     device_s: float  # its true device time
+    current_ma: float  # the pulse's current (the standing controller reads M-waves by it)
 
 
 class AlignedExternalEmg:
@@ -60,7 +61,12 @@ class AlignedExternalEmg:
         if not self.aligner.locked:
             self.held_pulses += 1
             return
-        mapped = SourcePulse(ev.channel, round(self.aligner.to_source(device_s) * 1e6), device_s)
+        mapped = SourcePulse(
+            ev.channel,
+            round(self.aligner.to_source(device_s) * 1e6),
+            device_s,
+            float(ev.current_ma),
+        )
         for subscriber in list(self._subscribers):
             subscriber(mapped)
 
