@@ -121,7 +121,10 @@ def test_emg_stream_is_read_corrected_and_aligned_to_the_pulses() -> None:
     assert source.sample_rate_hz == FS and abs(source.correction_s) < 0.01  # loopback
     aligned = AlignedExternalEmg(source.pull, FS, PERIOD_S)
     forwarded: list[tuple[float, float]] = []
+    currents: list[float] = []
     aligned.subscribe_pulses(lambda p: forwarded.append((p.device_time_us / 1e6, p.device_s)))
+    # The loop reads each M-wave against its pulse's current (issue 26).
+    aligned.subscribe_pulses(lambda p: currents.append(p.current_ma))
     rng = np.random.default_rng(3)
     t_start = pylsl.local_clock()
     chunk = int(0.1 * FS)
@@ -143,6 +146,7 @@ def test_emg_stream_is_read_corrected_and_aligned_to_the_pulses() -> None:
                 channel=1,
                 device_time_us=round((onset + OFFSET_S) * 1e6),
                 host_rx_ns=round((onset + 0.003) * 1e9),  # 3 ms link latency
+                current_ma=120.0,
             )
             aligned.on_pulse(ev)
     time.sleep(0.2)
@@ -151,6 +155,7 @@ def test_emg_stream_is_read_corrected_and_aligned_to_the_pulses() -> None:
     assert aligned.aligner is not None and aligned.aligner.locked
     assert aligned.aligner.offset_s == pytest.approx(OFFSET_S, abs=1.5 / FS)
     assert len(forwarded) >= 30 and aligned.held_pulses >= 10
+    assert set(currents) == {120.0}
     errors = [abs(src_s - (dev_s - OFFSET_S)) for src_s, dev_s in forwarded]
     assert max(errors) <= 1.5 / FS, "each pulse lands on its blank in source time"
 
