@@ -181,6 +181,7 @@ class StimulatorClient:
         self._unwrap = DeviceTimeUnwrapper()
         self._pulse_listeners: list[Callable[[PulseEvent], None]] = []
         self._walker_listeners: list[Callable[[WalkerReport], None]] = []
+        self._listener_failures = 0  # this client's subscribers (logged: _guarded)
         self._status_changed = threading.Condition()
         self.emg = LinkEmgAssembler(self._unwrap.unwrap)
         self.suppressor_report: dict[str, int] | None = None
@@ -658,8 +659,17 @@ class StimulatorClient:
         try:
             listener(event)
         except Exception:
-            # A subscriber's bug is counted; the link and the others carry on.
+            # A subscriber's bug is counted and logged (the first time with
+            # its traceback, then every 1000th); the link and the others
+            # carry on. Counted only, an LSL pulse without its current went
+            # unseen through a whole HIL bench run.
             self.link.counters.bump("listener_errors")
+            self._listener_failures += 1
+            n = self._listener_failures
+            if n == 1:
+                log.exception("a %s listener failed (the link carries on)", type(event).__name__)
+            elif n % 1000 == 0:
+                log.error("%d listener failures so far (the link carries on)", n)
 
     def wait_for(self, predicate: Callable[[StimulatorClient], bool], timeout_s: float) -> bool:
         """Wait until the telemetry satisfies ``predicate`` (checked on each message)."""

@@ -191,7 +191,9 @@ def running() -> Iterator[Running]:
             thread.join(5)
 
 
-def test_a_raising_subscriber_is_counted_and_the_link_lives(running: Running) -> None:
+def test_a_raising_subscriber_is_counted_and_the_link_lives(
+    running: Running, caplog: pytest.LogCaptureFixture
+) -> None:
     loop, stim = running
     got: list[object] = []
 
@@ -211,6 +213,9 @@ def test_a_raising_subscriber_is_counted_and_the_link_lives(running: Running) ->
     assert eventually(lambda: len(got) > 10, 10.0), "the other subscriber still gets every pulse"
     assert eventually(lambda: stim.link.counters["listener_errors"] > 10, 5.0)
     assert eventually(lambda: loop.listener_errors > 0, 5.0)
+    # Logged, not only counted: the first with its traceback.
+    failed = [r for r in caplog.records if "listener failed" in r.getMessage()]
+    assert failed and failed[0].exc_info is not None
     assert stim.device_alive and not any("DEVICE LOST" in w for w in stim.warnings)
 
 
