@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import os
 import signal
+import sqlite3
 import sys
 from collections.abc import Callable
 from importlib.metadata import entry_points
@@ -232,6 +233,18 @@ def _interruptible(name: str, run: Callable[[], int]) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return exit_codes.FAILED
+    except OSError as exc:
+        # An output path the command could not use (unwritable, a file
+        # where a folder must be, a bad FES_DATA_DIR): one line, no
+        # traceback; the stimulating commands have seated the patient by
+        # the time they write (issue 29).
+        where = exc.filename if exc.filename is not None else "a file"
+        safe_print(f"fes {name}: cannot use {where}: {exc.strerror or exc}", file=sys.stderr)
+        return exit_codes.OUTPUT
+    except sqlite3.Error as exc:
+        # The session record (``--db``, the data folder's): SQLite names no path.
+        safe_print(f"fes {name}: the session record: {exc} (check --db)", file=sys.stderr)
+        return exit_codes.OUTPUT
     finally:
         signal.signal(signal.SIGTERM, previous)
         # A reader gone by now (``fes demo | tee`` and a Ctrl-C): the exit

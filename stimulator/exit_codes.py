@@ -12,6 +12,7 @@ FAILED = 1  # ran, but a check failed, a fit was refused or a session was not as
 CONFIG = 2  # a bad configuration file or command line: nothing was started
 LINK = 3  # the device address is wrong, absent or nothing answers there
 DEVICE_REFUSED = 4  # the device refused its set-up (e.g. standing without a fallback)
+OUTPUT = 5  # a file or folder it had to write (or read) could not be used
 INTERRUPTED = 130  # Ctrl-C (SIGINT): ended safely, the patient seated first
 TERMINATED = 143  # SIGTERM: the same
 
@@ -21,6 +22,7 @@ TABLE = (
     (CONFIG, "bad configuration file or command line; nothing started"),
     (LINK, "device address wrong, absent, or no device answering"),
     (DEVICE_REFUSED, "the device refused its set-up"),
+    (OUTPUT, "a file or folder to write (or read) could not be used"),
     (INTERRUPTED, "Ctrl-C: ended safely (a standing patient sat down first)"),
     (TERMINATED, "SIGTERM: the same"),
 )
