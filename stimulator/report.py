@@ -58,6 +58,64 @@ def _events(data: SessionData, *kinds: str) -> list[dict[str, Any]]:
     ]
 
 
+FORECAST_EVERY_S = 10.0  # one forecast per channel this often in the report
+
+
+def forecasts(data: SessionData) -> list[dict[str, Any]]:
+    """Each quadriceps' forecast of standing time left (the standing
+    controller's, in the telemetry), every FORECAST_EVERY_S of a stance,
+    against what happened: the time left until the controller said the
+    target was out of reach ("sit down now"), or until the stance ended
+    with it still in reach (then the forecast is only checked to have said
+    at least that much)."""
+    tele = data.of("telemetry")
+    if not tele:
+        return []
+    t0 = data.records[0][0]
+    rows: list[tuple[float, str, str, float | None, bool]] = []
+    for t, _d, p in tele:
+        for ch, q in ((p.get("stance") or {}).get("channels") or {}).items():
+            rows.append(((t - t0) / 1e9, str(ch), str(q.get("role")), q.get("seconds_left"),
+                         bool(q.get("active"))))  # fmt: skip
+    lost: dict[str, float] = {}
+    for e in data.events("controller"):
+        detail = str(e.get("detail", ""))
+        if "unreachable" in detail and detail.startswith("channel "):
+            ch = detail.split()[1].rstrip(":")
+            lost.setdefault(ch, float(e.get("t_s") or 0.0))
+    # The loop's event times are on its own clock; the telemetry's t_s is too.
+    loop_t = {(t - t0) / 1e9: float(p.get("t_s", 0.0)) for t, _d, p in tele}
+    out: list[dict[str, Any]] = []
+    last: dict[str, float] = {}
+    ends: dict[str, float] = {}
+    for session_t, ch, _role, _left, active in rows:
+        if active:
+            ends[ch] = loop_t[session_t]
+    for session_t, ch, role, left, active in rows:
+        t_loop = loop_t[session_t]
+        if not active or left is None or t_loop - last.get(ch, -1e9) < FORECAST_EVERY_S:
+            continue
+        last[ch] = t_loop
+        end = lost.get(ch)
+        if end is not None and end < t_loop:
+            continue
+        happened = (end if end is not None else ends.get(ch, t_loop)) - t_loop
+        out.append(
+            {
+                "t_s": round(t_loop, 1),
+                "channel": int(ch),
+                "role": role,
+                "forecast_s": round(float(left), 1),
+                "happened_s": round(happened, 1),
+                "lost": end is not None,
+                # Still in reach at the stance's end: the forecast can only be
+                # judged to have said at least that much.
+                "error_s": round(float(left) - happened, 1) if end is not None else None,
+            }
+        )
+    return out
+
+
 def summary(data: SessionData) -> dict[str, Any]:
     ready = data.of("ready")
     programs = sorted({str(data.meta.get("program", "?"))})
@@ -85,6 +143,7 @@ def summary(data: SessionData) -> dict[str, Any]:
         "peak_force_n": {
             str(ch): round(float(v.max()), 1) for ch, (_t, v) in data.force_series().items()
         },
+        "forecasts": forecasts(data),
     }
 
 
@@ -184,6 +243,16 @@ def render_html(s: dict[str, Any]) -> str:
     faults = [[f.get("t_s"), f.get("kind"), f.get("detail")] for f in s["faults"]]
     corrections = [[f.get("t_s"), f.get("kind"), f.get("detail")] for f in s["corrections"]]
     refused = [[r.get("t_s"), r.get("detail")] for r in s["refused"]]
+    forecast = [
+        [
+            f.get("t_s"),
+            f"{f.get('role')} (ch {f.get('channel')})",
+            f.get("forecast_s"),
+            f"{f.get('happened_s')}{'' if f.get('lost') else ' (still in reach at the end)'}",
+            "—" if f.get("error_s") is None else f.get("error_s"),
+        ]
+        for f in s.get("forecasts", [])
+    ]
     nacks = [
         [c.get("name"), c.get("outcome"), c.get("code"), c.get("field")]
         for c in s["commands_refused"]
@@ -207,6 +276,12 @@ def render_html(s: dict[str, Any]) -> str:
             "<p>Part of normal operation: a rise limited to the programmed rate, a demand "
             "held within its limits, the controller's advice.</p>",
             _table(["t (s)", "kind", "detail"], corrections),
+            f"<h2>Standing time forecasts against what happened ({len(forecast)})</h2>",
+            "<p>The standing controller's forecast of how long each quadriceps' target "
+            "stays in reach, against the time until it said the target was out of reach "
+            "(or, still in reach, until the stance ended: the forecast then only said at "
+            "least that much).</p>",
+            _table(["t (s)", "quadriceps", "forecast (s)", "happened (s)", "error (s)"], forecast),
             f"<h2>Refused inputs ({len(refused)})</h2>",
             _table(["t (s)", "detail"], refused),
             f"<h2>Commands the device refused or did not answer ({len(nacks)})</h2>",

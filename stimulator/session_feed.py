@@ -77,6 +77,7 @@ class SessionFeed:
                 "force_n": self._forces() if self._forces is not None else None,
                 "device_alive": stim.device_alive,
                 "device_state": state.name if state is not None else None,
+                "stance": h.stance.status() if h.stance is not None else None,
             },
             t_host_ns=now,
         )

@@ -9,6 +9,8 @@ import csv
 import json
 from pathlib import Path
 
+import pytest
+
 from stimulator.cli import main as fes
 from stimulator.recorder import Recorder
 from stimulator.report import render_html, summary, title
@@ -106,3 +108,62 @@ def test_a_session_without_force_says_so_and_the_panel_is_empty(tmp_path: Path) 
     assert fes(["report", "1", "--db", str(db), "--out", str(out)]) == 0
     assert json.loads((out / "summary.json").read_text())["peak_force_n"] == {}
     assert not force_panel_drawn(out / "report.png")
+
+
+def _stance_session(db: Path, lost_at_s: float | None) -> None:
+    """60 s of stance on the standing controller, its forecast 10 s too
+    long all along; the target out of reach at ``lost_at_s`` (or never)."""
+    rec = Recorder(db)
+    rec.start_session("p-1", "sim:serial", {"program": "walk"})
+    t0 = 1_000_000_000_000
+    for i in range(60 * 20):
+        t_s = i * 0.05
+        left = max(0.0, (lost_at_s if lost_at_s is not None else 80.0) + 10.0 - t_s)
+        rec.record(
+            "telemetry",
+            {
+                "t_s": t_s,
+                "state": "STANCE",
+                "steps": 0,
+                "commanded_ma": {"1": 120.0},
+                "reported_ma": {"1": 120.0},
+                "stance": {
+                    "strategy": "feedforward_feedback",
+                    "channels": {"1": {"role": "quad_l", "active": True, "seconds_left": left}},
+                },
+            },
+            t_host_ns=t0 + i * 50_000_000,
+        )
+    if lost_at_s is not None:
+        rec.record(
+            "event",
+            {
+                "t_s": lost_at_s,
+                "kind": "controller",
+                "detail": "channel 1: target unreachable at the ceiling: sit down now",
+            },
+            t_host_ns=t0 + int(lost_at_s * 1e9),
+        )
+    rec.flush()
+    rec.close({"ended": "seated and disarmed"})
+
+
+def test_the_report_compares_each_forecast_with_what_happened(tmp_path: Path) -> None:
+    """Issue 26: the standing controller's forecasts of standing time left,
+    every 10 s, against the time until it said the target was out of reach."""
+    from stimulator.report import forecasts
+
+    db = tmp_path / "lost.sqlite"
+    _stance_session(db, lost_at_s=45.0)
+    rows = forecasts(load_session(db, 1))
+    assert [r["t_s"] for r in rows] == [0.0, 10.0, 20.0, 30.0, 40.0]
+    assert all(r["lost"] and r["error_s"] == pytest.approx(10.0, abs=0.1) for r in rows)
+    assert rows[-1]["happened_s"] == pytest.approx(5.0, abs=0.1)
+    html = render_html(summary(load_session(db, 1)))
+    assert "Standing time forecasts against what happened (5)" in html
+    # Still in reach when the stance ended: the forecast is not judged wrong.
+    db2 = tmp_path / "held.sqlite"
+    _stance_session(db2, lost_at_s=None)
+    rows = forecasts(load_session(db2, 1))
+    assert rows and all(not r["lost"] and r["error_s"] is None for r in rows)
+    assert all(r["forecast_s"] >= r["happened_s"] for r in rows)
