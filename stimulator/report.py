@@ -66,8 +66,8 @@ def forecasts(data: SessionData) -> list[dict[str, Any]]:
     controller's, in the telemetry), every FORECAST_EVERY_S of a stance,
     against what happened: the time left until the controller said the
     target was out of reach ("sit down now"), or until the stance ended
-    with it still in reach (then the forecast is only checked to have said
-    at least that much)."""
+    with it still in reach (a lower bound of what was left: a forecast below
+    it was pessimistic, one above it cannot be judged)."""
     tele = data.of("telemetry")
     if not tele:
         return []
@@ -279,8 +279,8 @@ def render_html(s: dict[str, Any]) -> str:
             f"<h2>Standing time forecasts against what happened ({len(forecast)})</h2>",
             "<p>The standing controller's forecast of how long each quadriceps' target "
             "stays in reach, against the time until it said the target was out of reach "
-            "(or, still in reach, until the stance ended: the forecast then only said at "
-            "least that much).</p>",
+            "(or, still in reach, until the stance ended: a lower bound of what was left, "
+            "so a forecast below it was pessimistic).</p>",
             _table(["t (s)", "quadriceps", "forecast (s)", "happened (s)", "error (s)"], forecast),
             f"<h2>Refused inputs ({len(refused)})</h2>",
             _table(["t (s)", "detail"], refused),
