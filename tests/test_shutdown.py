@@ -17,7 +17,6 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import yaml
 
 from stimulator import exit_codes
 from tests.console_fixture import children_of, console
@@ -29,6 +28,7 @@ from tests.session_records import (
     wait_records,
 )
 from tests.waiting import eventually
+from tests.walker_fixtures import write_walker_script
 
 
 def _ctrl_c(proc: subprocess.Popen[str]) -> None:
@@ -108,22 +108,6 @@ def test_sigterm_to_the_console_ends_it_the_same_way(tmp_path: Path) -> None:
     assert children_of(tmp_path) == []
 
 
-def _script(tmp: Path, events: list[dict[str, object]], settle_s: float) -> Path:
-    path = tmp / "walk.yaml"
-    path.write_text(
-        yaml.safe_dump(
-            {
-                "schema_version": 1,
-                "kind": "walker_script",
-                "name": "long",
-                "settle_s": settle_s,
-                "events": events,
-            }
-        )
-    )
-    return path
-
-
 def _demo(tmp: Path, script: Path) -> subprocess.Popen[str]:
     return subprocess.Popen(
         [sys.executable, "-m", "stimulator.cli", "demo", "--script", str(script),
@@ -142,7 +126,9 @@ def _session_end(db: Path) -> dict[str, Any]:
 
 @pytest.mark.slow
 def test_ctrl_c_in_the_demo_while_standing_sits_the_patient_down_first(tmp_path: Path) -> None:
-    script = _script(tmp_path, [{"t_s": 0.3, "handle": "right", "control": "run"}], 60.0)
+    script = write_walker_script(
+        tmp_path, [{"t_s": 0.3, "handle": "right", "control": "run"}], 60.0
+    )
     proc = _demo(tmp_path, script)
     assert proc.stdout is not None
     seen = []
@@ -167,7 +153,9 @@ def test_ctrl_c_in_the_demo_while_standing_sits_the_patient_down_first(tmp_path:
 
 @pytest.mark.slow
 def test_ctrl_c_in_the_demo_while_seated(tmp_path: Path) -> None:
-    script = _script(tmp_path, [{"t_s": 50.0, "handle": "right", "control": "run"}], 5.0)
+    script = write_walker_script(
+        tmp_path, [{"t_s": 50.0, "handle": "right", "control": "run"}], 5.0
+    )
     proc = _demo(tmp_path, script)
     db = tmp_path / "out" / "fes-sessions.sqlite"
     end = time.monotonic() + 30
@@ -334,7 +322,9 @@ def test_ctrl_c_in_the_limits_demo_while_standing(tmp_path: Path) -> None:
 
 @pytest.mark.slow
 def test_ctrl_c_in_the_bench_while_standing(tmp_path: Path) -> None:
-    script = _script(tmp_path, [{"t_s": 0.3, "handle": "right", "control": "run"}], 60.0)
+    script = write_walker_script(
+        tmp_path, [{"t_s": 0.3, "handle": "right", "control": "run"}], 60.0
+    )
     report = tmp_path / "bench.json"
     proc = subprocess.Popen(
         [sys.executable, "-m", "stimulator.cli", "bench", str(script), "--report", str(report)],

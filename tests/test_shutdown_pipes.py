@@ -32,7 +32,6 @@ from typing import Any
 from urllib.parse import parse_qs, urlparse
 
 import pytest
-import yaml
 
 from control.walker_fsm import WalkerState
 from hal.protocol import Control
@@ -48,6 +47,7 @@ from tests.session_records import (
     wait_records,
 )
 from tests.waiting import eventually
+from tests.walker_fixtures import write_walker_script
 
 END_S = 60.0  # a loaded 2-core machine; the sit-down itself takes a few seconds
 PIPINGS = ["stdout", "stdout+stderr"]
@@ -149,6 +149,17 @@ def _console(p: Piped, tmp: Path) -> Console:
     )
 
 
+RUN_AT_ONCE: list[dict[str, object]] = [{"t_s": 0.3, "handle": "right", "control": "run"}]
+
+
+def _stand_recorded(c: Console) -> None:
+    """Stand the console's patient up, until its record says STANCE."""
+    stand(c)
+    wait_records(
+        c.db, lambda rows: any(k == "telemetry" and p["state"] == "STANCE" for k, p in rows)
+    )
+
+
 @pytest.mark.slow  # real processes, a stand-up and a sit-down
 @pytest.mark.parametrize("piping", PIPINGS)
 def test_ctrl_c_in_a_piped_console_while_standing_sits_the_patient_down(
@@ -157,11 +168,7 @@ def test_ctrl_c_in_a_piped_console_while_standing_sits_the_patient_down(
     try:
         with piped(_console_argv(tmp_path), tmp_path, piping, cwd=tmp_path) as p:
             c = _console(p, tmp_path)
-            stand(c)
-            wait_records(
-                c.db,
-                lambda rows: any(k == "telemetry" and p["state"] == "STANCE" for k, p in rows),
-            )
+            _stand_recorded(c)
             p.ctrl_c()
             code = _ended(p)
             err = p.err()
@@ -186,11 +193,7 @@ def test_a_second_signal_to_a_piped_console_is_still_handled(tmp_path: Path) -> 
     try:
         with piped(_console_argv(tmp_path), tmp_path, "stdout+stderr", cwd=tmp_path) as p:
             c = _console(p, tmp_path)
-            stand(c)
-            wait_records(
-                c.db,
-                lambda rows: any(k == "telemetry" and p["state"] == "STANCE" for k, p in rows),
-            )
+            _stand_recorded(c)
             p.ctrl_c()
             wait_records(
                 c.db,
@@ -208,29 +211,14 @@ def test_a_second_signal_to_a_piped_console_is_still_handled(tmp_path: Path) -> 
     assert children_of(tmp_path) == []
 
 
-def _script(tmp: Path) -> Path:
-    path = tmp / "walk.yaml"
-    path.write_text(
-        yaml.safe_dump(
-            {
-                "schema_version": 1,
-                "kind": "walker_script",
-                "name": "long",
-                "settle_s": 60.0,
-                "events": [{"t_s": 0.3, "handle": "right", "control": "run"}],
-            }
-        )
-    )
-    return path
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("piping", PIPINGS)
 def test_ctrl_c_in_a_piped_demo_while_standing_sits_the_patient_down(
     tmp_path: Path, piping: str
 ) -> None:
     out = tmp_path / "out"
-    argv = [sys.executable, "-m", "stimulator.cli", "demo", "--script", str(_script(tmp_path)),
+    script = write_walker_script(tmp_path, RUN_AT_ONCE, 60.0)
+    argv = [sys.executable, "-m", "stimulator.cli", "demo", "--script", str(script),
             "--out", str(out)]  # fmt: skip
     with piped(argv, tmp_path, piping) as p:
         p.wait_for("-> STANCE")

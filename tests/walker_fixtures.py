@@ -1,6 +1,9 @@
 from __future__ import annotations
 
 from collections.abc import Iterator
+from pathlib import Path
+
+import yaml
 
 from control.loop import HostLoop
 from control.program import load_program
@@ -59,3 +62,22 @@ def programmed_loop() -> Iterator[HostLoop]:
         host = HostLoop(stim, channel_plans(patient), FAST)
         host.program_device()
         yield host
+
+
+def write_walker_script(
+    tmp: Path, events: list[dict[str, object]], settle_s: float, name: str = "long"
+) -> Path:
+    """A walker_script YAML in ``tmp`` (what the handles press, and when)."""
+    path = tmp / "walk.yaml"
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "schema_version": 1,
+                "kind": "walker_script",
+                "name": name,
+                "settle_s": settle_s,
+                "events": events,
+            }
+        )
+    )
+    return path
