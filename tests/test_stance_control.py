@@ -6,6 +6,7 @@ margin, and what it refuses to do."""
 from __future__ import annotations
 
 import itertools
+from pathlib import Path
 
 import pytest
 
@@ -268,3 +269,29 @@ def test_the_carrier_rises_at_the_preload_rate_and_is_ready_after_its_force_sett
         if seen[k][1] - seen[k - 1][1] < 0.5 * rate * PERIOD_S
     )
     assert first_ready - reached >= FORCE_SETTLE_S - PERIOD_S - 1e-9
+
+
+@pytest.mark.parametrize(
+    ("standing", "named"),
+    [
+        ({"holding_force_n": 188.5, "margin": 2.0}, "standing.margin"),
+        ({"holding_force_n": -5.0}, "standing.holding_force_n"),
+        ({"holding_force_n": 188.5, "strategy": "pid_magic"}, "standing.strategy"),
+        ({"holding_force_n": 188.5, "margn": 0.2}, "standing.margn"),
+        ({"margin": 0.2}, "standing.holding_force_n"),
+    ],
+)
+def test_a_bad_standing_setup_is_refused_naming_the_field(
+    tmp_path: Path, standing: dict[str, object], named: str
+) -> None:
+    import yaml
+
+    from hal.config_loader import ConfigError
+
+    data = yaml.safe_load(PATIENT.read_text())
+    data["standing"] = standing
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(data))
+    with pytest.raises(ConfigError) as err:
+        load_patient(path)
+    assert named in str(err.value), str(err.value)
