@@ -1,20 +1,8 @@
 """The host loop's IPC: JSON lines over the loop process's stdin/stdout.
 
-Commands (stdin, one JSON object per line):
-
-    {"cmd": "estop"}                                  all outputs 0, latched
-    {"cmd": "reset"}                                  reset the e-stop (standby, disarmed: arm next)
-    {"cmd": "press", "handle": "left", "control": "swing", "hold_s": 0.1, "t_host_ns": 123}
-                      handle left|right; control run|swing|lateral|medial|forward|backward;
-                      t_host_ns (optional): when it was pressed, the sender's
-                      time.monotonic_ns() (one host, one clock); a press older
-                      than control.input_age.MAX_INPUT_AGE_S when the loop
-                      sees it never acts. Without it: when the loop reads it.
-    {"cmd": "status"}                                 answer with one status line
-    {"cmd": "arm"} / {"cmd": "disarm"}                disarm is refused unless seated (STANDBY)
-    {"cmd": "set_ceiling", "channel": 1, "ceiling_ma": 180}
-                      refused with the reason if out of range; applied to host and device
-    {"cmd": "stop"}                                   leave the loop (outputs off, disarmed)
+Commands (stdin, one JSON object per line): the typed, versioned commands of
+``control.ipc_commands`` (estop, reset, status, arm, disarm, set_ceiling,
+press, stop).
 
 When stdin closes (the console went away) the loop does *not* stop a standing
 patient: it carries on with the walker's controls and stops, and leaves once
@@ -39,7 +27,6 @@ stops reading: back-pressure falls on telemetry, never on the record."""
 from __future__ import annotations
 
 import json
-import math
 import queue
 import threading
 import time
@@ -48,71 +35,9 @@ from typing import IO, Any
 
 import numpy as np
 
-from control.errors import ControlError
+from control.ipc_commands import Command, IpcError, OwnerGone, parse_command
 from control.realtime import helper_thread
-from hal import hardware_limits as hw
 from hal.deadline import Deadline
-from hal.protocol import Control, Handle
-
-CONTROLS = {"run", "swing", "lateral", "medial", "forward", "backward"}
-
-
-class IpcError(ControlError, ValueError):
-    pass
-
-
-def parse_command(line: str) -> dict[str, Any]:
-    try:
-        msg = json.loads(line)
-    except json.JSONDecodeError as exc:
-        raise IpcError(f"not JSON: {exc.msg} at column {exc.colno}") from exc
-    if not isinstance(msg, dict) or not isinstance(msg.get("cmd"), str):
-        raise IpcError("expected an object with a string 'cmd'")
-    cmd = msg["cmd"]
-    if cmd in ("estop", "reset", "status", "stop", "arm", "disarm"):
-        return {"cmd": cmd}
-    if cmd == "set_ceiling":
-        channel, ceiling = msg.get("channel"), msg.get("ceiling_ma")
-        if (
-            not isinstance(channel, int)
-            or isinstance(channel, bool)
-            or not 1 <= channel <= hw.MAX_CHANNELS
-        ):
-            # The loop checks it against the device's own channel count.
-            raise IpcError(f"set_ceiling: channel {channel!r} (allowed: 1-{hw.MAX_CHANNELS})")
-        if (
-            not isinstance(ceiling, int | float)
-            or isinstance(ceiling, bool)
-            or not math.isfinite(ceiling)
-            or ceiling not in hw.CURRENT_MA
-        ):
-            raise IpcError(
-                f"set_ceiling: ceiling_ma {ceiling!r} (allowed: {hw.CURRENT_MA.text('mA')})"
-            )
-        return {"cmd": "set_ceiling", "channel": channel, "ceiling_ma": float(ceiling)}
-    if cmd == "press":
-        handle, control = msg.get("handle"), msg.get("control")
-        if not isinstance(handle, str) or handle not in ("left", "right"):
-            raise IpcError(f"press: handle {handle!r} (allowed: left, right)")
-        if not isinstance(control, str) or control not in CONTROLS:  # fuzz: a dict is unhashable
-            raise IpcError(f"press: control {control!r} (allowed: {', '.join(sorted(CONTROLS))})")
-        hold = msg.get("hold_s", 0.1)
-        if not isinstance(hold, int | float) or not 0 < hold <= 60:
-            raise IpcError(f"press: hold_s {hold!r} (allowed: >0-60 s)")
-        pressed = msg.get("t_host_ns")
-        if pressed is not None and (
-            not isinstance(pressed, int) or isinstance(pressed, bool) or pressed < 0
-        ):
-            raise IpcError(f"press: t_host_ns {pressed!r} (allowed: the sender's monotonic ns)")
-        press = {
-            "cmd": "press",
-            "handle": Handle[handle.upper()],
-            "control": Control[control.upper()],
-            "hold_s": float(hold),
-        }
-        return press if pressed is None else press | {"t_host_ns": pressed}
-    raise IpcError(f"unknown cmd {cmd!r}")
-
 
 STREAM_TYPES = frozenset({"telemetry", "pulse", "mwave"})
 _FLUSH = object()
@@ -191,7 +116,7 @@ class StdioIpc:
         self._ready.set()
         self._flushed.wait(deadline.remaining_s())
 
-    def serve(self, handle: Callable[[dict[str, Any]], None]) -> threading.Thread:
+    def serve(self, handle: Callable[[Command], None]) -> threading.Thread:
         def reader() -> None:
             for line in self.inp:
                 if not line.strip():
@@ -204,7 +129,7 @@ class StdioIpc:
                     # A bug in a handler must not take the command channel
                     # (and with it the console's e-stop) down.
                     self.send("error", detail=f"command failed: {exc!r}")
-            handle({"cmd": "owner_gone"})  # stdin closed: the console went away
+            handle(OwnerGone())  # stdin closed: the console went away
 
         thread = helper_thread("loop-ipc", reader)
         thread.start()

@@ -24,10 +24,13 @@ import time
 from pathlib import Path
 from typing import IO, Any
 
+from control import ipc_commands as ipc
 from control.channel_plan import ChannelPlan, device_safety_config
+from control.ipc_commands import Arm, Estop, Press, Stop, encode_command
 from control.program import WalkingProgram
 from hal.deadline import Deadline
 from hal.profile import HardwareProfile
+from hal.protocol import Control, Handle
 from hal.walker import WalkerScript
 from stimulator.bench_checks import (
     Alignment,
@@ -101,6 +104,13 @@ def _send(proc: subprocess.Popen[str], msg: dict[str, Any]) -> None:
         proc.stdin.flush()
 
 
+def _command(proc: subprocess.Popen[str], cmd: ipc.Command) -> None:
+    with contextlib.suppress(BrokenPipeError, OSError, ValueError):
+        assert proc.stdin is not None
+        proc.stdin.write(encode_command(cmd))
+        proc.stdin.flush()
+
+
 def run(
     script: WalkerScript,
     report_path: Path,
@@ -155,12 +165,12 @@ def run(
         print(f"bench: host loop on {link}, pulses from {pulses} ({b_ready['clock']} clock)")
         print(f"bench: {l_ready.get('controller')}")
         # The script's times are from arming, as on the device's walker units.
-        _send(loop, {"cmd": "arm"})
+        _command(loop, Arm())
         if not _wait_event(loop_lines, "armed", ARM_S):
             print(f"fes bench: the stimulator on {link} did not arm", file=sys.stderr)
             return 3
         events = _play(script, loop, bench, loop_lines, bench_lines, pulses, plans, cut, estop_at_s)
-        _send(loop, {"cmd": "stop"})
+        _command(loop, Stop())
         deadline = Deadline(15)
         while not deadline.expired and loop.poll() is None:
             _relay(loop_lines, bench_lines, bench, pulses, plans)
@@ -253,9 +263,8 @@ def _play(
             ev = presses.pop(0)
             # When it was pressed: one that waits in the pipe of a stopped
             # host is old when the host reads it, and never acts.
-            _send(loop, {"cmd": "press", "handle": ev.handle, "control": ev.control,
-                         "hold_s": ev.hold_s,
-                         "t_host_ns": int((t0 + ev.t_s) * 1e9)})  # fmt: skip
+            _command(loop, Press(Handle[ev.handle.upper()], Control[ev.control.upper()],
+                                 ev.hold_s, int((t0 + ev.t_s) * 1e9)))  # fmt: skip
         if cut is not None and not stopped and now >= cut[0]:
             os.kill(loop.pid, signal.SIGSTOP)  # the host stalls: heartbeat and all
             done["cut_s"], stopped = time.monotonic(), True
@@ -266,7 +275,7 @@ def _play(
             os.kill(loop.pid, signal.SIGCONT)
             done["resumed_s"] = time.monotonic()
         if estop_at_s is not None and "estop_s" not in done and now >= estop_at_s:
-            _send(loop, {"cmd": "estop"})
+            _command(loop, Estop())
             done["estop_s"] = time.monotonic()
         state = _relay(loop_lines, bench_lines, bench, pulses, plans) or state
         if "resumed_s" in done and "walk_ended_s" not in done and state == "STANDBY":

@@ -21,6 +21,18 @@ from typing import Any
 
 from control.channel_plan import ChannelPlan
 from control.ipc import StdioIpc
+from control.ipc_commands import (
+    Arm,
+    Command,
+    Disarm,
+    Estop,
+    OwnerGone,
+    Press,
+    Reset,
+    SetCeiling,
+    Status,
+    Stop,
+)
 from control.loop import HostLoop
 from control.program import WalkingProgram
 from control.realtime import prepare_process
@@ -150,44 +162,46 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
             inputs_dropped=loop.inputs_dropped,
         )
 
-    def handle(cmd: dict[str, Any]) -> None:
+    def handle(cmd: Command) -> None:
         """On the IPC reader's thread: everything that changes the loop's
         state is posted to the loop's own thread; a stop goes to the device
         from here at once."""
-        name = cmd["cmd"]
-        if name == "stop":
-            loop.stop_requested = True
-        elif name == "owner_gone":
-            owner_gone.set()  # the loop leaves once the patient is seated
-        elif name == "estop":
-            loop.request_emergency_stop(EStopSource.CONSOLE, "console")
-        elif name == "reset":
-            loop.post(loop.reset_emergency_stop)
-        elif name == "arm":
-            loop.post(loop.arm)
-        elif name == "disarm":
-            loop.post(loop.disarm)
-        elif name == "set_ceiling":
-            loop.post(loop.set_ceiling, cmd["channel"], cmd["ceiling_ma"])
-        elif name == "status":
-            loop.post(status)
-        elif name == "press":
-            # Stamped with when it was pressed (the sender's clock, the same
-            # monotonic clock on one host), not when it was read: a press
-            # that waited in the pipe while this process was stopped is old
-            # and never acts (control.input_age); its release is due hold_s
-            # after the press.
-            now = loop.now_s()
-            sent_ns = cmd.get("t_host_ns")
-            t = now if sent_ns is None else now - max(0, time.monotonic_ns() - sent_ns) / 1e9
-            loop.press(RawInput(t, cmd["handle"], cmd["control"], True))
-            released = t + cmd["hold_s"]
-            timer = threading.Timer(
-                max(0.0, released - now),
-                lambda: loop.press(RawInput(released, cmd["handle"], cmd["control"], False)),
-            )
-            timer.daemon = True
-            timer.start()
+        match cmd:
+            case Stop():
+                loop.stop_requested = True
+            case OwnerGone():
+                owner_gone.set()  # the loop leaves once the patient is seated
+            case Estop():
+                loop.request_emergency_stop(EStopSource.CONSOLE, "console")
+            case Reset():
+                loop.post(loop.reset_emergency_stop)
+            case Arm():
+                loop.post(loop.arm)
+            case Disarm():
+                loop.post(loop.disarm)
+            case SetCeiling(channel=channel, ceiling_ma=ceiling_ma):
+                loop.post(loop.set_ceiling, channel, ceiling_ma)
+            case Status():
+                loop.post(status)
+            case Press():
+                press(cmd)
+
+    def press(cmd: Press) -> None:
+        # Stamped with when it was pressed (the sender's clock, the same
+        # monotonic clock on one host), not when it was read: a press that
+        # waited in the pipe while this process was stopped is old and never
+        # acts (control.input_age); its release is due hold_s after the press.
+        now = loop.now_s()
+        sent_ns = cmd.t_host_ns
+        t = now if sent_ns is None else now - max(0, time.monotonic_ns() - sent_ns) / 1e9
+        loop.press(RawInput(t, cmd.handle, cmd.control, True))
+        released = t + cmd.hold_s
+        timer = threading.Timer(
+            max(0.0, released - now),
+            lambda: loop.press(RawInput(released, cmd.handle, cmd.control, False)),
+        )
+        timer.daemon = True
+        timer.start()
 
     bench = bench_forces(stim)
     sensors: Any = None  # hal.lsl_sensors.BenchSensors

@@ -9,7 +9,7 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Callable
 
-from control.ipc import IpcError, parse_command
+from control.ipc_commands import IpcError, parse_command
 from hal.catalog import load_catalog
 from hal.config_loader import ConfigError, parse_yaml
 from hal.counters import LinkCounters

@@ -15,6 +15,7 @@ import pytest
 import yaml
 from starlette.testclient import TestClient
 
+from control.ipc_commands import Reset
 from hal.configs import CONFIGS_DIR
 from stimulator.console.server import create_app
 from stimulator.console.state import ConsoleConfig, ConsoleState
@@ -50,7 +51,7 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[TestClient,
     try:
         yield client, state
     finally:
-        state.command(cmd="reset")
+        state.command(Reset())
         state.close()
 
 

@@ -4,12 +4,22 @@ from __future__ import annotations
 
 import io
 import json
-from typing import Any
 
 import numpy as np
 import pytest
 
-from control.ipc import IpcError, StdioIpc, parse_command
+from control.ipc import StdioIpc
+from control.ipc_commands import (
+    Arm,
+    Command,
+    IpcError,
+    OwnerGone,
+    Press,
+    SetCeiling,
+    Status,
+    encode_command,
+    parse_command,
+)
 from hal.protocol import Control, Handle
 
 
@@ -28,6 +38,9 @@ from hal.protocol import Control, Handle
         ('{"cmd": "set_ceiling", "channel": 1, "ceiling_ma": 500}', "ceiling_ma 500"),
         ('{"cmd": "set_ceiling", "channel": 1, "ceiling_ma": "lots"}', "ceiling_ma 'lots'"),
         ('{"cmd": "set_ceiling", "channel": true, "ceiling_ma": 100}', "channel True"),
+        ('{"v": 2, "cmd": "estop"}', "command version 2 .this loop speaks 1."),
+        ('{"v": true, "cmd": "estop"}', "command version True"),
+        ('{"cmd": "press", "handle": "left", "control": "run", "hold_s": true}', "hold_s True"),
         ('{"cmd": "press", "handle": "left", "control": "run", "t_host_ns": -5}', "t_host_ns -5"),
         ('{"cmd": "press", "handle": "left", "control": "run", "t_host_ns": 1.5}', "t_host_ns 1.5"),
         ('{"cmd": "press", "handle": "left", "control": "run", "t_host_ns": true}', "t_host_ns"),
@@ -39,27 +52,47 @@ def test_bad_commands(line: str, expected: str) -> None:
 
 
 def test_good_commands() -> None:
-    assert parse_command('{"cmd": "estop"}') == {"cmd": "estop"}
+    assert parse_command('{"cmd": "estop"}').name == "estop"
+    assert parse_command('{"v": 1, "cmd": "arm"}') == Arm()
     press = parse_command('{"cmd": "press", "handle": "right", "control": "swing"}')
-    assert press == {
-        "cmd": "press",
-        "handle": Handle.RIGHT,
-        "control": Control.SWING,
-        "hold_s": 0.1,
-    }
+    assert press == Press(Handle.RIGHT, Control.SWING, hold_s=0.1)
     # When it was pressed (the sender's monotonic clock): the loop ages it.
     stamped = parse_command('{"cmd": "press", "handle": "left", "control": "run", "t_host_ns": 7}')
-    assert stamped["t_host_ns"] == 7
+    assert isinstance(stamped, Press) and stamped.t_host_ns == 7
+    assert parse_command('{"cmd": "set_ceiling", "channel": 2, "ceiling_ma": 90}') == SetCeiling(
+        2, 90.0
+    )
+
+
+@pytest.mark.parametrize(
+    "cmd",
+    [
+        Arm(),
+        Status(),
+        SetCeiling(3, 120.0),
+        Press(Handle.LEFT, Control.FORWARD, 2.0),
+        Press(Handle.RIGHT, Control.RUN, 0.1, t_host_ns=123),
+    ],
+)
+def test_what_the_console_sends_is_what_the_loop_reads(cmd: Command) -> None:
+    line = encode_command(cmd)
+    assert json.loads(line)["v"] == 1 and line.endswith("\n")
+    assert parse_command(line) == cmd
+
+
+def test_owner_gone_is_never_sent() -> None:
+    with pytest.raises(IpcError, match="never sent"):
+        encode_command(OwnerGone())
 
 
 def test_serve_reports_errors_and_carries_on() -> None:
     inp = io.StringIO('garbage\n\n{"cmd": "status"}\n')
     out = io.StringIO()
-    got: list[dict[str, Any]] = []
+    got: list[Command] = []
     ipc = StdioIpc(inp, out)
     ipc.serve(got.append).join(timeout=2)
     ipc.flush()
-    assert got == [{"cmd": "status"}, {"cmd": "owner_gone"}], "EOF on stdin: the owner went away"
+    assert got == [Status(), OwnerGone()], "EOF on stdin: the owner went away"
     errors = [json.loads(x) for x in out.getvalue().splitlines()]
     assert errors[0]["type"] == "error" and "not JSON" in errors[0]["detail"]
 
@@ -85,10 +118,10 @@ def test_a_handler_that_raises_does_not_end_the_command_channel() -> None:
     out = io.StringIO()
     got: list[str] = []
 
-    def handle(cmd: dict[str, Any]) -> None:
-        if cmd["cmd"] == "status":
+    def handle(cmd: Command) -> None:
+        if cmd.name == "status":
             raise RuntimeError("bug in status")
-        got.append(cmd["cmd"])
+        got.append(cmd.name)
 
     ipc = StdioIpc(inp, out)
     ipc.serve(handle).join(timeout=2)

@@ -21,6 +21,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
+from control.ipc_commands import Command, Stop, encode_command
 from stimulator import lifetime
 
 Message = dict[str, Any]
@@ -95,13 +96,13 @@ class LoopProcess:
         self.ended.set()
         self._on_message({"type": "loop_exit", "returncode": self.proc.wait()})
 
-    def send(self, **cmd: Any) -> bool:
+    def send(self, cmd: Command) -> bool:
         """False if the loop is gone (nothing to command)."""
         with self._send_lock:
             if self.proc.poll() is not None or self.proc.stdin is None:
                 return False
             try:
-                self.proc.stdin.write(json.dumps(cmd) + "\n")
+                self.proc.stdin.write(encode_command(cmd))
                 self.proc.stdin.flush()
             except (BrokenPipeError, OSError):
                 return False
@@ -128,7 +129,7 @@ class LoopProcess:
         self._reader.join(timeout=2)
 
     def stop(self, timeout_s: float = 10.0) -> None:
-        self.send(cmd="stop")
+        self.send(Stop())
         try:
             self.proc.wait(timeout=timeout_s)
         except subprocess.TimeoutExpired:

@@ -30,15 +30,19 @@ from starlette.responses import (
 )
 from starlette.routing import Route
 
+from control.ipc_commands import CONTROLS, Arm, Command, Disarm, Press, Reset, SetCeiling
 from hal.config_loader import ConfigError
 from hal.os_priority import fifo
-from stimulator.console.state import CONTROLS, ConsoleState, Subscriber
+from hal.protocol import Control, Handle
+from stimulator.console.state import ConsoleState, Subscriber
 from stimulator.recorder import json_safe
 
 STATIC = Path(__file__).resolve().parent / "static"
 Scope = MutableMapping[str, Any]
 ASGIApp = Callable[[Scope, Any, Any], Awaitable[None]]
 UNSAFE = {"POST", "PUT", "PATCH", "DELETE"}
+# The console's buttons that are one command each (STOP has its own route).
+SIMPLE_COMMANDS: dict[str, Command] = {"arm": Arm(), "disarm": Disarm(), "reset": Reset()}
 T = TypeVar("T")
 # The STOP's thread (it mostly waits on the device's answer) runs above the
 # host loop (20) and the virtual stimulator (15): on two busy cores a stop
@@ -182,7 +186,10 @@ def create_app(state: ConsoleState, token: str, port: Callable[[], int]) -> ASGI
 
     async def simple(request: Request) -> Response:
         action = request.path_params["action"]
-        if state.command(cmd=action):
+        cmd = SIMPLE_COMMANDS.get(action)
+        if cmd is None:
+            return _error(f"no action {action!r}", 404)
+        if state.command(cmd):
             if action == "reset":
                 state.last_stop = None  # the page's STOP line is over with it
             return JSONResponse({"ok": True, "sent": action})
@@ -200,7 +207,7 @@ def create_app(state: ConsoleState, token: str, port: Callable[[], int]) -> ASGI
         if not isinstance(hold, int | float) or not 0 < hold <= 10:
             return _error(f"press: hold_s {hold!r} (allowed: >0-10 s)")
         if state.command(
-            cmd="press", handle=handle, control=control, hold_s=hold, t_host_ns=pressed_ns
+            Press(Handle[handle.upper()], Control[control.upper()], float(hold), pressed_ns)
         ):
             return JSONResponse({"ok": True})
         return _error("the host loop is not running", 503)
@@ -241,7 +248,7 @@ def create_app(state: ConsoleState, token: str, port: Callable[[], int]) -> ASGI
             before = {c["channel"]: c["ceiling_ma"] for c in old.get("channels", [])}
             for ch in saved.channels:
                 if before.get(ch.channel) != ch.ceiling_ma:
-                    state.command(cmd="set_ceiling", channel=ch.channel, ceiling_ma=ch.ceiling_ma)
+                    state.command(SetCeiling(ch.channel, ch.ceiling_ma))
         return JSONResponse({"ok": True, "saved": path.name})
 
     async def use_profile(request: Request) -> Response:
@@ -310,7 +317,7 @@ def create_app(state: ConsoleState, token: str, port: Callable[[], int]) -> ASGI
             Route("/api/{action:str}", simple, methods=["POST"]),
         ]
     )
-    allowed = {"arm", "disarm", "estop", "reset"}
+    allowed = set(SIMPLE_COMMANDS) | {"estop"}
 
     async def only_known_actions(scope: Scope, receive: Any, send: Any) -> None:
         path = scope.get("path", "")

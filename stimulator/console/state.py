@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from control.ipc_commands import Command, Disarm, Estop, Status, command_fields
 from control.program import WalkingProgram
 from hal.config_loader import ConfigError, load_model
 from hal.deadline import Deadline
@@ -55,7 +56,6 @@ class LinkUnavailable(StimulatorError, RuntimeError):
     """The stimulator at the given address cannot be reached (or did not start)."""
 
 
-CONTROLS = ("run", "swing", "lateral", "medial", "forward", "backward")
 LIVE_KINDS = (
     "telemetry",
     "event",
@@ -250,7 +250,7 @@ class ConsoleState:
         if kind == "ready":
             # The loop arms the device when it programs it; the clinician
             # arms it here, explicitly, when the patient is ready to stand.
-            self.command(cmd="disarm")
+            self.command(Disarm())
             self.console_event("stimulator disarmed: press Arm when the patient is ready to stand")
         if kind in LIVE_KINDS:
             self.publish(msg)
@@ -271,9 +271,9 @@ class ConsoleState:
                 return
         self.recorder.record("console", payload)
 
-    def command(self, **cmd: Any) -> bool:
-        self._record_console({"action": cmd.get("cmd"), **cmd})
-        return self.loop is not None and self.loop.send(**cmd)
+    def command(self, cmd: Command) -> bool:
+        self._record_console({"action": cmd.name, **command_fields(cmd)})
+        return self.loop is not None and self.loop.send(cmd)
 
     # ------------------------------------------------------------ STOP
     def emergency_stop(self) -> StopOutcome:
@@ -287,7 +287,7 @@ class ConsoleState:
         told: list[bool] = []
 
         def tell_loop() -> None:
-            told.append(loop is not None and loop.send(cmd="estop"))
+            told.append(loop is not None and loop.send(Estop()))
 
         threading.Thread(target=tell_loop, name="estop-to-loop", daemon=True).start()
         paths = (["stop input"] if device is not None else []) + ["host loop"]
@@ -365,7 +365,7 @@ class ConsoleState:
     def request_loop_status(self, timeout_s: float = 2.0) -> Message | None:
         """The loop's own status (state, steps, lateness statistics), fresh."""
         self.view.status_seen.clear()
-        if not self.command(cmd="status"):
+        if not self.command(Status()):
             return None
         return self.view.loop_status if self.view.status_seen.wait(timeout_s) else None
 
