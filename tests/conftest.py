@@ -9,6 +9,7 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 from tests.backends import BACKENDS, backend_params
+from tests.realtime_modules import REALTIME_MODULES
 from tests.walker_session import Session
 
 settings.register_profile(
@@ -16,6 +17,23 @@ settings.register_profile(
 )
 settings.register_profile("dev", deadline=None)
 settings.load_profile("ci" if os.environ.get("CI") else os.environ.get("HYPOTHESIS_PROFILE", "ci"))
+
+# FES_NO_RERUNS=1 (bench/suite_under_load.py): not even these are rerun.
+REALTIME_RERUNS = 0 if os.environ.get("FES_NO_RERUNS") == "1" else 1
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """No blanket rerun. A test that may miss a real deadline on a loaded
+    machine is rerun once: its module is in ``tests/realtime_modules.py``
+    with the real time it depends on, or the test itself says so with
+    ``@pytest.mark.realtime_flaky(reason=...)``. Anything else that fails,
+    fails."""
+    for item in items:
+        mark = item.get_closest_marker("realtime_flaky")
+        if mark is not None and not str(mark.kwargs.get("reason", "")).strip():
+            raise pytest.UsageError(f"{item.nodeid}: realtime_flaky needs a reason=")
+        if REALTIME_RERUNS and (mark is not None or item.path.name in REALTIME_MODULES):
+            item.add_marker(pytest.mark.flaky(reruns=REALTIME_RERUNS))
 
 
 @pytest.fixture(scope="session", autouse=True)

@@ -61,3 +61,56 @@ def test_a_callers_marker_and_workers_are_combined_not_overridden(
     assert second[:2] == ["-m", "(not slow) and exclusive"]
     assert first[first.index("-n") + 1] == "4"
     assert "-n" not in second and "-n4" not in second and "4" not in second
+
+
+def test_no_blanket_rerun_and_each_rerun_says_what_real_time_it_depends_on(
+    request: pytest.FixtureRequest,
+) -> None:
+    """A deterministic test that fails once fails the run: only the modules
+    that still run on the wall clock are rerun, each naming why."""
+    import tomllib
+    from pathlib import Path
+
+    from tests.realtime_modules import REALTIME_MODULES
+
+    root = Path(__file__).parent
+    pyproject = tomllib.loads((root.parent / "pyproject.toml").read_text())
+    assert "--reruns" not in pyproject["tool"]["pytest"]["ini_options"]["addopts"]
+    for module, reason in REALTIME_MODULES.items():
+        assert (root / module).is_file(), f"{module} is listed but does not exist"
+        assert len(reason) > 20, module
+    # This module is deterministic: no rerun for it.
+    assert request.node.get_closest_marker("flaky") is None
+
+
+class _Item:
+    """What the collection hook reads of a test item."""
+
+    def __init__(self, file_name: str, mark: pytest.Mark | None) -> None:
+        from pathlib import Path
+
+        self.path, self.mark, self.nodeid = Path(file_name), mark, f"{file_name}::t"
+        self.added: list[pytest.MarkDecorator] = []
+
+    def get_closest_marker(self, name: str) -> pytest.Mark | None:
+        return self.mark if name == "realtime_flaky" else None
+
+    def add_marker(self, marker: pytest.MarkDecorator) -> None:
+        self.added.append(marker)
+
+
+def test_only_listed_modules_and_marked_tests_get_a_rerun_and_a_mark_needs_a_reason(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from tests import conftest
+
+    monkeypatch.setattr(conftest, "REALTIME_RERUNS", 1)  # as without FES_NO_RERUNS
+
+    listed, pure = _Item("test_host_truth.py", None), _Item("test_walker_core.py", None)
+    marked = _Item("test_x.py", pytest.mark.realtime_flaky(reason="a real pty").mark)
+    conftest.pytest_collection_modifyitems(None, [listed, pure, marked])  # type: ignore[arg-type, list-item]
+    assert [m.name for m in listed.added] == ["flaky"] and not pure.added
+    assert [m.kwargs for m in marked.added] == [{"reruns": 1}]
+    bare = _Item("test_x.py", pytest.mark.realtime_flaky.mark)
+    with pytest.raises(pytest.UsageError, match="needs a reason"):
+        conftest.pytest_collection_modifyitems(None, [bare])  # type: ignore[arg-type, list-item]

@@ -1,0 +1,41 @@
+"""The test modules that still depend on the wall clock, each with what real
+time it depends on: they get one rerun (``tests/conftest.py``), nothing else
+does. A module leaves this list when its tests run in simulated time (issue
+27, item 4); a deterministic test that fails is never rerun.
+
+Kept in one place on purpose: this list is the suite's debt to the wall
+clock, and it should be read (and shrink) as one."""
+
+from __future__ import annotations
+
+DEVICE_PROCESS = "a virtual device process on a pty, and the host's real ack and heartbeat timeouts"
+THREADS = (
+    "the device, the link and the host as threads of one process, on the protocol's real timeouts"
+)
+CONSOLE = "the console, its host loop and device processes, started and stopped on real time"
+SIGNALS = "signals sent to real processes at real times, and their sit-down on real time"
+
+REALTIME_MODULES: dict[str, str] = {
+    "test_conformance.py": THREADS + ", on every backend (pty, TCP, CAN, SLCAN)",
+    "test_console_api.py": CONSOLE,
+    "test_console_browser.py": CONSOLE + ", and Chromium",
+    "test_console_stop.py": CONSOLE,
+    "test_crashes.py": SIGNALS + " (kill -9 of each process)",
+    "test_device_plant.py": "the virtual device's own pulse timing against the plant, on real time",
+    "test_doc_peer.py": THREADS + " (the peer written from docs/protocol.md)",
+    "test_emg_link.py": DEVICE_PROCESS + ", and the EMG stream's pace",
+    "test_fault_campaigns.py": THREADS + ", through a fault proxy",
+    "test_hil_bench.py": DEVICE_PROCESS + ", a bench process, and a link cut for seconds",
+    "test_host_link.py": THREADS,
+    "test_host_truth.py": DEVICE_PROCESS,
+    "test_hostile_peer.py": THREADS + " (two hosts on one device)",
+    "test_local_e2e.py": DEVICE_PROCESS + " (a local-mode walk, the host killed)",
+    "test_lsl.py": "LSL on loopback: stream discovery and clock offsets on real time",
+    "test_recording.py": SIGNALS + " (the console killed with -9 mid-stance)",
+    "test_rehastim2_client.py": "the RehaStim 2 emulator process and ScienceMode2's real timeouts",
+    "test_rehastim2_emulator.py": "the RehaStim 2 emulator process driven by pysciencemode",
+    "test_shutdown.py": SIGNALS + " (Ctrl-C and SIGTERM, seated and standing)",
+    "test_shutdown_pipes.py": SIGNALS + " (a pipe reader killed with the same signal)",
+    "test_stance_e2e.py": DEVICE_PROCESS + " (the standing controller on the device's EMG)",
+    "test_walker_e2e.py": DEVICE_PROCESS + " (walks through a pty)",
+}
