@@ -10,6 +10,7 @@ missing measurement from a low one."""
 
 from __future__ import annotations
 
+import logging
 import math
 from collections import Counter
 from collections.abc import Callable
@@ -19,6 +20,9 @@ from control.emg_gating import FatigueMonitor, GatingSettings, MWave
 from control.emg_stream import EmgGate
 from control.ptp_force import PtpForceFit
 from hal.emg_source import EmgBlock
+from hal.guard_log import GuardLog
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -57,6 +61,7 @@ class EmgMonitor:
         self.fatigue = FatigueMonitor()
         self.ptp_force = ptp_force
         self.counters: Counter[str] = Counter()
+        self._subscriber_guard = GuardLog(log, "an M-wave subscriber")
         self._subscribers: list[Subscriber] = []
 
     def subscribe(self, subscriber: Subscriber) -> Callable[[], None]:
@@ -80,6 +85,7 @@ class EmgMonitor:
                     subscriber(feature)
                 except Exception:
                     self.counters["subscriber_errors"] += 1
+                    self._subscriber_guard.failed()
         return out
 
     def _feature(self, wave: MWave) -> MWaveFeature:

@@ -39,6 +39,7 @@ stops reading: back-pressure falls on telemetry, never on the record."""
 from __future__ import annotations
 
 import json
+import logging
 import math
 import queue
 import threading
@@ -52,7 +53,10 @@ from control.errors import ControlError
 from control.realtime import helper_thread
 from hal import hardware_limits as hw
 from hal.deadline import Deadline
+from hal.guard_log import GuardLog
 from hal.protocol import Control, Handle
+
+log = logging.getLogger(__name__)
 
 CONTROLS = {"run", "swing", "lateral", "medial", "forward", "backward"}
 
@@ -192,6 +196,8 @@ class StdioIpc:
         self._flushed.wait(deadline.remaining_s())
 
     def serve(self, handle: Callable[[dict[str, Any]], None]) -> threading.Thread:
+        guard = GuardLog(log, "a loop command handler")
+
         def reader() -> None:
             for line in self.inp:
                 if not line.strip():
@@ -204,6 +210,7 @@ class StdioIpc:
                     # A bug in a handler must not take the command channel
                     # (and with it the console's e-stop) down.
                     self.send("error", detail=f"command failed: {exc!r}")
+                    guard.failed(line.strip()[:80])
             handle({"cmd": "owner_gone"})  # stdin closed: the console went away
 
         thread = helper_thread("loop-ipc", reader)

@@ -29,6 +29,7 @@ from hal.device_time import DeviceTimeUnwrapper
 from hal.emg_link import LinkEmgAssembler, LinkKind, stream_problem, suppressor_problem
 from hal.enums import member_or_none
 from hal.errors import CommandRejected, DeviceLost
+from hal.guard_log import GuardLog
 from hal.host_link import HostLink, LinkTiming
 from hal.link import LinkSettings, open_transport
 from hal.profile import HardwareProfile, default_hardware_profile
@@ -181,7 +182,9 @@ class StimulatorClient:
         self._unwrap = DeviceTimeUnwrapper()
         self._pulse_listeners: list[Callable[[PulseEvent], None]] = []
         self._walker_listeners: list[Callable[[WalkerReport], None]] = []
-        self._listener_failures = 0  # this client's subscribers (logged: _guarded)
+        # This client's subscribers: counted on the link and logged (rate-limited).
+        self._pulse_guard = GuardLog(log, "a PulseEvent listener")
+        self._walker_guard = GuardLog(log, "a WalkerReport listener")
         self._status_changed = threading.Condition()
         self.emg = LinkEmgAssembler(self._unwrap.unwrap)
         self.suppressor_report: dict[str, int] | None = None
@@ -632,7 +635,7 @@ class StimulatorClient:
                 host_rx_ns,
             )
             for listener in list(self._pulse_listeners):
-                self._guarded(listener, event)
+                self._guarded(self._pulse_guard, listener, event)
         elif msg.name == "ChannelStatus":
             self.channel_reports[int(s["channel"])] = ChannelReport(
                 int(s["channel"]),
@@ -651,25 +654,18 @@ class StimulatorClient:
                 host_rx_ns,
             )
             for wl in list(self._walker_listeners):
-                self._guarded(wl, walker)
+                self._guarded(self._walker_guard, wl, walker)
         with self._status_changed:
             self._status_changed.notify_all()
 
-    def _guarded(self, listener: Callable[[Any], object], event: object) -> None:
+    def _guarded(self, guard: GuardLog, listener: Callable[[Any], object], event: object) -> None:
         try:
             listener(event)
         except Exception:
-            # A subscriber's bug is counted and logged (the first time with
-            # its traceback, then every 1000th); the link and the others
-            # carry on. Counted only, an LSL pulse without its current went
-            # unseen through a whole HIL bench run.
+            # A subscriber's bug is counted and logged; the link and the
+            # others carry on.
             self.link.counters.bump("listener_errors")
-            self._listener_failures += 1
-            n = self._listener_failures
-            if n == 1:
-                log.exception("a %s listener failed (the link carries on)", type(event).__name__)
-            elif n % 1000 == 0:
-                log.error("%d listener failures so far (the link carries on)", n)
+            guard.failed()
 
     def wait_for(self, predicate: Callable[[StimulatorClient], bool], timeout_s: float) -> bool:
         """Wait until the telemetry satisfies ``predicate`` (checked on each message)."""

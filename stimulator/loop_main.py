@@ -31,6 +31,7 @@ from hal.configs import CONFIGS_DIR
 from hal.deadline import wait_until
 from hal.emg_source import EmgBlock
 from hal.errors import LinkError
+from hal.guard_log import GuardLog
 from hal.profile import HardwareProfile
 from hal.protocol import DeviceState, EStopSource, Phase
 from hal.walker import RawInput
@@ -250,14 +251,12 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
             try:
                 _telemetry(h)
             except Exception:
-                telemetry_errors[0] += 1
-                if telemetry_errors[0] == 1:
-                    log.exception("telemetry failed (the loop goes on)")
+                telemetry_guard.failed()
             if end.step(h):
                 return True
             return owner_gone.is_set() and h.state is WalkerState.STANDBY
 
-        telemetry_errors = [0]
+        telemetry_guard = GuardLog(log, "telemetry")
 
         def _telemetry(h: HostLoop) -> None:
             nonlocal next_telemetry_ns

@@ -32,6 +32,7 @@ from types import FrameType
 
 from control.loop import HostLoop
 from control.walker_fsm import WalkerState
+from hal.guard_log import GuardLog
 from hal.protocol import Control
 from hal.walker import InputEvent, InputEventKind
 from stimulator.safe_output import safe_print
@@ -56,6 +57,19 @@ class EndRequest:
     outcome: str | None = None
     notes: list[str] = field(default_factory=list)
     failures: int = 0  # steps that raised (logged); the sit-down went on
+    # A step fails on every tick until fixed: one traceback per interval, not 50 a second.
+    _step_guard: GuardLog = field(
+        default_factory=lambda: GuardLog(log, "ending the session: a sit-down step"),
+        init=False,
+        repr=False,
+        compare=False,
+    )
+    _say_guard: GuardLog = field(
+        default_factory=lambda: GuardLog(log, "ending the session: saying what happens"),
+        init=False,
+        repr=False,
+        compare=False,
+    )
 
     def request(self, why: str, signum: int | None = None) -> None:
         if self.why is None:
@@ -79,7 +93,7 @@ class EndRequest:
             return self._step(loop)
         except Exception:
             self.failures += 1
-            log.exception("ending the session (%s): a sit-down step failed", self.why)
+            self._step_guard.failed(self.why)
             started = self.started_s
             if started is None:
                 self.started_s = started = time.monotonic()
@@ -142,7 +156,7 @@ class EndRequest:
         try:
             self.say(text)
         except Exception:  # the words are lost, not the sit-down
-            log.exception("ending the session: could not say %r", text)
+            self._say_guard.failed(repr(text))
 
 
 @contextmanager

@@ -20,6 +20,7 @@ from control.loop import HostLoop
 from control.program import WalkingProgram
 from control.realtime import prepare_process
 from hal.errors import CommandError
+from hal.guard_log import GuardLog
 from hal.profile import HardwareProfile
 from stimulator.client import StimulatorClient
 from stimulator.limits import LimitError
@@ -128,14 +129,12 @@ def run_session(
                 if publisher is not None:
                     publisher.tick(h, stim)
             except Exception:
-                failures["record"] += 1
-                if failures["record"] == 1:
-                    logger.exception("the session record or LSL failed (the loop goes on)")
+                record_guard.failed()
             if end is not None and end.step(h):
                 return True
             return h.now_s() >= duration_s
 
-        failures = {"record": 0}
+        record_guard = GuardLog(logger, "the session record or LSL")
 
         stats = loop.run(until=until)
         loop.settle(1.0)

@@ -19,6 +19,7 @@ patient to the device's fallback."""
 from __future__ import annotations
 
 import json
+import logging
 import os
 import signal
 import subprocess
@@ -309,3 +310,25 @@ def test_a_sit_down_step_that_fails_is_tried_again_then_handed_over() -> None:
     end.started_s -= 60.0  # the sit-down's time is up
     assert end.step(loop) is True
     assert end.outcome == "sit-down not finished in time"
+
+
+def test_a_sit_down_step_failing_on_every_tick_logs_a_bounded_number_of_tracebacks(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """A step that fails on each tick (50 a second) is counted every time
+    but logged at most once per interval (hal.guard_log), with its traceback."""
+    end = EndRequest()
+    loop = _standing_loop()
+
+    def broken(_ev: Any) -> None:
+        raise RuntimeError("a bug on the sit-down path")
+
+    loop.fsm.on_event = broken
+    end.request("SIGTERM", signal.SIGTERM)
+    with caplog.at_level(logging.ERROR, logger="stimulator.session_end"):
+        for _ in range(200):
+            assert end.step(loop) is False
+    assert end.failures == 200
+    [record] = caplog.records
+    assert "a sit-down step failed (SIGTERM)" in record.getMessage()
+    assert record.exc_info is not None

@@ -15,6 +15,7 @@
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -22,6 +23,7 @@ from collections.abc import Callable
 from hal.counters import LinkCounters
 from hal.enums import member_or_none
 from hal.errors import CommandError, CommandTimeout, DeviceLost
+from hal.guard_log import GuardLog
 from hal.host_link import CommandRecord
 from hal.sciencemode2.commands import (
     ACK_OF,
@@ -35,6 +37,8 @@ from hal.sciencemode2.commands import (
 )
 from hal.sciencemode2.packet import Packet, PacketDecoder, encode
 from hal.streams import ByteStream, read_available
+
+log = logging.getLogger(__name__)
 
 CommandListener = Callable[[CommandRecord], None]
 
@@ -85,6 +89,7 @@ class ScienceModeLink:
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._command_listeners: list[CommandListener] = []
+        self._command_guard = GuardLog(log, "a RehaStim 2 command listener")
         self._error_listeners: list[Callable[[int], None]] = []
         self._init_listeners: list[Callable[[], None]] = []
 
@@ -188,6 +193,7 @@ class ScienceModeLink:
                 listener(record)
             except Exception:
                 self.counters.bump("command_listener_errors")
+                self._command_guard.failed()
 
     # -------------------------------------------------------------- receive
     def _rx_loop(self) -> None:

@@ -1,0 +1,54 @@
+"""A listener guard's failures are seen (logged with the traceback), and a
+flood of them logs a bounded number (hal.guard_log)."""
+
+from __future__ import annotations
+
+import logging
+
+import pytest
+
+from hal.guard_log import GuardLog
+
+log = logging.getLogger("tests.guard")
+
+
+class FakeClock:
+    def __init__(self) -> None:
+        self.now_s = 0.0
+
+    def __call__(self) -> float:
+        return self.now_s
+
+
+def fail_under(guard: GuardLog, context: str = "") -> None:
+    try:
+        raise ZeroDivisionError("a listener's bug")
+    except Exception:
+        guard.failed(context)
+
+
+def test_a_guarded_failure_is_logged_with_its_traceback(caplog: pytest.LogCaptureFixture) -> None:
+    guard = GuardLog(log, "a pulse listener")
+    with caplog.at_level(logging.ERROR, logger="tests.guard"):
+        fail_under(guard, "pulse 3")
+    [record] = caplog.records
+    assert "a pulse listener failed (pulse 3)" in record.getMessage()
+    assert record.exc_info is not None and record.exc_info[0] is ZeroDivisionError
+    assert guard.failures == 1
+
+
+def test_a_flood_logs_one_traceback_per_interval_and_counts_the_rest(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    clock = FakeClock()
+    guard = GuardLog(log, "a pulse listener", interval_s=10.0, clock_s=clock)
+    with caplog.at_level(logging.ERROR, logger="tests.guard"):
+        for _ in range(5000):  # 50 Hz for 100 s, failing each time
+            fail_under(guard)
+            clock.now_s += 0.02
+    assert guard.failures == 5000
+    assert 10 <= len(caplog.records) <= 11
+    assert all(r.exc_info is not None for r in caplog.records)
+    # The next traceback says how many were not shown.
+    assert "not shown since the last" in caplog.records[1].getMessage()
+    assert guard.suppressed < 500
