@@ -13,14 +13,12 @@ refuses to arm and says so, instead of guessing what the clinician stored."""
 
 from __future__ import annotations
 
-import contextlib
-import os
 import struct
-import tempfile
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
 
+from hal.atomic_file import write_atomic
 from hal.crc import crc32c
 
 MAGIC = b"FESNV"
@@ -99,14 +97,4 @@ class FileStore(MemoryStore):
 
     def _persist(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=self.path.name, dir=self.path.parent)
-        try:
-            with os.fdopen(fd, "wb") as out:
-                out.write(encode_store(self.regions))
-                out.flush()
-                os.fsync(out.fileno())
-            os.replace(tmp, self.path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
+        write_atomic(self.path, encode_store(self.regions))

@@ -14,9 +14,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import os
 import sys
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -34,6 +32,7 @@ from control.calibration import (
 )
 from control.muscle_model import RecruitmentCurve
 from control.ptp_force import FitError, PtpForceFit, fit_ptp_force
+from hal.atomic_file import write_atomic
 from hal.bench import BenchMuscle, bench_models, open_bench_muscle
 from hal.config_loader import ConfigError, load_model, validate_model
 from stimulator import exit_codes
@@ -183,16 +182,7 @@ def store(path: Path, channel: int, section: str, record: dict[str, Any], bench:
     # Refuse to store what would not load with the profile.
     with_calibration(profile, validate_model(PatientCalibration, doc, str(side)), str(side))
     text = CALIBRATION_HEADER.format(profile=path.name) + yaml.safe_dump(doc, sort_keys=False)
-    fd, tmp = tempfile.mkstemp(dir=side.parent, prefix=f".{side.name}.")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, side)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    write_atomic(side, text)
     return side
 
 

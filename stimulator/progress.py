@@ -31,8 +31,6 @@ from __future__ import annotations
 
 import datetime as dt
 import math
-import os
-import tempfile
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,6 +41,7 @@ import yaml
 from pydantic import Field, model_validator
 
 from hal import hardware_limits as hw
+from hal.atomic_file import write_atomic
 from hal.bench import BenchMuscle
 from hal.config_loader import ConfigError, FrozenModel, load_model, validate_model
 from stimulator.patient import ChannelSetup
@@ -251,16 +250,7 @@ def write_progress(path: Path, progress: TrainingProgress, profile_name: str) ->
     data = progress.model_dump(exclude_none=True)
     validate_model(TrainingProgress, data, str(path))
     text = HEADER.format(profile=profile_name) + yaml.safe_dump(data, sort_keys=False)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    write_atomic(path, text)
 
 
 def append_tests(profile: Path, patient_id: str, tests: Iterable[ProgressTest]) -> Path:

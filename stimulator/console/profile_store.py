@@ -13,6 +13,7 @@ import yaml
 
 from control.channel_plan import device_safety_config
 from control.program import WalkingProgram
+from hal.atomic_file import write_atomic
 from hal.config_loader import ConfigError, load_model, validate_model
 from hal.profile import HardwareProfile
 from hal.protocol import NackField
@@ -118,9 +119,7 @@ class ProfileStore:
         profile, why = self.check_profile(name, data)
         if profile is None:
             return None, why
-        tmp = path.with_suffix(".yaml.tmp")
-        tmp.write_text(yaml.safe_dump(data, sort_keys=False))
-        tmp.replace(path)
+        write_atomic(path, yaml.safe_dump(data, sort_keys=False))
         self.say(f"patient profile {name} saved")
         return profile, ""
 
