@@ -16,27 +16,20 @@ from collections.abc import Callable
 from importlib.metadata import entry_points
 from pathlib import Path
 from types import FrameType
+from typing import TYPE_CHECKING
 
-from control.program import WalkingProgram
-from hal.config_loader import ConfigError, load_model
-from hal.configs import CONFIGS_DIR
 from hal.errors import LinkError
-from hal.profile import HardwareProfile
-from hal.walker import WalkerScript
-from stimulator import (
-    bench,
-    calibrate,
-    capture_publisher,
-    config_check,
-    demo,
-    evaluation,
-    exit_codes,
-    hil_bench,
-    walk_demo,
-)
-from stimulator.patient import PatientProfile, load_patient
+from stimulator import exit_codes
+from stimulator.defaults import DEFAULT_HARDWARE, DEFAULT_PATIENT, DEFAULT_PROGRAM, DEFAULT_SCRIPT
 from stimulator.safe_output import safe_print, settle_output
-from stimulator.session_end import EndRequest, end_on_signals
+
+# Each subcommand imports what it runs when it runs (numpy, scipy, pydantic,
+# the host loop): ``fes --help`` and a mistyped option answer at once.
+if TYPE_CHECKING:
+    from control.program import WalkingProgram
+    from hal.profile import HardwareProfile
+    from hal.walker import WalkerScript
+    from stimulator.patient import PatientProfile
 
 PLUGIN_GROUP = "fes.cli_commands"
 
@@ -45,21 +38,17 @@ def _plugins() -> dict[str, object]:
     return {ep.name: ep for ep in entry_points(group=PLUGIN_GROUP)}
 
 
-DEFAULT_SCRIPT = CONFIGS_DIR / "walker" / "walk-then-stand.yaml"
-DEFAULT_PROGRAM = CONFIGS_DIR / "programs" / "standard-walk.yaml"
-
-
 def _session_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--hardware",
         type=Path,
-        default=demo.DEFAULT_HARDWARE,
+        default=DEFAULT_HARDWARE,
         help="hardware profile YAML (default: the 6-channel stimulator)",
     )
     p.add_argument(
         "--patient",
         type=Path,
-        default=demo.DEFAULT_PATIENT,
+        default=DEFAULT_PATIENT,
         help="patient profile YAML (default: the demo patient)",
     )
     p.add_argument(
@@ -73,12 +62,36 @@ def _session_args(p: argparse.ArgumentParser) -> None:
 def _load_session(
     args: argparse.Namespace,
 ) -> tuple[HardwareProfile, PatientProfile, WalkingProgram, WalkerScript]:
+    from control.program import WalkingProgram
+    from hal.config_loader import load_model
+    from hal.profile import HardwareProfile
+    from hal.walker import WalkerScript
+    from stimulator.patient import load_patient
+
     hardware = load_model(HardwareProfile, args.hardware)
     patient = load_patient(args.patient)
     patient.check_against(hardware, str(args.patient))
     program = load_model(WalkingProgram, args.program)
     script = load_model(WalkerScript, args.script)
     return hardware, patient, program, script
+
+
+def _evaluate_main(argv: list[str]) -> int:
+    from stimulator.evaluation import main as evaluate_main
+
+    return evaluate_main(argv)
+
+
+def _calibrate_main(argv: list[str]) -> int:
+    from stimulator.calibrate import main as calibrate_main
+
+    return calibrate_main(argv)
+
+
+def _capture_lsl_main(argv: list[str]) -> int:
+    from stimulator.capture_publisher import main as capture_main
+
+    return capture_main(argv)
 
 
 def _console_main(argv: list[str]) -> int:
@@ -178,11 +191,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="device address (default sim:serial: embedded virtual device)",
     )
     lim.add_argument(
-        "--hardware", type=Path, default=demo.DEFAULT_HARDWARE, help="hardware profile YAML"
+        "--hardware", type=Path, default=DEFAULT_HARDWARE, help="hardware profile YAML"
     )
-    lim.add_argument(
-        "--patient", type=Path, default=demo.DEFAULT_PATIENT, help="patient profile YAML"
-    )
+    lim.add_argument("--patient", type=Path, default=DEFAULT_PATIENT, help="patient profile YAML")
     lim.add_argument("--stance-s", type=float, default=2.0, help="how long to stand (s)")
 
     sub.add_parser("console", help="host loop + clinician web console", add_help=False)
@@ -261,12 +272,12 @@ def main(argv: list[str] | None = None) -> int:
 def _dispatch(argv: list[str]) -> int:
     plugins = _plugins()
     own = {
-        "evaluate": evaluation.main,
-        "calibrate": calibrate.main,
+        "evaluate": _evaluate_main,
+        "calibrate": _calibrate_main,
         "console": _console_main,
         "sessions": _sessions_main,
         "report": _report_main,
-        "capture-lsl": capture_publisher.main,
+        "capture-lsl": _capture_lsl_main,
         "program": _program_main,
         "progress": _progress_main,
     }
@@ -276,12 +287,20 @@ def _dispatch(argv: list[str]) -> int:
         plugin_main = plugins[argv[0]].load()  # type: ignore[attr-defined]
         return int(plugin_main(argv[1:]))
     args = build_parser().parse_args(argv)
+    from hal.config_loader import ConfigError
+
     try:
         if args.command == "config":
+            from stimulator import config_check
+
             return config_check.run(args.files)
         if args.command == "limits-demo":
+            from stimulator import demo
+
             return demo.run(args.link, args.hardware, args.patient, args.stance_s)
         if args.command == "demo":
+            from stimulator import walk_demo
+
             hardware, patient, program, script = _load_session(args)
             return walk_demo.run(
                 args.script,
@@ -295,6 +314,8 @@ def _dispatch(argv: list[str]) -> int:
                 args.hardware,
             )
         if args.command == "bench" and args.link:
+            from stimulator import hil_bench
+
             hardware, patient, program, script = _load_session(args)
             return hil_bench.run(
                 script,
@@ -310,6 +331,9 @@ def _dispatch(argv: list[str]) -> int:
                 args.estop_at,
             )
         if args.command == "bench":
+            from stimulator import bench
+            from stimulator.session_end import EndRequest, end_on_signals
+
             hardware, patient, program, script = _load_session(args)
             end = EndRequest(say=lambda text: safe_print(f"fes bench: {text}"))
             with end_on_signals(end):

@@ -21,21 +21,20 @@ from pathlib import Path
 from control.channel_plan import device_safety_config
 from control.program import load_program
 from hal.config_loader import load_model
-from hal.configs import CONFIGS_DIR
 from hal.deadline import Deadline
 from hal.errors import CommandError, CommandRejected
 from hal.profile import HardwareProfile
 from hal.protocol import DeviceState, EStopSource, Phase
 from stimulator.client import PulseEvent, StimulatorClient
+from stimulator.defaults import DEFAULT_HARDWARE as DEFAULT_HARDWARE  # re-exported
+from stimulator.defaults import DEFAULT_PATIENT as DEFAULT_PATIENT
+from stimulator.defaults import DEFAULT_PROGRAM
 from stimulator.dosimetry import dose
 from stimulator.limits import LimitError
 from stimulator.patient import ChannelSetup, channel_plans, load_patient
 from stimulator.safe_output import safe_print
 from stimulator.session_end import EndRequest, end_on_signals
 
-DEFAULT_HARDWARE = CONFIGS_DIR / "hardware" / "mizrahi-6ch.yaml"
-DEFAULT_PATIENT = CONFIGS_DIR / "patients" / "demo-patient.yaml"
-DEFAULT_PROGRAM = CONFIGS_DIR / "programs" / "standard-walk.yaml"
 RAMP_STEPS = 10
 
 

@@ -4,8 +4,10 @@ tell a wrong address from a bad file from an interrupted session."""
 from __future__ import annotations
 
 import sys
+from typing import TYPE_CHECKING
 
-from hal.config_loader import ConfigError
+if TYPE_CHECKING:  # pydantic stays out of commands that only need a code (fes --help)
+    from hal.config_loader import ConfigError
 
 OK = 0
 FAILED = 1  # ran, but a check failed, a fit was refused or a session was not as expected
