@@ -10,7 +10,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.optimize import curve_fit
 
 from control.errors import ControlError
 
@@ -60,6 +59,10 @@ def fit_ptp_force(
         raise FitError(
             f"force varies by only {np.ptp(x):.2f} of its initial value: a fatiguing run is needed"
         )
+    # scipy (about half a second of CPU) only for a fit: the loop and
+    # every command that merely holds a fit stay without it.
+    from scipy.optimize import curve_fit
+
     try:
         (a, b), cov = curve_fit(
             lambda xx, a, b: a * xx**b, x, y, p0=(1.0, 0.5), bounds=([1e-3, 1e-3], [10.0, 5.0])

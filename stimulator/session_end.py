@@ -29,13 +29,16 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from types import FrameType
+from typing import TYPE_CHECKING
 
-from control.loop import HostLoop
 from control.walker_fsm import WalkerState
 from hal.guard_log import GuardLog
 from hal.protocol import Control
 from hal.walker import InputEvent, InputEventKind
 from stimulator.safe_output import safe_print
+
+if TYPE_CHECKING:  # the loop (numpy, the controllers) is the caller's to import
+    from control.loop import HostLoop
 
 log = logging.getLogger(__name__)
 

@@ -1,0 +1,63 @@
+"""``fes --help`` answers at once: it loads none of a session's modules
+(scipy, numpy, pydantic, the host loop and its controllers, the link
+backends). Checked by what is imported, in a subprocess, not by a timing
+that a loaded machine would make flaky."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+HEAVY_PACKAGES = {"scipy", "numpy", "pydantic", "cantools", "can", "matplotlib", "serial"}
+HEAVY_MODULES = {
+    "control.loop",
+    "control.ptp_force",
+    "control.emg_monitor",
+    "control.program",
+    "stimulator.client",
+    "stimulator.session_end",
+    "hal.config_loader",
+}
+
+PROBE = """
+import json, sys
+from stimulator import entry
+sys.argv = ["fes"] + sys.argv[1:]
+try:
+    entry.main()
+except SystemExit:
+    pass
+sys.stdout.flush()
+sys.stderr.write(json.dumps(sorted(sys.modules)))
+"""
+
+
+def loaded_by(*args: str) -> tuple[str, set[str]]:
+    result = subprocess.run(
+        [sys.executable, "-c", PROBE, *args], capture_output=True, text=True, timeout=120
+    )
+    return result.stdout, set(json.loads(result.stderr.strip().splitlines()[-1]))
+
+
+def test_fes_help_imports_no_session_module() -> None:
+    out, modules = loaded_by("--help")
+    assert "usage: fes" in out and "limits-demo" in out
+    assert not {m for m in modules if m.split(".")[0] in HEAVY_PACKAGES}
+    assert not modules & HEAVY_MODULES
+
+
+def test_a_subcommands_help_imports_no_session_module() -> None:
+    out, modules = loaded_by("demo", "--help")
+    assert "--script" in out
+    assert not {m for m in modules if m.split(".")[0] in HEAVY_PACKAGES}
+    assert not modules & HEAVY_MODULES
+
+
+def test_the_session_end_module_leaves_the_loop_to_its_caller() -> None:
+    probe = "import json, sys, stimulator.session_end; print(json.dumps(sorted(sys.modules)))"
+    result = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True
+    )
+    modules = set(json.loads(result.stdout))
+    assert "control.loop" not in modules and "scipy" not in modules
