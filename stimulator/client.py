@@ -16,7 +16,6 @@ import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from types import TracebackType
 from typing import Any
 
 from control.device_watch import DeviceView
@@ -59,39 +58,13 @@ from stimulator.limits import (
     check_channel_number,
     check_setting,
 )
+from stimulator.stimulator_base import ChannelReport as ChannelReport  # re-exported
+from stimulator.stimulator_base import PulseEvent as PulseEvent
+from stimulator.stimulator_base import Stimulator
+from stimulator.stimulator_base import WalkerReport as WalkerReport
 
 log = logging.getLogger(__name__)
 NAME_PARTS = 4  # SlotName frames per slot (5 name bytes each)
-
-
-@dataclass(frozen=True)
-class ChannelReport:
-    channel: int
-    current_ma: float
-    ceiling_ma: float
-    pulse_width_us: int
-    frequency_hz: float
-    host_rx_ns: int
-
-
-@dataclass(frozen=True)
-class PulseEvent:
-    channel: int
-    current_ma: float
-    device_time_us: int
-    host_rx_ns: int
-
-
-@dataclass(frozen=True)
-class WalkerReport:
-    """A walker control's raw state as the device reported it (WalkerInput);
-    the loop conditions it into ``hal.walker.InputEvent``."""
-
-    handle: int
-    control: int
-    pressed: bool
-    device_time_us: int
-    host_rx_ns: int
 
 
 @dataclass(frozen=True)
@@ -154,7 +127,7 @@ def settings_from_profile(profile: HardwareProfile) -> LinkSettings:
     )
 
 
-class StimulatorClient:
+class StimulatorClient(Stimulator):
     """The application's handle on one of our stimulators (any address
     ``hal.link.open_transport`` accepts): typed commands checked against the
     hardware profile and the dose limits before they leave (``LimitError``),
@@ -163,29 +136,25 @@ class StimulatorClient:
     satisfies ``control.loop.Stimulator``; ``RehaStim2Client`` is its
     counterpart for a HASOMED RehaStim 2."""
 
+    link: HostLink
+
     def __init__(
         self,
         link: HostLink,
         hardware: HardwareProfile,
         electrode_areas_cm2: Mapping[int, float] | None = None,
     ) -> None:
+        super().__init__(link, hardware, electrode_areas_cm2)
         self.link = link
-        self.hardware = hardware
-        self.electrode_areas_cm2 = dict(electrode_areas_cm2 or {})
         r = hardware.ranges
         self._intent = {
             c: _ChannelIntent(max(200, r.pulse_width.min_us), max(20.0, r.frequency.min_hz))
             for c in range(1, hardware.channel_count + 1)
         }
-        self.channel_reports: dict[int, ChannelReport] = {}
-        self.warnings: list[str] = []
         self._unwrap = DeviceTimeUnwrapper()
-        self._pulse_listeners: list[Callable[[PulseEvent], None]] = []
-        self._walker_listeners: list[Callable[[WalkerReport], None]] = []
         # This client's subscribers: counted on the link and logged (rate-limited).
         self._pulse_guard = GuardLog(log, "a PulseEvent listener")
         self._walker_guard = GuardLog(log, "a WalkerReport listener")
-        self._status_changed = threading.Condition()
         self.emg = LinkEmgAssembler(self._unwrap.unwrap)
         self.suppressor_report: dict[str, int] | None = None
         self.safety_report: SafetyReport | None = None
@@ -242,20 +211,6 @@ class StimulatorClient:
                 if exc.code is not NackCode.NOT_OWNER or deadline.expired:
                     raise
             time.sleep(0.05)
-
-    def close(self) -> None:
-        self.link.close()
-
-    def __enter__(self) -> StimulatorClient:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # ------------------------------------------------------------ commands
     def set_channel(
@@ -483,10 +438,6 @@ class StimulatorClient:
         limits on its own."""
         return self.link.command(name, signals, strict=False)
 
-    def _warn(self, text: str) -> None:
-        log.warning(text)
-        self.warnings.append(text)
-
     # ----------------------------------------------------------- telemetry
     def ceiling_ma(self, channel: int) -> float:
         """The ceiling the device has stored: whichever is newer, its last report
@@ -497,15 +448,6 @@ class StimulatorClient:
         if report is not None and report.host_rx_ns > intent.ceiling_acked_ns:
             return report.ceiling_ma
         return intent.ceiling_ma
-
-    def reported_ma(self, channel: int) -> float | None:
-        """The output the device last reported for ``channel`` (None: no report yet)."""
-        report = self.channel_reports.get(channel)
-        return report.current_ma if report is not None else None
-
-    @property
-    def device_alive(self) -> bool:
-        return self.link.device_alive
 
     @property
     def session_lost(self) -> bool:
@@ -567,12 +509,6 @@ class StimulatorClient:
             return float("inf")
         return (time.monotonic_ns() - min(r.host_rx_ns for r in reports)) / 1e9
 
-    def require_liveness(self, max_age_s: float | None) -> None:
-        self.link.require_liveness(max_age_s)
-
-    def prove_alive(self) -> None:
-        self.link.prove_alive()
-
     def hand_over(self) -> None:
         """End the session: the device's own fallback takes the patient."""
         self.link.close_session()
@@ -581,12 +517,6 @@ class StimulatorClient:
     def device_state(self) -> DeviceState | None:
         status = self.link.last_status
         return DeviceState(int(status.signals["state"])) if status else None
-
-    def on_pulse(self, listener: Callable[[PulseEvent], None]) -> None:
-        self._pulse_listeners.append(listener)
-
-    def on_walker(self, listener: Callable[[WalkerReport], None]) -> None:
-        self._walker_listeners.append(listener)
 
     def _on_link_change(self, alive: bool) -> None:
         if alive:
@@ -597,8 +527,7 @@ class StimulatorClient:
                 f"DEVICE LOST: no valid status for {timeout_ms:.0f} ms on "
                 f"{self.link.transport.description}"
             )
-        with self._status_changed:
-            self._status_changed.notify_all()
+        self._notify()
 
     def _on_message(self, msg: Decoded, host_rx_ns: int) -> None:
         s = msg.signals
@@ -655,8 +584,7 @@ class StimulatorClient:
             )
             for wl in list(self._walker_listeners):
                 self._guarded(self._walker_guard, wl, walker)
-        with self._status_changed:
-            self._status_changed.notify_all()
+        self._notify()
 
     def _guarded(self, guard: GuardLog, listener: Callable[[Any], object], event: object) -> None:
         try:
@@ -666,14 +594,3 @@ class StimulatorClient:
             # others carry on.
             self.link.counters.bump("listener_errors")
             guard.failed()
-
-    def wait_for(self, predicate: Callable[[StimulatorClient], bool], timeout_s: float) -> bool:
-        """Wait until the telemetry satisfies ``predicate`` (checked on each message)."""
-        deadline = Deadline(timeout_s)
-        with self._status_changed:
-            while not predicate(self):
-                remaining = deadline.remaining_s()
-                if remaining <= 0:
-                    return False
-                self._status_changed.wait(min(remaining, 0.05))
-        return True

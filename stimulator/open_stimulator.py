@@ -1,10 +1,8 @@
-"""One entry point for every stimulator the host drives, chosen by address:
+"""One entry point for every stimulator the host drives, chosen by address
+(the schemes and their clients: ``stimulator.backends``):
 
-    rehastim2:<pyserial URL>   a HASOMED RehaStim 2 (ScienceMode2):
-                               rehastim2:/dev/ttyUSB0, rehastim2:COM4,
-                               rehastim2:socket://127.0.0.1:7001
-    anything else              our own protocol (StimulatorClient.open:
-                               serial:, can:, sim:, ...)
+    rehastim2:<pyserial URL>   a HASOMED RehaStim 2 (ScienceMode2)
+    anything else              our own protocol (serial:, can:, sim:, ...)
 
 The hardware profile must match: a RehaStim 2 needs a profile with a
 ``rehastim2`` section (configs/hardware/rehastim2.yaml), and such a profile
@@ -14,12 +12,10 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 
-from hal.errors import AddressError
-from hal.profile import HardwareProfile, default_hardware_profile
+from hal.profile import HardwareProfile
+from stimulator.backends import OpenRequest, open_backend
 from stimulator.client import StimulatorClient
 from stimulator.rehastim2_client import RehaStim2Client
-
-REHASTIM2_SCHEME = "rehastim2"
 
 AnyStimulator = StimulatorClient | RehaStim2Client
 
@@ -30,21 +26,4 @@ def open_stimulator(
     electrode_areas_cm2: Mapping[int, float] | None = None,
     allow_no_fallback: bool = False,
 ) -> AnyStimulator:
-    scheme, _, rest = address.partition(":")
-    if scheme == REHASTIM2_SCHEME:
-        if not rest:
-            raise AddressError(f"{address!r}: rehastim2:<serial port or pyserial URL>")
-        if hardware is None or hardware.rehastim2 is None:
-            name = hardware.name if hardware is not None else "default"
-            raise AddressError(
-                f"{address!r}: hardware profile {name!r} has no rehastim2 section "
-                "(use configs/hardware/rehastim2.yaml)"
-            )
-        return RehaStim2Client.open(rest, hardware, electrode_areas_cm2, allow_no_fallback)
-    hardware = hardware or default_hardware_profile()
-    if hardware.rehastim2 is not None:
-        raise AddressError(
-            f"hardware profile {hardware.name!r} describes a RehaStim 2: its address is "
-            f"rehastim2:PORT, not {address!r}"
-        )
-    return StimulatorClient.open(address, hardware, electrode_areas_cm2)
+    return open_backend(OpenRequest(address, hardware, electrode_areas_cm2, allow_no_fallback))

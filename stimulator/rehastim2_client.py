@@ -35,16 +35,14 @@ import logging
 import termios
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from types import TracebackType
 
 import serial
 
 from control.device_watch import DeviceView
 from hal import hardware_limits as hw
 from hal.attached_device import MuscleForces
-from hal.deadline import Deadline
 from hal.emg_source import EmgBlock
 from hal.errors import CommandError, CommandRejected, LinkOpenError, Refused
 from hal.profile import HardwareProfile
@@ -65,10 +63,10 @@ from hal.sciencemode2.commands import (
     start_data,
 )
 from hal.sciencemode2.link import ScienceModeLink
-from stimulator.client import ChannelReport, PulseEvent, WalkerReport
 from stimulator.dosimetry import DoseFigures, dose
 from stimulator.errors import StimulatorError
 from stimulator.limits import LimitError, check_ceiling, check_channel_number, check_setting
+from stimulator.stimulator_base import ChannelReport, Stimulator
 
 log = logging.getLogger(__name__)
 
@@ -118,11 +116,13 @@ def open_port(url: str) -> serial.Serial:
     return port
 
 
-class RehaStim2Client:
+class RehaStim2Client(Stimulator):
     """``control.loop.Stimulator`` for a HASOMED RehaStim 2 (ScienceMode2):
     the same calls as ``StimulatorClient``, mapped onto channel-list mode;
     what the device cannot do (stored ceilings, a staged fallback) is
     enforced on the host or refused (``NoFallbackError``)."""
+
+    link: ScienceModeLink
 
     def __init__(
         self,
@@ -133,10 +133,9 @@ class RehaStim2Client:
     ) -> None:
         if hardware.rehastim2 is None:
             raise ValueError(f"hardware profile {hardware.name!r} has no rehastim2 section")
+        super().__init__(link, hardware, electrode_areas_cm2)
         self.link = link
-        self.hardware = hardware
         self.channel_map = dict(hardware.rehastim2.channel_map)
-        self.electrode_areas_cm2 = dict(electrode_areas_cm2 or {})
         self.allow_no_fallback = allow_no_fallback
         r = hardware.ranges
         self._settings = {
@@ -146,17 +145,12 @@ class RehaStim2Client:
         self._ceilings = dict.fromkeys(self._settings, 0.0)
         self.roles: dict[int, Role] = dict.fromkeys(self._settings, Role.NONE)
         self.offsets_us: dict[int, int] = {}
-        self.channel_reports: dict[int, ChannelReport] = {}
         self.emg = _NoLinkEmg()
-        self.warnings: list[str] = []
         self.phase = Phase.STANDBY
         self._armed = False
         self._latched = False
         self._list_frequency_hz: dict[int, float] = {}
         self._lock = threading.RLock()
-        self._changed = threading.Condition()
-        self._pulse_listeners: list[Callable[[PulseEvent], None]] = []
-        self._walker_listeners: list[Callable[[WalkerReport], None]] = []
         link.on_stimulation_error(self._on_stimulation_error)
         link.on_init(self._on_device_init)
 
@@ -203,17 +197,6 @@ class RehaStim2Client:
             self.link.counters.bump("close_errors")
         finally:
             self.link.close()
-
-    def __enter__(self) -> RehaStim2Client:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
     # ------------------------------------------------------------ commands
     def set_ceiling(self, channel: int, ceiling_ma: float) -> None:
@@ -439,25 +422,9 @@ class RehaStim2Client:
         self._warn("DEVICE LOST: the RehaStim 2 sent Init again; it has stopped every output")
         self._notify()
 
-    def _warn(self, text: str) -> None:
-        log.warning(text)
-        self.warnings.append(text)
-
-    def _notify(self) -> None:
-        with self._changed:
-            self._changed.notify_all()
-
     # ----------------------------------------------------------- telemetry
     def ceiling_ma(self, channel: int) -> float:
         return self._ceilings[channel]
-
-    def reported_ma(self, channel: int) -> float | None:
-        report = self.channel_reports.get(channel)
-        return report.current_ma if report is not None else None
-
-    @property
-    def device_alive(self) -> bool:
-        return self.link.device_alive
 
     @property
     def device_state(self) -> DeviceState | None:
@@ -486,40 +453,18 @@ class RehaStim2Client:
         """None to give: ScienceMode2 keeps no heartbeat figures."""
         return {}
 
-    def require_liveness(self, max_age_s: float | None) -> None:
-        self.link.require_liveness(max_age_s)
-
-    def prove_alive(self) -> None:
-        self.link.prove_alive()
-
     def hand_over(self) -> None:
         """No fallback to hand over to: stop, as its watchdog would."""
         self._warn("no staged fallback on the RehaStim 2: stimulation stopped")
         self.disarm()
 
-    def on_pulse(self, listener: Callable[[PulseEvent], None]) -> None:
-        self._pulse_listeners.append(listener)
-
-    def on_walker(self, listener: Callable[[WalkerReport], None]) -> None:
-        self._walker_listeners.append(listener)
-
-    def set_emg_stream(self, channels: list[int], sample_rate_hz: int) -> None:
+    def set_emg_stream(self, channels: Sequence[int], sample_rate_hz: int) -> None:
         raise LimitError(
             "emg_channels", len(channels), "none: the RehaStim 2 has no EMG input (use --lsl-emg)"
         )
 
     def set_suppressor(self, blank_us: int, end_margin_us: int, enabled: bool = True) -> None:
         raise LimitError("suppressor_blank_us", blank_us, "none: the RehaStim 2 has no suppressor")
-
-    def wait_for(self, predicate: Callable[[RehaStim2Client], bool], timeout_s: float) -> bool:
-        deadline = Deadline(timeout_s)
-        with self._changed:
-            while not predicate(self):
-                remaining = deadline.remaining_s()
-                if remaining <= 0:
-                    return False
-                self._changed.wait(min(remaining, 0.05))
-        return True
 
 
 def _step_down(current_ma: float) -> float:

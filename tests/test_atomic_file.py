@@ -8,7 +8,6 @@ from pathlib import Path
 
 import pytest
 
-from hal import atomic_file
 from hal.atomic_file import write_atomic
 
 
@@ -31,7 +30,7 @@ def test_the_old_file_survives_a_failure_mid_write(
     def power_cut(_fd: int) -> None:  # the data is written, not yet on disk
         raise OSError(5, "Input/output error")
 
-    monkeypatch.setattr(atomic_file.os, "fsync", power_cut)
+    monkeypatch.setattr(os, "fsync", power_cut)
     with pytest.raises(OSError, match="Input/output"):
         write_atomic(path, "half a new calibration")
     assert path.read_text() == "the clinician's calibration\n"
@@ -47,7 +46,7 @@ def test_a_rename_that_fails_leaves_the_old_file_and_no_temporary(
     def refuse(_src: object, _dst: object) -> None:
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(atomic_file.os, "replace", refuse)
+    monkeypatch.setattr(os, "replace", refuse)
     with pytest.raises(PermissionError):
         write_atomic(path, b"new store")
     assert path.read_bytes() == b"old store"

@@ -33,7 +33,7 @@ def test_a_guarded_failure_is_logged_with_its_traceback(caplog: pytest.LogCaptur
         fail_under(guard, "pulse 3")
     [record] = caplog.records
     assert "a pulse listener failed (pulse 3)" in record.getMessage()
-    assert record.exc_info is not None and record.exc_info[0] is ZeroDivisionError
+    assert isinstance(record.exc_info, tuple) and record.exc_info[0] is ZeroDivisionError
     assert guard.failures == 1
 
 

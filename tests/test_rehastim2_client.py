@@ -29,6 +29,7 @@ from stimulator.limits import LimitError
 from stimulator.open_stimulator import open_stimulator
 from stimulator.patient import PatientProfile, channel_plans
 from stimulator.rehastim2_client import NoFallbackError, RehaStim2Client
+from stimulator.stimulator_base import Stimulator
 from tests.safety_configs import unused_config
 from tests.walker_fixtures import FAST
 
@@ -51,7 +52,7 @@ Device = tuple[RehaStim2Runner, str]
 
 def opened(address: str, allow: bool = False) -> RehaStim2Client:
     stim = open_stimulator(address, HARDWARE, allow_no_fallback=allow)
-    assert isinstance(stim, RehaStim2Client)
+    assert isinstance(stim, RehaStim2Client) and isinstance(stim, Stimulator)
     return stim
 
 
