@@ -27,6 +27,7 @@ stops reading: back-pressure falls on telemetry, never on the record."""
 from __future__ import annotations
 
 import json
+import logging
 import queue
 import threading
 import time
@@ -38,6 +39,9 @@ import numpy as np
 from control.ipc_commands import Command, IpcError, OwnerGone, parse_command
 from control.realtime import helper_thread
 from hal.deadline import Deadline
+from hal.guard_log import GuardLog
+
+log = logging.getLogger(__name__)
 
 STREAM_TYPES = frozenset({"telemetry", "pulse", "mwave"})
 _FLUSH = object()
@@ -117,6 +121,8 @@ class StdioIpc:
         self._flushed.wait(deadline.remaining_s())
 
     def serve(self, handle: Callable[[Command], None]) -> threading.Thread:
+        guard = GuardLog(log, "a loop command handler")
+
         def reader() -> None:
             for line in self.inp:
                 if not line.strip():
@@ -129,6 +135,7 @@ class StdioIpc:
                     # A bug in a handler must not take the command channel
                     # (and with it the console's e-stop) down.
                     self.send("error", detail=f"command failed: {exc!r}")
+                    guard.failed(line.strip()[:80])
             handle(OwnerGone())  # stdin closed: the console went away
 
         thread = helper_thread("loop-ipc", reader)
