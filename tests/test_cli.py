@@ -56,6 +56,10 @@ def test_demo_reports_an_unreachable_device() -> None:
     assert "Traceback" not in result.stderr
 
 
+@pytest.mark.realtime_flaky(
+    reason="the embedded device and the host loop on real time: a starved loop's sit-down "
+    "lags the device's output by more than the supervisor's 1 s"
+)
 def test_limits_demo_runs_on_the_simulated_stimulator() -> None:
     result = fes("limits-demo", "--stance-s", "0.5")
     assert result.returncode == 0, result.stdout + result.stderr
@@ -70,6 +74,7 @@ def test_demo_reports_an_unknown_address_scheme() -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.realtime_flaky(reason="a walk of the embedded device and the host loop on real time")
 def test_walker_demo_on_the_embedded_stimulator(tmp_path: Path) -> None:
     script = tmp_path / "walk.yaml"
     script.write_text(
@@ -97,6 +102,7 @@ def test_walker_demo_on_the_embedded_stimulator(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.realtime_flaky(reason="device, bench and host-loop processes over a pty on real time")
 def test_bench_report_over_a_pty(tmp_path: Path) -> None:
     script = tmp_path / "walk.yaml"
     script.write_text(
