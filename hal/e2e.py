@@ -271,6 +271,10 @@ class Freshness:
     def last_rx(self, stream: Hashable) -> int | None:
         return self._last_rx.get(stream)
 
+    def held_rx(self, stream: Hashable) -> tuple[int, ...]:
+        """The catch-up values held for the stream's next frame to confirm."""
+        return tuple(self._held_rx.get(stream, ()))
+
     def forget_rx(self) -> None:
         """Judge every stream's next frame as its first (the sender may have
         restarted its counters: a device reset, a new session); what this end

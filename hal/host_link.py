@@ -10,6 +10,19 @@ from then on every command and heartbeat is bound to the session
 reset) says so by sending its status session-less: ``session_lost`` is set
 and the listeners are told; a new ``connect`` opens a new session.
 
+Shape: a thin shell around a pure verifier. The receiver thread reads frames
+and hands each to ``receive``: ``hal.link_verifier`` judges it (single
+threaded, no I/O), the link counts and logs what it drops and dispatches
+what it accepts. The session's state (the verifier's receive side, the
+counters this end seals with, the commands waiting for acks) is swapped and
+read under one lock; a second one only queues commands behind each other.
+
+Time: everything the link times (ack waits, the heartbeat period, the
+device's liveness, the stamps it records) is read from ``clock`` (monotonic
+ns; ``time.monotonic_ns`` unless injected). The heartbeat is a step,
+``heartbeat_due(now)`` / ``tick(now)``, that the heartbeat thread calls, or a
+single-threaded simulated-time driver instead (``start(heartbeat_thread=False)``).
+
 Threads: one receiver, one heartbeat. Neither does any CPU-heavy work, so they
 coexist with a real-time loop in the same process (the GIL cost the blueprint
 measures comes from CPU-bound threads). A listener that raises is counted
@@ -27,17 +40,11 @@ from dataclasses import dataclass
 
 from hal.catalog import Decoded, load_catalog
 from hal.deadline import wait_until
-from hal.e2e import Check, Freshness, intact, seal
+from hal.e2e import Freshness, seal
 from hal.errors import CommandRejected, CommandTimeout
-from hal.protocol import (
-    DEVICE_TO_HOST,
-    PROTOCOL_VERSION,
-    SESSIONLESS,
-    NackCode,
-    NackField,
-)
-from hal.sequence import Verdict
-from hal.stream_pace import StreamPace
+from hal.link_clock import NsClock, wait_event
+from hal.link_verifier import Accepted, Dropped, LinkVerifier, ReceiveView
+from hal.protocol import PROTOCOL_VERSION, NackCode, NackField
 from hal.transport import FrameTransport
 
 Listener = Callable[[Decoded, int], None]
@@ -49,12 +56,6 @@ log = logging.getLogger(__name__)
 # flag again (a device-side flood cannot keep it from closing).
 RX_FRAMES_PER_PASS = 64
 HEARTBEAT_STREAM = "heartbeats"
-# A one-way outage longer than 127 frames of one stream (PulseSync at 300/s:
-# 0.4 s) would lose its place; look this many times 256 frames ahead.
-TELEMETRY_RESYNC_EPOCHS = 4
-# Session-less statuses (host link down) in a row that mean the device ended
-# our session; one could be a corrupt bound frame.
-SESSION_END_EVIDENCE = 2
 
 
 @dataclass(frozen=True)
@@ -116,30 +117,32 @@ class HostLink:
     heartbeat thread keeps the session alive only while the owner proves it
     is alive (``require_liveness`` / ``prove_alive``)."""
 
-    def __init__(self, transport: FrameTransport, timing: LinkTiming | None = None) -> None:
+    def __init__(
+        self,
+        transport: FrameTransport,
+        timing: LinkTiming | None = None,
+        clock: NsClock = time.monotonic_ns,
+    ) -> None:
         self.transport = transport
         self.catalog = load_catalog()
         self.counters = transport.counters
         self.timing = timing or LinkTiming()
-        self._session: Freshness | None = None
-        self._opening: Freshness | None = None
-        self._sessionless = Freshness()
-        # session-less statuses with the host link down heard in this session
-        self._evidence = Freshness()
-        self._unbound_status = 0
-        self._estop_id = self.catalog.frame_id("EmergencyStop")
-        # per device stream of this session: how fast it came (the catch-up's bound)
-        self._pace: dict[int, StreamPace] = {}
-        self._session_start_ns = time.monotonic_ns()
-        self._closing = False
+        self._clock = clock
+        # The session's state, read and swapped under this one lock: the
+        # verifier (what the receiver has heard), the counters this end
+        # seals with (session-less and the session's) and the commands that
+        # wait for acks.
+        self._lock = threading.Lock()
+        self._verifier = LinkVerifier(self.catalog, self.timing.max_stream_rate_hz, clock())
+        self._tx_sessionless = Freshness()
+        self._tx_session: Freshness | None = None
+        self._pending: dict[tuple[int, int], _Pending] = {}
         self.session_id: int | None = None
         self.session_lost = False
         # when the device last ended our session (monotonic ns; None: never)
         self.session_ended_ns: int | None = None
+        # One command exchange at a time (emergency_stop does not queue here).
         self._cmd_lock = threading.Lock()
-        self._seal_lock = threading.Lock()
-        self._pending: dict[tuple[int, int], _Pending] = {}
-        self._pending_lock = threading.Lock()
         self._challenge_wait: _ChallengeWait | None = None
         self._listeners: list[Listener] = []
         self._link_listeners: list[LinkListener] = []
@@ -150,16 +153,22 @@ class HostLink:
         self._threads: list[threading.Thread] = []
         self._last_status_ns: int | None = None
         self._liveness_ns: int | None = None
-        self._proof_ns = time.monotonic_ns()
+        self._proof_ns = clock()
         self._last_hb_sent_ns: int | None = None
+        self._next_beat_ns: int | None = None  # None: the first tick beats at once
         self.heartbeat_intervals_ns: deque[int] = deque(maxlen=20_000)
         self.device_alive = False
         self.last_status: Decoded | None = None
         self.lost_events: list[int] = []
 
     # ----------------------------------------------------------------- life
-    def start(self, connect: bool = True) -> HostLink:
-        for target, name in ((self._rx_loop, "link-rx"), (self._heartbeat_loop, "link-hb")):
+    def start(self, connect: bool = True, heartbeat_thread: bool = True) -> HostLink:
+        """Start the receiver and (``heartbeat_thread``) the heartbeat thread;
+        without it the owner calls ``tick`` when ``heartbeat_due``."""
+        loops = [(self._rx_loop, "link-rx")]
+        if heartbeat_thread:
+            loops.append((self._heartbeat_loop, "link-hb"))
+        for target, name in loops:
             thread = threading.Thread(target=target, name=name, daemon=True)
             thread.start()
             self._threads.append(thread)
@@ -169,13 +178,13 @@ class HostLink:
 
     @property
     def has_session(self) -> bool:
-        return self._session is not None
+        return self._tx_session is not None
 
     @property
     def next_command_freshness(self) -> int:
         """The freshness the next command will carry (benches and tests that
         replay frames need it)."""
-        session = self._session
+        session = self._tx_session
         if session is None:
             return 0
         return session.peek_tx(COMMAND_STREAM)
@@ -191,22 +200,47 @@ class HostLink:
             signals = {"challenge": challenge, "protocol_version": PROTOCOL_VERSION}
             # The device's ack is sealed for the session it opens: check
             # frames against it while it is being opened.
-            self._opening = session
+            with self._lock:
+                self._verifier.begin_opening(challenge)
             try:
                 ack = self._exchange_sealed(
                     "SessionOpen", signals, 1 + self.timing.max_retries, 1, session
                 )
-            finally:
-                self._opening = None
-            with self._seal_lock:
-                self._session, self.session_id, self.session_lost = session, challenge, False
-                self._unbound_status = 0
-                self._evidence = Freshness()
-                # Whatever the device sent session-less before is history.
-                self._sessionless.forget_rx()
-                self._pace, self._session_start_ns = {}, time.monotonic_ns()
+            except BaseException:
+                with self._lock:
+                    self._verifier.end_opening()
+                raise
+            with self._lock:
+                self._open(session)
         self._tell_session(True)
         return ack
+
+    def adopt_session(
+        self,
+        session_id: int,
+        started_ns: int | None = None,
+        positions: Mapping[int, int] | None = None,
+    ) -> None:
+        """Bench and test hook: take a session opened by other means (a test
+        that drove the handshake itself, a replayed capture) as this link's,
+        as ``connect`` does once the device acked SessionOpen. ``started_ns``:
+        when it opened (the link's clock; the catch-up's bound counts from
+        it); ``positions``: frame id -> the freshness each device stream was
+        last heard at. No listener is told."""
+        with self._lock:
+            self._open(Freshness(session_id), started_ns, positions)
+
+    def _open(
+        self,
+        session: Freshness,
+        started_ns: int | None = None,
+        positions: Mapping[int, int] | None = None,
+    ) -> None:
+        """Under the lock: the session this end seals for and reads for, at once."""
+        assert session.session_id is not None
+        started = self._clock() if started_ns is None else started_ns
+        self._verifier.open_session(session.session_id, started, positions)
+        self._tx_session, self.session_id, self.session_lost = session, session.session_id, False
 
     def _hello(self) -> int:
         """Connect until the device answers with a challenge for our nonce."""
@@ -218,12 +252,12 @@ class HostLink:
             frame_id, packed = self.catalog.pack(
                 "Connect", {"host_nonce": wait.nonce, "protocol_version": PROTOCOL_VERSION}
             )
-            with self._seal_lock:
-                frame = frame_id, self._sessionless.seal(frame_id, packed)
+            with self._lock:
+                frame = frame_id, self._tx_sessionless.seal(frame_id, packed)
             wait.counter = frame[1][1]
             self._challenge_wait = wait
             self._send_frame(frame)
-            answered = wait.done.wait(self.timing.ack_timeout_s)
+            answered = wait_event(wait.done, self.timing.ack_timeout_s, self._clock)
             self._challenge_wait = None
             # A challenge for our nonce wins over a refusal: on a shared bus
             # another node's refused Connect may carry our counter byte too.
@@ -237,16 +271,22 @@ class HostLink:
     def close(self) -> None:
         """End the session (the device then needs no heartbeat timeout to
         free itself for the next host) and the link."""
-        if self._session is not None and self.device_alive:
-            self._closing = True  # what follows the ack comes session-less
+        if self._tx_session is not None and self.device_alive:
+            with self._lock:
+                self._verifier.set_closing(True)  # what follows the ack comes session-less
             try:
                 self.command("CloseSession", {"reason": 0})
             except (CommandRejected, CommandTimeout):
                 self.counters.bump("close_errors")
-            with self._seal_lock:
+            with self._lock:
                 # Ended by us: what follows comes session-less, as it should.
-                self._session, self.session_id = None, None
+                self._end_session()
         self.abandon()
+
+    def _end_session(self) -> None:
+        """Under the lock: no session to seal for or read for."""
+        self._verifier.end_session()
+        self._tx_session, self.session_id = None, None
 
     def abandon(self) -> None:
         """Stop and close without telling the device: what a host that dies
@@ -295,9 +335,7 @@ class HostLink:
             outcome, code, fld = "timeout", "", ""
         else:
             outcome, code, fld = "ack", "ACK", ""
-        record = CommandRecord(
-            name, dict(signals), seq, outcome, code, fld, sent_ns, time.monotonic_ns()
-        )
+        record = CommandRecord(name, dict(signals), seq, outcome, code, fld, sent_ns, self._clock())
         for listener in list(self._command_listeners):
             try:
                 listener(record)
@@ -314,7 +352,7 @@ class HostLink:
         value outside its catalog range through (bench and test use only)."""
         with self._cmd_lock:
             return self._exchange_sealed(
-                name, signals, 1 + self.timing.max_retries, 1, self._session, strict
+                name, signals, 1 + self.timing.max_retries, 1, self._tx_session, strict
             )
 
     def emergency_stop(self, source: int) -> Decoded:
@@ -331,7 +369,7 @@ class HostLink:
     def _exchange(
         self, name: str, signals: Mapping[str, float | int], attempts: int, copies: int = 1
     ) -> Decoded:
-        return self._exchange_sealed(name, signals, attempts, copies, self._session)
+        return self._exchange_sealed(name, signals, attempts, copies, self._tx_session)
 
     def _seal_command(
         self,
@@ -341,15 +379,15 @@ class HostLink:
         strict: bool = True,
     ) -> tuple[int, bytes, int]:
         frame_id, packed = self.catalog.pack(name, signals, strict)
-        with self._seal_lock:
+        with self._lock:
             if name == "EmergencyStop":
                 # Its own alive counter (never judged) and, with a session,
                 # the session bound in: the device reports whose stop it was.
-                counter = self._sessionless.next_tx(frame_id)
+                counter = self._tx_sessionless.next_tx(frame_id)
                 sid = session.session_id if session is not None else None
                 return frame_id, seal(frame_id, packed, counter, sid), counter
             if session is None:
-                counter = self._sessionless.next_tx(frame_id)
+                counter = self._tx_sessionless.next_tx(frame_id)
                 return frame_id, seal(frame_id, packed, counter), counter
             counter = session.next_tx(COMMAND_STREAM)
             return frame_id, seal(frame_id, packed, counter, session.session_id), counter
@@ -372,7 +410,7 @@ class HostLink:
             # two session-less statuses told it so) or another host owns it.
             unbound = frame_id, seal(frame_id, data, counter)
             frames = [(frame_id, data) if i % 2 == 0 else unbound for i in range(max(copies, 2))]
-        sent_ns = time.monotonic_ns()
+        sent_ns = self._clock()
         try:
             ack = self._await_ack(name, signals, frames, counter, attempts)
         except (CommandRejected, CommandTimeout) as exc:
@@ -401,7 +439,7 @@ class HostLink:
         frame_id = frames[0][0]
         key = (frame_id, counter & 0xFF)
         pending = _Pending(frame_id, counter, threading.Event())
-        with self._pending_lock:
+        with self._lock:
             self._pending[key] = pending
         try:
             for attempt in range(attempts):
@@ -409,7 +447,7 @@ class HostLink:
                     self.counters.bump("retries")
                 for frame in frames:
                     self._send_frame(frame)
-                if pending.done.wait(self.timing.ack_timeout_s):
+                if wait_event(pending.done, self.timing.ack_timeout_s, self._clock):
                     break
             else:
                 self.counters.bump("ack_timeouts")
@@ -418,7 +456,7 @@ class HostLink:
                     f"{self.timing.ack_timeout_s * 1000:.0f} ms"
                 )
         finally:
-            with self._pending_lock:
+            with self._lock:
                 self._pending.pop(key, None)
         ack = pending.ack
         assert ack is not None
@@ -433,11 +471,11 @@ class HostLink:
         """From now on a heartbeat goes out only if ``prove_alive`` was called
         within ``max_age_s`` (None: always, for tools without a loop): the
         heartbeat says the host's control loop runs, not just this thread."""
-        self._proof_ns = time.monotonic_ns()
+        self._proof_ns = self._clock()
         self._liveness_ns = None if max_age_s is None else int(max_age_s * 1e9)
 
     def prove_alive(self) -> None:
-        self._proof_ns = time.monotonic_ns()
+        self._proof_ns = self._clock()
 
     def heartbeat_summary(self) -> dict[str, float]:
         """Intervals between heartbeats sent (the sender's jitter, not the link's losses)."""
@@ -451,16 +489,17 @@ class HostLink:
     def close_session(self) -> None:
         """End the session and keep listening (a host that hands a standing
         patient over to the device's fallback)."""
-        if self._session is None:
+        if self._tx_session is None:
             return
-        self._closing = True
+        with self._lock:
+            self._verifier.set_closing(True)
         try:
             self.command("CloseSession", {"reason": 1})
         finally:
-            with self._seal_lock:
-                self._session, self.session_id = None, None
+            with self._lock:
+                self._end_session()
                 self.session_lost = True
-            self._closing = False
+                self._verifier.set_closing(False)
 
     def pause_heartbeat(self) -> None:
         """Bench/test hook: behave like a hung host (stop heartbeats, keep listening)."""
@@ -469,43 +508,58 @@ class HostLink:
     def resume_heartbeat(self) -> None:
         self._heartbeat_paused.clear()
 
-    def send_heartbeat(self) -> None:
+    def send_heartbeat(self, now_ns: int | None = None) -> None:
         """One heartbeat bound to the session (none without a session: the
         device would not count it)."""
-        session = self._session
+        session = self._tx_session
         if session is None:
             return
-        now = time.monotonic_ns()
+        now = self._clock() if now_ns is None else now_ns
         frame_id, packed = self.catalog.pack(
             "HostHeartbeat", {"host_time_ms": (now // 1_000_000) & 0xFFFFFFFF}
         )
-        with self._seal_lock:
+        with self._lock:
             data = session.seal(frame_id, packed, HEARTBEAT_STREAM)
         self._send_frame((frame_id, data))
         if self._last_hb_sent_ns is not None:
             self.heartbeat_intervals_ns.append(now - self._last_hb_sent_ns)
         self._last_hb_sent_ns = now
 
-    def _heartbeat_loop(self) -> None:
+    def heartbeat_due(self, now_ns: int) -> bool:
+        """Whether ``tick`` is due at ``now_ns`` (the link's clock)."""
+        return self._next_beat_ns is None or now_ns >= self._next_beat_ns
+
+    def tick(self, now_ns: int) -> None:
+        """One heartbeat period's step at ``now_ns``: the heartbeat (withheld
+        while the owner does not prove it is alive, none while paused) and
+        the device's liveness (lost once its status is older than the
+        device timeout). The heartbeat thread calls it each period; a
+        simulated-time driver may call it instead, when ``heartbeat_due``."""
         period_ns = int(self.timing.heartbeat_period_s * 1e9)
         timeout_ns = int(self.timing.device_timeout_s * 1e9)
-        deadline = time.monotonic_ns()
+        now = now_ns
+        if self._next_beat_ns is None:
+            self._next_beat_ns = now
+        liveness = self._liveness_ns
+        stalled = liveness is not None and now - self._proof_ns > liveness
+        if stalled:
+            self.counters.bump("heartbeats_withheld")
+            self._last_hb_sent_ns = None  # a withheld beat is not jitter
+        elif not self._heartbeat_paused.is_set():
+            self.send_heartbeat(now)
+        last = self._last_status_ns
+        if self.device_alive and (last is None or now - last > timeout_ns):
+            self._set_alive(False, now)
+        self._next_beat_ns += period_ns
+        if self._next_beat_ns < now:  # we fell behind (suspended): do not burst
+            self._next_beat_ns = now + period_ns
+
+    def _heartbeat_loop(self) -> None:
+        self._next_beat_ns = None
         while not self._stop.is_set():
-            now = time.monotonic_ns()
-            liveness = self._liveness_ns
-            stalled = liveness is not None and now - self._proof_ns > liveness
-            if stalled:
-                self.counters.bump("heartbeats_withheld")
-                self._last_hb_sent_ns = None  # a withheld beat is not jitter
-            elif not self._heartbeat_paused.is_set():
-                self.send_heartbeat()
-            last = self._last_status_ns
-            if self.device_alive and (last is None or now - last > timeout_ns):
-                self._set_alive(False, now)
-            deadline += period_ns
-            if deadline < now:  # we fell behind (suspended): do not burst
-                deadline = now + period_ns
-            self._stop.wait(max(deadline - time.monotonic_ns(), 0) / 1e9)
+            self.tick(self._clock())
+            assert self._next_beat_ns is not None
+            self._stop.wait(max(self._next_beat_ns - self._clock(), 0) / 1e9)
 
     def _set_alive(self, alive: bool, now_ns: int) -> None:
         self.device_alive = alive
@@ -516,183 +570,55 @@ class HostLink:
             self._guarded(lambda listener=listener: listener(alive))  # type: ignore[misc]
 
     # ------------------------------------------------------------- receive
-    def _accept(self, frame_id: int, data: bytes, now_ns: int | None = None) -> Decoded | None:
-        """The frame as a message if it passes its end-to-end check and is new;
-        otherwise counted under why it was dropped. ``now_ns``: when it
-        arrived (monotonic; tests pass their own clock)."""
-        now = time.monotonic_ns() if now_ns is None else now_ns
-        if not self.catalog.is_known(frame_id):
-            self.counters.bump("unknown_ids")
+    def receive(self, frame_id: int, data: bytes, now_ns: int | None = None) -> Decoded | None:
+        """One frame from the device, as the receiver thread hands it on:
+        judged by the verifier (hal/link_verifier.py), counted under why it
+        was dropped, or dispatched (acks to the command waiting for them,
+        telemetry to the listeners). The message if it was used. ``now_ns``:
+        when it arrived (the link's clock unless given)."""
+        now = self._clock() if now_ns is None else now_ns
+        with self._lock:
+            verdict = self._verifier.accept(frame_id, data, now)
+            ended = isinstance(verdict, Accepted) and verdict.ended_session is not None
+            if ended:
+                # The verifier dropped the session the frame was judged in:
+                # stop sealing for it in the same step.
+                self._tx_session, self.session_id, self.session_lost = None, None, True
+                self.session_ended_ns = self._clock()
+        if isinstance(verdict, Dropped):
+            self._count_drop(frame_id, verdict)
             return None
-        name = self.catalog.name_of(frame_id)
-        if name not in DEVICE_TO_HOST:
-            self.counters.bump("wrong_direction")
-            return None
-        if len(data) != 8:
-            self.counters.bump("length_errors")
-            return None
-        session = self._session
-        bound = (
-            [s for s in (session, self._opening) if s is not None]
-            if name not in SESSIONLESS
-            else []
-        )
-        pace = self._pace_of(frame_id) if session is not None and bound else None
-        # A new reading must be at least as far on as the frames that arrived
-        # and failed since the stream was last read (hal/stream_pace.py).
-        min_new = pace.min_new(now, self._session_start_ns) if pace is not None else 0
-        # A frame that verifies session-less too may only continue a bound
-        # stream, never skip ahead on it (hal/e2e.py max_lost): the device's
-        # session-less acks (another host's refused Connect, our e-stop's
-        # session-less copy) verify bound 1 in 256.
-        sessionless_ok = intact(frame_id, data)
-        for candidate in bound:
-            check = candidate.check(
-                frame_id,
-                data,
-                min_ahead=min_new if candidate is session else 0,
-                max_lost=0 if sessionless_ok else None,
-            )
-            if check.verdict is not None:
-                if pace is not None and candidate is session and check.verdict is not Verdict.NEW:
-                    pace.missed(data[1])
-                return self._bound(frame_id, data, name, check, now)
-        in_session = session is not None and not self._closing
-        if name == "SessionChallenge" or in_session:
-            # Judged by its CRC alone, its counter never: a challenge is
-            # matched by our fresh nonce (a device that reset restarts its
-            # counters, and must still be heard); in a session, reading a
-            # session-less frame must not move the session-less state, or one
-            # corrupt frame that passes the 8-bit check (1 in 256) puts the
-            # host's window ahead of the device's genuine statuses.
-            if sessionless_ok:
-                return self._unbound(frame_id, data, name, session if in_session else None)
-        else:
-            check = self._sessionless.check(frame_id, data)
-            if check.verdict is not None:
-                return self._judged(
-                    frame_id, data, check.verdict, check.freshness, check.lost, False
-                )
-        # Last, the catch-up after a one-way outage (each try costs
-        # another 1-in-256 chance of a wrong frame passing).
-        # A value found so is held until the stream's next frame confirms
-        # it; the frame that found it is dropped (hal/e2e.py).
-        if pace is not None:
-            pace.missed(data[1])
-        for candidate in bound:
-            paced = pace is not None and candidate is session
-            caught_up = candidate.check(
-                frame_id,
-                data,
-                resync_epochs=(
-                    TELEMETRY_RESYNC_EPOCHS if pace is None or pace.may_catch_up() else 0
-                ),
-                max_ahead=(pace.max_ahead(now, self._session_start_ns) if paced and pace else None),
-                min_ahead=min_new if paced else 0,
-            )
-            if caught_up.verdict is not None:
-                self.counters.bump("resyncs")
-                return self._bound(frame_id, data, name, caught_up, now)
-            if caught_up.held:
-                self.counters.bump("resyncs_held")
-                return None
-        self.counters.bump("e2e_crc_errors")
-        return None
-
-    def _pace_of(self, frame_id: int) -> StreamPace:
-        pace = self._pace.get(frame_id)
-        if pace is None:
-            pace = self._pace[frame_id] = StreamPace(self.timing.max_stream_rate_hz)
-        return pace
-
-    def _unbound(
-        self, frame_id: int, data: bytes, name: str, session: Freshness | None
-    ) -> Decoded | None:
-        """A session-less frame whose CRC verified, judged without its counter
-        (``session``: the one the host held when the frame arrived)."""
-        if session is None:  # a SessionChallenge before a session
-            return self._judged(frame_id, data, Verdict.NEW, data[1], 0, False)
-        try:
-            msg = self.catalog.unpack(frame_id, data, data[1], False)
-        except ValueError:
-            self.counters.bump("decode_errors")
-            return None
-        if name == "DeviceStatus" and not int(msg.signals["host_link_ok"]):
-            # The device saying it ended the session (heartbeat timeout, a
-            # reset): two in a row, the second newer than the first, with no
-            # new bound status between, end it. Counted from this session's
-            # first such status, so a device that reset and restarted its
-            # counters at 0 is believed within two status periods.
-            check = self._evidence.check(frame_id, data)
-            if check.verdict is Verdict.STALE:
-                # Behind the first one heard: that one was forged, corrupt or
-                # sent before a reset. Count again from this one, so two
-                # genuine statuses in a row always end the session.
-                self._evidence = Freshness()
-                check = self._evidence.check(frame_id, data)
-                self._unbound_status = 0
-            if check.verdict is Verdict.NEW:
-                self._unbound_status += 1
-                if self._unbound_status >= SESSION_END_EVIDENCE:
-                    self._device_ended_session(session)
-                    self._sessionless.accept(frame_id, check.freshness)
-                    self.counters.bump("frames_rx")
-                    return msg
-            elif check.verdict is not None:
-                self.counters.bump(check.verdict.value)
-        elif name == "CommandAck" and int(msg.signals["acked_id"]) == self._estop_id:
-            # The ack of an EmergencyStop copy sent session-less (the device
-            # had ended our session): the stop must not look unanswered.
-            self.counters.bump("frames_rx")
-            return msg
-        self.counters.bump("unbound_in_session")
-        return None
-
-    def _bound(
-        self, frame_id: int, data: bytes, name: str, check: Check, now_ns: int
-    ) -> Decoded | None:
-        if check.verdict is Verdict.NEW:
-            self._pace_of(frame_id).heard(now_ns, check.freshness)
-            if name == "DeviceStatus":
-                # Only a new status proves the session lives: a duplicate or
-                # a replayed old one between the device's session-less
-                # statuses must not hide the session's end.
-                self._unbound_status = 0
-                self._evidence = Freshness()
-        return self._judged(frame_id, data, check.verdict, check.freshness, check.lost, True)
-
-    def _judged(
-        self,
-        frame_id: int,
-        data: bytes,
-        verdict: Verdict | None,
-        freshness: int,
-        lost: int,
-        bound: bool,
-    ) -> Decoded | None:
-        if verdict is not Verdict.NEW:
-            self.counters.bump(verdict.value if verdict is not None else "e2e_crc_errors")
-            return None
-        if lost:
-            self.counters.bump("lost_frames", lost)
-        try:
-            msg = self.catalog.unpack(frame_id, data, freshness, bound)
-        except ValueError:
-            self.counters.bump("decode_errors")
-            return None
+        if ended:
+            self.counters.bump("sessions_lost")
+            self._tell_session(False)
+        if verdict.resynced:
+            self.counters.bump("resyncs")
+        if verdict.lost:
+            self.counters.bump("lost_frames", verdict.lost)
         self.counters.bump("frames_rx")
-        return msg
+        self._dispatch(verdict.message, now)
+        return verdict.message
 
-    def _device_ended_session(self, session: Freshness) -> None:
-        with self._seal_lock:
-            # Only the session the evidence was heard in: a connect() that
-            # opened a new one meanwhile (another thread) keeps it.
-            if self._session is not session:
-                return
-            self._session, self.session_id, self.session_lost = None, None, True
-            self.session_ended_ns = time.monotonic_ns()
-        self.counters.bump("sessions_lost")
-        self._tell_session(False)
+    def _count_drop(self, frame_id: int, dropped: Dropped) -> None:
+        if dropped.resynced:
+            self.counters.bump("resyncs")
+        if dropped.lost:
+            self.counters.bump("lost_frames", dropped.lost)
+        if dropped.also is not None:
+            self.counters.bump(dropped.also.value)
+        self.counters.bump(dropped.reason.value)
+        log.debug("host link: frame 0x%03X dropped (%s)", frame_id, dropped.reason.name)
+
+    def receive_view(self) -> ReceiveView:
+        """The receive state, frozen: the session and where each stream was
+        last read (benches and tests)."""
+        with self._lock:
+            return self._verifier.view()
+
+    def stream_rate_hz(self, frame_id: int) -> float | None:
+        """How fast the session's stream of ``frame_id`` arrived (None: not known)."""
+        with self._lock:
+            return self._verifier.stream_rate_hz(frame_id)
 
     def _rx_loop(self) -> None:
         while not self._stop.is_set():
@@ -712,7 +638,7 @@ class HostLink:
             # from the device side must not keep the receiver from closing.
             handled = 0
             while frame is not None and handled < RX_FRAMES_PER_PASS:
-                self._guarded(lambda frame=frame: self._on_frame(*frame))  # type: ignore[misc]
+                self._guarded(lambda frame=frame: self.receive(*frame))  # type: ignore[misc]
                 handled += 1
                 try:
                     frame = self.transport.recv(0.0)
@@ -721,13 +647,9 @@ class HostLink:
                     log.exception("host link: the transport's receive raised")
                     frame = None
             if frame is not None:
-                self._guarded(lambda frame=frame: self._on_frame(*frame))  # type: ignore[misc]
+                self._guarded(lambda frame=frame: self.receive(*frame))  # type: ignore[misc]
 
-    def _on_frame(self, frame_id: int, data: bytes) -> None:
-        now = time.monotonic_ns()
-        msg = self._accept(frame_id, data, now)
-        if msg is None:
-            return
+    def _dispatch(self, msg: Decoded, now: int) -> None:
         if msg.name == "CommandAck":
             self._on_ack(msg)
             return
@@ -758,7 +680,7 @@ class HostLink:
             wait.done.set()
             return
         key = (acked_id, int(msg.signals["acked_seq"]))
-        with self._pending_lock:
+        with self._lock:
             pending = self._pending.get(key)
         if pending is None:
             self.counters.bump("unmatched_acks")

@@ -8,7 +8,7 @@ why it matters and how it was fixed, and the test now pins the fix. Each
 ``test_withstands_*`` pins an attack the code withstood. Every test is
 seeded and the whole file runs in a few seconds.
 
-The host is built without a transport and fed with ``_accept`` (the pattern
+The host is built without a transport and fed with ``receive`` (the pattern
 of tests/test_e2e_catch_up.py); the device is driven with real frames
 (tests/firmware_driver.py)."""
 
@@ -63,7 +63,7 @@ def _feed(link: HostLink, out: list[Tx]) -> int:
     statuses = 0
     for tx in out:
         statuses += tx.name == "DeviceStatus"
-        link._accept(*tx.frame)
+        link.receive(*tx.frame)
     return statuses
 
 
@@ -71,11 +71,11 @@ def _statuses_until_session_end(d: Driver, link: HostLink, limit_us: int = 8_000
     """Session-less DeviceStatus (host link down) the device sends, no
     heartbeats coming, until the host sees its session end."""
     sent, t0 = 0, d.now_us
-    while link._session is not None and d.now_us - t0 < limit_us:
+    while link.has_session and d.now_us - t0 < limit_us:
         d.now_us += 5_000
         for tx in d.fw.tick(d.now_us):
             sent += tx.name == "DeviceStatus" and not tx.signals["host_link_ok"]
-            link._accept(*tx.frame)
+            link.receive(*tx.frame)
     return sent
 
 
@@ -168,7 +168,7 @@ def test_fault_two_bit_error_in_a_bound_frame_is_not_detected() -> None:
     fid, data = _sealed("ChannelStatus", 1001, rng)
     raw = bytearray(data)
     raw[0] ^= 1 << 1  # CRC bit 1, with id bit 0: 0x190 ChannelStatus -> 0x191 SuppressorStatus
-    msg = link._accept(fid ^ 1, bytes(raw))
+    msg = link.receive(fid ^ 1, bytes(raw))
     if msg is not None:
         problems.append(f"host used a 2-bit-corrupted ChannelStatus as {msg.name}")
     assert not problems, problems
@@ -229,7 +229,7 @@ def test_fault_a_repeated_bit_error_is_used_once_the_hold_has_found_it() -> None
         bit = int(rng.integers(16, 80))  # a payload or CRC bit: the id stays
         first = _sealed(name, last + 1, rng)
         link = _host_in_session({first[0]: last})  # not heard for an hour: unbounded
-        assert link._accept(*_flipped(*first, bit)) is None
+        assert link.receive(*_flipped(*first, bit)) is None
         if link.counters["resyncs_held"]:
             cases.append((name, last, bit))
             if len(cases) == 6:
@@ -242,16 +242,16 @@ def test_fault_a_repeated_bit_error_is_used_once_the_hold_has_found_it() -> None
         now = 0
         for freshness in range(last - 40, last + 1):  # 2 s heard at its pace
             now += period_ns
-            assert link._accept(*_sealed(name, freshness, rng), now) is not None
+            assert link.receive(*_sealed(name, freshness, rng), now) is not None
         used = []
         for freshness in range(last + 1, last + 1101):  # then the bit sticks
             now += period_ns
-            msg = link._accept(*_flipped(*_sealed(name, freshness, rng), bit), now)
+            msg = link.receive(*_flipped(*_sealed(name, freshness, rng), bit), now)
             if msg is not None:
                 used.append((freshness, msg.counter, msg.bound))
-            if link._session is None:
+            if not link.has_session:
                 break
-        if link._session is None:
+        if not link.has_session:
             # A stuck bit that clears host_link_ok: 1 in 256 of those frames
             # also verify session-less, and two such in a row read as the
             # device ending the session. The host then hands the patient to
@@ -263,9 +263,9 @@ def test_fault_a_repeated_bit_error_is_used_once_the_hold_has_found_it() -> None
         # the bit clears: 1 100 frames failed, so the stream had lost its
         # place; it is caught up (held, then confirmed) on its second frame
         now += period_ns
-        assert link._accept(*_sealed(name, last + 1101, rng), now) is None, name
+        assert link.receive(*_sealed(name, last + 1101, rng), now) is None, name
         now += period_ns
-        back = link._accept(*_sealed(name, last + 1102, rng), now)
+        back = link.receive(*_sealed(name, last + 1102, rng), now)
         assert back is not None and back.counter == last + 1102, name
 
 
@@ -291,10 +291,10 @@ def test_fault_one_replayed_frame_blocks_the_catch_up_for_good() -> None:
     used = []
     for i in range(1, 1000):
         genuine = _status(1000 + 600 + i)
-        if link._accept(*genuine) is not None:
+        if link.receive(*genuine) is not None:
             used.append(i)
         if i < 800:
-            link._accept(*replayed)  # the replayer stops after 800 frames
+            link.receive(*replayed)  # the replayer stops after 800 frames
     assert used, (
         f"no genuine status used in 999 (the last 200 with no replay at all): "
         f"{link.counters.snapshot()}"
@@ -304,7 +304,7 @@ def test_fault_one_replayed_frame_blocks_the_catch_up_for_good() -> None:
 def test_fault_session_end_is_missed_for_seconds_after_a_device_reset() -> None:
     """A device reset (watchdog, brown-out) restarts its session-less
     counters at 0, but the host judges session-less frames against the 8-bit
-    values it heard before its session (``HostLink._sessionless`` is created
+    values it heard before its session (the host's session-less state was created
     once and never forgotten). A device that had sent 100 session-less
     statuses before the host connected (5 s on) and resets mid-session sends
     statuses 0, 1, 2...: the host takes them as stale (delta 156..255) and
@@ -327,7 +327,7 @@ def test_fault_session_end_is_missed_for_seconds_after_a_device_reset() -> None:
         _feed(link, d.send(_connect(d, nonce)))
     sid = d.open_session(nonce=4)
     _feed(link, d.sent[-2:])
-    link._session, link.session_id = Freshness(sid), sid
+    link.adopt_session(sid)
     _feed(link, d.advance(1_000_000))
     d.fw = Firmware(d.fw.profile, d.fw.store, reset_reason=ResetReason.WATCHDOG)
     d.session = None
@@ -336,7 +336,7 @@ def test_fault_session_end_is_missed_for_seconds_after_a_device_reset() -> None:
     for nonce in range(10, 20):
         out = d.send(_connect(d, nonce))
         challenge = next(tx for tx in out if tx.name == "SessionChallenge")
-        if link._accept(*challenge.frame) is not None:
+        if link.receive(*challenge.frame) is not None:
             break
         lost_challenges += 1
     assert (statuses, lost_challenges) == (2, 0), (
@@ -363,10 +363,10 @@ def test_fault_a_dropped_session_less_frame_delays_the_next_session_end() -> Non
     d.advance(200_000, None)  # session-less statuses before the host connects
     link = HostLink(_NoWire())  # type: ignore[arg-type]
     _feed(link, d.sent)
-    device_counter = link._sessionless.last_rx(STATUS)
+    device_counter = link.receive_view().sessionless_position(STATUS)
     assert device_counter is not None
     sid = d.open_session()
-    link._session, link.session_id = Freshness(sid), sid
+    link.adopt_session(sid)
     burst = None
     while burst is None:
         for tx in d.advance(50_000):
@@ -375,8 +375,8 @@ def test_fault_a_dropped_session_less_frame_delays_the_next_session_end() -> Non
                 raw = bytearray(data)
                 raw[0] = seal(fid, raw, raw[1])[0]  # the CRC byte hit, nothing else
                 burst = fid, bytes(raw)
-            link._accept(fid, data)
-    assert link._accept(*burst) is None  # dropped, as it should be
+            link.receive(fid, data)
+    assert link.receive(*burst) is None  # dropped, as it should be
     statuses = _statuses_until_session_end(d, link)
     assert statuses == 2, (
         f"{statuses} session-less statuses until the host saw the session end "
@@ -385,7 +385,7 @@ def test_fault_a_dropped_session_less_frame_delays_the_next_session_end() -> Non
 
 
 def test_fault_a_duplicate_bound_status_resets_the_session_end_evidence() -> None:
-    """``HostLink._bound`` sets the session-less evidence count back to 0 for
+    """The host's bound reading set the session-less evidence count back to 0 for
     any bound DeviceStatus that verifies, also a DUPLICATE or STALE one that is
     then dropped. A bound status delivered twice (a duplicated frame, a gateway
     that re-sends its buffer after the device reset) or replayed (no session
@@ -395,18 +395,18 @@ def test_fault_a_duplicate_bound_status_resets_the_session_end_evidence() -> Non
     device's fallback. Fixed: only a NEW bound DeviceStatus resets the count."""
     link = _host_in_session({STATUS: 500})
     old_bound = _status(498)  # heard before: stale now
-    assert link._accept(*_status(501)) is not None
+    assert link.receive(*_status(501)) is not None
     for counter in range(40, 60):  # the device ended the session
-        link._accept(*_status(counter, session=None))
-        link._accept(*old_bound)
-    assert link._session is None, (
+        link.receive(*_status(counter, session=None))
+        link.receive(*old_bound)
+    assert not link.has_session, (
         f"20 session-less statuses did not end the session: {link.counters.snapshot()}"
     )
 
 
 def test_fault_an_emergency_stop_of_a_session_that_just_ended_is_dropped() -> None:
     """The host seals its e-stop bound to the session it believes it has
-    (``HostLink._seal_command``) and the device honours an e-stop only if it
+    (``HostLink.emergency_stop``) and the device honours an e-stop only if it
     verifies for its *current* owner's session or session-less
     (``Firmware._emergency_stop_frame``). Between the device ending the
     session (heartbeat timeout: a host that stalled 250 ms) and the host
@@ -425,7 +425,8 @@ def test_fault_an_emergency_stop_of_a_session_that_just_ended_is_dropped() -> No
     assert d.session is not None
     timing = LinkTiming(ack_timeout_s=0.001, max_retries=2)
     host = HostLink(_ToDevice(d), timing)  # type: ignore[arg-type]
-    host._session, host.session_id = Freshness(d.session.session_id), d.session.session_id
+    assert d.session.session_id is not None
+    host.adopt_session(d.session.session_id)
     d.advance(300_000, heartbeat_every_us=None)  # the host stalled: the device ended the session
     assert d.fw.session is None and d.fw.state is DeviceState.FALLBACK_HOLD
     with contextlib.suppress(CommandTimeout):
@@ -438,7 +439,7 @@ def test_fault_an_emergency_stop_of_a_session_that_just_ended_is_dropped() -> No
     # Its ack came session-less, and the host (still believing in its
     # session) takes it: the stop does not look unanswered.
     acks = [tx for tx in host.transport.answers if tx.name == "CommandAck"]  # type: ignore[attr-defined]
-    taken = [host._accept(*tx.frame) for tx in acks]
+    taken = [host.receive(*tx.frame) for tx in acks]
     assert any(m is not None and m.name == "CommandAck" for m in taken), acks
 
 
@@ -527,6 +528,14 @@ def test_withstands_replays_and_commands_of_other_sessions_and_non_owners() -> N
     assert d.fw.counts["commands_applied"] == before
 
 
+def _holding(first: tuple[int, bytes], last: int, bit: int) -> HostLink:
+    """A host that heard the stream up to ``last`` an hour ago, then
+    ``first`` with ``bit`` flipped (the catch-up value it found, if any, held)."""
+    link = _host_in_session({first[0]: last})
+    link.receive(*_flipped(*first, bit))
+    return link
+
+
 def test_withstands_two_different_single_bit_errors_on_consecutive_frames() -> None:
     """A wrong hold from one single-bit flip is not confirmed by a frame with
     a different single-bit flip (their sum is a 2-bit error within HD 4), nor
@@ -538,22 +547,21 @@ def test_withstands_two_different_single_bit_errors_on_consecutive_frames() -> N
         last = int(rng.integers(0, 1 << 20))
         bit = int(rng.integers(16, 80))
         first, second = _sealed(name, last + 1, rng), _sealed(name, last + 2, rng)
-        link = _host_in_session({first[0]: last})
-        link._accept(*_flipped(*first, bit))
+        link = _holding(first, last, bit)
         if not link.counters["resyncs_held"]:
             continue
         held += 1
-        session = link._session
-        assert session is not None
-        state = (dict(session._last_rx), dict(session._held_rx))
+        state = link.receive_view()
+        assert state.held
         for other in range(16, 80):
             if other == bit:
                 continue
-            session._last_rx, session._held_rx = dict(state[0]), dict(state[1])
-            assert link._accept(*_flipped(*second, other)) is None, (name, last, bit, other)
-        session._last_rx, session._held_rx = dict(state[0]), dict(state[1])
-        ok = link._accept(*second)
-        assert ok is not None and ok.counter == last + 2 and session._held_rx == {}
+            link = _holding(first, last, bit)
+            assert link.receive_view() == state
+            assert link.receive(*_flipped(*second, other)) is None, (name, last, bit, other)
+        link = _holding(first, last, bit)
+        ok = link.receive(*second)
+        assert ok is not None and ok.counter == last + 2 and link.receive_view().held == ()
         if held == 6:
             break
     assert held == 6
@@ -571,12 +579,12 @@ def test_withstands_random_injection_and_old_frames_during_the_catch_up() -> Non
     old = [_status(v) for v in range(1800, 2001, 10)]
     first_used = None
     for i in range(1, 60):
-        if link._accept(*_status(2000 + 700 + i)) is not None and first_used is None:
+        if link.receive(*_status(2000 + 700 + i)) is not None and first_used is None:
             first_used = i
         for _ in range(4):
             junk = bytes(rng.integers(0, 256, 8, dtype=np.uint8))
-            link._accept(STATUS, junk)
-        link._accept(*old[i % len(old)])
+            link.receive(STATUS, junk)
+        link.receive(*old[i % len(old)])
     assert first_used is not None and first_used <= 6, (first_used, link.counters.snapshot())
 
 
@@ -589,13 +597,13 @@ def test_withstands_a_single_forged_session_end_and_needs_two_in_a_row() -> None
     the threat model counts with e-stop and jamming as a denial anyone can
     cause.)"""
     link = _host_in_session({STATUS: 100})
-    link._accept(*_status(10, session=None))
-    assert link._session is not None
-    assert link._accept(*_status(101)) is not None
-    link._accept(*_status(11, session=None))
-    assert link._session is not None
-    link._accept(*_status(12, session=None))
-    assert link._session is None and link.session_lost
+    link.receive(*_status(10, session=None))
+    assert link.has_session
+    assert link.receive(*_status(101)) is not None
+    link.receive(*_status(11, session=None))
+    assert link.has_session
+    link.receive(*_status(12, session=None))
+    assert not link.has_session and link.session_lost
 
 
 def test_withstands_a_replayed_session_open_and_replayed_heartbeats() -> None:
@@ -623,9 +631,9 @@ def test_withstands_stale_and_duplicate_telemetry() -> None:
     handed on, and the stream is not moved."""
     link = _host_in_session({STATUS: 5000})
     for back in (1, 2, 64, 127, 128, 200, 255, 256, 257, 512, 1024):
-        verdict_before = link._session.last_rx(STATUS) if link._session else None
-        assert link._accept(*_status(5000 - back)) is None, back
-        assert link._session is not None and link._session.last_rx(STATUS) == verdict_before
-    assert link._accept(*_status(5000)) is None  # a duplicate
-    assert link._accept(*_status(5001)) is not None
+        verdict_before = link.receive_view().position(STATUS)
+        assert link.receive(*_status(5000 - back)) is None, back
+        assert link.has_session and link.receive_view().position(STATUS) == verdict_before
+    assert link.receive(*_status(5000)) is None  # a duplicate
+    assert link.receive(*_status(5001)) is not None
     assert link.counters["stale"] >= 4 and link.counters["duplicates"] == 1

@@ -1,7 +1,7 @@
 """A second hostile review of the link's end-to-end protection, at a5a1834:
 hal/e2e.py, the pace bound of hal/stream_pace.py, the host's reading in
-hal/host_link.py (``_accept``, ``_unbound``, ``_bound``, ``_hello``) and the
-device's in sim/firmware.py.
+hal/host_link.py (then ``_accept``, ``_unbound``, ``_bound``, ``_hello``; now
+hal/link_verifier.py) and the device's in sim/firmware.py.
 
 Each ``test_fault_*`` failed on that code: its docstring says what was wrong,
 why it matters for the patient, how often (measured) and the fix proposed;
@@ -12,24 +12,26 @@ pinned by tests/test_e2e_attack.py and tests/test_e2e_catch_up.py are not
 repeated. Everything is seeded; the file runs in a few seconds.
 
 Patterns as there: a HostLink without transport fed with
-``_accept(frame_id, data, now_ns)`` on the test's own clock (a session opened
+``receive(frame_id, data, now_ns)`` on the test's own clock (a session opened
 at t = 0), the device driven with real frames (tests/firmware_driver.py)."""
 
 from __future__ import annotations
 
 import itertools
-import threading
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
+import hal.host_link
 import sim.firmware
 from hal.catalog import Decoded, load_catalog
 from hal.counters import LinkCounters
-from hal.e2e import Freshness, intact, seal
+from hal.e2e import intact, seal
 from hal.errors import CommandRejected, CommandTimeout
-from hal.host_link import HostLink, LinkTiming, _ChallengeWait, _Pending
+from hal.host_link import HostLink, LinkTiming
+from hal.link_verifier import Accepted, LinkVerifier
 from hal.protocol import DeviceState, NackCode, Phase, ResetReason
 from sim.device_session import COMMAND_STREAM, Challenge, new_challenge
 from sim.firmware import Firmware, Tx
@@ -46,11 +48,11 @@ MS = 1_000_000  # ns
 OFF = {"channel": 3, "current_ma": 0.0, "pulse_width_us": 300, "frequency_hz": 20}
 
 
-def _host(session_id: int) -> HostLink:
-    """A host in a session that opened at t = 0 on the test's clock."""
+def _host(session_id: int, last: dict[int, int] | None = None) -> HostLink:
+    """A host in a session that opened at t = 0 on the test's clock, its
+    streams heard up to ``last``."""
     link = HostLink(_NoWire())  # type: ignore[arg-type]
-    link._session, link.session_id = Freshness(session_id), session_id
-    link._session_start_ns = 0
+    link.adopt_session(session_id, 0, last)
     return link
 
 
@@ -58,7 +60,7 @@ def _feed(link: HostLink, out: list[Tx], now_ns: int) -> list[Decoded]:
     """The device's frames handed to the host; the messages it used."""
     used = []
     for tx in out:
-        msg = link._accept(*tx.frame, now_ns)
+        msg = link.receive(*tx.frame, now_ns)
         if msg is not None:
             used.append(msg)
     return used
@@ -111,8 +113,10 @@ class _Wire:
         self.reach = True
         self.extra: list[Frame] = []
         self.replay: list[Frame] = []
+        self.sent: list[Frame] = []  # ours, as sent
 
     def send(self, frame_id: int, data: bytes) -> None:
+        self.sent.append((frame_id, bytes(data)))
         out: list[Tx] = []
         if self.reach:
             out = self.driver.send((frame_id, bytes(data)))
@@ -120,9 +124,9 @@ class _Wire:
                 out = self.driver.send(frame) + out
         if self.link is not None:
             for tx in out:
-                self.link._on_frame(*tx.frame)
+                self.link.receive(*tx.frame)
             for frame in self.replay:
-                self.link._on_frame(*frame)
+                self.link.receive(*frame)
 
 
 # ===================================================================== faults
@@ -170,7 +174,7 @@ def test_fault_a_session_less_ack_moves_the_hosts_ack_window(
         for _ in range(10):
             out = d.send(d.frame("SetChannel", OFF))
             dropped += sum(
-                tx.name == "CommandAck" and link._accept(*tx.frame, 0) is None for tx in out
+                tx.name == "CommandAck" and link.receive(*tx.frame, 0) is None for tx in out
             )
         if dropped:
             hit.append((trial, f"{sid:08x}", dropped, d.fw.counts["commands_applied"] - applied))
@@ -200,14 +204,16 @@ def test_a_refusal_for_another_host_does_not_move_a_session_being_opened() -> No
                 found = sid, data
                 break
     sid, data = found
-    link = HostLink(_NoWire())  # type: ignore[arg-type]
-    link._opening = opening = Freshness(sid)
-    link._accept(ack_id, data, 0)
-    assert opening.last_rx(ack_id) is None, "the refusal moved the opening session's acks"
+    verifier = LinkVerifier(catalog, LinkTiming().max_stream_rate_hz, 0)
+    verifier.begin_opening(sid)
+    verifier.accept(ack_id, data, 0)
+    assert verifier.view().opening_position(ack_id) is None, (
+        "the refusal moved the opening session's acks"
+    )
     ok = {"acked_id": 0x0F2, "acked_seq": 0, "code": 0}
     _, packed = catalog.pack("CommandAck", ok)
-    msg = link._accept(ack_id, seal(ack_id, packed, 0, sid), 0)
-    assert msg is not None and msg.bound
+    verdict = verifier.accept(ack_id, seal(ack_id, packed, 0, sid), 0)
+    assert isinstance(verdict, Accepted) and verdict.message.bound
 
 
 def test_fault_a_pause_in_a_stream_makes_its_pace_too_low_for_the_catch_up(
@@ -255,10 +261,10 @@ def test_fault_a_pause_in_a_stream_makes_its_pace_too_low_for_the_catch_up(
     after = _run(d, link, 8_000_000)
     statuses = sum(m.name == "DeviceStatus" for m in after)
     pulses = sum(m.name == "PulseSync" for m in after)
-    pace = link._pace[PULSE].frames_per_s()
+    pace = link.stream_rate_hz(PULSE)
     assert statuses > 100  # the link is back: the device's status is read
     assert pulses > 0, (
-        f"PulseSync never read in 8 s after a 2 s outage (640 sent; host pace {pace:.1f}/s; "
+        f"PulseSync never read in 8 s after a 2 s outage (640 sent; host pace {pace}/s; "
         f"{link.counters.snapshot()})"
     )
 
@@ -301,7 +307,7 @@ def test_fault_a_stream_never_heard_has_no_bound_on_its_readings() -> None:
         for f in range(frames):
             now = 12_500_000 * (f + 1)
             raw = _flipped(*_pulse(f, f * 12_500), bit)
-            msg = link._accept(*raw, now)
+            msg = link.receive(*raw, now)
             if msg is not None:
                 used.append(
                     (f, msg.counter, msg.signals["current_ma"], msg.signals["device_time_us"])
@@ -337,16 +343,15 @@ def test_fault_failed_arrivals_that_verify_stale_are_not_counted() -> None:
     add."""
     epoch = 8 * 100 + 4  # ...100
     last = 256 * epoch - 100
-    link = _host_in_session({STATUS: last - 41}, silent_s=0.0)
-    link._session_start_ns = 0
+    link = _host(SESSION, {STATUS: last - 41})
     now = 0
     for freshness in range(last - 40, last + 1):  # 2 s at 20 frames/s
         now += 50 * MS
-        assert link._accept(*_status(freshness), now) is not None
+        assert link.receive(*_status(freshness), now) is not None
     used = []
     for freshness in range(last + 1, last + 401):  # the bit sticks
         now += 50 * MS
-        msg = link._accept(*_flipped(*_status(freshness), 71), now)
+        msg = link.receive(*_flipped(*_status(freshness), 71), now)
         if msg is not None:
             used.append((freshness, msg.counter, msg.signals["estop_source"]))
     assert not used, (
@@ -390,17 +395,17 @@ def test_fault_frames_injected_after_an_outage_keep_the_stream_lost() -> None:
         now, freshness = 0, 0
         for _ in range(heard):
             now += 50 * MS
-            assert link._accept(*_status(freshness), now) is not None
+            assert link.receive(*_status(freshness), now) is not None
             freshness += 1
         now, freshness = now + lost * 50 * MS, freshness + lost  # the outage
         rx = link.counters["frames_rx"]
         for _ in range(burst):  # one burst, replayed from an old session
-            link._accept(*_status(int(rng.integers(0, 3000)), session=0x0BAD5EED), now)
+            link.receive(*_status(int(rng.integers(0, 3000)), session=0x0BAD5EED), now)
         assert link.counters["frames_rx"] == rx  # none of them was used
         used = 0
         for _ in range(1200):  # 60 s of the genuine stream
             now += 50 * MS
-            used += link._accept(*_status(freshness), now) is not None
+            used += link.receive(*_status(freshness), now) is not None
             freshness += 1
         if not used:
             problems.append(f"{case}: no genuine status read in 60 s after the burst")
@@ -410,7 +415,7 @@ def test_fault_frames_injected_after_an_outage_keep_the_stream_lost() -> None:
 def test_fault_one_forged_status_hides_the_session_end_for_128_periods() -> None:
     """The two session-less statuses that end a session are judged by the
     8-bit rule against the *first* one heard since the last new bound status
-    (``HostLink._evidence``). One session-less status with host_link_ok 0 and
+    (the host's session-end evidence). One session-less status with host_link_ok 0 and
     a counter up to 127 ahead of the device's (forged: the device's
     session-less counter is public before the session; or a corrupt frame
     passing the session-less check with that bit, or the device's own last
@@ -427,11 +432,11 @@ def test_fault_one_forged_status_hides_the_session_end_for_128_periods() -> None
     can anyway), not hide the end."""
     device_counter = 100
     link = _host_in_session({STATUS: 500})
-    assert link._accept(*_status(501)) is not None
-    link._accept(*_status((device_counter + 127) % 256, session=None))  # the one forged frame
+    assert link.receive(*_status(501)) is not None
+    link.receive(*_status((device_counter + 127) % 256, session=None))  # the one forged frame
     statuses = 0
-    while link._session is not None and statuses < 300:  # the device ends the session
-        link._accept(*_status((device_counter + statuses) % 256, session=None))
+    while link.has_session and statuses < 300:  # the device ends the session
+        link.receive(*_status((device_counter + statuses) % 256, session=None))
         statuses += 1
     assert statuses <= 3, f"the session end was seen after {statuses} session-less statuses"
 
@@ -460,18 +465,16 @@ def test_fault_a_device_reset_after_the_session_ended_hides_its_statuses(
     _fix_challenge(monkeypatch, 0x71D2E04B)
     d = Driver()
     link = HostLink(_NoWire())  # type: ignore[arg-type]
-    link._session_start_ns = 0
     while d.now_us < 3_000_000:  # the host listens before its session
         d.now_us += 5_000
         _feed(link, d.fw.tick(d.now_us), d.now_us * 1000)
     sid = d.open_session()
-    link._session, link.session_id = Freshness(sid), sid  # what connect() does
-    link._sessionless.forget_rx()
+    link.adopt_session(sid, 0)  # what connect() does
     _run(d, link, 500_000)
-    while link._session is not None and d.now_us < 10_000_000:  # the host stalls
+    while link.has_session and d.now_us < 10_000_000:  # the host stalls
         d.now_us += 5_000
         _feed(link, d.fw.tick(d.now_us), d.now_us * 1000)
-    assert link._session is None and d.fw.session is None
+    assert not link.has_session and d.fw.session is None
     for _ in range(100):  # 0.5 s session-less, heard
         d.now_us += 5_000
         _feed(link, d.fw.tick(d.now_us), d.now_us * 1000)
@@ -496,7 +499,7 @@ def test_fault_a_device_reset_after_the_session_ended_hides_its_statuses(
 def test_fault_another_nodes_connect_refusal_aborts_our_connect(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """``HostLink._on_ack`` takes any session-less CommandAck for Connect as
+    """The host's ack dispatch took any session-less CommandAck for Connect as
     the refusal of *our* Connect (``acked_seq`` is not compared with our
     Connect's counter byte, which the device echoes), and ``_hello`` raises a
     refusal even when our challenge came too. On a shared CAN bus the device
@@ -632,8 +635,13 @@ def test_withstands_an_estop_ack_is_taken_only_for_a_stop_that_landed(
     wire = _Wire(d)
     host = HostLink(wire, LinkTiming(ack_timeout_s=0.001, max_retries=1))  # type: ignore[arg-type]
     wire.link = host
-    host._session, host.session_id = Freshness(sid), sid
-    earlier = host._sessionless.next_tx(ESTOP)  # a stop sent (and acked) before
+    assert sid is not None
+    host.adopt_session(sid)
+    wire.reach = False
+    with pytest.raises(CommandTimeout):
+        host.emergency_stop(1)  # a stop sent before (its ack is what gets replayed)
+    earlier = wire.sent[-1][1][1]  # its counter byte
+    assert d.fw.state is DeviceState.ARMED
     fid, packed = catalog.pack(
         "CommandAck",
         {"acked_id": ESTOP, "acked_seq": earlier, "code": 0, "detail": 0, "detail_channel": 0},
@@ -653,10 +661,7 @@ def test_withstands_an_estop_ack_is_taken_only_for_a_stop_that_landed(
     assert int(ack.signals["acked_id"]) == ESTOP
 
     # 3. Corrupted refusals never complete the e-stop's wait.
-    link = _host(SESSION)
     counter = 42
-    pending = _Pending(ESTOP, counter, threading.Event())
-    link._pending[(ESTOP, counter)] = pending
     fid, packed = catalog.pack(
         "CommandAck",
         {
@@ -680,29 +685,97 @@ def test_withstands_an_estop_ack_is_taken_only_for_a_stop_that_landed(
     patterns: list[tuple[int, ...]] = [(b,) for b in bits]
     patterns += [(a, b) for i, a in enumerate(bits) for b in bits[i + 1 :]]
     patterns += [(*acked_id_bits, b) for b in bits if b not in acked_id_bits]
-    for positions in patterns:
-        link._on_frame(*flip(refusal, positions))
-    assert pending.ack is None and not pending.done.is_set()
+    corrupted = [flip(refusal, positions) for positions in patterns]
+    refusals = _OnEstop(counter, corrupted)
+    link = HostLink(refusals, LinkTiming(ack_timeout_s=0.001, max_retries=0))  # type: ignore[arg-type]
+    refusals.link = link
+    link.adopt_session(SESSION, 0)
+    while not refusals.delivered:  # stops until one carries the counter byte
+        with pytest.raises(CommandTimeout):
+            link.emergency_stop(1)
 
 
-def test_withstands_challenges_for_other_nonces_and_late_challenges() -> None:
+class _OnEstop:
+    """A transport that answers the first EmergencyStop with counter byte
+    ``counter`` with ``frames`` (handed to the host's receiver before it
+    waits) and nothing else."""
+
+    description = "on-estop"
+
+    def __init__(self, counter: int, frames: list[Frame]) -> None:
+        self.counter = counter
+        self.frames = frames
+        self.counters = LinkCounters()
+        self.link: HostLink | None = None
+        self.delivered = False
+
+    def send(self, frame_id: int, data: bytes) -> None:
+        assert self.link is not None
+        if frame_id != ESTOP or data[1] != self.counter:
+            return
+        if not self.delivered:
+            self.delivered = True
+            for frame in self.frames:
+                self.link.receive(*frame)
+
+
+class _LateChallenges:
+    """A device that answers our Connects, with others' answers first: the
+    first Connect is lost and another host's challenge (nonce 0x7777) comes
+    instead; with the second comes the late answer to ``previous`` (our
+    first attempt's nonce), then the device resets and answers ours."""
+
+    description = "late-challenges"
+
+    def __init__(self, driver: Driver, previous: int) -> None:
+        self.driver = driver
+        self.previous = previous
+        self.counters = LinkCounters()
+        self.link: HostLink | None = None
+        self.connects = 0
+        self.offered: int | None = None  # the challenge the device gave us
+
+    def _deliver(self, out: list[Tx]) -> list[Tx]:
+        assert self.link is not None
+        for tx in out:
+            self.link.receive(*tx.frame)
+        return out
+
+    def send(self, frame_id: int, data: bytes) -> None:
+        d = self.driver
+        if frame_id == catalog.frame_id("Connect"):
+            self.connects += 1
+            if self.connects == 1:
+                self._deliver(d.send(_connect(d, 0x7777)))
+                return
+            self._deliver(d.send(_connect(d, self.previous)))
+            d.fw = Firmware(d.fw.profile, d.fw.store, reset_reason=ResetReason.WATCHDOG)
+            out = self._deliver(d.send((frame_id, bytes(data))))
+            offered = next(tx for tx in out if tx.name == "SessionChallenge")
+            self.offered = int(offered.signals["challenge"])
+            return
+        self._deliver(d.send((frame_id, bytes(data))))
+
+
+def test_withstands_challenges_for_other_nonces_and_late_challenges(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     """A SessionChallenge is matched by our fresh nonce only: another host's
     challenge and the late answer to our previous attempt are not taken; ours
     is, whatever its counter byte (the device may have reset)."""
-    d = Driver()
-    link = HostLink(_NoWire())  # type: ignore[arg-type]
     ours, previous = 0x1234, 0x4321
-    link._challenge_wait = wait = _ChallengeWait(ours, threading.Event())
-    for nonce in (0x7777, previous):
-        for tx in d.send(_connect(d, nonce)):
-            link._on_frame(*tx.frame)
-    assert wait.challenge is None and not wait.done.is_set()
-    d.fw = Firmware(d.fw.profile, d.fw.store, reset_reason=ResetReason.WATCHDOG)
-    offered = None
-    for tx in d.send(_connect(d, ours)):
-        link._on_frame(*tx.frame)
-        offered = d.fw._challenge
-    assert offered is not None and wait.challenge == offered.value
+    nonces = iter((previous, ours))  # our two attempts' nonces
+    fixed = SimpleNamespace(randbelow=lambda _n: next(nonces))
+    monkeypatch.setattr(hal.host_link, "secrets", fixed)
+    wire = _LateChallenges(Driver(), previous)
+    link = HostLink(wire, LinkTiming(ack_timeout_s=0.02, max_retries=1))  # type: ignore[arg-type]
+    wire.link = link
+    link.connect()
+    # The first attempt was answered by another host's challenge only: not
+    # taken, so it was retried; the second took ours, not the late answer
+    # to the first, from the device that had reset meanwhile.
+    assert link.counters["retries"] == 1
+    assert wire.offered is not None and link.session_id == wire.offered
 
 
 def test_withstands_outages_when_the_pace_falls_rises_a_little_or_is_unknown() -> None:
@@ -716,7 +789,7 @@ def test_withstands_outages_when_the_pace_falls_rises_a_little_or_is_unknown() -
         now, f = 0, 0
         for _ in range(int(heard_s * before_hz)):
             now += int(1e9 / before_hz)
-            assert link._accept(*_pulse(f, now // 1000), now) is not None
+            assert link.receive(*_pulse(f, now // 1000), now) is not None
             f += 1
         for _ in range(int(8.0 * during_hz)):  # an 8 s one-way outage
             now += int(1e9 / during_hz)
@@ -724,7 +797,7 @@ def test_withstands_outages_when_the_pace_falls_rises_a_little_or_is_unknown() -
         back = []
         for _ in range(4):
             now += int(1e9 / during_hz)
-            back.append(link._accept(*_pulse(f, now // 1000), now) is not None)
+            back.append(link.receive(*_pulse(f, now // 1000), now) is not None)
             f += 1
         assert back == [False, True, True, True], (name, back, link.counters.snapshot())
 
@@ -741,13 +814,13 @@ def test_withstands_a_flood_between_the_frames_of_a_heard_stream() -> None:
     read = 0
     for freshness in range(20):  # 1 s: the pace is known
         now += 50 * MS
-        assert link._accept(*_status(freshness), now) is not None
+        assert link.receive(*_status(freshness), now) is not None
     for freshness in range(20, 40):
         now += 50 * MS
-        read += link._accept(*_status(freshness), now) is not None
+        read += link.receive(*_status(freshness), now) is not None
         for _ in range(200):
             replayed = _status(int(rng.integers(0, 3000)), session=0x0BAD5EED)
-            link._accept(*replayed, now)
+            link.receive(*replayed, now)
     assert read == 20, link.counters.snapshot()
 
 
@@ -761,29 +834,30 @@ def test_withstands_session_less_frames_in_a_session_that_do_not_end_it() -> Non
     link.subscribe(lambda msg, _now: seen.append(msg.name))
     fid, packed = catalog.pack("DeviceStatus", LIVE_STATUS)
     for counter in range(30, 40):
-        link._on_frame(fid, seal(fid, packed, counter))
+        link.receive(fid, seal(fid, packed, counter))
     fid, packed = catalog.pack("SafetyStatus", {}, strict=False)
-    link._on_frame(fid, seal(fid, packed, 3))
-    assert link._session is not None and not seen
+    link.receive(fid, seal(fid, packed, 3))
+    assert link.has_session and not seen
     first = _status(40, session=None)
     for _ in range(5):
-        link._on_frame(*first)
-    assert link._session is not None
-    link._on_frame(*_status(41, session=None))
-    assert link._session is None and link.session_lost
+        link.receive(*first)
+    assert link.has_session
+    link.receive(*_status(41, session=None))
+    assert not link.has_session and link.session_lost
 
 
 def test_withstands_a_session_end_heard_for_a_session_that_was_replaced() -> None:
     """The helper's latent hazard: the receive thread counts the end of the
     session it held when the frame arrived; if connect() on another thread
-    opened a new session meanwhile, that count must not end the new one."""
+    opened a new session meanwhile, that count must not end the new one.
+    Now the receive step and connect()'s swap take the same lock, so a frame
+    is judged whole against one session: the second end status, heard after
+    the swap, is the new session's first and does not end it."""
     link = _host_in_session({STATUS: 500})
-    old = link._session
-    assert old is not None and link._accept(*_status(501)) is not None
-    link._accept(*_status(40, session=None))  # the first end status, counted
-    new = Freshness(0x0DDBA11)
-    link._session, link.session_id = new, 0x0DDBA11  # what connect() does, elsewhere
+    assert link.has_session and link.receive(*_status(501)) is not None
+    link.receive(*_status(40, session=None))  # the first end status, counted
+    link.adopt_session(0x0DDBA11)  # what connect() does, elsewhere
     msg = catalog.unpack(*_status(41, session=None), 41, False)
     assert msg.signals["host_link_ok"] == 0
-    link._unbound(*_status(41, session=None), "DeviceStatus", old)  # the second, for old
-    assert link._session is new and not link.session_lost
+    link.receive(*_status(41, session=None))  # the second, heard after the swap
+    assert link.session_id == 0x0DDBA11 and link.has_session and not link.session_lost

@@ -46,11 +46,7 @@ AN_HOUR_S = 3600.0
 
 def _host_in_session(last: dict[int, int], silent_s: float = AN_HOUR_S) -> HostLink:
     link = HostLink(_NoWire())  # type: ignore[arg-type]
-    session = Freshness(SESSION)
-    for frame_id, value in last.items():
-        session.accept(frame_id, value)
-    link._session, link.session_id = session, SESSION
-    link._session_start_ns = time.monotonic_ns() - int(silent_s * 1e9)
+    link.adopt_session(SESSION, time.monotonic_ns() - int(silent_s * 1e9), last)
     return link
 
 
@@ -99,7 +95,7 @@ def test_no_single_bit_flip_of_a_bound_device_frame_is_used(name: str) -> None:
             if (flipped_id, flipped) == (frame_id, data):
                 continue  # a flip of an id bit the 11-bit id does not have
             before = _drops(link)
-            if link._accept(flipped_id, flipped) is not None:
+            if link.receive(flipped_id, flipped) is not None:
                 used.append((last, step, bit))
             assert _drops(link) == before + 1, (name, last, step, bit, link.counters.snapshot())
         # The intact frame is taken: the flips above were refused for their
@@ -107,7 +103,7 @@ def test_no_single_bit_flip_of_a_bound_device_frame_is_used(name: str) -> None:
         # one is ambiguous and refused, 1 in 256, hal/e2e.py max_lost.)
         if not (step > 1 and intact(frame_id, data)):
             fresh = _host_in_session(dict.fromkeys(ALL_IDS, last))
-            assert fresh._accept(frame_id, data) is not None
+            assert fresh.receive(frame_id, data) is not None
     assert not used, f"{name}: corrupted frames used at (last, step, bit) {used[:5]}"
 
 
@@ -120,18 +116,18 @@ def test_a_one_way_outage_is_recovered_on_the_second_frame_after_it() -> None:
     t0 = time.monotonic_ns()
     for freshness in range(0, 101):
         now = t0 + freshness * 10_000_000
-        assert link._accept(*_sealed("PulseSync", freshness, rng), now) is not None
+        assert link.receive(*_sealed("PulseSync", freshness, rng), now) is not None
     at = t0 + 100 * 10_000_000 + 7_000_000_000
     first = _sealed("PulseSync", 800, rng)
-    assert link._accept(*first, at) is None
+    assert link.receive(*first, at) is None
     assert link.counters["resyncs_held"] == 1
-    second = link._accept(*_sealed("PulseSync", 801, rng), at + 10_000_000)
+    second = link.receive(*_sealed("PulseSync", 801, rng), at + 10_000_000)
     assert second is not None and second.counter == 801
     assert link.counters["resyncs"] == 1
     assert link.counters["lost_frames"] == 700  # 101..799 and the held 800
-    third = link._accept(*_sealed("PulseSync", 802, rng), at + 20_000_000)
+    third = link.receive(*_sealed("PulseSync", 802, rng), at + 20_000_000)
     assert third is not None and third.counter == 802
-    assert link._session is not None and link._session.last_rx(frame_id) == 802
+    assert link.has_session and link.receive_view().position(frame_id) == 802
 
 
 def test_the_catch_up_looks_no_further_than_the_stream_can_have_gone() -> None:
@@ -141,18 +137,18 @@ def test_the_catch_up_looks_no_further_than_the_stream_can_have_gone() -> None:
     link = _host_in_session({}, silent_s=0.0)
     t0 = time.monotonic_ns()
     for freshness in range(0, 101):
-        link._accept(*_sealed("PulseSync", freshness, rng), t0 + freshness * 10_000_000)
+        link.receive(*_sealed("PulseSync", freshness, rng), t0 + freshness * 10_000_000)
     soon = t0 + 106 * 10_000_000
-    assert link._accept(*_sealed("PulseSync", 100 + 256 + 6, rng), soon) is None
+    assert link.receive(*_sealed("PulseSync", 100 + 256 + 6, rng), soon) is None
     assert link.counters["resyncs_held"] == 0
-    assert link._accept(*_sealed("PulseSync", 106, rng), soon) is not None
+    assert link.receive(*_sealed("PulseSync", 106, rng), soon) is not None
 
 
 def test_a_stream_whose_first_frames_were_all_lost_is_found_too() -> None:
     rng = np.random.default_rng(8)
     link = _host_in_session({})
-    assert link._accept(*_sealed("ChannelStatus", 3 * 256 + 17, rng)) is None
-    confirmed = link._accept(*_sealed("ChannelStatus", 3 * 256 + 18, rng))
+    assert link.receive(*_sealed("ChannelStatus", 3 * 256 + 17, rng)) is None
+    confirmed = link.receive(*_sealed("ChannelStatus", 3 * 256 + 18, rng))
     assert confirmed is not None and confirmed.counter == 3 * 256 + 18
 
 
