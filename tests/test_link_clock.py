@@ -13,7 +13,7 @@ import pytest
 from hal.catalog import load_catalog
 from hal.e2e import Freshness, intact, seal
 from hal.errors import CommandTimeout
-from hal.host_link import HostLink, LinkTiming
+from hal.host_link import CommandRecord, HostLink, LinkTiming
 from hal.memory_transport import memory_pair
 
 SESSION = 0x5EED1234
@@ -128,7 +128,7 @@ def test_the_ack_wait_is_measured_on_the_links_clock() -> None:
     timing = LinkTiming(ack_timeout_s=10.0, max_retries=2)
     link = HostLink(host_end, timing, clock=clock)
     link.adopt_session(SESSION)
-    records = []
+    records: list[CommandRecord] = []
     link.on_command(records.append)
     t0 = time.monotonic()
     with pytest.raises(CommandTimeout):
