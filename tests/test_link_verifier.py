@@ -10,15 +10,19 @@ stream was last read), and one that is accepted moves its own stream only."""
 from __future__ import annotations
 
 import dataclasses
+import logging
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hal.catalog import load_catalog
 from hal.counters import TRAFFIC
 from hal.e2e import seal
+from hal.host_link import HostLink
 from hal.link_verifier import Accepted, Dropped, DropReason, LinkVerifier, ReceiveView
 from hal.protocol import DEVICE_TO_HOST, SESSIONLESS
+from tests.test_e2e_catch_up import _NoWire
 
 SESSION = 0x5EED1234
 OTHER_SESSION = 0x0BAD5EED
@@ -199,3 +203,15 @@ def test_a_dropped_frame_never_moves_a_stream_from_any_position(
         assert verdict.message.counter == verifier.view().position(frame[0])
     else:  # a session-less e-stop ack, taken in a session: judged by its CRC alone
         assert _state(verifier.view()) == before
+
+
+def test_the_link_counts_and_logs_a_drop_under_its_reason(caplog: pytest.LogCaptureFixture) -> None:
+    link = HostLink(_NoWire())  # type: ignore[arg-type]
+    link.adopt_session(SESSION, 0, {STATUS: 500})
+    with caplog.at_level(logging.DEBUG, logger="hal.host_link"):
+        assert link.receive(*_status(499), 0) is None
+        assert link.receive(*_status(501, OTHER_SESSION), 0) is None
+    assert link.counters["stale"] == 1 and link.counters["e2e_crc_errors"] == 1
+    logged = [r.getMessage() for r in caplog.records if r.name == "hal.host_link"]
+    assert any("STALE" in m for m in logged) and any("CRC" in m for m in logged), logged
+    assert link.receive(*_status(501), 0) is not None and link.counters["frames_rx"] == 1
