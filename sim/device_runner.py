@@ -35,8 +35,10 @@ from hal.transport import CanFrameTransport, FrameTransport
 from hal.walker import WalkerScript
 from sim.battery import Pack
 from sim.daq_tap import DaqTap
+from sim.device.context import HardwareContext
+from sim.device.data import Tx
+from sim.device.firmware import Firmware, Outgoing
 from sim.emg_device import DeviceEmg
-from sim.firmware import Firmware, Outgoing, Tx
 from sim.nv_store import MemoryStore
 from sim.plant_bank import PlantBank, StandingModel
 from sim.pty_link import nonblocking_reader
@@ -126,10 +128,16 @@ class DeviceRunner:
         self.store = store if store is not None else MemoryStore()
         # The pack is hardware: it keeps its charge across firmware restarts.
         self.battery = battery if battery is not None else Pack()
-        self.firmware = Firmware(self.profile, self.store, battery=self.battery)
-        self.faults = self.firmware.faults
-        if isinstance(transport, CanFrameTransport):
-            self.firmware.link_kind = "can"
+        # The hardware outlives every firmware restart: store, pack, fault
+        # settings, counters (the bench keeps counting across resets), log sink.
+        self.context = HardwareContext(
+            self.profile,
+            self.store,
+            self.battery,
+            link_kind="can" if isinstance(transport, CanFrameTransport) else "serial",
+        )
+        self.firmware = Firmware(context=self.context)
+        self.faults = self.context.faults
         self.restarts = 0
         self._clock_ns = clock_ns
         self._t0_ns = clock_ns()
@@ -210,16 +218,15 @@ class DeviceRunner:
         )
         self.standing.step(now, fw.phase.name, roles, outputs_on)
         forces = {f"ch{c}": round(self.plants.force_n(c), 1) for c in self.plants.plants}
-        fw._log(now, "plant_force_n", **forces, **self.standing.snapshot())
+        fw.log_event(now, "plant_force_n", **forces, **self.standing.snapshot())
 
     def log_to(self, path: str) -> IO[str]:
         """Append the firmware's log to ``path`` as JSON lines, each flushed as
         it happens (a kill -9 loses at most a partial last line)."""
         log_file = open(path, "a", buffering=1)  # noqa: SIM115 - closed by the owner
-        self._log_sink = lambda e: log_file.write(
+        self.context.log_sink = lambda e: log_file.write(
             json.dumps({"t_us": e.t_us, "event": e.event, **e.detail}) + "\n"
         )
-        self.firmware.log_sink = self._log_sink
         return log_file
 
     def play_walker_script(self, script: WalkerScript) -> None:
@@ -315,17 +322,10 @@ class DeviceRunner:
         """A device reset: the firmware starts again from its store, as after
         power-on (DISARMED, no session, outputs 0), and reports ``reason``."""
         with self._lock:
-            old = self.firmware
-            self.firmware = Firmware(
-                self.profile, self.store, reset_reason=reason, battery=self.battery
-            )
-            self.firmware.faults = self.faults
-            self.firmware.link_kind = old.link_kind
-            self.firmware.log_sink = getattr(self, "_log_sink", None)
-            self.firmware.counts = old.counts  # the bench keeps counting across resets
+            self.firmware = self.firmware.restart(reason)
             self.emg.fw = self.firmware
             self.restarts += 1
-            self.firmware._log(self.now_us(), "device_reset", reason=reason.name)
+            self.firmware.log_event(self.now_us(), "device_reset", reason=reason.name)
 
     def step(self, wait_s: float = 0.0) -> bool:
         """One iteration of the device loop: the tick first (injected events,
@@ -422,7 +422,7 @@ class DeviceRunner:
             self.firmware.counts.get("rx_over_budget", 0),
         )
         with self._lock:
-            self.firmware._log(
+            self.firmware.log_event(
                 now,
                 "link_over_budget",
                 dropped=self._window_dropped,

@@ -99,6 +99,6 @@ class DeviceEmg:
                     )
                 )
             for t_s, ptp in zip(record.truth.t_s, record.truth.ptp_mv, strict=True):
-                fw._log(round(t_s * 1e6), "mwave_truth", channel=channel, ptp_mv=float(ptp))
+                fw.log_event(round(t_s * 1e6), "mwave_truth", channel=channel, ptp_mv=float(ptp))
         self._next_index += n
         return out

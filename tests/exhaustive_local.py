@@ -2,8 +2,9 @@
 (issue 18): breadth-first over every state reachable from "seated, local mode
 selected", de-duplicated, under every event, to closure or a depth bound.
 
-The model is the real firmware (``sim.firmware.Firmware`` with
-``model_only``: every rule runs, no frame is packed), ticked every 10 ms of
+The model is the real firmware (``sim.device.firmware.Firmware`` with its
+own pack stage, ``ModelPack``: every rule runs, no frame is packed and no
+status is reported, nothing leaves a model), ticked every 10 ms of
 device time. Events, each followed by one tick:
 
 * press of each walker control on each handle (lateral, medial, forward,
@@ -47,6 +48,7 @@ from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass, field, replace
 
 from hal.catalog import Decoded, load_catalog
+from hal.e2e import Freshness
 from hal.profile import HardwareProfile, default_hardware_profile
 from hal.program_image import ProgramImage
 from hal.protocol import (
@@ -64,10 +66,13 @@ from hal.protocol import (
 )
 from hal.safety_config import SafetyConfig
 from hal.walker_core import ESTOP_CHORD_S, ProgramKind, WalkerState
-from sim import kernel
-from sim.device_session import DeviceSession
-from sim.firmware import Firmware
-from sim.kernel import Nack
+from sim.device import kernel
+from sim.device.data import Signals, Tx
+from sim.device.firmware import Firmware
+from sim.device.kernel import Nack
+from sim.device.pack import PackStage
+from sim.device.session import DeviceSession
+from sim.device.status import StatusReporter
 from sim.nv_store import MemoryStore
 
 TICK_US = 20_000  # the host loop's 50 Hz
@@ -109,6 +114,18 @@ class Violation(AssertionError):
     pass
 
 
+class ModelPack(PackStage):
+    """The model's output stage: every rule still runs, but no frame is
+    packed and no status reported (nothing leaves a model, and reports
+    change nothing the device does)."""
+
+    def seal(self, name: str, signals: Signals, freshness: Freshness) -> Tx:
+        return Tx(name, signals, (0, b""))
+
+    def status(self, reporter: StatusReporter, now_us: int) -> list[Tx]:
+        return []
+
+
 @dataclass
 class World:
     fw: Firmware
@@ -123,7 +140,6 @@ Event = tuple[Hashable, ...]
 
 
 def _quiet(fw: Firmware) -> Firmware:
-    fw.model_only = True
     fw.log = deque(maxlen=1)
     fw.log_sink = None
     return fw
@@ -132,10 +148,10 @@ def _quiet(fw: Firmware) -> Firmware:
 def make_world(
     image: ProgramImage, config: SafetyConfig, profile: HardwareProfile | None = None
 ) -> World:
-    fw = _quiet(Firmware(profile or default_hardware_profile(), MemoryStore(), model_only=True))
-    fw._store_config(config, 0)
+    fw = _quiet(Firmware(profile or default_hardware_profile(), MemoryStore(), pack=ModelPack))
+    fw.slots.store_config(config, 0)
     fw.store.write(SLOT, image.to_bytes())
-    fw._select_program({"slot": SLOT, "mode": 1}, 0)
+    fw.commands.select_program({"slot": SLOT, "mode": 1}, 0)
     assert fw.mode is Mode.LOCAL and fw.state is DeviceState.ARMED, fw.mode
     _model_conditioner(fw)
     world = World(fw)
@@ -309,7 +325,7 @@ def discrete_key(world: World) -> tuple[Hashable, ...]:
         fw.mode,
         fw.state,
         fw.phase,
-        fw._standby_pending,
+        fw.sit_down_pending,
         fw.battery_sit_down,
         fw.battery_level,
         fw.session is not None,
@@ -385,7 +401,7 @@ def state_key(world: World) -> tuple[Hashable, ...]:
 def quiescent(world: World) -> bool:
     """Nothing is pending on any timer: waiting changes nothing."""
     fw = world.fw
-    if fw.state.in_fallback or fw._standby_pending:
+    if fw.state.in_fallback or fw.sit_down_pending:
         return False
     if any(abs(ch.output_ma - ch.target_ma) >= 0.05 for ch in fw.channels.values()):
         return False
@@ -414,7 +430,7 @@ def seated(world: World) -> bool:
     return (
         fw.phase is Phase.STANDBY
         and not fw.state.in_fallback
-        and not fw._standby_pending
+        and not fw.sit_down_pending
         and all(ch.output_ma == 0 for ch in fw.channels.values() if ch.role.is_standing)
     )
 
@@ -502,14 +518,14 @@ def apply(world: World, event: Event, stats: dict[str, int]) -> bool:
         world.host = False
         if fw.session is not None:
             before = (fw.state, fw.phase, tuple(ch.target_ma for ch in fw.channels.values()))
-            fw._end_session(now, "host_link_lost")
+            fw.stops.end_session(now, "host_link_lost")
             after = (fw.state, fw.phase, tuple(ch.target_ma for ch in fw.channels.values()))
             if fw.mode is Mode.LOCAL and after != before:
                 raise Violation(f"a lost host changed a local-mode device: {before} -> {after}")
     elif kind == "host_estop":
         if not fw.powered:
             return False
-        fw._estop(EStopSource.CONSOLE, now, by_owner=fw.session is not None)
+        fw.stops.estop(EStopSource.CONSOLE, now, by_owner=fw.session is not None)
     elif kind == "device_estop":
         if not fw.powered:
             return False
@@ -517,7 +533,7 @@ def apply(world: World, event: Event, stats: dict[str, int]) -> bool:
     elif kind == "host_reset":
         if not (world.host and fw.state is DeviceState.ESTOP):
             return False
-        fw._reset_estop({"confirm": RESET_CONFIRM}, now)
+        fw.commands.reset_estop({"confirm": RESET_CONFIRM}, now)
     elif kind == "device_reset":
         world.fw = _quiet(
             Firmware(
@@ -525,7 +541,7 @@ def apply(world: World, event: Event, stats: dict[str, int]) -> bool:
                 fw.store,
                 reset_reason=ResetReason.WATCHDOG,
                 battery=fw.battery,
-                model_only=True,
+                pack=ModelPack,
             )
         )
         _model_conditioner(world.fw)
@@ -539,7 +555,7 @@ def apply(world: World, event: Event, stats: dict[str, int]) -> bool:
             return False
         was_seated = seated(world) and fw.state is not DeviceState.ESTOP
         try:
-            fw._apply(
+            fw.commands.apply(
                 _decoded("SelectProgram", {"slot": SLOT if local else 0, "mode": int(local)}), now
             )
         except Nack as nack:
@@ -556,7 +572,7 @@ def apply(world: World, event: Event, stats: dict[str, int]) -> bool:
             return False
         for name, signals in DRIVING_COMMANDS:
             try:
-                fw._apply(_decoded(name, signals), now)
+                fw.commands.apply(_decoded(name, signals), now)
             except Nack as nack:
                 if nack.code is not NackCode.LOCAL_MODE:
                     raise Violation(f"{name} in local mode refused with {nack.code.name}") from None

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-import sim.firmware as firmware_module
+import sim.device.battery_rules as battery_rules
 from bench.battery_runtime import SEED_LOAD, calibrate
 from bench.battery_runtime import main as bench_main
 from hal.protocol import (
@@ -162,7 +162,7 @@ def test_below_the_critical_level_a_standing_patient_is_sat_down_before_brown_ou
 def test_the_sit_down_reserve_alone_covers_the_sit_down(monkeypatch: pytest.MonkeyPatch) -> None:
     """Without the 3 % floor the critical level is twice the sit-down's charge
     at the standing load: the device's own sit-down ends with charge left."""
-    monkeypatch.setattr(firmware_module, "CRITICAL_FLOOR_PCT", 0.0)
+    monkeypatch.setattr(battery_rules, "CRITICAL_FLOOR_PCT", 0.0)
     d = stored_driver()
     assert d.cmd("Arm", armed=1) is NackCode.ACK
     d.stand()
@@ -189,6 +189,6 @@ def test_an_empty_pack_browns_out_and_the_restart_says_so() -> None:
 
 
 def test_the_docs_state_the_thresholds() -> None:
-    assert f"{firmware_module.CRITICAL_FLOOR_PCT:g} %" in DOC
-    assert f"{firmware_module.STAND_UP_BUDGET_S:g} s" in DOC
+    assert f"{battery_rules.CRITICAL_FLOOR_PCT:g} %" in DOC
+    assert f"{battery_rules.STAND_UP_BUDGET_S:g} s" in DOC
     assert re.search(rf"\b{PackSpec().electronics_ma:g} mA\b", DOC)

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import sim.firmware
+import sim.device.sessions
 from hal.catalog import Decoded, load_catalog
 from hal.counters import LinkCounters
 from hal.e2e import Freshness, intact, seal
@@ -91,7 +91,7 @@ def _fix_challenge(monkeypatch: pytest.MonkeyPatch, session_id: int) -> None:
     def fixed(host_nonce: int, now_us: int) -> Challenge:
         return Challenge(session_id, host_nonce, now_us)
 
-    monkeypatch.setattr(sim.firmware, "new_challenge", fixed)
+    monkeypatch.setattr(sim.device.sessions, "new_challenge", fixed)
 
 
 class _Wire:
@@ -701,7 +701,7 @@ def test_withstands_challenges_for_other_nonces_and_late_challenges() -> None:
     offered = None
     for tx in d.send(_connect(d, ours)):
         link._on_frame(*tx.frame)
-        offered = d.fw._challenge
+        offered = d.fw.sessions.challenge
     assert offered is not None and wait.challenge == offered.value
 
 

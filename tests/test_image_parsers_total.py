@@ -135,7 +135,7 @@ def listing(raw: bytes) -> dict[str, int]:
     """The device's slot listing of ``raw`` stored in slot 1 (what ``fes
     program list`` shows), on a device booted from that store."""
     fw = Firmware(HARDWARE, Store({0: STORED, 1: raw}))
-    frames = {tx.name: dict(tx.signals) for tx in fw._slot_frames(1)}
+    frames = {tx.name: dict(tx.signals) for tx in fw.slots.slot_frames(1)}
     status = frames["SlotStatus"]
     return {k: int(v) for k, v in status.items()}
 
@@ -445,7 +445,7 @@ def test_the_device_boots_lists_and_runs_from_any_store(
     stored[SELECTION_REGION] = selection
     fw = Firmware(HARDWARE, Store(stored))
     for slot in range(1, 9):
-        frames = fw._slot_frames(slot)
+        frames = fw.slots.slot_frames(slot)
         assert [t.name for t in frames][:2] == ["SlotStatus", "SlotInfo"]
     for t_us in range(0, 50_000, 1000):
         fw.tick(t_us)

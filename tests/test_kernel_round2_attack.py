@@ -38,6 +38,7 @@ from hal.protocol import (
 from sim import kernel
 from sim.firmware import Firmware
 from sim.nv_store import FileStore, MemoryStore
+from tests.exhaustive_local import ModelPack
 from tests.firmware_driver import Driver
 from tests.local_fixtures import HARDWARE, local_driver, stored_driver
 from tests.safety_configs import standard_config
@@ -526,10 +527,10 @@ readings = st.lists(
 def _run_clock(script: list[tuple[bool, int, list[tuple[str, int]]]]) -> Iterator[tuple[int, int]]:
     """A seated model firmware on a true 1 ms clock with the scripted
     readings; yields (device time advance, clock high-water advance)."""
-    fw = Firmware(HARDWARE, model_only=True)
+    fw = Firmware(HARDWARE, pack=ModelPack)
     t = start = 10_000_000
     fw.tick(t)
-    device0, high = fw._device_us, t
+    device0, high = fw.clock.device_us, t
     glitched = False
     for glitch, back, events in script:
         for kind, offset in events:
@@ -545,7 +546,7 @@ def _run_clock(script: list[tuple[bool, int, list[tuple[str, int]]]]) -> Iterato
         reading = t - back if glitch else t
         high = max(high, reading)
         fw.tick(reading)
-        yield fw._device_us - device0, high - start
+        yield fw.clock.device_us - device0, high - start
 
 
 @hypothesis.settings(max_examples=60, deadline=None, derandomize=True)
@@ -587,7 +588,7 @@ def test_pulse_times_never_go_back_nor_ahead_of_the_device_after_clock_faults(
             d.fw.receive_frame(*JUNK, d.now_us - back)
         d.now_us += TICK_US
         out = d.fw.tick(d.now_us - back if kind == "tick" else d.now_us)
-        device_now = d.fw._device_us
+        device_now = d.fw.clock.device_us
         for tx in out:
             if tx.name != "PulseSync":
                 continue

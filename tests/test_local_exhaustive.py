@@ -8,7 +8,8 @@ from __future__ import annotations
 import pytest
 
 from hal.protocol import Control, Handle, Mode
-from sim.firmware import Firmware
+from sim.device.local_mode import LocalMode
+from sim.device.safe_stops import SafeStops
 from tests.exhaustive_local import (
     FULL,
     NO_JOYSTICK,
@@ -46,7 +47,7 @@ def test_walking_without_the_joystick_to_depth_4() -> None:
 
 def test_the_checker_finds_a_mode_switch_while_standing(monkeypatch: pytest.MonkeyPatch) -> None:
     """It would see a device that switched modes under a standing patient."""
-    monkeypatch.setattr(Firmware, "_seated", lambda self: None)
+    monkeypatch.setattr(LocalMode, "seated", lambda self: None)
     with pytest.raises(Violation, match="mode switch accepted while not seated"):
         explore(world("standard-walk"), 3, FULL)
 
@@ -55,14 +56,14 @@ def test_the_checker_finds_a_local_device_that_minds_a_lost_host(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """And one that treated a lost host as a remote device does (a fallback)."""
-    original = Firmware._end_session
+    original = SafeStops.end_session
 
-    def as_if_remote(self: Firmware, now_us: int, reason: str) -> None:
-        mode, self.mode = self.mode, Mode.REMOTE
+    def as_if_remote(self: SafeStops, now_us: int, reason: str) -> None:
+        mode, self.fw.mode = self.fw.mode, Mode.REMOTE
         original(self, now_us, reason)
-        self.mode = mode
+        self.fw.mode = mode
 
-    monkeypatch.setattr(Firmware, "_end_session", as_if_remote)
+    monkeypatch.setattr(SafeStops, "end_session", as_if_remote)
     w = world("standard-walk")
     for event in [("host_back",), ("click", *RUN), ("wait_next",)]:
         apply(w, event, {})

@@ -1,0 +1,294 @@
+"""Sessions and freshness: a frame in, a verified command or a drop reason out.
+
+Every frame that passed the transport's check comes in here with the device
+time. An EmergencyStop is honoured whenever intact; Connect and SessionOpen
+open a session only with the challenge the device chose; heartbeats keep the
+owner's session alive; a command runs only if it is new in the owner's
+command stream (a retry gets the identical ack, anything else is counted
+and dropped, or refused in words a peer can read)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+from hal.e2e import Freshness, intact
+from hal.protocol import HOST_TO_DEVICE, PROTOCOL_VERSION, EStopSource, NackCode, NackField
+from hal.sequence import Verdict
+from sim.device.data import Signals, Tx
+from sim.device.kernel import Nack
+from sim.device.session import (
+    COMMAND_STREAM,
+    HEARTBEAT_STREAM,
+    Challenge,
+    DeviceSession,
+    StoredCommand,
+    new_challenge,
+)
+
+if TYPE_CHECKING:
+    from sim.device.firmware import Firmware
+
+# Frame ids in the command range: an unknown one from the session owner is
+# answered UNSUPPORTED instead of vanishing.
+COMMAND_ID_RANGE = range(0x100, 0x180)
+
+
+class Sessions:
+    def __init__(self, fw: Firmware) -> None:
+        self.fw = fw
+        self.sessionless = Freshness()
+        self.challenge: Challenge | None = None
+        self.closing = False  # CloseSession acked: the session ends once its ack is sealed
+        self.after_ack: list[Tx] = []  # frames a command answers with, after its ack
+
+    # ------------------------------------------------------------ sealing
+    def seal(self, name: str, signals: Signals) -> Tx:
+        """Seal for the owner's session if there is one, else session-less."""
+        session = self.fw.session
+        fresh = session.freshness if session is not None else self.sessionless
+        return self.fw.pack.seal(name, signals, fresh)
+
+    def sealed_sessionless(self, name: str, signals: Signals) -> Tx:
+        return self.fw.pack.seal(name, signals, self.sessionless)
+
+    def ack(
+        self,
+        frame_id: int,
+        seq: int,
+        code: NackCode,
+        fld: NackField = NackField.NONE,
+        channel: int | None = None,
+        sessionless: bool = False,
+    ) -> Tx:
+        signals = {
+            "acked_id": frame_id,
+            "acked_seq": seq & 0xFF,
+            "code": int(code),
+            "detail": int(fld),
+            "detail_channel": channel or 0,
+        }
+        return (
+            self.sealed_sessionless("CommandAck", signals)
+            if sessionless
+            else self.seal("CommandAck", signals)
+        )
+
+    # ------------------------------------------------------------ frame entry
+    def receive(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
+        fw = self.fw
+        if len(data) != 8:
+            fw.count("length_errors")
+            return []
+        if not fw.catalog.is_known(frame_id):
+            return self.unknown(frame_id, data, now_us)
+        name = fw.catalog.name_of(frame_id)
+        if name not in HOST_TO_DEVICE:
+            fw.count("wrong_direction")
+            return []
+        if name == "EmergencyStop":
+            return self.emergency_stop_frame(frame_id, data, now_us)
+        if name == "Connect":
+            return self.connect(frame_id, data, now_us)
+        if name == "SessionOpen":
+            return self.session_open(frame_id, data, now_us)
+        if name == "HostHeartbeat":
+            self.heartbeat(frame_id, data, now_us)
+            return []
+        return self.command(frame_id, data, now_us)
+
+    def expire(self, now_us: int) -> None:
+        """A tick: the owner's heartbeat timeout, the offered challenge's life."""
+        fw = self.fw
+        session = fw.session
+        timeout_ms = fw.heartbeat_timeout_ms + fw.faults.link_loss_delay_ms
+        if session is not None and session.expired(now_us, timeout_ms):
+            fw.stops.end_session(now_us, "host_link_lost")
+        if self.challenge is not None and not self.challenge.valid(self.challenge.value, now_us):
+            self.challenge = None
+
+    def unknown(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
+        session = self.fw.session
+        if session is not None and frame_id in COMMAND_ID_RANGE:
+            check = session.freshness.check(frame_id, data, COMMAND_STREAM)
+            if check.verdict is Verdict.NEW:
+                self.fw.log_event(now_us, "nack", command=f"0x{frame_id:03X}", code="UNSUPPORTED")
+                return [self.remember(frame_id, data, self.unsupported(frame_id, data))]
+        self.fw.count("unknown_ids")
+        return []
+
+    def unsupported(self, frame_id: int, data: bytes) -> Tx:
+        self.fw.count("nacks_sent")
+        return self.ack(frame_id, data[1], NackCode.UNSUPPORTED, NackField.MESSAGE)
+
+    def remember(self, frame_id: int, data: bytes, ack: Tx) -> Tx:
+        if self.fw.session is not None:
+            self.fw.session.last_command = StoredCommand(frame_id, bytes(data), ack.frame)
+        return ack
+
+    def emergency_stop_frame(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
+        # Honoured whenever intact, from anyone, duplicate or stale: stopping
+        # twice is safe, and it never waits behind another command's retries.
+        fw = self.fw
+        session = fw.session
+        owner = session is not None and intact(frame_id, data, session.session_id, data[1])
+        if not owner and not intact(frame_id, data):
+            fw.count("e2e_crc_errors")
+            return []
+        msg = fw.catalog.unpack(frame_id, data, data[1], owner)
+        raw = int(msg.signals["source"])
+        try:
+            source = EStopSource(raw)
+        except ValueError:
+            source = EStopSource.UNSPECIFIED
+        fw.stops.estop(source, now_us, by_owner=owner)
+        return [self.ack(frame_id, data[1], NackCode.ACK, sessionless=not owner)]
+
+    def connect(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
+        fw = self.fw
+        if not intact(frame_id, data):
+            fw.count("e2e_crc_errors")
+            return []
+        msg = fw.catalog.unpack(frame_id, data, data[1])
+        version = int(msg.signals["protocol_version"])
+        if version != PROTOCOL_VERSION:
+            fw.log_event(now_us, "nack", command="Connect", code="BAD_VALUE", version=version)
+            fw.count("nacks_sent")
+            return [
+                self.ack(
+                    frame_id,
+                    data[1],
+                    NackCode.BAD_VALUE,
+                    NackField.PROTOCOL_VERSION,
+                    sessionless=True,
+                )
+            ]
+        if fw.session is not None:
+            fw.count("refused_connects")
+            return [
+                self.ack(frame_id, data[1], NackCode.NOT_OWNER, NackField.MESSAGE, sessionless=True)
+            ]
+        nonce = int(msg.signals["host_nonce"])
+        self.challenge = new_challenge(nonce, now_us)
+        fw.log_event(now_us, "challenge", host_nonce=nonce)
+        return [
+            self.sealed_sessionless(
+                "SessionChallenge", {"host_nonce": nonce, "challenge": self.challenge.value}
+            )
+        ]
+
+    def session_open(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
+        fw = self.fw
+        challenge = int.from_bytes(data[2:6], "little")
+        if data[1] != 0 or not intact(frame_id, data, challenge, 0):
+            fw.count("e2e_crc_errors")
+            return []
+        msg = fw.catalog.unpack(frame_id, data, 0, True)
+
+        def refuse(code: NackCode, fld: NackField) -> list[Tx]:
+            fw.count("nacks_sent")
+            fw.log_event(now_us, "nack", command="SessionOpen", code=code.name, field=fld.name)
+            return [self.ack(frame_id, 0, code, fld, sessionless=True)]
+
+        if int(msg.signals["protocol_version"]) != PROTOCOL_VERSION:
+            return refuse(NackCode.BAD_VALUE, NackField.PROTOCOL_VERSION)
+        if fw.session is not None:
+            if fw.session.session_id == challenge:
+                # The owner's retry of its own SessionOpen (the ack was lost).
+                last = fw.session.last_command
+                if last is not None and last.data == bytes(data):
+                    fw.count("duplicates")
+                    return [Tx("CommandAck", {}, last.ack_frame)]
+            return refuse(NackCode.NOT_OWNER, NackField.MESSAGE)
+        offered = self.challenge
+        if offered is None or not offered.valid(challenge, now_us):
+            return refuse(NackCode.BAD_SESSION, NackField.CHALLENGE)
+        self.challenge = None  # single use
+        fw.session = DeviceSession(challenge, now_us, now_us)
+        fw.emg_mask = fw.emg_rate_hz = 0  # a new session asks for its own stream
+        fw.log_event(now_us, "session_open", session=f"{challenge:08x}", state=fw.state.name)
+        ack = self.ack(frame_id, 0, NackCode.ACK)
+        return [self.remember(frame_id, data, ack)]
+
+    def heartbeat(self, frame_id: int, data: bytes, now_us: int) -> None:
+        fw = self.fw
+        session = fw.session
+        if session is None:
+            fw.count("heartbeats_without_session")
+            return
+        check = session.freshness.check(frame_id, data, HEARTBEAT_STREAM)
+        if check.verdict is None:
+            # Another session's, a corrupt one, or one from long ago: never alive.
+            fw.count("foreign_frames")
+            return
+        if check.verdict is not Verdict.NEW:
+            fw.count(f"heartbeat_{check.verdict.value}")
+            return
+        if check.lost:
+            fw.count("lost_heartbeats", check.lost)
+        session.heard(now_us)
+
+    def command(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
+        fw = self.fw
+        session = fw.session
+        if session is not None:
+            # A frame that verifies session-less too and would skip commands
+            # is ambiguous: another host's session-less command that happens
+            # to verify bound (1 in 256) must not run as the owner's, nor move
+            # the owner's stream past its genuine commands.
+            check = session.freshness.check(
+                frame_id, data, COMMAND_STREAM, max_lost=0 if intact(frame_id, data) else None
+            )
+            if check.verdict is Verdict.NEW:
+                ack = self.remember(
+                    frame_id, data, self.execute(frame_id, data, check.freshness, now_us)
+                )
+                if self.closing:
+                    # The ack went out sealed for the session; now it ends.
+                    self.closing = False
+                    fw.stops.end_session(now_us, "session_closed")
+                after, self.after_ack = self.after_ack, []
+                return [ack, *after]
+            if check.verdict is Verdict.DUPLICATE:
+                last = session.last_command
+                if last is not None and last.frame_id == frame_id and last.data == bytes(data):
+                    fw.count("duplicates")
+                    return [Tx("CommandAck", {}, last.ack_frame)]
+                fw.count("stale")  # same number, other content: not a retry
+                return []
+            if check.verdict is Verdict.STALE:
+                fw.count("stale")
+                fw.log_event(now_us, "stale_dropped", frame_id=frame_id, seq=check.freshness)
+                return []
+        if intact(frame_id, data):
+            # A command without a session: refused in words a peer can read.
+            code = NackCode.NOT_OWNER if session is not None else NackCode.NOT_CONNECTED
+            fw.count("nacks_sent")
+            fw.count("commands_without_session")
+            name = fw.catalog.name_of(frame_id)
+            fw.log_event(now_us, "nack", command=name, code=code.name, field="MESSAGE")
+            return [self.ack(frame_id, data[1], code, NackField.MESSAGE, sessionless=True)]
+        fw.count("foreign_frames")
+        return []
+
+    def execute(self, frame_id: int, data: bytes, freshness: int, now_us: int) -> Tx:
+        fw = self.fw
+        try:
+            msg = fw.catalog.unpack(frame_id, data, freshness, True)
+        except ValueError:
+            fw.count("decode_errors")
+            return self.ack(frame_id, data[1], NackCode.BAD_VALUE, NackField.MESSAGE)
+        try:
+            fw.commands.apply(msg, now_us)
+        except Nack as nack:
+            fw.count("nacks_sent")
+            fw.log_event(
+                now_us,
+                "nack",
+                command=msg.name,
+                code=nack.code.name,
+                field=nack.field.name,
+                channel=nack.channel or 0,
+            )
+            return self.ack(frame_id, data[1], nack.code, nack.field, nack.channel)
+        fw.count("commands_applied")
+        return self.ack(frame_id, data[1], NackCode.ACK)
