@@ -25,7 +25,7 @@ import numpy as np
 import pytest
 
 import hal.host_link
-import sim.firmware
+import sim.device.sessions
 from hal.catalog import Decoded, load_catalog
 from hal.counters import LinkCounters
 from hal.e2e import intact, seal
@@ -93,7 +93,7 @@ def _fix_challenge(monkeypatch: pytest.MonkeyPatch, session_id: int) -> None:
     def fixed(host_nonce: int, now_us: int) -> Challenge:
         return Challenge(session_id, host_nonce, now_us)
 
-    monkeypatch.setattr(sim.firmware, "new_challenge", fixed)
+    monkeypatch.setattr(sim.device.sessions, "new_challenge", fixed)
 
 
 class _Wire:
