@@ -35,6 +35,25 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from control.channel_plan import ChannelPlan, device_safety_config
+from control.device_supervision import (
+    Action,
+    ArmAcked,
+    DisarmRequested,
+    HandOver,
+    LatchSupervisor,
+    ResetAnswered,
+    ResetRequested,
+    ResumeDevicePhase,
+    Seen,
+    SendReset,
+    SetWalkerArmed,
+    Stimulus,
+    StopWalker,
+    Supervision,
+    TakeOver,
+    TakeoverAnswered,
+    step,
+)
 from control.device_watch import DeviceView, DeviceWatch, Finding, Observation
 from control.emg_monitor import EmgMonitor, MWaveFeature
 from control.input_age import MAX_INPUT_AGE_S, DeviceClockFloor
@@ -67,16 +86,11 @@ PULSES_KEPT = 200  # 10 s at 20 Hz: far more than an M-wave's delay
 __all__ = ["ChannelPlan", "HostLoop", "LoopStats", "Stimulator"]
 
 SPIN_S = 0.0005
-TAKEOVER_RETRY_S = 0.5
 SETUP_TRIES = 3
 EVENTS_KEPT = 5_000
 TIMELINE_KEPT = 30_000  # 10 min at 50 Hz
 ESTOP_CHORD_S = 0.3
 BATTERY_BLOCK = "battery critical: charge the stimulator first"
-ARM_ACK_TRUST_S = 0.3  # three status periods: by then the device has reported its state
-# After a reset's ack, the device's ESTOP reports are taken as old news until
-# one says otherwise, for at most this long (then an ESTOP is a new stop).
-RESET_REPORT_S = 0.3
 # The heartbeat stops when the loop has not ticked for this long: well
 # inside the device's 250 ms timeout, well above a loaded machine's jitter.
 LIVENESS_S = 0.1
@@ -256,17 +270,10 @@ class HostLoop:
         self._posted: queue.SimpleQueue[tuple[Callable[..., Any], tuple[Any, ...]]] = (
             queue.SimpleQueue()
         )
-        self._last_takeover_s = -1e9
-        self._takeover_pending = False
-        self._reset_pending = False
-        # When the device acked our reset (monotonic s): its status may say
-        # ESTOP a little longer
-        self._reset_acked_s: float | None = None
-        # When the device last acked an Arm (monotonic s); None: no ack to trust
-        self._arm_acked_s: float | None = None
-        self._handed_over = False
+        # What the host knows of the device beyond its reports: who has the
+        # patient, a reset or a take-over under way (control.device_supervision).
+        self._supervision = Supervision()
         self._battery_seen: tuple[bool, bool] = (False, False)  # (low, critical) last told
-        self._disarmed_by_us = False
         self._device_alive = True
         self._view = DeviceView(alive=False, state=None, phase=None)
         self.running = False
@@ -324,7 +331,7 @@ class HostLoop:
         setup(self.stim.set_phase, Phase.STANDBY)
         self.sent_phase = Phase.STANDBY
         setup(self.stim.arm)
-        self._arm_acked_s = self.now_s()
+        self._supervise(self.now_s(), ArmAcked())
         self.watch.start(self.stim.device_view())
 
     def _setup_call(self, call: Callable[..., Any], *args: Any) -> None:
@@ -407,21 +414,10 @@ class HostLoop:
         """The latch off on both ends; the device stays disarmed (the patient
         may have sat or fallen meanwhile): Arm is a separate, explicit step."""
         t = self.now_s()
-        if self.stim.device_view().state is DeviceState.ESTOP:
-            # Until the device says it is reset, its latch is ours, not news.
-            self._reset_pending = True
-
-            def reset_now() -> None:
-                # After a stall (the console's STOP while the loop was stopped)
-                # the device has ended our session: only its owner may reset.
-                if not self.stim.device_view().session_open:
-                    self.stim.connect(timeout_s=0.5)
-                self.stim.reset_emergency_stop()
-
-            self._submit(("reset",), "reset e-stop", reset_now)
+        # Until the device says it is reset, its latch is ours, not news.
+        in_estop = self.stim.device_view().state is DeviceState.ESTOP
+        self._supervise(t, ResetRequested(device_in_estop=in_estop))
         self.supervisor.reset()
-        self._disarmed_by_us = True
-        self._arm_acked_s = None
         self._event(t, EventKind.RESET, "e-stop reset: standby, disarmed (arm to continue)")
 
     def set_ceiling(self, channel: int, ceiling_ma: float) -> bool:
@@ -469,7 +465,7 @@ class HostLoop:
 
     def _ceiling_stored(self, channel: int, ceiling_ma: float) -> None:
         self.supervisor.ceilings_ma[channel] = ceiling_ma
-        self.fsm.ceilings_ma[channel] = ceiling_ma
+        self.fsm.set_ceiling(channel, ceiling_ma)
         if self.stance is not None:
             self.stance.set_ceiling(channel, ceiling_ma)
         self._event(
@@ -486,9 +482,7 @@ class HostLoop:
         self._submit(("arm",), "arm", arm_now)
 
     def _armed(self) -> None:
-        self._arm_acked_s = self.now_s()
-        self._disarmed_by_us = False
-        self._handed_over = False
+        self._supervise(self.now_s(), ArmAcked())
         self._event(self.now_s(), EventKind.SETTING, "armed")
 
     def disarm(self) -> bool:
@@ -499,8 +493,7 @@ class HostLoop:
                 t, EventKind.REFUSED, f"disarm while {self.fsm.state.value}: sit down first"
             )
             return False
-        self._disarmed_by_us = True
-        self._arm_acked_s = None
+        self._supervise(t, DisarmRequested())
         self._submit(("arm",), "disarm", self.stim.disarm)
         self._event(t, EventKind.SETTING, "disarmed")
         return True
@@ -619,7 +612,7 @@ class HostLoop:
         view = self._view
         if not view.alive:
             return "the device is not answering"
-        if self._takeover_pending:
+        if self._supervision.takeover_pending:
             return "taking over from the device's fallback"
         if view.state is not None and view.state.in_fallback:
             return "the device's fallback has the patient"
@@ -641,15 +634,10 @@ class HostLoop:
     def _outcomes(self, t: float) -> None:
         for outcome in self.pipeline.outcomes():
             if outcome.key == ("reset",):
-                # Acked: pending until a report says the device is reset (its
-                # status sent before the reset still says ESTOP and is not a
-                # new stop). Failed: the device is still stopped, and says so.
-                self._reset_pending = outcome.ok
-                self._reset_acked_s = t if outcome.ok else None
+                self._supervise(t, ResetAnswered(outcome.ok))
             if outcome.ok:
                 if outcome.key == ("takeover",):
-                    self._takeover_pending = False
-                    self._resume_device_phase(t, "taken over")
+                    self._supervise(t, TakeoverAnswered(ok=True))
                 continue
             self._failed(t, outcome)
 
@@ -680,28 +668,13 @@ class HostLoop:
             if isinstance(error, CommandRejected) and error.code is NackCode.PHASE_RULE:
                 self._resume_device_phase(t, f"device refused {outcome.label}")
         elif key == ("takeover",):
-            self._takeover_pending = False
+            self._supervise(t, TakeoverAnswered(ok=False))
 
     # -------------------------------------------------- the device's word
     def _watch_device(self, t: float) -> None:
         view = self.stim.device_view()
         self._view = view
-        acked = self._reset_acked_s
-        if acked is not None and (
-            view.state is not DeviceState.ESTOP or t - acked > RESET_REPORT_S
-        ):
-            self._reset_pending, self._reset_acked_s = False, None
-        # Armed by the device's word, or by the ack of an Arm whose status
-        # has not arrived yet (the device acks first and reports next).
-        # The ack stands in for one report period only: a disarm (ours, the
-        # console's, the device's own) sent right after it must not leave the
-        # walker believing it is armed.
-        if view.state is not DeviceState.DISARMED or (
-            self._arm_acked_s is not None and t - self._arm_acked_s > ARM_ACK_TRUST_S
-        ):
-            self._arm_acked_s = None
-        armed = view.state is DeviceState.ARMED or self._arm_acked_s is not None
-        self.fsm.armed = armed and not self._takeover_pending
+        self._supervise(t, view)
         if view.alive != self._device_alive:
             self._device_alive = view.alive
             self._event(
@@ -719,8 +692,8 @@ class HostLoop:
             self.commanded_ma,
             host_standing=self.fsm.state is not WalkerState.STANDBY,
             host_swing=swing,
-            host_latched=self.supervisor.latched is not None or self._reset_pending,
-            disarmed_by_host=self._disarmed_by_us or self._handed_over,
+            host_latched=self.supervisor.latched is not None or self._supervision.reset_pending,
+            disarmed_by_host=self._supervision.disarmed_by_host,
         )
         for obs in observations:
             self._react(t, obs, view)
@@ -741,11 +714,17 @@ class HostLoop:
                 self._event(t, EventKind.LINK, "battery no longer low")
             self._battery_seen = seen
         if view.battery_critical:
-            self.fsm.start_block = BATTERY_BLOCK
-        elif self.fsm.start_block == BATTERY_BLOCK:
-            self.fsm.start_block = None
+            self.fsm.block_start(BATTERY_BLOCK)
+        else:
+            self.fsm.unblock_start(BATTERY_BLOCK)
 
     def _react(self, t: float, obs: Observation, view: DeviceView) -> None:
+        seen = Seen(
+            obs,
+            view,
+            latched=bool(self.supervisor.latched),
+            standing=self.fsm.state is not WalkerState.STANDBY,
+        )
         finding = obs.finding
         if finding is Finding.DEVICE_ESTOP:
             self._stopped(obs.detail, None)
@@ -765,20 +744,6 @@ class HostLoop:
                 # stored latch): ours holds until the clinician resets it.
                 self.supervisor.latched = latched
                 self._event(t, EventKind.FAULT, f"e-stop still latched ({latched}): reset first")
-            self._disarmed_by_us = True
-        elif finding is Finding.FALLBACK and view.battery_critical:
-            # The device's own sit-down before its pack gives out: it refuses
-            # a take-over (Arm: BATTERY), so the host stops commanding.
-            if not self._handed_over:
-                self._hand_over(t, "battery critical: the device sits the patient down itself")
-        elif finding is Finding.FALLBACK:
-            if not self._handed_over:
-                self._take_over(t, view, f"{obs.detail} after a link loss: taking over")
-        elif finding is Finding.DEVICE_DISARMED:
-            self.fsm.emergency_stop(t, "the device's fallback sat the patient down")
-            self._take_over(t, view, "device disarmed itself after a link loss: standby, re-armed")
-        elif finding is Finding.SESSION_LOST:
-            self._take_over(t, view, "the link was lost while seated: a new session, re-armed")
         elif finding is Finding.SWING_ENDED:
             self.fsm.end_swing_now(t, obs.detail)
         elif finding is Finding.RESEND:
@@ -788,50 +753,69 @@ class HostLoop:
         elif finding is Finding.OVER_DELIVERY:
             self._event(t, EventKind.FAULT, f"{obs.detail}: more than commanded, emergency stop")
             self.emergency_stop(EStopSource.HOST_SUPERVISOR, "device output above command")
-        elif finding is Finding.UNDER_DELIVERY:
-            self._under_delivery(t, obs)
-
-    def _under_delivery(self, t: float, obs: Observation) -> None:
-        if self.fsm.state is WalkerState.STANDBY:
+        elif finding is Finding.UNDER_DELIVERY and not seen.standing:
             self._event(
                 t, EventKind.FAULT, f"{obs.detail}: the device does not follow, emergency stop"
             )
             self.emergency_stop(EStopSource.HOST_SUPERVISOR, "device output below command")
-            return
-        # Standing on a device that does not follow us: its own fallback
-        # (hold at the stored level, then a controlled sit-down) is the safest
-        # thing left; the host stops commanding and does not take over.
-        self._hand_over(t, f"{obs.detail}: the device does not follow, its fallback sits him down")
-        self.supervisor.emergency_stop("handed over to the device's fallback")
+        # A fallback, a reset, a device that disarmed itself or does not
+        # follow while standing: who has the patient (take over, hand over).
+        self._supervise(t, seen)
+
+    # ---------------------------------------------------- supervision
+    @property
+    def supervision(self) -> Supervision:
+        """What the host knows of the device beyond its reports."""
+        return self._supervision
+
+    def _supervise(self, t: float, stimulus: Stimulus) -> None:
+        self._supervision, actions = step(self._supervision, stimulus, t)
+        for action in actions:
+            self._carry_out(t, action)
+
+    def _carry_out(self, t: float, action: Action) -> None:
+        if isinstance(action, SetWalkerArmed):
+            self.fsm.set_armed(action.armed)
+        elif isinstance(action, SendReset):
+            self._submit(("reset",), "reset e-stop", self._reset_now)
+        elif isinstance(action, TakeOver):
+            self._take_over(t, action)
+        elif isinstance(action, HandOver):
+            self._hand_over(t, action.why)
+        elif isinstance(action, LatchSupervisor):
+            self.supervisor.emergency_stop(action.why)
+        elif isinstance(action, StopWalker):
+            self.fsm.emergency_stop(t, action.why)
+        elif isinstance(action, ResumeDevicePhase):
+            self._resume_device_phase(t, action.why)
+
+    def _reset_now(self) -> None:
+        # After a stall (the console's STOP while the loop was stopped) the
+        # device has ended our session: only its owner may reset.
+        if not self.stim.device_view().session_open:
+            self.stim.connect(timeout_s=0.5)
+        self.stim.reset_emergency_stop()
 
     def _hand_over(self, t: float, why: str) -> None:
         """The device's fallback has the patient: stop commanding, end the
         session (the device carries on on its own) and wait for an Arm."""
         self._event(t, EventKind.FAULT, why)
-        self._handed_over = True
         self.pipeline.clear()
         self._submit(("handover",), "hand over to the device's fallback", self.stim.hand_over)
         self.fsm.emergency_stop(t, "handed over to the device's fallback")
 
-    def _take_over(self, t: float, view: DeviceView, why: str) -> None:
-        """The device ran its link-loss fallback. Once it hears us again:
-        during the hold or the ramp, a new session and Arm take over at the
-        device's levels (no jump: the supervisor's rise limits start from the
-        device's reported output); after it has sat the patient down, the
-        program restarts from standby, armed."""
-        if self.supervisor.latched or self._takeover_pending or not view.alive:
-            return
-        if t - self._last_takeover_s < TAKEOVER_RETRY_S:
-            return
-        self._last_takeover_s = t
-        self._event(t, EventKind.FAULT, why)
-        if view.state in (DeviceState.FALLBACK_HOLD, DeviceState.FALLBACK_RAMP):
-            self.fsm.resume(t, view.phase or Phase.STANCE, self._levels_by_role(view.reported_ma))
+    def _take_over(self, t: float, action: TakeOver) -> None:
+        """The device ran its link-loss fallback and hears us again: a new
+        session and Arm take over at the device's levels (no jump: the
+        supervisor's rise limits start from the device's reported output)."""
+        view = self._view
+        self._event(t, EventKind.FAULT, action.why)
+        if action.resume_phase is not None:
+            self.fsm.resume(t, action.resume_phase, self._levels_by_role(view.reported_ma))
         self.supervisor.sync_outputs(
             {ch: view.reported_ma.get(ch, 0.0) for ch in self.supervisor.ceilings_ma}
         )
         self.watch.clear_channels()
-        self._takeover_pending = True
         self.pipeline.clear()
         self._submit(("takeover",), "take over", self._do_take_over)
         # Resend everything afterwards: the device's outputs are its own now.
@@ -935,7 +919,7 @@ class HostLoop:
         sit-down ramp): the device's fallback must never think the patient
         sits while he stands. STANDBY goes after them: the device refuses
         "seated" until every standing channel has been asked for 0."""
-        if approved.latched or self._takeover_pending or self._handed_over:
+        if approved.latched or not self._supervision.may_command:
             return
         if not self._view.alive or not self._view.session_open:
             return  # the device is on its own (fallback or seated): nothing would apply

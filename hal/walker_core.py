@@ -250,6 +250,25 @@ class WalkerCore:
         self._pending_swing: tuple[Handle, float] | None = None
         self._carrier_ready: set[str] = set()
 
+    # ------------------------------------------------ the owner's word
+    def set_armed(self, armed: bool) -> None:
+        """Whether the stimulator is armed, from the device's own status: no
+        stand-up and no exercise starts on one that is not."""
+        self.armed = armed
+
+    def block_start(self, why: str) -> None:
+        """Refuse a stand-up or an exercise, saying ``why``, until lifted."""
+        self.start_block = why
+
+    def unblock_start(self, why: str) -> None:
+        """Lift the block ``why``; a block set for another reason stays."""
+        if self.start_block == why:
+            self.start_block = None
+
+    def set_ceiling(self, channel: int, ceiling_ma: float) -> None:
+        """A ceiling the device has stored: demands stay under it."""
+        self.ceilings_ma[channel] = ceiling_ma
+
     # ------------------------------------------------------------ helpers
     def _ceiling(self, role: str) -> float:
         return self.ceilings_ma.get(self.channels.get(role, -1), 0.0)

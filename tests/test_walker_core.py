@@ -166,7 +166,7 @@ def test_sitting_exercise_ends_after_its_repetitions_or_its_total_time() -> None
 
 def test_a_start_block_refuses_the_stand_up_with_its_reason() -> None:
     core = WalkerStateMachine(program("standard-walk"), CHANNELS, CEILINGS)
-    core.start_block = "battery: 1.0 mAh left, a stand-up and its sit-down need 21.0 mAh"
+    core.block_start("battery: 1.0 mAh left, a stand-up and its sit-down need 21.0 mAh")
     press(core, 0.0, R, Control.RUN)
     d = core.tick(0.1)
     assert d.state is WalkerState.STANDBY
@@ -216,7 +216,7 @@ def run_host(name: str, script: list[tuple[int, int, Handle, Control]], ticks: i
             if chord.is_chord(ev):
                 if fsm.walker_stop(t, "both swing buttons"):
                     fsm.emergency_stop(t, "both swing buttons")
-                    fsm.armed = False
+                    fsm.set_armed(False)
                 continue
             fsm.on_event(ev)
         demand = fsm.tick(t)
