@@ -31,10 +31,10 @@ import queue
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from control.channel_plan import ChannelPlan, device_safety_config
+from control.device_news import Told, news
 from control.device_supervision import (
     Action,
     ArmAcked,
@@ -57,9 +57,11 @@ from control.device_supervision import (
 from control.device_watch import DeviceView, DeviceWatch, Finding, Observation
 from control.emg_monitor import EmgMonitor, MWaveFeature
 from control.input_age import MAX_INPUT_AGE_S, DeviceClockFloor
+from control.loop_stats import LoopStats, TimelineRow
 from control.pipeline import CommandPipeline, Outcome
 from control.program import WalkingProgram
-from control.realtime import GcPolicy, where_other_threads_are
+from control.pulse_ledger import PulseLedger
+from control.realtime import GcPolicy
 from control.stance_control import StanceControl, StanceReading
 from control.supervisor import Approved, SafetySupervisor
 from control.walker_fsm import WalkerState, WalkerStateMachine
@@ -81,9 +83,7 @@ from hal.walker import (
     from_link,
 )
 
-PULSES_KEPT = 200  # 10 s at 20 Hz: far more than an M-wave's delay
-
-__all__ = ["ChannelPlan", "HostLoop", "LoopStats", "Stimulator"]
+__all__ = ["ChannelPlan", "HostLoop", "LoopStats", "Stimulator", "TimelineRow"]
 
 SPIN_S = 0.0005
 SETUP_TRIES = 3
@@ -132,70 +132,6 @@ class Stimulator(Protocol):
     def device_view(self) -> DeviceView: ...
     def require_liveness(self, max_age_s: float | None) -> None: ...
     def prove_alive(self) -> None: ...
-
-
-@dataclass
-class LoopStats:
-    """Lateness (wake-up after the deadline) and duration of the latest ticks
-    (bounded: 5 minutes at 50 Hz); the percentiles describe that window."""
-
-    lateness_ns: deque[int] = field(default_factory=lambda: deque(maxlen=15_000))
-    tick_ns: deque[int] = field(default_factory=lambda: deque(maxlen=15_000))
-    ticks: int = 0
-    overruns: int = 0  # ticks that ended past the next deadline
-    commands: int = 0
-    command_errors: int = 0
-    gc_collections: int = 0
-    gc_max_ns: int = 0  # the longest idle-time collection
-    # The worst wake-ups and ticks past NOTE_NS: (ms, tick, where the other
-    # threads were), the bench's clue to what held the loop up.
-    worst_late: list[tuple[float, int, str]] = field(default_factory=list)
-    worst_ticks: list[tuple[float, int, str]] = field(default_factory=list)
-
-    NOTE_NS = 1_000_000
-    NOTES_KEPT = 5
-
-    def note(self, worst: list[tuple[float, int, str]], ns: int) -> None:
-        """Keep ``ns`` among the worst if it is one of them (at most NOTES_KEPT)."""
-        if len(worst) >= self.NOTES_KEPT and ns / 1e6 <= worst[-1][0]:
-            return
-        worst.append((round(ns / 1e6, 3), self.ticks, where_other_threads_are()))
-        worst.sort(key=lambda w: -w[0])
-        del worst[self.NOTES_KEPT :]
-
-    def worst(self) -> dict[str, list[dict[str, Any]]]:
-        def rows(worst: list[tuple[float, int, str]]) -> list[dict[str, Any]]:
-            return [{"ms": ms, "tick": tick, "other_threads": where} for ms, tick, where in worst]
-
-        return {"late": rows(self.worst_late), "slow": rows(self.worst_ticks)}
-
-    def summary(self) -> dict[str, float]:
-        def q(values: deque[int], p: float) -> float:
-            ordered = sorted(values) or [0]
-            return ordered[min(len(ordered) - 1, int(p * len(ordered)))] / 1e6
-
-        return {
-            "ticks": self.ticks,
-            "lateness_p50_ms": q(self.lateness_ns, 0.5),
-            "lateness_p99_ms": q(self.lateness_ns, 0.99),
-            "lateness_max_ms": q(self.lateness_ns, 1.0),
-            "tick_p50_ms": q(self.tick_ns, 0.5),
-            "tick_p99_ms": q(self.tick_ns, 0.99),
-            "tick_max_ms": q(self.tick_ns, 1.0),
-            "overruns": self.overruns,
-            "commands": self.commands,
-            "command_errors": self.command_errors,
-            "gc_collections": self.gc_collections,
-            "gc_max_ms": self.gc_max_ns / 1e6,
-        }
-
-
-@dataclass
-class TimelineRow:
-    t_s: float
-    state: str
-    commanded_ma: dict[int, float]
-    reported_ma: dict[int, float]
 
 
 class HostLoop:
@@ -255,10 +191,7 @@ class HostLoop:
         self.script: ScriptedSource | None = None
         self.emg: EmgMonitor | None = None
         self._emg_blocks: Callable[[], list[EmgBlock]] | None = None
-        self._emg_pulses: deque[tuple[int, float, float]] = deque(maxlen=10_000)
-        # Per channel, (device time, current) of the latest pulses: an
-        # M-wave is read against its own pulse's current.
-        self._pulse_ma: dict[int, deque[tuple[float, float]]] = {}
+        self._pulses = PulseLedger()
         self.features: deque[MWaveFeature] = deque(maxlen=20_000)
         # The fatigue controller of the quadriceps in STANCE (issue 26);
         # None: the programme's levels stand the patient.
@@ -273,8 +206,7 @@ class HostLoop:
         # What the host knows of the device beyond its reports: who has the
         # patient, a reset or a take-over under way (control.device_supervision).
         self._supervision = Supervision()
-        self._battery_seen: tuple[bool, bool] = (False, False)  # (low, critical) last told
-        self._device_alive = True
+        self._told = Told()  # what the events last said of the device's health
         self._view = DeviceView(alive=False, state=None, phase=None)
         self.running = False
         stim.on_walker(self._on_link_walker)
@@ -288,20 +220,7 @@ class HostLoop:
         """Gate the EMG on the device's pulse reports inside the loop; each
         tick's M-wave features go to the monitor's subscribers."""
         self.emg, self._emg_blocks = monitor, drain_blocks
-        subscribe_pulses(self._on_emg_pulse)
-
-    def _on_emg_pulse(self, ev: Any) -> None:
-        # The link's receive thread: one atomic append, read on the loop's.
-        self._emg_pulses.append((ev.channel, ev.device_time_us / 1e6, float(ev.current_ma)))
-
-    def _pulse_current_ma(self, channel: int, t_s: float) -> float | None:
-        """The current of ``channel``'s pulse at device time ``t_s``."""
-        for at, current in reversed(self._pulse_ma.get(channel, ())):
-            if abs(at - t_s) < 1e-4:
-                return current
-            if at < t_s:
-                break
-        return None
+        subscribe_pulses(self._pulses.on_pulse)
 
     # ------------------------------------------------------------- set-up
     def program_device(self) -> None:
@@ -675,16 +594,14 @@ class HostLoop:
         view = self.stim.device_view()
         self._view = view
         self._supervise(t, view)
-        if view.alive != self._device_alive:
-            self._device_alive = view.alive
-            self._event(
-                t,
-                EventKind.FAULT if not view.alive else EventKind.LINK,
-                "DEVICE LOST: commands held until it answers again"
-                if not view.alive
-                else "device answering again",
-            )
-        self._watch_battery(t, view)
+        self._told, notices = news(self._told, view)
+        for notice in notices:
+            self._event(t, notice.kind, notice.detail)
+        # The device would refuse the stand-up too; this says why before it does.
+        if view.battery_critical:
+            self.fsm.block_start(BATTERY_BLOCK)
+        else:
+            self.fsm.unblock_start(BATTERY_BLOCK)
         swing = self.fsm.state.phase if self.fsm.state.phase.swing_side else None
         observations = self.watch.check(
             t,
@@ -697,26 +614,6 @@ class HostLoop:
         )
         for obs in observations:
             self._react(t, obs, view)
-
-    def _watch_battery(self, t: float, view: DeviceView) -> None:
-        """Say when the pack goes low or critical, and refuse the run button
-        with the reason while it is critical (the device would refuse the
-        stand-up too; this says why before it does)."""
-        seen = (view.battery_low, view.battery_critical)
-        if seen != self._battery_seen:
-            left = view.battery_time_left_min
-            about = f" (about {left:.0f} min left at this load)" if left is not None else ""
-            if view.battery_critical:
-                self._event(t, EventKind.FAULT, f"battery critical{about}: no stand-up")
-            elif view.battery_low:
-                self._event(t, EventKind.FAULT, f"battery low{about}: charge it after this session")
-            else:
-                self._event(t, EventKind.LINK, "battery no longer low")
-            self._battery_seen = seen
-        if view.battery_critical:
-            self.fsm.block_start(BATTERY_BLOCK)
-        else:
-            self.fsm.unblock_start(BATTERY_BLOCK)
 
     def _react(self, t: float, obs: Observation, view: DeviceView) -> None:
         seen = Seen(
@@ -867,7 +764,7 @@ class HostLoop:
         if self.stance is None:
             return
         for f in features:
-            pulse_ma = self._pulse_current_ma(f.channel, f.t_s)
+            pulse_ma = self._pulses.current_ma(f.channel, f.t_s)
             if f.valid and pulse_ma is not None:
                 self.stance.on_mwave(f.channel, t, f.ptp_mv, pulse_ma)
         if self.stance_sensors is not None:
@@ -878,11 +775,8 @@ class HostLoop:
         if self.emg is None or self._emg_blocks is None:
             return []
         # Pulses first: a block's windows are cut at the next pulse's onset.
-        while self._emg_pulses:
-            channel, t_s, current_ma = self._emg_pulses.popleft()
+        for channel, t_s in self._pulses.drain():
             self.emg.add_pulse(channel, t_s)
-            kept = self._pulse_ma.setdefault(channel, deque(maxlen=PULSES_KEPT))
-            kept.append((t_s, current_ma))
         for block in self._emg_blocks():
             self.emg.add_block(block)
         new = self.emg.poll()
