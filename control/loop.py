@@ -10,7 +10,10 @@ loop. A tick never waits for the link: commands go through
 reports are the truth (``control.device_watch``): a stop, a fallback, a reset
 or a swing the device ended reach the state machine and the supervisor within
 one status period; rate limits after a take-over start from the device's
-reported output. The heartbeat is withheld when the loop stops proving it is
+reported output. What the host knows beyond the reports (who has the patient,
+a reset or a take-over under way, an Arm acked but not yet reported) is one
+state of ``control.device_supervision``: its pure step says what to do, the
+loop does it. The heartbeat is withheld when the loop stops proving it is
 alive, so a stalled loop gets the device's fallback, not its last outputs.
 
 Timing (blueprint, "Real time in CPython"): absolute perf_counter_ns
@@ -33,6 +36,7 @@ from collections import deque
 from collections.abc import Callable, Mapping
 from typing import Any, Protocol
 
+from control.ceiling_rule import ceiling_refusal
 from control.channel_plan import ChannelPlan, device_safety_config
 from control.device_news import Told, news
 from control.device_supervision import (
@@ -68,9 +72,8 @@ from control.walker_fsm import WalkerState, WalkerStateMachine
 from hal.emg_source import EmgBlock
 from hal.errors import CommandError, CommandRejected, CommandTimeout
 from hal.events import EventKind
-from hal.hardware_limits import CURRENT_RESOLUTION_MA
 from hal.profile import HardwareProfile
-from hal.protocol import Control, DeviceState, EStopSource, Handle, NackCode, Phase, Role
+from hal.protocol import Control, DeviceState, EStopSource, Handle, NackCode, Phase
 from hal.safety_config import SafetyConfig
 from hal.walker import (
     ConditionerSettings,
@@ -82,6 +85,7 @@ from hal.walker import (
     ScriptedSource,
     from_link,
 )
+from hal.walker_core import EstopChord
 
 __all__ = ["ChannelPlan", "HostLoop", "LoopStats", "Stimulator", "TimelineRow"]
 
@@ -89,7 +93,6 @@ SPIN_S = 0.0005
 SETUP_TRIES = 3
 EVENTS_KEPT = 5_000
 TIMELINE_KEPT = 30_000  # 10 min at 50 Hz
-ESTOP_CHORD_S = 0.3
 BATTERY_BLOCK = "battery critical: charge the stimulator first"
 # The heartbeat stops when the loop has not ticked for this long: well
 # inside the device's 250 ms timeout, well above a loaded machine's jitter.
@@ -185,7 +188,9 @@ class HostLoop:
         self.sent_ma: dict[int, float | None] = dict.fromkeys(ceilings, 0.0)
         self.sent_phase: Phase | None = None
         self.commanded_ma: dict[int, float] = dict.fromkeys(ceilings, 0.0)
-        self._swing_pressed: dict[Handle, float] = {}
+        # Both swing buttons within 0.3 s: the walker's stop (one definition
+        # with the device's local mode).
+        self._chord = EstopChord()
         self._t0_ns = time.perf_counter_ns()
         self.stop_requested = False
         self.script: ScriptedSource | None = None
@@ -361,26 +366,17 @@ class HostLoop:
         return True
 
     def _ceiling_refusal(self, channel: int, ceiling_ma: float) -> str | None:
-        if channel not in self.supervisor.ceilings_ma:
-            return "not a channel of this patient"
-        old = self.supervisor.ceilings_ma[channel]
-        role = self.supervisor.role_of.get(channel, "none")
-        standing = self.fsm.state is not WalkerState.STANDBY
-        if ceiling_ma > old and self.stim.device_view().state is not DeviceState.DISARMED:
-            return "ceilings are raised only while disarmed: disarm first"
-        floor = self.program.limits.min_stance_ma
-        is_standing_role = Role.from_label(role).is_standing
-        if standing and is_standing_role and ceiling_ma < max(floor, CURRENT_RESOLUTION_MA):
-            return f"below the stance minimum of {floor:g} mA while standing: sit down first"
-        present = max(self.commanded_ma.get(channel, 0.0), self._view.reported_ma.get(channel, 0.0))
-        if standing and ceiling_ma < present - CURRENT_RESOLUTION_MA:
-            # The device refuses it too (PHASE_RULE, ceiling): a ceiling under
-            # the output would cut it at once, past every stored rate.
-            return (
-                f"channel {channel} is at {present:g} mA while standing: "
-                "lower its intensity first, then its ceiling"
-            )
-        return None
+        return ceiling_refusal(
+            channel,
+            ceiling_ma,
+            ceilings_ma=self.supervisor.ceilings_ma,
+            role_of=self.supervisor.role_of,
+            standing=self.fsm.state is not WalkerState.STANDBY,
+            device_state=self.stim.device_view().state,
+            min_stance_ma=self.program.limits.min_stance_ma,
+            commanded_ma=self.commanded_ma,
+            reported_ma=self._view.reported_ma,
+        )
 
     def _ceiling_stored(self, channel: int, ceiling_ma: float) -> None:
         self.supervisor.ceilings_ma[channel] = ceiling_ma
@@ -460,7 +456,7 @@ class HostLoop:
                 EventKind.INPUT,
                 f"{ev.handle.name.lower()} {ev.control.name.lower()} {ev.kind.value}",
             )
-            if self._is_estop_chord(ev):
+            if self._chord.is_chord(ev):
                 # Standing: a controlled sit-down (category 1); seated: a stop.
                 if self.fsm.walker_stop(t, "both swing buttons"):
                     self.emergency_stop(EStopSource.WALKER, "both swing buttons")
@@ -799,13 +795,6 @@ class HostLoop:
             return False
         self._event(t, EventKind.ADJUST, text)
         return True
-
-    def _is_estop_chord(self, ev: InputEvent) -> bool:
-        if ev.control is not Control.SWING or ev.kind is not InputEventKind.PRESS:
-            return False
-        self._swing_pressed[ev.handle] = ev.t_s
-        other = Handle.RIGHT if ev.handle is Handle.LEFT else Handle.LEFT
-        return ev.t_s - self._swing_pressed.get(other, -1e9) <= ESTOP_CHORD_S
 
     def _send(self, approved: Approved) -> None:
         """Hand what changed to the pipeline (it never waits). Any phase but
