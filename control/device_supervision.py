@@ -251,7 +251,11 @@ def step(state: Supervision, stimulus: Stimulus, t_s: float) -> Step:
         after = replace(state, authority=_disarmed(state.authority), arm_acked_s=None)
         if not stimulus.device_in_estop:
             return after, ()
-        return replace(after, reset=ResetPhase.SENT, reset_acked_s=None), (SendReset(),)
+        if state.reset is ResetPhase.CONFIRMING:
+            # Asked again before a report confirmed the first: the first
+            # ack's time still bounds how long ESTOP reports are old news.
+            return after, (SendReset(),)
+        return replace(after, reset=ResetPhase.SENT), (SendReset(),)
     if isinstance(stimulus, ResetAnswered):
         # Acked: pending until a report says the device is reset (its status
         # sent before the reset still says ESTOP and is not a new stop).
