@@ -10,7 +10,10 @@ loop. A tick never waits for the link: commands go through
 reports are the truth (``control.device_watch``): a stop, a fallback, a reset
 or a swing the device ended reach the state machine and the supervisor within
 one status period; rate limits after a take-over start from the device's
-reported output. The heartbeat is withheld when the loop stops proving it is
+reported output. What the host knows beyond the reports (who has the patient,
+a reset or a take-over under way, an Arm acked but not yet reported) is one
+state of ``control.device_supervision``: its pure step says what to do, the
+loop does it. The heartbeat is withheld when the loop stops proving it is
 alive, so a stalled loop gets the device's fallback, not its last outputs.
 
 Timing (blueprint, "Real time in CPython"): absolute perf_counter_ns
@@ -31,25 +34,46 @@ import queue
 import time
 from collections import deque
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from control.ceiling_rule import ceiling_refusal
 from control.channel_plan import ChannelPlan, device_safety_config
+from control.device_news import Told, news
+from control.device_supervision import (
+    Action,
+    ArmAcked,
+    DisarmRequested,
+    HandOver,
+    LatchSupervisor,
+    ResetAnswered,
+    ResetRequested,
+    ResumeDevicePhase,
+    Seen,
+    SendReset,
+    SetWalkerArmed,
+    Stimulus,
+    StopWalker,
+    Supervision,
+    TakeOver,
+    TakeoverAnswered,
+    step,
+)
 from control.device_watch import DeviceView, DeviceWatch, Finding, Observation
 from control.emg_monitor import EmgMonitor, MWaveFeature
 from control.input_age import MAX_INPUT_AGE_S, DeviceClockFloor
+from control.loop_stats import LoopStats, TimelineRow
 from control.pipeline import CommandPipeline, Outcome
 from control.program import WalkingProgram
-from control.realtime import GcPolicy, where_other_threads_are
+from control.pulse_ledger import PulseLedger
+from control.realtime import GcPolicy
 from control.stance_control import StanceControl, StanceReading
 from control.supervisor import Approved, SafetySupervisor
 from control.walker_fsm import WalkerState, WalkerStateMachine
 from hal.emg_source import EmgBlock
 from hal.errors import CommandError, CommandRejected, CommandTimeout
 from hal.events import EventKind
-from hal.hardware_limits import CURRENT_RESOLUTION_MA
 from hal.profile import HardwareProfile
-from hal.protocol import Control, DeviceState, EStopSource, Handle, NackCode, Phase, Role
+from hal.protocol import Control, DeviceState, EStopSource, Handle, NackCode, Phase
 from hal.safety_config import SafetyConfig
 from hal.walker import (
     ConditionerSettings,
@@ -61,22 +85,15 @@ from hal.walker import (
     ScriptedSource,
     from_link,
 )
+from hal.walker_core import EstopChord
 
-PULSES_KEPT = 200  # 10 s at 20 Hz: far more than an M-wave's delay
-
-__all__ = ["ChannelPlan", "HostLoop", "LoopStats", "Stimulator"]
+__all__ = ["ChannelPlan", "HostLoop", "LoopStats", "Stimulator", "TimelineRow"]
 
 SPIN_S = 0.0005
-TAKEOVER_RETRY_S = 0.5
 SETUP_TRIES = 3
 EVENTS_KEPT = 5_000
 TIMELINE_KEPT = 30_000  # 10 min at 50 Hz
-ESTOP_CHORD_S = 0.3
 BATTERY_BLOCK = "battery critical: charge the stimulator first"
-ARM_ACK_TRUST_S = 0.3  # three status periods: by then the device has reported its state
-# After a reset's ack, the device's ESTOP reports are taken as old news until
-# one says otherwise, for at most this long (then an ESTOP is a new stop).
-RESET_REPORT_S = 0.3
 # The heartbeat stops when the loop has not ticked for this long: well
 # inside the device's 250 ms timeout, well above a loaded machine's jitter.
 LIVENESS_S = 0.1
@@ -118,70 +135,6 @@ class Stimulator(Protocol):
     def device_view(self) -> DeviceView: ...
     def require_liveness(self, max_age_s: float | None) -> None: ...
     def prove_alive(self) -> None: ...
-
-
-@dataclass
-class LoopStats:
-    """Lateness (wake-up after the deadline) and duration of the latest ticks
-    (bounded: 5 minutes at 50 Hz); the percentiles describe that window."""
-
-    lateness_ns: deque[int] = field(default_factory=lambda: deque(maxlen=15_000))
-    tick_ns: deque[int] = field(default_factory=lambda: deque(maxlen=15_000))
-    ticks: int = 0
-    overruns: int = 0  # ticks that ended past the next deadline
-    commands: int = 0
-    command_errors: int = 0
-    gc_collections: int = 0
-    gc_max_ns: int = 0  # the longest idle-time collection
-    # The worst wake-ups and ticks past NOTE_NS: (ms, tick, where the other
-    # threads were), the bench's clue to what held the loop up.
-    worst_late: list[tuple[float, int, str]] = field(default_factory=list)
-    worst_ticks: list[tuple[float, int, str]] = field(default_factory=list)
-
-    NOTE_NS = 1_000_000
-    NOTES_KEPT = 5
-
-    def note(self, worst: list[tuple[float, int, str]], ns: int) -> None:
-        """Keep ``ns`` among the worst if it is one of them (at most NOTES_KEPT)."""
-        if len(worst) >= self.NOTES_KEPT and ns / 1e6 <= worst[-1][0]:
-            return
-        worst.append((round(ns / 1e6, 3), self.ticks, where_other_threads_are()))
-        worst.sort(key=lambda w: -w[0])
-        del worst[self.NOTES_KEPT :]
-
-    def worst(self) -> dict[str, list[dict[str, Any]]]:
-        def rows(worst: list[tuple[float, int, str]]) -> list[dict[str, Any]]:
-            return [{"ms": ms, "tick": tick, "other_threads": where} for ms, tick, where in worst]
-
-        return {"late": rows(self.worst_late), "slow": rows(self.worst_ticks)}
-
-    def summary(self) -> dict[str, float]:
-        def q(values: deque[int], p: float) -> float:
-            ordered = sorted(values) or [0]
-            return ordered[min(len(ordered) - 1, int(p * len(ordered)))] / 1e6
-
-        return {
-            "ticks": self.ticks,
-            "lateness_p50_ms": q(self.lateness_ns, 0.5),
-            "lateness_p99_ms": q(self.lateness_ns, 0.99),
-            "lateness_max_ms": q(self.lateness_ns, 1.0),
-            "tick_p50_ms": q(self.tick_ns, 0.5),
-            "tick_p99_ms": q(self.tick_ns, 0.99),
-            "tick_max_ms": q(self.tick_ns, 1.0),
-            "overruns": self.overruns,
-            "commands": self.commands,
-            "command_errors": self.command_errors,
-            "gc_collections": self.gc_collections,
-            "gc_max_ms": self.gc_max_ns / 1e6,
-        }
-
-
-@dataclass
-class TimelineRow:
-    t_s: float
-    state: str
-    commanded_ma: dict[int, float]
-    reported_ma: dict[int, float]
 
 
 class HostLoop:
@@ -235,16 +188,15 @@ class HostLoop:
         self.sent_ma: dict[int, float | None] = dict.fromkeys(ceilings, 0.0)
         self.sent_phase: Phase | None = None
         self.commanded_ma: dict[int, float] = dict.fromkeys(ceilings, 0.0)
-        self._swing_pressed: dict[Handle, float] = {}
+        # Both swing buttons within 0.3 s: the walker's stop (one definition
+        # with the device's local mode).
+        self._chord = EstopChord()
         self._t0_ns = time.perf_counter_ns()
         self.stop_requested = False
         self.script: ScriptedSource | None = None
         self.emg: EmgMonitor | None = None
         self._emg_blocks: Callable[[], list[EmgBlock]] | None = None
-        self._emg_pulses: deque[tuple[int, float, float]] = deque(maxlen=10_000)
-        # Per channel, (device time, current) of the latest pulses: an
-        # M-wave is read against its own pulse's current.
-        self._pulse_ma: dict[int, deque[tuple[float, float]]] = {}
+        self._pulses = PulseLedger()
         self.features: deque[MWaveFeature] = deque(maxlen=20_000)
         # The fatigue controller of the quadriceps in STANCE (issue 26);
         # None: the programme's levels stand the patient.
@@ -256,18 +208,10 @@ class HostLoop:
         self._posted: queue.SimpleQueue[tuple[Callable[..., Any], tuple[Any, ...]]] = (
             queue.SimpleQueue()
         )
-        self._last_takeover_s = -1e9
-        self._takeover_pending = False
-        self._reset_pending = False
-        # When the device acked our reset (monotonic s): its status may say
-        # ESTOP a little longer
-        self._reset_acked_s: float | None = None
-        # When the device last acked an Arm (monotonic s); None: no ack to trust
-        self._arm_acked_s: float | None = None
-        self._handed_over = False
-        self._battery_seen: tuple[bool, bool] = (False, False)  # (low, critical) last told
-        self._disarmed_by_us = False
-        self._device_alive = True
+        # What the host knows of the device beyond its reports: who has the
+        # patient, a reset or a take-over under way (control.device_supervision).
+        self._supervision = Supervision()
+        self._told = Told()  # what the events last said of the device's health
         self._view = DeviceView(alive=False, state=None, phase=None)
         self.running = False
         stim.on_walker(self._on_link_walker)
@@ -281,20 +225,7 @@ class HostLoop:
         """Gate the EMG on the device's pulse reports inside the loop; each
         tick's M-wave features go to the monitor's subscribers."""
         self.emg, self._emg_blocks = monitor, drain_blocks
-        subscribe_pulses(self._on_emg_pulse)
-
-    def _on_emg_pulse(self, ev: Any) -> None:
-        # The link's receive thread: one atomic append, read on the loop's.
-        self._emg_pulses.append((ev.channel, ev.device_time_us / 1e6, float(ev.current_ma)))
-
-    def _pulse_current_ma(self, channel: int, t_s: float) -> float | None:
-        """The current of ``channel``'s pulse at device time ``t_s``."""
-        for at, current in reversed(self._pulse_ma.get(channel, ())):
-            if abs(at - t_s) < 1e-4:
-                return current
-            if at < t_s:
-                break
-        return None
+        subscribe_pulses(self._pulses.on_pulse)
 
     # ------------------------------------------------------------- set-up
     def program_device(self) -> None:
@@ -324,7 +255,7 @@ class HostLoop:
         setup(self.stim.set_phase, Phase.STANDBY)
         self.sent_phase = Phase.STANDBY
         setup(self.stim.arm)
-        self._arm_acked_s = self.now_s()
+        self._supervise(self.now_s(), ArmAcked())
         self.watch.start(self.stim.device_view())
 
     def _setup_call(self, call: Callable[..., Any], *args: Any) -> None:
@@ -407,21 +338,10 @@ class HostLoop:
         """The latch off on both ends; the device stays disarmed (the patient
         may have sat or fallen meanwhile): Arm is a separate, explicit step."""
         t = self.now_s()
-        if self.stim.device_view().state is DeviceState.ESTOP:
-            # Until the device says it is reset, its latch is ours, not news.
-            self._reset_pending = True
-
-            def reset_now() -> None:
-                # After a stall (the console's STOP while the loop was stopped)
-                # the device has ended our session: only its owner may reset.
-                if not self.stim.device_view().session_open:
-                    self.stim.connect(timeout_s=0.5)
-                self.stim.reset_emergency_stop()
-
-            self._submit(("reset",), "reset e-stop", reset_now)
+        # Until the device says it is reset, its latch is ours, not news.
+        in_estop = self.stim.device_view().state is DeviceState.ESTOP
+        self._supervise(t, ResetRequested(device_in_estop=in_estop))
         self.supervisor.reset()
-        self._disarmed_by_us = True
-        self._arm_acked_s = None
         self._event(t, EventKind.RESET, "e-stop reset: standby, disarmed (arm to continue)")
 
     def set_ceiling(self, channel: int, ceiling_ma: float) -> bool:
@@ -446,30 +366,21 @@ class HostLoop:
         return True
 
     def _ceiling_refusal(self, channel: int, ceiling_ma: float) -> str | None:
-        if channel not in self.supervisor.ceilings_ma:
-            return "not a channel of this patient"
-        old = self.supervisor.ceilings_ma[channel]
-        role = self.supervisor.role_of.get(channel, "none")
-        standing = self.fsm.state is not WalkerState.STANDBY
-        if ceiling_ma > old and self.stim.device_view().state is not DeviceState.DISARMED:
-            return "ceilings are raised only while disarmed: disarm first"
-        floor = self.program.limits.min_stance_ma
-        is_standing_role = Role.from_label(role).is_standing
-        if standing and is_standing_role and ceiling_ma < max(floor, CURRENT_RESOLUTION_MA):
-            return f"below the stance minimum of {floor:g} mA while standing: sit down first"
-        present = max(self.commanded_ma.get(channel, 0.0), self._view.reported_ma.get(channel, 0.0))
-        if standing and ceiling_ma < present - CURRENT_RESOLUTION_MA:
-            # The device refuses it too (PHASE_RULE, ceiling): a ceiling under
-            # the output would cut it at once, past every stored rate.
-            return (
-                f"channel {channel} is at {present:g} mA while standing: "
-                "lower its intensity first, then its ceiling"
-            )
-        return None
+        return ceiling_refusal(
+            channel,
+            ceiling_ma,
+            ceilings_ma=self.supervisor.ceilings_ma,
+            role_of=self.supervisor.role_of,
+            standing=self.fsm.state is not WalkerState.STANDBY,
+            device_state=self.stim.device_view().state,
+            min_stance_ma=self.program.limits.min_stance_ma,
+            commanded_ma=self.commanded_ma,
+            reported_ma=self._view.reported_ma,
+        )
 
     def _ceiling_stored(self, channel: int, ceiling_ma: float) -> None:
         self.supervisor.ceilings_ma[channel] = ceiling_ma
-        self.fsm.ceilings_ma[channel] = ceiling_ma
+        self.fsm.set_ceiling(channel, ceiling_ma)
         if self.stance is not None:
             self.stance.set_ceiling(channel, ceiling_ma)
         self._event(
@@ -486,9 +397,7 @@ class HostLoop:
         self._submit(("arm",), "arm", arm_now)
 
     def _armed(self) -> None:
-        self._arm_acked_s = self.now_s()
-        self._disarmed_by_us = False
-        self._handed_over = False
+        self._supervise(self.now_s(), ArmAcked())
         self._event(self.now_s(), EventKind.SETTING, "armed")
 
     def disarm(self) -> bool:
@@ -499,8 +408,7 @@ class HostLoop:
                 t, EventKind.REFUSED, f"disarm while {self.fsm.state.value}: sit down first"
             )
             return False
-        self._disarmed_by_us = True
-        self._arm_acked_s = None
+        self._supervise(t, DisarmRequested())
         self._submit(("arm",), "disarm", self.stim.disarm)
         self._event(t, EventKind.SETTING, "disarmed")
         return True
@@ -548,7 +456,7 @@ class HostLoop:
                 EventKind.INPUT,
                 f"{ev.handle.name.lower()} {ev.control.name.lower()} {ev.kind.value}",
             )
-            if self._is_estop_chord(ev):
+            if self._chord.is_chord(ev):
                 # Standing: a controlled sit-down (category 1); seated: a stop.
                 if self.fsm.walker_stop(t, "both swing buttons"):
                     self.emergency_stop(EStopSource.WALKER, "both swing buttons")
@@ -619,7 +527,7 @@ class HostLoop:
         view = self._view
         if not view.alive:
             return "the device is not answering"
-        if self._takeover_pending:
+        if self._supervision.takeover_pending:
             return "taking over from the device's fallback"
         if view.state is not None and view.state.in_fallback:
             return "the device's fallback has the patient"
@@ -641,15 +549,10 @@ class HostLoop:
     def _outcomes(self, t: float) -> None:
         for outcome in self.pipeline.outcomes():
             if outcome.key == ("reset",):
-                # Acked: pending until a report says the device is reset (its
-                # status sent before the reset still says ESTOP and is not a
-                # new stop). Failed: the device is still stopped, and says so.
-                self._reset_pending = outcome.ok
-                self._reset_acked_s = t if outcome.ok else None
+                self._supervise(t, ResetAnswered(outcome.ok))
             if outcome.ok:
                 if outcome.key == ("takeover",):
-                    self._takeover_pending = False
-                    self._resume_device_phase(t, "taken over")
+                    self._supervise(t, TakeoverAnswered(ok=True))
                 continue
             self._failed(t, outcome)
 
@@ -680,38 +583,21 @@ class HostLoop:
             if isinstance(error, CommandRejected) and error.code is NackCode.PHASE_RULE:
                 self._resume_device_phase(t, f"device refused {outcome.label}")
         elif key == ("takeover",):
-            self._takeover_pending = False
+            self._supervise(t, TakeoverAnswered(ok=False))
 
     # -------------------------------------------------- the device's word
     def _watch_device(self, t: float) -> None:
         view = self.stim.device_view()
         self._view = view
-        acked = self._reset_acked_s
-        if acked is not None and (
-            view.state is not DeviceState.ESTOP or t - acked > RESET_REPORT_S
-        ):
-            self._reset_pending, self._reset_acked_s = False, None
-        # Armed by the device's word, or by the ack of an Arm whose status
-        # has not arrived yet (the device acks first and reports next).
-        # The ack stands in for one report period only: a disarm (ours, the
-        # console's, the device's own) sent right after it must not leave the
-        # walker believing it is armed.
-        if view.state is not DeviceState.DISARMED or (
-            self._arm_acked_s is not None and t - self._arm_acked_s > ARM_ACK_TRUST_S
-        ):
-            self._arm_acked_s = None
-        armed = view.state is DeviceState.ARMED or self._arm_acked_s is not None
-        self.fsm.armed = armed and not self._takeover_pending
-        if view.alive != self._device_alive:
-            self._device_alive = view.alive
-            self._event(
-                t,
-                EventKind.FAULT if not view.alive else EventKind.LINK,
-                "DEVICE LOST: commands held until it answers again"
-                if not view.alive
-                else "device answering again",
-            )
-        self._watch_battery(t, view)
+        self._supervise(t, view)
+        self._told, notices = news(self._told, view)
+        for notice in notices:
+            self._event(t, notice.kind, notice.detail)
+        # The device would refuse the stand-up too; this says why before it does.
+        if view.battery_critical:
+            self.fsm.block_start(BATTERY_BLOCK)
+        else:
+            self.fsm.unblock_start(BATTERY_BLOCK)
         swing = self.fsm.state.phase if self.fsm.state.phase.swing_side else None
         observations = self.watch.check(
             t,
@@ -719,33 +605,19 @@ class HostLoop:
             self.commanded_ma,
             host_standing=self.fsm.state is not WalkerState.STANDBY,
             host_swing=swing,
-            host_latched=self.supervisor.latched is not None or self._reset_pending,
-            disarmed_by_host=self._disarmed_by_us or self._handed_over,
+            host_latched=self.supervisor.latched is not None or self._supervision.reset_pending,
+            disarmed_by_host=self._supervision.disarmed_by_host,
         )
         for obs in observations:
             self._react(t, obs, view)
 
-    def _watch_battery(self, t: float, view: DeviceView) -> None:
-        """Say when the pack goes low or critical, and refuse the run button
-        with the reason while it is critical (the device would refuse the
-        stand-up too; this says why before it does)."""
-        seen = (view.battery_low, view.battery_critical)
-        if seen != self._battery_seen:
-            left = view.battery_time_left_min
-            about = f" (about {left:.0f} min left at this load)" if left is not None else ""
-            if view.battery_critical:
-                self._event(t, EventKind.FAULT, f"battery critical{about}: no stand-up")
-            elif view.battery_low:
-                self._event(t, EventKind.FAULT, f"battery low{about}: charge it after this session")
-            else:
-                self._event(t, EventKind.LINK, "battery no longer low")
-            self._battery_seen = seen
-        if view.battery_critical:
-            self.fsm.start_block = BATTERY_BLOCK
-        elif self.fsm.start_block == BATTERY_BLOCK:
-            self.fsm.start_block = None
-
     def _react(self, t: float, obs: Observation, view: DeviceView) -> None:
+        seen = Seen(
+            obs,
+            view,
+            latched=bool(self.supervisor.latched),
+            standing=self.fsm.state is not WalkerState.STANDBY,
+        )
         finding = obs.finding
         if finding is Finding.DEVICE_ESTOP:
             self._stopped(obs.detail, None)
@@ -765,20 +637,6 @@ class HostLoop:
                 # stored latch): ours holds until the clinician resets it.
                 self.supervisor.latched = latched
                 self._event(t, EventKind.FAULT, f"e-stop still latched ({latched}): reset first")
-            self._disarmed_by_us = True
-        elif finding is Finding.FALLBACK and view.battery_critical:
-            # The device's own sit-down before its pack gives out: it refuses
-            # a take-over (Arm: BATTERY), so the host stops commanding.
-            if not self._handed_over:
-                self._hand_over(t, "battery critical: the device sits the patient down itself")
-        elif finding is Finding.FALLBACK:
-            if not self._handed_over:
-                self._take_over(t, view, f"{obs.detail} after a link loss: taking over")
-        elif finding is Finding.DEVICE_DISARMED:
-            self.fsm.emergency_stop(t, "the device's fallback sat the patient down")
-            self._take_over(t, view, "device disarmed itself after a link loss: standby, re-armed")
-        elif finding is Finding.SESSION_LOST:
-            self._take_over(t, view, "the link was lost while seated: a new session, re-armed")
         elif finding is Finding.SWING_ENDED:
             self.fsm.end_swing_now(t, obs.detail)
         elif finding is Finding.RESEND:
@@ -788,50 +646,69 @@ class HostLoop:
         elif finding is Finding.OVER_DELIVERY:
             self._event(t, EventKind.FAULT, f"{obs.detail}: more than commanded, emergency stop")
             self.emergency_stop(EStopSource.HOST_SUPERVISOR, "device output above command")
-        elif finding is Finding.UNDER_DELIVERY:
-            self._under_delivery(t, obs)
-
-    def _under_delivery(self, t: float, obs: Observation) -> None:
-        if self.fsm.state is WalkerState.STANDBY:
+        elif finding is Finding.UNDER_DELIVERY and not seen.standing:
             self._event(
                 t, EventKind.FAULT, f"{obs.detail}: the device does not follow, emergency stop"
             )
             self.emergency_stop(EStopSource.HOST_SUPERVISOR, "device output below command")
-            return
-        # Standing on a device that does not follow us: its own fallback
-        # (hold at the stored level, then a controlled sit-down) is the safest
-        # thing left; the host stops commanding and does not take over.
-        self._hand_over(t, f"{obs.detail}: the device does not follow, its fallback sits him down")
-        self.supervisor.emergency_stop("handed over to the device's fallback")
+        # A fallback, a reset, a device that disarmed itself or does not
+        # follow while standing: who has the patient (take over, hand over).
+        self._supervise(t, seen)
+
+    # ---------------------------------------------------- supervision
+    @property
+    def supervision(self) -> Supervision:
+        """What the host knows of the device beyond its reports."""
+        return self._supervision
+
+    def _supervise(self, t: float, stimulus: Stimulus) -> None:
+        self._supervision, actions = step(self._supervision, stimulus, t)
+        for action in actions:
+            self._carry_out(t, action)
+
+    def _carry_out(self, t: float, action: Action) -> None:
+        if isinstance(action, SetWalkerArmed):
+            self.fsm.set_armed(action.armed)
+        elif isinstance(action, SendReset):
+            self._submit(("reset",), "reset e-stop", self._reset_now)
+        elif isinstance(action, TakeOver):
+            self._take_over(t, action)
+        elif isinstance(action, HandOver):
+            self._hand_over(t, action.why)
+        elif isinstance(action, LatchSupervisor):
+            self.supervisor.emergency_stop(action.why)
+        elif isinstance(action, StopWalker):
+            self.fsm.emergency_stop(t, action.why)
+        elif isinstance(action, ResumeDevicePhase):
+            self._resume_device_phase(t, action.why)
+
+    def _reset_now(self) -> None:
+        # After a stall (the console's STOP while the loop was stopped) the
+        # device has ended our session: only its owner may reset.
+        if not self.stim.device_view().session_open:
+            self.stim.connect(timeout_s=0.5)
+        self.stim.reset_emergency_stop()
 
     def _hand_over(self, t: float, why: str) -> None:
         """The device's fallback has the patient: stop commanding, end the
         session (the device carries on on its own) and wait for an Arm."""
         self._event(t, EventKind.FAULT, why)
-        self._handed_over = True
         self.pipeline.clear()
         self._submit(("handover",), "hand over to the device's fallback", self.stim.hand_over)
         self.fsm.emergency_stop(t, "handed over to the device's fallback")
 
-    def _take_over(self, t: float, view: DeviceView, why: str) -> None:
-        """The device ran its link-loss fallback. Once it hears us again:
-        during the hold or the ramp, a new session and Arm take over at the
-        device's levels (no jump: the supervisor's rise limits start from the
-        device's reported output); after it has sat the patient down, the
-        program restarts from standby, armed."""
-        if self.supervisor.latched or self._takeover_pending or not view.alive:
-            return
-        if t - self._last_takeover_s < TAKEOVER_RETRY_S:
-            return
-        self._last_takeover_s = t
-        self._event(t, EventKind.FAULT, why)
-        if view.state in (DeviceState.FALLBACK_HOLD, DeviceState.FALLBACK_RAMP):
-            self.fsm.resume(t, view.phase or Phase.STANCE, self._levels_by_role(view.reported_ma))
+    def _take_over(self, t: float, action: TakeOver) -> None:
+        """The device ran its link-loss fallback and hears us again: a new
+        session and Arm take over at the device's levels (no jump: the
+        supervisor's rise limits start from the device's reported output)."""
+        view = self._view
+        self._event(t, EventKind.FAULT, action.why)
+        if action.resume_phase is not None:
+            self.fsm.resume(t, action.resume_phase, self._levels_by_role(view.reported_ma))
         self.supervisor.sync_outputs(
             {ch: view.reported_ma.get(ch, 0.0) for ch in self.supervisor.ceilings_ma}
         )
         self.watch.clear_channels()
-        self._takeover_pending = True
         self.pipeline.clear()
         self._submit(("takeover",), "take over", self._do_take_over)
         # Resend everything afterwards: the device's outputs are its own now.
@@ -883,7 +760,7 @@ class HostLoop:
         if self.stance is None:
             return
         for f in features:
-            pulse_ma = self._pulse_current_ma(f.channel, f.t_s)
+            pulse_ma = self._pulses.current_ma(f.channel, f.t_s)
             if f.valid and pulse_ma is not None:
                 self.stance.on_mwave(f.channel, t, f.ptp_mv, pulse_ma)
         if self.stance_sensors is not None:
@@ -894,11 +771,8 @@ class HostLoop:
         if self.emg is None or self._emg_blocks is None:
             return []
         # Pulses first: a block's windows are cut at the next pulse's onset.
-        while self._emg_pulses:
-            channel, t_s, current_ma = self._emg_pulses.popleft()
+        for channel, t_s in self._pulses.drain():
             self.emg.add_pulse(channel, t_s)
-            kept = self._pulse_ma.setdefault(channel, deque(maxlen=PULSES_KEPT))
-            kept.append((t_s, current_ma))
         for block in self._emg_blocks():
             self.emg.add_block(block)
         new = self.emg.poll()
@@ -922,20 +796,13 @@ class HostLoop:
         self._event(t, EventKind.ADJUST, text)
         return True
 
-    def _is_estop_chord(self, ev: InputEvent) -> bool:
-        if ev.control is not Control.SWING or ev.kind is not InputEventKind.PRESS:
-            return False
-        self._swing_pressed[ev.handle] = ev.t_s
-        other = Handle.RIGHT if ev.handle is Handle.LEFT else Handle.LEFT
-        return ev.t_s - self._swing_pressed.get(other, -1e9) <= ESTOP_CHORD_S
-
     def _send(self, approved: Approved) -> None:
         """Hand what changed to the pipeline (it never waits). Any phase but
         STANDBY goes before the currents (on the way up, and during the
         sit-down ramp): the device's fallback must never think the patient
         sits while he stands. STANDBY goes after them: the device refuses
         "seated" until every standing channel has been asked for 0."""
-        if approved.latched or self._takeover_pending or self._handed_over:
+        if approved.latched or not self._supervision.may_command:
             return
         if not self._view.alive or not self._view.session_open:
             return  # the device is on its own (fallback or seated): nothing would apply
