@@ -38,6 +38,46 @@ def test_no_upward_imports(package: str) -> None:
     assert not bad
 
 
+def module_imports(path: Path) -> set[str]:
+    """Full dotted names of what a module imports."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {a.name for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.add(node.module)
+    return out
+
+
+# The normative device code (sim/device/) is what a firmware team would
+# follow: it runs on the device's own hardware models (pack, store, the local
+# programme executor), never on the simulation around it (the runner, the
+# plants, scenarios, benches).
+DEVICE_HARDWARE = {"sim.battery", "sim.nv_store", "sim.program_executor", "sim.errors"}
+
+
+def test_the_device_package_uses_only_hal_and_the_devices_own_hardware() -> None:
+    bad = {}
+    for path in (ROOT / "sim" / "device").glob("*.py"):
+        outside = {
+            name
+            for name in module_imports(path)
+            if name.startswith("sim")
+            and not name.startswith("sim.device")
+            and name not in DEVICE_HARDWARE
+        }
+        if outside:
+            bad[path.name] = sorted(outside)
+    assert not bad
+
+
+def test_the_link_verifier_and_device_supervision_are_pure() -> None:
+    """No threads, no I/O, no clock of their own: they are stepped."""
+    for path in (ROOT / "hal" / "link_verifier.py", ROOT / "control" / "device_supervision.py"):
+        names = module_imports(path)
+        assert not names & {"threading", "time", "socket", "serial", "subprocess"}, path.name
+
+
 # What the layers above need of an embedded device model is declared in hal
 # (hal.attached_device) and implemented in sim; nothing probes sim's objects
 # by attribute name.
