@@ -6,6 +6,7 @@ scored against the device's own ground truth."""
 from __future__ import annotations
 
 import json
+import logging
 import math
 import time
 from pathlib import Path
@@ -230,7 +231,9 @@ def test_duplicates_garbage_and_early_samples_are_counted_not_passed_on() -> Non
     assert values.size == 4 and math.isnan(values[2])
 
 
-def test_a_subscriber_that_raises_is_counted_and_the_others_still_get_features() -> None:
+def test_a_subscriber_that_raises_is_counted_and_the_others_still_get_features(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
     monitor = EmgMonitor(10_000, GatingSettings())
     got: list[MWaveFeature] = []
 
@@ -249,9 +252,13 @@ def test_a_subscriber_that_raises_is_counted_and_the_others_still_get_features()
     from hal.emg_source import EmgBlock
 
     monitor.add_block(EmgBlock(1, 0.0, fs, sig))
-    out = monitor.poll()
+    with caplog.at_level(logging.ERROR, logger="control.emg_monitor"):
+        out = monitor.poll()
     assert out and got == out
     assert monitor.counters["subscriber_errors"] == len(out)
+    # Seen, not only counted: one traceback for the burst, not one per feature.
+    [logged] = caplog.records
+    assert "M-wave subscriber failed" in logged.getMessage() and logged.exc_info
 
 
 # ------------------------------------------------------------- end to end
