@@ -24,8 +24,6 @@ from hal.protocol import DeviceState, EStopSource, Phase
 from hal.safety_config import SafetyConfig
 from stimulator.dosimetry import DoseFigures
 
-log = logging.getLogger(__name__)
-
 
 @dataclass(frozen=True)
 class ChannelReport:
@@ -163,7 +161,9 @@ class Stimulator(abc.ABC):
     def set_suppressor(self, blank_us: int, end_margin_us: int, enabled: bool = True) -> None: ...
 
     def _warn(self, text: str) -> None:
-        log.warning(text)
+        # Under the client's own logger (stimulator.client, ...rehastim2_client),
+        # as before the base existed: log filters keep working.
+        logging.getLogger(type(self).__module__).warning(text)
         self.warnings.append(text)
 
     def _notify(self) -> None:
