@@ -42,6 +42,7 @@ from hal.catalog import Decoded, load_catalog
 from hal.deadline import wait_until
 from hal.e2e import Freshness, seal
 from hal.errors import CommandRejected, CommandTimeout
+from hal.guard_log import GuardLog
 from hal.link_clock import NsClock, wait_event
 from hal.link_verifier import Accepted, Dropped, LinkVerifier, ReceiveView
 from hal.protocol import PROTOCOL_VERSION, NackCode, NackField
@@ -126,6 +127,8 @@ class HostLink:
         self.transport = transport
         self.catalog = load_catalog()
         self.counters = transport.counters
+        self._listener_guard = GuardLog(log, "a link listener")
+        self._command_guard = GuardLog(log, "a command listener")
         self.timing = timing or LinkTiming()
         self._clock = clock
         # The session's state, read and swapped under this one lock: the
@@ -317,8 +320,10 @@ class HostLink:
             call()
         except Exception:
             # One subscriber's bug must not cost the link (python-can's
-            # Notifier and canopen do the same).
+            # Notifier and canopen do the same), and is logged, not only
+            # counted.
             self.counters.bump("listener_errors")
+            self._listener_guard.failed()
 
     def _tell_session(self, open_: bool) -> None:
         for listener in list(self._session_listeners):
@@ -341,6 +346,7 @@ class HostLink:
                 listener(record)
             except Exception:
                 self.counters.bump("command_listener_errors")
+                self._command_guard.failed(name)
 
     # ------------------------------------------------------------- commands
     def command(

@@ -216,6 +216,10 @@ def test_a_raising_subscriber_is_counted_and_the_link_lives(
     # Logged, not only counted: the first with its traceback.
     failed = [r for r in caplog.records if "listener failed" in r.getMessage()]
     assert failed and failed[0].exc_info is not None
+    link_logged = [
+        r.exc_info[0] for r in caplog.records if r.name == "hal.host_link" and r.exc_info
+    ]
+    assert ZeroDivisionError in link_logged, "the link's guard logs its listener's failure"
     assert stim.device_alive and not any("DEVICE LOST" in w for w in stim.warnings)
 
 
