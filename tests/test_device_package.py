@@ -34,7 +34,7 @@ def _state_writes(path: Path) -> list[int]:
             parts = target.elts if isinstance(target, ast.Tuple) else [target]
             for part in parts:
                 if isinstance(part, ast.Attribute) and part.attr == "state":
-                    found.append(node.lineno)
+                    found.append(part.lineno)
     return found
 
 
