@@ -6,6 +6,7 @@ swing longer than its maximum, outputs within their rates."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 
 import hypothesis
@@ -190,6 +191,17 @@ class FirmwareMachine(RuleBasedStateMachine):
         self.prev_phase = phase
 
     @invariant()
+    def outputs_turned_off_between_ticks_are_the_last_seen(self) -> None:
+        """An e-stop or a disarm turns the outputs off at once, between two
+        ticks, as it must; the slew check compares each tick with the last
+        output it saw, so that 0 is the last one seen. (Without this, an
+        e-stop, reset and Arm with no tick between them left the check
+        comparing the next tick's 0 mA with the 160 mA of before the e-stop.)"""
+        fw = self.d.fw
+        if fw.state in (DeviceState.DISARMED, DeviceState.ESTOP):
+            self.prev = {c: ch.output_ma for c, ch in fw.channels.items()}
+
+    @invariant()
     def kernel_holds(self) -> None:
         fw = self.d.fw
         roles = {ch.role for ch in fw.channels.values()}
@@ -211,3 +223,42 @@ def test_store_variant_helper_keeps_other_channels() -> None:
     changed, other = config.channel(1), replace(config).channel(2)
     assert changed is not None and changed.hold_ma == 99.0
     assert other is not None and other.hold_ma == 160.0
+
+
+def test_an_estop_reset_and_arm_with_no_tick_between_is_judged_from_zero() -> None:
+    """The sequence the stateful test found (the checker's fault, not the
+    device's): a standing patient e-stopped, reset and re-armed with no tick
+    between, then ticked. The device rightly delivers 0 mA; the slew check
+    must compare it with the e-stop's 0, not the 160 mA before it."""
+    m = FirmwareMachine()
+
+    def step(rule: Callable[[], object]) -> None:
+        rule()
+        m.outputs_turned_off_between_ticks_are_the_last_seen()
+        m.kernel_holds()
+
+    reopen = m.reopen_session
+    for action in (
+        m.stand_up_properly,
+        m.stand_up_properly,
+        *[reopen] * 4,
+        lambda: m.set_standing_channel(ch=6, current=60),
+        lambda: m.estop(counter=226, source=41),
+        reopen,
+        reopen,
+        lambda: m.arm(armed=1),
+        lambda: m.phase(phase=6),
+        lambda: m.arm(armed=0),
+        reopen,
+        reopen,
+        lambda: m.set_ceiling(ceiling=0.3, ch=0),
+        reopen,
+        lambda: m.reset(confirm=90),
+        lambda: m.d.send((256, b"\x82,F\x1f\x96\xc8\x00\x00")),
+        reopen,
+        reopen,
+        lambda: m.arm(armed=1),
+        lambda: m.set_ceiling(ceiling=31.7, ch=1),
+        lambda: m.advance(dt_ms=352, heartbeats=False),
+    ):
+        step(action)
