@@ -30,6 +30,7 @@ of the other one therefore also stops, which is the safe side).
 
 from __future__ import annotations
 
+import logging
 import queue
 import time
 from collections import deque
@@ -72,6 +73,7 @@ from control.walker_fsm import WalkerState, WalkerStateMachine
 from hal.emg_source import EmgBlock
 from hal.errors import CommandError, CommandRejected, CommandTimeout
 from hal.events import EventKind
+from hal.guard_log import GuardLog
 from hal.profile import HardwareProfile
 from hal.protocol import Control, DeviceState, EStopSource, Handle, NackCode, Phase
 from hal.safety_config import SafetyConfig
@@ -89,6 +91,7 @@ from hal.walker_core import EstopChord
 
 __all__ = ["ChannelPlan", "HostLoop", "LoopStats", "Stimulator", "TimelineRow"]
 
+log = logging.getLogger(__name__)
 SPIN_S = 0.0005
 SETUP_TRIES = 3
 EVENTS_KEPT = 5_000
@@ -184,6 +187,7 @@ class HostLoop:
         self.timeline: deque[TimelineRow] = deque(maxlen=TIMELINE_KEPT)
         self.event_listeners: list[Callable[[dict[str, Any]], None]] = []
         self.listener_errors = 0
+        self._listener_guard = GuardLog(log, "a loop event listener")
         # What the host has handed to the pipeline (None: unknown, send again).
         self.sent_ma: dict[int, float | None] = dict.fromkeys(ceilings, 0.0)
         self.sent_phase: Phase | None = None
@@ -429,6 +433,7 @@ class HostLoop:
                 listener(event)
             except Exception:
                 self.listener_errors += 1  # a consumer's bug never costs a tick
+                self._listener_guard.failed(str(kind))
 
     def _submit(self, key: Any, label: str, fn: Callable[..., Any], *args: Any) -> None:
         self.pipeline.submit(key, label, fn, *args)

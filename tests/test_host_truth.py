@@ -220,6 +220,8 @@ def test_a_raising_subscriber_is_counted_and_the_link_lives(
         r.exc_info[0] for r in caplog.records if r.name == "hal.host_link" and r.exc_info
     ]
     assert ZeroDivisionError in link_logged, "the link's guard logs its listener's failure"
+    loop_logged = [r for r in caplog.records if r.name == "control.loop" and r.exc_info]
+    assert loop_logged, "the loop's event guard logs its listener's failure"
     assert stim.device_alive and not any("DEVICE LOST" in w for w in stim.warnings)
 
 
