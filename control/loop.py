@@ -100,6 +100,12 @@ BATTERY_BLOCK = "battery critical: charge the stimulator first"
 # The heartbeat stops when the loop has not ticked for this long: well
 # inside the device's 250 ms timeout, well above a loaded machine's jitter.
 LIVENESS_S = 0.1
+RESET_KEY = ("reset",)
+TAKEOVER_KEY = ("takeover",)
+# The commands whose answer device supervision waits for: one cleared from
+# the queue unsent is answered as failed, or the supervision would wait for
+# good (a take-over pending for ever refuses every press).
+AWAITED = frozenset({RESET_KEY, TAKEOVER_KEY})
 
 
 class LinkWalker(Protocol):
@@ -330,7 +336,7 @@ class HostLoop:
         self.fsm.emergency_stop(t, why)
         if error is not None:
             self._event(t, EventKind.FAULT, f"e-stop not acknowledged: {error}")
-        self.pipeline.clear()
+        self.pipeline.clear(answer=AWAITED)
         # The device has zeroed every output on its own; the host demands
         # nothing until a reset, and the rate limits start from 0.
         self.sent_ma = dict.fromkeys(self.sent_ma, 0.0)
@@ -553,10 +559,10 @@ class HostLoop:
 
     def _outcomes(self, t: float) -> None:
         for outcome in self.pipeline.outcomes():
-            if outcome.key == ("reset",):
+            if outcome.key == RESET_KEY:
                 self._supervise(t, ResetAnswered(outcome.ok))
             if outcome.ok:
-                if outcome.key == ("takeover",):
+                if outcome.key == TAKEOVER_KEY:
                     self._supervise(t, TakeoverAnswered(ok=True))
                 continue
             self._failed(t, outcome)
@@ -587,7 +593,7 @@ class HostLoop:
             error = outcome.error
             if isinstance(error, CommandRejected) and error.code is NackCode.PHASE_RULE:
                 self._resume_device_phase(t, f"device refused {outcome.label}")
-        elif key == ("takeover",):
+        elif key == TAKEOVER_KEY:
             self._supervise(t, TakeoverAnswered(ok=False))
 
     # -------------------------------------------------- the device's word
@@ -675,7 +681,7 @@ class HostLoop:
         if isinstance(action, SetWalkerArmed):
             self.fsm.set_armed(action.armed)
         elif isinstance(action, SendReset):
-            self._submit(("reset",), "reset e-stop", self._reset_now)
+            self._submit(RESET_KEY, "reset e-stop", self._reset_now)
         elif isinstance(action, TakeOver):
             self._take_over(t, action)
         elif isinstance(action, HandOver):
@@ -698,7 +704,7 @@ class HostLoop:
         """The device's fallback has the patient: stop commanding, end the
         session (the device carries on on its own) and wait for an Arm."""
         self._event(t, EventKind.FAULT, why)
-        self.pipeline.clear()
+        self.pipeline.clear(answer=AWAITED)
         self._submit(("handover",), "hand over to the device's fallback", self.stim.hand_over)
         self.fsm.emergency_stop(t, "handed over to the device's fallback")
 
@@ -714,8 +720,10 @@ class HostLoop:
             {ch: view.reported_ma.get(ch, 0.0) for ch in self.supervisor.ceilings_ma}
         )
         self.watch.clear_channels()
-        self.pipeline.clear()
-        self._submit(("takeover",), "take over", self._do_take_over)
+        # An earlier take-over still queued is replaced by this one, not
+        # failed: its answer is this one's.
+        self.pipeline.clear(answer=frozenset({RESET_KEY}))
+        self._submit(TAKEOVER_KEY, "take over", self._do_take_over)
         # Resend everything afterwards: the device's outputs are its own now.
         self.sent_ma = dict.fromkeys(self.sent_ma)
         self.sent_phase = None

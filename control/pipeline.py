@@ -37,6 +37,14 @@ class Outcome:
         return self.error is None
 
 
+class CallDropped(Exception):
+    """A call cleared from the queue before it was sent (by an e-stop, a
+    hand-over or a take-over): it never reached the device."""
+
+    def __init__(self, label: str) -> None:
+        super().__init__(f"{label}: not sent (cleared by a stop or a hand-over)")
+
+
 @dataclass
 class _Call:
     key: Hashable
@@ -72,13 +80,23 @@ class CommandPipeline:
             self._pending.append(_Call(key, label, fn, args))
             self._work.notify()
 
-    def clear(self) -> int:
+    def clear(self, answer: frozenset[Hashable] = frozenset()) -> int:
         """Drop every call not yet started (after an e-stop: they would be
-        refused, and none of them is wanted any more)."""
+        refused, and none of them is wanted any more). A dropped call whose
+        key is in ``answer`` still gets an outcome, failed with
+        ``CallDropped``: its caller waits for one (a reset, a take-over),
+        and without it would wait for good."""
+        now_ns = time.monotonic_ns()
         with self._lock:
-            dropped = len(self._pending)
+            dropped = list(self._pending)
             self._pending.clear()
-            return dropped
+            for call in dropped:
+                if call.key in answer:
+                    self._outcomes.append(
+                        Outcome(call.key, call.label, CallDropped(call.label), call.submitted_ns,
+                                now_ns)
+                    )  # fmt: skip
+            return len(dropped)
 
     def outcomes(self) -> list[Outcome]:
         with self._lock:
