@@ -8,16 +8,9 @@ import logging
 import pytest
 
 from hal.guard_log import GuardLog
+from tests.sim_clock import SimClock
 
 log = logging.getLogger("tests.guard")
-
-
-class FakeClock:
-    def __init__(self) -> None:
-        self.now_s = 0.0
-
-    def __call__(self) -> float:
-        return self.now_s
 
 
 def fail_under(guard: GuardLog, context: str = "") -> None:
@@ -40,12 +33,12 @@ def test_a_guarded_failure_is_logged_with_its_traceback(caplog: pytest.LogCaptur
 def test_a_flood_logs_one_traceback_per_interval_and_counts_the_rest(
     caplog: pytest.LogCaptureFixture,
 ) -> None:
-    clock = FakeClock()
-    guard = GuardLog(log, "a pulse listener", interval_s=10.0, clock_s=clock)
+    clock = SimClock()
+    guard = GuardLog(log, "a pulse listener", interval_s=10.0, clock_s=clock.seconds)
     with caplog.at_level(logging.ERROR, logger="tests.guard"):
         for _ in range(5000):  # 50 Hz for 100 s, failing each time
             fail_under(guard)
-            clock.now_s += 0.02
+            clock.advance_s(0.02)
     assert guard.failures == 5000
     assert 10 <= len(caplog.records) <= 11
     assert all(r.exc_info is not None for r in caplog.records)

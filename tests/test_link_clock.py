@@ -15,6 +15,7 @@ from hal.e2e import Freshness, intact, seal
 from hal.errors import CommandTimeout
 from hal.host_link import CommandRecord, HostLink, LinkTiming
 from hal.memory_transport import memory_pair
+from tests.sim_clock import SimClock
 
 SESSION = 0x5EED1234
 MS = 1_000_000
@@ -22,16 +23,6 @@ catalog = load_catalog()
 HEARTBEAT = catalog.frame_id("HostHeartbeat")
 STATUS = catalog.frame_id("DeviceStatus")
 LIVE = {"state": 1, "phase": 2, "battery_pct": 80, "host_link_ok": 1}
-
-
-class SimClock:
-    """Simulated monotonic ns, moved only by the test."""
-
-    def __init__(self) -> None:
-        self.now_ns = 0
-
-    def __call__(self) -> int:
-        return self.now_ns
 
 
 def _run(link: HostLink, clock: SimClock, until_ns: int, step_ns: int = MS) -> None:

@@ -46,22 +46,13 @@ from stimulator.client import PulseEvent, StimulatorClient
 from tests.backends import device_process
 from tests.firmware_driver import Driver
 from tests.safety_configs import standard_config
+from tests.sim_clock import SimClock
 
 catalog = load_catalog()
 STANCE = (1, 2, 5, 6)
 PERIOD_US = 50_000  # 20 Hz, the driver's default
 TICK_US = 1000
 ESTOP_ID = catalog.frame_id("EmergencyStop")
-
-
-class FakeClock:
-    """Nanoseconds, moved on by the test only."""
-
-    def __init__(self) -> None:
-        self.ns = 5_000_000_000
-
-    def __call__(self) -> int:
-        return self.ns
 
 
 class FloodStream:
@@ -71,7 +62,7 @@ class FloodStream:
     the way whole writes interleave on a pty. Records what the device wrote,
     with the clock's time."""
 
-    def __init__(self, clock: FakeClock, flood: Callable[[int], bytes] | None = None) -> None:
+    def __init__(self, clock: SimClock, flood: Callable[[int], bytes] | None = None) -> None:
         self.clock = clock
         self.flood = flood
         self._unit = bytearray()
@@ -123,11 +114,11 @@ class Rig:
     go through the stream, interleaved with the flood."""
 
     def __init__(self) -> None:
-        self.clock = FakeClock()
+        self.clock = SimClock(5_000_000_000)
         self.stream = FloodStream(self.clock)
         self.transport = SerialFrameTransport(self.stream)
         self.runner = DeviceRunner(self.transport, clock_ns=self.clock)
-        self.t0_ns = self.clock.ns
+        self.t0_ns = self.clock.now_ns
         self.host = Driver()
         self.host.fw = self.runner.firmware
         self._hb_due_us = 0
@@ -146,7 +137,7 @@ class Rig:
 
     def step_ms(self, n: int = 1, heartbeats: bool = True) -> None:
         for _ in range(n):
-            self.clock.ns += TICK_US * 1000
+            self.clock.now_ns += TICK_US * 1000
             now = self.now_us()
             self.host.now_us = now
             if heartbeats and self.host.session is not None and now >= self._hb_due_us:
@@ -221,7 +212,7 @@ def test_a_garbage_flood_moves_no_pulse_and_the_host_stays_connected() -> None:
     rig = Rig()
     rig.stand()
     rig.stream.flood = garbage()
-    start = rig.clock.ns
+    start = rig.clock.now_ns
     rig.step_ms(3000)
     assert_stimulation_kept(rig, start, 3000)
     assert_budget_kept(rig)
@@ -266,7 +257,7 @@ def test_a_flood_of_protocol_size_frames_is_all_read_and_none_applies() -> None:
     rig = Rig()
     rig.stand()
     rig.stream.flood = protocol_size_flood(rig)
-    start = rig.clock.ns
+    start = rig.clock.now_ns
     rig.step_ms(3000)
     assert_stimulation_kept(rig, start, 3000)
     assert_budget_kept(rig)
@@ -292,7 +283,7 @@ def test_frames_beyond_the_budget_are_dropped_counted_and_logged_once_a_second(
     rig = Rig()
     rig.stand()
     rig.stream.flood = shortest_frames
-    start = rig.clock.ns
+    start = rig.clock.now_ns
     with caplog.at_level(logging.INFO, logger=device_runner.__name__):
         rig.step_ms(3000)
     assert_stimulation_kept(rig, start, 3000)
@@ -323,7 +314,7 @@ def test_the_swing_ends_on_time_and_status_keeps_coming_under_a_flood() -> None:
     assert h.phase(Phase.SWING_LEFT) is NackCode.ACK
     swing_at = rig.now_us()
     assert h.set(1, 0) is NackCode.ACK and h.set(3, 90, 200) is NackCode.ACK
-    since = rig.clock.ns + 1  # what the steps from now on sent
+    since = rig.clock.now_ns + 1  # what the steps from now on sent
     rig.step_ms(1600)  # the host holds the swing; the device ends it at 1.5 s
     ended = [
         t for t, name, s in rig.sent(since) if name == "DeviceStatus" and s["phase"] == Phase.STANCE
@@ -374,7 +365,7 @@ def test_on_a_pty_the_loop_reads_with_non_blocking_reads_between_sleeps() -> Non
             got += rx.read_nowait(64)
             time.sleep(0.001)
         assert got == b"abc"
-        assert nonblocking_reader(FloodStream(FakeClock())) is None
+        assert nonblocking_reader(FloodStream(SimClock(5_000_000_000))) is None
     finally:
         stream.close()
         os.close(pty.slave_fd)
@@ -393,7 +384,7 @@ def test_a_receiver_returns_at_its_deadline_while_garbage_keeps_coming() -> None
     """A host's receiver (no byte budget): bytes never stop, no frame ever
     completes; recv returns None at its deadline, each read bounded."""
     clock = SimSeconds()
-    stream = FloodStream(FakeClock(), garbage())
+    stream = FloodStream(SimClock(5_000_000_000), garbage())
     reads: list[int] = []
     real_read = stream.read
 
@@ -418,7 +409,7 @@ def test_a_receiver_returns_at_its_deadline_while_garbage_keeps_coming() -> None
 
 
 def test_a_spent_allowance_answers_at_once_and_leaves_the_bytes_unread() -> None:
-    stream = FloodStream(FakeClock(), garbage())
+    stream = FloodStream(SimClock(5_000_000_000), garbage())
     rx = FrameReceiver(stream, FrameDecoder(LinkCounters()).feed)
     rx.grant(100)
     assert rx.recv(10.0) is None  # no wait: 10 s would hang the test
@@ -472,7 +463,7 @@ class ChunkStream:
 @settings(derandomize=True, max_examples=60, deadline=None)
 @given(arrivals)
 def test_per_step_link_work_is_bounded_whatever_arrives(ticks: list[list[bytes]]) -> None:
-    clock = FakeClock()
+    clock = SimClock(5_000_000_000)
     stream = ChunkStream()
     transport = SerialFrameTransport(stream)
     runner = DeviceRunner(transport, clock_ns=clock)
@@ -497,7 +488,7 @@ def test_per_step_link_work_is_bounded_whatever_arrives(ticks: list[list[bytes]]
             arrived += len(piece)
         before = stream.bytes_read
         calls.update(recv=0, handed=0, estops=0)
-        clock.ns += TICK_US * 1000
+        clock.now_ns += TICK_US * 1000
         runner.step(0.0)
         assert stream.bytes_read - before <= RX_BYTES_PER_TICK
         assert calls["recv"] <= RX_PULLS_PER_TICK
