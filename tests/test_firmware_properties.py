@@ -262,3 +262,32 @@ def test_an_estop_reset_and_arm_with_no_tick_between_is_judged_from_zero() -> No
         lambda: m.advance(dt_ms=352, heartbeats=False),
     ):
         step(action)
+
+
+def test_a_take_over_after_a_swing_the_fallback_ended_leaves_the_peroneal_off() -> None:
+    """Found by the stateful test, on c1a38bd too: the session ended mid-swing,
+    the fallback ended the swing with the peroneal still fading (1.2 mA),
+    and the host's Arm took over "at the device's levels", that peroneal's
+    1.2 mA included, in STANCE. In stance a peroneal is off."""
+    m = FirmwareMachine()
+    actions: tuple[Callable[[], object], ...] = (
+        m.stand_up_properly,
+        m.close_session,
+        m.stand_up_properly,
+        m.reopen_session,
+        lambda: m.arm(armed=1),
+        lambda: m.step(side="l"),
+        lambda: m.advance(dt_ms=1, heartbeats=False),
+        m.close_session,
+        m.reopen_session,
+        m.stand_up_properly,
+    )
+    for action in actions:
+        action()
+        m.outputs_turned_off_between_ticks_are_the_last_seen()
+        m.kernel_holds()
+    fw = m.d.fw
+    assert fw.phase is Phase.STANCE
+    assert all(
+        ch.target_ma == 0 for ch in fw.channels.values() if ch.safety and ch.safety.role.is_peroneal
+    )

@@ -135,9 +135,13 @@ class Commands:
                 # The host takes over where the fallback is, without a jump;
                 # upright, a quadriceps below its floor is still on its way
                 # to it (at its rise rate: it has not stood).
+                # A swing stimulus still fading out of a swing the fallback
+                # ended is not taken over: in stance a peroneal is off.
                 for ch in fw.channels.values():
                     floor = kernel.stance_floor_ma(ch.safety, fw.phase) if ch.safety else 0.0
                     ch.target_ma = min(max(ch.output_ma, floor), ch.ceiling_ma)
+                    if ch.safety is not None and kernel.swing_off(ch.safety.role, fw.phase):
+                        ch.target_ma = 0.0
                 fw.log_event(now_us, "fallback_taken_over", phase=fw.phase.name)
             elif fw.state is DeviceState.DISARMED:
                 fw.outputs.arm_outputs(now_us)

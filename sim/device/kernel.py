@@ -61,6 +61,12 @@ def exempt_swing_quad(role: Role, phase: Phase) -> bool:
     return role.is_quadriceps and phase.swing_side == role.side
 
 
+def swing_off(role: Role, phase: Phase) -> bool:
+    """A peroneal (the swing's stimulus) must be off in this phase: upright
+    and not its own leg's swing."""
+    return role.is_peroneal and phase.is_standing and phase.swing_side != role.side
+
+
 def stance_floor_ma(cfg: ChannelSafety, phase: Phase) -> float:
     """The least a channel may be demanded in ``phase`` (0: no floor)."""
     if phase.is_upright and cfg.role.is_quadriceps and not exempt_swing_quad(cfg.role, phase):
@@ -104,7 +110,7 @@ def check_setting(
         raise Nack(NackCode.BAD_STATE, NackField.MESSAGE, n)
     if current < stance_floor_ma(cfg, phase) - TOLERANCE_MA:
         raise Nack(NackCode.STANCE_MIN, NackField.CURRENT, n)
-    if phase.is_standing and cfg.role.is_peroneal and phase.swing_side != cfg.role.side:
+    if swing_off(cfg.role, phase):
         # No step unless standing in that side's swing: never two swings.
         raise Nack(NackCode.PHASE_RULE, NackField.CURRENT, n)
 
