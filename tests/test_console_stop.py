@@ -26,6 +26,7 @@ from typing import Any
 import pytest
 from starlette.testclient import TestClient
 
+from control.ipc_commands import Command, Estop
 from hal import stop_input
 from hal.configs import CONFIGS_DIR
 from hal.stop_input import DeviceReport, StopInputServer
@@ -143,11 +144,11 @@ class FakeLoop:
 
     def __init__(self, on_send: Any = None) -> None:
         self.ended = threading.Event()
-        self.sent: list[dict[str, Any]] = []
+        self.sent: list[Command] = []
         self.on_send = on_send
         self.pid = 0
 
-    def send(self, **cmd: Any) -> bool:
+    def send(self, cmd: Command) -> bool:
         self.sent.append(cmd)
         if self.on_send is not None:
             self.on_send(cmd)
@@ -184,7 +185,7 @@ def test_without_a_stop_input_sent_means_the_loop_showed_the_device_in_estop(
         r = client.post("/api/estop", json={})
         assert r.status_code == 200, r.json()
         assert r.json()["confirmed"] and r.json()["by"] == "host loop"
-        assert answering.sent == [{"cmd": "estop"}]
+        assert answering.sent == [Estop()]
 
         deaf = FakeLoop(lambda _cmd: state.view.take("telemetry", _telemetry("ARMED")))
         state.loop = deaf  # type: ignore[assignment]
