@@ -6,7 +6,9 @@ that)::
     +-- CalibrationError (ValueError)  a calibration that cannot be fitted or
     |                                  trusted (control.calibration)
     +-- FitError (ValueError)          a PTP-force fit that failed (control.ptp_force)
-    +-- IpcError (ValueError)          a malformed loop IPC message (control.ipc)
+    +-- IpcError (ValueError)          a malformed loop IPC message (control.ipc_commands)
+    +-- CallDropped                    a queued command cleared before it was sent
+                                       (control.pipeline)
 
 A refusal of a limit is ``hal.errors.Refused``; what the link raises stays
 ``hal.errors.LinkError`` (the loop catches those by their own names).

@@ -21,6 +21,7 @@ from collections.abc import Callable, Hashable
 from dataclasses import dataclass, field
 from typing import Any
 
+from control.errors import ControlError
 from hal.deadline import wait_until
 
 
@@ -37,7 +38,7 @@ class Outcome:
         return self.error is None
 
 
-class CallDropped(Exception):
+class CallDropped(ControlError):
     """A call cleared from the queue before it was sent (by an e-stop, a
     hand-over or a take-over): it never reached the device."""
 
