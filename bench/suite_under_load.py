@@ -26,6 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 BURN = "while True:\n    pass\n"
 SUMMARY = re.compile(r"(\d+) (passed|failed|rerun|error|errors)\b")
+FINAL = re.compile(r"^(\d+ \w+(, )?)+.* in [\d.]+s\b")
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,10 @@ def counts(output: str) -> tuple[int, int, int]:
     final lines."""
     passed = failed = reruns = 0
     for line in output.splitlines():
-        if not line.startswith("=") or " in " not in line:
+        # A phase's last line: "== 3 failed, 1238 passed ... in 714.20s ==",
+        # or without the rules under -q.
+        text = line.strip("= ")
+        if not FINAL.match(text):
             continue
         for number, word in SUMMARY.findall(line):
             if word == "passed":

@@ -27,6 +27,8 @@ REALTIME_MODULES: dict[str, str] = {
     "test_fault_campaigns.py": THREADS + ", through a fault proxy",
     "test_hil_bench.py": DEVICE_PROCESS + ", a bench process, and a link cut for seconds",
     "test_host_link.py": THREADS,
+    "test_host_loop.py": "the host loop ticking at 50 Hz on real time against an in-process device"
+    + " (a starved loop ticks less and its controller lags)",
     "test_host_truth.py": DEVICE_PROCESS,
     "test_hostile_peer.py": THREADS + " (two hosts on one device)",
     "test_local_e2e.py": DEVICE_PROCESS + " (a local-mode walk, the host killed)",

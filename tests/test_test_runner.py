@@ -114,3 +114,24 @@ def test_only_listed_modules_and_marked_tests_get_a_rerun_and_a_mark_needs_a_rea
     bare = _Item("test_x.py", pytest.mark.realtime_flaky.mark)
     with pytest.raises(pytest.UsageError, match="needs a reason"):
         conftest.pytest_collection_modifyitems(None, [bare])  # type: ignore[arg-type, list-item]
+
+
+def test_the_under_load_bench_counts_both_phases_final_lines() -> None:
+    """bench/suite_under_load.py reads the two phases' last lines, with
+    or without pytest's rules (``-q`` drops them)."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parent.parent / "bench" / "suite_under_load.py"
+    spec = importlib.util.spec_from_file_location("suite_under_load", path)
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = bench  # its dataclass looks its module up
+    spec.loader.exec_module(bench)
+    output = (
+        "FAILED tests/test_a.py::test_x - 3 passed in the assert\n"
+        "4 failed, 1238 passed, 19 skipped in 714.20s (0:11:54)\n"
+        "===== 1 failed, 44 passed, 1 skipped, 1261 deselected, 2 rerun in 147.03s =====\n"
+    )
+    assert bench.counts(output) == (1282, 5, 2)
