@@ -16,8 +16,16 @@ state of ``control.device_supervision``: its pure step says what to do, the
 loop does it. The heartbeat is withheld when the loop stops proving it is
 alive, so a stalled loop gets the device's fallback, not its last outputs.
 
-Timing (blueprint, "Real time in CPython"): absolute perf_counter_ns
-deadlines, sleep until shortly before the deadline then spin, the collector
+Time: one clock, ``clock_ns`` (``time.perf_counter_ns`` unless injected;
+on Linux the same CLOCK_MONOTONIC as the link's ``time.monotonic_ns``),
+for the tick times, the input ages and the command pipeline it hands on to.
+``tick`` is one step at the clock's now: ``run`` calls it on real time, a
+single-threaded simulated-time driver (``stimulator/sim_time.py``) calls it
+instead, with ``sender_thread=False`` so that it also makes the pipeline's
+calls (``CommandPipeline.run_next``).
+
+Timing (blueprint, "Real time in CPython"): absolute clock deadlines,
+sleep until shortly before the deadline then spin, the collector
 frozen and run only in idle time (``control.realtime``); SCHED_FIFO and
 mlockall tried when permitted and never required. Run it in a process of its
 own (``python -m stimulator.loop_main`` or ``fes bench``); other processes talk
@@ -74,6 +82,7 @@ from hal.emg_source import EmgBlock
 from hal.errors import CommandError, CommandRejected, CommandTimeout
 from hal.events import EventKind
 from hal.guard_log import GuardLog
+from hal.link_clock import NsClock
 from hal.profile import HardwareProfile
 from hal.protocol import Control, DeviceState, EStopSource, Handle, NackCode, Phase
 from hal.safety_config import SafetyConfig
@@ -157,8 +166,11 @@ class HostLoop:
         program: WalkingProgram,
         rate_hz: float = 50.0,
         run_handle: Handle = Handle.RIGHT,
+        clock_ns: NsClock = time.perf_counter_ns,
+        sender_thread: bool = True,
     ) -> None:
         self.stim = stim
+        self._clock_ns = clock_ns
         self.plans = sorted(plans, key=lambda c: c.channel)
         self.program = program
         self.period_ns = int(1e9 / rate_hz)
@@ -184,7 +196,7 @@ class HostLoop:
         self.inputs_dropped = 0
         self._walker_clock = DeviceClockFloor()
         self.stats = LoopStats()
-        self.pipeline = CommandPipeline()
+        self.pipeline = CommandPipeline(clock_ns=clock_ns, sender_thread=sender_thread)
         self.watch = DeviceWatch()
         self.gc = GcPolicy()
         # Bounded: the session record is the durable log; these serve reports
@@ -201,7 +213,7 @@ class HostLoop:
         # Both swing buttons within 0.3 s: the walker's stop (one definition
         # with the device's local mode).
         self._chord = EstopChord()
-        self._t0_ns = time.perf_counter_ns()
+        self._t0_ns = clock_ns()
         self.stop_requested = False
         self.script: ScriptedSource | None = None
         self.emg: EmgMonitor | None = None
@@ -280,7 +292,7 @@ class HostLoop:
 
     # --------------------------------------------- entry points, any thread
     def now_s(self) -> float:
-        return (time.perf_counter_ns() - self._t0_ns) / 1e9
+        return (self._clock_ns() - self._t0_ns) / 1e9
 
     def post(self, fn: Callable[..., Any], *args: Any) -> None:
         """Run ``fn(*args)`` on the loop's thread at the start of its next
@@ -312,7 +324,7 @@ class HostLoop:
         device_us, rx_ns = getattr(ev, "device_time_us", None), getattr(ev, "host_rx_ns", None)
         if isinstance(device_us, int) and isinstance(rx_ns, int):
             happened_ns = self._walker_clock.happened_ns(device_us, rx_ns)
-            t -= max(0, time.monotonic_ns() - happened_ns) / 1e9
+            t -= max(0, self._clock_ns() - happened_ns) / 1e9
         self.inbox.put(RawInput(t, raw.handle, raw.control, raw.pressed))
 
     def press(self, raw: RawInput) -> None:
@@ -447,7 +459,7 @@ class HostLoop:
 
     # ----------------------------------------------------------------- tick
     def tick(self) -> Approved:
-        started = time.perf_counter_ns()
+        started = self._clock_ns()
         t = self.now_s()
         self.stim.prove_alive()
         self._run_posted()
@@ -508,7 +520,7 @@ class HostLoop:
                 dict(view.reported_ma),
             )
         )
-        took = time.perf_counter_ns() - started
+        took = self._clock_ns() - started
         self.stats.tick_ns.append(took)
         if took > LoopStats.NOTE_NS:
             self.stats.note(self.stats.worst_ticks, took)
@@ -845,10 +857,11 @@ class HostLoop:
         self.running = True
         self.stim.require_liveness(LIVENESS_S)
         try:
-            deadline = time.perf_counter_ns() + self.period_ns
-            end = None if duration_s is None else time.perf_counter_ns() + int(duration_s * 1e9)
+            clock = self._clock_ns
+            deadline = clock() + self.period_ns
+            end = None if duration_s is None else clock() + int(duration_s * 1e9)
             while not self.stop_requested:
-                remaining = deadline - time.perf_counter_ns()
+                remaining = deadline - clock()
                 # Sleep until just before the deadline, but wake for walker
                 # input, posted work or a stop and act on it at once (an
                 # extra, unscheduled tick).
@@ -858,9 +871,9 @@ class HostLoop:
                     self.inbox.wake.clear()
                     self.tick()
                     continue
-                while time.perf_counter_ns() < deadline:
+                while clock() < deadline:
                     pass
-                late = time.perf_counter_ns() - deadline
+                late = clock() - deadline
                 self.stats.lateness_ns.append(late)
                 if late > LoopStats.NOTE_NS:
                     # Only on a wake-up already 1 ms late: the snapshot of the
@@ -870,7 +883,7 @@ class HostLoop:
                 self.tick()
                 self.stats.ticks += 1
                 deadline += self.period_ns
-                now = time.perf_counter_ns()
+                now = clock()
                 if now > deadline:  # overran a whole period: skip, never burst
                     self.stats.overruns += 1
                     deadline = now + self.period_ns - (now - deadline) % self.period_ns
@@ -878,7 +891,7 @@ class HostLoop:
                     break
                 if until is not None and until(self):
                     break
-                self.gc.idle(deadline - time.perf_counter_ns())
+                self.gc.idle(deadline - clock())
                 self.stats.gc_max_ns = self.gc.max_ns
         finally:
             self.running = False

@@ -10,7 +10,12 @@ the queue is the latest commands in the order they were submitted, so
 "phase first, then currents" holds. (Keeping the older one's place instead
 sent a swing leg's quadriceps 0 mA before the swing's SetPhase, which the
 device refuses.) One call at a time keeps the device's command stream in
-order (its receiver drops a command that arrives after a later one)."""
+order (its receiver drops a command that arrives after a later one).
+
+Time: every stamp (``submitted_ns``, ``done_ns``) and wait is on
+``clock_ns``, the loop's clock. Without the sender thread
+(``sender_thread=False``) whoever owns the clock makes the calls, one at a
+time, with ``run_next`` (a single-threaded simulated-time driver)."""
 
 from __future__ import annotations
 
@@ -18,11 +23,11 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Hashable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 from control.errors import ControlError
-from hal.deadline import wait_until
+from hal.link_clock import NsClock, wait_until_on
 
 
 @dataclass
@@ -52,14 +57,20 @@ class _Call:
     label: str
     fn: Callable[..., Any]
     args: tuple[Any, ...]
-    submitted_ns: int = field(default_factory=time.monotonic_ns)
+    submitted_ns: int
 
 
 class CommandPipeline:
     """The sender thread and its queue of the latest call per key (see the
     module docstring); ``outcomes`` returns what finished since last asked."""
 
-    def __init__(self, name: str = "loop-commands") -> None:
+    def __init__(
+        self,
+        name: str = "loop-commands",
+        clock_ns: NsClock = time.monotonic_ns,
+        sender_thread: bool = True,
+    ) -> None:
+        self._clock_ns = clock_ns
         self._pending: deque[_Call] = deque()
         self._lock = threading.Lock()
         self._work = threading.Condition(self._lock)
@@ -68,8 +79,10 @@ class CommandPipeline:
         self._stop = False
         self.sent = 0
         self.coalesced = 0
-        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-        self._thread.start()
+        self._thread: threading.Thread | None = None
+        if sender_thread:
+            self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+            self._thread.start()
 
     def submit(self, key: Hashable, label: str, fn: Callable[..., Any], *args: Any) -> None:
         with self._work:
@@ -78,7 +91,7 @@ class CommandPipeline:
                     self._pending.remove(call)
                     self.coalesced += 1
                     break
-            self._pending.append(_Call(key, label, fn, args))
+            self._pending.append(_Call(key, label, fn, args, self._clock_ns()))
             self._work.notify()
 
     def clear(self, answer: frozenset[Hashable] = frozenset()) -> int:
@@ -87,7 +100,7 @@ class CommandPipeline:
         key is in ``answer`` still gets an outcome, failed with
         ``CallDropped``: its caller waits for one (a reset, a take-over),
         and without it would wait for good."""
-        now_ns = time.monotonic_ns()
+        now_ns = self._clock_ns()
         with self._lock:
             dropped = list(self._pending)
             self._pending.clear()
@@ -117,13 +130,26 @@ class CommandPipeline:
             return keys
 
     def wait_idle(self, timeout_s: float) -> bool:
-        return wait_until(lambda: self.idle, timeout_s, 0.002)
+        return wait_until_on(lambda: self.idle, timeout_s, self._clock_ns, 0.002)
 
     def close(self, timeout_s: float = 2.0) -> None:
         with self._work:
             self._stop = True
             self._work.notify()
-        self._thread.join(timeout_s)
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+
+    def run_next(self) -> bool:
+        """Without the sender thread: make the oldest call waiting, on the
+        caller's thread (it blocks as long as the call waits for its ack).
+        False when none was waiting, or one is being made."""
+        with self._lock:
+            if not self._pending or self._busy:
+                return False
+            call = self._pending.popleft()
+            self._busy = True
+        self._make(call)
+        return True
 
     def _run(self) -> None:
         while True:
@@ -134,14 +160,18 @@ class CommandPipeline:
                     return
                 call = self._pending.popleft()
                 self._busy = True
-            error: BaseException | None = None
-            try:
-                call.fn(*call.args)
-            except Exception as exc:
-                error = exc
-            with self._lock:
-                self._busy = False
-                self.sent += 1
-                self._outcomes.append(
-                    Outcome(call.key, call.label, error, call.submitted_ns, time.monotonic_ns())
-                )
+            self._make(call)
+
+    def _make(self, call: _Call) -> None:
+        """One call, its outcome kept (``_busy`` set by the caller)."""
+        error: BaseException | None = None
+        try:
+            call.fn(*call.args)
+        except Exception as exc:
+            error = exc
+        with self._lock:
+            self._busy = False
+            self.sent += 1
+            self._outcomes.append(
+                Outcome(call.key, call.label, error, call.submitted_ns, self._clock_ns())
+            )
