@@ -850,12 +850,23 @@ class HostLoop:
             self.sent_phase = phase
 
     # ----------------------------------------------------------------- run
+    def start_stepping(self) -> None:
+        """From now on something calls ``tick`` each period (``run``, or a
+        simulated-time driver): posted work waits for the next tick, and the
+        heartbeat goes out only while the ticks prove the loop alive."""
+        self.running = True
+        self.stim.require_liveness(LIVENESS_S)
+
+    def stop_stepping(self) -> None:
+        self.running = False
+        self.stim.require_liveness(None)
+        self._run_posted()
+
     def run(
         self, duration_s: float | None = None, until: Callable[[HostLoop], bool] | None = None
     ) -> LoopStats:
         self.gc.start()
-        self.running = True
-        self.stim.require_liveness(LIVENESS_S)
+        self.start_stepping()
         try:
             clock = self._clock_ns
             deadline = clock() + self.period_ns

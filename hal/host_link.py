@@ -21,7 +21,10 @@ Time: everything the link times (ack waits, the heartbeat period, the
 device's liveness, the stamps it records) is read from ``clock`` (monotonic
 ns; ``time.monotonic_ns`` unless injected). The heartbeat is a step,
 ``heartbeat_due(now)`` / ``tick(now)``, that the heartbeat thread calls, or a
-single-threaded simulated-time driver instead (``start(heartbeat_thread=False)``).
+single-threaded simulated-time driver instead (``start(heartbeat_thread=False)``),
+which also hands it the frames itself (``receiver_thread=False``, ``receive``).
+On a driven clock (``hal.link_clock.DrivenClock``) a wait for an ack makes
+the clock's time pass instead of blocking.
 
 Threads: one receiver, one heartbeat. Neither does any CPU-heavy work, so they
 coexist with a real-time loop in the same process (the GIL cost the blueprint
@@ -39,11 +42,10 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from hal.catalog import Decoded, load_catalog
-from hal.deadline import wait_until
 from hal.e2e import Freshness, seal
 from hal.errors import CommandRejected, CommandTimeout
 from hal.guard_log import GuardLog
-from hal.link_clock import NsClock, wait_event
+from hal.link_clock import NsClock, wait_event, wait_until_on
 from hal.link_verifier import Accepted, Dropped, LinkVerifier, ReceiveView
 from hal.protocol import PROTOCOL_VERSION, NackCode, NackField
 from hal.transport import FrameTransport
@@ -165,10 +167,15 @@ class HostLink:
         self.lost_events: list[int] = []
 
     # ----------------------------------------------------------------- life
-    def start(self, connect: bool = True, heartbeat_thread: bool = True) -> HostLink:
+    def start(
+        self, connect: bool = True, heartbeat_thread: bool = True, receiver_thread: bool = True
+    ) -> HostLink:
         """Start the receiver and (``heartbeat_thread``) the heartbeat thread;
-        without it the owner calls ``tick`` when ``heartbeat_due``."""
-        loops = [(self._rx_loop, "link-rx")]
+        without it the owner calls ``tick`` when ``heartbeat_due``, and
+        without the receiver it hands each frame to ``receive``."""
+        loops = []
+        if receiver_thread:
+            loops.append((self._rx_loop, "link-rx"))
         if heartbeat_thread:
             loops.append((self._heartbeat_loop, "link-hb"))
         for target, name in loops:
@@ -178,6 +185,11 @@ class HostLink:
         if connect:
             self.connect()
         return self
+
+    @property
+    def clock(self) -> NsClock:
+        """The clock everything on this link is timed on (monotonic ns)."""
+        return self._clock
 
     @property
     def has_session(self) -> bool:
@@ -695,7 +707,7 @@ class HostLink:
         pending.done.set()
 
     def wait_alive(self, timeout_s: float) -> bool:
-        return wait_until(lambda: self.device_alive, timeout_s, 0.005)
+        return wait_until_on(lambda: self.device_alive, timeout_s, self._clock, 0.005)
 
 
 def _rejection(command: str, ack: Decoded, channel: int | None) -> CommandRejected:

@@ -50,6 +50,14 @@ def wait_until_on(
     return done()
 
 
+def seconds_on(clock: NsClock) -> Callable[[], float] | None:
+    """``clock`` in seconds for ``hal.deadline.Deadline`` (None for the
+    monotonic clock: the deadline's own, which tests may replace)."""
+    if clock is time.monotonic_ns:
+        return None
+    return lambda: clock() / 1e9
+
+
 def sleep_on(clock: NsClock, duration_s: float) -> None:
     """``time.sleep`` on ``clock`` (a retry's pause: nothing to wait for)."""
     if isinstance(clock, DrivenClock):

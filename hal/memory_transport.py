@@ -3,7 +3,12 @@ receives, in order, without a thread, a port or a process between them.
 
 For simulated-time drivers and tests: a single-threaded driver sends on one
 end and reads the other with ``recv(0)`` (never blocks); a HostLink's
-receiver thread may wait on its end with a timeout like on any transport."""
+receiver thread may wait on its end with a timeout like on any transport.
+
+A bus (``MemoryBus``) is one device end and any number of host ends, like
+a CAN bus: what the device sends reaches every open host end, what a host
+sends reaches the device, and a host that closes its end leaves the bus
+(a second host, a host that went away and a new one, on one device)."""
 
 from __future__ import annotations
 
@@ -27,15 +32,23 @@ class MemoryTransport:
         self.counters = counters or LinkCounters()
         self._inbox: deque[Frame] = deque()
         self._ready = threading.Condition()
-        self._peer: MemoryTransport | None = None
+        self._peers: list[MemoryTransport] = []
         self._closed = False
+        # A bus's device end: with no host on the bus its frames go nowhere,
+        # as on a CAN bus, instead of failing like a port that went away.
+        self._bus_end = False
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
 
     def send(self, frame_id: int, data: bytes) -> None:
-        peer = self._peer
-        if self._closed or peer is None or peer._closed:
+        peers = [p for p in self._peers if not p._closed]
+        if self._closed or not (peers or self._bus_end):
             # As a serial port that went away: the link counts a tx error.
             raise OSError(f"{self.description}: the other end is closed")
-        if peer._deliver((frame_id, bytes(data))):
+        delivered = [p._deliver((frame_id, bytes(data))) for p in peers]
+        if all(delivered):
             self.counters.bump("frames_tx")
         else:
             self.counters.bump("tx_dropped")
@@ -74,5 +87,22 @@ def memory_pair(
 ) -> tuple[MemoryTransport, MemoryTransport]:
     """Two connected ends: (the host's, the device's)."""
     host, device = MemoryTransport(host_description), MemoryTransport(device_description)
-    host._peer, device._peer = device, host
+    host._peers, device._peers = [device], [host]
     return host, device
+
+
+class MemoryBus:
+    """One device end and the host ends attached to it (module docstring)."""
+
+    def __init__(self, device_description: str = "memory-device") -> None:
+        self.device = MemoryTransport(device_description)
+        self.device._bus_end = True
+        self._hosts = 0
+
+    def attach_host(self, description: str | None = None) -> MemoryTransport:
+        """A new host end; it leaves the bus when closed."""
+        self._hosts += 1
+        host = MemoryTransport(description or f"memory-host-{self._hosts}")
+        host._peers = [self.device]
+        self.device._peers = [p for p in self.device._peers if not p._closed] + [host]
+        return host

@@ -336,6 +336,11 @@ class DeviceRunner:
         self._tick()
         return self._service_link(min(wait_s, self._until_next_pulse_s()))
 
+    def next_pulse_in_s(self) -> float:
+        """Seconds until the next pulse is due (0: due; inf: none): how far
+        a simulated-time driver may move the clock before the next step."""
+        return self._until_next_pulse_s()
+
     def _until_next_pulse_s(self) -> float:
         """Seconds until the firmware's next pulse is due (0 if it is)."""
         due = [ch.next_pulse_us for ch in self.firmware.channels.values()]

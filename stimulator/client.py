@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import logging
 import threading
-import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -31,6 +30,7 @@ from hal.errors import CommandRejected, DeviceLost
 from hal.guard_log import GuardLog
 from hal.host_link import HostLink, LinkTiming
 from hal.link import LinkSettings, open_transport
+from hal.link_clock import seconds_on, sleep_on, wait_event
 from hal.profile import HardwareProfile, default_hardware_profile
 from hal.program_image import SLOT_COUNT, ProgramImage
 from hal.program_image import problems as image_problems
@@ -144,7 +144,7 @@ class StimulatorClient(Stimulator):
         hardware: HardwareProfile,
         electrode_areas_cm2: Mapping[int, float] | None = None,
     ) -> None:
-        super().__init__(link, hardware, electrode_areas_cm2)
+        super().__init__(link, hardware, electrode_areas_cm2, link.clock)
         self.link = link
         r = hardware.ranges
         self._intent = {
@@ -175,9 +175,27 @@ class StimulatorClient(Stimulator):
         hardware = hardware or default_hardware_profile()
         transport = open_transport(address, settings_from_profile(hardware))
         link = HostLink(transport, timing_from_profile(hardware))
-        client = cls(link, hardware, electrode_areas_cm2)
         try:
             link.start(connect=False)
+        except BaseException:
+            link.close()
+            raise
+        return cls.over(link, hardware, electrode_areas_cm2, alive_timeout_s, address)
+
+    @classmethod
+    def over(
+        cls,
+        link: HostLink,
+        hardware: HardwareProfile,
+        electrode_areas_cm2: Mapping[int, float] | None = None,
+        alive_timeout_s: float = 2.0,
+        address: str = "the link",
+    ) -> StimulatorClient:
+        """A client on a started link (``open`` without the address: a
+        simulated-time driver's link): the device heard, a session open and
+        every channel reported, or the link closed and an error raised."""
+        client = cls(link, hardware, electrode_areas_cm2)
+        try:
             # Frames that only fail our check come from a device bound to
             # another host's session: ask anyway, it answers NOT_OWNER in
             # words we can read.
@@ -202,7 +220,8 @@ class StimulatorClient(Stimulator):
         """Open a session. A device still owned by a session that is going
         away (its host just stopped) frees itself within its heartbeat
         timeout, so NOT_OWNER is retried until ``timeout_s``."""
-        deadline = Deadline(timeout_s)
+        clock = self.clock_ns
+        deadline = Deadline(timeout_s, seconds_on(clock))
         while True:
             try:
                 self.link.connect()
@@ -210,7 +229,7 @@ class StimulatorClient(Stimulator):
             except CommandRejected as exc:
                 if exc.code is not NackCode.NOT_OWNER or deadline.expired:
                     raise
-            time.sleep(0.05)
+            sleep_on(clock, 0.05)
 
     # ------------------------------------------------------------ commands
     def set_channel(
@@ -258,7 +277,7 @@ class StimulatorClient(Stimulator):
         check_ceiling(self.hardware, channel, ceiling_ma)
         self.link.command("SetCeiling", {"channel": channel, "ceiling_ma": ceiling_ma})
         intent = self._intent[channel]
-        intent.ceiling_ma, intent.ceiling_acked_ns = ceiling_ma, time.monotonic_ns()
+        intent.ceiling_ma, intent.ceiling_acked_ns = ceiling_ma, self.clock_ns()
         if self.safety_config is not None:
             self.safety_config = self.safety_config.with_ceiling(channel, ceiling_ma).quantized()
 
@@ -289,7 +308,7 @@ class StimulatorClient(Stimulator):
         for ch in config.channels:
             intent = self._intent.get(ch.channel)
             if intent is not None:
-                intent.ceiling_ma, intent.ceiling_acked_ns = ch.ceiling_ma, time.monotonic_ns()
+                intent.ceiling_ma, intent.ceiling_acked_ns = ch.ceiling_ma, self.clock_ns()
         if not self.wait_for(
             lambda c: c.safety_report is not None and c.safety_report.config_crc == crc, timeout_s
         ):
@@ -351,7 +370,7 @@ class StimulatorClient(Stimulator):
         unsubscribe = self.link.subscribe(collect)
         try:
             self.link.command("ListSlots", {"slot": 0})
-            if not done.wait(timeout_s):
+            if not wait_event(done, timeout_s, self.clock_ns):
                 raise DeviceLost("the device did not list every program slot")
         finally:
             unsubscribe()
@@ -507,7 +526,7 @@ class StimulatorClient(Stimulator):
         reports = list(self.channel_reports.values())
         if not reports:
             return float("inf")
-        return (time.monotonic_ns() - min(r.host_rx_ns for r in reports)) / 1e9
+        return (self.clock_ns() - min(r.host_rx_ns for r in reports)) / 1e9
 
     def hand_over(self) -> None:
         """End the session: the device's own fallback takes the patient."""

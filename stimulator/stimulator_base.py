@@ -11,6 +11,7 @@ from __future__ import annotations
 import abc
 import logging
 import threading
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from types import TracebackType
@@ -19,6 +20,7 @@ from typing import Protocol, Self
 from control.device_watch import DeviceView
 from hal.attached_device import MuscleForces
 from hal.deadline import Deadline
+from hal.link_clock import DrivenClock, NsClock, seconds_on
 from hal.profile import HardwareProfile
 from hal.protocol import DeviceState, EStopSource, Phase
 from hal.safety_config import SafetyConfig
@@ -80,8 +82,11 @@ class Stimulator(abc.ABC):
         link: StimulatorLink,
         hardware: HardwareProfile,
         electrode_areas_cm2: Mapping[int, float] | None = None,
+        clock_ns: NsClock = time.monotonic_ns,
     ) -> None:
         self.link = link
+        # The link's clock: every wait and stamp of the client is on it.
+        self.clock_ns = clock_ns
         self.hardware = hardware
         self.electrode_areas_cm2 = dict(electrode_areas_cm2 or {})
         self.channel_reports: dict[int, ChannelReport] = {}
@@ -217,8 +222,12 @@ class Stimulator(abc.ABC):
         self._walker_listeners.append(listener)
 
     def wait_for(self, predicate: Callable[[Self], bool], timeout_s: float) -> bool:
-        """Wait until the telemetry satisfies ``predicate`` (checked on each change)."""
-        deadline = Deadline(timeout_s)
+        """Wait until the telemetry satisfies ``predicate`` (checked on each
+        change; on a driven clock, as the clock's time passes)."""
+        clock = self.clock_ns
+        if isinstance(clock, DrivenClock):
+            return clock.wait_for(lambda: predicate(self), timeout_s)
+        deadline = Deadline(timeout_s, seconds_on(clock))
         with self._changed:
             while not predicate(self):
                 remaining = deadline.remaining_s()

@@ -1,6 +1,12 @@
 """Ways to reach a virtual stimulator, for the back-to-back conformance suite.
-Each backend yields an address the host can open (more than once: reconnection
-is part of the suite) and tears the device down afterwards."""
+Each backend yields a ``Device`` the host can open (more than once:
+reconnection is part of the suite) and tears the device down afterwards.
+
+All but one are real: a pty, a process, TCP, CAN; they run on the wall clock
+and the protocol's real timeouts. ``memory-simtime`` is the same device on
+an in-memory bus, host and device on one simulated clock driven by the test's
+own thread (``tests/sim_world.py``): the suite's assertions, judged without
+the wall clock."""
 
 from __future__ import annotations
 
@@ -10,6 +16,7 @@ import sys
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager
+from dataclasses import dataclass
 
 import can
 import pytest
@@ -18,6 +25,8 @@ from hal.streams import FdStream
 from hal.transport import CanFrameTransport, SerialFrameTransport
 from sim.device_runner import DeviceRunner
 from sim.pty_link import open_pty
+from stimulator.client import StimulatorClient
+from tests.sim_world import SimWorld
 
 READY_TIMEOUT_S = 20.0
 
@@ -70,14 +79,49 @@ def device_process(*args: str) -> Iterator[str]:
             proc.communicate()
 
 
-Backend = Callable[[], AbstractContextManager[str]]
+@dataclass(frozen=True)
+class Device:
+    """A device the suite reaches: ``open`` a host on it (any number of
+    times); ``shared_bus``: a second host can reach it while the first is
+    on (CAN), not a serial port's one other end."""
+
+    open: Callable[[float], StimulatorClient]
+    shared_bus: bool
+    sim_time: bool = False
+
+
+def at_address(address: str) -> Device:
+    return Device(
+        lambda alive_timeout_s: StimulatorClient.open(address, alive_timeout_s=alive_timeout_s),
+        shared_bus=address.startswith("can:virtual"),
+    )
+
+
+def by_address(backend: Callable[[], AbstractContextManager[str]]) -> Backend:
+    @contextmanager
+    def device() -> Iterator[Device]:
+        with backend() as address:
+            yield at_address(address)
+
+    return device
+
+
+@contextmanager
+def memory_simtime() -> Iterator[Device]:
+    world = SimWorld()
+    yield Device(world.open_client, shared_bus=True, sim_time=True)
+
+
+Backend = Callable[[], AbstractContextManager[Device]]
+SIM_TIME = "memory-simtime"
 
 BACKENDS: dict[str, Backend] = {
-    "serial-pty-inprocess": inprocess_pty,
-    "serial-pty-process": lambda: device_process("--serial", "pty"),
-    "serial-tcp-process": lambda: device_process("--tcp", "127.0.0.1:0"),
-    "can-virtual": inprocess_can_virtual,
-    "can-slcan-process": lambda: device_process("--can", "slcan"),
+    "serial-pty-inprocess": by_address(inprocess_pty),
+    "serial-pty-process": by_address(lambda: device_process("--serial", "pty")),
+    "serial-tcp-process": by_address(lambda: device_process("--tcp", "127.0.0.1:0")),
+    "can-virtual": by_address(inprocess_can_virtual),
+    "can-slcan-process": by_address(lambda: device_process("--can", "slcan")),
+    SIM_TIME: memory_simtime,
 }
 
 
@@ -96,21 +140,18 @@ def socketcan(channel: str) -> Iterator[str]:
 # elsewhere its cases are collected and reported as skipped, with this reason.
 SOCKETCAN_CHANNEL = os.environ.get("FES_TEST_SOCKETCAN", "")
 SOCKETCAN_SKIP = "SocketCAN: set FES_TEST_SOCKETCAN=vcan0 (a vcan or real CAN interface)"
-BACKENDS["can-socketcan"] = lambda: socketcan(SOCKETCAN_CHANNEL)
+BACKENDS["can-socketcan"] = by_address(lambda: socketcan(SOCKETCAN_CHANNEL))
 
 
 def backend_params() -> list[object]:
     """Every backend as a fixture parameter; SocketCAN marked, and skipped
-    unless an interface is named."""
-    return [
-        pytest.param(
-            name,
-            marks=[
-                pytest.mark.socketcan,
-                pytest.mark.skipif(not SOCKETCAN_CHANNEL, reason=SOCKETCAN_SKIP),
-            ],
-        )
-        if name == "can-socketcan"
-        else pytest.param(name)
-        for name in sorted(BACKENDS)
-    ]
+    unless an interface is named; the simulated-time one marked ``sim_time``
+    (deterministic: never rerun)."""
+    marks: dict[str, list[pytest.MarkDecorator]] = {
+        "can-socketcan": [
+            pytest.mark.socketcan,
+            pytest.mark.skipif(not SOCKETCAN_CHANNEL, reason=SOCKETCAN_SKIP),
+        ],
+        SIM_TIME: [pytest.mark.sim_time],
+    }
+    return [pytest.param(name, marks=marks.get(name, [])) for name in sorted(BACKENDS)]

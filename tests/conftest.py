@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, settings
 
-from tests.backends import BACKENDS, backend_params
+from tests.backends import BACKENDS, Device, backend_params
 from tests.realtime_modules import REALTIME_MODULES
 from tests.walker_session import Session
 
@@ -27,12 +27,18 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     machine is rerun once: its module is in ``tests/realtime_modules.py``
     with the real time it depends on, or the test itself says so with
     ``@pytest.mark.realtime_flaky(reason=...)``. Anything else that fails,
-    fails."""
+    fails. A test marked ``sim_time`` runs on a simulated clock only: never
+    rerun, even in a module of that list."""
     for item in items:
         mark = item.get_closest_marker("realtime_flaky")
         if mark is not None and not str(mark.kwargs.get("reason", "")).strip():
             raise pytest.UsageError(f"{item.nodeid}: realtime_flaky needs a reason=")
-        if REALTIME_RERUNS and (mark is not None or item.path.name in REALTIME_MODULES):
+        sim_time = item.get_closest_marker("sim_time") is not None
+        if (
+            REALTIME_RERUNS
+            and not sim_time
+            and (mark is not None or item.path.name in REALTIME_MODULES)
+        ):
             item.add_marker(pytest.mark.flaky(reruns=REALTIME_RERUNS))
 
 
@@ -72,9 +78,9 @@ def _no_collection_during_a_test() -> Iterator[None]:
 
 
 @pytest.fixture(params=backend_params(), scope="module")
-def device_address(request: pytest.FixtureRequest) -> Iterator[str]:
-    with BACKENDS[request.param]() as address:
-        yield address
+def device(request: pytest.FixtureRequest) -> Iterator[Device]:
+    with BACKENDS[request.param]() as reached:
+        yield reached
 
 
 @pytest.fixture

@@ -1,11 +1,16 @@
 """Back-to-back conformance: the same tests against every way of reaching the
 virtual stimulator (in-process pty, pty to another process, TCP, CAN virtual,
-SLCAN over a pty to another process). The host cannot tell them apart."""
+SLCAN over a pty to another process, and an in-memory bus in simulated time).
+The host cannot tell them apart.
+
+No fixed sleeps: a test that must let time pass (nothing changes after a
+NACK, no pulse while latched) waits for the device's reports from that much
+later (``observe``), on the client's clock: the wall clock on the real
+backends, the simulated one on ``memory-simtime``."""
 
 from __future__ import annotations
 
 import itertools
-import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
@@ -16,14 +21,15 @@ from hal.protocol import DeviceState, EStopSource, NackCode, NackField, Phase
 from hal.safety_config import SafetyConfig
 from stimulator.client import PulseEvent, StimulatorClient
 from stimulator.limits import LimitError
+from tests.backends import Device
 from tests.safety_configs import standard_config
 
 
 @contextmanager
-def fresh(address: str, config: SafetyConfig | None = None) -> Iterator[StimulatorClient]:
+def fresh(device: Device, config: SafetyConfig | None = None) -> Iterator[StimulatorClient]:
     """A client on a device brought back to a known state (the device lives for
     the whole module, like a real one between sessions)."""
-    with StimulatorClient.open(address) as stim:
+    with device.open(2.0) as stim:
         assert stim.wait_for(lambda s: s.device_state is not None, 1.0)
         state = stim.device_state
         if state is not None and state.in_fallback:
@@ -43,6 +49,19 @@ def fresh(address: str, config: SafetyConfig | None = None) -> Iterator[Stimulat
         yield stim
 
 
+def observe(stim: StimulatorClient, duration_s: float) -> None:
+    """Let ``duration_s`` pass as the device reports it: every channel
+    reported again that long from now (on the client's clock)."""
+    since_ns = stim.clock_ns() + int(duration_s * 1e9)
+    assert stim.wait_for(
+        lambda s: (
+            bool(s.channel_reports)
+            and min(r.host_rx_ns for r in s.channel_reports.values()) >= since_ns
+        ),
+        duration_s + 2.0,
+    ), f"no report from {duration_s:g} s later"
+
+
 def state_is(state: DeviceState) -> Callable[[StimulatorClient], bool]:
     return lambda s: s.device_state is state
 
@@ -58,8 +77,8 @@ def stand(stim: StimulatorClient, quads_ma: float = 150.0, hz: float = 25.0) -> 
     stim.set_phase(Phase.STANCE)
 
 
-def test_settings_round_trip(device_address: str) -> None:
-    with fresh(device_address) as stim:
+def test_settings_round_trip(device: Device) -> None:
+    with fresh(device) as stim:
         stim.set_ceiling(2, 200)
         stim.arm()
         pulses: list[PulseEvent] = []
@@ -75,8 +94,8 @@ def test_settings_round_trip(device_address: str) -> None:
         assert {p.current_ma for p in pulses} == {123.4}
 
 
-def test_device_enforces_ceiling_when_host_check_bypassed(device_address: str) -> None:
-    with fresh(device_address) as stim:
+def test_device_enforces_ceiling_when_host_check_bypassed(device: Device) -> None:
+    with fresh(device) as stim:
         stim.set_ceiling(1, 150)
         stim.arm()
         stim.set_channel(1, current_ma=100, pulse_width_us=300, frequency_hz=20)
@@ -87,7 +106,7 @@ def test_device_enforces_ceiling_when_host_check_bypassed(device_address: str) -
                 "SetChannel", channel=1, current_ma=151, pulse_width_us=300, frequency_hz=20
             )
         assert (info.value.code, info.value.field) == (NackCode.ABOVE_CEILING, NackField.CURRENT)
-        time.sleep(0.25)
+        observe(stim, 0.25)
         assert stim.channel_reports[1].current_ma == 100, "a NACKed command changes nothing"
 
 
@@ -132,9 +151,9 @@ def test_device_enforces_ceiling_when_host_check_bypassed(device_address: str) -
     ],
 )
 def test_set_channel_nack_codes(
-    device_address: str, signals: dict[str, float], code: NackCode, field: NackField
+    device: Device, signals: dict[str, float], code: NackCode, field: NackField
 ) -> None:
-    with fresh(device_address) as stim:
+    with fresh(device) as stim:
         stim.set_ceiling(1, 400)
         stim.arm()
         with pytest.raises(CommandRejected) as info:
@@ -142,8 +161,8 @@ def test_set_channel_nack_codes(
         assert (info.value.code, info.value.field) == (code, field)
 
 
-def test_other_nack_codes(device_address: str) -> None:
-    with fresh(device_address) as stim:
+def test_other_nack_codes(device: Device) -> None:
+    with fresh(device) as stim:
         stim.set_ceiling(1, 200)
         cases = [
             (
@@ -185,8 +204,8 @@ def test_other_nack_codes(device_address: str) -> None:
             assert (info.value.code, info.value.field) == (code, field), name
 
 
-def test_emergency_stop_latches_until_reset(device_address: str) -> None:
-    with fresh(device_address) as stim:
+def test_emergency_stop_latches_until_reset(device: Device) -> None:
+    with fresh(device) as stim:
         stim.arm()
         stim.set_channel(1, current_ma=120, pulse_width_us=300, frequency_hz=40)
         stim.set_channel(2, current_ma=110, pulse_width_us=300, frequency_hz=40)
@@ -199,11 +218,11 @@ def test_emergency_stop_latches_until_reset(device_address: str) -> None:
         assert stim.wait_for(
             lambda s: all(r.current_ma == 0 for r in s.channel_reports.values()), 1.0
         )
-        time.sleep(0.2)
+        observe(stim, 0.2)
         # A pulse already on the wire when the stop was sent may still arrive.
         assert len(pulses) - n_at_stop <= 2
         n = len(pulses)
-        time.sleep(0.2)
+        observe(stim, 0.2)
         assert len(pulses) == n, "no pulse while latched"
         for attempt in (
             stim.arm,
@@ -217,7 +236,7 @@ def test_emergency_stop_latches_until_reset(device_address: str) -> None:
         stim.reset_emergency_stop()
         assert stim.wait_for(state_is(DeviceState.DISARMED), 1.0)
         stim.arm()
-        time.sleep(0.15)
+        observe(stim, 0.15)
         assert all(r.current_ma == 0 for r in stim.channel_reports.values()), (
             "after a reset, output starts again at 0 mA"
         )
@@ -226,7 +245,7 @@ def test_emergency_stop_latches_until_reset(device_address: str) -> None:
 # A 100 ms heartbeat timeout judged on the device's own pulses: beside a busy
 # second worker every backend's first try failed once in CI. Run alone.
 @pytest.mark.exclusive
-def test_heartbeat_loss_while_standing_runs_safe_behaviour(device_address: str) -> None:
+def test_heartbeat_loss_while_standing_runs_safe_behaviour(device: Device) -> None:
     timeout_ms, grace_ms, ramp_ms = 100, 300, 600
     config = standard_config(
         heartbeat_timeout_ms=timeout_ms,
@@ -234,7 +253,7 @@ def test_heartbeat_loss_while_standing_runs_safe_behaviour(device_address: str) 
         ramp_down_ms=ramp_ms,
         min_sit_down_ms=500,
     )
-    with fresh(device_address, config) as stim:
+    with fresh(device, config) as stim:
         stim.arm()
         stand(stim)
         # Mid-swing of the left leg: its quadriceps off, its peroneal on.
@@ -243,7 +262,7 @@ def test_heartbeat_loss_while_standing_runs_safe_behaviour(device_address: str) 
         stim.set_channel(3, current_ma=100, pulse_width_us=200, frequency_hz=25)
         pulses: list[PulseEvent] = []
         stim.on_pulse(pulses.append)
-        time.sleep(0.1)
+        observe(stim, 0.1)
 
         stim.link.pause_heartbeat()
         # Only that it happens, within waits a loaded 2-core machine keeps
@@ -299,7 +318,7 @@ def test_heartbeat_loss_while_standing_runs_safe_behaviour(device_address: str) 
             ends_ms = (p.device_time_us - swing_end_us) / 1000 + p.current_ma / 160 * ramp_ms
             allowed_ms = grace_ms + ramp_ms - period_ms - tick_ms - (period_ms if stalled else 0)
             assert ends_ms >= allowed_ms, (p, ends_ms, ramp)
-        time.sleep(0.15)
+        observe(stim, 0.15)
         assert all(r.current_ma == 0 for r in stim.channel_reports.values())
 
         stim.link.resume_heartbeat()
@@ -308,29 +327,29 @@ def test_heartbeat_loss_while_standing_runs_safe_behaviour(device_address: str) 
         assert stim.wait_for(state_is(DeviceState.ARMED), 1.0)
 
 
-def test_heartbeat_loss_while_sitting_keeps_outputs_at_zero(device_address: str) -> None:
+def test_heartbeat_loss_while_sitting_keeps_outputs_at_zero(device: Device) -> None:
     config = standard_config(
         heartbeat_timeout_ms=100, grace_ms=300, ramp_down_ms=600, min_sit_down_ms=500
     )
-    with fresh(device_address, config) as stim:
+    with fresh(device, config) as stim:
         stim.arm()
         stim.set_channel(1, current_ma=80, pulse_width_us=300, frequency_hz=20)
         stim.link.pause_heartbeat()
         assert stim.wait_for(state_is(DeviceState.DISARMED), 1.0)
         assert stim.wait_for(lambda s: s.reported_ma(1) == 0, 1.0)
-        time.sleep(0.3)
+        observe(stim, 0.3)
         assert stim.device_state is DeviceState.DISARMED, "no fallback hold when seated"
         stim.link.resume_heartbeat()
         stim.connect()
 
 
-def test_reconnection_after_host_goes_away(device_address: str) -> None:
-    with fresh(device_address) as first:
+def test_reconnection_after_host_goes_away(device: Device) -> None:
+    with fresh(device) as first:
         first.arm()
         first.set_channel(1, current_ma=90, pulse_width_us=300, frequency_hz=20)
         # The first host dies without a word; the device must notice on its own.
         first.link.abandon()
-        with StimulatorClient.open(device_address) as second:
+        with device.open(2.0) as second:
             assert second.wait_for(state_is(DeviceState.DISARMED), 1.0)
             second.arm()
             second.set_channel(1, current_ma=60, pulse_width_us=300, frequency_hz=20)
@@ -338,17 +357,17 @@ def test_reconnection_after_host_goes_away(device_address: str) -> None:
             second.disarm()
 
 
-def test_a_second_host_is_refused_while_the_first_is_alive(device_address: str) -> None:
-    if not device_address.startswith("can:virtual"):
+def test_a_second_host_is_refused_while_the_first_is_alive(device: Device) -> None:
+    if not device.shared_bus:
         pytest.skip("a second host needs a shared bus; a serial port has one end")
-    with fresh(device_address) as first, pytest.raises(CommandRejected) as info:
-        StimulatorClient.open(device_address, alive_timeout_s=0.5)
+    with fresh(device) as first, pytest.raises(CommandRejected) as info:
+        device.open(0.5)
     assert info.value.code is NackCode.NOT_OWNER
     del first
 
 
-def test_the_device_refuses_unsafe_standing_commands(device_address: str) -> None:
-    with fresh(device_address) as stim:
+def test_the_device_refuses_unsafe_standing_commands(device: Device) -> None:
+    with fresh(device) as stim:
         stim.arm()
         stand(stim)
         cases: tuple[tuple[Callable[[], object], NackCode], ...] = (
@@ -382,6 +401,6 @@ def test_the_device_refuses_unsafe_standing_commands(device_address: str) -> Non
             with pytest.raises(CommandRejected) as info:
                 call()
             assert info.value.code is code
-        time.sleep(0.15)
+        observe(stim, 0.15)
         assert stim.reported_ma(1) == 150 and stim.reported_ma(3) == 0
         stim.emergency_stop(EStopSource.CLI)

@@ -1,0 +1,177 @@
+"""The product's host loop, link and a device model on one simulated clock,
+advanced by one thread: no threads of their own, no sleeps, no wall clock.
+
+``SimTime`` is the clock (monotonic ns, a ``hal.link_clock.DrivenClock``)
+and the world it moves. Its ``step`` is one slice of time, in this order:
+the device's step (``DeviceRunner.step``: pulses, timers, status, plants,
+then the frames the host sent), every host link's frames handed to
+``HostLink.receive`` and its heartbeat ``tick`` when due, the loop's
+``tick`` when due (or at once when walker input or posted work woke it, as
+``HostLoop.run`` does), one of the loop's pipeline calls (``run_next``),
+then the clock moves on.
+
+A call that waits for the device (a command's ack, ``wait_for`` on the
+telemetry, ``settle``) waits on the clock, so the clock steps the world
+until the answer comes or the timeout passes on simulated time. Waits nest:
+a pipeline call waiting for its ack lets the loop tick (the real loop ticks
+while the sender thread waits); a wait inside a loop tick (an emergency
+stop) steps only the device and the links, never the loop or the pipeline
+again. The same inputs give the same run on any machine at any load.
+
+The layers: this module knows the device only as ``SteppedDevice``; the
+device model (``sim.device_runner.DeviceRunner`` on a
+``hal.memory_transport`` end, on this clock) is built by the caller, a test
+or ``fes evaluate``, which may import ``sim``."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Protocol
+
+from control.loop import HostLoop
+from hal.host_link import HostLink
+from hal.memory_transport import MemoryTransport
+
+# The device runner's nominal loop is 1 ms; half of it keeps a pulse within
+# 0.5 ms of its time when it is not the next thing due (the step is cut short
+# to the device's next pulse when it is).
+STEP_S = 0.0005
+# The shortest step: a pulse due "now" must not stop the clock.
+MIN_STEP_NS = 1_000
+
+
+class SteppedDevice(Protocol):
+    """A device model stepped on the driver's clock (``DeviceRunner``)."""
+
+    def step(self, wait_s: float = 0.0) -> bool: ...
+
+    def next_pulse_in_s(self) -> float: ...
+
+
+@dataclass(frozen=True)
+class _Host:
+    transport: MemoryTransport
+    link: HostLink
+
+
+class SimTime:
+    """One simulated clock and the single thread that makes its time pass
+    (module docstring). Call it for the time in ns."""
+
+    def __init__(self, start_ns: int = 0, step_s: float = STEP_S) -> None:
+        self.now_ns = start_ns
+        self.step_ns = round(step_s * 1e9)
+        self.device: SteppedDevice | None = None
+        self.loop: HostLoop | None = None
+        self._hosts: list[_Host] = []
+        self._next_tick_ns = 0
+        self._in_tick = False
+        self._in_call = False
+        self.steps = 0
+
+    # ------------------------------------------------------------- clock
+    def __call__(self) -> int:
+        return self.now_ns
+
+    def seconds(self) -> float:
+        return self.now_ns / 1e9
+
+    def wait_for(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        """Step until ``done()`` or ``timeout_s`` of simulated time passed."""
+        deadline_ns = self.now_ns + round(timeout_s * 1e9)
+        while not done():
+            if self.now_ns >= deadline_ns:
+                return False
+            self.step()
+        return True
+
+    # ------------------------------------------------------------- world
+    def attach_device(self, device: SteppedDevice) -> None:
+        self.device = device
+
+    def attach_link(self, link: HostLink, transport: MemoryTransport) -> None:
+        """A host link on this clock, started without its threads
+        (``start(connect=False, heartbeat_thread=False, receiver_thread=False)``):
+        this driver hands it its frames and ticks its heartbeat. It leaves
+        once its transport is closed (a host that went away)."""
+        self._hosts.append(_Host(transport, link))
+
+    def attach_loop(self, loop: HostLoop) -> None:
+        """The loop ticks on this clock from now (its ``sender_thread`` off:
+        this driver makes its pipeline's calls)."""
+        self.loop = loop
+        self._next_tick_ns = self.now_ns + loop.period_ns
+        loop.start_stepping()
+
+    def detach_loop(self) -> None:
+        if self.loop is not None:
+            self.loop.stop_stepping()
+            self.loop = None
+
+    def step(self) -> None:
+        """One slice of simulated time (module docstring)."""
+        device = self.device
+        if device is not None:
+            device.step(0.0)
+        for host in list(self._hosts):
+            if host.transport.closed:
+                self._hosts.remove(host)
+                continue
+            self._receive(host)
+            if host.link.heartbeat_due(self.now_ns):
+                host.link.tick(self.now_ns)
+        loop = self.loop
+        if loop is not None and not self._in_tick:
+            self._tick(loop)
+            if not self._in_call:
+                self._in_call = True
+                try:
+                    loop.pipeline.run_next()
+                finally:
+                    self._in_call = False
+        dt_ns = self.step_ns
+        if device is not None:
+            due_s = device.next_pulse_in_s()
+            if not math.isinf(due_s):
+                dt_ns = max(MIN_STEP_NS, min(dt_ns, round(due_s * 1e9)))
+        self.now_ns += dt_ns
+        self.steps += 1
+
+    def _receive(self, host: _Host) -> None:
+        while True:
+            try:
+                frame = host.transport.recv(0.0)
+            except OSError:
+                return  # closed under us: it leaves at the next step
+            if frame is None:
+                return
+            host.link.receive(*frame, now_ns=self.now_ns)
+
+    def _tick(self, loop: HostLoop) -> None:
+        woken = loop.inbox.wake.is_set()
+        due = self.now_ns >= self._next_tick_ns
+        if not (woken or due):
+            return
+        loop.inbox.wake.clear()
+        self._in_tick = True
+        try:
+            loop.tick()
+        finally:
+            self._in_tick = False
+        if due:
+            loop.stats.ticks += 1
+            self._next_tick_ns += loop.period_ns
+            if self._next_tick_ns <= self.now_ns:  # never burst, as ``run``
+                self._next_tick_ns = self.now_ns + loop.period_ns
+
+    # ------------------------------------------------------------ driving
+    def run_for(self, t_s: float) -> None:
+        """Let ``t_s`` of simulated time pass."""
+        self.wait_for(lambda: False, t_s)
+
+    def run_until(self, predicate: Callable[[], bool], timeout_s: float) -> bool:
+        """Step until ``predicate()`` holds (True) or ``timeout_s`` of
+        simulated time has passed (False)."""
+        return self.wait_for(predicate, timeout_s)

@@ -1,0 +1,56 @@
+"""A virtual stimulator, its host links and the host loop on one simulated
+clock (``stimulator.sim_time.SimTime``): the composition a simulated-time
+test needs, built here because tests may import every layer.
+
+Deterministic: nothing here reads the wall clock or starts a thread; the
+device's randomness (plants, EMG) is seeded by the device itself."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from control.channel_plan import ChannelPlan
+from control.loop import HostLoop
+from control.program import WalkingProgram
+from hal.host_link import HostLink
+from hal.memory_transport import MemoryBus
+from hal.profile import HardwareProfile, default_hardware_profile
+from sim.device_runner import DeviceRunner
+from sim.plant_bank import PlantBank
+from stimulator.client import StimulatorClient, timing_from_profile
+from stimulator.sim_time import SimTime
+
+# Far from 0, as a host's monotonic clock is: no stamp may be mistaken for "unset".
+START_NS = 1_000_000_000_000
+
+
+@dataclass
+class SimWorld:
+    hardware: HardwareProfile = field(default_factory=default_hardware_profile)
+    plants: PlantBank | None = None
+    clock: SimTime = field(default_factory=lambda: SimTime(START_NS))
+    bus: MemoryBus = field(default_factory=MemoryBus)
+    device: DeviceRunner = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.device = DeviceRunner(
+            self.bus.device, self.hardware, clock_ns=self.clock, plants=self.plants
+        )
+        self.clock.attach_device(self.device)
+
+    def open_client(self, alive_timeout_s: float = 2.0) -> StimulatorClient:
+        """A host on the device's bus, as ``StimulatorClient.open`` makes one."""
+        transport = self.bus.attach_host()
+        link = HostLink(transport, timing_from_profile(self.hardware), clock=self.clock)
+        link.start(connect=False, heartbeat_thread=False, receiver_thread=False)
+        self.clock.attach_link(link, transport)
+        return StimulatorClient.over(link, self.hardware, None, alive_timeout_s, "sim-time")
+
+    def host_loop(
+        self, stim: StimulatorClient, plans: list[ChannelPlan], program: WalkingProgram
+    ) -> HostLoop:
+        """The product's loop on this clock; ``start`` it to let it tick."""
+        return HostLoop(stim, plans, program, clock_ns=self.clock, sender_thread=False)
+
+    def run_for(self, t_s: float) -> None:
+        self.clock.run_for(t_s)
