@@ -69,6 +69,7 @@ class SimTime:
         self._next_tick_ns = 0
         self._in_tick = False
         self._in_call = False
+        self._stalled_until_ns = 0
         self.steps = 0
 
     # ------------------------------------------------------------- clock
@@ -104,6 +105,12 @@ class SimTime:
         self.loop = loop
         self._next_tick_ns = self.now_ns + loop.period_ns
         loop.start_stepping()
+
+    def stall_loop(self, t_s: float) -> None:
+        """The loop's thread is stuck for ``t_s`` from now (a long posted
+        call, a stopped process): no tick, so no proof it is alive; the
+        pipeline's sender goes on, as its own thread would."""
+        self._stalled_until_ns = self.now_ns + round(t_s * 1e9)
 
     def detach_loop(self) -> None:
         if self.loop is not None:
@@ -150,6 +157,8 @@ class SimTime:
             host.link.receive(*frame, now_ns=self.now_ns)
 
     def _tick(self, loop: HostLoop) -> None:
+        if self.now_ns < self._stalled_until_ns:
+            return
         woken = loop.inbox.wake.is_set()
         due = self.now_ns >= self._next_tick_ns
         if not (woken or due):

@@ -25,7 +25,6 @@ from hal.profile import HardwareProfile
 from hal.protocol import Control, DeviceState, EStopSource, Handle, Phase, ResetReason
 from hal.walker import RawInput
 from hal.walker_core import WalkerState
-from sim.backend import SimTransport
 from stimulator.client import StimulatorClient
 from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
 from stimulator.patient import PatientProfile, channel_plans
@@ -161,6 +160,8 @@ def test_a_device_that_does_not_deliver_what_is_commanded_is_caught(
 
 
 # ----------------------------------- 5, 6, 8: in one process, sim backend
+# (the device supervision tests of this part run in simulated time:
+# tests/test_host_truth_sim.py; what stays here is about threads)
 def press_run(loop: HostLoop, taken: Callable[[], bool] | None = None) -> None:
     """Held until the loop has taken it (by default: it stands up), then
     released. A fixed hold was lost on a loaded machine: a press and its
@@ -191,40 +192,6 @@ def running() -> Iterator[Running]:
             thread.join(5)
 
 
-def test_a_raising_subscriber_is_counted_and_the_link_lives(
-    running: Running, caplog: pytest.LogCaptureFixture
-) -> None:
-    loop, stim = running
-    got: list[object] = []
-
-    def broken(_event: object) -> None:
-        raise RuntimeError("a subscriber's bug")
-
-    def broken_listener(_msg: object, _t_ns: int) -> None:
-        raise ZeroDivisionError("a link listener's bug")
-
-    stim.on_pulse(broken)
-    stim.on_pulse(got.append)
-    stim.link.subscribe(broken_listener)
-    loop.event_listeners.append(broken)
-    press_run(loop)
-    # Pulses begin once the stand-up does; on a loaded machine that can take
-    # more than the second this once slept for.
-    assert eventually(lambda: len(got) > 10, 10.0), "the other subscriber still gets every pulse"
-    assert eventually(lambda: stim.link.counters["listener_errors"] > 10, 5.0)
-    assert eventually(lambda: loop.listener_errors > 0, 5.0)
-    # Logged, not only counted: the first with its traceback.
-    failed = [r for r in caplog.records if "listener failed" in r.getMessage()]
-    assert failed and failed[0].exc_info is not None
-    link_logged = [
-        r.exc_info[0] for r in caplog.records if r.name == "hal.host_link" and r.exc_info
-    ]
-    assert ZeroDivisionError in link_logged, "the link's guard logs its listener's failure"
-    loop_logged = [r for r in caplog.records if r.name == "control.loop" and r.exc_info]
-    assert loop_logged, "the loop's event guard logs its listener's failure"
-    assert stim.device_alive and not any("DEVICE LOST" in w for w in stim.warnings)
-
-
 def test_an_estop_from_another_thread_lands_on_the_loops_thread(running: Running) -> None:
     loop, stim = running
     where: list[int] = []
@@ -240,42 +207,6 @@ def test_an_estop_from_another_thread_lands_on_the_loops_thread(running: Running
         time.sleep(0.01)
     assert where == [loop_thread.ident], "the state change ran on the loop's thread"
     assert loop.supervisor.latched
-
-
-def test_a_stalled_loop_withholds_its_heartbeat_and_the_device_falls_back(running: Running) -> None:
-    loop, stim = running
-    press_run(loop)
-    deadline = time.monotonic() + 3
-    while loop.state.value != "STANCE" and time.monotonic() < deadline:
-        time.sleep(0.01)
-    loop.post(time.sleep, 0.5)  # the loop's thread is stuck for 0.5 s
-    assert stim.wait_for(lambda s: s.device_state is DeviceState.FALLBACK_HOLD, 2.0)
-    assert stim.link.counters["heartbeats_withheld"] > 0
-    assert stim.wait_for(lambda s: s.device_state is DeviceState.ARMED, 3.0), "taken over"
-    assert any("taking over" in e["detail"] for e in loop.events)
-
-
-def test_a_device_reset_cuts_the_stand_and_arming_is_asked_for(running: Running) -> None:
-    loop, stim = running
-    press_run(loop)
-    deadline = time.monotonic() + 3
-    while loop.state.value != "STANCE" and time.monotonic() < deadline:
-        time.sleep(0.01)
-    # The device's watchdog fires: the test reaches into the embedded sim
-    # device, which no host interface exposes (a host cannot restart a device).
-    transport = stim.link.transport
-    assert isinstance(transport, SimTransport)
-    transport.device.restart(ResetReason.WATCHDOG)
-    deadline = time.monotonic() + 2
-    while not any("device reset (WATCHDOG)" in e["detail"] for e in loop.events):
-        assert time.monotonic() < deadline, list(loop.events)[-5:]
-        time.sleep(0.01)
-    assert loop.state.value == "STANDBY"
-    time.sleep(0.3)
-    assert stim.device_state is DeviceState.DISARMED, "nobody re-armed it"
-    press_run(loop, taken=lambda: any("not armed" in e["detail"] for e in loop.events))
-    loop.post(loop.arm)
-    assert stim.wait_for(lambda s: s.device_state is DeviceState.ARMED, 2.0), "armed when asked"
 
 
 # ------------------------------------------------------- 9. the IPC writer
@@ -325,79 +256,6 @@ def test_the_pipeline_keeps_the_latest_commands_in_submission_order() -> None:
     assert sent == ["phase SWING_LEFT", "ch1 0"]
 
 
-def test_an_arm_ack_stands_in_for_one_report_only() -> None:
-    """The loop believes an Arm's ack before the device's status says ARMED;
-    a disarm sent before that status (the console disarms right after the
-    set-up's Arm) must not leave the walker believing it is armed, and an ack
-    the device's reports never confirm expires. A CI run stood a disarmed
-    patient's walker up this way: the run press was taken, not refused."""
-    hardware = load_model(HardwareProfile, DEFAULT_HARDWARE)
-    patient = load_model(PatientProfile, DEFAULT_PATIENT)
-    with StimulatorClient.open("sim:can", hardware) as stim:
-        loop = HostLoop(stim, channel_plans(patient), FAST)
-        loop.program_device()
-        never_armed = DeviceView(alive=True, state=DeviceState.DISARMED, phase=Phase.STANDBY)
-        stim.device_view = lambda: never_armed  # type: ignore[method-assign]
-        loop.tick()
-        assert loop.fsm.armed, "the ack counts until the device's status comes"
-        assert loop.disarm()
-        loop.tick()
-        assert not loop.fsm.armed, "a disarm ends the ack's word"
-        loop.press(RawInput(loop.now_s(), Handle.RIGHT, Control.RUN, True))
-
-        def refused() -> bool:
-            loop.tick()
-            return any("not armed (arm it first)" in e["detail"] for e in loop.events)
-
-        assert eventually(refused, 5.0), loop.events  # past the debounce
-        assert loop.state is WalkerState.STANDBY
-        loop.press(RawInput(loop.now_s(), Handle.RIGHT, Control.RUN, False))
-        # An ack never confirmed by a report expires after three report periods.
-        loop._armed()
-        loop.tick()
-        assert loop.fsm.armed
-        time.sleep(0.4)
-        loop.tick()
-        assert not loop.fsm.armed
-
-
-def test_a_critical_battery_is_the_devices_sit_down_not_a_link_loss(running: Running) -> None:
-    """The device sits a standing patient down before its pack gives out
-    (docs/battery.md) and refuses a take-over: the host says why, stops
-    commanding instead of retrying a take-over Arm, and refuses the next
-    stand-up with the battery's reason. (Before, it called this fallback a
-    link loss and tried to take over every 0.5 s.)"""
-    loop, stim = running
-    press_run(loop)
-    assert eventually(lambda: loop.state is WalkerState.STANCE, 10.0)
-    # The test drains the embedded device's pack; no host interface can.
-    transport = stim.link.transport
-    assert isinstance(transport, SimTransport)
-    fw = transport.device.firmware
-    load = fw.standing_load_ma()
-    fw.battery.set_usable_mas(fw.critical_mas() + load * 0.5, load)
-
-    def said(text: str) -> bool:
-        return any(text in e["detail"] for e in list(loop.events))
-
-    assert eventually(lambda: said("the device sits the patient down itself"), 10.0), list(
-        loop.events
-    )[-8:]
-    assert said("battery critical (about")
-    assert stim.wait_for(lambda s: s.device_state is DeviceState.DISARMED, 10.0)
-    time.sleep(0.3)
-    assert loop.state is WalkerState.STANDBY
-    assert not said("taking over") and not said("re-armed"), list(loop.events)[-8:]
-    # Disarmed by its sit-down: the run button asks for Arm; armed again
-    # (the device allows that seated), the stand-up is refused with the
-    # battery's reason before the device would refuse it.
-    press_run(loop, taken=lambda: said("not armed (arm it first)"))
-    loop.post(loop.arm)
-    assert stim.wait_for(lambda s: s.device_state is DeviceState.ARMED, 5.0)
-    press_run(loop, taken=lambda: said("battery critical: charge the stimulator first"))
-    assert loop.state is WalkerState.STANDBY
-
-
 def test_a_disarmed_device_without_our_session_is_judged_only_on_its_safety_word() -> None:
     """The device ended our session and reports DISARMED: a reset (outputs
     cut, arm only when asked) or a link loss (take over, re-arm)? Only the
@@ -427,31 +285,3 @@ def test_a_disarmed_device_without_our_session_is_judged_only_on_its_safety_word
     )
     assert findings(told_loss, False) == [Finding.SESSION_LOST]
     assert findings(told_loss, True) == [Finding.DEVICE_DISARMED]
-
-
-def test_a_device_reset_while_latched_keeps_both_latches(running: Running) -> None:
-    """Issue 25, item 7: an e-stop survives a device reset on the device (its
-    stored latch) and on the host (the supervisor's latch is the clinician's,
-    not the device's); only the explicit reset clears them."""
-    loop, stim = running
-    press_run(loop)
-    assert eventually(lambda: loop.state.value == "STANCE", 3.0)
-    loop.post(loop.emergency_stop, EStopSource.CONSOLE, "test stop")
-    assert stim.wait_for(lambda s: s.device_state is DeviceState.ESTOP, 2.0)
-    transport = stim.link.transport
-    assert isinstance(transport, SimTransport)
-    # A device that forgot its latch (no stored copy): the host must not.
-    transport.device.store.regions.pop(17, None)
-    transport.device.restart(ResetReason.WATCHDOG)
-    assert eventually(
-        lambda: any("device reset (WATCHDOG)" in e["detail"] for e in loop.events), 2.0
-    ), list(loop.events)[-5:]
-    time.sleep(0.3)
-    assert loop.supervisor.latched is not None, "the host keeps its own latch"
-    assert any("still latched" in e["detail"] for e in loop.events)
-    loop.press(RawInput(loop.now_s(), Handle.RIGHT, Control.RUN, True))
-    time.sleep(0.3)
-    loop.press(RawInput(loop.now_s(), Handle.RIGHT, Control.RUN, False))
-    time.sleep(0.2)
-    assert loop.state is WalkerState.STANDBY, "no stand-up while latched"
-    assert all(v == 0 for v in loop.commanded_ma.values()), "nothing while latched"
