@@ -16,7 +16,8 @@ CONSOLE = "the console, its host loop and device processes, started and stopped 
 SIGNALS = "signals sent to real processes at real times, and their sit-down on real time"
 
 REALTIME_MODULES: dict[str, str] = {
-    "test_conformance.py": THREADS + ", on every backend (pty, TCP, CAN, SLCAN)",
+    "test_conformance.py": THREADS
+    + ", on every real backend (pty, TCP, CAN, SLCAN); its memory-simtime cases are sim_time",
     "test_console_api.py": CONSOLE,
     "test_console_browser.py": CONSOLE + ", and Chromium",
     "test_console_stop.py": CONSOLE,

@@ -143,3 +143,12 @@ def test_attached_device_interfaces_live_in_hal_and_sim_implements_them() -> Non
     # A transport that is not an embedded device's wrapper is its own wire.
     assert attached_device.wire_transport(transport.wire) is transport.wire
     assert attached_device.bench_muscles(transport.wire) is None
+
+
+def test_the_simulated_time_driver_reads_no_wall_clock_and_no_sim() -> None:
+    """stimulator/sim_time.py drives the product's loop for tests and ``fes
+    evaluate``: it knows the device only by its interface (the caller builds
+    the model), starts no thread and never reads or sleeps on real time."""
+    found = module_imports(ROOT / "stimulator" / "sim_time.py")
+    assert not {name for name in found if name.split(".")[0] in ("sim", "time", "threading")}
+    assert not module_imports(ROOT / "tests" / "sim_world.py") & {"time", "threading"}
