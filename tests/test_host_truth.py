@@ -1,6 +1,11 @@
 """The host trusts the device's reports, not its own picture, and its loop never
 waits (issue: host robustness). End to end where it matters: the device in one
-process, the host loop in another, over a pty (tests/walker_session.py)."""
+process, the host loop in another, over a pty (tests/walker_session.py).
+
+What stays here are the real-time smoke tests: real processes on a pty and
+the protocol's real timeouts (parts 1-4), and the loop's own thread (an
+e-stop from another thread, the IPC writer). The device supervision in one
+process (parts 5, 6, 8) runs in simulated time: tests/test_host_truth_sim.py."""
 
 from __future__ import annotations
 
