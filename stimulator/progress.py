@@ -21,11 +21,18 @@ and, with the muscle's anthropometry from the profile (``pcsa_cm2``, MRI;
 * estimated average force per unit area = maximal force / PCSA (the seed's
   strengthening index: 27 N/cm² pretrained, 40 after 8 weeks).
 
-The tests of a patient live beside the profile, ``P.progress.yaml`` for
-``P.yaml`` (kind ``training_progress``); the PCSA and moment arm of each test
-are those the profile had that day (an MRI is not repeated every session).
-``fes progress PATIENT`` shows them across sessions and weeks and exports a
-CSV; the console's progress page plots them."""
+A patient's tests are data, not package files: they are written to the data
+folder (``stimulator/data_dir.py``), ``progress/<patient_id>.progress.yaml``
+(kind ``training_progress``). A ``P.progress.yaml`` beside the profile
+``P.yaml`` is a read-only seed that is shown first and never rewritten: the
+demo patient's simulated 12 weeks, or the tests an older version kept there.
+A seed marked ``simulated`` has no real dates: it is moved by whole weeks to
+end just before the patient's first real test (today while there is none),
+so a real test continues its trend instead of landing years after it. The
+PCSA and moment arm of each test are those the profile had that day (an MRI
+is not repeated every session). ``fes progress PATIENT`` shows them across
+sessions and weeks and exports a CSV; the console's progress page plots
+them."""
 
 from __future__ import annotations
 
@@ -44,7 +51,8 @@ from hal import hardware_limits as hw
 from hal.atomic_file import write_atomic
 from hal.bench import BenchMuscle
 from hal.config_loader import ConfigError, FrozenModel, load_model, validate_model
-from stimulator.patient import ChannelSetup
+from stimulator.data_dir import data_dir
+from stimulator.patient import ChannelSetup, load_patient
 
 TEST_FREQUENCY_HZ = 30.0
 TEST_DURATION_S = 180.0
@@ -120,6 +128,9 @@ class TrainingProgress(FrozenModel):
     patient_id: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.-]+$")
     training_start: str = Field(pattern=r"^\d{4}-\d{2}-\d{2}$")
     note: str = Field("", max_length=2000)
+    # A simulated history (the demo patient's): its dates only keep the
+    # schedule, and are moved when shown (``anchored``).
+    simulated: bool = False
     tests: list[ProgressTest] = Field(default_factory=list)
 
     @model_validator(mode="after")
@@ -170,6 +181,14 @@ def measure(t_s: np.ndarray, force_n: np.ndarray, ptp_mv: np.ndarray, knee_deg: 
     )
 
 
+def test_problem(setup: ChannelSetup) -> str | None:
+    """Why this channel cannot take a progress test (None: it can): the test
+    and its figures (knee torque, Table 2.1) are the quadriceps'."""
+    if setup.role.startswith("quad"):
+        return None
+    return f"channel {setup.channel} is {setup.role}: the progress test is for a quadriceps"
+
+
 def run_test(
     muscle: BenchMuscle,
     setup: ChannelSetup,
@@ -180,6 +199,9 @@ def run_test(
     Returns the figures and the stimulation used."""
     from stimulator.calibrate import _drive  # the calibration routines' driver
 
+    problem = test_problem(setup)
+    if problem is not None:
+        raise ValueError(problem)
     if not RESIDUAL_WINDOW_S < duration_s <= MAX_TEST_S:
         raise ValueError(
             f"progress test of {duration_s:g} s: allowed {RESIDUAL_WINDOW_S:g}-{MAX_TEST_S:g} s"
@@ -236,27 +258,104 @@ HEADER = """\
 """
 
 
+RECORDS_DIR = "progress"
+
+
 def progress_path(profile: Path) -> Path:
+    """The read-only seed beside the profile (``P.progress.yaml``)."""
     return profile.with_name(f"{profile.stem}.progress.yaml")
 
 
-def load_progress(profile: Path) -> TrainingProgress | None:
+def records_path(patient_id: str) -> Path:
+    """Where a patient's own tests are written: the data folder."""
+    if not patient_id.strip("."):
+        raise ValueError(f"patient_id {patient_id!r} cannot name a file")
+    return data_dir() / RECORDS_DIR / f"{patient_id}.progress.yaml"
+
+
+def load_seed(profile: Path) -> TrainingProgress | None:
+    """The seed beside the profile as stored (its dates not moved)."""
     path = progress_path(profile)
     return load_model(TrainingProgress, path) if path.exists() else None
+
+
+def load_records(patient_id: str) -> TrainingProgress | None:
+    path = records_path(patient_id)
+    return load_model(TrainingProgress, path) if path.exists() else None
+
+
+def anchored(seed: TrainingProgress, anchor: dt.date) -> TrainingProgress:
+    """A simulated seed moved by whole weeks (its weekdays kept) so that its
+    last test falls in the week before ``anchor``; a real one as it is."""
+    if not seed.simulated or not seed.tests:
+        return seed
+    last = max(dt.date.fromisoformat(t.date) for t in seed.tests)
+    weeks = math.ceil((anchor - last).days / 7) - 1
+    shift = dt.timedelta(days=7 * weeks)
+
+    def moved(day: str) -> str:
+        return (dt.date.fromisoformat(day) + shift).isoformat()
+
+    return seed.model_copy(
+        update={
+            "training_start": moved(seed.training_start),
+            "tests": [t.model_copy(update={"date": moved(t.date)}) for t in seed.tests],
+        }
+    )
+
+
+def load_progress(profile: Path, today: dt.date | None = None) -> TrainingProgress | None:
+    """What the patient of ``profile`` has: the seed beside the profile (a
+    simulated one anchored before the first real test, or ``today``), then
+    the tests recorded in the data folder."""
+    seed = load_seed(profile)
+    patient_id = seed.patient_id if seed is not None else load_patient(profile).patient_id
+    records = load_records(patient_id)
+    if seed is None:
+        return records
+    real = [t.date for t in records.tests] if records is not None else []
+    anchor = dt.date.fromisoformat(min(real)) if real else (today or dt.date.today())
+    seed = anchored(seed, anchor)
+    if records is None:
+        return seed
+    if records.patient_id != seed.patient_id:
+        raise ConfigError(
+            str(records_path(patient_id)),
+            [f"patient_id = {records.patient_id!r}: the seed is for {seed.patient_id!r}"],
+        )
+    data = seed.model_dump()
+    data["training_start"] = min(seed.training_start, records.training_start)
+    data["tests"] = [*data["tests"], *(t.model_dump() for t in records.tests)]
+    return validate_model(TrainingProgress, data, str(records_path(patient_id)))
 
 
 def write_progress(path: Path, progress: TrainingProgress, profile_name: str) -> None:
     """Validated, then replaced atomically."""
     data = progress.model_dump(exclude_none=True)
+    if not progress.simulated:
+        data.pop("simulated", None)  # the files real tests are kept in stay as they were
     validate_model(TrainingProgress, data, str(path))
     text = HEADER.format(profile=profile_name) + yaml.safe_dump(data, sort_keys=False)
     write_atomic(path, text)
 
 
 def append_tests(profile: Path, patient_id: str, tests: Iterable[ProgressTest]) -> Path:
-    """Add tests to the patient's progress file beside ``profile``."""
-    path = progress_path(profile)
-    current = load_progress(profile)
+    """Add tests to the patient's records in the data folder (never to the
+    seed beside ``profile``); returns the file written."""
+    path = records_path(patient_id)
+    owner = load_patient(profile).patient_id
+    if owner != patient_id:
+        raise ConfigError(
+            str(profile),
+            [f"patient_id = {owner!r}: the profile is for another patient, not {patient_id!r}"],
+        )
+    seed = load_seed(profile)
+    if seed is not None and seed.patient_id != patient_id:
+        raise ConfigError(
+            str(progress_path(profile)),
+            [f"patient_id = {seed.patient_id!r}: the progress file is for another patient"],
+        )
+    current = load_records(patient_id)
     new = list(tests)
     if current is None:
         start = min(t.date for t in new) if new else dt.date.today().isoformat()
@@ -270,6 +369,7 @@ def append_tests(profile: Path, patient_id: str, tests: Iterable[ProgressTest]) 
         )
     data = current.model_dump()
     data["tests"] = [*data["tests"], *(t.model_dump() for t in new)]
+    path.parent.mkdir(parents=True, exist_ok=True)
     write_progress(path, validate_model(TrainingProgress, data, str(path)), profile.name)
     return path
 

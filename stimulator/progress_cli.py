@@ -7,8 +7,10 @@ weeks (seed 2.5, Table 2.1, Fig 2.19).
     fes progress P.yaml --record-test --channel 1 --bench giat   one more test
 
 PATIENT is a profile YAML or a patient id (looked up among the profiles in
---patients-dir). The tests are kept beside the profile in P.progress.yaml;
-stimulator/progress.py says what each figure is and how the test runs."""
+--patients-dir). A test is written to the data folder
+(progress/<patient_id>.progress.yaml); a P.progress.yaml beside the profile
+is a read-only seed shown before them. stimulator/progress.py says what each
+figure is and how the test runs."""
 
 from __future__ import annotations
 
@@ -32,8 +34,10 @@ from stimulator.progress import (
     next_session,
     progress_path,
     progress_record,
+    records_path,
     rows,
     run_test,
+    test_problem,
     trend,
     weekly,
     write_csv,
@@ -169,6 +173,14 @@ def record_test(args: argparse.Namespace, profile_path: Path, patient: PatientPr
     except KeyError:
         print(f"fes progress: {profile_path}: no channel {args.channel}", file=sys.stderr)
         return exit_codes.CONFIG
+    if test_problem(setup) is not None:  # before the bench opens: nothing runs
+        name = ROLE_NAMES.get(setup.role, setup.role)
+        print(
+            f"fes progress: --channel {args.channel} is {name} ({setup.role}) in {profile_path}: "
+            "the progress test is for a quadriceps",
+            file=sys.stderr,
+        )
+        return exit_codes.CONFIG
     progress = load_progress(profile_path)
     session = args.session if args.session is not None else next_session(progress)
     muscle = open_bench_muscle(args.bench, args.seed)
@@ -199,7 +211,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="A patient's training progress across sessions and weeks: maximal and "
         "residual knee torque, force impulse, maximal M-wave PTP, fatigue index and force per "
         "unit area, from one progress test per quadriceps per session.",
-        epilog="The tests are kept beside the profile, in P.progress.yaml.",
+        epilog="Tests are written to the data folder (progress/<patient_id>.progress.yaml); "
+        "a P.progress.yaml beside the profile is a read-only seed shown before them.",
     )
     p.add_argument("patient", help="a patient profile YAML, or a patient id")
     p.add_argument(
@@ -216,7 +229,9 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="run one progress test on the bench muscle and add it (needs --channel)",
     )
-    p.add_argument("--channel", type=int, help="--record-test: the quadriceps channel")
+    p.add_argument(
+        "--channel", type=int, help="--record-test: the channel of a quadriceps (refused otherwise)"
+    )
     models = bench_models()
     p.add_argument(
         "--bench", default="giat", help=f"--record-test: bench muscle, one of {', '.join(models)}"
@@ -263,7 +278,8 @@ def main(argv: list[str] | None = None) -> int:
     if progress is None:
         print(
             f"fes progress: no progress tests for {patient.patient_id} yet "
-            f"({progress_path(profile_path)} does not exist; --record-test adds one)",
+            f"(neither {records_path(patient.patient_id)} nor {progress_path(profile_path)} "
+            "exists; --record-test adds one)",
             file=sys.stderr,
         )
         return exit_codes.FAILED

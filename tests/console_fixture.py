@@ -76,6 +76,9 @@ def console(tmp: Path, *extra: str, calibrated: bool = False) -> Iterator[Consol
         stderr=subprocess.PIPE,
         text=True,
         cwd=tmp,
+        # A data folder of its own: a progress test the console records
+        # stays with this test (stimulator/progress.py writes it there).
+        env={**os.environ, "FES_DATA_DIR": str(tmp / "fes-data")},
         # A process group of its own, as a terminal gives a foreground job:
         # the tests send Ctrl-C to the group.
         start_new_session=True,

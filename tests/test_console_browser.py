@@ -7,6 +7,7 @@ ones the docs show (docs/console.md) there instead."""
 
 from __future__ import annotations
 
+import datetime as dt
 import os
 import shutil
 import signal
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from stimulator.progress import anchored, load_seed
 from tests.console_fixture import Console, console
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -313,7 +315,12 @@ def test_the_progress_page_plots_the_history_and_a_new_test_joins_it(
     page.get_by_role("link", name="training progress").click()
     page.wait_for_function("window.__progress && window.__progress.data", timeout=10_000)
     expect(page.locator("#patient")).to_have_text("demo-001")
-    expect(page.locator("#span")).to_contain_text("37 sessions, 2024-01-08 to 2024-04-01")
+    # the simulated history, moved to end in the week before today (no real test yet)
+    stored = load_seed(c.patients / "demo-patient.yaml")
+    assert stored is not None
+    seed = anchored(stored, dt.date.today())
+    first, last = seed.tests[0].date, seed.tests[-1].date
+    expect(page.locator("#span")).to_contain_text(f"37 sessions, {first} to {last}")
     for key in (
         "max_torque_nm",
         "residual_torque_nm",
@@ -351,7 +358,10 @@ def test_the_progress_page_plots_the_history_and_a_new_test_joins_it(
     expect(page.locator("#cal-result")).to_contain_text("session 38", timeout=30_000)
     page.get_by_role("link", name="training progress").click()
     expect(page.locator("#span")).to_contain_text("38 sessions", timeout=10_000)
-    assert (c.patients / "demo-patient.progress.yaml").read_text().count("session: 38") == 1
+    # written to the console's data folder; the seed beside the profile is untouched
+    records = c.patients.parent / "fes-data" / "progress" / "demo-001.progress.yaml"
+    assert records.read_text().count("session: 38") == 1
+    assert "session: 38" not in (c.patients / "demo-patient.progress.yaml").read_text()
 
 
 def test_the_standing_controller_panel_shows_target_capacity_margin_and_time_left(

@@ -5,6 +5,9 @@ plant and compared with seed Table 2.1), and fes progress."""
 from __future__ import annotations
 
 import csv
+import datetime as dt
+import os
+import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -19,9 +22,12 @@ from stimulator.patient import PatientProfile
 from stimulator.progress import (
     ProgressTest,
     TrainingProgress,
+    anchored,
     append_tests,
     load_progress,
+    load_seed,
     measure,
+    records_path,
     rows,
     trend,
     weekly,
@@ -36,13 +42,24 @@ TABLE_2_1 = {  # weeks: (M_K max N·m, F_QT max N, PCSA cm², N/cm²), seed Tabl
 }
 
 
-def fes(*args: str) -> subprocess.CompletedProcess[str]:
+def fes(*args: str, data: Path | None = None) -> subprocess.CompletedProcess[str]:
+    """``fes progress``; ``data``: its data folder (default: the session's)."""
+    env = dict(os.environ) if data is None else {**os.environ, "FES_DATA_DIR": str(data)}
     return subprocess.run(
         [sys.executable, "-m", "stimulator.cli", "progress", *args],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=300,
+        env=env,
     )
+
+
+@pytest.fixture
+def data(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """A data folder of this test's own: what it records stays here."""
+    path = tmp_path / "fes-data"
+    monkeypatch.setenv("FES_DATA_DIR", str(path))
+    return path
 
 
 def test_the_figures_of_one_test_from_its_trace() -> None:
@@ -115,12 +132,14 @@ def test_the_profile_refuses_an_impossible_anthropometry(tmp_path: Path) -> None
         load_model(PatientProfile, path)
 
 
-def test_append_refuses_another_patients_file(tmp_path: Path) -> None:
+def test_append_refuses_another_patients_file(tmp_path: Path, data: Path) -> None:
     profile = tmp_path / "p.yaml"
     profile.write_text(PROFILE.read_text())
     test = validate_model(ProgressTest, _test(), "t")
     path = append_tests(profile, "demo-001", [test])
-    assert path.name == "p.progress.yaml" and load_progress(profile) is not None
+    # the data folder's, not a file beside the profile (issue 29)
+    assert path == data / "progress" / "demo-001.progress.yaml" == records_path("demo-001")
+    assert not (tmp_path / "p.progress.yaml").exists() and load_progress(profile) is not None
     with pytest.raises(ConfigError, match="for another patient"):
         append_tests(profile, "someone-else", [test.model_copy(update={"session": 2})])
 
@@ -128,7 +147,7 @@ def test_append_refuses_another_patients_file(tmp_path: Path) -> None:
 # --------------------------------------------- the demo patient's history
 @pytest.fixture(scope="module")
 def history() -> TrainingProgress:
-    progress = load_progress(PROFILE)
+    progress = load_seed(PROFILE)  # the committed file, its dates as made
     assert progress is not None
     return progress
 
@@ -189,10 +208,20 @@ def test_the_history_follows_table_2_1(history: TrainingProgress) -> None:
 # ------------------------------------------------------------ fes progress
 def test_fes_progress_shows_exports_and_plots(tmp_path: Path) -> None:
     out = fes("demo-001", "--sessions", "--csv", str(tmp_path / "p.csv"),
-              "--plot", str(tmp_path / "p.png"))  # fmt: skip
+              "--plot", str(tmp_path / "p.png"), data=tmp_path / "fes-data")  # fmt: skip
     assert out.returncode == 0, out.stderr
     text = out.stdout
-    assert text.startswith("training progress of demo-001: 37 sessions, 2024-01-08 to 2024-04-01")
+    # the simulated history is shown ending in the week before today
+    # (test_a_simulated_history_is_anchored...), its 12 weeks as made
+    last = dt.date.today() - dt.timedelta(days=7)
+    first = last - dt.timedelta(weeks=12)
+    head = "training progress of demo-001: 37 sessions, "
+    assert text.startswith(head), text
+    shown_first, _to, shown_last = text.removeprefix(head).split()[:3]
+    assert first <= dt.date.fromisoformat(shown_first) < first + dt.timedelta(days=7)
+    assert dt.date.fromisoformat(shown_last) - dt.date.fromisoformat(shown_first) == dt.timedelta(
+        weeks=12
+    )
     assert "M_MAX N·m" in text and "F/A N/cm²" in text and "linear trends" in text
     with (tmp_path / "p.csv").open() as fh:
         table = list(csv.DictReader(fh))
@@ -203,17 +232,19 @@ def test_fes_progress_shows_exports_and_plots(tmp_path: Path) -> None:
     assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
 
 
-def test_fes_progress_records_a_bench_test(tmp_path: Path) -> None:
+def test_fes_progress_records_a_bench_test(tmp_path: Path, data: Path) -> None:
     profile = tmp_path / "P.yaml"
     profile.write_text(PROFILE.read_text())
     before = profile.read_text()
-    result = fes(str(profile))
+    result = fes(str(profile), data=data)
     assert result.returncode == 1 and "no progress tests for demo-001 yet" in result.stderr
     result = fes(str(profile), "--record-test", "--channel", "1", "--duration-s", "30",
-                 "--date", "2024-05-01")  # fmt: skip
+                 "--date", "2024-05-01", data=data)  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert "session 1, quad L: maximal force" in result.stdout and "N/cm²" in result.stdout
     assert profile.read_text() == before
+    assert f"saved to {records_path('demo-001')}" in result.stdout
+    assert not (tmp_path / "P.progress.yaml").exists()  # data, not beside the profile
     progress = load_progress(profile)
     assert progress is not None and progress.tests[0].source == "bench giat (seed 0)"
     assert progress.tests[0].max_force_n > 100
@@ -232,3 +263,65 @@ def test_fes_progress_bad_input(args: list[str], code: int, says: str) -> None:
     result = fes(*args)
     assert result.returncode == code and says in result.stderr
     assert "Traceback" not in result.stderr
+
+
+# ------------------------------------------------ issue 29: records are data
+def test_a_simulated_history_is_anchored_before_the_first_real_test() -> None:
+    """The demo history's dates are a schedule: shown in the week before
+    the first real test (today while there is none), weekdays and weeks
+    kept; a real seed is never moved."""
+    seed = load_seed(PROFILE)
+    assert seed is not None and seed.simulated
+    for anchor in (dt.date(2026, 12, 23), dt.date(2026, 12, 21), dt.date(2024, 2, 1)):
+        moved = anchored(seed, anchor)
+        last = dt.date.fromisoformat(moved.tests[-1].date)
+        assert anchor - dt.timedelta(days=7) <= last < anchor, anchor
+        assert [moved.week(t) for t in moved.tests] == [seed.week(t) for t in seed.tests]
+        assert {dt.date.fromisoformat(t.date).weekday() for t in moved.tests} == {0, 2, 4}
+    real = seed.model_copy(update={"simulated": False})
+    assert anchored(real, dt.date(2026, 12, 23)) == real
+
+
+def test_the_readme_example_records_into_the_data_folder_and_keeps_the_trend(
+    tmp_path: Path, data: Path
+) -> None:
+    """README: ``fes progress P.yaml --record-test --channel 1 --bench giat``
+    on the shipped demo profile: the test goes to the data folder (the
+    shipped file, the read-only seed, is untouched: content and mode), it
+    is the session after the simulated 37 in week 12, and the 12-week trend
+    is what it was."""
+    seed_file = CONFIGS_DIR / "patients" / "demo-patient.progress.yaml"
+    before = (seed_file.read_bytes(), stat.S_IMODE(seed_file.stat().st_mode))
+    slope = trend(rows(anchored(load_seed(PROFILE) or _never(), dt.date.today())),
+                  "max_torque_nm", 1)  # fmt: skip
+    result = fes(str(PROFILE), "--record-test", "--channel", "1", "--bench", "giat",
+                 "--duration-s", "30", data=data)  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert (seed_file.read_bytes(), stat.S_IMODE(seed_file.stat().st_mode)) == before
+    records = data / "progress" / "demo-001.progress.yaml"
+    assert f"saved to {records}" in result.stdout and "session 38" in result.stdout
+    progress = load_progress(PROFILE)
+    assert progress is not None and len(progress.tests) == 75
+    new = progress.tests[-1]
+    assert new.session == 38 and new.date == dt.date.today().isoformat()
+    assert 12.0 < progress.week(new) < 13.0
+    after = trend(rows(progress), "max_torque_nm", 1)
+    assert slope is not None and after is not None
+    assert after.slope_per_week == pytest.approx(slope.slope_per_week, rel=0.1)
+    shown = fes("demo-001", "--sessions", data=data)
+    assert shown.returncode == 0 and "38 sessions" in shown.stdout
+
+
+def test_a_progress_test_on_a_peroneal_channel_is_refused(data: Path) -> None:
+    result = fes(str(PROFILE), "--record-test", "--channel", "3", data=data)
+    assert result.returncode == 2 and "Traceback" not in result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert lines == [
+        f"fes progress: --channel 3 is peroneal L (peroneal_l) in {PROFILE}: the progress "
+        "test is for a quadriceps"
+    ]
+    assert not (data / "progress").exists()
+
+
+def _never() -> TrainingProgress:
+    raise AssertionError("the demo patient's seed is missing")

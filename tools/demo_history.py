@@ -145,7 +145,10 @@ def history() -> TrainingProgress:
         patient_id=load_patient(PROFILE).patient_id,
         training_start=START.isoformat(),
         note="Simulated, not measured: the demo patient's 12 weeks of FES training on the "
-        "plant's Table 2.1 training states (tools/demo_history.py says what changes).",
+        "plant's Table 2.1 training states (tools/demo_history.py says what changes). "
+        "Its dates keep the schedule only: they are shown moved by whole weeks to end just "
+        "before the patient's first real test (or today).",
+        simulated=True,
         tests=tests(),
     )
 
@@ -157,9 +160,9 @@ def main(argv: list[str] | None = None) -> int:
     made = history()
     path = progress_path(PROFILE)
     if args.check:
-        from stimulator.progress import load_progress
+        from stimulator.progress import load_seed
 
-        committed = load_progress(PROFILE)
+        committed = load_seed(PROFILE)
         same = committed is not None and committed.model_dump() == made.model_dump()
         print(f"{path}: {'as generated' if same else 'DIFFERS from a fresh generation'}")
         return 0 if same else 1

@@ -7,7 +7,10 @@ kind: training_progress
 patient_id: demo-001
 training_start: '2024-01-08'
 note: 'Simulated, not measured: the demo patient''s 12 weeks of FES training on the
-  plant''s Table 2.1 training states (tools/demo_history.py says what changes).'
+  plant''s Table 2.1 training states (tools/demo_history.py says what changes). Its
+  dates keep the schedule only: they are shown moved by whole weeks to end just before
+  the patient''s first real test (or today).'
+simulated: true
 tests:
 - date: '2024-01-08'
   session: 1
