@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,6 +24,8 @@ from numpy.typing import NDArray
 
 from hal import edf
 from hal.errors import HalError
+
+EMG_LABEL = re.compile(r"EMG (?:\S+ )?ch(\d+)")
 
 
 class EmgFileError(HalError, ValueError):
@@ -166,17 +169,15 @@ class EdfReplay(_Replay):
             contents = edf.read(self.path)
         except Exception as exc:  # edfio raises several types for a bad file
             raise EmgFileError(path, f"not a readable EDF file ({exc})") from exc
-        emg = {
-            label: sig
-            for label, sig in contents.signals.items()
-            if label.startswith("EMG ch") and label[6:].isdigit()
-        }
+        # "EMG ch<N>", or a session export's "EMG <muscle> ch<N>"
+        found = {label: EMG_LABEL.fullmatch(label) for label in contents.signals}
+        emg = {label: contents.signals[label] for label, m in found.items() if m is not None}
         if not emg:
             raise EmgFileError(path, f"no 'EMG ch<N>' signal among {sorted(contents.signals)}")
         rates = sorted({sig.sample_rate_hz for sig in emg.values()})
         if rates != [expected_rate_hz]:
             raise EmgFileError(path, f"sample rate {rates} Hz, expected {expected_rate_hz:g} Hz")
-        self.channels = [int(label[6:]) for label in emg]
+        self.channels = [int(m.group(1)) for m in found.values() if m is not None]
         self.sample_rate_hz = expected_rate_hz
         self.data = np.stack([sig.samples for sig in emg.values()], axis=1)
         self.t0_s = contents.t0_s

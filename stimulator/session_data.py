@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime as dt
 import json
 import sqlite3
 from dataclasses import dataclass, field
@@ -26,6 +27,7 @@ class SessionData:
     link: str
     meta: dict[str, Any]
     records: list[tuple[int, int | None, str, dict[str, Any]]] = field(default_factory=list)
+    started_host_ns: int | None = None  # CLOCK_MONOTONIC at started_wall
 
     def of(self, kind: str) -> list[tuple[int, int | None, dict[str, Any]]]:
         return [(t, d, p) for t, d, k, p in self.records if k == kind]
@@ -69,6 +71,19 @@ class SessionData:
         ready = self.of("ready")
         channels = ready[0][2].get("channels", {}) if ready else {}
         return {int(ch): str(c.get("role", "none")) for ch, c in channels.items()}
+
+    def wall_time(self, t_host_ns: int) -> dt.datetime | None:
+        """The UTC wall-clock time of a record's host stamp (None if the
+        session's start was not stamped on both clocks)."""
+        if self.started_host_ns is None:
+            return None
+        try:
+            start = dt.datetime.fromisoformat(self.started_wall)
+        except ValueError:
+            return None
+        if start.tzinfo is None:
+            start = start.replace(tzinfo=dt.UTC)
+        return start + dt.timedelta(microseconds=(t_host_ns - self.started_host_ns) / 1e3)
 
     @property
     def end(self) -> dict[str, Any]:
@@ -149,12 +164,13 @@ def list_sessions(path: Path | str) -> list[dict[str, Any]]:
 def load_session(path: Path | str, session_id: int) -> SessionData:
     conn = open_db(path)
     row = conn.execute(
-        "SELECT id, started_wall, patient, link, meta FROM sessions WHERE id = ?", (session_id,)
+        "SELECT id, started_wall, patient, link, meta, started_host_ns FROM sessions WHERE id = ?",
+        (session_id,),
     ).fetchone()
     if row is None:
         conn.close()
         raise SessionNotFound(f"no session {session_id} in {path}")
-    data = SessionData(row[0], row[1], row[2], row[3], json.loads(row[4]))
+    data = SessionData(row[0], row[1], row[2], row[3], json.loads(row[4]), started_host_ns=row[5])
     for t, d, kind, payload in conn.execute(
         "SELECT t_host_ns, t_device_us, kind, payload FROM records WHERE session_id = ? "
         "ORDER BY id",

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import sys
 from collections import Counter
 from pathlib import Path
@@ -176,6 +177,7 @@ def _export_edf(data: SessionData, out: Path) -> list[Path]:
         n - 1, np.round((np.array([t for t, _d, _p in tele]) - t0_ns) / 1e9 * TELEMETRY_HZ)
     ).astype(int)
     full_range = (CURRENT_MA.lo, CURRENT_MA.hi)
+    roles = data.roles()
     for c in channels:
         for key, what in (("commanded_ma", "commanded"), ("reported_ma", "reported")):
             values = [(p.get(key) or {}).get(str(c)) for _t, _d, p in tele]
@@ -183,10 +185,17 @@ def _export_edf(data: SessionData, out: Path) -> list[Path]:
             for i, v in zip(index, values, strict=True):
                 if v is not None:
                     known[i] = float(v)
-            # Held between telemetry samples (and 0 before the first).
-            filled = np.maximum.accumulate(np.where(np.isnan(known), -1, np.arange(n)))
-            series = np.where(filled >= 0, known[np.maximum(filled, 0)], 0.0)
-            signals.append(edf.Signal(f"ch{c} {what}", "mA", TELEMETRY_HZ, series, full_range))
+            signals.append(
+                edf.Signal(
+                    signal_label(c, roles.get(c), what),
+                    "mA",
+                    TELEMETRY_HZ,
+                    _held(known),
+                    full_range,
+                    f"{what} current, {_muscle_words(c, roles.get(c))}",
+                )
+            )
+    signals += _force_signals(data, t0_ns, n, roles)
     # Device time of the first telemetry record, and the device-host offset
     # that places the EMG (stamped on the device clock) in the same file.
     pairs = [(t, d) for t, d, _p in tele if d is not None]
@@ -198,7 +207,16 @@ def _export_edf(data: SessionData, out: Path) -> list[Path]:
         for c, sig in emg_signals.items():
             samples = np.nan_to_num(sig)
             placed = samples[-skip:] if skip < 0 else np.concatenate([np.zeros(skip), samples])
-            signals.append(edf.Signal(f"EMG ch{c}", "mV", fs, placed, edf.symmetric_range(placed)))
+            signals.append(
+                edf.Signal(
+                    signal_label(c, roles.get(c), "EMG"),
+                    "mV",
+                    fs,
+                    placed,
+                    edf.symmetric_range(placed),
+                    f"surface EMG, {_muscle_words(c, roles.get(c))}",
+                )
+            )
     notes: list[edf.Annotation] = []
     for t, _d, kind, p in data.records:
         onset = (t - t0_ns) / 1e9
@@ -214,8 +232,78 @@ def _export_edf(data: SessionData, out: Path) -> list[Path]:
             continue
         notes.append(edf.Annotation(onset, None, text[:120]))
     path = out / "session.edf"
-    edf.write(path, signals, notes, t0_device_s)
+    edf.write(
+        path, signals, notes, t0_device_s, patient_code=data.patient, start=data.wall_time(t0_ns)
+    )
     return [path]
+
+
+# EDF labels have 16 characters: the muscle as a short name and its side,
+# the channel, what (docs/console.md lists them); the transducer field says
+# it in words.
+MUSCLE_SHORT = {"quad": "quad", "peroneal": "pero", "gluteal": "glut"}
+MUSCLE_WORDS = {"quad": "quadriceps", "peroneal": "peroneal nerve", "gluteal": "gluteals"}
+WHAT_SHORT = {"commanded": "cmd", "reported": "rep", "force": "force"}
+
+
+def muscle_label(role: str | None) -> str | None:
+    """``quad_l`` -> ``quad_L``, ``peroneal_r`` -> ``pero_R``; None for no muscle."""
+    muscle, _, side = (role or "").rpartition("_")
+    if muscle not in MUSCLE_SHORT or side not in ("l", "r"):
+        return None
+    return f"{MUSCLE_SHORT[muscle]}_{side.upper()}"
+
+
+def signal_label(channel: int, role: str | None, what: str) -> str:
+    """``quad_L ch1 cmd``, ``pero_R ch4 rep``, ``quad_L ch1 force``, ``EMG quad_L
+    ch1``; a channel with no known muscle keeps ``ch1 commanded``, ``EMG ch1``."""
+    muscle = muscle_label(role)
+    if what == "EMG":
+        return f"EMG {muscle} ch{channel}" if muscle else f"EMG ch{channel}"
+    if muscle is None:
+        return f"ch{channel} {what}"
+    return f"{muscle} ch{channel} {WHAT_SHORT[what]}"
+
+
+def _muscle_words(channel: int, role: str | None) -> str:
+    muscle, _, side = (role or "").rpartition("_")
+    if muscle not in MUSCLE_WORDS or side not in ("l", "r"):
+        return f"channel {channel}"
+    return f"{MUSCLE_WORDS[muscle]} {'left' if side == 'l' else 'right'}, channel {channel}"
+
+
+def _held(known: np.ndarray) -> np.ndarray:
+    """Each sample held until the next known one (0 before the first)."""
+    n = known.size
+    filled = np.maximum.accumulate(np.where(np.isnan(known), -1, np.arange(n)))
+    return np.where(filled >= 0, known[np.maximum(filled, 0)], 0.0)
+
+
+def _force_signals(
+    data: SessionData, t0_ns: int, n: int, roles: dict[int, str]
+) -> list[edf.Signal]:
+    """Muscle force per channel (the telemetry's, else the bench
+    transducer's), on the telemetry's 20 Hz grid, held between readings."""
+    out = []
+    offset_s = (t0_ns - data.records[0][0]) / 1e9  # force_series is on session time
+    for c, (t_s, force_n) in sorted(data.force_series().items()):
+        known = np.full(n, np.nan)
+        i = np.round((t_s - offset_s) * TELEMETRY_HZ).astype(int)
+        keep = (i >= 0) & (i < n)
+        known[i[keep]] = force_n[keep]
+        series = _held(known)
+        top = max(1.0, math.ceil(float(np.max(series)) / 100.0) * 100.0 if series.size else 1.0)
+        out.append(
+            edf.Signal(
+                signal_label(c, roles.get(c), "force"),
+                "N",
+                TELEMETRY_HZ,
+                series,
+                (min(0.0, math.floor(float(np.min(series)))), top),
+                f"muscle force, {_muscle_words(c, roles.get(c))}",
+            )
+        )
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import datetime as dt
 import time
 from pathlib import Path
 
@@ -132,3 +133,74 @@ def test_session_export_is_one_edf_plus_file(tmp_path: Path) -> None:
     assert "estop: console" in raw.annotations.description
     onset = raw.annotations.onset[list(raw.annotations.description).index("estop: console")]
     assert onset == pytest.approx(2.5, abs=1e-3)
+
+
+def _labelled_session(db: Path) -> None:
+    """Two channels with their muscles (the loop's ready record), the
+    muscles' force in the telemetry, 3 s."""
+    rec = Recorder(db)
+    rec.start_session("pat-042", "sim:serial", {})
+    t0 = time.monotonic_ns()
+    channels = {"1": {"role": "quad_l"}, "3": {"role": "peroneal_l"}}
+    rec.record("ready", {"channels": channels}, t_host_ns=t0)
+    for k in range(60):
+        t = t0 + 1_000_000_000 + k * 50_000_000
+        ma = 40.0 if 20 <= k < 40 else 0.0
+        rec.record(
+            "telemetry",
+            {
+                "state": "STANCE",
+                "commanded_ma": {"1": ma, "3": 0.0},
+                "reported_ma": {"1": ma, "3": 0.0},
+                "force_n": {"1": 10.0 * ma, "3": 0.0},
+            },
+            t_host_ns=t,
+            t_device_us=(t - t0) // 1000,
+        )
+    rec.flush()
+    rec.close()
+
+
+def test_session_export_names_muscles_patient_and_start_for_edfio_and_mne(
+    tmp_path: Path,
+) -> None:
+    """Issue 29: labels are muscles with their channel, the header has the
+    patient's code and the recording's start (edfio gives the date, MNE a
+    measurement date), and the muscles' force is in the file."""
+    db = tmp_path / "s.sqlite"
+    before = dt.datetime.now(dt.UTC).replace(microsecond=0)
+    _labelled_session(db)
+    out = tmp_path / "x"
+    assert fes(["sessions", "export", "1", "--db", str(db), "--out", str(out)]) == 0
+    path = out / "session.edf"
+    theirs = read_edf(path)
+    labels = [s.label for s in theirs.signals]
+    assert labels == [
+        "quad_L ch1 cmd", "quad_L ch1 rep", "pero_L ch3 cmd", "pero_L ch3 rep",
+        "quad_L ch1 force", "pero_L ch3 force",
+    ]  # fmt: skip
+    words = {s.label: s.transducer_type for s in theirs.signals}
+    assert words["quad_L ch1 cmd"] == "commanded current, quadriceps left, channel 1"
+    assert words["pero_L ch3 force"] == "muscle force, peroneal nerve left, channel 3"
+    force = next(s for s in theirs.signals if s.label == "quad_L ch1 force")
+    assert force.physical_dimension == "N" and force.data[30] == pytest.approx(400.0, abs=0.1)
+    assert theirs.patient.code == "pat-042"
+    start = dt.datetime.combine(theirs.recording.startdate, theirs.starttime, dt.UTC)
+    # the first telemetry sample, 1 s after the session started
+    assert before <= start <= dt.datetime.now(dt.UTC) + dt.timedelta(seconds=2)
+    raw = mne.io.read_raw_edf(path, verbose="error")
+    assert raw.ch_names == labels
+    assert raw.info["meas_date"] == start
+    assert raw.info["subject_info"]["his_id"] == "pat-042"
+    assert raw.get_data(picks=["quad_L ch1 force"])[0].max() == pytest.approx(400.0, abs=0.1)
+    # and hal's own EMG replay still finds an EMG signal with a muscle in its label
+    x = np.sin(np.arange(5000) / 7.0)
+    edf.write(
+        tmp_path / "m.edf", [edf.Signal("EMG quad_L ch1", "mV", FS, x, (-1.0, 1.0))], t0_s=1.0
+    )
+    assert EdfReplay(tmp_path / "m.edf", FS).channels == [1]
+
+
+def test_a_label_longer_than_edf_allows_is_refused(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="at most 16 characters"):
+        edf.write(tmp_path / "l.edf", [edf.Signal("x" * 17, "mV", FS, np.zeros(10), (-1.0, 1.0))])
