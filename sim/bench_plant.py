@@ -9,7 +9,7 @@ transducer and a goniometer would give the same figures).
 
 SOURCE: ``pulsesync`` (the device's own reports, sent as JSON lines on stdin
 by whoever reads them: the bench), ``lsl:STREAM`` (a marker stream of
-detected pulses, e.g. ``fes-host-pulses``), ``capture:PATH`` (a sampled
+detected pulses, e.g. ``fes-demo-001-mizrahi-6ch-pulses``), ``capture:PATH`` (a sampled
 current signal, live or recorded: ``hal.capture_file``).
 
 stdin (JSON lines): ``{"type": "phase", "phase": "STANCE"}`` the walker

@@ -231,7 +231,7 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
         if args.emg:
             _start_emg(stim, loop, plans, args.emg, args.emg_rate_hz, ipc, emg_lsl)
         controller = _standing_controller(args, patient, loop, sensors, bench)
-        lsl = _lsl(stim, loop) if args.lsl else None
+        lsl = _lsl(stim, loop, patient.patient_id, args.link) if args.lsl else None
         ipc.send(
             "ready",
             realtime=realtime,
@@ -409,10 +409,10 @@ def _open_emg_lsl(channels_arg: str | None, stream: str) -> Any:
     return LslEmgSource([int(c) for c in channels_arg.split(",")], name=stream)
 
 
-def _lsl(stim: AnyStimulator, loop: HostLoop) -> Any:
+def _lsl(stim: AnyStimulator, loop: HostLoop, patient: str, address: str) -> Any:
     from stimulator.lsl_publisher import attach_lsl  # pylsl only when asked
 
-    return attach_lsl(stim, loop)
+    return attach_lsl(stim, loop, patient=patient, address=address)
 
 
 TELEMETRY_PERIOD_NS = 50_000_000  # 20 Hz: the pulse rate of the default programs

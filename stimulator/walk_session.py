@@ -112,7 +112,7 @@ def run_session(
         loop.program_device()
         standing = _standing_controller(stim, loop, patient, controller)
         progress(standing)
-        publisher = _lsl(stim, loop) if lsl else None
+        publisher = _lsl(stim, loop, patient.patient_id, address) if lsl else None
 
         def show(ev: dict[str, Any]) -> None:
             if ev["kind"] in ("transition", "refused", "estop", "fault"):
@@ -205,10 +205,10 @@ def _standing_controller(
     return choice.summary
 
 
-def _lsl(stim: StimulatorClient, loop: HostLoop) -> Any:
+def _lsl(stim: StimulatorClient, loop: HostLoop, patient: str, address: str) -> Any:
     from stimulator.lsl_publisher import attach_lsl  # pylsl only when asked
 
-    return attach_lsl(stim, loop)
+    return attach_lsl(stim, loop, patient=patient, address=address)
 
 
 def plot_session(report: dict[str, Any], path: Path, roles: dict[int, str]) -> None:

@@ -25,7 +25,7 @@ from hal.lsl_emg import LslEmgError, LslEmgSource
 from hal.profile import HardwareProfile
 from stimulator.client import StimulatorClient
 from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
-from stimulator.lsl_publisher import attach_lsl
+from stimulator.lsl_publisher import LslPublisher, StreamIdentity, attach_lsl
 from stimulator.patient import PatientProfile, channel_plans
 from tests.walker_fixtures import FAST
 
@@ -163,3 +163,53 @@ def test_emg_stream_is_read_corrected_and_aligned_to_the_pulses() -> None:
 def test_no_emg_stream_is_a_clear_error() -> None:
     with pytest.raises(LslEmgError, match="no LSL stream of type 'EMG' named 'absent'"):
         LslEmgSource([1], name="absent", resolve_timeout_s=0.5)
+
+
+def _channels(info: pylsl.StreamInfo) -> list[tuple[str, str]]:
+    out = []
+    ch = info.desc().child("channels").child("channel")
+    while not ch.empty():
+        out.append((ch.child_value("label"), ch.child_value("unit")))
+        ch = ch.next_sibling("channel")
+    return out
+
+
+def test_streams_carry_patient_device_and_host_and_label_every_channel() -> None:
+    """Issue 29: two hosts on one network no longer publish the same names
+    and ids: the names carry patient and device, the source ids also the
+    host and address; every channel of every stream has a label and unit
+    (read back through a plain pylsl inlet)."""
+    tag = uuid.uuid4().hex[:6]
+    roles = {1: "quad_l", 2: "quad_r", 3: "peroneal_l"}
+    ward_a = StreamIdentity(f"p{tag}-a", "mizrahi-6ch", "serial:/dev/ttyUSB0", host="ward-a")
+    ward_b = StreamIdentity(f"p{tag}-b", "rehastim2", "rehastim2:/dev/ttyUSB0", host="ward-b")
+    a = LslPublisher([1, 2, 3], who=ward_a, roles=roles)
+    b = LslPublisher([1, 2, 3], who=ward_b, roles=roles)
+    assert a.names["telemetry"] == f"fes-p{tag}-a-mizrahi-6ch-telemetry"
+    assert set(a.names.values()).isdisjoint(b.names.values())
+    infos = {}
+    for name in (*a.names.values(), b.names["pulses"]):
+        inlet = resolve(name)
+        infos[name] = inlet.info(timeout=5.0)
+    tele = infos[a.names["telemetry"]]
+    assert tele.source_id() == (
+        f"fes-host@ward-a/serial:/dev/ttyUSB0/fes-p{tag}-a-mizrahi-6ch-telemetry"
+    )
+    assert infos[b.names["pulses"]].source_id().startswith("fes-host@ward-b/rehastim2:")
+    assert tele.desc().child_value("patient") == f"p{tag}-a"
+    assert tele.desc().child("device").child_value("profile") == "mizrahi-6ch"
+    assert _channels(tele) == [
+        ("ch1_commanded_ma", "mA"), ("ch1_reported_ma", "mA"),
+        ("ch2_commanded_ma", "mA"), ("ch2_reported_ma", "mA"),
+        ("ch3_commanded_ma", "mA"), ("ch3_reported_ma", "mA"),
+        ("walker_state_index", "index"),
+    ]  # fmt: skip
+    first = tele.desc().child("channels").child("channel")
+    assert first.child_value("muscle") == "quad_L" and first.child_value("channel") == "1"
+    assert _channels(infos[a.names["pulses"]]) == [("pulse", "text")]
+    assert _channels(infos[a.names["mwave"]]) == [
+        ("channel", "number"), ("valid", "boolean"), ("ptp", "mV"), ("fatigue_index", "ratio"),
+    ]  # fmt: skip
+    for info in infos.values():  # every channel: a label and a unit
+        assert len(_channels(info)) == info.channel_count()
+        assert all(label and unit for label, unit in _channels(info))
