@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING
 from hal.errors import AddressError
 from hal.link import ENTRY_POINT_GROUP
 from hal.profile import HardwareProfile, default_hardware_profile
+from stimulator.errors import StimulatorError
 
 if TYPE_CHECKING:
     from stimulator.client import StimulatorClient
@@ -52,6 +53,11 @@ class Backend:
     open: Callable[[OpenRequest], StimulatorClient | RehaStim2Client]
 
 
+class ProfileMismatch(StimulatorError, AddressError):
+    """The address names one kind of stimulator, the hardware profile another:
+    a configuration problem (the address may be right)."""
+
+
 def _open_rehastim2(req: OpenRequest) -> RehaStim2Client:
     # Imported here: a session on our own device never loads the ScienceMode2 code.
     from stimulator.rehastim2_client import RehaStim2Client
@@ -62,9 +68,9 @@ def _open_rehastim2(req: OpenRequest) -> RehaStim2Client:
     hardware = req.hardware
     if hardware is None or hardware.rehastim2 is None:
         name = hardware.name if hardware is not None else "default"
-        raise AddressError(
+        raise ProfileMismatch(
             f"{req.address!r}: hardware profile {name!r} has no rehastim2 section "
-            "(use configs/hardware/rehastim2.yaml)"
+            "(give --hardware configs/hardware/rehastim2.yaml)"
         )
     return RehaStim2Client.open(port, hardware, req.electrode_areas_cm2, req.allow_no_fallback)
 
@@ -74,7 +80,7 @@ def _open_own_protocol(req: OpenRequest) -> StimulatorClient:
 
     hardware = req.hardware or default_hardware_profile()
     if hardware.rehastim2 is not None:
-        raise AddressError(
+        raise ProfileMismatch(
             f"hardware profile {hardware.name!r} describes a RehaStim 2: its address is "
             f"rehastim2:PORT, not {req.address!r}"
         )

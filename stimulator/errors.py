@@ -14,6 +14,9 @@ that catch those)::
     +-- RecordError (RuntimeError)            the session record (stimulator.recorder)
     +-- DeviceStartError (RuntimeError)       the console's virtual device did not start
     +-- LinkUnavailable (RuntimeError)        the console cannot reach the stimulator
+    |                                         (or the loop's set-up was refused)
+    +-- ProfileMismatch (AddressError)        the hardware profile is for another kind of
+    |                                         stimulator than the address (stimulator.backends)
     +-- HoldingTestError (CalibrationError)   the holding test could not measure
                                               (stimulator.holding_test)
 

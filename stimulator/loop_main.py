@@ -42,16 +42,18 @@ from hal.config_loader import ConfigError, load_model
 from hal.configs import CONFIGS_DIR
 from hal.deadline import wait_until
 from hal.emg_source import EmgBlock
-from hal.errors import LinkError
+from hal.errors import CommandRejected, LinkError, Refused
 from hal.guard_log import GuardLog
 from hal.profile import HardwareProfile
 from hal.protocol import DeviceState, EStopSource, Phase
 from hal.walker import RawInput
+from stimulator.backends import ProfileMismatch
 from stimulator.open_stimulator import AnyStimulator, open_stimulator
 from stimulator.patient import PatientProfile, channel_plans, load_patient
 from stimulator.session_emg import attach_emg
 from stimulator.session_end import EndRequest, end_on_signals
 from stimulator.session_feed import bench_forces
+from stimulator.setup_refusal import emg_refusal_words, refusal_words
 from stimulator.stance_setup import stance_control_for
 
 log = logging.getLogger(__name__)
@@ -121,11 +123,15 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
         patient.check_against(hardware, str(args.patient))
         plans = channel_plans(patient)
     except ConfigError as exc:
-        ipc.send("error", detail=str(exc))
+        ipc.send("error", detail=str(exc), cause="config")
         ipc.flush()  # the one line that says why, before the process goes
         return 2
     try:
         stim = open_stimulator(args.link, hardware, allow_no_fallback=args.allow_no_fallback)
+    except ProfileMismatch as exc:  # nothing wrong with the address: the profile's the cause
+        ipc.send("error", detail=str(exc), cause="profile")
+        ipc.flush()
+        return 2
     except LinkError as exc:
         ipc.send("error", detail=str(exc))
         ipc.flush()
@@ -225,11 +231,22 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
         try:
             loop.program_device()
         except ValueError as exc:  # e.g. standing on a RehaStim 2 without the flag
-            ipc.send("error", detail=str(exc))
+            ipc.send("error", detail=str(exc), cause="refused")
+            ipc.flush()
+            return 4
+        except CommandRejected as exc:  # e.g. a device in local mode
+            ipc.send("error", detail=refusal_words(exc, args.link), cause="refused")
             ipc.flush()
             return 4
         if args.emg:
-            _start_emg(stim, loop, plans, args.emg, args.emg_rate_hz, ipc, emg_lsl)
+            try:
+                _start_emg(stim, loop, plans, args.emg, args.emg_rate_hz, ipc, emg_lsl)
+            except Refused as exc:  # a device with no suppressor (the RehaStim 2)
+                ipc.send(
+                    "error", detail=emg_refusal_words(exc, args.emg, args.link), cause="refused"
+                )
+                ipc.flush()
+                return 4
         controller = _standing_controller(args, patient, loop, sensors, bench)
         lsl = _lsl(stim, loop, patient.patient_id, args.link) if args.lsl else None
         ipc.send(

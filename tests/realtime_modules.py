@@ -18,6 +18,7 @@ SIGNALS = "signals sent to real processes at real times, and their sit-down on r
 REALTIME_MODULES: dict[str, str] = {
     "test_conformance.py": THREADS + ", on every backend (pty, TCP, CAN, SLCAN)",
     "test_console_api.py": CONSOLE,
+    "test_doc_commands.py": CONSOLE + "; the docs' commands on device emulators, then Ctrl-C",
     "test_console_browser.py": CONSOLE + ", and Chromium",
     "test_console_stop.py": CONSOLE,
     "test_crashes.py": SIGNALS + " (kill -9 of each process)",

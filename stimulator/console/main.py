@@ -78,7 +78,11 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"session record (default: {sessions_db(create=False)}); device logs go beside it",
     )
     p.add_argument("--port", type=int, default=0, help="TCP port on 127.0.0.1 (0: any free)")
-    p.add_argument("--emg", default="1", help="channels whose EMG to stream ('' for none)")
+    p.add_argument(
+        "--emg",
+        help="channels whose EMG to stream ('' for none; default 1, none on a RehaStim 2: "
+        "it has no EMG suppressor)",
+    )
     p.add_argument("--no-browser", action="store_true", help="print the URL, do not open it")
     p.add_argument("--lsl", action="store_true", help="the loop publishes the session on LSL")
     p.add_argument(
@@ -108,6 +112,21 @@ def _address_problem(args: argparse.Namespace) -> str | None:
     return None
 
 
+def _emg_channels(args: argparse.Namespace) -> str | None:
+    """--emg as given; by default channel 1, except on a RehaStim 2, which
+    has no EMG suppressor: the console leaves the EMG out and says so."""
+    if args.emg is not None:
+        return str(args.emg) or None
+    if link_address(args).startswith("rehastim2:"):
+        safe_print(
+            "fes console: a RehaStim 2 has no EMG suppressor: no EMG is streamed "
+            "(the default --emg 1 is for our stimulator)",
+            file=sys.stderr,
+        )
+        return None
+    return "1"
+
+
 class _Server(uvicorn.Server):
     """uvicorn without its own signal handling: the console's Ctrl-C sits the
     patient down before the server stops (uvicorn's would stop serving at
@@ -128,6 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         safe_print(f"fes console: {problem}", file=sys.stderr)
         return exit_codes.LINK
     db = args.db if args.db is not None else sessions_db()
+    emg = _emg_channels(args)
     config = ConsoleConfig(
         link=link_address(args),
         hardware=args.hardware.resolve(),
@@ -135,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
         program=args.program.resolve(),
         db=db,
         patients_dir=args.patient.resolve().parent,
-        emg=args.emg or None,
+        emg=emg,
         own_device=not (args.serial or args.can or args.link),
         loop_args=tuple(
             flag
@@ -156,6 +176,11 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         return exit_codes.config_failure(exc)
     except LinkUnavailable as exc:
+        if exc.exit_code in (exit_codes.CONFIG, exit_codes.DEVICE_REFUSED):
+            # reached, and refused (local mode, no suppressor) or not the
+            # kind of stimulator the profile is for: the loop's words say which
+            safe_print(f"fes console: {exc}", file=sys.stderr)
+            return exc.exit_code
         where = config.link or "the virtual stimulator"
         safe_print(f"fes console: cannot reach the stimulator at {where}: {exc}", file=sys.stderr)
         return exit_codes.LINK
@@ -221,6 +246,14 @@ def _serve(args: argparse.Namespace, state: ConsoleState, db: Path) -> int:
         )
     )
     url = f"http://127.0.0.1:{port}/?token={token}"
+    # A Ctrl-C between the URL and the event loop's own handlers is kept and
+    # handled there (it raised KeyboardInterrupt: "interrupted", an asyncio
+    # traceback; found by running docs/console.md's commands).
+    early: list[int] = []
+    previous = {
+        sig: signal.signal(sig, lambda signum, _frame: early.append(signum))
+        for sig in (signal.SIGINT, signal.SIGTERM)
+    }
     safe_print(f"CONSOLE {url}")
     safe_print(f"session {state.recorder.session_id} recorded in {db}")
     safe_print("Ctrl-C ends the session safely (a standing patient is sat down first)")
@@ -266,11 +299,15 @@ def _serve(args: argparse.Namespace, state: ConsoleState, db: Path) -> int:
         loop = asyncio.get_running_loop()
         for sig in (signal.SIGINT, signal.SIGTERM):
             loop.add_signal_handler(sig, on_signal, sig)
+        for signum in early:
+            on_signal(signum)
         await server.serve(sockets=[sock])
 
     try:
         asyncio.run(serve())
     finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
         # However the server stopped: the session ends (sat down first)
         # before the console does, and no signal cuts that short.
         if ender and ender[0].is_alive():

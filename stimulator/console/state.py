@@ -53,7 +53,13 @@ TELEMETRY_POLL_S = 0.005
 
 
 class LinkUnavailable(StimulatorError, RuntimeError):
-    """The stimulator at the given address cannot be reached (or did not start)."""
+    """The stimulator at the given address cannot be reached (or did not start),
+    or the loop's set-up was refused: ``exit_code`` is the loop's (3 not
+    reached, 2 a profile that does not fit, 4 the device refused)."""
+
+    def __init__(self, detail: str, exit_code: int = 3) -> None:
+        super().__init__(detail)
+        self.exit_code = exit_code
 
 
 LIVE_KINDS = (
@@ -219,8 +225,10 @@ class ConsoleState:
                 f"no answer from the stimulator at {self.config.link} within {timeout_s:g} s"
             )
         loop.wait_ended(5.0)
-        detail = self.view.loop_error or f"the host loop exited ({loop.proc.returncode})"
-        raise LinkUnavailable(detail)
+        code = loop.proc.returncode
+        detail = self.view.loop_error or f"the host loop exited ({code})"
+        # The loop's own exit code says which: not reached, or refused.
+        raise LinkUnavailable(detail, code if code in (2, 3, 4) else 3)
 
     def _on_bench(self, reading: dict[str, Any]) -> None:
         self.on_loop_message({"type": "bench", **reading})
