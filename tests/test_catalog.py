@@ -1,7 +1,9 @@
 from __future__ import annotations
 
 import functools
+import re
 from enum import IntEnum
+from pathlib import Path
 
 import pytest
 from hypothesis import given
@@ -9,7 +11,8 @@ from hypothesis import strategies as st
 
 from hal import protocol
 from hal.catalog import load_catalog
-from hal.e2e import MESSAGE_LENGTH
+from hal.crc import crc8_autosar
+from hal.e2e import MESSAGE_LENGTH, e2e_crc
 from hal.errors import E2ECrcError, FrameLengthError, UnknownMessageError
 
 catalog = load_catalog()
@@ -175,3 +178,36 @@ def test_freshness_rebuilds_gaps_and_refuses_the_past(last: int, delta: int) -> 
     if last >= 256:
         old = seal(frame_id, packed, last + delta - 256, 0xC0FFEE)
         assert rx.check(frame_id, old, 1).verdict is not Verdict.NEW
+
+
+DBC_TEXT = (Path(__file__).resolve().parent.parent / "configs" / "can" / "fes.dbc").read_text()
+
+
+def test_the_dbc_comment_describes_the_e2e_input_the_code_computes() -> None:
+    """A peer built from the DBC alone reads its comment: it must give the
+    layout hal.e2e computes (one folded 32-bit word after the message), not
+    the first draft's session id and freshness apart (16 bytes, refused: a
+    flip of id bit b with CRC bit b+1 passed every bound frame)."""
+    comment = re.search(r'^CM_ "([^"]*)";$', DBC_TEXT, re.M)
+    assert comment is not None
+    text = comment.group(1)
+    layout = re.search(
+        r"frame id as 2 bytes little endian, then bytes 1\.\.7; for a session-bound message"
+        r" one implicit word after them, never sent: session_id \^ \(freshness >> 8\)"
+        r" as 4 bytes little endian \((\d+) bytes in all\)",
+        text,
+    )
+    assert layout is not None, text
+    assert not re.search(r"\b3 bytes", text), "the first draft: freshness bits apart"
+    session_id, freshness = 0xC0FFEE42, 0x105
+    frame_id, data = catalog.pack(
+        "SetChannel", {"channel": 1, "current_ma": 200, "pulse_width_us": 300, "frequency_hz": 20}
+    )
+    data = bytes([0, freshness & 0xFF]) + data[2:]
+    described = (
+        frame_id.to_bytes(2, "little")
+        + data[1:]
+        + (session_id ^ (freshness >> 8)).to_bytes(4, "little")
+    )
+    assert len(described) == int(layout.group(1))
+    assert crc8_autosar(described) == e2e_crc(frame_id, data, session_id, freshness)
