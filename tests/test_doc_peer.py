@@ -1217,7 +1217,7 @@ def test_kernel_refuses_what_the_page_says(peer: HostPeer) -> None:
         Detail.CURRENT,
         QUAD_L,
     )
-    assert_ack(peer.set_channel(7, 0.0), Code.BAD_CHANNEL, Detail.CHANNEL)
+    assert_ack(peer.set_channel(7, 0.0), Code.BAD_CHANNEL, Detail.CHANNEL, 7)
     assert_ack(peer.set_channel(QUAD_L, 401.0), Code.OUT_OF_RANGE, Detail.CURRENT, QUAD_L)
     assert_ack(
         peer.set_channel(QUAD_L, 60.0, 99, 50.0), Code.OUT_OF_RANGE, Detail.PULSE_WIDTH, QUAD_L

@@ -66,7 +66,9 @@ class Commands:
     def channel(self, value: float | int) -> ChannelState:
         ch = self.fw.channels.get(int(value))
         if ch is None:
-            raise Nack(NackCode.BAD_CHANNEL, NackField.CHANNEL)
+            # detail_channel names the channel the command named, as for any
+            # other code (docs/protocol.md): 7 fits its 4 bits.
+            raise Nack(NackCode.BAD_CHANNEL, NackField.CHANNEL, int(value))
         return ch
 
     def set_channel(self, s: Signals, now_us: int) -> None:
