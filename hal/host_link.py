@@ -40,7 +40,7 @@ from dataclasses import dataclass
 
 from hal.catalog import Decoded, load_catalog
 from hal.deadline import wait_until
-from hal.e2e import Freshness, seal
+from hal.e2e import Freshness, intact, seal
 from hal.errors import CommandRejected, CommandTimeout
 from hal.guard_log import GuardLog
 from hal.link_clock import NsClock, wait_event
@@ -94,6 +94,10 @@ class _Pending:
     seq: int
     done: threading.Event
     ack: Decoded | None = None
+    # The frame verifies session-less too: a bound BAD_SESSION may be the
+    # device's answer that it is ambiguous (a frame that does not can never
+    # be, so such an ack is another frame's: a stranger's with our number).
+    may_be_ambiguous: bool = False
 
 
 @dataclass
@@ -407,18 +411,32 @@ class HostLink:
         session: Freshness | None,
         strict: bool = True,
     ) -> Decoded:
-        frame_id, data, counter = self._seal_command(name, signals, session, strict)
-        frames = [(frame_id, data)] * copies
-        if name == "EmergencyStop" and session is not None:
-            # Every other copy session-less: the device honours that one from
-            # anyone, so the stop still lands when the device has already
-            # ended the session we believe we hold (a stalled host, before
-            # two session-less statuses told it so) or another host owns it.
-            unbound = frame_id, seal(frame_id, data, counter)
-            frames = [(frame_id, data) if i % 2 == 0 else unbound for i in range(max(copies, 2))]
         sent_ns = self._clock()
+        counter = -1
         try:
-            ack = self._await_ack(name, signals, frames, counter, attempts)
+            # A command the device found ambiguous (it verifies session-less
+            # too and skips commands: earlier ones were lost) was not applied
+            # and never will be under this freshness: re-seal it under the
+            # next one, as the page says, at most ``attempts`` times.
+            for _ in range(attempts if resealable(name, session) else 1):
+                frame_id, data, counter = self._seal_command(name, signals, session, strict)
+                frames = [(frame_id, data)] * copies
+                if name == "EmergencyStop" and session is not None:
+                    # Every other copy session-less: the device honours that
+                    # one from anyone, so the stop still lands when the device
+                    # has already ended the session we believe we hold (a
+                    # stalled host, before two session-less statuses told it
+                    # so) or another host owns it.
+                    unbound = frame_id, seal(frame_id, data, counter)
+                    frames = [
+                        (frame_id, data) if i % 2 == 0 else unbound for i in range(max(copies, 2))
+                    ]
+                ambiguous = resealable(name, session) and intact(frame_id, data)
+                ack = self._await_ack(name, frames, counter, attempts, ambiguous)
+                if not (ambiguous and int(ack.signals["code"]) == NackCode.BAD_SESSION):
+                    break
+                self.counters.bump("reseals")
+            self._raise_nack(name, signals, ack)
         except (CommandRejected, CommandTimeout) as exc:
             self._tell(name, signals, counter, sent_ns, exc)
             raise
@@ -437,14 +455,14 @@ class HostLink:
     def _await_ack(
         self,
         name: str,
-        signals: Mapping[str, float | int],
         frames: list[tuple[int, bytes]],
         counter: int,
         attempts: int,
+        may_be_ambiguous: bool = False,
     ) -> Decoded:
         frame_id = frames[0][0]
         key = (frame_id, counter & 0xFF)
-        pending = _Pending(frame_id, counter, threading.Event())
+        pending = _Pending(frame_id, counter, threading.Event(), None, may_be_ambiguous)
         with self._lock:
             self._pending[key] = pending
         try:
@@ -466,11 +484,13 @@ class HostLink:
                 self._pending.pop(key, None)
         ack = pending.ack
         assert ack is not None
+        return ack
+
+    def _raise_nack(self, name: str, signals: Mapping[str, float | int], ack: Decoded) -> None:
         if int(ack.signals["code"]) != NackCode.ACK:
             self.counters.bump("nacks")
             channel = signals.get("channel")
             raise _rejection(name, ack, int(channel) if channel is not None else None)
-        return ack
 
     # ------------------------------------------------------------- heartbeat
     def require_liveness(self, max_age_s: float | None) -> None:
@@ -688,7 +708,12 @@ class HostLink:
         key = (acked_id, int(msg.signals["acked_seq"]))
         with self._lock:
             pending = self._pending.get(key)
-        if pending is None:
+        if pending is None or (
+            int(msg.signals["code"]) == NackCode.BAD_SESSION
+            and msg.bound
+            and not pending.may_be_ambiguous
+            and pending.frame_id != self.catalog.frame_id("SessionOpen")
+        ):
             self.counters.bump("unmatched_acks")
             return
         pending.ack = msg
@@ -696,6 +721,12 @@ class HostLink:
 
     def wait_alive(self, timeout_s: float) -> bool:
         return wait_until(lambda: self.device_alive, timeout_s, 0.005)
+
+
+def resealable(name: str, session: Freshness | None) -> bool:
+    """A command bound to a session on the command stream (not SessionOpen,
+    whose freshness is 0, nor EmergencyStop, honoured whatever it carries)."""
+    return session is not None and name not in ("SessionOpen", "EmergencyStop")
 
 
 def _rejection(command: str, ack: Decoded, channel: int | None) -> CommandRejected:

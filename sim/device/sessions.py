@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from hal.e2e import Freshness, intact
+from hal.e2e import Freshness, intact, rebuild
 from hal.protocol import HOST_TO_DEVICE, PROTOCOL_VERSION, EStopSource, NackCode, NackField
 from hal.sequence import Verdict
 from sim.device.data import Signals, Tx
@@ -259,6 +259,8 @@ class Sessions:
                 fw.count("stale")
                 fw.log_event(now_us, "stale_dropped", frame_id=frame_id, seq=check.freshness)
                 return []
+            if check.verdict is None and intact(frame_id, data) and self.skips(frame_id, data):
+                return self.ambiguous(frame_id, data, now_us)
         if intact(frame_id, data):
             # A command without a session: refused in words a peer can read.
             code = NackCode.NOT_OWNER if session is not None else NackCode.NOT_CONNECTED
@@ -269,6 +271,33 @@ class Sessions:
             return [self.ack(frame_id, data[1], code, NackField.MESSAGE, sessionless=True)]
         fw.count("foreign_frames")
         return []
+
+    def skips(self, frame_id: int, data: bytes) -> bool:
+        """Whether this frame verifies bound as a new command that skips some."""
+        session = self.fw.session
+        assert session is not None
+        verdict, value = rebuild(session.freshness.last_rx(COMMAND_STREAM), data[1])
+        return verdict is Verdict.NEW and intact(frame_id, data, session.session_id, value)
+
+    def ambiguous(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
+        """A command that verifies both bound (skipping commands) and
+        session-less: not applied, the owner's stream does not move. Answered
+        twice, so that whoever sent it reads an answer: bound BAD_SESSION
+        (detail message) for the owner, who re-seals it under its next
+        freshness (docs/protocol.md, "Which reading wins"), and session-less
+        NOT_OWNER for a host without a session, as any session-less command.
+        An owner that read only the session-less refusal would never learn
+        why its command went unanswered: it timed out, retried the identical
+        frame and timed out again."""
+        fw = self.fw
+        fw.count("ambiguous_commands")
+        fw.count("nacks_sent")
+        name = fw.catalog.name_of(frame_id)
+        fw.log_event(now_us, "nack", command=name, code="BAD_SESSION", field="MESSAGE")
+        return [
+            self.ack(frame_id, data[1], NackCode.BAD_SESSION, NackField.MESSAGE),
+            self.ack(frame_id, data[1], NackCode.NOT_OWNER, NackField.MESSAGE, sessionless=True),
+        ]
 
     def execute(self, frame_id: int, data: bytes, freshness: int, now_us: int) -> Tx:
         fw = self.fw
