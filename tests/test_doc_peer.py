@@ -1048,17 +1048,22 @@ def test_session_opens_and_a_retried_session_open_gets_the_same_ack(peer: HostPe
     )  # the session still commands: SessionOpen was not re-applied
 
 
-def test_challenges_are_single_use_short_lived_and_replaced(peer: HostPeer) -> None:
+def test_challenges_are_single_use_short_lived_and_bound_to_their_nonce(peer: HostPeer) -> None:
     first = peer.request_challenge(0x0001)
     second = peer.request_challenge(0x0002)
     assert first != second
-    with pytest.raises(SessionRefused) as replaced:
-        peer.open_session(first)  # a new Connect replaced it
-    assert_ack(replaced.value.ack, Code.BAD_SESSION, Detail.CHALLENGE)
-    assert not replaced.value.ack.bound
+    assert peer.request_challenge(0x0001) == first  # the same nonce: the same challenge
     with pytest.raises(SessionRefused) as wrong:
         peer.open_session(second ^ 0x10)
     assert_ack(wrong.value.ack, Code.BAD_SESSION, Detail.CHALLENGE)
+    # Another nonce's Connect did not void the first challenge (the page:
+    # bound to its nonce); once a session opens, the others open nothing.
+    peer.open_session(first)
+    assert_ack(peer.close_session(), Code.ACK)
+    with pytest.raises(SessionRefused) as dropped:
+        peer.open_session(second)
+    assert_ack(dropped.value.ack, Code.BAD_SESSION, Detail.CHALLENGE)
+    assert not dropped.value.ack.bound
     expiring = peer.request_challenge(0x0003)
     time.sleep(1.2)  # the page: a challenge lives 1 s
     with pytest.raises(SessionRefused) as expired:

@@ -31,13 +31,18 @@ if TYPE_CHECKING:
 # Frame ids in the command range: an unknown one from the session owner is
 # answered UNSUPPORTED instead of vanishing.
 COMMAND_ID_RANGE = range(0x100, 0x180)
+# Challenges alive at once (one per host nonce): more hosts than a link ever
+# has, with their retries (a host's retried Connect may carry a new nonce).
+MAX_CHALLENGES = 16
 
 
 class Sessions:
     def __init__(self, fw: Firmware) -> None:
         self.fw = fw
         self.sessionless = Freshness()
-        self.challenge: Challenge | None = None
+        # Challenges offered and not used yet, by the host_nonce they answer:
+        # a Connect never voids another host's (see connect).
+        self.challenges: dict[int, Challenge] = {}
         self.closing = False  # CloseSession acked: the session ends once its ack is sealed
         self.after_ack: list[Tx] = []  # frames a command answers with, after its ack
 
@@ -103,8 +108,12 @@ class Sessions:
         timeout_ms = fw.heartbeat_timeout_ms + fw.faults.link_loss_delay_ms
         if session is not None and session.expired(now_us, timeout_ms):
             fw.stops.end_session(now_us, "host_link_lost")
-        if self.challenge is not None and not self.challenge.valid(self.challenge.value, now_us):
-            self.challenge = None
+        self.prune_challenges(now_us)
+
+    def prune_challenges(self, now_us: int) -> None:
+        for nonce, offered in list(self.challenges.items()):
+            if not offered.valid(offered.value, now_us):
+                del self.challenges[nonce]
 
     def unknown(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
         session = self.fw.session
@@ -168,11 +177,29 @@ class Sessions:
                 self.ack(frame_id, data[1], NackCode.NOT_OWNER, NackField.MESSAGE, sessionless=True)
             ]
         nonce = int(msg.signals["host_nonce"])
-        self.challenge = new_challenge(nonce, now_us)
-        fw.log_event(now_us, "challenge", host_nonce=nonce)
+        # Bound to the host (its nonce), not replaced by anyone's Connect: a
+        # second host spamming Connect used to void the first's challenge
+        # before its SessionOpen arrived, for as long as it kept at it. The
+        # same nonce gets the same challenge again (a retried Connect); a
+        # new one a challenge of its own, while fewer than MAX_CHALLENGES
+        # are alive (each lives 1 s: a flood of nonces delays newcomers, it
+        # never voids a challenge already given).
+        self.prune_challenges(now_us)
+        offered = self.challenges.get(nonce)
+        if offered is None:
+            if len(self.challenges) >= MAX_CHALLENGES:
+                fw.count("refused_connects")
+                fw.log_event(now_us, "nack", command="Connect", code="NOT_OWNER", field="CHALLENGE")
+                return [
+                    self.ack(
+                        frame_id, data[1], NackCode.NOT_OWNER, NackField.CHALLENGE, sessionless=True
+                    )
+                ]
+            offered = self.challenges[nonce] = new_challenge(nonce, now_us)
+            fw.log_event(now_us, "challenge", host_nonce=nonce)
         return [
             self.sealed_sessionless(
-                "SessionChallenge", {"host_nonce": nonce, "challenge": self.challenge.value}
+                "SessionChallenge", {"host_nonce": nonce, "challenge": offered.value}
             )
         ]
 
@@ -199,10 +226,11 @@ class Sessions:
                     fw.count("duplicates")
                     return [Tx("CommandAck", {}, last.ack_frame)]
             return refuse(NackCode.NOT_OWNER, NackField.MESSAGE)
-        offered = self.challenge
-        if offered is None or not offered.valid(challenge, now_us):
+        if not any(c.valid(challenge, now_us) for c in self.challenges.values()):
             return refuse(NackCode.BAD_SESSION, NackField.CHALLENGE)
-        self.challenge = None  # single use
+        # Single use, and the others would open nothing now (NOT_OWNER): a
+        # host that comes after this session asks again.
+        self.challenges.clear()
         fw.session = DeviceSession(challenge, now_us, now_us)
         fw.emg_mask = fw.emg_rate_hz = 0  # a new session asks for its own stream
         fw.log_event(now_us, "session_open", session=f"{challenge:08x}", state=fw.state.name)

@@ -1,0 +1,138 @@
+"""A Connect never voids another host's pending challenge (docs/protocol.md,
+Sessions 2): each challenge is bound to the nonce of the Connect it answers.
+A second host that kept sending Connect used to replace the first host's
+challenge before its SessionOpen arrived, for as long as it kept at it."""
+
+from __future__ import annotations
+
+import threading
+import time
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import can
+
+from hal.e2e import Freshness
+from hal.protocol import PROTOCOL_VERSION, NackCode, NackField
+from hal.transport import CanFrameTransport
+from sim.device.sessions import MAX_CHALLENGES
+from sim.device_runner import DeviceRunner
+from tests.firmware_driver import Driver
+from tests.raw_peer import RawPeer
+
+
+def connect(d: Driver, nonce: int) -> int | None:
+    """The challenge the device answers a Connect with (None: refused)."""
+    out = d.send(
+        d.frame("Connect", {"host_nonce": nonce, "protocol_version": PROTOCOL_VERSION}, None, None)
+    )
+    for tx in out:
+        if tx.name == "SessionChallenge":
+            assert tx.signals["host_nonce"] == nonce
+            return int(tx.signals["challenge"])
+    d.code(out)  # the refusal, in last_ack
+    return None
+
+
+def session_open(d: Driver, challenge: int) -> NackCode | None:
+    frame = d.frame(
+        "SessionOpen",
+        {"challenge": challenge, "protocol_version": PROTOCOL_VERSION},
+        session=Freshness(challenge),
+    )
+    return d.code(d.send(frame))
+
+
+def test_another_hosts_connects_do_not_void_a_pending_challenge() -> None:
+    d = Driver()
+    first = connect(d, 0x0001)
+    assert first is not None
+    for nonce in range(0x0100, 0x0100 + 100):  # the second host, every 5 ms
+        d.advance(5_000, heartbeat_every_us=None)
+        connect(d, nonce)
+    # Its own nonce again (a retried Connect) gets the same challenge.
+    assert connect(d, 0x0001) == first
+    assert session_open(d, first) is NackCode.ACK
+
+
+def test_challenges_stay_single_use_short_lived_and_bounded() -> None:
+    d = Driver()
+    offered = [connect(d, nonce) for nonce in range(MAX_CHALLENGES)]
+    assert None not in offered and len(set(offered)) == MAX_CHALLENGES
+    # A flood of fresh nonces delays a newcomer, it voids nothing.
+    assert connect(d, 0x7777) is None
+    assert (d.last_ack["code"], d.last_field) == (NackCode.NOT_OWNER, NackField.CHALLENGE)
+    d.advance(1_001_000, heartbeat_every_us=None)  # every challenge lives 1 s
+    assert offered[0] is not None and session_open(d, offered[0]) is NackCode.BAD_SESSION
+    late = connect(d, 0x7777)
+    other = connect(d, 0x7778)
+    assert late is not None and other is not None
+    assert session_open(d, late) is NackCode.ACK
+    d.session = Freshness(late)
+    d.session.next_tx("commands")  # SessionOpen was command 0
+    assert d.cmd("CloseSession", reason=0) is NackCode.ACK
+    # Used, and the others were dropped when the session opened.
+    assert session_open(d, late) is NackCode.BAD_SESSION
+    assert session_open(d, other) is NackCode.BAD_SESSION
+
+
+@contextmanager
+def can_device() -> Iterator[str]:
+    channel = f"connect-{uuid.uuid4().hex[:8]}"
+    bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    runner = DeviceRunner(CanFrameTransport(bus)).start()
+    try:
+        yield f"can:virtual:{channel}"
+    finally:
+        runner.close()
+
+
+def test_a_second_host_spamming_connect_while_the_first_completes_its_handshake() -> None:
+    """On a shared bus: the first host has its challenge; the second sends
+    Connect back to back (fresh nonces, as a restarted host's retries do)
+    until the first's SessionOpen is answered. The first's session opens."""
+    with can_device() as address:
+        first, second = RawPeer(address), RawPeer(address)
+        try:
+            first.status(3.0)
+            challenge, refusal = first.hello()
+            assert challenge is not None, refusal
+            stop = threading.Event()
+            spammed = 0
+
+            def spam() -> None:
+                nonlocal spammed
+                while not stop.is_set():
+                    second.send(
+                        second.frame(
+                            "Connect",
+                            {"host_nonce": 0x8000 + spammed % 0x8000, "protocol_version": 2},
+                            None,
+                            None,
+                        )
+                    )
+                    spammed += 1
+                    time.sleep(0.002)
+
+            spammer = threading.Thread(target=spam, daemon=True)
+            spammer.start()
+            try:
+                while spammed < 20:
+                    time.sleep(0.005)
+                session = Freshness(challenge)
+                first.session = session
+                opened = first.frame(
+                    "SessionOpen",
+                    {"challenge": challenge, "protocol_version": PROTOCOL_VERSION},
+                    session=session,
+                )
+                code, fld = first.exchange(opened)
+            finally:
+                stop.set()
+                spammer.join(timeout=2.0)
+            assert spammed >= 20
+            assert code is NackCode.ACK, (code, fld)
+        finally:
+            first.close()
+            second.close()
