@@ -23,6 +23,7 @@ import can
 import serial
 
 from hal.errors import AddressError, LinkOpenError
+from hal.slcan_bus import DelimitedSlcanBus
 from hal.transport import CanFrameTransport, FrameTransport, SerialFrameTransport
 
 ENTRY_POINT_GROUP = "fes.link_backends"
@@ -54,7 +55,13 @@ def open_can(interface: str, channel: str, settings: LinkSettings) -> CanFrameTr
         kwargs["bitrate"] = settings.can_bitrate
     else:
         kwargs["receive_own_messages"] = False
-    bus = can.Bus(**kwargs)
+    if interface == "slcan":
+        # Every line after a delimiter too (hal/slcan_bus.py): noise on the
+        # line must not spoil the next frame.
+        del kwargs["interface"]
+        bus: can.BusABC = DelimitedSlcanBus(**kwargs)
+    else:
+        bus = can.Bus(**kwargs)
     return CanFrameTransport(
         bus, description=f"can:{interface}:{channel}", bitrate=settings.can_bitrate
     )

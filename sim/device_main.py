@@ -27,6 +27,7 @@ import contextlib
 import signal
 import sys
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
 
@@ -117,7 +118,13 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     return parser
 
 
-def open_device_transport(args: argparse.Namespace) -> tuple[FrameTransport, str]:
+def open_device_transport(
+    args: argparse.Namespace, session_open: Callable[[], bool] = lambda: False
+) -> tuple[FrameTransport, str]:
+    """The transport the device serves on and the address a host opens;
+    ``session_open`` tells the SLCAN adapter and the TCP listener whether
+    the device has an owner session (then neither lets another writer or
+    connection cut it off)."""
     if args.serial:
         pty = open_pty()
         return (
@@ -137,7 +144,8 @@ def open_device_transport(args: argparse.Namespace) -> tuple[FrameTransport, str
     kind, _, channel = args.can.partition(":")
     if kind == "slcan":
         pty = open_pty()
-        return SlcanAdapterTransport(FdStream(pty.master_fd)), f"can:slcan:{pty.slave_path}"
+        adapter = SlcanAdapterTransport(FdStream(pty.master_fd), session_open=session_open)
+        return adapter, f"can:slcan:{pty.slave_path}"
     if kind == "virtual" and channel:
         bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
         return CanFrameTransport(bus, description="device-can"), f"can:virtual:{channel}"
@@ -198,7 +206,10 @@ def run(args: argparse.Namespace) -> int:
         except ConfigError as exc:
             print(exc, file=sys.stderr)
             return 2
-    transport, address = open_device_transport(args)
+    runners: list[DeviceRunner] = []
+    transport, address = open_device_transport(
+        args, lambda: bool(runners) and runners[0].firmware.session is not None
+    )
     if faults is not None:
         transport = FaultyTransport(transport, faults)
     plants = None
@@ -211,6 +222,7 @@ def run(args: argparse.Namespace) -> int:
     runner = DeviceRunner(
         transport, profile, plants=plants, store=store, battery=Pack(soc=args.battery_pct / 100)
     )
+    runners.append(runner)
     try:
         for spec in args.output_fault:
             channel, _, scale = spec.partition(":")

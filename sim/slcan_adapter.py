@@ -5,9 +5,18 @@ from another process, exactly as it would reach a USB-CAN adapter.
 Commands answered: ``C`` close, ``S<n>`` bitrate, ``O``/``L`` open, ``V``/``v``
 version, ``N`` serial, ``F`` status, ``Z`` timestamps; ``t``/``T`` frames are
 delivered to the device and answered with ``z``/``Z``. Unknown commands get
-BEL (0x07), as the protocol says."""
+BEL (0x07), as the protocol says.
+
+Two rules for a line any writer can reach (docs/protocol.md, SLCAN): an
+empty line is idle fill, not answered, so a host may send a ``\r`` *before*
+each line (noise on the line then ends in its own rejected line instead of
+spoiling the next frame); and ``C`` is answered but ignored while a session
+is open (``session_open``): every writer's bytes look alike on a serial
+line, so a second writer's close would otherwise cut the owner off."""
 
 from __future__ import annotations
+
+from collections.abc import Callable
 
 from hal.counters import LinkCounters
 from hal.framing import FrameReceiver
@@ -29,8 +38,14 @@ MAX_LINE = 32
 
 
 class SlcanAdapterTransport:
-    def __init__(self, stream: ByteStream, description: str = "slcan-adapter") -> None:
+    def __init__(
+        self,
+        stream: ByteStream,
+        description: str = "slcan-adapter",
+        session_open: Callable[[], bool] = lambda: False,
+    ) -> None:
         self.stream = stream
+        self.session_open = session_open
         self.description = description
         self.counters = LinkCounters()
         self.is_open = False
@@ -74,8 +89,7 @@ class SlcanAdapterTransport:
     def _command(self, line: bytes) -> Frame | None:
         """Answer one adapter command; a frame the host sent, if it was one."""
         if not line:
-            self._reply(b"\r")
-            return None
+            return None  # idle fill: a host's leading delimiter
         cmd, arg = chr(line[0]), line[1:]
         if cmd in "tT":
             frame = self._parse_frame(cmd, arg)
@@ -94,7 +108,10 @@ class SlcanAdapterTransport:
             self.is_open = True
             self._reply(b"\r")
         elif cmd == "C":
-            self.is_open = False
+            if self.session_open():
+                self.counters.bump("slcan_close_held")
+            else:
+                self.is_open = False
             self._reply(b"\r")
         elif cmd == "V":
             self._reply(b"V1013\r")
