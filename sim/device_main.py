@@ -135,7 +135,7 @@ def open_device_transport(
         host, _, port = args.tcp.rpartition(":")
         if host not in ("127.0.0.1", "localhost", "::1"):
             raise SystemExit("fes device: --tcp serves on loopback only (127.0.0.1)")
-        stream = TcpServerStream(host, int(port))
+        stream = TcpServerStream(host, int(port), session_open=session_open)
         addr, bound = stream.address
         return (
             SerialFrameTransport(stream, description="device-tcp"),

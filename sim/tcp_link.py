@@ -1,6 +1,12 @@
 """A TCP listening socket that looks like a serial line to the device: one
-host connection at a time, replaced when a new host connects (a restarted
-host), the way a serial-to-Ethernet bridge behaves."""
+host connection at a time, the way a serial-to-Ethernet bridge behaves.
+
+A new connection replaces the old one (a restarted host) only while the
+device has no owner session (``session_open``); during a session it is
+accepted and closed at once, so the second client reads a closed connection
+and the owner keeps its session (docs/protocol.md, TCP). Replacing it
+silently cut the owner off mid-session, for any local program that
+connected."""
 
 from __future__ import annotations
 
@@ -10,21 +16,34 @@ import select
 import socket
 import struct
 import termios
+from collections.abc import Callable
 
 
 class TcpServerStream:
-    def __init__(self, host: str, port: int, timeout_s: float = 0.001) -> None:
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        timeout_s: float = 0.001,
+        session_open: Callable[[], bool] = lambda: False,
+    ) -> None:
         self.server = socket.create_server((host, port), reuse_port=False)
         self.server.setblocking(False)
         self.address: tuple[str, int] = self.server.getsockname()[:2]
         self.timeout_s = timeout_s
         self.conn: socket.socket | None = None
         self.connections = 0
+        self.refused = 0  # connections closed at once: a session was open
+        self.session_open = session_open
 
     def _accept(self) -> None:
         try:
             conn, _ = self.server.accept()
         except BlockingIOError:
+            return
+        if self.conn is not None and self.session_open():
+            self.refused += 1
+            conn.close()
             return
         if self.conn is not None:
             self.conn.close()
