@@ -35,25 +35,47 @@ class TcpServerStream:
         self.connections = 0
         self.refused = 0  # connections closed at once: a session was open
         self.session_open = session_open
+        # Bytes read from the connection ahead of ``read`` (_still_connected)
+        self._backlog = bytearray()
 
     def _accept(self) -> None:
         try:
             conn, _ = self.server.accept()
         except BlockingIOError:
             return
-        if self.conn is not None and self.session_open():
+        if self.conn is not None and self.session_open() and self._still_connected():
             self.refused += 1
             conn.close()
             return
         if self.conn is not None:
             self.conn.close()
+        self._backlog.clear()  # the bytes of a host that went away
         conn.setblocking(False)
         conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.conn = conn
         self.connections += 1
 
+    def _still_connected(self) -> bool:
+        """Whether the present host has not closed its connection: a host
+        that went away just before the next one connected has its end of
+        stream queued behind its last bytes, which are read (and kept for
+        ``read``) to find it."""
+        assert self.conn is not None
+        while True:
+            try:
+                chunk = self.conn.recv(4096)
+            except (BlockingIOError, InterruptedError):
+                return True
+            except OSError:
+                return False
+            if not chunk:
+                return False
+            self._backlog.extend(chunk)
+
     @property
     def in_waiting(self) -> int:
+        if self._backlog:
+            return len(self._backlog)
         if self.conn is None:
             return 0
         try:
@@ -63,6 +85,10 @@ class TcpServerStream:
         return int(struct.unpack("i", buf)[0])
 
     def read(self, size: int = 1) -> bytes:
+        if self._backlog:
+            data = bytes(self._backlog[: max(size, 1)])
+            del self._backlog[: len(data)]
+            return data
         watch: list[socket.socket] = [self.server]
         if self.conn is not None:
             watch.append(self.conn)

@@ -8,6 +8,7 @@ import socket
 import time
 
 from hal.protocol import NackCode
+from sim.tcp_link import TcpServerStream
 from tests.backends import device_process
 from tests.raw_peer import RawPeer
 
@@ -56,3 +57,32 @@ def test_a_second_connection_is_refused_while_a_session_is_open() -> None:
                 assert heard, "the device talks to the new connection"
         finally:
             owner.close()
+
+
+def read_for(stream: TcpServerStream, seconds: float) -> bytes:
+    got = bytearray()
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        got.extend(stream.read(4096))
+    return bytes(got)
+
+
+def test_a_host_that_went_away_is_replaced_even_with_its_last_bytes_unread() -> None:
+    """A session is still open (the device has not timed it out yet) but its
+    host closed its connection, after bytes the device has not read: the
+    next host's connection is taken, not refused, and the old bytes are
+    dropped with the old connection."""
+    stream = TcpServerStream("127.0.0.1", 0, session_open=lambda: True)
+    try:
+        with socket.create_connection(stream.address, timeout=2.0) as gone:
+            read_for(stream, 0.2)  # accepted
+            gone.sendall(b"\x00old\x00")
+        with socket.create_connection(stream.address, timeout=2.0) as new:
+            new.sendall(b"\x00new\x00")
+            assert read_for(stream, 0.5) == b"\x00new\x00"
+            assert stream.refused == 0 and stream.connections == 2
+            stream.write(b"\x00hello\x00")
+            new.settimeout(1.0)
+            assert new.recv(64) == b"\x00hello\x00"
+    finally:
+        stream.close()
