@@ -319,6 +319,7 @@ class Sessions:
         frame and timed out again."""
         fw = self.fw
         fw.count("ambiguous_commands")
+        fw.count("commands_without_session")  # refused as one too, as before
         fw.count("nacks_sent")
         name = fw.catalog.name_of(frame_id)
         fw.log_event(now_us, "nack", command=name, code="BAD_SESSION", field="MESSAGE")
