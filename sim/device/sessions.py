@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
-from hal.e2e import Freshness, intact
+from hal.e2e import Freshness, intact, rebuild
 from hal.protocol import HOST_TO_DEVICE, PROTOCOL_VERSION, EStopSource, NackCode, NackField
 from hal.sequence import Verdict
 from sim.device.data import Signals, Tx
@@ -31,13 +31,18 @@ if TYPE_CHECKING:
 # Frame ids in the command range: an unknown one from the session owner is
 # answered UNSUPPORTED instead of vanishing.
 COMMAND_ID_RANGE = range(0x100, 0x180)
+# Challenges alive at once (one per host nonce): more hosts than a link ever
+# has, with their retries (a host's retried Connect may carry a new nonce).
+MAX_CHALLENGES = 16
 
 
 class Sessions:
     def __init__(self, fw: Firmware) -> None:
         self.fw = fw
         self.sessionless = Freshness()
-        self.challenge: Challenge | None = None
+        # Challenges offered and not used yet, by the host_nonce they answer:
+        # a Connect never voids another host's (see connect).
+        self.challenges: dict[int, Challenge] = {}
         self.closing = False  # CloseSession acked: the session ends once its ack is sealed
         self.after_ack: list[Tx] = []  # frames a command answers with, after its ack
 
@@ -103,8 +108,12 @@ class Sessions:
         timeout_ms = fw.heartbeat_timeout_ms + fw.faults.link_loss_delay_ms
         if session is not None and session.expired(now_us, timeout_ms):
             fw.stops.end_session(now_us, "host_link_lost")
-        if self.challenge is not None and not self.challenge.valid(self.challenge.value, now_us):
-            self.challenge = None
+        self.prune_challenges(now_us)
+
+    def prune_challenges(self, now_us: int) -> None:
+        for nonce, offered in list(self.challenges.items()):
+            if not offered.valid(offered.value, now_us):
+                del self.challenges[nonce]
 
     def unknown(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
         session = self.fw.session
@@ -168,11 +177,29 @@ class Sessions:
                 self.ack(frame_id, data[1], NackCode.NOT_OWNER, NackField.MESSAGE, sessionless=True)
             ]
         nonce = int(msg.signals["host_nonce"])
-        self.challenge = new_challenge(nonce, now_us)
-        fw.log_event(now_us, "challenge", host_nonce=nonce)
+        # Bound to the host (its nonce), not replaced by anyone's Connect: a
+        # second host spamming Connect used to void the first's challenge
+        # before its SessionOpen arrived, for as long as it kept at it. The
+        # same nonce gets the same challenge again (a retried Connect); a
+        # new one a challenge of its own, while fewer than MAX_CHALLENGES
+        # are alive (each lives 1 s: a flood of nonces delays newcomers, it
+        # never voids a challenge already given).
+        self.prune_challenges(now_us)
+        offered = self.challenges.get(nonce)
+        if offered is None:
+            if len(self.challenges) >= MAX_CHALLENGES:
+                fw.count("refused_connects")
+                fw.log_event(now_us, "nack", command="Connect", code="NOT_OWNER", field="CHALLENGE")
+                return [
+                    self.ack(
+                        frame_id, data[1], NackCode.NOT_OWNER, NackField.CHALLENGE, sessionless=True
+                    )
+                ]
+            offered = self.challenges[nonce] = new_challenge(nonce, now_us)
+            fw.log_event(now_us, "challenge", host_nonce=nonce)
         return [
             self.sealed_sessionless(
-                "SessionChallenge", {"host_nonce": nonce, "challenge": self.challenge.value}
+                "SessionChallenge", {"host_nonce": nonce, "challenge": offered.value}
             )
         ]
 
@@ -199,10 +226,11 @@ class Sessions:
                     fw.count("duplicates")
                     return [Tx("CommandAck", {}, last.ack_frame)]
             return refuse(NackCode.NOT_OWNER, NackField.MESSAGE)
-        offered = self.challenge
-        if offered is None or not offered.valid(challenge, now_us):
+        if not any(c.valid(challenge, now_us) for c in self.challenges.values()):
             return refuse(NackCode.BAD_SESSION, NackField.CHALLENGE)
-        self.challenge = None  # single use
+        # Single use, and the others would open nothing now (NOT_OWNER): a
+        # host that comes after this session asks again.
+        self.challenges.clear()
         fw.session = DeviceSession(challenge, now_us, now_us)
         fw.emg_mask = fw.emg_rate_hz = 0  # a new session asks for its own stream
         fw.log_event(now_us, "session_open", session=f"{challenge:08x}", state=fw.state.name)
@@ -259,6 +287,8 @@ class Sessions:
                 fw.count("stale")
                 fw.log_event(now_us, "stale_dropped", frame_id=frame_id, seq=check.freshness)
                 return []
+            if check.verdict is None and intact(frame_id, data) and self.skips(frame_id, data):
+                return self.ambiguous(frame_id, data, now_us)
         if intact(frame_id, data):
             # A command without a session: refused in words a peer can read.
             code = NackCode.NOT_OWNER if session is not None else NackCode.NOT_CONNECTED
@@ -269,6 +299,34 @@ class Sessions:
             return [self.ack(frame_id, data[1], code, NackField.MESSAGE, sessionless=True)]
         fw.count("foreign_frames")
         return []
+
+    def skips(self, frame_id: int, data: bytes) -> bool:
+        """Whether this frame verifies bound as a new command that skips some."""
+        session = self.fw.session
+        assert session is not None
+        verdict, value = rebuild(session.freshness.last_rx(COMMAND_STREAM), data[1])
+        return verdict is Verdict.NEW and intact(frame_id, data, session.session_id, value)
+
+    def ambiguous(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
+        """A command that verifies both bound (skipping commands) and
+        session-less: not applied, the owner's stream does not move. Answered
+        twice, so that whoever sent it reads an answer: bound BAD_SESSION
+        (detail message) for the owner, who re-seals it under its next
+        freshness (docs/protocol.md, "Which reading wins"), and session-less
+        NOT_OWNER for a host without a session, as any session-less command.
+        An owner that read only the session-less refusal would never learn
+        why its command went unanswered: it timed out, retried the identical
+        frame and timed out again."""
+        fw = self.fw
+        fw.count("ambiguous_commands")
+        fw.count("commands_without_session")  # refused as one too, as before
+        fw.count("nacks_sent")
+        name = fw.catalog.name_of(frame_id)
+        fw.log_event(now_us, "nack", command=name, code="BAD_SESSION", field="MESSAGE")
+        return [
+            self.ack(frame_id, data[1], NackCode.BAD_SESSION, NackField.MESSAGE),
+            self.ack(frame_id, data[1], NackCode.NOT_OWNER, NackField.MESSAGE, sessionless=True),
+        ]
 
     def execute(self, frame_id: int, data: bytes, freshness: int, now_us: int) -> Tx:
         fw = self.fw
