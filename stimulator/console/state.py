@@ -34,6 +34,7 @@ from hal.deadline import Deadline
 from hal.events import EventKind
 from hal.profile import HardwareProfile
 from stimulator.console.calibration_jobs import CalibrationJobs
+from stimulator.console.device_freshness import wall_of
 from stimulator.console.device_process import BenchTail, DeviceProcess, DeviceStartError
 from stimulator.console.loop_process import LoopProcess, Message
 from stimulator.console.profile_store import ProfileStore, progress_csv, progress_data
@@ -246,6 +247,9 @@ class ConsoleState:
                 self._pending.append(msg)  # before the session exists: kept for it
             else:
                 self._record(msg)
+        # Recorded as the loop said it; the page gets the wall clock too
+        # (event times as clock time, a device's last word with its age).
+        msg = {**msg, "t_wall_s": wall_of(msg.get("t_host_ns"))}
         self.view.take(kind, msg)
         if kind == "ready":
             # The loop arms the device when it programs it; the clinician
@@ -372,7 +376,14 @@ class ConsoleState:
     def console_event(
         self, detail: str, event_kind: EventKind = EventKind.CONSOLE, **extra: Any
     ) -> None:
-        msg = {"type": "event", "t_s": None, "kind": event_kind, "detail": detail, **extra}
+        msg = {
+            "type": "event",
+            "t_s": None,
+            "t_wall_s": time.time(),
+            "kind": event_kind,
+            "detail": detail,
+            **extra,
+        }
         self._record_console({"detail": detail, **extra})
         self.view.add_event(msg)
         self.publish(msg)
@@ -432,7 +443,16 @@ class ConsoleState:
         if running:
             assert loop is not None
             _tolerate("telling the host loop to end", loop.end, signum)
-        if standing is not None:
+        lost = _tolerate("reading the device's last word", self.view.device_lost)
+        if standing is not None and lost is not None:
+            _tolerate(
+                "saying so",
+                self.say,
+                f"{why}: {lost}; the host last had the patient standing ({standing}): the "
+                "host's sit-down cannot reach the device; its own fallback holds, then sits "
+                "him down: check the patient",
+            )
+        elif standing is not None:
             _tolerate(
                 "saying so",
                 self.say,
@@ -462,6 +482,11 @@ class ConsoleState:
         return summary
 
     def _how_it_ended(self) -> str:
+        lost = self.view.device_lost()
+        if lost is not None:
+            # Whatever the host did, the device did not confirm it: no
+            # "seated", no "disarmed" (issue 29, item 3).
+            return f"{lost}: check the patient (the device confirmed no sit-down and no disarm)"
         done = self.view.loop_done
         if done is None:
             return "the host loop ended without saying how"

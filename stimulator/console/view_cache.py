@@ -10,6 +10,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
+from stimulator.console.device_freshness import Freshness
 from stimulator.console.loop_process import Message
 
 
@@ -24,6 +25,7 @@ class ViewCache:
     loop_done: Message | None = None
     loop_status: Message | None = None
     status_seen: threading.Event = field(default_factory=threading.Event)
+    device: Freshness = field(default_factory=Freshness)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def take(self, kind: str, msg: Message) -> None:
@@ -31,6 +33,11 @@ class ViewCache:
         with self.lock:
             if kind == "telemetry":
                 self.telemetry.append(msg)
+                t_wall_s = msg.get("t_wall_s")
+                if isinstance(t_wall_s, float):
+                    self.device = self.device.after(
+                        bool(msg.get("device_alive")), t_wall_s, msg.get("device_state")
+                    )
             elif kind == "event":
                 self.events.append(msg)
                 if msg.get("kind") == "input":
@@ -57,6 +64,12 @@ class ViewCache:
         self.loop_error = None
         self.loop_done = None
 
+    def device_lost(self) -> str | None:
+        """ "device lost at HH:MM:SS (last heard …)" while the device is not
+        answering, else None."""
+        with self.lock:
+            return self.device.lost_words()
+
     def latest_telemetry(self) -> Message | None:
         return self.telemetry[-1] if self.telemetry else None
 
@@ -79,4 +92,5 @@ class ViewCache:
             "events": list(self.events)[-100:],
             "inputs": list(self.inputs),
             "mwaves": list(self.mwaves)[-50:],
+            "device_heard": self.device.page(),
         }
