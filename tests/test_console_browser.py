@@ -8,6 +8,7 @@ ones the docs show (docs/console.md) there instead."""
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -304,6 +305,50 @@ def test_the_link_words_follow_the_device(page_and_console: PageAndConsole, tmp_
     finally:
         os.kill(pid, signal.SIGCONT)
     expect(page.locator("#link")).to_contain_text("connected", timeout=10_000)
+
+
+def test_a_lost_devices_values_turn_stale_and_the_charts_stop(
+    page_and_console: PageAndConsole, tmp_path: Path
+) -> None:
+    """Issue 29, item 3: the device stops answering while the patient stands.
+    Nothing it reported stays live: the device pill, the battery, the walker
+    state, device-reported mA and force are greyed with "last heard
+    HH:MM:SS"; "ARMED: may stimulate" is gone; the traces end where it was
+    lost, marked on the chart, instead of running on as flat lines."""
+    page, _c = page_and_console
+    arm_and_stand(page)
+    expect(page.locator("#device")).to_have_text("ARMED: may stimulate")
+    out = subprocess.run(
+        ["pgrep", "-f", f"stimulator.cli device.*{tmp_path}"], capture_output=True, text=True
+    )
+    (pid,) = [int(p) for p in out.stdout.split()]
+    os.kill(pid, signal.SIGSTOP)
+    try:
+        expect(page.locator("#link")).to_contain_text("DEVICE LOST at ", timeout=5_000)
+        device = page.locator("#device")
+        expect(device).to_have_attribute("data-live", "no", timeout=2_000)
+        expect(device).to_have_class(re.compile(r"\bstale\b"))
+        expect(device).to_contain_text(re.compile(r"last heard \d\d:\d\d:\d\d: was ARMED"))
+        expect(device).not_to_contain_text("may stimulate")
+        expect(page.locator("#battery")).to_have_class(re.compile(r"\bstale\b"))
+        expect(page.locator("#walker")).to_contain_text("device not heard since")
+        expect(page.locator("#walker")).to_have_class(re.compile(r"\bstale\b"))
+        expect(page.locator("#device-age")).to_contain_text("are not live")
+        expect(page.locator("#ch-row-1 [data-field='reported']")).to_have_class(
+            re.compile(r"\bstale\b")
+        )
+        expect(page.locator("#ch-row-1 [data-field='force']")).to_have_class(
+            re.compile(r"\bstale\b")
+        )
+        last_t = page.evaluate("window.__fes.series.ma.at(-1).t")
+        page.wait_for_timeout(1_500)
+        assert page.evaluate("window.__fes.series.ma.at(-1).t") == last_t, "the traces stopped"
+        assert page.evaluate("window.__fes.lostT") is not None
+        shot(page, "console-device-lost.png")
+    finally:
+        os.kill(pid, signal.SIGCONT)
+    expect(page.locator("#link")).to_contain_text("connected", timeout=10_000)
+    expect(page.locator("#device")).to_have_attribute("data-live", "yes", timeout=5_000)
 
 
 def test_the_progress_page_plots_the_history_and_a_new_test_joins_it(

@@ -16,7 +16,7 @@ from typing import Any
 
 # No telemetry for this long and the page's values are stale too (the loop
 # sends at 20 Hz; a loop that stalls or dies says nothing more).
-STALE_AFTER_S = 1.0
+STALE_AFTER_S = 2.0
 
 
 def wall_of(t_host_ns: object, now_wall_s: float | None = None) -> float:
