@@ -46,9 +46,29 @@ def plural(n: int, word: str) -> str:
     return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
+# A channel with no muscle named gets a colour of its own all the same.
+SPARE_COLORS = ("#17becf", "#bcbd22", "#8c564b", "#7f7f7f", "#9467bd", "#ff7f0e")
+
+
 def channel_name(ch: int, roles: dict[int, str]) -> str:
+    """The muscle first, the channel after it: "quad L (ch 1)"."""
     role = roles.get(ch)
-    return f"ch{ch} {ROLE_NAMES.get(role, role)}" if role and role != "none" else f"ch{ch}"
+    if role and role != "none":
+        return f"{ROLE_NAMES.get(role, role)} (ch {ch})"
+    return f"channel {ch}"
+
+
+def channel_color(ch: int, roles: dict[int, str]) -> str:
+    return ROLE_COLORS.get(roles.get(ch, ""), SPARE_COLORS[(ch - 1) % len(SPARE_COLORS)])
+
+
+def _legend_outside(ax: Any) -> None:
+    # Beside the panel, never over the traces.
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+
+
+def _empty(ax: Any, why: str) -> None:
+    ax.text(0.5, 0.5, why, ha="center", va="center", transform=ax.transAxes, color="0.3")
 
 
 def _events(data: SessionData, *kinds: str) -> list[dict[str, Any]]:
@@ -139,6 +159,7 @@ def summary(data: SessionData) -> dict[str, Any]:
             {"t_s": e.get("t_s"), "detail": e.get("detail")} for e in data.events("refused")
         ],
         "commands_refused": [p for _t, _d, p in data.of("command") if p.get("outcome") != "ack"],
+        "muscles": {str(ch): channel_name(ch, data.roles()) for ch in sorted(data.roles())},
         "charge_mc": {str(k): round(v, 1) for k, v in data.charge_mc().items()},
         "peak_force_n": {
             str(ch): round(float(v.max()), 1) for ch, (_t, v) in data.force_series().items()
@@ -155,6 +176,17 @@ def title(data: SessionData) -> str:
 
 
 def plot(data: SessionData, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    fig = figure(data)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def figure(data: SessionData) -> Any:
+    """The report's three panels (a matplotlib Figure): intensity, force and
+    fatigue index per muscle, one colour per muscle (the right side dashed),
+    legends beside the panels, an empty panel saying why it is empty."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -164,43 +196,57 @@ def plot(data: SessionData, path: Path) -> None:
 
     def style(ch: int) -> dict[str, Any]:
         role = roles.get(ch, "")
-        out: dict[str, Any] = {"ls": "--" if role.endswith("_r") else "-"}
-        if role in ROLE_COLORS:
-            out["color"] = ROLE_COLORS[role]
-        return out
+        return {"ls": "--" if role.endswith("_r") else "-", "color": channel_color(ch, roles)}
 
-    fig, axes = plt.subplots(3, 1, figsize=(11, 9), sharex=True)
-    for ch, (ts, v) in sorted(data.channel_series("commanded_ma").items()):
+    # Constrained layout makes room for the legends beside the panels.
+    fig, axes = plt.subplots(3, 1, figsize=(12, 9), sharex=True, layout="constrained")
+    commanded = {
+        ch: tv
+        for ch, tv in sorted(data.channel_series("commanded_ma").items())
+        if tv[1].size and float(tv[1].max()) > 0
+    }
+    for ch, (ts, v) in commanded.items():
         axes[0].plot(ts, v, lw=1, label=channel_name(ch, roles), **style(ch))
     axes[0].set_ylabel("commanded (mA)")
-    axes[0].legend(ncol=6, fontsize=8, loc="upper right")
+    if commanded:
+        _legend_outside(axes[0])
+    else:
+        _empty(axes[0], "no stimulation commanded in this session")
     forces = data.force_series()
+    drawn = 0
     for ch, (ts, v) in sorted(forces.items()):
         if v.size and float(v.max()) > 0:
             axes[1].plot(ts, v, lw=1, label=channel_name(ch, roles), **style(ch))
+            drawn += 1
     axes[1].set_ylabel("force (N, bench)")
-    if forces:
-        axes[1].legend(ncol=6, fontsize=8, loc="upper right")
+    if drawn:
+        _legend_outside(axes[1])
+    elif forces:
+        _empty(axes[1], "no force: the bench transducers read 0 N all session")
     else:
-        axes[1].text(0.5, 0.5, "no force transducer on this link", ha="center",
-                     transform=axes[1].transAxes)  # fmt: skip
+        _empty(axes[1], "no force transducer on this link")
     t0: int = data.records[0][0] if data.records else 0
     mw = [(t, p) for t, _d, p in data.of("mwave") if p.get("fatigue_index") is not None]
     for ch in sorted({int(p["channel"]) for _t, p in mw}):
         pts = [((t - t0) / 1e9, p["fatigue_index"]) for t, p in mw if int(p["channel"]) == ch]
-        axes[2].plot([a for a, _ in pts], [b for _, b in pts], lw=1, label=channel_name(ch, roles))
+        xs, ys = [a for a, _ in pts], [b for _, b in pts]
+        axes[2].plot(xs, ys, lw=1, label=channel_name(ch, roles), **style(ch))
     axes[2].set_ylabel("fatigue index (M-wave)")
     axes[2].set_xlabel("session time (s)")
     if mw:
-        axes[2].legend(fontsize=8, loc="upper right")
+        _legend_outside(axes[2])
+    elif data.of("mwave"):
+        _empty(axes[2], "no fatigue index: no valid M-wave in this session")
+    else:
+        _empty(axes[2], "no M-wave: no EMG streamed in this session (fes console --emg CH)")
     for t, _d, p in data.of("event"):
         if p.get("kind") in FAULT_KINDS:
             for ax in axes:
                 ax.axvline((t - t0) / 1e9, color="red", lw=0.6, alpha=0.6)
+    for ax in axes[:2]:
+        ax.margins(y=0.12)  # the top trace clear of the panel's edge
     fig.suptitle(title(data))
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    return fig
 
 
 def _table(head: list[str], items: list[list[object]]) -> str:
@@ -222,8 +268,13 @@ def _facts(items: list[tuple[str, object]]) -> str:
 
 
 def render_html(s: dict[str, Any]) -> str:
-    charge = ", ".join(f"ch{k} {v} mC" for k, v in s["charge_mc"].items()) or "—"
-    peak = ", ".join(f"ch{k} {v:.0f} N" for k, v in s.get("peak_force_n", {}).items()) or "—"
+    muscles = s.get("muscles", {})
+
+    def name(k: str) -> str:
+        return str(muscles.get(k, f"channel {k}"))
+
+    charge = ", ".join(f"{name(k)} {v} mC" for k, v in s["charge_mc"].items()) or "—"
+    peak = ", ".join(f"{name(k)} {v:.0f} N" for k, v in s.get("peak_force_n", {}).items()) or "—"
     if s["ended_cleanly"]:
         ended = s.get("ended") or "cleanly"
         if s.get("end_reason"):

@@ -167,3 +167,40 @@ def test_the_report_compares_each_forecast_with_what_happened(tmp_path: Path) ->
     rows = forecasts(load_session(db2, 1))
     assert rows and all(not r["lost"] and r["error_s"] is None for r in rows)
     assert all(r["forecast_s"] >= r["happened_s"] for r in rows)
+
+
+def test_the_figure_names_muscles_colours_each_and_keeps_legends_off_the_traces(
+    tmp_path: Path,
+) -> None:
+    """Issue 29, item 8: legends beside the panels, never over the traces;
+    a colour of its own per muscle; muscle names, not ch1…ch6; a panel with
+    nothing to draw says why."""
+    import matplotlib.pyplot as plt
+
+    from stimulator.report import figure
+
+    db = tmp_path / "s.sqlite"
+    _session(db, force_in_telemetry=True)
+    data = load_session(db, 1)
+    fig = figure(data)
+    try:
+        fig.canvas.draw()
+        renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+        intensity, force, fatigue = fig.axes[:3]
+        for ax in (intensity, force):
+            legend = ax.get_legend()
+            assert legend is not None
+            assert legend.get_window_extent(renderer).x0 >= ax.get_window_extent(renderer).x1
+            labels = [t.get_text() for t in legend.get_texts()]
+            assert labels[:2] == ["quad L (ch 1)", "quad R (ch 2)"], labels
+            assert not any(label.startswith("ch") for label in labels)
+        traces = [ln for ln in intensity.get_lines() if not str(ln.get_label()).startswith("_")]
+        colours = [ln.get_color() for ln in traces]  # not the stops' red markers
+        assert len(set(colours)) == len(colours) == 2, colours  # the muscles stimulated
+        texts = [t.get_text() for t in fatigue.texts]
+        assert any("no M-wave" in t for t in texts), texts
+    finally:
+        plt.close(fig)
+    s = summary(data)
+    assert s["muscles"]["1"] == "quad L (ch 1)"
+    assert "quad L (ch 1) " in render_html(s)
