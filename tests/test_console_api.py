@@ -190,6 +190,33 @@ def test_disarm_while_standing_is_refused_then_the_estop_zeroes_everything(live:
     assert all(v == 0 for v in tele["commanded_ma"].values())
 
 
+def test_after_a_stop_a_standing_patient_is_to_be_checked_and_run_says_reset_first(
+    live: Live,
+) -> None:
+    """Issue 29, item 8: a STOP while he stood asks the clinician to check
+    him; the run button during the latch says what to do ("e-stop latched:
+    reset first"), not "not armed"; after Reset the loop's own word again."""
+    client, state = live
+    client.post("/api/reset", json={})
+    wait_for(state, lambda t: t["device_state"] == "DISARMED" and not t["latched"])
+    arm(client, state)
+    assert client.post("/api/press", json={"handle": "right", "control": "run"}).status_code == 200
+    wait_for(state, lambda t: t["state"] == "STANCE")
+    assert client.post("/api/estop", json={}).status_code == 200
+    assert any(
+        "was standing (STANCE) at the STOP: check him now" in e.get("detail", "")
+        and e["kind"] == "fault"
+        for e in state.events
+    )
+    wait_for(state, lambda t: t["state"] == "STANDBY" and t["device_state"] == "ESTOP")
+    r = client.post("/api/press", json={"handle": "right", "control": "run"})
+    assert r.status_code == 409 and r.json()["error"].startswith("e-stop latched: reset first")
+    assert any("run button: e-stop latched: reset first" in e["detail"] for e in state.events)
+    client.post("/api/reset", json={})
+    wait_for(state, lambda t: t["device_state"] == "DISARMED" and not t["latched"])
+    assert client.post("/api/press", json={"handle": "right", "control": "run"}).status_code == 200
+
+
 def test_bad_requests_are_refused_with_the_reason(live: Live) -> None:
     client, _state = live
     assert client.post("/api/press", json={"handle": "up", "control": "run"}).status_code == 422

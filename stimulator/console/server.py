@@ -32,6 +32,7 @@ from starlette.routing import Route
 
 from control.ipc_commands import CONTROLS, Arm, Command, Disarm, Press, Reset, SetCeiling
 from hal.config_loader import ConfigError
+from hal.events import EventKind
 from hal.os_priority import fifo
 from hal.protocol import Control, Handle
 from stimulator.console.state import ConsoleState, Subscriber
@@ -206,6 +207,11 @@ def create_app(state: ConsoleState, token: str, port: Callable[[], int]) -> ASGI
             return _error(f"press: handle {handle!r} / control {control!r} not known")
         if not isinstance(hold, int | float) or not 0 < hold <= 10:
             return _error(f"press: hold_s {hold!r} (allowed: >0-10 s)")
+        latch = state.latch_refusal() if control == "run" else None
+        if latch is not None:
+            # The loop would say "not armed": true, but not what to do.
+            state.console_event(f"{handle} run button: {latch}", event_kind=EventKind.REFUSED)
+            return _error(latch, 409)
         if state.command(
             Press(Handle[handle.upper()], Control[control.upper()], float(hold), pressed_ns)
         ):

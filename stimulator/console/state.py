@@ -36,6 +36,7 @@ from hal.profile import HardwareProfile
 from stimulator.console.calibration_jobs import CalibrationJobs
 from stimulator.console.device_freshness import wall_of
 from stimulator.console.device_process import BenchTail, DeviceProcess, DeviceStartError
+from stimulator.console.fatigue_watch import FatigueWatch
 from stimulator.console.loop_process import LoopProcess, Message
 from stimulator.console.profile_store import ProfileStore, progress_csv, progress_data
 from stimulator.console.view_cache import ViewCache
@@ -69,6 +70,19 @@ LIVE_KINDS = (
     "session_end",
     "done",
 )
+
+
+def _roles(ready: Message) -> dict[int, str]:
+    channels = ready.get("channels") or {}
+    return {int(ch): str(c.get("role", "")) for ch, c in channels.items()}
+
+
+def _tolerate_quietly(what: str, fn: Callable[..., Any], *args: Any) -> None:
+    """``fn(*args)``; a failure is logged: advice never stops the record."""
+    try:
+        fn(*args)
+    except Exception:
+        log.exception("%s failed", what)
 
 
 def _tolerate(what: str, fn: Callable[..., Any], *args: Any) -> Any:
@@ -137,6 +151,12 @@ class ConsoleState:
     last_stop: StopOutcome | None = None
     _pending: list[Message] | None = field(default_factory=list)
     _ended: str | None = None
+    _fatigue: FatigueWatch | None = None
+    _bench_force_n: dict[int, float] = field(default_factory=dict)
+    # When the session began and the present stance did (wall clock): the
+    # page's session and standing timers.
+    started_wall_s: float = field(default_factory=time.time)
+    standing_since_wall_s: float | None = None
     subscribers: list[Subscriber] = field(default_factory=list)
     _lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -256,8 +276,33 @@ class ConsoleState:
             # arms it here, explicitly, when the patient is ready to stand.
             self.command(Disarm())
             self.console_event("stimulator disarmed: press Arm when the patient is ready to stand")
+        if kind == "ready":
+            self._fatigue = FatigueWatch(_roles(msg))
+        elif kind in ("telemetry", "bench"):
+            _tolerate_quietly("watching for fatigue", self._watch, kind, msg)
         if kind in LIVE_KINDS:
             self.publish(msg)
+
+    def _watch(self, kind: str, msg: Message) -> None:
+        """The standing timer and the fatigue rule (fatigue_watch), from the
+        loop's telemetry and the bench's forces."""
+        forces = msg.get("force_n") or {}
+        if kind == "bench":
+            self._bench_force_n = {int(ch): float(v) for ch, v in forces.items()}
+            return
+        state = msg.get("state")
+        standing = state not in (None, "STANDBY") and not msg.get("latched")
+        if not standing:
+            self.standing_since_wall_s = None
+        elif self.standing_since_wall_s is None:
+            self.standing_since_wall_s = float(msg["t_wall_s"])
+        judged = standing and state != "SIT_DOWN" and bool(msg.get("device_alive"))
+        force_n = {int(ch): float(v) for ch, v in forces.items()} or self._bench_force_n
+        commanded = {int(ch): float(v) for ch, v in (msg.get("commanded_ma") or {}).items()}
+        if self._fatigue is None:
+            return
+        for warning in self._fatigue.observe(time.monotonic(), judged, force_n, commanded):
+            self.console_event(warning.words(), event_kind=EventKind.CONTROLLER)
 
     def _record(self, msg: Message) -> None:
         # The record first: a console that dies after this line still kept it.
@@ -289,6 +334,7 @@ class ConsoleState:
         t0 = time.monotonic_ns()
         loop, device = self.loop, self.device
         told: list[bool] = []
+        standing = self.view.standing_state()  # before the stop: who was standing
 
         def tell_loop() -> None:
             told.append(loop is not None and loop.send(Estop()))
@@ -347,6 +393,13 @@ class ConsoleState:
         self.last_stop = outcome
         kind = EventKind.CONSOLE if outcome.confirmed else EventKind.FAULT
         self.console_event(outcome.detail, event_kind=kind, stop={**outcome.page(), **record})
+        if standing is not None:
+            # A stop cuts the quadriceps: a standing patient falls unless held.
+            self.console_event(
+                f"the patient was standing ({standing}) at the STOP: check him now "
+                "(held by the walker and the staff, or on the floor?)",
+                event_kind=EventKind.FAULT,
+            )
         return outcome
 
     def _await_device_estop(self, t0_ns: int, loop: LoopProcess | None) -> bool:
@@ -365,6 +418,17 @@ class ConsoleState:
             if deadline.expired or loop is None or loop.ended.is_set():
                 return False
             time.sleep(TELEMETRY_POLL_S)
+
+    def latch_refusal(self) -> str | None:
+        """Why the run button cannot stand the patient now because of an
+        emergency stop (None: no stop is latched): the stop is reset first,
+        then the device armed."""
+        latest = self.view.latest_telemetry()
+        if latest is None or latest.get("state") != "STANDBY":
+            return None  # a press that may sit him down always reaches the loop
+        if latest.get("device_state") == "ESTOP" or latest.get("latched"):
+            return "e-stop latched: reset first (Reset stop, then Arm)"
+        return None
 
     def request_loop_status(self, timeout_s: float = 2.0) -> Message | None:
         """The loop's own status (state, steps, lateness statistics), fresh."""
@@ -533,6 +597,9 @@ class ConsoleState:
                 "last_stop": None if self.last_stop is None else self.last_stop.page(),
                 "session_over": self._ended,
                 "patient_file": self.config.patient.name,
+                "device_kind": "rehastim2" if self.hardware.rehastim2 is not None else "fes",
+                "started_wall_s": self.started_wall_s,
+                "standing_since_wall_s": self.standing_since_wall_s,
                 **self.view.page_view(),
                 "calibration": dict(self.calibrations.status),
                 "hardware": {
