@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
-from stimulator.console.fatigue_watch import FALL_FRACTION, WINDOW_S, FatigueWatch
+from stimulator.console.fatigue_watch import (
+    FALL_FRACTION,
+    WINDOW_S,
+    FatigueWarning,
+    FatigueWatch,
+)
 
 ROLES = {1: "quad_l", 2: "quad_r", 3: "peroneal_l"}
 
 
-def _walk(watch: FatigueWatch, forces: list[float], current_ma: float = 160.0, dt_s: float = 1.0):
-    warnings = []
+def _walk(
+    watch: FatigueWatch, forces: list[float], current_ma: float = 160.0, dt_s: float = 1.0
+) -> list[FatigueWarning]:
+    warnings: list[FatigueWarning] = []
     for i, f in enumerate(forces):
         warnings += watch.observe(
             i * dt_s, True, {1: f, 2: 400.0, 3: f}, {1: current_ma, 2: 160.0, 3: current_ma}

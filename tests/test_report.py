@@ -185,7 +185,7 @@ def test_the_figure_names_muscles_colours_each_and_keeps_legends_off_the_traces(
     fig = figure(data)
     try:
         fig.canvas.draw()
-        renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+        renderer = fig.canvas.get_renderer()
         intensity, force, fatigue = fig.axes[:3]
         for ax in (intensity, force):
             legend = ax.get_legend()
