@@ -12,6 +12,7 @@ import re
 import shutil
 import signal
 import subprocess
+import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -150,6 +151,16 @@ def test_each_muscle_by_name_with_numbers_ceilings_sides_and_time_axis(
         assert row(page, ch, "ceiling") == 220.0
         assert row(page, ch, "force") > 100, "the bench transducer"
     assert row(page, 3, "commanded") == 0.0 and row(page, 3, "ceiling") == 120.0
+    # Issue 29, item 8: per channel its pulse width, frequency and dose; the
+    # session and standing timers; the M-wave heading in mV as shown.
+    assert row(page, 1, "pulse_width") == 300.0 and row(page, 1, "frequency") == 20.0
+    dose = page.locator("#ch-row-1 [data-field='dose']").inner_text()
+    assert dose == "48.0 / 12.4", dose  # 160 mA × 300 µs; 160 mA × sqrt(300 µs × 20 Hz)
+    expect(page.locator("#session-timer")).to_have_text(re.compile(r"^\d+:\d\d$"))
+    expect(page.locator("#standing-timer")).to_have_text(re.compile(r"^\d+:\d\d$"))
+    expect(page.locator("h2", has_text="M-wave")).to_contain_text("(mV)", use_inner_text=True)
+    assert page.locator("#battery-box").is_visible()
+    expect(page.locator("#device-banner")).to_be_hidden()
     legend = page.locator("#legend-ma-left").inner_text()
     for text in ("quad L commanded", "quad L device-reported", "quad L ceiling 220 mA"):
         assert text in legend
@@ -254,9 +265,24 @@ def test_stop_esc_reset_and_styles(page_and_console: PageAndConsole) -> None:
     r, g, _b = (int(v) for v in note_color[note_color.index("(") + 1 : -1].split(",")[:3])
     assert not (r > 200 and g < 120), f"a note is not red: {note_color}"
     shot(page, "console-after-estop.png")
+    # Issue 29, item 8: he was standing at the STOP: check him; the run
+    # button says what to do during the latch, not "not armed".
+    expect(page.locator("#log .fault", has_text="at the STOP: check him now")).to_have_count(1)
+    expect(page.locator("#arm-hint")).to_contain_text("e-stop latched: reset first")
+    run = page.locator("[data-press='right:run']")
+    expect(run).to_contain_text("e-stop latched: reset first", timeout=5_000)
+    page.keyboard.press("u")
+    expect(page.locator("#action-error")).to_contain_text("e-stop latched: reset first")
+    expect(page.locator("#log .warning", has_text="e-stop latched: reset first")).to_have_count(1)
+    # event times are clock times
+    expect(page.locator("#log div", has_text="check him now").first).to_contain_text(
+        re.compile(r"^\S*\s*\d\d:\d\d:\d\d ")
+    )
+    shot(page, "console-estop-latched.png")
     # reset leaves the device disarmed: standing is refused until Arm
     page.get_by_role("button", name="Reset stop").click()
     expect(page.locator("#device")).to_have_attribute("data-state", "DISARMED", timeout=5_000)
+    expect(run).to_contain_text("Stand / sit")
     page.wait_for_timeout(500)
     # The device's status sent before the reset still says ESTOP: the loop
     # takes it for old news, not a new stop (it once latched again here).
@@ -432,3 +458,51 @@ def test_the_standing_controller_panel_shows_target_capacity_margin_and_time_lef
             shot(page, "console-standing-controller.png")
         finally:
             browser.close()
+
+
+def test_a_rehastim2_says_it_has_no_fallback_and_shows_no_battery(tmp_path: Path) -> None:
+    """Issue 29, item 8: on a RehaStim 2 (its emulator) the page says, above
+    everything, that the device has no fallback on link loss, and shows no
+    battery (the device reports none)."""
+    configs = ROOT / "configs"
+    emulator = subprocess.Popen(
+        [sys.executable, "-m", "stimulator.cli", "device", "--rehastim2", "pty"],
+        stdout=subprocess.PIPE, text=True, cwd=tmp_path, start_new_session=True,
+    )  # fmt: skip
+    try:
+        assert emulator.stdout is not None
+        address = emulator.stdout.readline().split()[1]
+        with (
+            console(
+                tmp_path,
+                "--link",
+                address,
+                "--hardware",
+                str(configs / "hardware" / "rehastim2.yaml"),
+                "--patient",
+                str(configs / "patients" / "demo-patient-rehastim2.yaml"),
+                "--allow-no-fallback",
+                "--emg",
+                "",
+            ) as c,  # fmt: skip
+            sync_playwright() as p,
+        ):
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=LAUNCH_ARGS)
+            try:
+                page = browser.new_page(viewport={"width": 1700, "height": 1150})
+                page.goto(c.url)
+                page.wait_for_function("window.__fes && window.__fes.telemetry > 3", timeout=30_000)
+                banner = page.locator("#device-banner")
+                expect(banner).to_be_visible()
+                expect(banner).to_contain_text("RehaStim 2: no device fallback on link loss")
+                expect(page.locator("#battery-box")).to_be_hidden()
+                assert page.evaluate("FALLBACK_WORDS()").startswith("a RehaStim 2 has NO fallback")
+            finally:
+                browser.close()
+    finally:
+        emulator.send_signal(signal.SIGTERM)
+        try:
+            emulator.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            emulator.kill()
+            emulator.wait()

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import time
+from pathlib import Path
+
 from stimulator.console.fatigue_watch import (
     FALL_FRACTION,
     WINDOW_S,
     FatigueWarning,
     FatigueWatch,
 )
+from stimulator.console.state import ConsoleConfig, ConsoleState
 
 ROLES = {1: "quad_l", 2: "quad_r", 3: "peroneal_l"}
 
@@ -54,3 +58,48 @@ def test_sitting_down_is_not_fatigue_and_clears_the_history() -> None:
     assert watch.observe(5.0, False, {1: 0.0}, {1: 0.0}) == []  # the sit-down
     assert watch.observe(60.0, True, {1: 200.0}, {1: 160.0}) == []  # a new stance
     assert WINDOW_S == 120.0
+
+
+def test_the_console_warns_from_the_loops_telemetry(tmp_path: Path) -> None:
+    """The rule fed by the console from the loop's messages (no loop here:
+    the messages are the loop's, as JSON gives them, channel keys strings);
+    the warning is a controller event in the page's log; a sit-down clears."""
+    from hal.configs import CONFIGS_DIR
+
+    state = ConsoleState(
+        ConsoleConfig(
+            link="",
+            hardware=CONFIGS_DIR / "hardware" / "mizrahi-6ch.yaml",
+            patient=CONFIGS_DIR / "patients" / "demo-patient.yaml",
+            program=CONFIGS_DIR / "programs" / "standard-walk.yaml",
+            db=tmp_path / "s.sqlite",
+            patients_dir=tmp_path,
+        ),
+        say=lambda _text: None,
+    )
+    state.on_loop_message({"type": "ready", "channels": {"1": {"role": "quad_l"}}})
+    now_ns = time.monotonic_ns()
+
+    def tele(force_n: float, state_name: str = "STANCE") -> None:
+        state.on_loop_message(
+            {
+                "type": "telemetry",
+                "t_host_ns": now_ns,
+                "state": state_name,
+                "latched": False,
+                "device_alive": True,
+                "commanded_ma": {"1": 160.0},
+                "force_n": {"1": force_n},
+            }
+        )
+
+    tele(430.0)
+    assert not [e for e in state.events if "fatigue" in str(e.get("detail"))]
+    tele(150.0)  # a fall of 65 % in well under 2 min
+    warned = [e for e in state.events if "fatigue" in str(e.get("detail"))]
+    assert len(warned) == 1 and warned[0]["kind"] == "controller", warned
+    assert "430 → 150 N" in warned[0]["detail"]
+    assert state.snapshot()["standing_since_wall_s"] is not None
+    tele(0.0, "STANDBY")
+    assert state.snapshot()["standing_since_wall_s"] is None
+    state.recorder.close()
