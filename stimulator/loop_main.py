@@ -395,16 +395,27 @@ def _leave(stim: AnyStimulator, loop: HostLoop) -> str:
     its sit-down and is disarmed; standing (a stop asked for while he
     stands), the device's own fallback takes him (hold, then a controlled
     sit-down): the host never just goes quiet."""
+    # The record never claims what the device did not confirm: a device that
+    # stopped answering may still be stimulating a standing patient.
+    lost = "device lost: no sit-down or disarm confirmed by the device; check the patient"
     if loop.state is not WalkerState.STANDBY:
+        alive = stim.device_view().alive
         stim.hand_over()
-        return "handed over to the device's fallback while standing"
+        return "handed over to the device's fallback while standing" if alive else lost
 
-    # The device finishes a sit-down at its own rate before it is seated.
+    # The device finishes a sit-down at its own rate before it is seated; a
+    # device silent for a moment (a loaded machine) may still answer in time.
     def seated() -> bool:
         view = stim.device_view()
-        return view.phase in (None, Phase.STANDBY) or view.state is not DeviceState.ARMED
+        return view.alive and (
+            view.phase in (None, Phase.STANDBY) or view.state is not DeviceState.ARMED
+        )
 
-    wait_until(seated, loop.program.limits.min_sit_down_s + 1.0, 0.02)
+    if not wait_until(seated, loop.program.limits.min_sit_down_s + 1.0, 0.02):
+        view = stim.device_view()
+        if not view.alive:
+            return lost
+        return f"sit-down not confirmed (device phase {view.phase}); check the patient"
     try:
         stim.disarm()
     except LinkError as exc:
