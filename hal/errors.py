@@ -117,5 +117,10 @@ class CommandTimeout(CommandError):
     (the caller must treat the device state as unknown, not as unchanged)."""
 
 
+class NotPaired(LinkError):
+    """This host holds no pairing key for the device, or the device refused
+    the one it holds (protocol 3): ``fes pair --link ADDR`` pairs them."""
+
+
 class DeviceLost(LinkError):
     """No valid device status within the heartbeat timeout."""

@@ -1,4 +1,4 @@
-"""The host end of a protocol-2 link session: the challenge handshake, commands
+"""The host end of a protocol-3 link session: the challenge handshake, commands
 bound to the session with a bounded wait for the ack and bounded retries, the
 host heartbeat, device-loss detection from the device's periodic status, and
 dispatch of telemetry.
@@ -6,7 +6,8 @@ dispatch of telemetry.
 Session: ``connect`` sends Connect (session-less), takes the device's
 single-use challenge and opens the session with SessionOpen sealed for it;
 from then on every command and heartbeat is bound to the session
-(``hal.e2e``). A device that ends the session (our heartbeat timed out, it
+(``hal.e2e``) and followed by its Authenticator, the AES-CMAC tag under the
+session key derived from the pairing key (``hal.auth``). A device that ends the session (our heartbeat timed out, it
 reset) says so by sending its status session-less: ``session_lost`` is set
 and the listeners are told; a new ``connect`` opens a new session.
 
@@ -38,10 +39,18 @@ from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
+from hal.auth import (
+    STREAM_COMMANDS,
+    STREAM_HEARTBEATS,
+    SessionKey,
+    check_key,
+    new_host_nonce,
+    split_nonce,
+)
 from hal.catalog import Decoded, load_catalog
 from hal.deadline import wait_until
 from hal.e2e import Freshness, seal
-from hal.errors import CommandRejected, CommandTimeout
+from hal.errors import CommandRejected, CommandTimeout, NotPaired
 from hal.guard_log import GuardLog
 from hal.link_clock import NsClock, wait_event
 from hal.link_verifier import Accepted, Dropped, LinkVerifier, ReceiveView
@@ -123,8 +132,13 @@ class HostLink:
         transport: FrameTransport,
         timing: LinkTiming | None = None,
         clock: NsClock = time.monotonic_ns,
+        pairing_key: bytes | None = None,
     ) -> None:
+        """``pairing_key``: the key this host shares with the device (None:
+        not paired, ``connect`` raises NotPaired)."""
         self.transport = transport
+        self.pairing_key = check_key(pairing_key) if pairing_key is not None else None
+        self._session_key: SessionKey | None = None
         self.catalog = load_catalog()
         self.counters = transport.counters
         self._listener_guard = GuardLog(log, "a link listener")
@@ -197,24 +211,39 @@ class HostLink:
         it. Raises CommandRejected (e.g. NOT_OWNER: another host's session is
         live; BAD_VALUE/protocol_version: the device speaks another version)
         or CommandTimeout."""
+        if self.pairing_key is None:
+            raise NotPaired(
+                f"this host is not paired with the device on {self.transport.description}"
+            )
         with self._cmd_lock:
-            challenge = self._hello()
+            nonce = new_host_nonce()
+            challenge, nonce = self._hello(nonce)
             session = Freshness(challenge)
-            signals = {"challenge": challenge, "protocol_version": PROTOCOL_VERSION}
+            key = SessionKey.derive(self.pairing_key, challenge, nonce)
+            signals = {"host_nonce_hi": split_nonce(nonce)[1]}
             # The device's ack is sealed for the session it opens: check
             # frames against it while it is being opened.
             with self._lock:
                 self._verifier.begin_opening(challenge)
             try:
                 ack = self._exchange_sealed(
-                    "SessionOpen", signals, 1 + self.timing.max_retries, 1, session
+                    "SessionOpen", signals, 1 + self.timing.max_retries, 1, session, key=key
                 )
+            except CommandRejected as exc:
+                with self._lock:
+                    self._verifier.end_opening()
+                if exc.code is NackCode.NOT_PAIRED:
+                    raise NotPaired(
+                        f"the device on {self.transport.description} refused this host's "
+                        "pairing key (not paired with it, or re-keyed since)"
+                    ) from exc
+                raise
             except BaseException:
                 with self._lock:
                     self._verifier.end_opening()
                 raise
             with self._lock:
-                self._open(session)
+                self._open(session, key=key)
         self._tell_session(True)
         return ack
 
@@ -223,35 +252,43 @@ class HostLink:
         session_id: int,
         started_ns: int | None = None,
         positions: Mapping[int, int] | None = None,
+        key: SessionKey | None = None,
     ) -> None:
         """Bench and test hook: take a session opened by other means (a test
         that drove the handshake itself, a replayed capture) as this link's,
         as ``connect`` does once the device acked SessionOpen. ``started_ns``:
         when it opened (the link's clock; the catch-up's bound counts from
         it); ``positions``: frame id -> the freshness each device stream was
-        last heard at. No listener is told."""
+        last heard at. No listener is told. ``key``: the session key (the
+        bench's tagged commands)."""
         with self._lock:
-            self._open(Freshness(session_id), started_ns, positions)
+            self._open(Freshness(session_id), started_ns, positions, key)
 
     def _open(
         self,
         session: Freshness,
         started_ns: int | None = None,
         positions: Mapping[int, int] | None = None,
+        key: SessionKey | None = None,
     ) -> None:
         """Under the lock: the session this end seals for and reads for, at once."""
         assert session.session_id is not None
+        self._session_key = key
         started = self._clock() if started_ns is None else started_ns
         self._verifier.open_session(session.session_id, started, positions)
         self._tx_session, self.session_id, self.session_lost = session, session.session_id, False
 
-    def _hello(self) -> int:
-        """Connect until the device answers with a challenge for our nonce."""
+    def _hello(self, nonce: int) -> tuple[int, int]:
+        """Connect until the device answers with a challenge for our nonce
+        (its low 16 bits travel in Connect; each retry draws them afresh,
+        so the nonce the key is derived from is the answered one's)."""
         attempts = 1 + self.timing.max_retries
         for attempt in range(attempts):
             if attempt:
                 self.counters.bump("retries")
-            wait = _ChallengeWait(secrets.randbelow(1 << 16), threading.Event())
+            if attempt:
+                nonce = (nonce & ~0xFFFF) | secrets.randbelow(1 << 16)
+            wait = _ChallengeWait(split_nonce(nonce)[0], threading.Event())
             frame_id, packed = self.catalog.pack(
                 "Connect", {"host_nonce": wait.nonce, "protocol_version": PROTOCOL_VERSION}
             )
@@ -265,7 +302,7 @@ class HostLink:
             # A challenge for our nonce wins over a refusal: on a shared bus
             # another node's refused Connect may carry our counter byte too.
             if answered and wait.challenge is not None:
-                return wait.challenge
+                return wait.challenge, nonce
             if wait.refusal is not None:
                 raise _rejection("Connect", wait.refusal, None)
         self.counters.bump("ack_timeouts")
@@ -289,7 +326,7 @@ class HostLink:
     def _end_session(self) -> None:
         """Under the lock: no session to seal for or read for."""
         self._verifier.end_session()
-        self._tx_session, self.session_id = None, None
+        self._tx_session, self.session_id, self._session_key = None, None, None
 
     def abandon(self) -> None:
         """Stop and close without telling the device: what a host that dies
@@ -406,9 +443,16 @@ class HostLink:
         copies: int,
         session: Freshness | None,
         strict: bool = True,
+        key: SessionKey | None = None,
     ) -> Decoded:
         frame_id, data, counter = self._seal_command(name, signals, session, strict)
         frames = [(frame_id, data)] * copies
+        key = key if key is not None else self._session_key
+        if name != "EmergencyStop" and session is not None and key is not None:
+            # The device uses a bound frame only once its tag verifies: a
+            # retry re-sends both, identical.
+            tagged = self.authenticator(frame_id, data, STREAM_COMMANDS, counter, key)
+            frames = [(frame_id, data), tagged] * copies
         if name == "EmergencyStop" and session is not None:
             # Every other copy session-less: the device honours that one from
             # anyone, so the stop still lands when the device has already
@@ -424,6 +468,17 @@ class HostLink:
             raise
         self._tell(name, signals, counter, sent_ns, ack)
         return ack
+
+    def authenticator(
+        self, frame_id: int, data: bytes, stream: int, freshness: int, key: SessionKey
+    ) -> tuple[int, bytes]:
+        """The Authenticator frame for one bound frame: its id, its counter
+        byte and the tag over it at its full freshness (hal/auth.py)."""
+        auth_id, packed = self.catalog.pack(
+            "Authenticator",
+            {"tagged_id": frame_id, "tag": key.tag(frame_id, data, stream, freshness)},
+        )
+        return auth_id, seal(auth_id, packed, data[1])
 
     def _send_frame(self, frame: tuple[int, bytes]) -> None:
         try:
@@ -525,8 +580,12 @@ class HostLink:
             "HostHeartbeat", {"host_time_ms": (now // 1_000_000) & 0xFFFFFFFF}
         )
         with self._lock:
+            freshness = session.peek_tx(HEARTBEAT_STREAM)
             data = session.seal(frame_id, packed, HEARTBEAT_STREAM)
+            key = self._session_key
         self._send_frame((frame_id, data))
+        if key is not None:
+            self._send_frame(self.authenticator(frame_id, data, STREAM_HEARTBEATS, freshness, key))
         if self._last_hb_sent_ns is not None:
             self.heartbeat_intervals_ns.append(now - self._last_hb_sent_ns)
         self._last_hb_sent_ns = now

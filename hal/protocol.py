@@ -1,4 +1,4 @@
-"""Named values of the link protocol (version 2). The DBC's VAL_ tables are the
+"""Named values of the link protocol (version 3). The DBC's VAL_ tables are the
 source; ``tests/test_catalog.py`` fails if these enums and the DBC ever disagree."""
 
 from __future__ import annotations
@@ -6,7 +6,7 @@ from __future__ import annotations
 from enum import IntEnum
 from typing import Literal
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 CHANNEL_MIN = 1
 RESET_CONFIRM = 0x5A  # ResetEmergencyStop.confirm: a lone bit flip cannot reset a latch
 
@@ -31,6 +31,7 @@ class NackCode(IntEnum):
     STORE_ERROR = 16
     LOCAL_MODE = 17
     BATTERY = 18
+    NOT_PAIRED = 19  # the device holds no key, or not this host's
 
 
 class NackField(IntEnum):
@@ -78,6 +79,7 @@ class NackField(IntEnum):
     MODE = 39
     DOUBLE_STANCE = 40
     SWING_SHARE = 41
+    PAIRING = 42
 
 
 class DeviceState(IntEnum):
@@ -305,9 +307,11 @@ COMMANDS = frozenset(
         "SelectProgram",
         "ListSlots",
         "EmergencyStop",
+        "Pair",
     }
 )
-HOST_TO_DEVICE = COMMANDS | {"HostHeartbeat"}
+# Authenticator carries the tag of the bound frame before it: not a command.
+HOST_TO_DEVICE = COMMANDS | {"HostHeartbeat", "Authenticator"}
 DEVICE_TO_HOST = frozenset(
     {
         "CommandAck",

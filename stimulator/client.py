@@ -27,7 +27,7 @@ from hal.deadline import Deadline
 from hal.device_time import DeviceTimeUnwrapper
 from hal.emg_link import LinkEmgAssembler, LinkKind, stream_problem, suppressor_problem
 from hal.enums import member_or_none
-from hal.errors import CommandRejected, DeviceLost
+from hal.errors import CommandRejected, DeviceLost, NotPaired
 from hal.guard_log import GuardLog
 from hal.host_link import HostLink, LinkTiming
 from hal.link import LinkSettings, open_transport
@@ -58,6 +58,7 @@ from stimulator.limits import (
     check_channel_number,
     check_setting,
 )
+from stimulator.pairing_store import load_key
 from stimulator.stimulator_base import ChannelReport as ChannelReport  # re-exported
 from stimulator.stimulator_base import PulseEvent as PulseEvent
 from stimulator.stimulator_base import Stimulator
@@ -171,10 +172,19 @@ class StimulatorClient(Stimulator):
         hardware: HardwareProfile | None = None,
         electrode_areas_cm2: Mapping[int, float] | None = None,
         alive_timeout_s: float = 2.0,
+        pairing_key: bytes | None = None,
     ) -> StimulatorClient:
+        """``pairing_key``: None, the key this host's data folder holds for
+        ``address`` (stimulator/pairing_store.py); none there: NotPaired."""
         hardware = hardware or default_hardware_profile()
+        key = pairing_key if pairing_key is not None else load_key(address)
+        if key is None:
+            raise NotPaired(
+                f"this host is not paired with the device at {address}: "
+                f"press its pairing button and run fes pair --link {address}"
+            )
         transport = open_transport(address, settings_from_profile(hardware))
-        link = HostLink(transport, timing_from_profile(hardware))
+        link = HostLink(transport, timing_from_profile(hardware), pairing_key=key)
         client = cls(link, hardware, electrode_areas_cm2)
         try:
             link.start(connect=False)

@@ -1,10 +1,22 @@
-"""Drive the firmware deterministically with real frames, as a protocol-2 host
-would (or a buggy or hostile one: every frame can also be built by hand)."""
+"""Drive the firmware deterministically with real frames, as a protocol-3 host
+would (or a buggy or hostile one: every frame can also be built by hand).
+
+A frame ``frame`` seals for a session whose key the driver holds is
+remembered with its tag: ``send`` follows it with its Authenticator, as a
+host does (and as a replayer that recorded both would). Frames built by
+hand, or for a session the driver has no key of, go alone."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping
 
+from hal.auth import (
+    STREAM_COMMANDS,
+    STREAM_HEARTBEATS,
+    VIRTUAL_DEVICE_KEY,
+    SessionKey,
+    join_nonce,
+)
 from hal.catalog import Decoded, load_catalog
 from hal.crc import crc32c
 from hal.e2e import Freshness, seal
@@ -29,6 +41,9 @@ class Driver:
         self.sessionless = Freshness()
         self.sent: list[Tx] = []
         self.last_ack: Mapping[str, float | int] = {}
+        self.pairing_key = VIRTUAL_DEVICE_KEY
+        self.keys: dict[int, SessionKey] = {}  # session id -> its key
+        self.tags: dict[Frame, Frame] = {}  # a sealed frame -> its Authenticator
 
     # -------------------------------------------------------------- frames
     def frame(
@@ -49,10 +64,34 @@ class Driver:
         if name == "EmergencyStop":
             return fid, seal(fid, packed, freshness or 0, fresh.session_id)
         counter = fresh.next_tx(stream) if freshness is None else freshness
-        return fid, seal(fid, packed, counter, fresh.session_id)
+        frame = fid, seal(fid, packed, counter, fresh.session_id)
+        key = self.keys.get(fresh.session_id or 0)
+        if key is not None:
+            tag_stream = STREAM_HEARTBEATS if stream == "heartbeats" else STREAM_COMMANDS
+            self.tags[frame] = self.authenticator(frame, key.tag(*frame, tag_stream, counter))
+        return frame
 
-    def send(self, frame: Frame) -> list[Tx]:
+    def raw(self, frame_id: int, packed: bytes) -> Frame:
+        """Any payload sealed as our session's next command, with its tag
+        (an id the catalog does not know, say)."""
+        assert self.session is not None and self.session.session_id is not None
+        counter = self.session.next_tx("commands")
+        frame = frame_id, seal(frame_id, packed, counter, self.session.session_id)
+        key = self.keys[self.session.session_id]
+        self.tags[frame] = self.authenticator(frame, key.tag(*frame, STREAM_COMMANDS, counter))
+        return frame
+
+    def authenticator(self, frame: Frame, tag: int) -> Frame:
+        fid, packed = self.catalog.pack("Authenticator", {"tagged_id": frame[0], "tag": tag})
+        return fid, seal(fid, packed, frame[1][1])
+
+    def send(self, frame: Frame, tagged: bool = True) -> list[Tx]:
+        """The frame, and its Authenticator if the driver sealed it for a
+        session it holds the key of (``tagged`` False: the frame alone)."""
         out = self.fw.receive_frame(frame[0], frame[1], self.now_us)
+        auth = self.tags.get(frame) if tagged else None
+        if auth is not None:
+            out = out + self.fw.receive_frame(auth[0], auth[1], self.now_us)
         self.sent.extend(out)
         return out
 
@@ -79,7 +118,7 @@ class Driver:
         return int(self.last_ack.get("detail_channel", 0))
 
     # ------------------------------------------------------------- session
-    def open_session(self, nonce: int = 1) -> int:
+    def open_session(self, nonce: int = 1, nonce_hi: int = 0x0123456789AB) -> int:
         out = self.send(
             self.frame(
                 "Connect", {"host_nonce": nonce, "protocol_version": PROTOCOL_VERSION}, None, None
@@ -91,14 +130,11 @@ class Driver:
             if tx.name == "SessionChallenge"
         )
         session = Freshness(challenge)
+        self.keys[challenge] = SessionKey.derive(
+            self.pairing_key, challenge, join_nonce(nonce, nonce_hi)
+        )
         code = self.code(
-            self.send(
-                self.frame(
-                    "SessionOpen",
-                    {"challenge": challenge, "protocol_version": PROTOCOL_VERSION},
-                    session=session,
-                )
-            )
+            self.send(self.frame("SessionOpen", {"host_nonce_hi": nonce_hi}, session=session))
         )
         assert code is NackCode.ACK, (code, self.last_field)
         self.session = session

@@ -143,7 +143,7 @@ def test_no_class_in_the_package_has_more_than_40_methods() -> None:
 def test_one_command_table_for_every_command_but_the_session_ones() -> None:
     """Built once at import (not per command), it names every command the
     protocol has but those the session layer answers itself."""
-    sessions_own = {"EmergencyStop", "Connect", "SessionOpen"}
+    sessions_own = {"EmergencyStop", "Connect", "SessionOpen", "Pair"}
     assert set(HANDLERS) == set(COMMANDS) - sessions_own
     before = dict(HANDLERS)
     d = Driver()

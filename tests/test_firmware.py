@@ -11,6 +11,7 @@ from hal.protocol import (
     DeviceState,
     ErrorFlag,
     NackCode,
+    PROTOCOL_VERSION,
     NackField,
     Phase,
     ResetReason,
@@ -138,10 +139,8 @@ def test_replayed_connect_and_session_open_open_nothing() -> None:
     d.open_session(nonce=5)
     session = d.session
     assert session is not None and session.session_id is not None
-    hello = d.frame("Connect", {"host_nonce": 5, "protocol_version": 2}, 0, None)
-    opened = d.frame(
-        "SessionOpen", {"challenge": session.session_id, "protocol_version": 2}, 0, session
-    )
+    hello = d.frame("Connect", {"host_nonce": 5, "protocol_version": PROTOCOL_VERSION}, 0, None)
+    opened = d.frame("SessionOpen", {"host_nonce_hi": 0x0123456789AB}, 0, session)
     d.cmd("CloseSession", reason=0)
     assert d.fw.session is None
     # The recorded SessionOpen is bound to a challenge used once already.
@@ -154,14 +153,14 @@ def test_replayed_connect_and_session_open_open_nothing() -> None:
 
 def test_challenge_expires() -> None:
     d = Driver()
-    out = d.send(d.frame("Connect", {"host_nonce": 1, "protocol_version": 2}, 0, None))
+    out = d.send(
+        d.frame("Connect", {"host_nonce": 1, "protocol_version": PROTOCOL_VERSION}, 0, None)
+    )
     challenge = int(out[0].signals["challenge"])
     d.advance(1_100_000)
     from hal.e2e import Freshness
 
-    frame = d.frame(
-        "SessionOpen", {"challenge": challenge, "protocol_version": 2}, 0, Freshness(challenge)
-    )
+    frame = d.frame("SessionOpen", {"host_nonce_hi": 0}, 0, Freshness(challenge))
     assert d.code(d.send(frame)) is NackCode.BAD_SESSION
 
 
@@ -171,7 +170,9 @@ def test_a_second_host_cannot_connect_command_or_reset_but_can_stop() -> None:
     other = Driver()
     other.fw = d.fw
     other.now_us = d.now_us
-    out = other.send(other.frame("Connect", {"host_nonce": 2, "protocol_version": 2}, 0, None))
+    out = other.send(
+        other.frame("Connect", {"host_nonce": 2, "protocol_version": PROTOCOL_VERSION}, 0, None)
+    )
     assert other.code(out) is NackCode.NOT_OWNER
     assert (
         other.code(other.send(other.frame("Arm", {"armed": 0}, session=None))) is NackCode.NOT_OWNER
@@ -227,12 +228,8 @@ def test_foreign_and_duplicate_heartbeats_never_count() -> None:
 def test_unknown_command_ids_are_answered_unsupported() -> None:
     d = Driver()
     d.open_session()
-    from hal.e2e import seal
-
     assert d.session is not None
-    counter = d.session.next_tx("commands")
-    data = seal(0x106, bytes(8), counter, d.session.session_id)  # protocol 1's SetSafetyTiming
-    out = d.send((0x106, data))
+    out = d.send(d.raw(0x106, bytes(8)))  # protocol 1's SetSafetyTiming
     assert d.code(out) is NackCode.UNSUPPORTED
     assert d.send((0x17F, bytes(8))) == []  # not sealed for the session: dropped
     assert d.fw.counts["unknown_ids"] == 1

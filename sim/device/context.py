@@ -12,6 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
+from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.catalog import Catalog, load_catalog
 from hal.emg_link import LinkKind
 from hal.profile import HardwareProfile
@@ -47,6 +48,9 @@ class HardwareContext:
     log_sink: Callable[[LogEntry], object] | None = None
     link_kind: LinkKind = "serial"
     catalog: Catalog = field(default_factory=load_catalog)
+    # The pairing key the virtual device leaves its factory with (used while
+    # its store holds none); None: it leaves unpaired (``fes device --unpaired``).
+    factory_key: bytes | None = VIRTUAL_DEVICE_KEY
 
     def count(self, kind: str, n: int = 1) -> None:
         self.counts[kind] = self.counts.get(kind, 0) + n

@@ -27,6 +27,7 @@ from sim.device.data import ChannelState, DeviceData, Signals, Tx
 from sim.device.local_mode import LocalMode
 from sim.device.outputs import Outputs
 from sim.device.pack import PackStage
+from sim.device.pairing import Pairing
 from sim.device.phases import Phases
 from sim.device.safe_stops import SafeStops
 from sim.device.sessions import Sessions
@@ -71,6 +72,7 @@ class Firmware(DeviceData):
         self.pack = pack(context.catalog)
         self.clock = DeviceClock(self)
         self.sessions = Sessions(self)
+        self.pairing = Pairing(self)
         self.commands = Commands(self)
         self.phases = Phases(self)
         self.stops = SafeStops(self)
@@ -222,6 +224,11 @@ class Firmware(DeviceData):
     def press_device_estop(self, now_us: int) -> None:
         now_us = self.device_time_us(now_us)
         self.stops.estop(EStopSource.DEVICE_BUTTON, now_us, by_owner=False)
+
+    def press_pairing_button(self, now_us: int) -> None:
+        """The pairing button on the device: Pair frames are taken for a
+        while (sim/device/pairing.py)."""
+        self.pairing.press_button(self.device_time_us(now_us))
 
     def tick(self, now_us: int) -> list[Tx]:
         out: list[Tx] = []

@@ -1,4 +1,4 @@
-"""The device's side of a protocol-2 session: who owns the device, the
+"""The device's side of a protocol-3 session: who owns the device, the
 freshness of every stream bound to that session, the heartbeat clock and the
 last command with its stored ack (a retry gets the identical ack frame).
 
@@ -12,6 +12,7 @@ from __future__ import annotations
 import secrets
 from dataclasses import dataclass, field
 
+from hal.auth import SessionKey
 from hal.e2e import Freshness
 
 CHALLENGE_LIFETIME_US = 1_000_000
@@ -51,6 +52,8 @@ class DeviceSession:
     session_id: int
     opened_us: int
     last_heartbeat_us: int
+    # The session key (hal/auth.py): every bound frame's tag is checked with it.
+    key: SessionKey | None = None
     freshness: Freshness = field(init=False)
     last_command: StoredCommand | None = None
     heartbeats: int = 0

@@ -5,13 +5,26 @@ time. An EmergencyStop is honoured whenever intact; Connect and SessionOpen
 open a session only with the challenge the device chose; heartbeats keep the
 owner's session alive; a command runs only if it is new in the owner's
 command stream (a retry gets the identical ack, anything else is counted
-and dropped, or refused in words a peer can read)."""
+and dropped, or refused in words a peer can read).
+
+Protocol 3: a bound frame (SessionOpen, every heartbeat and command) is
+kept aside until its Authenticator arrives, and is used only if the tag
+verifies under the session key at the full freshness the device rebuilt
+(hal/auth.py). A frame whose tag fails is dropped, counted
+(``auth_failures``) and logged, rate-limited; it moves no stream and does
+not end the session: if the owner's own frames stop verifying, its heartbeat
+timeout ends it as for a lost link."""
 
 from __future__ import annotations
 
+import logging
+from collections import deque
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from hal.e2e import Freshness, intact
+from hal.auth import STREAM_COMMANDS, STREAM_HEARTBEATS, SessionKey, join_nonce
+from hal.e2e import Freshness, intact, rebuild
+from hal.guard_log import GuardLog
 from hal.protocol import HOST_TO_DEVICE, PROTOCOL_VERSION, EStopSource, NackCode, NackField
 from hal.sequence import Verdict
 from sim.device.data import Signals, Tx
@@ -24,6 +37,7 @@ from sim.device.session import (
     StoredCommand,
     new_challenge,
 )
+from sim.device.pairing import PairingRefused
 
 if TYPE_CHECKING:
     from sim.device.firmware import Firmware
@@ -31,6 +45,20 @@ if TYPE_CHECKING:
 # Frame ids in the command range: an unknown one from the session owner is
 # answered UNSUPPORTED instead of vanishing.
 COMMAND_ID_RANGE = range(0x100, 0x180)
+# Bound frames kept aside for their tag: a forger's frames sent between the
+# owner's frame and its Authenticator must not push the owner's out.
+UNTAGGED_KEPT = 8
+log = logging.getLogger(__name__)
+
+
+class FrameNotAuthentic(Exception):
+    """A bound frame whose tag did not verify (raised only to be logged)."""
+
+
+@dataclass(frozen=True)
+class Untagged:
+    frame_id: int
+    data: bytes
 
 
 class Sessions:
@@ -40,6 +68,8 @@ class Sessions:
         self.challenge: Challenge | None = None
         self.closing = False  # CloseSession acked: the session ends once its ack is sealed
         self.after_ack: list[Tx] = []  # frames a command answers with, after its ack
+        self.untagged: deque[Untagged] = deque(maxlen=UNTAGGED_KEPT)
+        self.auth_guard = GuardLog(log, "frame authentication")
 
     # ------------------------------------------------------------ sealing
     def seal(self, name: str, signals: Signals) -> Tx:
@@ -74,12 +104,18 @@ class Sessions:
         )
 
     # ------------------------------------------------------------ frame entry
-    def receive(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
+    def receive(
+        self, frame_id: int, data: bytes, now_us: int, tagged: bool = False
+    ) -> list[Tx]:
+        """One frame; ``tagged``: its Authenticator verified (bound frames
+        are used only so)."""
         fw = self.fw
         if len(data) != 8:
             fw.count("length_errors")
             return []
         if not fw.catalog.is_known(frame_id):
+            if not tagged and self.awaits_tag(frame_id, data, COMMAND_STREAM):
+                return []
             return self.unknown(frame_id, data, now_us)
         name = fw.catalog.name_of(frame_id)
         if name not in HOST_TO_DEVICE:
@@ -89,12 +125,111 @@ class Sessions:
             return self.emergency_stop_frame(frame_id, data, now_us)
         if name == "Connect":
             return self.connect(frame_id, data, now_us)
+        if name == "Pair":
+            return self.pair(frame_id, data, now_us)
+        if name == "Authenticator":
+            return self.authenticator(frame_id, data, now_us)
         if name == "SessionOpen":
-            return self.session_open(frame_id, data, now_us)
+            return self.session_open(frame_id, data, now_us, tagged)
+        stream = HEARTBEAT_STREAM if name == "HostHeartbeat" else COMMAND_STREAM
+        if not tagged and self.awaits_tag(frame_id, data, stream):
+            return []
         if name == "HostHeartbeat":
             self.heartbeat(frame_id, data, now_us)
             return []
         return self.command(frame_id, data, now_us)
+
+    # ------------------------------------------------------ authentication
+    def awaits_tag(self, frame_id: int, data: bytes, stream: str) -> bool:
+        """A frame that verifies bound for the owner's session waits for its
+        tag; anything else goes on to be refused or counted as before."""
+        session = self.fw.session
+        if session is None:
+            return False
+        _, freshness = rebuild(session.freshness.last_rx(stream), data[1])
+        if not intact(frame_id, data, session.session_id, freshness):
+            return False
+        self.untagged.append(Untagged(frame_id, bytes(data)))
+        return True
+
+    def authenticator(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
+        fw = self.fw
+        if not intact(frame_id, data):
+            fw.count("e2e_crc_errors")
+            return []
+        msg = fw.catalog.unpack(frame_id, data, data[1])
+        tagged_id, tag = int(msg.signals["tagged_id"]), int(msg.signals["tag"])
+        candidates = [
+            u for u in reversed(self.untagged) if u.frame_id == tagged_id and u.data[1] == data[1]
+        ]
+        if not candidates:
+            fw.count("tags_without_frame")
+            return []
+        if fw.catalog.is_known(tagged_id) and fw.catalog.name_of(tagged_id) == "SessionOpen":
+            return self.open_tagged(candidates[0], tag, now_us)
+        session = fw.session
+        for untagged in candidates:
+            if session is None or session.key is None:
+                break
+            name = fw.catalog.name_of(tagged_id) if fw.catalog.is_known(tagged_id) else ""
+            stream = HEARTBEAT_STREAM if name == "HostHeartbeat" else COMMAND_STREAM
+            _, freshness = rebuild(session.freshness.last_rx(stream), untagged.data[1])
+            tag_stream = STREAM_HEARTBEATS if stream == HEARTBEAT_STREAM else STREAM_COMMANDS
+            if session.key.verify(tagged_id, untagged.data, tag_stream, freshness, tag):
+                self.untagged.remove(untagged)
+                return self.receive(tagged_id, untagged.data, now_us, tagged=True)
+        self.not_authentic(tagged_id, now_us)
+        return []
+
+    def not_authentic(self, frame_id: int, now_us: int) -> None:
+        """Dropped, counted and logged (rate-limited: a forger's flood must
+        not flood the log); no stream moves, the session lives on."""
+        self.fw.count("auth_failures")
+        try:
+            raise FrameNotAuthentic(f"frame 0x{frame_id:03X}: tag does not verify")
+        except FrameNotAuthentic:
+            self.auth_guard.failed(f"at {now_us} us")
+
+    def open_tagged(self, untagged: Untagged, tag: int, now_us: int) -> list[Tx]:
+        """SessionOpen's tag, under the key derived from the pairing key,
+        the challenge on offer and the host's nonce."""
+        fw = self.fw
+        frame_id, data = untagged.frame_id, untagged.data
+        self.untagged.remove(untagged)
+        offered = self.challenge
+        if fw.session is not None or offered is None or not offered.valid(offered.value, now_us):
+            return self.session_open(frame_id, data, now_us, tagged=False)
+        pairing_key = fw.pairing.key
+        msg = fw.catalog.unpack(frame_id, data, 0, True)
+        nonce = join_nonce(offered.host_nonce, int(msg.signals["host_nonce_hi"]))
+        key = SessionKey.derive(pairing_key, offered.value, nonce) if pairing_key else None
+        if key is None or not key.verify(frame_id, data, STREAM_COMMANDS, 0, tag):
+            # The challenge is spent: every guess at the key costs a Connect,
+            # and none is answered while a session is open.
+            self.challenge = None
+            if key is not None:
+                self.not_authentic(frame_id, now_us)
+            fw.count("nacks_sent")
+            why = "unpaired" if key is None else "key"
+            fw.log_event(now_us, "nack", command="SessionOpen", code="NOT_PAIRED", field=why)
+            return [self.ack(frame_id, 0, NackCode.NOT_PAIRED, NackField.PAIRING, sessionless=True)]
+        return self.open(frame_id, data, offered.value, key, now_us)
+
+    def pair(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
+        fw = self.fw
+        if not intact(frame_id, data):
+            fw.count("e2e_crc_errors")
+            return []
+        msg = fw.catalog.unpack(frame_id, data, data[1])
+        try:
+            fw.pairing.step(int(msg.signals["step"]), int(msg.signals["data"]), now_us)
+        except PairingRefused as refused:
+            fw.count("nacks_sent")
+            fw.log_event(
+                now_us, "nack", command="Pair", code=refused.code.name, field=refused.field.name
+            )
+            return [self.ack(frame_id, data[1], refused.code, refused.field, sessionless=True)]
+        return [self.ack(frame_id, data[1], NackCode.ACK, sessionless=True)]
 
     def expire(self, now_us: int) -> None:
         """A tick: the owner's heartbeat timeout, the offered challenge's life."""
@@ -176,23 +311,23 @@ class Sessions:
             )
         ]
 
-    def session_open(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
+    def session_open(
+        self, frame_id: int, data: bytes, now_us: int, tagged: bool = False
+    ) -> list[Tx]:
+        """Sealed for the challenge on offer (the session id), freshness 0;
+        kept aside for its tag (``open_tagged``)."""
         fw = self.fw
-        challenge = int.from_bytes(data[2:6], "little")
-        if data[1] != 0 or not intact(frame_id, data, challenge, 0):
+        if data[1] != 0:
             fw.count("e2e_crc_errors")
             return []
-        msg = fw.catalog.unpack(frame_id, data, 0, True)
 
         def refuse(code: NackCode, fld: NackField) -> list[Tx]:
             fw.count("nacks_sent")
             fw.log_event(now_us, "nack", command="SessionOpen", code=code.name, field=fld.name)
             return [self.ack(frame_id, 0, code, fld, sessionless=True)]
 
-        if int(msg.signals["protocol_version"]) != PROTOCOL_VERSION:
-            return refuse(NackCode.BAD_VALUE, NackField.PROTOCOL_VERSION)
         if fw.session is not None:
-            if fw.session.session_id == challenge:
+            if intact(frame_id, data, fw.session.session_id, 0):
                 # The owner's retry of its own SessionOpen (the ack was lost).
                 last = fw.session.last_command
                 if last is not None and last.data == bytes(data):
@@ -200,10 +335,23 @@ class Sessions:
                     return [Tx("CommandAck", {}, last.ack_frame)]
             return refuse(NackCode.NOT_OWNER, NackField.MESSAGE)
         offered = self.challenge
-        if offered is None or not offered.valid(challenge, now_us):
+        if (
+            offered is None
+            or not offered.valid(offered.value, now_us)
+            or not intact(frame_id, data, offered.value, 0)
+        ):
+            # No challenge on offer, an expired one, or sealed for another.
             return refuse(NackCode.BAD_SESSION, NackField.CHALLENGE)
+        if not tagged:
+            self.untagged.append(Untagged(frame_id, bytes(data)))
+        return []
+
+    def open(
+        self, frame_id: int, data: bytes, challenge: int, key: SessionKey, now_us: int
+    ) -> list[Tx]:
+        fw = self.fw
         self.challenge = None  # single use
-        fw.session = DeviceSession(challenge, now_us, now_us)
+        fw.session = DeviceSession(challenge, now_us, now_us, key)
         fw.emg_mask = fw.emg_rate_hz = 0  # a new session asks for its own stream
         fw.log_event(now_us, "session_open", session=f"{challenge:08x}", state=fw.state.name)
         ack = self.ack(frame_id, 0, NackCode.ACK)

@@ -53,7 +53,11 @@ class StatusReporter:
             flags |= ErrorFlag.NOT_CONFIGURED
         if fw.swing_ended_by_device:
             flags |= ErrorFlag.SWING_ENDED_BY_DEVICE
-        if counts.get("foreign_frames", 0) or counts.get("commands_without_session"):
+        if (
+            counts.get("foreign_frames", 0)
+            or counts.get("commands_without_session")
+            or counts.get("auth_failures")
+        ):
             flags |= ErrorFlag.FOREIGN_FRAMES
         return flags
 

@@ -1,0 +1,63 @@
+"""The host's pairing keys, one per device address, in the user's data
+folder (``pairing/``): a file of 32 hex digits, mode 0600 (readable by this
+user only), written atomically (hal/atomic_file.py), so a crash mid-write
+leaves the old key or the new.
+
+A ``sim:`` address is the embedded virtual stimulator, which leaves its
+factory with ``hal.auth.VIRTUAL_DEVICE_KEY``: the first use writes that key
+here, so ``fes demo`` and ``fes console`` need no pairing step. Every other
+device is paired only by ``fes pair`` (with its button pressed)."""
+
+from __future__ import annotations
+
+import os
+import re
+from pathlib import Path
+
+from hal.atomic_file import write_atomic
+from hal.auth import KEY_BYTES, VIRTUAL_DEVICE_KEY, check_key
+from stimulator.data_dir import data_dir
+
+FOLDER = "pairing"
+FILE_MODE = 0o600
+SIM_SCHEME = "sim:"
+
+
+def key_path(address: str) -> Path:
+    """The file of ``address``'s key (the address made a safe file name)."""
+    safe = re.sub(r"[^A-Za-z0-9._-]", "_", address)
+    return data_dir() / FOLDER / f"{safe}.key"
+
+
+def load_key(address: str) -> bytes | None:
+    """The key this host holds for ``address`` (None: not paired). A
+    ``sim:`` address is provisioned with the virtual device's key on first use."""
+    path = key_path(address)
+    if not path.exists():
+        if address.startswith(SIM_SCHEME):
+            save_key(address, VIRTUAL_DEVICE_KEY)
+            return VIRTUAL_DEVICE_KEY
+        return None
+    text = path.read_text().strip()
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        return None
+    return key if len(key) == KEY_BYTES else None
+
+
+def save_key(address: str, key: bytes) -> Path:
+    path = key_path(address)
+    path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
+    write_atomic(path, check_key(key).hex() + "\n")
+    os.chmod(path, FILE_MODE)  # mkstemp's 0600 already; said explicitly
+    return path
+
+
+def forget_key(address: str) -> bool:
+    """Delete ``address``'s key; False if there was none."""
+    path = key_path(address)
+    if not path.exists():
+        return False
+    path.unlink()
+    return True
