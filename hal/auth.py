@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 from cryptography.hazmat.primitives import cmac
 from cryptography.hazmat.primitives.ciphers import algorithms
-from cryptography.hazmat.primitives.kdf.kbkdf import CounterLocation, KBKDFCMAC, Mode
+from cryptography.hazmat.primitives.kdf.kbkdf import KBKDFCMAC, CounterLocation, Mode
 
 KEY_BYTES = 16
 TAG_BYTES = 4
@@ -101,9 +101,7 @@ def derive_session_key(pairing_key: bytes, challenge: int, host_nonce: int) -> b
     return kdf.derive(check_key(pairing_key))
 
 
-def tag_input(
-    frame_id: int, data: bytes, session_id: int, stream: int, freshness: int
-) -> bytes:
+def tag_input(frame_id: int, data: bytes, session_id: int, stream: int, freshness: int) -> bytes:
     return (
         TAG_DOMAIN
         + (frame_id & 0xFFFF).to_bytes(2, "little")

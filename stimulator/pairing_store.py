@@ -6,7 +6,11 @@ leaves the old key or the new.
 A ``sim:`` address is the embedded virtual stimulator, which leaves its
 factory with ``hal.auth.VIRTUAL_DEVICE_KEY``: the first use writes that key
 here, so ``fes demo`` and ``fes console`` need no pairing step. Every other
-device is paired only by ``fes pair`` (with its button pressed)."""
+device is paired only by ``fes pair`` (with its button pressed).
+
+``FES_PAIRING_KEY`` (32 hex digits) is the key for every address: a bench
+rig's or a test run's provisioned devices (the test suite sets the virtual
+device's), never needed with a paired device."""
 
 from __future__ import annotations
 
@@ -21,6 +25,7 @@ from stimulator.data_dir import data_dir
 FOLDER = "pairing"
 FILE_MODE = 0o600
 SIM_SCHEME = "sim:"
+ENV_KEY = "FES_PAIRING_KEY"
 
 
 def key_path(address: str) -> Path:
@@ -32,6 +37,9 @@ def key_path(address: str) -> Path:
 def load_key(address: str) -> bytes | None:
     """The key this host holds for ``address`` (None: not paired). A
     ``sim:`` address is provisioned with the virtual device's key on first use."""
+    given = os.environ.get(ENV_KEY)
+    if given:
+        return check_key(bytes.fromhex(given.strip()))
     path = key_path(address)
     if not path.exists():
         if address.startswith(SIM_SCHEME):

@@ -8,6 +8,8 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, settings
 
+from hal.auth import VIRTUAL_DEVICE_KEY
+from stimulator.pairing_store import ENV_KEY
 from tests.backends import BACKENDS, backend_params
 from tests.realtime_modules import REALTIME_MODULES
 from tests.walker_session import Session
@@ -43,6 +45,10 @@ def _data_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     path = tmp_path_factory.mktemp("fes-data")
     old = os.environ.get("FES_DATA_DIR")
     os.environ["FES_DATA_DIR"] = str(path)
+    # Every virtual device a test starts leaves its factory with this key
+    # (stimulator/pairing_store.py); tests of an unpaired host remove it.
+    old_key = os.environ.get(ENV_KEY)
+    os.environ[ENV_KEY] = VIRTUAL_DEVICE_KEY.hex()
     try:
         yield path
     finally:
@@ -50,6 +56,10 @@ def _data_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
             os.environ.pop("FES_DATA_DIR", None)
         else:
             os.environ["FES_DATA_DIR"] = old
+        if old_key is None:
+            os.environ.pop(ENV_KEY, None)
+        else:
+            os.environ[ENV_KEY] = old_key
 
 
 @pytest.fixture(autouse=True)

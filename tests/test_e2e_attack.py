@@ -19,6 +19,7 @@ import itertools
 
 import numpy as np
 
+from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.catalog import load_catalog
 from hal.counters import LinkCounters
 from hal.e2e import Freshness, intact, seal
@@ -319,7 +320,7 @@ def test_fault_session_end_is_missed_for_seconds_after_a_device_reset() -> None:
     from this session's first such status, and a SessionChallenge is matched
     by its fresh nonce, never by its counter."""
     d = Driver()
-    link = HostLink(_NoWire())  # type: ignore[arg-type]
+    link = HostLink(_NoWire(), pairing_key=VIRTUAL_DEVICE_KEY)  # type: ignore[arg-type]
     while d.now_us < 5_000_000:  # the host listens to a device on for 5 s
         d.now_us += 5_000
         _feed(link, d.fw.tick(d.now_us))
@@ -361,7 +362,7 @@ def test_fault_a_dropped_session_less_frame_delays_the_next_session_end() -> Non
     session-less receive state."""
     d = Driver()
     d.advance(200_000, None)  # session-less statuses before the host connects
-    link = HostLink(_NoWire())  # type: ignore[arg-type]
+    link = HostLink(_NoWire(), pairing_key=VIRTUAL_DEVICE_KEY)  # type: ignore[arg-type]
     _feed(link, d.sent)
     device_counter = link.receive_view().sessionless_position(STATUS)
     assert device_counter is not None
@@ -424,7 +425,7 @@ def test_fault_an_emergency_stop_of_a_session_that_just_ended_is_dropped() -> No
     d.stand()
     assert d.session is not None
     timing = LinkTiming(ack_timeout_s=0.001, max_retries=2)
-    host = HostLink(_ToDevice(d), timing)  # type: ignore[arg-type]
+    host = HostLink(_ToDevice(d), timing, pairing_key=VIRTUAL_DEVICE_KEY)  # type: ignore[arg-type]
     assert d.session.session_id is not None
     host.adopt_session(d.session.session_id)
     d.advance(300_000, heartbeat_every_us=None)  # the host stalled: the device ended the session

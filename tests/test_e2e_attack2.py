@@ -26,6 +26,7 @@ import pytest
 
 import hal.host_link
 import sim.device.sessions
+from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.catalog import Decoded, load_catalog
 from hal.counters import LinkCounters
 from hal.e2e import intact, seal
@@ -51,7 +52,7 @@ OFF = {"channel": 3, "current_ma": 0.0, "pulse_width_us": 300, "frequency_hz": 2
 def _host(session_id: int, last: dict[int, int] | None = None) -> HostLink:
     """A host in a session that opened at t = 0 on the test's clock, its
     streams heard up to ``last``."""
-    link = HostLink(_NoWire())  # type: ignore[arg-type]
+    link = HostLink(_NoWire(), pairing_key=VIRTUAL_DEVICE_KEY)  # type: ignore[arg-type]
     link.adopt_session(session_id, 0, last)
     return link
 
@@ -464,7 +465,7 @@ def test_fault_a_device_reset_after_the_session_ended_hides_its_statuses(
     frames have been stale for more than a few periods."""
     _fix_challenge(monkeypatch, 0x71D2E04B)
     d = Driver()
-    link = HostLink(_NoWire())  # type: ignore[arg-type]
+    link = HostLink(_NoWire(), pairing_key=VIRTUAL_DEVICE_KEY)  # type: ignore[arg-type]
     while d.now_us < 3_000_000:  # the host listens before its session
         d.now_us += 5_000
         _feed(link, d.fw.tick(d.now_us), d.now_us * 1000)
@@ -517,7 +518,7 @@ def test_fault_another_nodes_connect_refusal_aborts_our_connect(
     _fix_challenge(monkeypatch, 0x1F83D9AB)
     d = Driver()
     wire = _Wire(d)
-    link = HostLink(wire)  # type: ignore[arg-type]
+    link = HostLink(wire, pairing_key=VIRTUAL_DEVICE_KEY)  # type: ignore[arg-type]
     wire.link = link
     v1_peer = d.frame("Connect", {"host_nonce": 99, "protocol_version": 1}, 7, None)
     wire.extra = [v1_peer]
@@ -633,7 +634,9 @@ def test_withstands_an_estop_ack_is_taken_only_for_a_stop_that_landed(
     assert d.session is not None
     sid = d.session.session_id
     wire = _Wire(d)
-    host = HostLink(wire, LinkTiming(ack_timeout_s=0.001, max_retries=1))  # type: ignore[arg-type]
+    host = HostLink(
+        wire, LinkTiming(ack_timeout_s=0.001, max_retries=1), pairing_key=VIRTUAL_DEVICE_KEY
+    )  # type: ignore[arg-type]
     wire.link = host
     assert sid is not None
     host.adopt_session(sid)
@@ -687,7 +690,9 @@ def test_withstands_an_estop_ack_is_taken_only_for_a_stop_that_landed(
     patterns += [(*acked_id_bits, b) for b in bits if b not in acked_id_bits]
     corrupted = [flip(refusal, positions) for positions in patterns]
     refusals = _OnEstop(counter, corrupted)
-    link = HostLink(refusals, LinkTiming(ack_timeout_s=0.001, max_retries=0))  # type: ignore[arg-type]
+    link = HostLink(
+        refusals, LinkTiming(ack_timeout_s=0.001, max_retries=0), pairing_key=VIRTUAL_DEVICE_KEY
+    )  # type: ignore[arg-type]
     refusals.link = link
     link.adopt_session(SESSION, 0)
     while not refusals.delivered:  # stops until one carries the counter byte
@@ -768,7 +773,9 @@ def test_withstands_challenges_for_other_nonces_and_late_challenges(
     fixed = SimpleNamespace(randbelow=lambda _n: next(nonces))
     monkeypatch.setattr(hal.host_link, "secrets", fixed)
     wire = _LateChallenges(Driver(), previous)
-    link = HostLink(wire, LinkTiming(ack_timeout_s=0.02, max_retries=1))  # type: ignore[arg-type]
+    link = HostLink(
+        wire, LinkTiming(ack_timeout_s=0.02, max_retries=1), pairing_key=VIRTUAL_DEVICE_KEY
+    )  # type: ignore[arg-type]
     wire.link = link
     link.connect()
     # The first attempt was answered by another host's challenge only: not

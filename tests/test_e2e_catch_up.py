@@ -16,6 +16,7 @@ import time
 import numpy as np
 import pytest
 
+from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.catalog import load_catalog
 from hal.counters import TRAFFIC, LinkCounters
 from hal.e2e import Freshness, intact, seal
@@ -45,7 +46,7 @@ AN_HOUR_S = 3600.0
 
 
 def _host_in_session(last: dict[int, int], silent_s: float = AN_HOUR_S) -> HostLink:
-    link = HostLink(_NoWire())  # type: ignore[arg-type]
+    link = HostLink(_NoWire(), pairing_key=VIRTUAL_DEVICE_KEY)  # type: ignore[arg-type]
     link.adopt_session(SESSION, time.monotonic_ns() - int(silent_s * 1e9), last)
     return link
 

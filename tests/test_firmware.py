@@ -7,11 +7,11 @@ import itertools
 from pathlib import Path
 
 from hal.protocol import (
+    PROTOCOL_VERSION,
     ConfigState,
     DeviceState,
     ErrorFlag,
     NackCode,
-    PROTOCOL_VERSION,
     NackField,
     Phase,
     ResetReason,

@@ -15,6 +15,7 @@ from pathlib import Path
 import can
 import pytest
 
+from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.catalog import load_catalog
 from hal.counters import LinkCounters
 from hal.e2e import seal
@@ -48,7 +49,9 @@ def read_master(fd: int, seconds: float) -> list[Frame]:
 
 def test_silent_device_gives_command_timeout_after_bounded_retries() -> None:
     pty = open_pty()
-    link = HostLink(open_transport(f"serial:{pty.slave_path}"), FAST).start(connect=False)
+    link = HostLink(
+        open_transport(f"serial:{pty.slave_path}"), FAST, pairing_key=VIRTUAL_DEVICE_KEY
+    ).start(connect=False)
     try:
         t0 = time.monotonic()
         with pytest.raises(CommandTimeout, match="3 attempt"):
@@ -96,7 +99,9 @@ def test_lost_ack_is_retried_and_device_does_not_apply_twice() -> None:
     channel = f"t-{uuid.uuid4().hex[:6]}"
     lossy = DropFirstAck(CanFrameTransport(can.Bus(interface="virtual", channel=channel)))
     device = DeviceRunner(lossy).start()
-    link = HostLink(open_transport(f"can:virtual:{channel}"), FAST).start()
+    link = HostLink(
+        open_transport(f"can:virtual:{channel}"), FAST, pairing_key=VIRTUAL_DEVICE_KEY
+    ).start()
     try:
         applied = device.counters.get("commands_applied", 0)
         lossy.armed = True
@@ -112,7 +117,9 @@ def test_lost_ack_is_retried_and_device_does_not_apply_twice() -> None:
 
 def test_host_drops_bad_frames_from_the_device_side() -> None:
     pty = open_pty()
-    link = HostLink(open_transport(f"serial:{pty.slave_path}"), FAST).start(connect=False)
+    link = HostLink(
+        open_transport(f"serial:{pty.slave_path}"), FAST, pairing_key=VIRTUAL_DEVICE_KEY
+    ).start(connect=False)
     seen: list[str] = []
     link.subscribe(lambda msg, t: seen.append(msg.name))
     try:

@@ -10,6 +10,7 @@ import time
 
 import pytest
 
+from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.catalog import load_catalog
 from hal.e2e import Freshness, intact, seal
 from hal.errors import CommandTimeout
@@ -41,7 +42,9 @@ def _status(freshness: int) -> tuple[int, bytes]:
 def test_heartbeats_go_out_every_period_of_simulated_time_bound_to_the_session() -> None:
     clock = SimClock()
     host_end, device_end = memory_pair()
-    link = HostLink(host_end, LinkTiming(heartbeat_period_s=0.05), clock=clock)
+    link = HostLink(
+        host_end, LinkTiming(heartbeat_period_s=0.05), clock=clock, pairing_key=VIRTUAL_DEVICE_KEY
+    )
     link.adopt_session(SESSION)
     _run(link, clock, 1000 * MS)
     beats = []
@@ -63,7 +66,7 @@ def test_the_device_is_lost_once_its_status_is_older_than_the_timeout() -> None:
     clock = SimClock()
     host_end, _device_end = memory_pair()
     timing = LinkTiming(heartbeat_period_s=0.05, device_timeout_s=0.25)
-    link = HostLink(host_end, timing, clock=clock)
+    link = HostLink(host_end, timing, clock=clock, pairing_key=VIRTUAL_DEVICE_KEY)
     link.adopt_session(SESSION)
     told: list[bool] = []
     link.on_link_change(told.append)
@@ -79,7 +82,9 @@ def test_the_device_is_lost_once_its_status_is_older_than_the_timeout() -> None:
 def test_a_stalled_owner_has_its_heartbeats_withheld_in_simulated_time() -> None:
     clock = SimClock()
     host_end, device_end = memory_pair()
-    link = HostLink(host_end, LinkTiming(heartbeat_period_s=0.05), clock=clock)
+    link = HostLink(
+        host_end, LinkTiming(heartbeat_period_s=0.05), clock=clock, pairing_key=VIRTUAL_DEVICE_KEY
+    )
     link.adopt_session(SESSION)
     link.require_liveness(0.12)
     _run(link, clock, 100 * MS)  # 0 and 50 ms: the proof is fresh
@@ -92,7 +97,9 @@ def test_a_stalled_owner_has_its_heartbeats_withheld_in_simulated_time() -> None
 def test_a_tick_that_fell_behind_does_not_burst() -> None:
     clock = SimClock()
     host_end, device_end = memory_pair()
-    link = HostLink(host_end, LinkTiming(heartbeat_period_s=0.05), clock=clock)
+    link = HostLink(
+        host_end, LinkTiming(heartbeat_period_s=0.05), clock=clock, pairing_key=VIRTUAL_DEVICE_KEY
+    )
     link.adopt_session(SESSION)
     link.tick(0)
     assert not link.heartbeat_due(49 * MS) and link.heartbeat_due(50 * MS)
@@ -117,7 +124,7 @@ def test_the_ack_wait_is_measured_on_the_links_clock() -> None:
     clock = FastClock()
     host_end, device_end = memory_pair()
     timing = LinkTiming(ack_timeout_s=10.0, max_retries=2)
-    link = HostLink(host_end, timing, clock=clock)
+    link = HostLink(host_end, timing, clock=clock, pairing_key=VIRTUAL_DEVICE_KEY)
     link.adopt_session(SESSION)
     records: list[CommandRecord] = []
     link.on_command(records.append)
@@ -133,7 +140,9 @@ def test_the_ack_wait_is_measured_on_the_links_clock() -> None:
 def test_a_link_started_without_its_heartbeat_thread_beats_only_when_ticked() -> None:
     clock = SimClock()
     host_end, device_end = memory_pair()
-    link = HostLink(host_end, clock=clock).start(connect=False, heartbeat_thread=False)
+    link = HostLink(host_end, clock=clock, pairing_key=VIRTUAL_DEVICE_KEY).start(
+        connect=False, heartbeat_thread=False
+    )
     try:
         link.adopt_session(SESSION)
         time.sleep(0.2)  # four periods of the wall's time

@@ -16,6 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.catalog import load_catalog
 from hal.counters import TRAFFIC
 from hal.e2e import seal
@@ -206,7 +207,7 @@ def test_a_dropped_frame_never_moves_a_stream_from_any_position(
 
 
 def test_the_link_counts_and_logs_a_drop_under_its_reason(caplog: pytest.LogCaptureFixture) -> None:
-    link = HostLink(_NoWire())  # type: ignore[arg-type]
+    link = HostLink(_NoWire(), pairing_key=VIRTUAL_DEVICE_KEY)  # type: ignore[arg-type]
     link.adopt_session(SESSION, 0, {STATUS: 500})
     with caplog.at_level(logging.DEBUG, logger="hal.host_link"):
         assert link.receive(*_status(499), 0) is None

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import pytest
 
+from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.catalog import load_catalog
 from hal.e2e import seal
 from hal.host_link import HostLink
@@ -54,7 +55,9 @@ def test_a_closed_end_fails_like_a_port_that_went_away() -> None:
 
 def test_a_host_links_receiver_thread_reads_its_end() -> None:
     host_end, device_end = memory_pair()
-    link = HostLink(host_end).start(connect=False, heartbeat_thread=False)
+    link = HostLink(host_end, pairing_key=VIRTUAL_DEVICE_KEY).start(
+        connect=False, heartbeat_thread=False
+    )
     try:
         fid, packed = catalog.pack(
             "DeviceStatus", {"state": 1, "phase": 0, "battery_pct": 80, "host_link_ok": 0}

@@ -29,6 +29,7 @@ from hal.protocol import HOST_TO_DEVICE, PROTOCOL_VERSION, EStopSource, NackCode
 from hal.sequence import Verdict
 from sim.device.data import Signals, Tx
 from sim.device.kernel import Nack
+from sim.device.pairing import PairingRefused
 from sim.device.session import (
     COMMAND_STREAM,
     HEARTBEAT_STREAM,
@@ -37,7 +38,6 @@ from sim.device.session import (
     StoredCommand,
     new_challenge,
 )
-from sim.device.pairing import PairingRefused
 
 if TYPE_CHECKING:
     from sim.device.firmware import Firmware
@@ -104,9 +104,7 @@ class Sessions:
         )
 
     # ------------------------------------------------------------ frame entry
-    def receive(
-        self, frame_id: int, data: bytes, now_us: int, tagged: bool = False
-    ) -> list[Tx]:
+    def receive(self, frame_id: int, data: bytes, now_us: int, tagged: bool = False) -> list[Tx]:
         """One frame; ``tagged``: its Authenticator verified (bound frames
         are used only so)."""
         fw = self.fw
