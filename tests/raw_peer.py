@@ -11,6 +11,13 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
+from hal.auth import (
+    STREAM_COMMANDS,
+    STREAM_HEARTBEATS,
+    VIRTUAL_DEVICE_KEY,
+    SessionKey,
+    join_nonce,
+)
 from hal.catalog import Decoded, load_catalog
 from hal.e2e import Freshness, intact, seal
 from hal.link import open_transport
@@ -34,13 +41,24 @@ ANSWER_S = 3.0
 
 
 class RawPeer:
-    def __init__(self, address: str, listen: bool = True) -> None:
+    """``pairing_key``: the key it opens sessions with (the virtual device's
+    by default). A frame it seals for its own session goes out followed by
+    its Authenticator, as a host's does, and so does a replay of it through
+    ``send`` (a recorder keeps both); a frame built by hand goes alone."""
+
+    def __init__(
+        self, address: str, listen: bool = True, pairing_key: bytes = VIRTUAL_DEVICE_KEY
+    ) -> None:
         self.transport = open_transport(address)
+        self.pairing_key = pairing_key
+        self.key: SessionKey | None = None
+        self.tags: dict[Frame, Frame] = {}
         self.session: Freshness | None = None
         self.sessionless = Freshness()
         self.rx_sessionless = Freshness()
         self.seen: list[Seen] = []
         self.sent: list[Frame] = []
+        self.nonce = 0
         self._stop = threading.Event()
         self._hb: threading.Thread | None = None
         self._hb_stop = threading.Event()
@@ -121,11 +139,22 @@ class RawPeer:
             return fid, seal(fid, packed, freshness or 0, fresh.session_id)
         stream = "heartbeats" if name == "HostHeartbeat" else "commands"
         counter = fresh.next_tx(stream) if freshness is None else freshness
-        return fid, seal(fid, packed, counter, fresh.session_id)
+        frame = fid, seal(fid, packed, counter, fresh.session_id)
+        key = self.key
+        if key is not None and key.session_id == fresh.session_id:
+            tag_stream = STREAM_HEARTBEATS if stream == "heartbeats" else STREAM_COMMANDS
+            tag = key.tag(fid, frame[1], tag_stream, counter)
+            aid, apacked = catalog.pack("Authenticator", {"tagged_id": fid, "tag": tag})
+            self.tags[frame] = aid, seal(aid, apacked, frame[1][1])
+        return frame
 
     def send(self, frame: Frame) -> Frame:
         self.transport.send(*frame)
         self.sent.append(frame)
+        auth = self.tags.get(frame)
+        if auth is not None:
+            self.transport.send(*auth)
+            self.sent.append(auth)
         return frame
 
     def ack_for(self, frame: Frame, timeout_s: float = ANSWER_S, since: int = 0) -> Decoded | None:
@@ -158,6 +187,7 @@ class RawPeer:
     # ------------------------------------------------------------- session
     def hello(self, nonce: int | None = None) -> tuple[int | None, NackCode | None]:
         nonce = secrets.randbelow(1 << 16) if nonce is None else nonce
+        self.nonce = nonce
         start = len(self.seen)
         frame = self.send(
             self.frame(
@@ -185,11 +215,9 @@ class RawPeer:
             return refusal
         session = Freshness(challenge)
         self.session = session  # answers come sealed for it
-        frame = self.frame(
-            "SessionOpen",
-            {"challenge": challenge, "protocol_version": PROTOCOL_VERSION},
-            session=session,
-        )
+        nonce_hi = secrets.randbits(48)
+        self.key = SessionKey.derive(self.pairing_key, challenge, join_nonce(self.nonce, nonce_hi))
+        frame = self.frame("SessionOpen", {"host_nonce_hi": nonce_hi}, session=session)
         code, _ = self.exchange(frame)
         if code is not NackCode.ACK:
             self.session = None

@@ -613,9 +613,7 @@ def test_withstands_a_replayed_session_open_and_replayed_heartbeats() -> None:
     d = Driver()
     challenge = d.open_session()
     opening = Freshness(challenge)
-    replay = d.frame(
-        "SessionOpen", {"challenge": challenge, "protocol_version": PROTOCOL_VERSION}, 0, opening
-    )
+    replay = d.frame("SessionOpen", {"host_nonce_hi": 0x0123456789AB}, 0, opening)
     heartbeat = d.frame("HostHeartbeat", {"host_time_ms": 1})
     d.send(heartbeat)
     for _ in range(40):  # 400 ms of the same heartbeat every 10 ms
