@@ -1,0 +1,246 @@
+"""Protocol 3 against the attacks that beat protocol 2 (issue 28): a hostile
+node on the link replays, hijacks, forges the owner and brute-forces the
+tag, over a pty, TCP and a CAN bus. In each, nothing it sends is applied and
+the owner's session survives (its next command is acked, its outputs are
+what it set)."""
+
+from __future__ import annotations
+
+import secrets
+import time
+import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import can
+import pytest
+
+from hal.auth import STREAM_COMMANDS, VIRTUAL_DEVICE_KEY, SessionKey
+from hal.catalog import load_catalog
+from hal.e2e import seal
+from hal.protocol import RESET_CONFIRM, DeviceState, NackCode
+from hal.transport import CanFrameTransport
+from sim.device_runner import DeviceRunner
+from tests.backends import device_process
+from tests.firmware_driver import Driver
+from tests.raw_peer import Frame, RawPeer
+from tests.test_hostile_peer import owned, reported, set_ch
+
+# Device and peers are threads of this process on real timeouts: run alone.
+pytestmark = pytest.mark.exclusive
+catalog = load_catalog()
+BRUTE_FORCE_S = 2.0
+# Two 8-byte frames (~2 x 130 bits) at 500 kbit/s: 0.52 ms a try at the bus's full rate.
+CAN_PAIR_S = 0.00052
+
+
+@contextmanager
+def can_device() -> Iterator[str]:
+    channel = f"auth-{uuid.uuid4().hex[:8]}"
+    bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    runner = DeviceRunner(CanFrameTransport(bus)).start()
+    try:
+        yield f"can:virtual:{channel}"
+    finally:
+        runner.close()
+
+
+BACKENDS = {
+    "serial-pty": lambda: device_process("--serial", "pty"),
+    "serial-tcp": lambda: device_process("--tcp", "127.0.0.1:0"),
+    "can-virtual": can_device,
+}
+
+
+@pytest.fixture(params=sorted(BACKENDS))
+def address(request: pytest.FixtureRequest) -> Iterator[str]:
+    with BACKENDS[request.param]() as addr:
+        yield addr
+
+
+@contextmanager
+def owner_and_node(address: str) -> Iterator[tuple[RawPeer, RawPeer]]:
+    """The owner and a hostile node on the same link: on CAN a second node
+    of the bus; on a point-to-point line the owner's own port (a tap that
+    injects)."""
+    owner = RawPeer(address)
+    node = RawPeer(address) if address.startswith("can:") else owner
+    try:
+        owner.status(2.0)
+        yield owner, node
+    finally:
+        if node is not owner:
+            node.close()
+        owner.close()
+
+
+def forged(p: RawPeer, node: RawPeer, name: str, tag: int, **signals: float) -> list[Frame]:
+    """``name`` sealed (CRC) for the owner's session at the owner's next
+    command freshness, everything a watcher of the link knows, and an
+    Authenticator with a guessed tag."""
+    assert p.session is not None and p.session.session_id is not None
+    freshness = p.session.peek_tx("commands")
+    fid, packed = catalog.pack(name, signals, strict=False)
+    frame = fid, seal(fid, packed, freshness, p.session.session_id)
+    aid, apacked = catalog.pack("Authenticator", {"tagged_id": fid, "tag": tag})
+    auth = aid, seal(aid, apacked, frame[1][1])
+    for f in (frame, auth):
+        node.transport.send(*f)
+    return [frame, auth]
+
+
+def alive(p: RawPeer) -> bool:
+    """The owner's session lives: its next command is acked."""
+    return p.cmd("SetSequence", channel=6, offset_us=0) is NackCode.ACK
+
+
+# ------------------------------------------------------------ replays
+def test_replays_within_and_across_sessions_never_apply(address: str) -> None:
+    with owner_and_node(address) as (p, node):
+        owned(p)
+        start = len(p.sent)
+        assert set_ch(p, 3, 120) is NackCode.ACK
+        assert set_ch(p, 3, 0) is NackCode.ACK
+        recorded = list(p.sent[start:])  # frames with their Authenticators
+        hot = recorded[:2]
+        # Past the 8-bit window and a whole epoch: the low byte is "next" again.
+        for _ in range(256):
+            p.send(p.frame("SetSequence", {"channel": 6, "offset_us": 0}))
+        time.sleep(0.3)
+        for frame in hot:
+            node.transport.send(*frame)
+        time.sleep(0.2)
+        assert reported(p, 3) == 0, "a frame of the last epoch applied"
+        assert alive(p)
+        # Across sessions: close, open a new one, replay the whole recording.
+        assert p.cmd("Arm", armed=0) is NackCode.ACK
+        everything = list(p.sent)
+        assert p.cmd("CloseSession", reason=0) is NackCode.ACK
+        p.stop_heartbeats()
+        p.session = None
+        owned(p)
+        for frame in everything:
+            node.transport.send(*frame)
+        time.sleep(0.3)
+        assert reported(p, 3) == 0, "a frame of the last session applied"
+        assert alive(p)
+
+
+def test_any_number_of_epochs_later_a_recorded_tag_fails() -> None:
+    """On the device, one and two epochs on (every frame is re-read at the
+    freshness of now); for the tag itself, any of 1 000 epochs on."""
+    d = Driver()
+    d.connect_and_arm()
+    frame = d.frame(
+        "SetChannel", {"channel": 3, "current_ma": 60, "pulse_width_us": 300, "frequency_hz": 20}
+    )
+    assert d.code(d.send(frame)) is NackCode.ACK
+    assert d.set(3, 0) is NackCode.ACK
+    for _epoch in (1, 2):
+        while d.session is not None and d.session.peek_tx("commands") & 0xFF != frame[1][1]:
+            assert d.cmd("SetSequence", channel=6, offset_us=0) is NackCode.ACK
+        assert d.send(frame) == [], "a replayed frame was answered"
+        assert d.fw.channels[3].target_ma == 0
+        assert d.cmd("SetSequence", channel=6, offset_us=0) is NackCode.ACK
+    # Dropped and counted: by the CRC mostly, by the tag when the CRC collides.
+    counts = d.fw.counts
+    assert counts.get("auth_failures", 0) + counts.get("foreign_frames", 0) >= 2
+    assert d.fw.session is not None
+    key = SessionKey.derive(VIRTUAL_DEVICE_KEY, 0xC0FFEE42, 1)
+    tag = key.tag(*frame, STREAM_COMMANDS, 261)
+    assert not any(key.verify(*frame, STREAM_COMMANDS, 261 + 256 * k, tag) for k in range(1, 1001))
+
+
+# ------------------------------------------------ hijack and forged owner
+def test_a_watcher_of_the_link_cannot_hijack_or_forge_the_owner(address: str) -> None:
+    """It saw the challenge and every frame since, so it seals CRCs for the
+    session at the right freshness (what took over protocol 2): without the
+    key its Reset, Arm and SetChannel are dropped unanswered, it cannot
+    open a session, and the owner carries on. Its EmergencyStop works, as
+    anyone's must."""
+    with owner_and_node(address) as (p, node):
+        owned(p)
+        assert set_ch(p, 3, 0) is NackCode.ACK
+        start = len(p.seen)
+        forged(p, node, "EmergencyStop", 0, source=1)
+        p.wait(lambda m: m.name == "DeviceStatus" and m.signals["state"] == DeviceState.ESTOP)
+        for name, signals in (
+            ("ResetEmergencyStop", {"confirm": RESET_CONFIRM}),
+            ("Arm", {"armed": 1}),
+            (
+                "SetChannel",
+                {"channel": 3, "current_ma": 110, "pulse_width_us": 300, "frequency_hz": 20},
+            ),
+        ):
+            sent = forged(p, node, name, secrets.randbits(32), **signals)
+            assert p.ack_for(sent[0], 0.3, start) is None, f"forged {name} was answered"
+        status = p.status()
+        assert status.signals["state"] == DeviceState.ESTOP and status.signals["host_link_ok"]
+        assert reported(p, 3) == 0
+        # A new session with the observed challenge: none while one is open.
+        other = RawPeer(address) if address.startswith("can:") else None
+        if other is not None:
+            try:
+                assert other.open_session() is NackCode.NOT_OWNER
+            finally:
+                other.close()
+        # The owner: its reset and commands still go through.
+        assert p.cmd("ResetEmergencyStop", confirm=RESET_CONFIRM) is NackCode.ACK
+        assert p.cmd("Arm", armed=1) is NackCode.ACK
+        assert alive(p)
+
+
+def test_a_host_without_the_key_cannot_open_a_session(address: str) -> None:
+    p = RawPeer(address, pairing_key=bytes(16))
+    try:
+        p.status(2.0)
+        challenge, _ = p.hello()
+        assert challenge is not None
+        p.session = None
+        code, fld = p.exchange(p.frame("SessionOpen", {"host_nonce_hi": 7}, session=None))
+        # Sealed session-less: not for the challenge on offer.
+        assert code is NackCode.BAD_SESSION, (code, fld)
+        assert p.open_session() is NackCode.NOT_PAIRED
+    finally:
+        p.close()
+
+
+# ------------------------------------------------------------ brute force
+def test_cmac_brute_force_at_the_lines_rate_applies_nothing(address: str) -> None:
+    with owner_and_node(address) as (p, node):
+        owned(p)
+        assert set_ch(p, 3, 0) is NackCode.ACK
+        tries = 0
+        on_bus = address.startswith("can:")
+        end = time.monotonic() + BRUTE_FORCE_S
+        tag = secrets.randbits(32)
+        while time.monotonic() < end:
+            try:
+                forged(
+                    p,
+                    node,
+                    "SetChannel",
+                    (tag + tries) & 0xFFFFFFFF,
+                    channel=3,
+                    current_ma=90,
+                    pulse_width_us=300,
+                    frequency_hz=20,
+                )
+            except OSError:
+                continue  # the line is full: that is its rate
+            tries += 1
+            if on_bus:
+                # A real bus arbitrates: the owner's heartbeat (id 0x080)
+                # wins over the forger's 0x0F4 and 0x100. The virtual bus
+                # does not, so the forger leaves the half a bus carries.
+                time.sleep(CAN_PAIR_S)
+        print(
+            f"\nCMAC brute force on {address}: {tries} forged tags in {BRUTE_FORCE_S:g} s "
+            f"({tries / BRUTE_FORCE_S:.0f}/s); expected tries for one success 2^31"
+        )
+        time.sleep(0.3)
+        assert tries > 100
+        assert reported(p, 3) == 0
+        assert p.status().signals["host_link_ok"]
+        assert alive(p)
+        assert set_ch(p, 3, 20) is NackCode.ACK
