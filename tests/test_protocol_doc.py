@@ -7,11 +7,19 @@ import re
 from collections.abc import Mapping
 from pathlib import Path
 
+from hal.auth import (
+    STREAM_COMMANDS,
+    STREAM_HEARTBEATS,
+    SessionKey,
+    key_check_value,
+    split_nonce,
+    tag_input,
+)
 from hal.catalog import load_catalog
 from hal.crc import crc32c
 from hal.e2e import seal
 from hal.framing import MAX_ENCODED, MAX_WIRE_BYTES, encode_frame
-from hal.protocol import DEVICE_TO_HOST, NackCode, NackField, ResetReason
+from hal.protocol import DEVICE_TO_HOST, PROTOCOL_VERSION, NackCode, NackField, ResetReason
 from hal.safety_config import MAX_IMAGE_BYTES, image_size
 from tests.safety_configs import standard_config
 
@@ -40,18 +48,55 @@ def test_catalog_table_matches_the_dbc() -> None:
         assert (name in DEVICE_TO_HOST) == (direction == "device→host")
 
 
+PAIRING_KEY = bytes(range(16))
+HOST_NONCE = 0x0123456789AB1234
+
+
+def authenticator(frame_id: int, data: bytes, stream: int, freshness: int) -> bytes:
+    key = SessionKey.derive(PAIRING_KEY, SESSION, HOST_NONCE)
+    tag = key.tag(frame_id, data, stream, freshness)
+    return sealed("Authenticator", {"tagged_id": frame_id, "tag": tag}, data[1], None)
+
+
 def test_worked_session() -> None:
-    connect = sealed("Connect", {"host_nonce": 0x1234, "protocol_version": 2}, 0, None)
-    assert connect == hexbytes("message", "1 Connect")
-    assert encode_frame(0x0F0, connect) == hexbytes("serial on wire", "1 Connect")
+    low, high = split_nonce(HOST_NONCE)
+    assert low == 0x1234
+    connect = sealed("Connect", {"host_nonce": low, "protocol_version": PROTOCOL_VERSION}, 0, None)
+    assert connect == hexbytes("message", "1 Connect (")
+    assert encode_frame(0x0F0, connect) == hexbytes("serial on wire", "1 Connect (")
     challenge = sealed("SessionChallenge", {"host_nonce": 0x1234, "challenge": SESSION}, 7, None)
     assert challenge == hexbytes("message", "2 SessionChallenge")
-    opened = sealed("SessionOpen", {"challenge": SESSION, "protocol_version": 2}, 0, SESSION)
+    key = SessionKey.derive(PAIRING_KEY, SESSION, HOST_NONCE)
+    assert key.key.hex(" ") in DOC
+    opened = sealed("SessionOpen", {"host_nonce_hi": high}, 0, SESSION)
     assert opened == hexbytes("message", "3 SessionOpen")
+    assert encode_frame(0x0F2, opened) == hexbytes("serial on wire", "3 SessionOpen")
+    assert tag_input(0x0F2, opened, SESSION, 0, 0) == hexbytes("tag input", "3 SessionOpen")
+    auth = authenticator(0x0F2, opened, STREAM_COMMANDS, 0)
+    assert auth == hexbytes("Authenticator", "3 SessionOpen")
+    assert encode_frame(0x0F4, auth) == hexbytes("its serial frame", "3 SessionOpen")
     ack = {"acked_id": 0xF2, "acked_seq": 0, "code": 0, "detail": 0, "detail_channel": 0}
     assert sealed("CommandAck", ack, 0, SESSION) == hexbytes("message", "4 CommandAck")
     hb = sealed("HostHeartbeat", {"host_time_ms": 1000}, 0, SESSION)
     assert hb == hexbytes("message", "5 HostHeartbeat")
+    hb_auth = authenticator(0x080, hb, STREAM_HEARTBEATS, 0)
+    assert hb_auth == hexbytes("Authenticator", "5 HostHeartbeat")
+    refused = {"acked_id": 0xF2, "acked_seq": 0, "code": 19, "detail": 42, "detail_channel": 0}
+    assert sealed("CommandAck", refused, 5, None).hex(" ") in DOC
+
+
+def test_worked_pairing() -> None:
+    text = DOC[DOC.index("## Pairing") :]
+    for step in range(4):
+        part = int.from_bytes(PAIRING_KEY[4 * step : 4 * step + 4], "little")
+        frame = sealed("Pair", {"step": step, "data": part}, step, None)
+        assert frame == hexbytes("message", f"Pair step {step}")
+    commit = sealed("Pair", {"step": 4, "data": key_check_value(PAIRING_KEY)}, 4, None)
+    assert commit == hexbytes("message", "Pair step 4")
+    first = sealed("Pair", {"step": 0, "data": 0x03020100}, 0, None)
+    assert encode_frame(0x0F5, first) == hexbytes("serial", "Pair step 0")
+    ack = {"acked_id": 0xF5, "acked_seq": 4, "code": 0, "detail": 0, "detail_channel": 0}
+    assert sealed("CommandAck", ack, 9, None).hex(" ") in text
 
 
 def test_worked_command_and_nack() -> None:
@@ -64,6 +109,13 @@ def test_worked_command_and_nack() -> None:
     )
     assert crc_input == hexbytes("E2E CRC input")
     assert f"t1008{data.hex().upper()}\\r" in DOC
+    after = "`SetChannel` channel 1"
+    assert tag_input(0x100, data, SESSION, 0, 261) == hexbytes("tag input", after)
+    auth = authenticator(0x100, data, STREAM_COMMANDS, 261)
+    assert auth == hexbytes("Authenticator", after)
+    assert encode_frame(0x0F4, auth) == hexbytes("serial", "Authenticator  :")
+    assert f"id 0x0F4, DLC 8, {auth.hex(' ')}" in DOC
+    assert f"t0F48{auth.hex().upper()}\\r" in DOC
     nack = {"acked_id": 0x100, "acked_seq": 5, "code": 2, "detail": 2, "detail_channel": 1}
     assert sealed("CommandAck", nack, 17, SESSION).hex(" ") in DOC
     v1 = sealed("Connect", {"host_nonce": 0x1234, "protocol_version": 1}, 3, None)
