@@ -8,8 +8,9 @@ single-use challenge and opens the session with SessionOpen sealed for it;
 from then on every command and heartbeat is bound to the session
 (``hal.e2e``) and followed by its Authenticator, the AES-CMAC tag under the
 session key derived from the pairing key (``hal.auth``). A device that
-ends the session (our heartbeat timed out, it reset) says so by sending its status session-less: ``session_lost`` is set
-and the listeners are told; a new ``connect`` opens a new session.
+ends the session (our heartbeat timed out, it reset) says so by sending its
+status session-less: ``session_lost`` is set and the listeners are told; a
+new ``connect`` opens a new session.
 
 Shape: a thin shell around a pure verifier. The receiver thread reads frames
 and hands each to ``receive``: ``hal.link_verifier`` judges it (single

@@ -109,6 +109,18 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "device's state once it took effect) on this Unix socket",
     )
     parser.add_argument(
+        "--unpaired",
+        action="store_true",
+        help="leave the factory without a pairing key (a store's key still wins): "
+        "a host must pair first (fes pair)",
+    )
+    parser.add_argument(
+        "--pair-button",
+        action="store_true",
+        help="press the pairing button at start (the device takes a key for 30 s); "
+        "SIGUSR2 presses it again",
+    )
+    parser.add_argument(
         "--late-fallback-ms",
         type=int,
         default=0,
@@ -221,6 +233,10 @@ def run(args: argparse.Namespace) -> int:
         )
         return 2
     runner.faults.link_loss_delay_ms = max(0, args.late_fallback_ms)
+    if args.unpaired:
+        runner.context.factory_key = None
+    if args.pair_button:
+        runner.press_pairing_button()
     if args.daq_out:
         from sim.daq_tap import DaqSettings, DaqTap
 
@@ -243,6 +259,7 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGUSR1, lambda signum, frame: runner.press_estop_button())
+    signal.signal(signal.SIGUSR2, lambda signum, frame: runner.press_pairing_button())
     runner.start()
     try:
         stop_input = serve_stop_input(args.stop_input, runner) if args.stop_input else None

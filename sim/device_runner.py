@@ -265,6 +265,16 @@ class DeviceRunner:
         self._script = remaining
         return out
 
+    def press_pairing_button(self) -> None:
+        """The device's pairing button: it takes a pairing key for 30 s
+        (``fes pair``; sim/device/pairing.py)."""
+
+        def press(now: int) -> list[Tx]:
+            self.firmware.press_pairing_button(now)
+            return []
+
+        self._injected.put(press)
+
     def press_estop_button(self) -> None:
         def press(now: int) -> list[Tx]:
             self.firmware.press_device_estop(now)

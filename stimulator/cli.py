@@ -18,7 +18,7 @@ from pathlib import Path
 from types import FrameType
 from typing import TYPE_CHECKING
 
-from hal.errors import LinkError
+from hal.errors import LinkError, NotPaired
 from stimulator import exit_codes
 from stimulator.defaults import DEFAULT_HARDWARE, DEFAULT_PATIENT, DEFAULT_PROGRAM, DEFAULT_SCRIPT
 from stimulator.safe_output import safe_print, settle_output
@@ -212,6 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
         "capture-lsl", help="a current capture's pulses as an LSL marker stream", add_help=False
     )
     sub.add_parser("progress", help="training progress across sessions and weeks", add_help=False)
+    sub.add_parser(
+        "pair", help="pair this host with a stimulator (its button pressed)", add_help=False
+    )
 
     # Commands that live in lower layers (the virtual device lives in sim/) are
     # found through entry points so this package never imports them directly.
@@ -244,6 +247,10 @@ def _interruptible(name: str, run: Callable[[], int]) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return exit_codes.FAILED
+    except NotPaired as exc:
+        # One line and its own exit code, whichever command opened the link.
+        safe_print(f"fes {name}: {exc}", file=sys.stderr)
+        return exit_codes.NOT_PAIRED
     except OSError as exc:
         # An output path the command could not use (unwritable, a file
         # where a folder must be, a bad FES_DATA_DIR): one line, no
@@ -263,6 +270,12 @@ def _interruptible(name: str, run: Callable[[], int]) -> int:
         settle_output()
 
 
+def _pair_main(argv: list[str]) -> int:
+    from stimulator import pair_cli
+
+    return pair_cli.main(argv)
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     name = argv[0] if argv else "fes"
@@ -280,6 +293,7 @@ def _dispatch(argv: list[str]) -> int:
         "capture-lsl": _capture_lsl_main,
         "program": _program_main,
         "progress": _progress_main,
+        "pair": _pair_main,
     }
     if argv and argv[0] in own:
         return own[argv[0]](argv[1:])
@@ -352,6 +366,8 @@ def _dispatch(argv: list[str]) -> int:
             return end.exit_code if end.why else code
     except ConfigError as exc:
         return exit_codes.config_failure(exc)
+    except NotPaired:
+        raise  # one line and its own exit code (_interruptible)
     except LinkError as exc:
         print(f"fes: link error: {exc}", file=sys.stderr)
         return exit_codes.LINK

@@ -15,6 +15,7 @@ CONFIG = 2  # a bad configuration file or command line: nothing was started
 LINK = 3  # the device address is wrong, absent or nothing answers there
 DEVICE_REFUSED = 4  # the device refused its set-up (e.g. standing without a fallback)
 OUTPUT = 5  # a file or folder it had to write (or read) could not be used
+NOT_PAIRED = 6  # this host holds no pairing key for the device, or not the device's
 INTERRUPTED = 130  # Ctrl-C (SIGINT): ended safely, the patient seated first
 TERMINATED = 143  # SIGTERM: the same
 
@@ -25,6 +26,7 @@ TABLE = (
     (LINK, "device address wrong, absent, or no device answering"),
     (DEVICE_REFUSED, "the device refused its set-up"),
     (OUTPUT, "a file or folder to write (or read) could not be used"),
+    (NOT_PAIRED, "this host is not paired with the device (fes pair --link ADDR)"),
     (INTERRUPTED, "Ctrl-C: ended safely (a standing patient sat down first)"),
     (TERMINATED, "SIGTERM: the same"),
 )
