@@ -145,6 +145,16 @@ def local_exhaustive(rows: list[Row]) -> list[Figure]:
     ]  # fmt: skip
 
 
+def auth_cost(rows: list[Row]) -> list[Figure]:
+    """bench/auth_cost.py: the round trip with tags beside the v2 baseline."""
+    out: list[Figure] = []
+    for plain, tagged in zip(rows[0::2], rows[1::2], strict=False):
+        without = f"without: {plain[2]} / {plain[3]} ms; wire +{tagged[4]} ms at line rate"
+        out.append((f"command round trip p50/p99 with tags, {tagged[0]}",
+                    f"{tagged[2]} / {tagged[3]} ms", "—", without))  # fmt: skip
+    return out
+
+
 def link_flood(rows: list[Row]) -> list[Figure]:
     base = rows[0]
     return [
@@ -173,6 +183,7 @@ BENCHMARKS: list[tuple[str, list[str], list[str], Callable[[list[Row]], list[Fig
     ("console_stop.py", [], ["--n", "5"], console_stop),
     ("loop_timing.py", [], ["--seconds", "8"], loop_timing),
     ("link_flood.py", [], ["--seconds", "1.5"], link_flood),
+    ("auth_cost.py", [], ["--n", "100"], auth_cost),
     ("demo_repeat.py", [], ["--runs", "2"], demo_repeat),
     (
         "evaluation_population.py",

@@ -134,10 +134,15 @@ class HostLink:
         timing: LinkTiming | None = None,
         clock: NsClock = time.monotonic_ns,
         pairing_key: bytes | None = None,
+        send_tags: bool = True,
     ) -> None:
         """``pairing_key``: the key this host shares with the device (None:
-        not paired, ``connect`` raises NotPaired)."""
+        not paired, ``connect`` raises NotPaired). ``send_tags`` False: no
+        Authenticator after commands and heartbeats (bench/auth_cost.py's
+        baseline, against ``fes device --accept-untagged``; SessionOpen
+        keeps its tag)."""
         self.transport = transport
+        self.send_tags = send_tags
         self.pairing_key = check_key(pairing_key) if pairing_key is not None else None
         self._session_key: SessionKey | None = None
         self.catalog = load_catalog()
@@ -448,7 +453,7 @@ class HostLink:
     ) -> Decoded:
         frame_id, data, counter = self._seal_command(name, signals, session, strict)
         frames = [(frame_id, data)] * copies
-        key = key if key is not None else self._session_key
+        key = key if key is not None else (self._session_key if self.send_tags else None)
         if name != "EmergencyStop" and session is not None and key is not None:
             # The device uses a bound frame only once its tag verifies: a
             # retry re-sends both, identical.
@@ -583,7 +588,7 @@ class HostLink:
         with self._lock:
             freshness = session.peek_tx(HEARTBEAT_STREAM)
             data = session.seal(frame_id, packed, HEARTBEAT_STREAM)
-            key = self._session_key
+            key = self._session_key if self.send_tags else None
         self._send_frame((frame_id, data))
         if key is not None:
             self._send_frame(self.authenticator(frame_id, data, STREAM_HEARTBEATS, freshness, key))

@@ -121,6 +121,12 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
         "SIGUSR2 presses it again",
     )
     parser.add_argument(
+        "--accept-untagged",
+        action="store_true",
+        help="bench only: use bound frames on their CRC alone, without their tag "
+        "(the baseline of bench/auth_cost.py)",
+    )
+    parser.add_argument(
         "--late-fallback-ms",
         type=int,
         default=0,
@@ -235,6 +241,7 @@ def run(args: argparse.Namespace) -> int:
     runner.faults.link_loss_delay_ms = max(0, args.late_fallback_ms)
     if args.unpaired:
         runner.context.factory_key = None
+    runner.context.accept_untagged = args.accept_untagged
     if args.pair_button:
         runner.press_pairing_button()
     if args.daq_out:

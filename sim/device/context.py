@@ -51,6 +51,10 @@ class HardwareContext:
     # The pairing key the virtual device leaves its factory with (used while
     # its store holds none); None: it leaves unpaired (``fes device --unpaired``).
     factory_key: bytes | None = VIRTUAL_DEVICE_KEY
+    # bench/auth_cost.py only: a protocol-2-like device that uses bound
+    # frames on their CRC alone, the baseline the tags' cost is measured
+    # against (``fes device --accept-untagged``). Never set otherwise.
+    accept_untagged: bool = False
 
     def count(self, kind: str, n: int = 1) -> None:
         self.counts[kind] = self.counts.get(kind, 0) + n

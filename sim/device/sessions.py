@@ -142,7 +142,7 @@ class Sessions:
         """A frame that verifies bound for the owner's session waits for its
         tag; anything else goes on to be refused or counted as before."""
         session = self.fw.session
-        if session is None:
+        if session is None or self.fw.context.accept_untagged:
             return False
         _, freshness = rebuild(session.freshness.last_rx(stream), data[1])
         if not intact(frame_id, data, session.session_id, freshness):
