@@ -635,8 +635,10 @@ def test_withstands_an_estop_ack_is_taken_only_for_a_stop_that_landed(
     sid = d.session.session_id
     wire = _Wire(d)
     host = HostLink(
-        wire, LinkTiming(ack_timeout_s=0.001, max_retries=1), pairing_key=VIRTUAL_DEVICE_KEY
-    )  # type: ignore[arg-type]
+        wire,  # type: ignore[arg-type]
+        LinkTiming(ack_timeout_s=0.001, max_retries=1),
+        pairing_key=VIRTUAL_DEVICE_KEY,
+    )
     wire.link = host
     assert sid is not None
     host.adopt_session(sid)
@@ -691,8 +693,10 @@ def test_withstands_an_estop_ack_is_taken_only_for_a_stop_that_landed(
     corrupted = [flip(refusal, positions) for positions in patterns]
     refusals = _OnEstop(counter, corrupted)
     link = HostLink(
-        refusals, LinkTiming(ack_timeout_s=0.001, max_retries=0), pairing_key=VIRTUAL_DEVICE_KEY
-    )  # type: ignore[arg-type]
+        refusals,  # type: ignore[arg-type]
+        LinkTiming(ack_timeout_s=0.001, max_retries=0),
+        pairing_key=VIRTUAL_DEVICE_KEY,
+    )
     refusals.link = link
     link.adopt_session(SESSION, 0)
     while not refusals.delivered:  # stops until one carries the counter byte
@@ -774,8 +778,10 @@ def test_withstands_challenges_for_other_nonces_and_late_challenges(
     monkeypatch.setattr(hal.host_link, "secrets", fixed)
     wire = _LateChallenges(Driver(), previous)
     link = HostLink(
-        wire, LinkTiming(ack_timeout_s=0.02, max_retries=1), pairing_key=VIRTUAL_DEVICE_KEY
-    )  # type: ignore[arg-type]
+        wire,  # type: ignore[arg-type]
+        LinkTiming(ack_timeout_s=0.02, max_retries=1),
+        pairing_key=VIRTUAL_DEVICE_KEY,
+    )
     wire.link = link
     link.connect()
     # The first attempt was answered by another host's challenge only: not
