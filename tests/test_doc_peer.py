@@ -29,6 +29,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from tests.doc_peer.auth import STREAM_COMMANDS, STREAM_HEARTBEATS, session_key, tag
 from tests.doc_peer.catalog import (
     BY_NAME,
     CatalogError,
@@ -115,24 +116,28 @@ def _word(name: str, **raw: int) -> int:
 
 
 def test_worked_session_bytes() -> None:
+    """The page's worked session, protocol 3 (pairing key 00..0f, host
+    nonce 0x0123456789AB1234)."""
     session = 0xC0FFEE42
-    connect = seal(0x0F0, _word("Connect", host_nonce=0x1234, protocol_version=2), 0, None)
-    assert connect == h("8b 00 34 12 02 00 00 00")
+    connect = seal(0x0F0, _word("Connect", host_nonce=0x1234, protocol_version=3), 0, None)
+    assert connect == h("3e 00 34 12 03 00 00 00")
     assert encode_frame(0x0F0, connect) == h(
-        "00 02 f0 03 08 8b 04 34 12 02 01 01 05 32 9f f4 7a 00"
+        "00 02 f0 03 08 3e 04 34 12 03 01 01 05 89 30 e7 72 00"
     )
     challenge = seal(
         0x0F1, _word("SessionChallenge", host_nonce=0x1234, challenge=session), 7, None
     )
     assert challenge == h("fd 07 34 12 42 ee ff c0")
-    session_open = seal(
-        0x0F2, _word("SessionOpen", challenge=session, protocol_version=2), 0, session
-    )
-    assert session_open == h("ff 00 42 ee ff c0 02 00")
+    session_open = seal(0x0F2, _word("SessionOpen", host_nonce_hi=0x0123456789AB), 0, session)
+    assert session_open == h("2c 00 ab 89 67 45 23 01")
+    key = session_key(bytes(range(16)), session, 0x0123456789AB1234)
+    assert key == h("ad 5f a9 26 01 e7 2a e6 ce b5 c4 88 e7 66 81 ae")
+    assert tag(key, 0x0F2, session_open, session, STREAM_COMMANDS, 0) == 0x4D8AC4E7
     ack = seal(0x020, _word("CommandAck", acked_id=0x0F2), 0, session)
     assert ack == h("3a 00 f2 00 00 00 00 00")
     heartbeat = seal(0x080, _word("HostHeartbeat", host_time_ms=1000), 0, session)
     assert heartbeat == h("e6 00 e8 03 00 00 00 00")
+    assert tag(key, 0x080, heartbeat, session, STREAM_HEARTBEATS, 0) == 0xD5168FE8
 
 
 def test_worked_set_channel_bytes() -> None:
@@ -1034,10 +1039,7 @@ def test_session_opens_and_a_retried_session_open_gets_the_same_ack(peer: HostPe
     assert status is not None and status.bound
     duplicates = peer.counters.duplicates
     again = peer.mark()
-    session_open = seal(
-        0x0F2, _word("SessionOpen", challenge=challenge, protocol_version=2), 0, challenge
-    )
-    peer.send_message(0x0F2, session_open)
+    peer.send_message(0x0F2, peer.last_session_open)
     deadline = time.monotonic() + 1.0
     while peer.counters.duplicates == duplicates and time.monotonic() < deadline:
         time.sleep(0.01)
@@ -1069,8 +1071,9 @@ def test_challenges_are_single_use_short_lived_and_replaced(peer: HostPeer) -> N
     with pytest.raises(SessionRefused) as replayed:
         peer.open_session(used)
     assert_ack(replayed.value.ack, Code.BAD_SESSION, Detail.CHALLENGE)
+    # Protocol 3: the version travels in Connect only; a version-2 Connect is refused.
     with pytest.raises(SessionRefused) as version:
-        peer.open_session(peer.request_challenge(0x0005), protocol_version=3)
+        peer.request_challenge(0x0005, protocol_version=2)
     assert_ack(version.value.ack, Code.BAD_VALUE, Detail.PROTOCOL_VERSION)
 
 
@@ -1581,7 +1584,7 @@ def test_unknown_commands_suppressor_and_emg_budget(peer: HostPeer) -> None:
     start = peer.mark()
     # An id in 0x100-0x17F the device does not know: UNSUPPORTED, sealed for the owner.
     freshness = peer.reserve_command_freshness()
-    peer.send_message(0x150, seal(0x150, 0, freshness, session))
+    peer.send_tagged(0x150, seal(0x150, 0, freshness, session), freshness)
     unsupported = peer.wait_ack(0x150, freshness & 0xFF, 1.0, start)
     assert unsupported is not None and unsupported.bound
     assert unsupported.code == Code.UNSUPPORTED
@@ -1779,7 +1782,7 @@ def test_the_device_answers_session_less_frames_whatever_their_counter(peer: Hos
     # is what a new host starting its counters at 0 needs (see the report).
     for counter, nonce in ((5, 0x1111), (5, 0x2222), (3, 0x3333)):
         start = peer.mark()
-        word = _word("Connect", host_nonce=nonce, protocol_version=2)
+        word = _word("Connect", host_nonce=nonce, protocol_version=3)
         peer.send_message(0x0F0, seal(0x0F0, word, counter, None))
         answer = peer.wait_for(challenge_for(nonce), 1.0, start)
         assert answer is not None, f"no challenge for counter {counter}"

@@ -86,8 +86,10 @@ MESSAGES: tuple[Message, ...] = (
     ),
     _m("Connect", 0x0F0, H, S("host_nonce", 16, 31), S("protocol_version", 32, 39)),
     _m("SessionChallenge", 0x0F1, D, S("host_nonce", 16, 31), S("challenge", 32, 63)),
-    _m("SessionOpen", 0x0F2, H, S("challenge", 16, 47), S("protocol_version", 48, 55)),
+    _m("SessionOpen", 0x0F2, H, S("host_nonce_hi", 16, 63)),
     _m("CloseSession", 0x0F3, H, S("reason", 16, 23)),
+    _m("Authenticator", 0x0F4, H, S("tagged_id", 16, 31), S("tag", 32, 63)),
+    _m("Pair", 0x0F5, H, S("step", 16, 23), S("data", 32, 63)),
     _m(
         "SetChannel",
         0x100,
@@ -173,7 +175,9 @@ BY_NAME: Mapping[str, Message] = {message.name: message for message in MESSAGES}
 BY_ID: Mapping[int, Message] = {message.frame_id: message for message in MESSAGES}
 
 # Host messages outside the shared command stream ("Streams and freshness").
-NOT_ON_COMMAND_STREAM = frozenset({"HostHeartbeat", "EmergencyStop", "Connect"})
+NOT_ON_COMMAND_STREAM = frozenset(
+    {"HostHeartbeat", "EmergencyStop", "Connect", "Authenticator", "Pair"}
+)
 
 
 class CatalogError(ValueError):
@@ -335,5 +339,5 @@ class ErrorFlag(IntEnum):
     FOREIGN_FRAMES = 1 << 6
 
 
-PROTOCOL_VERSION = 2
+PROTOCOL_VERSION = 3
 RESET_CONFIRM = 0x5A

@@ -20,6 +20,13 @@ from types import TracebackType
 
 import serial
 
+from tests.doc_peer.auth import (
+    STREAM_COMMANDS,
+    STREAM_HEARTBEATS,
+    VIRTUAL_DEVICE_KEY,
+    session_key,
+    tag,
+)
 from tests.doc_peer.catalog import (
     BY_ID,
     BY_NAME,
@@ -41,6 +48,7 @@ REGION_SAFETY = 0
 # The page: "our host waits for two in a row" session-less DeviceStatus with host_link_ok 0.
 SESSION_END_STATUSES = 2
 ESTOP_ID = 0x010
+AUTH_ID = 0x0F4
 
 
 @dataclass(frozen=True)
@@ -141,8 +149,14 @@ class HostPeer:
         max_retries: int = 2,
         heartbeat_period_s: float = 0.05,
         clock_ns: Callable[[], int] = time.monotonic_ns,
+        pairing_key: bytes = VIRTUAL_DEVICE_KEY,
     ) -> None:
-        """`clock_ns` is the clock of the pace bound (pace.py); a test may give its own."""
+        """`clock_ns` is the clock of the pace bound (pace.py); a test may give its own.
+        `pairing_key`: the key shared with the device (protocol 3, "Pairing")."""
+        self.pairing_key = pairing_key
+        self._key: bytes | None = None  # the session key
+        self._connect_nonce = 0  # the last Connect's host_nonce (the nonce's bits 0-15)
+        self.last_session_open = b""
         # The page's "Timing defaults" table: what a host may be configured to.
         for name, value, low, high in (
             ("ack_timeout_s", ack_timeout_s, 0.005, 1.0),
@@ -274,6 +288,7 @@ class HostPeer:
         and plays another host here, whose answer is a session-less frame its
         own session does not use (see Received.used).
         """
+        self._connect_nonce = host_nonce & 0xFFFF
         start = self.mark()
         sent: set[int] = set()
 
@@ -309,13 +324,19 @@ class HostPeer:
         raise AckTimeout("no SessionChallenge for Connect")
 
     def open_session(self, challenge: int, protocol_version: int = PROTOCOL_VERSION) -> Ack:
-        """SessionOpen sealed for the session whose id is the challenge, freshness 0."""
+        """SessionOpen sealed for the session whose id is the challenge,
+        freshness 0, with bits 16-63 of a 64-bit nonce whose bits 0-15 the
+        Connect carried, and its Authenticator under the session key.
+        (`protocol_version` travels in Connect only since protocol 3.)"""
+        nonce_hi = secrets.randbits(48)
+        nonce = (nonce_hi << 16) | self._connect_nonce
         with self._cond:
             self._begin_session(challenge)
-        word = pack_signals(
-            BY_NAME["SessionOpen"], {"challenge": challenge, "protocol_version": protocol_version}
-        )
-        ack = self._exchange(0x0F2, 0, seal(0x0F2, word, 0, challenge))
+            self._key = session_key(self.pairing_key, challenge, nonce)
+        word = pack_signals(BY_NAME["SessionOpen"], {"host_nonce_hi": nonce_hi})
+        frame = seal(0x0F2, word, 0, challenge)
+        self.last_session_open = frame
+        ack = self._exchange(0x0F2, 0, frame, self._tagged(0x0F2, frame, STREAM_COMMANDS, 0))
         with self._cond:
             if ack.ok and ack.bound:
                 self._session_confirmed = True
@@ -384,7 +405,12 @@ class HostPeer:
                     freshness = self._sessionless_command_counter
                     self._sessionless_command_counter = (freshness + 1) % 256
             frame = seal(message.frame_id, word, freshness, session_id)
-            return self._exchange(message.frame_id, freshness & 0xFF, frame)
+            auth = (
+                self._tagged(message.frame_id, frame, STREAM_COMMANDS, freshness)
+                if session_id is not None
+                else None
+            )
+            return self._exchange(message.frame_id, freshness & 0xFF, frame, auth)
 
     def reserve_command_freshness(self) -> int:
         """Take the next number of the session's command stream, for a hand-made frame."""
@@ -450,10 +476,29 @@ class HostPeer:
             counters.append(counter)
         return counters
 
-    def _exchange(self, frame_id: int, seq: int, frame: bytes) -> Ack:
+    def send_tagged(self, frame_id: int, frame: bytes, freshness: int) -> None:
+        """A hand-made frame of the command stream and its Authenticator."""
+        self.send_message(frame_id, frame)
+        auth = self._tagged(frame_id, frame, STREAM_COMMANDS, freshness)
+        if auth is not None:
+            self.send_message(AUTH_ID, auth)
+
+    def _tagged(self, frame_id: int, frame: bytes, stream: int, freshness: int) -> bytes | None:
+        """The Authenticator message for a bound frame ("Authentication")."""
+        with self._cond:
+            key, session_id = self._key, self._session_id
+        if key is None or session_id is None:
+            return None
+        value = tag(key, frame_id, frame, session_id, stream, freshness)
+        word = pack_signals(BY_NAME["Authenticator"], {"tagged_id": frame_id, "tag": value})
+        return seal(AUTH_ID, word, frame[1], None)
+
+    def _exchange(self, frame_id: int, seq: int, frame: bytes, auth: bytes | None = None) -> Ack:
         start = self.mark()
         for _ in range(1 + self.max_retries):
             self.send_message(frame_id, frame)
+            if auth is not None:
+                self.send_message(AUTH_ID, auth)
             answer = self.wait_for(
                 lambda r: (
                     r.name == "CommandAck"
@@ -514,7 +559,11 @@ class HostPeer:
             # Taken before the write: the device cannot have it earlier.
             self.last_heartbeat_sent_s = now
             try:
-                self.send_message(0x080, seal(0x080, word, freshness, session_id))
+                beat = seal(0x080, word, freshness, session_id)
+                self.send_message(0x080, beat)
+                auth = self._tagged(0x080, beat, STREAM_HEARTBEATS, freshness)
+                if auth is not None:
+                    self.send_message(AUTH_ID, auth)
             except (PeerError, serial.SerialException, OSError):
                 return
 
