@@ -144,8 +144,9 @@ class Sessions:
         session = self.fw.session
         if session is None or self.fw.context.accept_untagged:
             return False
-        _, freshness = rebuild(session.freshness.last_rx(stream), data[1])
-        if not intact(frame_id, data, session.session_id, freshness):
+        verdict, freshness = rebuild(session.freshness.last_rx(stream), data[1])
+        if verdict is Verdict.STALE or not intact(frame_id, data, session.session_id, freshness):
+            # A stale one is only counted and dropped: no tag is needed for that.
             return False
         self.untagged.append(Untagged(frame_id, bytes(data)))
         return True
