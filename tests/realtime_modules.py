@@ -16,6 +16,10 @@ CONSOLE = "the console, its host loop and device processes, started and stopped 
 SIGNALS = "signals sent to real processes at real times, and their sit-down on real time"
 
 REALTIME_MODULES: dict[str, str] = {
+    "test_auth_hostile.py": THREADS
+    + " (a hostile node beside the owner on a pty, TCP and a virtual CAN bus)",
+    "test_connect_binding.py": THREADS + " (a second host spamming Connect on a virtual CAN bus)",
+    "test_console_device_lost.py": CONSOLE + ", the device stopped with SIGSTOP, then Ctrl-C",
     "test_conformance.py": THREADS
     + ", on every real backend (pty, TCP, CAN, SLCAN); its memory-simtime cases are sim_time",
     "test_console_api.py": CONSOLE,

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 from control.channel_plan import ChannelPlan
 from control.loop import HostLoop
 from control.program import WalkingProgram
+from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.host_link import HostLink
 from hal.memory_transport import MemoryBus
 from hal.profile import HardwareProfile, default_hardware_profile
@@ -41,7 +42,13 @@ class SimWorld:
     def open_client(self, alive_timeout_s: float = 2.0) -> StimulatorClient:
         """A host on the device's bus, as ``StimulatorClient.open`` makes one."""
         transport = self.bus.attach_host()
-        link = HostLink(transport, timing_from_profile(self.hardware), clock=self.clock)
+        # The virtual device leaves its factory paired with this key.
+        link = HostLink(
+            transport,
+            timing_from_profile(self.hardware),
+            clock=self.clock,
+            pairing_key=VIRTUAL_DEVICE_KEY,
+        )
         link.start(connect=False, heartbeat_thread=False, receiver_thread=False)
         self.clock.attach_link(link, transport)
         return StimulatorClient.over(link, self.hardware, None, alive_timeout_s, "sim-time")

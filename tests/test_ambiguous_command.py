@@ -13,6 +13,7 @@ import itertools
 import pytest
 
 import sim.device.sessions
+from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.catalog import load_catalog
 from hal.counters import LinkCounters
 from hal.e2e import intact, seal
@@ -124,7 +125,9 @@ def test_our_host_reseals_an_ambiguous_command_and_it_is_applied(
     fix_challenge(monkeypatch, sid)
     d = Driver()
     wire = Wire(d)
-    link = HostLink(wire, LinkTiming(ack_timeout_s=0.001, max_retries=2))
+    link = HostLink(
+        wire, LinkTiming(ack_timeout_s=0.001, max_retries=2), pairing_key=VIRTUAL_DEVICE_KEY
+    )
     wire.link = link
     link.connect()
     assert link.session_id == sid and link.next_command_freshness == 1
@@ -143,16 +146,19 @@ def test_our_host_reseals_an_ambiguous_command_and_it_is_applied(
 def test_the_refusal_of_a_strangers_ambiguous_command_with_our_number_is_not_ours(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    """A stranger's session-less command that the device finds ambiguous
-    gets a bound BAD_SESSION too, naming the stranger's counter byte. When
-    that is our pending command's number, our host must not take it for the
-    answer to its own (which was applied): a frame of ours that does not
-    verify session-less can never be ambiguous."""
+    """A stranger's session-less command that also verifies bound, with our
+    pending command's number: in protocol 2 the device refused it bound
+    (BAD_SESSION naming our number), and our host had to know that a frame
+    of its own that does not verify session-less can never be ambiguous. In
+    protocol 3 the stranger's frame waits for a tag that never comes: it is
+    neither applied nor answered bound, and ours, tagged, is applied."""
     sid, offset = ambiguous_case(2)
     fix_challenge(monkeypatch, sid)
     d = Driver()
     wire = Wire(d)
-    link = HostLink(wire, LinkTiming(ack_timeout_s=0.001, max_retries=2))
+    link = HostLink(
+        wire, LinkTiming(ack_timeout_s=0.001, max_retries=2), pairing_key=VIRTUAL_DEVICE_KEY
+    )
     wire.link = link
     link.connect()
     wire.lose_id = catalog.frame_id("SetCeiling")
@@ -169,5 +175,13 @@ def test_the_refusal_of_a_strangers_ambiguous_command_with_our_number_is_not_our
     ack = link.command("SetSequence", {"channel": 1, "offset_us": ours})
     assert int(ack.signals["code"]) == NackCode.ACK
     assert d.fw.channels[1].offset_us == ours
-    assert d.fw.counts["ambiguous_commands"] == 1
-    assert link.counters["reseals"] == 0 and link.counters["unmatched_acks"] >= 1
+    assert d.fw.counts.get("ambiguous_commands", 0) == 0
+    assert link.counters["reseals"] == 0
+    bound_refusals = [
+        tx
+        for tx in d.sent
+        if tx.frame[0] == ACK_ID
+        and intact(ACK_ID, tx.frame[1], sid, tx.frame[1][1])
+        and catalog.unpack(*tx.frame, tx.frame[1][1], True).signals["code"] == NackCode.BAD_SESSION
+    ]
+    assert bound_refusals == [], "nothing answered the stranger's frame in our session"

@@ -13,6 +13,7 @@ from contextlib import contextmanager
 
 import can
 
+from hal.auth import SessionKey, join_nonce
 from hal.e2e import Freshness
 from hal.protocol import PROTOCOL_VERSION, NackCode, NackField
 from hal.transport import CanFrameTransport
@@ -35,12 +36,14 @@ def connect(d: Driver, nonce: int) -> int | None:
     return None
 
 
-def session_open(d: Driver, challenge: int) -> NackCode | None:
-    frame = d.frame(
-        "SessionOpen",
-        {"challenge": challenge, "protocol_version": PROTOCOL_VERSION},
-        session=Freshness(challenge),
-    )
+NONCE_HI = 0x0123456789AB
+
+
+def session_open(d: Driver, challenge: int, nonce: int) -> NackCode | None:
+    """SessionOpen for the challenge that answered ``nonce``'s Connect, with
+    its Authenticator under the key both ends derive (protocol 3)."""
+    d.keys[challenge] = SessionKey.derive(d.pairing_key, challenge, join_nonce(nonce, NONCE_HI))
+    frame = d.frame("SessionOpen", {"host_nonce_hi": NONCE_HI}, session=Freshness(challenge))
     return d.code(d.send(frame))
 
 
@@ -53,28 +56,29 @@ def test_another_hosts_connects_do_not_void_a_pending_challenge() -> None:
         connect(d, nonce)
     # Its own nonce again (a retried Connect) gets the same challenge.
     assert connect(d, 0x0001) == first
-    assert session_open(d, first) is NackCode.ACK
+    assert session_open(d, first, 0x0001) is NackCode.ACK
 
 
 def test_challenges_stay_single_use_short_lived_and_bounded() -> None:
     d = Driver()
-    offered = [connect(d, nonce) for nonce in range(MAX_CHALLENGES)]
+    nonces = list(range(MAX_CHALLENGES))
+    offered = [connect(d, nonce) for nonce in nonces]
     assert None not in offered and len(set(offered)) == MAX_CHALLENGES
     # A flood of fresh nonces delays a newcomer, it voids nothing.
     assert connect(d, 0x7777) is None
     assert (d.last_ack["code"], d.last_field) == (NackCode.NOT_OWNER, NackField.CHALLENGE)
     d.advance(1_001_000, heartbeat_every_us=None)  # every challenge lives 1 s
-    assert offered[0] is not None and session_open(d, offered[0]) is NackCode.BAD_SESSION
+    assert offered[0] is not None and session_open(d, offered[0], nonces[0]) is NackCode.BAD_SESSION
     late = connect(d, 0x7777)
     other = connect(d, 0x7778)
     assert late is not None and other is not None
-    assert session_open(d, late) is NackCode.ACK
+    assert session_open(d, late, 0x7777) is NackCode.ACK
     d.session = Freshness(late)
     d.session.next_tx("commands")  # SessionOpen was command 0
     assert d.cmd("CloseSession", reason=0) is NackCode.ACK
     # Used, and the others were dropped when the session opened.
-    assert session_open(d, late) is NackCode.BAD_SESSION
-    assert session_open(d, other) is NackCode.BAD_SESSION
+    assert session_open(d, late, 0x7777) is NackCode.BAD_SESSION
+    assert session_open(d, other, 0x7778) is NackCode.BAD_SESSION
 
 
 @contextmanager
@@ -107,7 +111,10 @@ def test_a_second_host_spamming_connect_while_the_first_completes_its_handshake(
                     second.send(
                         second.frame(
                             "Connect",
-                            {"host_nonce": 0x8000 + spammed % 0x8000, "protocol_version": 2},
+                            {
+                                "host_nonce": 0x8000 + spammed % 0x8000,
+                                "protocol_version": PROTOCOL_VERSION,
+                            },
                             None,
                             None,
                         )
@@ -122,11 +129,10 @@ def test_a_second_host_spamming_connect_while_the_first_completes_its_handshake(
                     time.sleep(0.005)
                 session = Freshness(challenge)
                 first.session = session
-                opened = first.frame(
-                    "SessionOpen",
-                    {"challenge": challenge, "protocol_version": PROTOCOL_VERSION},
-                    session=session,
+                first.key = SessionKey.derive(
+                    first.pairing_key, challenge, join_nonce(first.nonce, NONCE_HI)
                 )
+                opened = first.frame("SessionOpen", {"host_nonce_hi": NONCE_HI}, session=session)
                 code, fld = first.exchange(opened)
             finally:
                 stop.set()
