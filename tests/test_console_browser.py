@@ -505,6 +505,7 @@ def test_a_rehastim2_says_it_has_no_fallback_and_shows_no_battery(tmp_path: Path
                 banner = page.locator("#device-banner")
                 expect(banner).to_be_visible()
                 expect(banner).to_contain_text("RehaStim 2: no device fallback on link loss")
+                expect(banner).to_contain_text("no authentication")
                 expect(page.locator("#battery-box")).to_be_hidden()
                 assert page.evaluate("FALLBACK_WORDS()").startswith("a RehaStim 2 has NO fallback")
             finally:
