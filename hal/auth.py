@@ -34,6 +34,8 @@ from cryptography.hazmat.primitives import cmac
 from cryptography.hazmat.primitives.ciphers import algorithms
 from cryptography.hazmat.primitives.kdf.kbkdf import KBKDFCMAC, CounterLocation, Mode
 
+from hal.errors import HalError
+
 KEY_BYTES = 16
 TAG_BYTES = 4
 TAG_BITS = 8 * TAG_BYTES
@@ -53,7 +55,7 @@ STREAM_HEARTBEATS = 1
 VIRTUAL_DEVICE_KEY = bytes.fromhex("464553207669727475616c2064657631")
 
 
-class AuthError(ValueError):
+class AuthError(HalError, ValueError):
     """A key of the wrong size."""
 
 

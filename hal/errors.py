@@ -16,6 +16,7 @@ callers that catch those)::
     |   |   |   +-- ScienceModeRejected      (hal.sciencemode2.link)
     |   |   +-- CommandTimeout               no ack: the device state is unknown
     |   +-- DeviceLost                   no valid status within the timeout
+    |   +-- NotPaired                    no pairing key for the device, or not its key
     +-- ConfigError (ValueError)     a configuration file (hal.config_loader)
     +-- CobsError (ValueError)       a COBS chunk that does not decode (hal.cobs)
     +-- PacketError (ValueError)     a ScienceMode2 packet (hal.sciencemode2.packet)
@@ -23,6 +24,7 @@ callers that catch those)::
     +-- EmgFileError (ValueError)    an EMG recording file (hal.emg_source)
     +-- LslEmgError (RuntimeError)   an LSL EMG stream (hal.lsl_emg)
     +-- LslSensorError (RuntimeError)  an LSL sensor stream (hal.lsl_sensors)
+    +-- AuthError (ValueError)     a pairing or session key of the wrong size (hal.auth)
 
 ``Refused`` is not in one layer's tree: it marks a request refused by a limit
 in any layer (the device's NACK here, ``stimulator.limits.LimitError`` and

@@ -44,6 +44,17 @@ class GuardLog:
         self.failures = 0
         self.suppressed = 0  # failures not logged since the last traceback
 
+    # Copyable and picklable (the exhaustive device checkers copy a firmware
+    # with its guards): the lock is the one field that is not state.
+    def __getstate__(self) -> dict[str, object]:
+        state = self.__dict__.copy()
+        del state["_lock"]
+        return state
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._lock = threading.Lock()
+
     def failed(self, context: str = "") -> None:
         """Count the exception being handled; log it (with ``context``, if
         given) if this guard has not logged one in ``interval_s``. Call it

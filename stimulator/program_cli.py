@@ -18,10 +18,11 @@ shows is the image's own CRC-32C, over its body (``ProgramImage.crc``,
 ``hal.program_image.listed_crc``): two images that differ in a byte (any
 burst of up to 32 bits) always show different CRCs, so it tells which
 programme a slot holds.
-Exit codes: 0 done; 2 bad input (a file, a field, a value, an
-argument); 3 a bad or unreachable address; 4 the device did not answer;
-5 the device refused (the reason is printed). One line on stderr, never a
-traceback."""
+Exit codes, those of every fes command (``stimulator/exit_codes.py``, the
+README): 0 done; 2 bad input (a file, a field, a value, an argument); 3 a
+bad or unreachable address, or a device that does not answer; 4 the device
+refused (the reason is printed); 6 this host is not paired with it. One
+line on stderr, never a traceback."""
 
 from __future__ import annotations
 
@@ -41,7 +42,14 @@ from control.training import TrainingProgram, load_training_program
 from hal.catalog import Decoded
 from hal.config_loader import ConfigError, load_model
 from hal.enums import member_or_none
-from hal.errors import AddressError, CommandRejected, CommandTimeout, DeviceLost, LinkOpenError
+from hal.errors import (
+    AddressError,
+    CommandRejected,
+    CommandTimeout,
+    DeviceLost,
+    LinkOpenError,
+    NotPaired,
+)
 from hal.profile import HardwareProfile
 from hal.program_image import SLOT_COUNT, problems
 from hal.protocol import (
@@ -56,16 +64,19 @@ from hal.protocol import (
     ProgramActivity,
 )
 from hal.walker_core import ProgramKind
+from stimulator import exit_codes
 from stimulator.client import StimulatorClient
 from stimulator.demo import DEFAULT_HARDWARE
 from stimulator.limits import ConfigRefused, LimitError
 from stimulator.patient import PatientProfile, channel_plans
 from stimulator.programs import compile_image, session_dose
 
-EXIT_BAD_INPUT = 2
-EXIT_BAD_ADDRESS = 3
-EXIT_NO_ANSWER = 4
-EXIT_REFUSED = 5
+EXIT_BAD_INPUT = exit_codes.CONFIG
+EXIT_BAD_ADDRESS = exit_codes.LINK
+# A silent device is a link failure, as for every command (it exited 4, which
+# every other command uses for a refusal).
+EXIT_NO_ANSWER = exit_codes.LINK
+EXIT_REFUSED = exit_codes.DEVICE_REFUSED
 
 
 class _Fail(Exception):
@@ -319,6 +330,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ConfigRefused, LimitError) as exc:
         print(str(exc).replace("\n", " "), file=sys.stderr)
         return EXIT_BAD_INPUT
+    except NotPaired as exc:
+        print(f"fes program: {exc}", file=sys.stderr)
+        return exit_codes.NOT_PAIRED
     except (AddressError, LinkOpenError) as exc:
         print(f"fes program: {exc}", file=sys.stderr)
         return EXIT_BAD_ADDRESS

@@ -45,3 +45,22 @@ def test_a_flood_logs_one_traceback_per_interval_and_counts_the_rest(
     # The next traceback says how many were not shown.
     assert "not shown since the last" in caplog.records[1].getMessage()
     assert guard.suppressed < 500
+
+
+def test_a_guard_log_copies_and_pickles_with_a_lock_of_its_own() -> None:
+    """The exhaustive device checkers copy a firmware with its guards."""
+    import copy
+    import pickle
+
+    guard = GuardLog(logging.getLogger("tests.guard"), "a guard")
+    try:
+        raise ValueError("boom")
+    except ValueError:
+        guard.failed()
+    for twin in (copy.deepcopy(guard), pickle.loads(pickle.dumps(guard))):
+        assert twin.failures == 1 and twin.what == "a guard"
+        try:
+            raise ValueError("again")
+        except ValueError:
+            twin.failed()
+        assert twin.failures == 2 and guard.failures == 1

@@ -143,6 +143,9 @@ class Rig:
             if heartbeats and self.host.session is not None and now >= self._hb_due_us:
                 hb = self.host.frame("HostHeartbeat", {"host_time_ms": now // 1000})
                 self.stream.host_write(encode_frame(*hb))
+                tag = self.host.tags.get(hb)  # protocol 3: its Authenticator follows
+                if tag is not None:
+                    self.stream.host_write(encode_frame(*tag))
                 self._hb_due_us = now + 50_000
             read, self._handed = self.stream.bytes_read, 0
             self.runner.step(0.0)

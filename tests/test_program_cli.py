@@ -80,15 +80,15 @@ def test_a_bad_address_exits_3(address: str, text: str) -> None:
     one_line_error(fes("list", "--link", address), 3, text)
 
 
-def test_a_silent_device_exits_4() -> None:
-    one_line_error(fes("list", "--link", "serial:loop://"), 4, "the device did not answer")
+def test_a_silent_device_exits_3_as_the_readme_says() -> None:
+    one_line_error(fes("list", "--link", "serial:loop://"), 3, "the device did not answer")
 
 
-def test_a_refusal_exits_5_with_the_reason() -> None:
+def test_a_refusal_exits_4_with_the_reason() -> None:
     # The embedded device has no safety configuration: nothing to select.
     one_line_error(
         fes("select", "1", "--local", "--link", "sim:serial"),
-        5,
+        4,
         "no valid safety configuration on the device [NOT_CONFIGURED, store]",
     )
 

@@ -20,6 +20,7 @@ from typing import TYPE_CHECKING
 
 from hal.auth import KEY_BYTES, key_check_value
 from hal.protocol import DeviceState, NackCode, NackField, Phase
+from sim.errors import SimError
 
 if TYPE_CHECKING:
     from sim.device.firmware import Firmware
@@ -32,7 +33,7 @@ STEP_UNPAIR = KEY_PARTS + 1
 
 
 @dataclass
-class PairingRefused(Exception):
+class PairingRefused(SimError):
     code: NackCode
     field: NackField
 

@@ -38,6 +38,7 @@ from sim.device.session import (
     StoredCommand,
     new_challenge,
 )
+from sim.errors import SimError
 
 if TYPE_CHECKING:
     from sim.device.firmware import Firmware
@@ -54,7 +55,7 @@ MAX_CHALLENGES = 16
 log = logging.getLogger(__name__)
 
 
-class FrameNotAuthentic(Exception):
+class FrameNotAuthentic(SimError):
     """A bound frame whose tag did not verify (raised only to be logged)."""
 
 
