@@ -14,6 +14,7 @@ device's), never needed with a paired device."""
 
 from __future__ import annotations
 
+import hashlib
 import os
 import re
 from pathlib import Path
@@ -28,9 +29,24 @@ SIM_SCHEME = "sim:"
 ENV_KEY = "FES_PAIRING_KEY"
 
 
+# Longer names are shortened and made unique by a digest (file systems take
+# 255 bytes; the temporary file beside it needs some of them).
+MAX_NAME_CHARS = 100
+
+
+def device_of(address: str) -> str:
+    """The device an address names, without its options: ``sim:serial?plant=1&...``
+    and ``spy://PORT?file=dump.txt`` reach the same device as without them."""
+    return address.split("?", 1)[0]
+
+
 def key_path(address: str) -> Path:
-    """The file of ``address``'s key (the address made a safe file name)."""
-    safe = re.sub(r"[^A-Za-z0-9._-]", "_", address)
+    """The file of ``address``'s key (its device made a safe file name)."""
+    device = device_of(address)
+    safe = re.sub(r"[^A-Za-z0-9._-]", "_", device)
+    if len(safe) > MAX_NAME_CHARS:
+        digest = hashlib.sha256(device.encode()).hexdigest()[:16]
+        safe = f"{safe[: MAX_NAME_CHARS - 17]}-{digest}"
     return data_dir() / FOLDER / f"{safe}.key"
 
 
