@@ -14,7 +14,7 @@ from pathlib import Path
 from control.program import WalkingProgram
 from hal.profile import HardwareProfile
 from hal.walker import WalkerScript
-from stimulator import lifetime
+from stimulator import lifetime, pairing_store
 from stimulator.patient import PatientProfile
 from stimulator.safe_output import safe_print
 from stimulator.session_end import EndRequest
@@ -93,6 +93,7 @@ def run(
                 proxy, address = _start_proxy(address, faults, stats)
                 if proxy is None:
                     return 2
+            pairing_store.trust_own_virtual_device(address)
             safe_print(f"device on {address}; running '{script.name}' for {script.duration_s:g} s")
             report = run_session(
                 address,

@@ -27,6 +27,10 @@ FOLDER = "pairing"
 FILE_MODE = 0o600
 SIM_SCHEME = "sim:"
 ENV_KEY = "FES_PAIRING_KEY"
+# The device a host started itself (the console's or fes bench's own virtual
+# stimulator): its factory key is known without a pairing step, for this
+# process and the loop process it starts, and for no other address.
+OWN_VIRTUAL_ENV = "FES_OWN_VIRTUAL_DEVICE"
 
 
 # Longer names are shortened and made unique by a digest (file systems take
@@ -56,6 +60,8 @@ def load_key(address: str) -> bytes | None:
     given = os.environ.get(ENV_KEY)
     if given:
         return check_key(bytes.fromhex(given.strip()))
+    if os.environ.get(OWN_VIRTUAL_ENV) == device_of(address):
+        return VIRTUAL_DEVICE_KEY
     path = key_path(address)
     if not path.exists():
         if address.startswith(SIM_SCHEME):
@@ -68,6 +74,13 @@ def load_key(address: str) -> bytes | None:
     except ValueError:
         return None
     return key if len(key) == KEY_BYTES else None
+
+
+def trust_own_virtual_device(address: str) -> None:
+    """The virtual stimulator at ``address`` was started by this host (it
+    read its READY line): pair with its factory key, in this process and the
+    processes it starts from now on, without writing a key file."""
+    os.environ[OWN_VIRTUAL_ENV] = device_of(address)
 
 
 def save_key(address: str, key: bytes) -> Path:

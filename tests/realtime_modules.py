@@ -20,6 +20,7 @@ REALTIME_MODULES: dict[str, str] = {
     + " (a hostile node beside the owner on a pty, TCP and a virtual CAN bus)",
     "test_connect_binding.py": THREADS + " (a second host spamming Connect on a virtual CAN bus)",
     "test_console_device_lost.py": CONSOLE + ", the device stopped with SIGSTOP, then Ctrl-C",
+    "test_pairing_e2e.py": CONSOLE + "; a device process on a pty",
     "test_conformance.py": THREADS
     + ", on every real backend (pty, TCP, CAN, SLCAN); its memory-simtime cases are sim_time",
     "test_console_api.py": CONSOLE,

@@ -42,3 +42,15 @@ def test_a_long_address_gets_a_short_unique_file(store: Path) -> None:
 def test_an_unpaired_real_device_has_no_key_and_forget_says_so(store: Path) -> None:
     assert pairing_store.load_key("serial:/dev/ttyUSB0") is None
     assert pairing_store.forget_key("serial:/dev/ttyUSB0") is False
+
+
+def test_a_virtual_device_this_host_started_is_trusted_and_no_other(
+    store: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv(pairing_store.OWN_VIRTUAL_ENV, raising=False)
+    assert pairing_store.load_key("serial:/dev/pts/7") is None
+    monkeypatch.setenv(pairing_store.OWN_VIRTUAL_ENV, "")  # undone after the test
+    pairing_store.trust_own_virtual_device("serial:/dev/pts/7")
+    assert pairing_store.load_key("serial:/dev/pts/7") == VIRTUAL_DEVICE_KEY
+    assert pairing_store.load_key("serial:/dev/pts/8") is None
+    assert not (store / pairing_store.FOLDER).exists(), "no key file is written for it"

@@ -44,7 +44,7 @@ from typing import Any
 
 from hal import stop_input
 from hal.deadline import wait_until
-from stimulator import lifetime
+from stimulator import lifetime, pairing_store
 from stimulator.errors import StimulatorError
 
 LOOP_GRACE_S = 30.0  # longest a host loop may take to sit a patient down and leave
@@ -77,6 +77,7 @@ class DeviceProcess:
             self.proc.wait()
             raise DeviceStartError(f"the virtual stimulator did not start: {line!r}")
         self.address = line.removeprefix("READY ")
+        pairing_store.trust_own_virtual_device(self.address)
         self.stop_input = self.proc.stdout.readline().strip().removeprefix("STOP-INPUT ")
         check = stop_input.status(self.stop_input, STOP_INPUT_CHECK_S)
         if check.report is None:
