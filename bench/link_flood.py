@@ -58,6 +58,7 @@ from hal.configs import CONFIGS_DIR
 from hal.profile import SERIAL_BAUDRATES, default_hardware_profile
 from hal.protocol import Phase
 from stimulator.client import StimulatorClient
+from stimulator.pairing_store import provision_virtual_devices
 from stimulator.patient import PatientProfile, channel_plans
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -276,6 +277,7 @@ def one_run(flood: Flood, seconds: float, hz: float, root: Path = ROOT) -> dict[
 
 
 def main() -> int:
+    provision_virtual_devices()  # the devices this script starts are its own
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seconds", type=float, default=3.0, help="flood length per run")
     parser.add_argument("--hz", type=float, default=50.0, help="stance channels' frequency")

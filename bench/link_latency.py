@@ -32,6 +32,7 @@ from hal.protocol import DeviceState, Phase
 from hal.transport import CanFrameTransport
 from sim.device_runner import DeviceRunner
 from stimulator.client import StimulatorClient
+from stimulator.pairing_store import provision_virtual_devices
 from stimulator.patient import PatientProfile, channel_plans
 
 CAN_BITS = 47 + 64 + 19  # classic 8-byte frame with worst-case bit stuffing
@@ -154,6 +155,7 @@ def measure_fallback(address: str, trials: int) -> list[float]:
 
 
 def main() -> int:
+    provision_virtual_devices()  # the devices this script starts are its own
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--n", type=int, default=500, help="commands per link")
     parser.add_argument("--trials", type=int, default=5, help="heartbeat-loss trials per link")

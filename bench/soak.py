@@ -36,6 +36,7 @@ from hal.walker import RawInput
 from sim.fault_proxy import LinkFaults, SerialFaultProxy
 from sim.pty_link import open_pty, open_raw
 from stimulator.client import StimulatorClient
+from stimulator.pairing_store import provision_virtual_devices
 from stimulator.patient import PatientProfile, channel_plans
 from tests.walker_fixtures import FAST
 
@@ -83,6 +84,7 @@ def random_input(loop: HostLoop, stop: threading.Event, seed: int) -> None:
 
 
 def main() -> int:
+    provision_virtual_devices()  # the devices this script starts are its own
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--minutes", type=float, default=30.0)
     parser.add_argument("--json", type=Path)

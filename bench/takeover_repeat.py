@@ -30,6 +30,8 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
+from stimulator.pairing_store import provision_virtual_devices
+
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "configs" / "walker" / "short-walk.yaml"
 DOCUMENTED = "taken over in the fallback's sit-down, seated, all checks passed"
@@ -98,6 +100,7 @@ def seated_after_cut_s(report: dict[str, Any]) -> float | None:
 
 
 def main() -> int:
+    provision_virtual_devices()  # the devices this script starts are its own
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--runs", type=int, default=20)
     args = parser.parse_args()

@@ -83,6 +83,13 @@ def trust_own_virtual_device(address: str) -> None:
     os.environ[OWN_VIRTUAL_ENV] = device_of(address)
 
 
+def provision_virtual_devices() -> None:
+    """For a bench script that starts its own virtual devices (on ptys, TCP,
+    CAN): every address gets their factory key, in this process and its
+    children, unless ``FES_PAIRING_KEY`` is set already."""
+    os.environ.setdefault(ENV_KEY, VIRTUAL_DEVICE_KEY.hex())
+
+
 def save_key(address: str, key: bytes) -> Path:
     path = key_path(address)
     path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
