@@ -43,8 +43,10 @@ def inprocess_pty() -> Iterator[str]:
 
 
 @contextmanager
-def inprocess_can_virtual() -> Iterator[str]:
-    channel = f"conf-{uuid.uuid4().hex[:8]}"
+def inprocess_can_virtual(prefix: str = "conf") -> Iterator[str]:
+    """A virtual device on a python-can virtual bus of its own (a channel
+    named ``prefix``-random), in this process."""
+    channel = f"{prefix}-{uuid.uuid4().hex[:8]}"
     bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     runner = DeviceRunner(CanFrameTransport(bus)).start()
     try:

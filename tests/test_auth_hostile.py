@@ -8,20 +8,16 @@ from __future__ import annotations
 
 import secrets
 import time
-import uuid
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 
-import can
 import pytest
 
 from hal.auth import STREAM_COMMANDS, VIRTUAL_DEVICE_KEY, SessionKey
 from hal.catalog import load_catalog
 from hal.e2e import seal
 from hal.protocol import RESET_CONFIRM, DeviceState, NackCode
-from hal.transport import CanFrameTransport
-from sim.device_runner import DeviceRunner
-from tests.backends import device_process
+from tests.backends import device_process, inprocess_can_virtual
 from tests.firmware_driver import Driver
 from tests.raw_peer import Frame, RawPeer
 from tests.test_hostile_peer import owned, reported, set_ch
@@ -34,15 +30,8 @@ BRUTE_FORCE_S = 2.0
 CAN_PAIR_S = 0.00052
 
 
-@contextmanager
-def can_device() -> Iterator[str]:
-    channel = f"auth-{uuid.uuid4().hex[:8]}"
-    bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    runner = DeviceRunner(CanFrameTransport(bus)).start()
-    try:
-        yield f"can:virtual:{channel}"
-    finally:
-        runner.close()
+def can_device() -> AbstractContextManager[str]:
+    return inprocess_can_virtual("auth")
 
 
 BACKENDS = {

@@ -7,18 +7,13 @@ from __future__ import annotations
 
 import threading
 import time
-import uuid
-from collections.abc import Iterator
-from contextlib import contextmanager
-
-import can
+from contextlib import AbstractContextManager
 
 from hal.auth import SessionKey, join_nonce
 from hal.e2e import Freshness
 from hal.protocol import PROTOCOL_VERSION, NackCode, NackField
-from hal.transport import CanFrameTransport
 from sim.device.sessions import MAX_CHALLENGES
-from sim.device_runner import DeviceRunner
+from tests.backends import inprocess_can_virtual
 from tests.firmware_driver import Driver
 from tests.raw_peer import RawPeer
 
@@ -81,15 +76,8 @@ def test_challenges_stay_single_use_short_lived_and_bounded() -> None:
     assert session_open(d, other, 0x7778) is NackCode.BAD_SESSION
 
 
-@contextmanager
-def can_device() -> Iterator[str]:
-    channel = f"connect-{uuid.uuid4().hex[:8]}"
-    bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    runner = DeviceRunner(CanFrameTransport(bus)).start()
-    try:
-        yield f"can:virtual:{channel}"
-    finally:
-        runner.close()
+def can_device() -> AbstractContextManager[str]:
+    return inprocess_can_virtual("connect")
 
 
 def test_a_second_host_spamming_connect_while_the_first_completes_its_handshake() -> None:

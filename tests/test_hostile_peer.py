@@ -14,7 +14,7 @@ import sys
 import time
 import uuid
 from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
 
 import can
@@ -26,7 +26,7 @@ from hal.protocol import ConfigState, DeviceState, NackCode, NackField, Phase, R
 from hal.safety_config import SafetyConfig
 from hal.transport import CanFrameTransport
 from sim.device_runner import DeviceRunner
-from tests.backends import device_process
+from tests.backends import device_process, inprocess_can_virtual
 from tests.raw_peer import RawPeer
 from tests.safety_configs import standard_config
 
@@ -39,15 +39,8 @@ pytestmark = pytest.mark.exclusive
 SWING_MAX_S = 1.5
 
 
-@contextmanager
-def can_device() -> Iterator[str]:
-    channel = f"hostile-{uuid.uuid4().hex[:8]}"
-    bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    runner = DeviceRunner(CanFrameTransport(bus)).start()
-    try:
-        yield f"can:virtual:{channel}"
-    finally:
-        runner.close()
+def can_device() -> AbstractContextManager[str]:
+    return inprocess_can_virtual("hostile")
 
 
 BACKENDS = {
