@@ -14,11 +14,11 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import subprocess
 import sys
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
+
+# The same device process and percentile as the round trip without tags.
+from link_latency import device_process, percentile
 
 from hal.auth import STREAM_COMMANDS, VIRTUAL_DEVICE_KEY, SessionKey
 from hal.errors import CommandRejected
@@ -29,24 +29,6 @@ LINKS = (
     ("serial pty", ("--serial", "pty"), 18 * 10 / 115_200 * 1e3),
     ("CAN slcan pty", ("--can", "slcan"), 130 / 500_000 * 1e3),
 )
-
-
-@contextmanager
-def device_process(*args: str) -> Iterator[str]:
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "sim.device_main", *args], stdout=subprocess.PIPE, text=True
-    )
-    assert proc.stdout is not None
-    try:
-        yield proc.stdout.readline().split()[1]
-    finally:
-        proc.terminate()
-        proc.wait(timeout=5)
-
-
-def percentile(values: list[float], q: float) -> float:
-    ordered = sorted(values)
-    return ordered[min(len(ordered) - 1, int(q * len(ordered)))]
 
 
 def tag_cost_us(n: int) -> tuple[float, float]:
