@@ -118,9 +118,10 @@ class Wire:
         pass
 
 
-def test_our_host_reseals_an_ambiguous_command_and_it_is_applied(
+def host_on_a_wire(
     monkeypatch: pytest.MonkeyPatch,
-) -> None:
+) -> tuple[int, int, Driver, Wire, HostLink]:
+    """Our host in a session whose command 2 (with ``offset``) is ambiguous."""
     sid, offset = ambiguous_case(2)
     fix_challenge(monkeypatch, sid)
     d = Driver()
@@ -130,6 +131,13 @@ def test_our_host_reseals_an_ambiguous_command_and_it_is_applied(
     )
     wire.link = link
     link.connect()
+    return sid, offset, d, wire, link
+
+
+def test_our_host_reseals_an_ambiguous_command_and_it_is_applied(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    sid, offset, d, wire, link = host_on_a_wire(monkeypatch)
     assert link.session_id == sid and link.next_command_freshness == 1
     wire.lose_id = catalog.frame_id("SetCeiling")
     with pytest.raises(CommandTimeout):  # lost every time: its effect is unknown
@@ -152,15 +160,7 @@ def test_the_refusal_of_a_strangers_ambiguous_command_with_our_number_is_not_our
     of its own that does not verify session-less can never be ambiguous. In
     protocol 3 the stranger's frame waits for a tag that never comes: it is
     neither applied nor answered bound, and ours, tagged, is applied."""
-    sid, offset = ambiguous_case(2)
-    fix_challenge(monkeypatch, sid)
-    d = Driver()
-    wire = Wire(d)
-    link = HostLink(
-        wire, LinkTiming(ack_timeout_s=0.001, max_retries=2), pairing_key=VIRTUAL_DEVICE_KEY
-    )
-    wire.link = link
-    link.connect()
+    sid, offset, d, wire, link = host_on_a_wire(monkeypatch)
     wire.lose_id = catalog.frame_id("SetCeiling")
     with pytest.raises(CommandTimeout):
         link.command("SetCeiling", {"channel": 1, "ceiling_ma": 50})
