@@ -65,8 +65,8 @@ def walker_latency(rows: list[Row]) -> list[Figure]:
 def gating_cost(rows: list[Row]) -> list[Figure]:
     base = rows[0]
     return [
-        (f"EMG gating per pulse, {r[0]} (6 ch, 50 Hz, 10 kHz)", f"p50 {r[2]} / p99 {r[3]} ms",
-         r[5], f"exclusion p99 {base[3]} ms")
+        (f"EMG gating per pulse, {r[0]} (6 ch, 50 Hz, 10 kHz)",
+         f"p50 {r[2]} / p99 {r[3]} ms (CPU p99 {r[6]} ms)", r[7], f"exclusion p99 {base[3]} ms")
         for r in rows
     ]  # fmt: skip
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -76,38 +77,64 @@ def features(
     next_onset_s: float | None,
     s: GatingSettings,
 ) -> MWave:
-    """Features of one pulse's M-wave from a signal starting at t0_s."""
+    """Features of one pulse's M-wave from a signal starting at t0_s.
+
+    Runs once per pulse inside the host loop (6 channels at 50 Hz), so it
+    works on index arithmetic and scalars where the old vector form built a
+    time axis and a mask per pulse; a sample's time is the same expression,
+    ``(i / fs_hz + t0_s) - pulse_t_s``, so the same samples are kept."""
     start, end = window(pulse_t_s, next_onset_s, s)
     i_blank = math.ceil((start - t0_s) * fs_hz - 1e-9)
     i_end = math.floor((end - t0_s) * fs_hz + 1e-9)
     if i_blank < 0 or i_end > samples.shape[0] or i_end - i_blank < 10:
         return invalid(channel, pulse_t_s, "window outside the signal")
-    seg = samples[i_blank:i_end].astype(float)
-    if not np.all(np.isfinite(seg)):
+    seg = np.asarray(samples[i_blank:i_end], dtype=float)
+    if not np.isfinite(seg).all():
         return invalid(channel, pulse_t_s, "non-finite samples in the window")
-    t_rel = (i_blank + np.arange(seg.shape[0])) / fs_hz + t0_s - pulse_t_s
+
+    def t_rel(i: int) -> float:
+        return (i_blank + i) / fs_hz + t0_s - pulse_t_s
+
+    keep_from_s = s.blank_ms / 1000 if s.residual == "fit" else s.exclude_ms / 1000
     if s.residual == "fit":
-        seg = seg - _fitted_tail(seg, t_rel, fs_hz, s)
-        keep = t_rel >= s.blank_ms / 1000
-    else:
-        keep = t_rel >= s.exclude_ms / 1000
-    seg, t_rel = seg[keep], t_rel[keep]
+        times = (i_blank + np.arange(seg.shape[0])) / fs_hz + t0_s - pulse_t_s
+        seg = seg - _fitted_tail(seg, times, fs_hz, s)
+    first_kept = _first_at_or_after(t_rel, keep_from_s, seg.shape[0])
+    seg = seg[first_kept:]
     if seg.shape[0] < 10:
         return invalid(channel, pulse_t_s, "window too short after exclusion")
-    hi, lo = int(np.argmax(seg)), int(np.argmin(seg))
-    ptp = float(seg[hi] - seg[lo])
-    thresh = 0.2 * max(abs(float(seg[hi])), abs(float(seg[lo])))
-    above = np.flatnonzero(np.abs(seg) > thresh)
-    first, last = (above[0], above[-1]) if above.size else (min(hi, lo), max(hi, lo))
+    hi, lo = int(seg.argmax()), int(seg.argmin())
+    top, bottom = float(seg[hi]), float(seg[lo])
+    thresh = 0.2 * max(abs(top), abs(bottom))
+    magnitude = np.abs(seg)
+    above = magnitude > thresh
+    if thresh > 0.0:  # the largest magnitude is above a fifth of itself
+        first, last = int(above.argmax()), seg.shape[0] - 1 - int(above[::-1].argmax())
+    else:  # a flat zero window: nothing is above the threshold
+        first, last = min(hi, lo), max(hi, lo)
+    t_first_s, t_last_s = t_rel(first_kept + first), t_rel(first_kept + last)
     return MWave(
         channel,
         pulse_t_s,
-        ptp,
-        float(t_rel[first] * 1000),
-        float((t_rel[last] - t_rel[first]) * 1000),
-        float(np.sum(np.abs(seg[first : last + 1])) / fs_hz * 1000),
+        top - bottom,
+        t_first_s * 1000,
+        (t_last_s - t_first_s) * 1000,
+        float(magnitude[first : last + 1].sum()) / fs_hz * 1000,
         True,
     )
+
+
+def _first_at_or_after(t_rel: Callable[[int], float], t_s: float, n: int) -> int:
+    """The first index whose time is at least ``t_s`` (times rise with the
+    index): a guess from the arithmetic, then corrected against the exact
+    expression, so a sample on the boundary is judged as the mask judged it."""
+    step_s = t_rel(1) - t_rel(0) if n > 1 else 1.0
+    i = max(0, min(n, math.floor((t_s - t_rel(0)) / step_s) - 1))
+    while i < n and t_rel(i) < t_s:
+        i += 1
+    while i > 0 and t_rel(i - 1) >= t_s:
+        i -= 1
+    return i
 
 
 def _fitted_tail(
@@ -121,10 +148,18 @@ def _fitted_tail(
     if pos.sum() < 3:
         return np.zeros_like(seg)
     x = t_rel[:n][pos] - s.blank_ms / 1000
-    slope, intercept = np.polyfit(x, np.log(head[pos]), 1)
+    slope, intercept = _line_fit(x, np.log(head[pos]))
     if slope >= 0:
         return np.zeros_like(seg)
     return np.asarray(np.exp(intercept + slope * (t_rel - s.blank_ms / 1000)), dtype=float)
+
+
+def _line_fit(x: NDArray[np.float64], y: NDArray[np.float64]) -> tuple[float, float]:
+    """Least-squares slope and intercept, the closed form of
+    ``np.polyfit(x, y, 1)`` (which solves a general lstsq per pulse)."""
+    dx = x - x.mean()
+    slope = float((dx * (y - y.mean())).sum() / (dx * dx).sum())
+    return slope, float(y.mean()) - slope * float(x.mean())
 
 
 class FatigueMonitor:
@@ -155,9 +190,18 @@ class FatigueMonitor:
             if k >= self.skip:
                 self._ref_values.setdefault(ch, []).append(wave.ptp_mv)
                 if len(self._ref_values[ch]) == self.n_ref:
-                    self.reference[ch] = float(np.median(self._ref_values[ch]))
+                    self.reference[ch] = _median(self._ref_values[ch])
             return None
         norm = wave.ptp_mv / self.reference[ch]
         recent = self._recent.setdefault(ch, deque(maxlen=self.smooth))
         recent.append(norm)
-        return norm, max(0.0, 1.0 - float(np.median(recent)))
+        return norm, max(0.0, 1.0 - _median(recent))
+
+
+def _median(values: Iterable[float]) -> float:
+    """np.median's value for a handful of floats, without building an array
+    per pulse (a tenth of its cost at these sizes)."""
+    ordered = sorted(values)
+    n = len(ordered)
+    mid = n // 2
+    return ordered[mid] if n % 2 else (ordered[mid - 1] + ordered[mid]) / 2
