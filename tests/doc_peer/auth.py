@@ -7,13 +7,16 @@ from __future__ import annotations
 from cryptography.hazmat.primitives import cmac
 from cryptography.hazmat.primitives.ciphers import algorithms
 
-# The virtual device's factory key (docs/protocol.md "Pairing").
+# The virtual device's factory key. NOT on the page: "Pairing" names it
+# only by the code's symbol (`hal.auth.VIRTUAL_DEVICE_KEY`); it was copied
+# from there when protocol 3 came (commit 26b4a27). The protocol-3 tests
+# (tests/test_doc_peer_v3.py) never use it: they pair their own key.
 VIRTUAL_DEVICE_KEY = bytes.fromhex("46455320766972747561 6c2064657631".replace(" ", ""))
 STREAM_COMMANDS = 0
 STREAM_HEARTBEATS = 1
 
 
-def _cmac(key: bytes, message: bytes) -> bytes:
+def cmac_aes(key: bytes, message: bytes) -> bytes:
     mac = cmac.CMAC(algorithms.AES(key))
     mac.update(message)
     return mac.finalize()
@@ -28,11 +31,13 @@ def session_key(pairing_key: bytes, challenge: int, host_nonce: int) -> bytes:
         + host_nonce.to_bytes(8, "little")
         + b"\x00\x00\x00\x80"
     )
-    return _cmac(pairing_key, block)
+    return cmac_aes(pairing_key, block)
 
 
-def tag(key: bytes, frame_id: int, message: bytes, session_id: int, stream: int, fresh: int) -> int:
-    data = (
+def tag_input(frame_id: int, message: bytes, session_id: int, stream: int, fresh: int) -> bytes:
+    """`"FES3" | frame id:u16le | the 8 message bytes | session id:u32le |
+    stream:u8 | freshness:u32le`, the freshness the full 32-bit value."""
+    return (
         b"FES3"
         + frame_id.to_bytes(2, "little")
         + message
@@ -40,4 +45,8 @@ def tag(key: bytes, frame_id: int, message: bytes, session_id: int, stream: int,
         + bytes([stream])
         + (fresh & 0xFFFFFFFF).to_bytes(4, "little")
     )
-    return int.from_bytes(_cmac(key, data)[:4], "little")
+
+
+def tag(key: bytes, frame_id: int, message: bytes, session_id: int, stream: int, fresh: int) -> int:
+    data = tag_input(frame_id, message, session_id, stream, fresh)
+    return int.from_bytes(cmac_aes(key, data)[:4], "little")

@@ -265,6 +265,9 @@ class Code(IntEnum):
     NOT_CONFIGURED = 14
     PHASE_RULE = 15
     STORE_ERROR = 16
+    LOCAL_MODE = 17
+    BATTERY = 18
+    NOT_PAIRED = 19
 
 
 class Detail(IntEnum):
@@ -310,6 +313,7 @@ class Detail(IntEnum):
     MODE = 39
     DOUBLE_STANCE = 40
     SWING_SHARE = 41
+    PAIRING = 42
 
 
 class ConfigState(IntEnum):
@@ -336,6 +340,7 @@ class ErrorFlag(IntEnum):
     ESTOP_LATCHED = 1 << 3
     NO_VALID_CONFIG = 1 << 4
     DEVICE_ENDED_SWING = 1 << 5
+    # Also set by a frame whose tag failed ("Authentication", Failures).
     FOREIGN_FRAMES = 1 << 6
 
 

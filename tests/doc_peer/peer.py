@@ -1,12 +1,17 @@
-"""A protocol-2 host peer over the serial transport, written from docs/protocol.md alone.
+"""A protocol-3 host peer, written from docs/protocol.md alone.
 
-One reader thread deframes, verifies and judges every device frame (the
-receiver rule, the catch-up after an outage with its held values and our
-host's pace bound, "Which reading wins", Sessions 7a); one heartbeat thread
-sends HostHeartbeat while a session is open. Commands are
-sent one at a time, sealed for the session on the shared command stream, and
-matched to their CommandAck by (`acked_id`, `acked_seq`); a missing ack makes
-the peer re-send the identical frame up to `max_retries` times.
+It reaches the device over the serial framing (a pty, or TCP through
+pyserial's `socket://` URL) or an SLCAN adapter (links.py). One reader thread
+verifies and judges every device frame (the receiver rule, the catch-up after
+an outage with its held values and our host's pace bound, "Which reading
+wins", Sessions 7a); one heartbeat thread sends HostHeartbeat while a session
+is open. Commands are sent one at a time, sealed for the session on the
+shared command stream, each followed by its Authenticator ("Authentication"),
+and matched to their CommandAck by (`acked_id`, `acked_seq`); a missing ack
+makes the peer re-send the identical frame (and its Authenticator) up to
+`max_retries` times; a bound BAD_SESSION for a frame that verifies
+session-less too makes it re-seal the command under its next freshness.
+Pairing (`pair`, `unpair`) is the page's "Pairing" table.
 """
 
 from __future__ import annotations
@@ -20,6 +25,7 @@ from types import TracebackType
 
 import serial
 
+from tests.doc_peer import pairing
 from tests.doc_peer.auth import (
     STREAM_COMMANDS,
     STREAM_HEARTBEATS,
@@ -33,15 +39,16 @@ from tests.doc_peer.catalog import (
     NOT_ON_COMMAND_STREAM,
     PROTOCOL_VERSION,
     Code,
+    Detail,
     pack_signals,
     unpack_signals,
 )
-from tests.doc_peer.codec import Deframer, crc32c, encode_frame
+from tests.doc_peer.codec import crc32c
 from tests.doc_peer.e2e import Judgement, StreamReceiver, Verdict, seal, verifies
+from tests.doc_peer.links import Link, open_link
 from tests.doc_peer.pace import StreamPace, distance_past
 from tests.doc_peer.safety_image import chunks
 
-BAUD_RATE = 1_000_000
 # The page: the host declares the device lost after this long without a new DeviceStatus.
 DEVICE_TIMEOUT_S = 0.25
 REGION_SAFETY = 0
@@ -49,6 +56,7 @@ REGION_SAFETY = 0
 SESSION_END_STATUSES = 2
 ESTOP_ID = 0x010
 AUTH_ID = 0x0F4
+PAIR_ID = 0x0F5
 
 
 @dataclass(frozen=True)
@@ -138,6 +146,8 @@ class Counters:
     ambiguous: int = 0
     # Session-less streams restarted by two stale frames in a row (Sessions 7a).
     restarts: int = 0
+    # Ambiguous commands re-sealed under the next freshness ("Which reading wins").
+    reseals: int = 0
 
 
 class HostPeer:
@@ -151,7 +161,9 @@ class HostPeer:
         clock_ns: Callable[[], int] = time.monotonic_ns,
         pairing_key: bytes = VIRTUAL_DEVICE_KEY,
     ) -> None:
-        """`clock_ns` is the clock of the pace bound (pace.py); a test may give its own.
+        """`port`: a device address (links.open_link: `serial:PATH`,
+        `serial:socket://HOST:PORT`, `can:slcan:PATH`, or a bare pty path).
+        `clock_ns` is the clock of the pace bound (pace.py); a test may give its own.
         `pairing_key`: the key shared with the device (protocol 3, "Pairing")."""
         self.pairing_key = pairing_key
         self._key: bytes | None = None  # the session key
@@ -172,6 +184,8 @@ class HostPeer:
         self._clock_ns = clock_ns
         self.counters = Counters()
         self.frames: list[Received] = []
+        # Every frame this peer wrote, in order: what any node on the link saw.
+        self.sent: list[tuple[int, bytes]] = []
         self.heartbeats_enabled = True
         # Simulated one-way outages: frames read off the line and dropped,
         # all of them (`deaf`) or those of some message ids (`deaf_to`).
@@ -182,9 +196,10 @@ class HostPeer:
         self.last_heartbeat_sent_s: float | None = None
         self.last_status_s: float | None = None
         self.session_ended_s: float | None = None
+        # The reader found the link closed (TCP: the device closed our connection).
+        self.link_closed = False
 
-        self._serial: serial.Serial | None = None
-        self._deframer = Deframer()
+        self._link: Link | None = None
         self._cond = threading.Condition()
         self._write_lock = threading.Lock()
         self._command_lock = threading.Lock()
@@ -213,16 +228,7 @@ class HostPeer:
     # -- lifecycle -------------------------------------------------------
 
     def open(self) -> HostPeer:
-        self._serial = serial.Serial(
-            self.port,
-            baudrate=BAUD_RATE,
-            bytesize=serial.EIGHTBITS,
-            parity=serial.PARITY_NONE,
-            stopbits=serial.STOPBITS_ONE,
-            timeout=0.02,
-            xonxoff=False,
-            rtscts=False,
-        )
+        self._link = open_link(self.port)
         self._stop.clear()
         self._threads = [
             threading.Thread(target=self._read_loop, name="peer-reader", daemon=True),
@@ -237,9 +243,9 @@ class HostPeer:
         for thread in self._threads:
             thread.join(timeout=2.0)
         self._threads = []
-        if self._serial is not None:
-            self._serial.close()
-            self._serial = None
+        if self._link is not None:
+            self._link.close()
+            self._link = None
 
     def __enter__(self) -> HostPeer:
         return self.open()
@@ -277,8 +283,8 @@ class HostPeer:
     ) -> int:
         """Send Connect until a challenge (or a refusal) comes back.
 
-        A retry is a *new* Connect (next alive counter): "a new Connect
-        replaces any earlier challenge", so nothing is lost by it. The
+        A retry is a *new* Connect (next alive counter) with the same nonce:
+        the page gives it the same challenge while that one lives. The
         SessionChallenge is matched by its nonce, never by its counter (page,
         Sessions 7a); a refusal is taken only if its `acked_seq` is the
         counter byte of one of the Connects sent here, and a challenge for the
@@ -396,21 +402,68 @@ class HostPeer:
             raise ValueError(f"{name} is not a command of the command stream")
         word = pack_signals(message, raw)
         with self._command_lock:
-            with self._cond:
-                session_id = self._session_id
-                if session_id is not None:
-                    freshness = self._command_next
-                    self._command_next += 1
-                else:
-                    freshness = self._sessionless_command_counter
-                    self._sessionless_command_counter = (freshness + 1) % 256
-            frame = seal(message.frame_id, word, freshness, session_id)
-            auth = (
-                self._tagged(message.frame_id, frame, STREAM_COMMANDS, freshness)
-                if session_id is not None
-                else None
-            )
-            return self._exchange(message.frame_id, freshness & 0xFF, frame, auth)
+            # "Which reading wins": a bound BAD_SESSION for a frame that
+            # verifies session-less too says the device found it ambiguous;
+            # the same command goes again under the next freshness (the
+            # identical frame would be ambiguous again), max_retries + 1 times.
+            for _ in range(self.max_retries + 2):
+                ack, frame = self._command_once(message.frame_id, word)
+                if not (_ambiguous_refusal(ack) and verifies(message.frame_id, frame, None, 0)):
+                    return ack
+                self.counters.reseals += 1
+            return ack
+
+    def _command_once(self, frame_id: int, word: int) -> tuple[Ack, bytes]:
+        with self._cond:
+            session_id = self._session_id
+            if session_id is not None:
+                freshness = self._command_next
+                self._command_next += 1
+            else:
+                freshness = self._sessionless_command_counter
+                self._sessionless_command_counter = (freshness + 1) % 256
+        frame = seal(frame_id, word, freshness, session_id)
+        auth = (
+            self._tagged(frame_id, frame, STREAM_COMMANDS, freshness)
+            if session_id is not None
+            else None
+        )
+        return self._exchange(frame_id, freshness & 0xFF, frame, auth), frame
+
+    # -- pairing ("Pairing") ---------------------------------------------
+
+    def pair(self, key: bytes) -> Ack:
+        """Pair steps 0-4 (the key, then its commit), each acked session-less.
+
+        Returns the first refusal, or the commit's ack; on ACK the peer
+        uses `key` from its next session on.
+        """
+        ack = self._pair_steps(pairing.steps(key))
+        if ack.ok:
+            self.pairing_key = key
+        return ack
+
+    def pair_steps(self, steps: list[tuple[int, int]]) -> Ack:
+        """Any Pair frames (step, data) in order: the first refusal or the last ack."""
+        return self._pair_steps(steps)
+
+    def unpair(self) -> Ack:
+        return self._pair_steps([(pairing.STEP_UNPAIR, 0)])
+
+    def _pair_steps(self, steps: list[tuple[int, int]]) -> Ack:
+        ack: Ack | None = None
+        with self._command_lock:
+            for step, data in steps:
+                with self._cond:
+                    counter = self._sessionless_command_counter
+                    self._sessionless_command_counter = (counter + 1) % 256
+                word = pack_signals(BY_NAME["Pair"], {"step": step, "data": data})
+                ack = self._exchange(PAIR_ID, counter, seal(PAIR_ID, word, counter, None))
+                if not ack.ok:
+                    return ack
+        if ack is None:
+            raise ValueError("no Pair step to send")
+        return ack
 
     def reserve_command_freshness(self) -> int:
         """Take the next number of the session's command stream, for a hand-made frame."""
@@ -420,6 +473,31 @@ class HostPeer:
             freshness = self._command_next
             self._command_next += 1
             return freshness
+
+    def restore_command_freshness(self, freshness: int) -> None:
+        """Give back the number last reserved: a hand-made frame the device did not use."""
+        with self._cond:
+            if self._command_next != freshness + 1:
+                raise PeerError(f"{freshness} is not the last number reserved")
+            self._command_next = freshness
+
+    def last_sent(self, frame_id: int) -> tuple[bytes, bytes]:
+        """The last frame of `frame_id` this peer sent and the Authenticator sent for it."""
+        with self._write_lock:
+            sent = list(self.sent)
+        for index in range(len(sent) - 1, -1, -1):
+            if sent[index][0] != frame_id:
+                continue
+            frame = sent[index][1]
+            for later_id, later in sent[index + 1 :]:
+                if (
+                    later_id == AUTH_ID
+                    and later[1] == frame[1]
+                    and later[2:4] == frame_id.to_bytes(2, "little")
+                ):
+                    return frame, later
+            break
+        raise PeerError(f"no tagged 0x{frame_id:03X} sent")
 
     def set_channel(
         self, channel: int, current_ma: float, pulse_width_us: int = 200, frequency_hz: float = 20.0
@@ -489,25 +567,29 @@ class HostPeer:
             key, session_id = self._key, self._session_id
         if key is None or session_id is None:
             return None
-        value = tag(key, frame_id, frame, session_id, stream, freshness)
-        word = pack_signals(BY_NAME["Authenticator"], {"tagged_id": frame_id, "tag": value})
-        return seal(AUTH_ID, word, frame[1], None)
+        return authenticator(
+            frame_id, frame[1], tag(key, frame_id, frame, session_id, stream, freshness)
+        )
 
     def _exchange(self, frame_id: int, seq: int, frame: bytes, auth: bytes | None = None) -> Ack:
         start = self.mark()
+        # A bound BAD_SESSION for a frame that does not verify session-less
+        # answers another node's frame with the same number: ignored.
+        sessionless_too = verifies(frame_id, frame, None, 0)
+
+        def answers(r: Received) -> bool:
+            return (
+                r.name == "CommandAck"
+                and r.signals["acked_id"] == frame_id
+                and r.signals["acked_seq"] == seq
+                and (sessionless_too or not _ambiguous_refusal(Ack.of(r)))
+            )
+
         for _ in range(1 + self.max_retries):
             self.send_message(frame_id, frame)
             if auth is not None:
                 self.send_message(AUTH_ID, auth)
-            answer = self.wait_for(
-                lambda r: (
-                    r.name == "CommandAck"
-                    and r.signals["acked_id"] == frame_id
-                    and r.signals["acked_seq"] == seq
-                ),
-                self.ack_timeout_s,
-                start,
-            )
+            answer = self.wait_for(answers, self.ack_timeout_s, start)
             if answer is not None:
                 return Ack.of(answer)
             self.counters.retries += 1
@@ -537,12 +619,12 @@ class HostPeer:
     # -- raw I/O ---------------------------------------------------------
 
     def send_message(self, frame_id: int, message: bytes) -> None:
-        port = self._serial
-        if port is None:
+        link = self._link
+        if link is None:
             raise PeerError("peer is not open")
         with self._write_lock:
-            port.write(encode_frame(frame_id, message))
-            port.flush()
+            link.send(frame_id, message)
+            self.sent.append((frame_id, message))
 
     def _heartbeat_loop(self) -> None:
         word_message = BY_NAME["HostHeartbeat"]
@@ -568,21 +650,23 @@ class HostPeer:
                 return
 
     def _read_loop(self) -> None:
-        port = self._serial
-        assert port is not None
+        link = self._link
+        assert link is not None
         while not self._stop.is_set():
             try:
-                data = port.read(max(1, port.in_waiting))
+                frames = link.receive()
             except (serial.SerialException, OSError, TypeError):
+                with self._cond:
+                    self.link_closed = True
+                    self._cond.notify_all()
                 return
-            if data:
-                for frame_id, payload in self._deframer.feed(data):
-                    if self.deaf or frame_id in self.deaf_to:
-                        continue
-                    if frame_id == 0x020 and self.drop_acks > 0:
-                        self.drop_acks -= 1
-                        continue
-                    self._accept(frame_id, payload)
+            for frame_id, payload in frames:
+                if self.deaf or frame_id in self.deaf_to:
+                    continue
+                if frame_id == 0x020 and self.drop_acks > 0:
+                    self.drop_acks -= 1
+                    continue
+                self._accept(frame_id, payload)
 
     def receive(self, frame_id: int, message: bytes) -> None:
         """Judge one deframed device frame, as the reader thread does."""
@@ -840,6 +924,18 @@ class HostPeer:
                 if frame.name == name and frame.used:
                     return frame
         return None
+
+
+def authenticator(tagged_id: int, counter: int, tag_value: int) -> bytes:
+    """The Authenticator message: `tagged_id`, `tag`, counter byte = the
+    tagged frame's byte 1, CRC session-less ("Authentication")."""
+    word = pack_signals(BY_NAME["Authenticator"], {"tagged_id": tagged_id, "tag": tag_value})
+    return seal(AUTH_ID, word, counter, None)
+
+
+def _ambiguous_refusal(ack: Ack) -> bool:
+    """The device's bound answer to an ambiguous command ("Which reading wins")."""
+    return ack.bound and ack.code == Code.BAD_SESSION and ack.detail == Detail.MESSAGE
 
 
 def _continues(rx: StreamReceiver, judgement: Judgement) -> bool:
