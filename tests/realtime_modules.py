@@ -30,6 +30,8 @@ REALTIME_MODULES: dict[str, str] = {
     "test_crashes.py": SIGNALS + " (kill -9 of each process)",
     "test_device_plant.py": "the virtual device's own pulse timing against the plant, on real time",
     "test_doc_peer.py": THREADS + " (the peer written from docs/protocol.md)",
+    "test_doc_peer_v3.py": DEVICE_PROCESS
+    + " (on TCP and SLCAN; the doc peer pairs, then plays a hostile node for about a second)",
     "test_emg_link.py": DEVICE_PROCESS + ", and the EMG stream's pace",
     "test_fault_campaigns.py": THREADS + ", through a fault proxy",
     "test_hil_bench.py": DEVICE_PROCESS + ", a bench process, and a link cut for seconds",
