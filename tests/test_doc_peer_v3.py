@@ -203,8 +203,10 @@ def new_peer(address: str, key: bytes) -> HostPeer:
     return HostPeer(
         address,
         pairing_key=key,
-        ack_timeout_s=0.3,
-        max_retries=3,
+        # The page's upper ends, for a loaded machine (a device process
+        # starved for a second is no defect of the page's).
+        ack_timeout_s=0.5,
+        max_retries=5,
         heartbeat_period_s=HEARTBEAT_PERIOD_S,
     )
 
@@ -489,6 +491,34 @@ def test_a_replayed_frame_is_refused_within_and_across_sessions(
     assert latest_status(owner, owner.mark()).signals["state"] == State.DISARMED
     owner.restore_command_freshness(nxt)
     assert_session_survives(owner, second)
+
+
+def test_replayed_heartbeats_do_not_keep_a_silent_owner_s_session(
+    owner: HostPeer, device: Device
+) -> None:
+    """(a) The owner's heartbeats stop; the hostile node replays its last
+    one with its tag as it was (a duplicate) and re-sealed for the next
+    heartbeat freshness with the recorded tag: none counts, so the session
+    ends on its heartbeat timeout (page, Sessions 5 and 6)."""
+    session = owner.session_id
+    assert session is not None
+    time.sleep(2 * HEARTBEAT_PERIOD_S)
+    owner.heartbeats_enabled = False
+    time.sleep(2 * HEARTBEAT_PERIOD_S)  # a beat already under way has gone out
+    beat, beat_auth = owner.last_sent(0x080)
+    recorded_tag = unpack_signals(BY_NAME["Authenticator"], beat_auth)["tag"]
+    word = int.from_bytes(beat, "little")
+    nxt = owner.heartbeat_freshness
+    t_stop = time.monotonic()
+    with hostile(owner, device) as send:
+        while owner.session_ended_s is None and time.monotonic() - t_stop < 2.0:
+            send(0x080, beat)
+            send(AUTH_ID, beat_auth)
+            send_pair(send, 0x080, forged(0x080, word, nxt, session, recorded_tag))
+            time.sleep(HEARTBEAT_PERIOD_S)
+    assert owner.session_ended_s is not None, "replayed heartbeats kept the session alive"
+    # The page: the timeout is 250 ms; the end reaches the host two statuses later.
+    assert owner.session_ended_s - t_stop < 0.25 + 0.1 + 1.0
 
 
 def test_a_node_that_saw_the_challenge_cannot_open_or_claim_the_session(

@@ -474,6 +474,12 @@ class HostPeer:
             self._command_next += 1
             return freshness
 
+    @property
+    def heartbeat_freshness(self) -> int:
+        """The freshness the session's next HostHeartbeat will carry."""
+        with self._cond:
+            return self._heartbeat_next
+
     def restore_command_freshness(self, freshness: int) -> None:
         """Give back the number last reserved: a hand-made frame the device did not use."""
         with self._cond:
