@@ -1,7 +1,7 @@
 """The transports of docs/protocol.md ("Layers"), as the peer reaches them.
 
 * serial and TCP: the serial framing (`0x00 | COBS(...) | 0x00`) over a
-  pyserial port; TCP is pyserial's `socket://HOST:PORT` URL (page, "TCP");
+  pyserial port, or over a TCP socket for the page's `socket://HOST:PORT`;
 * SLCAN: `\\rtIIIL<hex>\\r` lines of a Lawicel adapter carrying the 8-byte
   CAN frames (page, "SLCAN"), the adapter opened with `C`, `S6` (500 kbit/s,
   the page's default bit rate) and `O`.
@@ -15,6 +15,8 @@ line's input queue).
 from __future__ import annotations
 
 import os
+import select
+import socket
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -91,7 +93,7 @@ class Link(Protocol):
 
 
 class SerialLink:
-    """The serial framing over a pty path or a pyserial URL (`socket://…`)."""
+    """The serial framing over a pty path (or any other pyserial URL)."""
 
     def __init__(self, url: str) -> None:
         self._port = serial.serial_for_url(url, baudrate=BAUD_RATE, timeout=READ_TIMEOUT_S)
@@ -109,6 +111,37 @@ class SerialLink:
 
     def close(self) -> None:
         self._port.close()
+
+
+class TcpLink:
+    """The serial framing over TCP (page, "TCP"), on a socket of its own with
+    TCP_NODELAY: every bound frame is two writes (the frame, then its
+    Authenticator), and with Nagle's algorithm the second waits for the
+    device's delayed ACK of the first (tens of ms per command; the page says
+    only that the device sets it)."""
+
+    def __init__(self, host: str, port: int) -> None:
+        self._socket = socket.create_connection((host, port), timeout=2.0)
+        self._socket.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        # Blocking: a send waits for room (a flood must not time a write
+        # out); a read waits for data at most READ_TIMEOUT_S (select).
+        self._socket.settimeout(None)
+        self._deframer = Deframer()
+
+    def send(self, frame_id: int, message: bytes) -> None:
+        self._socket.sendall(encode_frame(frame_id, message))
+
+    def receive(self) -> list[tuple[int, bytes]]:
+        readable, _, _ = select.select([self._socket], [], [], READ_TIMEOUT_S)
+        if not readable:
+            return []
+        data = self._socket.recv(4096)
+        if not data:
+            raise OSError("the device closed the connection")
+        return self._deframer.feed(data)
+
+    def close(self) -> None:
+        self._socket.close()
 
 
 class SlcanLink:
@@ -136,7 +169,11 @@ def open_link(address: str) -> Link:
     `serial:PATH`, `serial:socket://HOST:PORT`, `can:slcan:PATH`; a bare path is serial."""
     if address.startswith("can:slcan:"):
         return SlcanLink(address.removeprefix("can:slcan:"))
-    return SerialLink(address.removeprefix("serial:"))
+    url = address.removeprefix("serial:")
+    if url.startswith("socket://"):
+        host, port = url.removeprefix("socket://").rsplit(":", 1)
+        return TcpLink(host, int(port))
+    return SerialLink(url)
 
 
 class Injector:
