@@ -434,7 +434,7 @@ def test_every_bound_frame_needs_its_authenticator(owner: HostPeer) -> None:
     start = owner.mark()
     owner.send_message(SET_SEQUENCE_ID, frame)
     assert owner.wait_ack(SET_SEQUENCE_ID, freshness & 0xFF, SILENCE_S, start) is None
-    owner.send_tagged(SET_SEQUENCE_ID, frame, freshness)
+    owner.send_message(AUTH_ID, owner.command_authenticator(SET_SEQUENCE_ID, frame, freshness))
     ack = owner.wait_ack(SET_SEQUENCE_ID, freshness & 0xFF, 1.0, start)
     assert ack is not None and ack.bound
     assert_ack(ack, Code.ACK)
@@ -442,6 +442,30 @@ def test_every_bound_frame_needs_its_authenticator(owner: HostPeer) -> None:
 
 
 # -- the peer as a hostile node ----------------------------------------------
+
+
+def test_forged_frames_between_a_frame_and_its_tag_do_not_push_it_out(
+    owner: HostPeer, device: Device
+) -> None:
+    """The device keeps the last 8 bound frames awaiting a tag: 7 forged
+    frames of the same id and number between the owner's frame and its
+    Authenticator leave it there (with 8 the device pushes it out, which the
+    page says it does not: see the report)."""
+    session = owner.session_id
+    assert session is not None
+    freshness = owner.reserve_command_freshness()
+    frame = seal(SET_SEQUENCE_ID, _word("SetSequence", channel=1), freshness, session)
+    start = owner.mark()
+    with hostile(owner, device) as send:
+        owner.send_message(SET_SEQUENCE_ID, frame)
+        for offset_us in range(1, 8):
+            word = _word("SetSequence", channel=1, offset_us=offset_us)
+            send(SET_SEQUENCE_ID, seal(SET_SEQUENCE_ID, word, freshness, session))
+        owner.send_message(AUTH_ID, owner.command_authenticator(SET_SEQUENCE_ID, frame, freshness))
+    ack = owner.wait_ack(SET_SEQUENCE_ID, freshness & 0xFF, 1.0, start)
+    assert ack is not None and ack.bound
+    assert_ack(ack, Code.ACK)
+    assert_session_survives(owner, session)
 
 
 def test_a_replayed_frame_is_refused_within_and_across_sessions(

@@ -567,6 +567,13 @@ class HostPeer:
         if auth is not None:
             self.send_message(AUTH_ID, auth)
 
+    def command_authenticator(self, frame_id: int, frame: bytes, freshness: int) -> bytes:
+        """The Authenticator of a hand-made frame of the session's command stream."""
+        auth = self._tagged(frame_id, frame, STREAM_COMMANDS, freshness)
+        if auth is None:
+            raise PeerError("no session: nothing to tag for")
+        return auth
+
     def _tagged(self, frame_id: int, frame: bytes, stream: int, freshness: int) -> bytes | None:
         """The Authenticator message for a bound frame ("Authentication")."""
         with self._cond:
