@@ -229,7 +229,7 @@ def _truth_stand(base: EvaluationScenario, bench: Any, index: int, margin: float
     scale = E.task_force_scale_n(base, geometry)
     rig = bench.rig(index, base.standing.leg.model_dump(), [], scale, stim.frequency_hz,
                     stim.pulse_width_us, seed)  # fmt: skip
-    schedule = E._Schedule(base, geometry, index)
+    schedule = E.LoadSchedule(base, geometry, index)
     currents = [0.9 * stim.ceiling_ma] * 2
     truth = None
     n = round(base.duration_s * stim.frequency_hz)

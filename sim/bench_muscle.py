@@ -9,8 +9,8 @@ on either plant: never the plant's force."""
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from typing import Any, NamedTuple
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -23,6 +23,11 @@ from sim.plant.giat import GiatMizrahiPlant
 from sim.plant.leg import Leg, LegParams, load_leg
 from sim.population import Day, VirtualPatient
 from sim.sensors import Sensor, SensorSpec
+
+if TYPE_CHECKING:
+    from hal.memory_transport import MemoryTransport
+    from hal.profile import HardwareProfile
+    from sim.standing_device import StandingDevice
 
 PTP_NOISE = 0.01
 READ_STEP_S = 0.01
@@ -417,6 +422,21 @@ class GiatStandingBench:
     def leg_geometry(self) -> dict[str, float]:
         return _geometry()
 
+    def device(
+        self,
+        rig: StandingRig,
+        transport: MemoryTransport,
+        hardware: HardwareProfile,
+        clock_ns: Callable[[], int],
+        channels: tuple[int, int],
+        before_period: Callable[[float], None],
+    ) -> StandingDevice:
+        """The virtual stimulator with ``rig`` as its patient (issue 26:
+        ``fes evaluate`` stands it through the product's host loop)."""
+        from sim.standing_device import standing_device
+
+        return standing_device(rig, transport, hardware, clock_ns, channels, before_period)
+
     def describe(self, index: int) -> dict[str, Any]:
         p = self._patient(index)
         return {"training": p.training, "drift": p.drift_factors(self.drift_pct)}
@@ -466,6 +486,21 @@ class DingStandingBench:
 
     def leg_geometry(self) -> dict[str, float]:
         return _geometry()
+
+    def device(
+        self,
+        rig: StandingRig,
+        transport: MemoryTransport,
+        hardware: HardwareProfile,
+        clock_ns: Callable[[], int],
+        channels: tuple[int, int],
+        before_period: Callable[[float], None],
+    ) -> StandingDevice:
+        """The virtual stimulator with ``rig`` as its patient (issue 26:
+        ``fes evaluate`` stands it through the product's host loop)."""
+        from sim.standing_device import standing_device
+
+        return standing_device(rig, transport, hardware, clock_ns, channels, before_period)
 
     def describe(self, index: int) -> dict[str, Any]:
         return {"training": "ding2003", "drift": {}}

@@ -462,7 +462,7 @@ def disturbances_for(sc: EvaluationScenario, index: int) -> list[Disturbance]:
     return sorted(out, key=lambda d: d.t_s)
 
 
-class _Schedule:
+class LoadSchedule:
     """Load at time t from a sorted list of disturbances (later ones win
     where they overlap)."""
 
@@ -605,6 +605,113 @@ def task_force_scale_n(sc: EvaluationScenario, geometry: Mapping[str, float]) ->
     return nominal_leg(sc, geometry, {}).holding_force_n() * (1.0 + sc.standing.margin)
 
 
+class StandScore:
+    """The truth of one stand, scored per pulse period (whoever drives the
+    stand: the evaluation's own loop or the product's): standing time until
+    a knee buckles, RMS error of the true force against the controller's
+    aim and against the true need, the tail past the point where the
+    ceiling cannot reach the need, charge, the forecast once a second, an
+    optional trace."""
+
+    def __init__(self, sc: EvaluationScenario, trace: bool) -> None:
+        self.ceiling_ma = sc.stimulation.ceiling_ma
+        self.pulse_width_us = sc.stimulation.pulse_width_us
+        self.margin = 1.0 + sc.standing.margin
+        self.run_to_end = sc.run_to_end
+        self.trace = Trace() if trace else None
+        self.sq_error, self.sq_need, self.n_error, self.charge_nc = 0.0, 0.0, 0, 0.0
+        self.sq_tail, self.n_tail = 0.0, 0
+        self.forecasts: list[tuple[float, float | None]] = []  # (t, standing time left)
+        self.unreachable_from: float | None = None  # the ceiling no longer reached the need
+        self.buckled_leg: str | None = None
+        self.t_end = 0.0
+        self.periods = 0
+
+    @property
+    def done(self) -> bool:
+        """A knee buckled and the scenario does not run on to the end."""
+        return self.buckled_leg is not None and not self.run_to_end
+
+    def forecast(self, t_s: float, told: Sequence[float | None]) -> None:
+        known = [float(x) for x in told if x is not None]
+        self.forecasts.append((t_s, min(known) if known else None))
+
+    def period(
+        self,
+        t: float,
+        currents: tuple[float, float],
+        step: RigStepLike,
+        aims: tuple[float, float],
+        standing: bool,
+    ) -> None:
+        """One period starting at ``t`` with these currents; ``aims``: the
+        controllers' targets (NaN: a baseline aims at nothing)."""
+        k = self.periods
+        self.periods += 1
+        margin = self.margin
+        if self.buckled_leg is None:
+            self.charge_nc += (currents[0] + currents[1]) * self.pulse_width_us
+        if standing and self.buckled_leg is None:
+            for leg, aim, ma in zip(step.truth, aims, currents, strict=True):
+                need = leg.holding_n * margin
+                aim = need if not math.isfinite(aim) else aim  # a baseline aims at nothing
+                at_top = ma >= self.ceiling_ma - 1e-6 and leg.force_n < need
+                if at_top and self.unreachable_from is None:
+                    self.unreachable_from = t
+                if self.unreachable_from is not None:
+                    # Past the point where the ceiling cannot reach the need:
+                    # no strategy could track there, reported apart.
+                    self.sq_tail += ((leg.force_n - need) / need) ** 2 if need > 0 else 0.0
+                    self.n_tail += 1
+                    continue
+                self.sq_error += ((leg.force_n - aim) / aim) ** 2
+                self.sq_need += ((leg.force_n - need) / need) ** 2 if need > 0 else 0.0
+                self.n_error += 1
+        tr = self.trace
+        if tr is not None and k % TRACE_EVERY == 0:
+            tr.t_s.append(round(t, 3))
+            tr.current_ma.append((round(currents[0], 2), round(currents[1], 2)))
+            tr.force_n.append(tuple(round(x.force_n, 1) for x in step.truth))  # type: ignore[arg-type]
+            tr.target_n.append(tuple(round(x.holding_n * margin, 1) for x in step.truth))  # type: ignore[arg-type]
+            tr.controller_target_n.append((round(aims[0], 1), round(aims[1], 1)))
+            tr.knee_deg.append(tuple(round(x.knee_deg, 2) for x in step.truth))  # type: ignore[arg-type]
+        if self.buckled_leg is None and (step.truth[0].buckled or step.truth[1].buckled):
+            self.buckled_leg = "left" if step.truth[0].buckled else "right"
+            self.t_end = t
+        elif self.buckled_leg is None:
+            self.t_end = t
+
+    def result(
+        self,
+        index: int,
+        strategy: EvalStrategy,
+        period_s: float,
+        events: list[tuple[float, str]],
+    ) -> StandResult:
+        warnings = [e[0] for e in events if "sit down" in e[1] and "now" not in e[1]]
+        unreachable = [e[0] for e in events if "unreachable" in e[1]]
+        buckled, t_end = self.buckled_leg, self.t_end
+        n_error, n_tail = self.n_error, self.n_tail
+        return StandResult(
+            index,
+            strategy,
+            t_end + period_s,
+            buckled is not None,
+            buckled,
+            100.0 * math.sqrt(self.sq_error / n_error) if n_error else None,
+            100.0 * math.sqrt(self.sq_need / n_error) if n_error else None,
+            self.charge_nc / 1e6,
+            warnings[0] if warnings else None,
+            unreachable[0] if unreachable else None,
+            events,
+            self.trace,
+            rms_tail_pct=100.0 * math.sqrt(self.sq_tail / n_tail) if n_tail else None,
+            ceiling_short_s=self.unreachable_from,
+            censored=buckled is None,
+            forecast_error_pct=forecast_error_pct(self.forecasts, t_end) if buckled else None,
+        )
+
+
 def run_stand(
     sc: EvaluationScenario,
     bench: StandingBench,
@@ -619,7 +726,7 @@ def run_stand(
     stimulator.evaluation_baselines."""
     stim = sc.stimulation
     geometry = bench.leg_geometry()
-    rig = scenario_rig(sc, bench, index, 1_000_003 * sc.seed + 7919 * index + 3, "use")
+    rig = scenario_rig(sc, bench, index, stand_seed(sc, index), "use")
     ctrls = strategy_for(sc, cal, strategy, geometry, index)
     references = [
         EmgReference(cal.emg.fit, StanceSettings().emg_reference_pulses)
@@ -627,17 +734,10 @@ def run_stand(
         else None
         for c in ctrls
     ]
-    schedule = _Schedule(sc, geometry, index)
-    margin = 1.0 + sc.standing.margin
+    schedule = LoadSchedule(sc, geometry, index)
     frames = (SensorFrame(), SensorFrame())
-    tr = Trace() if trace else None
-    sq_error, sq_need, n_error, charge_nc = 0.0, 0.0, 0, 0.0
-    sq_tail, n_tail = 0.0, 0
-    forecasts: list[tuple[float, float | None]] = []  # (t, standing time left), 1 a second
-    unreachable_from: float | None = None  # the ceiling no longer reached the need
-    buckled_leg: str | None = None
+    score = StandScore(sc, trace)
     n = round(sc.duration_s * stim.frequency_hz)
-    t = t_end = 0.0
     for k in range(n):
         t = k / stim.frequency_hz
         walker, left, lean = schedule.at(t)
@@ -652,9 +752,7 @@ def run_stand(
         out = [ctrls[i].step(t, frames[i]) for i in range(2)]
         currents = (out[0].current_ma, out[1].current_ma)
         if k % round(stim.frequency_hz) == 0:
-            told = [getattr(o, "seconds_left", None) for o in out]
-            known = [float(x) for x in told if x is not None]
-            forecasts.append((t, min(known) if known else None))
+            score.forecast(t, [getattr(o, "seconds_left", None) for o in out])
         if currents_out is not None:
             currents_out.append(currents)
         aims = (ctrls[0].target_n, ctrls[1].target_n)
@@ -672,64 +770,19 @@ def run_stand(
             frame_of(step.readings[0], step.readings[1]),
             frame_of(step.readings[1], step.readings[0]),
         )
-        if buckled_leg is None:
-            charge_nc += (currents[0] + currents[1]) * stim.pulse_width_us
-        if rig.standing and buckled_leg is None:
-            for leg, aim, ma in zip(step.truth, aims, currents, strict=True):
-                need = leg.holding_n * margin
-                aim = need if not math.isfinite(aim) else aim  # a baseline aims at nothing
-                at_top = ma >= stim.ceiling_ma - 1e-6 and leg.force_n < need
-                if at_top and unreachable_from is None:
-                    unreachable_from = t
-                if unreachable_from is not None:
-                    # Past the point where the ceiling cannot reach the need:
-                    # no strategy could track there, reported apart.
-                    sq_tail += ((leg.force_n - need) / need) ** 2 if need > 0 else 0.0
-                    n_tail += 1
-                    continue
-                sq_error += ((leg.force_n - aim) / aim) ** 2
-                sq_need += ((leg.force_n - need) / need) ** 2 if need > 0 else 0.0
-                n_error += 1
-        if tr is not None and k % TRACE_EVERY == 0:
-            tr.t_s.append(round(t, 3))
-            tr.current_ma.append((round(currents[0], 2), round(currents[1], 2)))
-            tr.force_n.append(tuple(round(x.force_n, 1) for x in step.truth))  # type: ignore[arg-type]
-            tr.target_n.append(tuple(round(x.holding_n * margin, 1) for x in step.truth))  # type: ignore[arg-type]
-            tr.controller_target_n.append(
-                (round(ctrls[0].target_n, 1), round(ctrls[1].target_n, 1))
-            )
-            tr.knee_deg.append(tuple(round(x.knee_deg, 2) for x in step.truth))  # type: ignore[arg-type]
-        if buckled_leg is None and (step.truth[0].buckled or step.truth[1].buckled):
-            buckled_leg = "left" if step.truth[0].buckled else "right"
-            t_end = t
-            if not sc.run_to_end:
-                break
+        score.period(t, currents, step, aims, rig.standing)
+        if score.done:
+            break
     events = sorted(
         [(e[0], f"left: {e[1]}") for e in ctrls[0].events]
         + [(e[0], f"right: {e[1]}") for e in ctrls[1].events]
     )
-    warnings = [e[0] for e in events if "sit down" in e[1] and "now" not in e[1]]
-    unreachable = [e[0] for e in events if "unreachable" in e[1]]
-    if buckled_leg is None:
-        t_end = t
-    return StandResult(
-        index,
-        strategy,
-        t_end + 1.0 / stim.frequency_hz,
-        buckled_leg is not None,
-        buckled_leg,
-        100.0 * math.sqrt(sq_error / n_error) if n_error else None,
-        100.0 * math.sqrt(sq_need / n_error) if n_error else None,
-        charge_nc / 1e6,
-        warnings[0] if warnings else None,
-        unreachable[0] if unreachable else None,
-        events,
-        tr,
-        rms_tail_pct=100.0 * math.sqrt(sq_tail / n_tail) if n_tail else None,
-        ceiling_short_s=unreachable_from,
-        censored=buckled_leg is None,
-        forecast_error_pct=forecast_error_pct(forecasts, t_end) if buckled_leg else None,
-    )
+    return score.result(index, strategy, 1.0 / stim.frequency_hz, events)
+
+
+def stand_seed(sc: EvaluationScenario, index: int) -> int:
+    """The use-day rig's seed of patient ``index`` (the same for every strategy)."""
+    return 1_000_003 * sc.seed + 7919 * index + 3
 
 
 # ------------------------------------------------------------ a population
