@@ -869,10 +869,25 @@ def run_population(
 
 
 def worker_pool(workers: int) -> Any:
-    """Fork: the compiled plant kernels are inherited, not recompiled."""
-    import multiprocessing as mp
+    """Fork: the compiled plant kernels are inherited, not recompiled.
 
-    return mp.get_context("fork").Pool(workers, initializer=_worker_signals)
+    The workers are forked with SIGTERM at its default and SIGINT ignored
+    (the parent's own handlers put back at once): a worker SIGTERMed by the
+    pool's shutdown before its initializer ran still had the command's
+    raising handler and printed a ``_Terminated`` traceback after a
+    successful run. The initializer sets them again for a worker the pool
+    forks later (one that replaces a worker that died)."""
+    import multiprocessing as mp
+    import signal
+
+    saved = signal.signal(signal.SIGTERM, signal.SIG_DFL), signal.signal(
+        signal.SIGINT, signal.SIG_IGN
+    )
+    try:
+        return mp.get_context("fork").Pool(workers, initializer=_worker_signals)
+    finally:
+        signal.signal(signal.SIGTERM, saved[0])
+        signal.signal(signal.SIGINT, saved[1])
 
 
 def _worker_signals() -> None:

@@ -5,6 +5,7 @@ and runs are deterministic whether in one process or two."""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
@@ -251,3 +252,42 @@ def test_evaluation_workers_do_not_inherit_the_commands_signal_handlers() -> Non
     finally:
         signal.signal(signal.SIGTERM, previous)
     assert (term, intr) == ("SIG_DFL", "SIG_IGN")
+
+
+_FORK_SPY: dict[str, Path] = {}  # while set: where a forked child writes its SIGTERM handler
+
+
+def _record_childs_handler() -> None:
+    import signal
+
+    path = _FORK_SPY.get("path")
+    if path is not None:
+        handler = signal.getsignal(signal.SIGTERM)
+        with path.open("a") as f:
+            f.write(f"{getattr(handler, 'name', None) or 'the command handler'}\n")
+
+
+os.register_at_fork(after_in_child=_record_childs_handler)
+
+
+def test_the_pool_forks_its_workers_with_quiet_handlers_and_gives_the_command_its_own_back(
+    tmp_path: Path,
+) -> None:
+    """The workers are forked with SIGTERM at its default (a SIGTERM before
+    the initializer ran printed the traceback too); the command's handlers
+    are the parent's again once the pool is made."""
+    import signal
+
+    def raising(_signum: int, _frame: object) -> None:
+        raise RuntimeError("the command's handler")
+
+    previous = signal.signal(signal.SIGTERM, raising)
+    _FORK_SPY["path"] = tmp_path / "forked.txt"
+    try:
+        with E.worker_pool(2) as pool:
+            pool.apply(_handler_names)
+            assert signal.getsignal(signal.SIGTERM) is raising
+    finally:
+        _FORK_SPY.clear()
+        signal.signal(signal.SIGTERM, previous)
+    assert (tmp_path / "forked.txt").read_text().split() == ["SIG_DFL", "SIG_DFL"]
