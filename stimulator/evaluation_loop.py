@@ -36,6 +36,7 @@ from control.stance_control import (
 from control.standing import SensorFrame
 from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.config_loader import load_model
+from hal.events import EventKind
 from hal.host_link import HostLink
 from hal.memory_transport import MemoryBus, MemoryTransport
 from hal.profile import HardwareProfile
@@ -268,8 +269,19 @@ def run_stand_loop(
     finally:
         world.clock.detach_loop()
         world.stim.close()
+    # The loop's record of the controller (its own events, relayed, and the
+    # stance control's: a sensor lost, readings back, the EMG reference),
+    # named by leg as run_stand names them.
+    names = {
+        f"channel {ch}: ": f"{leg}: "
+        for ch, leg in zip(QUAD_CHANNELS, ("left", "right"), strict=True)
+    }
     events: list[tuple[float, str]] = []
-    if quads is not None:
-        for q, name in zip(quads, ("left", "right"), strict=True):
-            events += [(e[0], f"{name}: {e[1]}") for e in q.controller.events]
+    for e in world.loop.events:
+        if e["kind"] is EventKind.CONTROLLER:
+            detail = str(e["detail"])
+            for prefix, leg in names.items():
+                if detail.startswith(prefix):
+                    detail = leg + detail[len(prefix) :]
+            events.append((float(e["t_s"]), detail))
     return score.result(index, strategy, period_s, sorted(events))

@@ -1,0 +1,88 @@
+"""``fes evaluate``'s stand on its own harness against the same stand
+through the product's loop (stimulator/evaluation_loop.py): both tables on
+a small population, and the CPU time of each per patient-strategy-second,
+extrapolated to the issue 26 target (30 patients x 5 strategies x 400 s in
+<= 60 s on 2 cores).
+
+    python bench/evaluation_loop.py [--scenario YAML] [--patients 2] [--seconds 60]
+        [--step-ms 0.5]
+
+CPU time (``time.process_time``), not wall time: the figure holds on a
+shared machine. Calibration is timed apart (it is the same for both)."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+from hal.config_loader import load_model
+from stimulator import evaluation as E
+from stimulator.evaluation_baselines import EvalStrategy
+from stimulator.evaluation_config import EvaluationScenario
+from stimulator.evaluation_loop import PROGRAMME_LEVELS, run_stand_loop
+
+ROOT = Path(__file__).resolve().parent.parent
+TARGET_PSS = 30 * 5 * 400  # patient-strategy-seconds
+TARGET_S, CORES = 60.0, 2
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--scenario", type=Path, default=ROOT / "configs/evaluations/wearable-giat.yaml"
+    )
+    parser.add_argument("--patients", type=int, default=2)
+    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--step-ms", type=float, default=0.5, help="SimTime's step")
+    args = parser.parse_args()
+    base = load_model(EvaluationScenario, args.scenario)
+    on_loop = [s for s in base.strategies if s not in ("clinician", "oracle")]
+    sc = base.model_copy(
+        update={
+            "population": base.population.model_copy(update={"size": args.patients}),
+            "duration_s": args.seconds,
+            "strategies": on_loop,
+        }
+    )
+    bench = E.open_standing_bench(sc)
+
+    def harness(cal: E.Calibration, st: EvalStrategy, i: int) -> E.StandResult:
+        return E.run_stand(sc, bench, cal, st, i)
+
+    def product(cal: E.Calibration, st: EvalStrategy, i: int) -> E.StandResult:
+        return run_stand_loop(sc, bench, cal, st, i, step_s=args.step_ms / 1000)
+
+    paths: dict[str, Callable[[E.Calibration, EvalStrategy, int], E.StandResult]] = {
+        "harness": harness,
+        "product loop": product,
+    }
+    cpu = dict.fromkeys(paths, 0.0)
+    patients: dict[str, list[E.PatientResult]] = {name: [] for name in paths}
+    cal_s = 0.0
+    for i in range(args.patients):
+        t0 = time.process_time()
+        cal = E.calibrate(sc, bench, i)
+        cal_s += time.process_time() - t0
+        for name, run in paths.items():
+            t0 = time.process_time()
+            results = [run(cal, st, i) for st in on_loop]
+            cpu[name] += time.process_time() - t0
+            patients[name].append(E.PatientResult(i, bench.describe(i), cal.report, results))
+    pss = args.patients * len(on_loop) * args.seconds
+    for name in paths:
+        print(f"## {name}")
+        print(E.table(E.summarise(sc, patients[name])))
+        per = cpu[name] / pss
+        wall = per * TARGET_PSS / CORES
+        print(
+            f"CPU {cpu[name]:.1f} s for {pss:.0f} patient-strategy-s: {1000 * per:.2f} ms each; "
+            f"the target's {TARGET_PSS} on {CORES} cores: {wall:.0f} s (target {TARGET_S:.0f} s)\n"
+        )
+    print(f"calibration: {cal_s / args.patients:.2f} s CPU per patient (both paths)")
+    print(f"programme-level strategies on the loop: {', '.join(PROGRAMME_LEVELS)}")
+
+
+if __name__ == "__main__":
+    main()
