@@ -880,8 +880,9 @@ def worker_pool(workers: int) -> Any:
     import multiprocessing as mp
     import signal
 
-    saved = signal.signal(signal.SIGTERM, signal.SIG_DFL), signal.signal(
-        signal.SIGINT, signal.SIG_IGN
+    saved = (
+        signal.signal(signal.SIGTERM, signal.SIG_DFL),
+        signal.signal(signal.SIGINT, signal.SIG_IGN),
     )
     try:
         return mp.get_context("fork").Pool(workers, initializer=_worker_signals)
