@@ -22,6 +22,9 @@ from hal.errors import LinkError, NotPaired
 from stimulator import exit_codes
 from stimulator.defaults import DEFAULT_HARDWARE, DEFAULT_PATIENT, DEFAULT_PROGRAM, DEFAULT_SCRIPT
 from stimulator.safe_output import safe_print, settle_output
+from stimulator.store.cli_options import add_store_option, store_failure
+from stimulator.store.errors import StoreError
+from stimulator.store.url import resolve as resolve_store
 
 # Each subcommand imports what it runs when it runs (numpy, scipy, pydantic,
 # the host loop): ``fes --help`` and a mistyped option answer at once.
@@ -160,6 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--db", type=Path, help="session record (default: DIR/fes-sessions.sqlite with --out)"
     )
     d.add_argument("--lsl", action="store_true", help="publish the session on LSL as it runs")
+    add_store_option(d)
 
     b = sub.add_parser(
         "bench", help="walking loop vs a device process; --link: any stimulator in the loop"
@@ -259,6 +263,8 @@ def _interruptible(name: str, run: Callable[[], int]) -> int:
         where = exc.filename if exc.filename is not None else "a file"
         safe_print(f"fes {name}: cannot use {where}: {exc.strerror or exc}", file=sys.stderr)
         return exit_codes.OUTPUT
+    except StoreError as exc:
+        return store_failure(f"fes {name}", exc)
     except sqlite3.Error as exc:
         # The session record (``--db``, the data folder's): SQLite names no path.
         safe_print(f"fes {name}: the session record: {exc} (check --db)", file=sys.stderr)
@@ -315,6 +321,7 @@ def _dispatch(argv: list[str]) -> int:
         if args.command == "demo":
             from stimulator import walk_demo
 
+            store = resolve_store(args.store, walk_demo.output_places(args.out, args.db)[1])
             hardware, patient, program, script = _load_session(args)
             return walk_demo.run(
                 args.script,
@@ -326,6 +333,7 @@ def _dispatch(argv: list[str]) -> int:
                 args.lsl,
                 args.db,
                 args.hardware,
+                store,
             )
         if args.command == "bench" and args.link:
             from stimulator import hil_bench

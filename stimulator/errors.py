@@ -12,6 +12,9 @@ that catch those)::
     +-- PatientNotFound (LookupError)         (stimulator.progress_cli)
     +-- SessionNotFound (LookupError)         (stimulator.session_data)
     +-- RecordError (RuntimeError)            the session record (stimulator.recorder)
+    +-- StoreError (RuntimeError)             the record's store could not be used
+    |   |                                     (stimulator.store.errors)
+    |   +-- StoreUrlError (ValueError)        a --store / FES_STORE that names no store
     +-- DeviceStartError (RuntimeError)       the console's virtual device did not start
     +-- LinkUnavailable (RuntimeError)        the console cannot reach the stimulator
     |                                         (or the loop's set-up was refused)

@@ -4,7 +4,11 @@ fault, setting change and the telemetry, in an embedded SQLite database.
 * WAL journal with ``synchronous=FULL``: a committed transaction survives a
   killed process and a power cut; a reader never blocks the writer.
 * Append-only: triggers refuse UPDATE and DELETE on every table; a session's
-  end is one more record, not an edit.
+  end is one more record, not an edit. Alembic owns the schema
+  (stimulator/store/migrations); this module only writes rows.
+* Each session has a uuid and names the laptop and the device that made it;
+  each record has its ``seq`` in the session: the stable id that makes
+  shipping to a clinic's server (stimulator/store/shipper.py) idempotent.
 * Each record carries the host's monotonic clock (``t_host_ns``, the same
   clock in every process of the machine) and, where known, the device clock
   (``t_device_us``: exact for what the device stamped, estimated from the
@@ -22,6 +26,7 @@ import queue
 import sqlite3
 import threading
 import time
+import uuid
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -29,35 +34,7 @@ from typing import Any
 from hal.deadline import Deadline, wait_until
 from stimulator.errors import StimulatorError
 
-SCHEMA_VERSION = 1
 BATCH_S = 0.02
-SCHEMA = """
-CREATE TABLE IF NOT EXISTS sessions (
-    id INTEGER PRIMARY KEY,
-    started_wall TEXT NOT NULL,
-    started_host_ns INTEGER NOT NULL,
-    patient TEXT NOT NULL,
-    link TEXT NOT NULL,
-    meta TEXT NOT NULL
-);
-CREATE TABLE IF NOT EXISTS records (
-    id INTEGER PRIMARY KEY,
-    session_id INTEGER NOT NULL REFERENCES sessions(id),
-    t_host_ns INTEGER NOT NULL,
-    t_device_us INTEGER,
-    kind TEXT NOT NULL,
-    payload TEXT NOT NULL
-);
-CREATE INDEX IF NOT EXISTS records_by_session_kind ON records(session_id, kind, id);
-CREATE TRIGGER IF NOT EXISTS records_no_update BEFORE UPDATE ON records
-    BEGIN SELECT RAISE(ABORT, 'the session record is append-only'); END;
-CREATE TRIGGER IF NOT EXISTS records_no_delete BEFORE DELETE ON records
-    BEGIN SELECT RAISE(ABORT, 'the session record is append-only'); END;
-CREATE TRIGGER IF NOT EXISTS sessions_no_update BEFORE UPDATE ON sessions
-    BEGIN SELECT RAISE(ABORT, 'the session record is append-only'); END;
-CREATE TRIGGER IF NOT EXISTS sessions_no_delete BEFORE DELETE ON sessions
-    BEGIN SELECT RAISE(ABORT, 'the session record is append-only'); END;
-"""
 
 
 class RecordError(StimulatorError, RuntimeError):
@@ -80,17 +57,31 @@ def connect(path: Path | str, readonly: bool = False) -> sqlite3.Connection:
     if readonly:
         conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True, isolation_level=None)
     else:
+        # Opened before the migration: a file SQLite cannot open is its own
+        # sqlite3.Error, as the commands report it.
         conn = sqlite3.connect(str(path), isolation_level=None, check_same_thread=False)
         conn.execute("PRAGMA journal_mode=WAL")
         conn.execute("PRAGMA synchronous=FULL")
-        conn.executescript(SCHEMA)
-        version = conn.execute("PRAGMA user_version").fetchone()[0]
-        if version == 0:
-            conn.execute(f"PRAGMA user_version={SCHEMA_VERSION}")
-        elif version != SCHEMA_VERSION:
-            raise RecordError(f"{path}: session database schema {version}, expected 1")
+        _migrate(Path(path))
     conn.execute("PRAGMA foreign_keys=ON")
     return conn
+
+
+def _migrate(path: Path) -> None:
+    from stimulator.store import migrate
+
+    if migrate.sqlite_is_current(path):
+        return
+    from stimulator.store.engine import open_engine
+    from stimulator.store.errors import StoreError
+    from stimulator.store.url import sqlite_url
+
+    try:
+        open_engine(sqlite_url(path)).dispose()
+    except StoreError as exc:
+        raise RecordError(f"{path}: the session database: {exc}") from None
+    except Exception as exc:  # Alembic's own (an unknown, newer revision)
+        raise RecordError(f"{path}: session database schema: {exc}") from None
 
 
 class Recorder:
@@ -99,6 +90,8 @@ class Recorder:
         self._conn = connect(self.path)
         self._queue: queue.Queue[tuple[int, int | None, str, str] | None] = queue.Queue()
         self.session_id: int | None = None
+        self.session_uuid: str | None = None
+        self._next_seq = 1
         self.written = 0
         self.errors = 0
         self.failed_rows = 0
@@ -107,16 +100,30 @@ class Recorder:
         self._thread: threading.Thread | None = None
         self._closed = False
 
-    def start_session(self, patient: str, link: str, meta: Mapping[str, Any]) -> int:
+    def start_session(
+        self,
+        patient: str,
+        link: str,
+        meta: Mapping[str, Any],
+        device_id: str | None = None,
+    ) -> int:
+        """``device_id``: the stimulator that made the session (default: its
+        address without options)."""
+        from stimulator.store.identity import laptop_id
+
+        self.session_uuid = uuid.uuid4().hex
         cur = self._conn.execute(
-            "INSERT INTO sessions (started_wall, started_host_ns, patient, link, meta) "
-            "VALUES (?, ?, ?, ?, ?)",
+            "INSERT INTO sessions (started_wall, started_host_ns, patient, link, meta, "
+            "session_uuid, laptop_id, device_id) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
             (
                 dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
                 time.monotonic_ns(),
                 patient,
                 link,
                 json.dumps(dict(meta), default=str),
+                self.session_uuid,
+                laptop_id(self.path.resolve().parent),
+                device_id if device_id is not None else link.split("?")[0],
             ),
         )
         self.session_id = int(cur.lastrowid or 0)
@@ -166,11 +173,12 @@ class Recorder:
         try:
             self._conn.execute("BEGIN IMMEDIATE")
             self._conn.executemany(
-                "INSERT INTO records (session_id, t_host_ns, t_device_us, kind, payload) "
-                "VALUES (?, ?, ?, ?, ?)",
-                [(self.session_id, *row) for row in batch],
+                "INSERT INTO records (session_id, seq, t_host_ns, t_device_us, kind, payload) "
+                "VALUES (?, ?, ?, ?, ?, ?)",
+                [(self.session_id, self._next_seq + i, *row) for i, row in enumerate(batch)],
             )
             self._conn.execute("COMMIT")
+            self._next_seq += len(batch)
             self.written += len(batch)
         except sqlite3.Error:
             self.errors += 1

@@ -13,8 +13,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from stimulator.data_dir import sessions_db
-from stimulator.session_data import SessionData, SessionNotFound, load_session
+from stimulator.data_dir import data_dir, sessions_db
+from stimulator.session_data import SessionData, SessionNotFound
+from stimulator.store.cli_options import add_store_option, store_failure
+from stimulator.store.errors import StoreError
+from stimulator.store.store import open_store
 
 # Events that stopped something or went wrong, and the corrections that are
 # part of normal operation (a rise limited, a demand clamped, a controller's
@@ -349,13 +352,20 @@ def main(argv: list[str] | None = None) -> int:
         "--db", type=Path, help=f"session record (default: {sessions_db(create=False)})"
     )
     parser.add_argument("--out", type=Path, required=True, help="the directory to write")
+    add_store_option(parser)
     args = parser.parse_args(argv)
     db = args.db if args.db is not None else sessions_db()
     try:
-        data = load_session(db, args.session)
+        store = open_store(args.store, db, data_dir())
+        try:
+            data = store.load_session(args.session)
+        finally:
+            store.close()
     except SessionNotFound as exc:
         print(f"fes report: {exc}", file=sys.stderr)
         return 1
+    except StoreError as exc:
+        return store_failure("fes report", exc)
     args.out.mkdir(parents=True, exist_ok=True)
     s = summary(data)
     (args.out / "summary.json").write_text(json.dumps(s, indent=1))

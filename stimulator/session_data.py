@@ -3,16 +3,18 @@
 from __future__ import annotations
 
 import datetime as dt
-import json
 import sqlite3
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from stimulator.errors import StimulatorError
 from stimulator.recorder import connect
+
+if TYPE_CHECKING:
+    from sqlalchemy.engine import Engine
 
 
 class SessionNotFound(StimulatorError, LookupError):
@@ -139,46 +141,33 @@ def open_db(path: Path | str) -> sqlite3.Connection:
 
 
 def list_sessions(path: Path | str) -> list[dict[str, Any]]:
-    conn = open_db(path)
-    rows = conn.execute(
-        "SELECT s.id, s.started_wall, s.patient, s.link, COUNT(r.id), "
-        "MIN(r.t_host_ns), MAX(r.t_host_ns), "
-        "SUM(CASE WHEN r.kind = 'session_end' THEN 1 ELSE 0 END) "
-        "FROM sessions s LEFT JOIN records r ON r.session_id = s.id GROUP BY s.id ORDER BY s.id"
-    ).fetchall()
-    conn.close()
-    return [
-        {
-            "id": r[0],
-            "started": r[1],
-            "patient": r[2],
-            "link": r[3],
-            "records": r[4],
-            "duration_s": round(((r[6] or 0) - (r[5] or 0)) / 1e9, 1),
-            "ended_cleanly": bool(r[7]),
-        }
-        for r in rows
-    ]
+    """Every session in a SQLite record (stimulator/store/reading.py reads
+    either engine; this is its SQLite file, read-only)."""
+    from stimulator.store.reading import list_sessions as listed
+
+    engine = _readonly(path)
+    try:
+        return listed(engine)
+    finally:
+        engine.dispose()
 
 
 def load_session(path: Path | str, session_id: int) -> SessionData:
-    conn = open_db(path)
-    row = conn.execute(
-        "SELECT id, started_wall, patient, link, meta, started_host_ns FROM sessions WHERE id = ?",
-        (session_id,),
-    ).fetchone()
-    if row is None:
-        conn.close()
-        raise SessionNotFound(f"no session {session_id} in {path}")
-    data = SessionData(row[0], row[1], row[2], row[3], json.loads(row[4]), started_host_ns=row[5])
-    for t, d, kind, payload in conn.execute(
-        "SELECT t_host_ns, t_device_us, kind, payload FROM records WHERE session_id = ? "
-        "ORDER BY id",
-        (session_id,),
-    ):
-        data.records.append((t, d, kind, json.loads(payload)))
-    conn.close()
-    return data
+    from stimulator.store.reading import load_session as loaded
+
+    engine = _readonly(path)
+    try:
+        return loaded(engine, session_id, str(path))
+    finally:
+        engine.dispose()
+
+
+def _readonly(path: Path | str) -> Engine:
+    from stimulator.store.engine import sqlite_engine
+
+    if not Path(path).exists():
+        raise SessionNotFound(f"no session database at {path}")
+    return sqlite_engine(Path(path), readonly=True)
 
 
 class BenchLookup:

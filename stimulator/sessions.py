@@ -23,8 +23,11 @@ import numpy as np
 from hal import edf
 from hal.emg_source import write_csv
 from hal.hardware_limits import CURRENT_MA
-from stimulator.data_dir import sessions_db
-from stimulator.session_data import SessionData, SessionNotFound, list_sessions, load_session
+from stimulator.data_dir import data_dir, sessions_db
+from stimulator.session_data import SessionData, SessionNotFound
+from stimulator.store.cli_options import add_store_option, store_failure
+from stimulator.store.errors import StoreError
+from stimulator.store.store import open_store
 
 TELEMETRY_HZ = 20.0  # loop_main's telemetry rate
 
@@ -319,15 +322,23 @@ def main(argv: list[str] | None = None) -> int:
         "--db", type=Path, help=f"session record (default: {sessions_db(create=False)})"
     )
     parser.add_argument("--out", type=Path, help="export: the directory to write")
+    add_store_option(parser)
     args = parser.parse_args(argv)
     db = args.db if args.db is not None else sessions_db()
     try:
+        store = open_store(args.store, db, data_dir())
+    except SessionNotFound as exc:
+        print(f"fes sessions: {exc}", file=sys.stderr)
+        return 1
+    except StoreError as exc:
+        return store_failure("fes sessions", exc)
+    try:
         if args.action == "list":
-            print(list_table(list_sessions(db)))
+            print(list_table(store.list_sessions()))
             return 0
         if args.session is None:
             parser.error(f"{args.action} needs a session id")
-        data = load_session(db, args.session)
+        data = store.load_session(args.session)
         if args.action == "show":
             print(show(data))
             return 0
@@ -339,3 +350,7 @@ def main(argv: list[str] | None = None) -> int:
     except SessionNotFound as exc:
         print(f"fes sessions: {exc}", file=sys.stderr)
         return 1
+    except StoreError as exc:
+        return store_failure("fes sessions", exc)
+    finally:
+        store.close()

@@ -17,12 +17,15 @@ every line goes through ``safe_print``, which never raises (issue 29)."""
 from __future__ import annotations
 
 import json
+import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 from urllib.parse import quote
 
 from control.program import WalkingProgram
+from hal.deadline import wait_until
 from hal.profile import HardwareProfile
 from hal.walker import WalkerScript
 from stimulator import exit_codes
@@ -31,6 +34,8 @@ from stimulator.patient import PatientProfile
 from stimulator.recorder import Recorder
 from stimulator.safe_output import safe_print
 from stimulator.session_end import EndRequest, end_on_signals
+from stimulator.store.shipper import Shipper, shipper_for
+from stimulator.store.url import StoreUrl
 from stimulator.walk_session import plot_session, run_session
 
 
@@ -40,6 +45,30 @@ def output_places(out: Path | None, db: Path | None) -> tuple[Path, Path]:
     if db is None:
         db = folder / SESSIONS_DB if out is not None else sessions_db()
     return folder, db
+
+
+def _say_outage(line: str) -> None:
+    safe_print(f"fes demo: {line}", file=sys.stderr)
+
+
+def _ship_the_rest(shipper: Shipper, wait_s: float = 10.0) -> None:
+    """After the session: what the background thread has not shipped yet,
+    waited for a little; what is left stays in the journal for the next run."""
+    t0 = time.monotonic()
+    wait_until(lambda: shipper.unshipped() == 0, wait_s, 0.05)
+    shipping = shipper.state()
+    shipper.close()
+    if shipping.unshipped == 0:
+        safe_print(
+            f"shipped to {shipper.target.shown}: all records "
+            f"({time.monotonic() - t0:.2f} s after the session ended)"
+        )
+    else:
+        safe_print(
+            f"{shipping.unshipped} records not shipped yet to {shipper.target.shown} "
+            f"({shipping.last_error or 'still shipping'}); they stay in {shipper.journal} "
+            "and ship with the next run"
+        )
 
 
 def run(
@@ -52,6 +81,7 @@ def run(
     lsl: bool = False,
     db: Path | None = None,
     hardware_path: Path | None = None,
+    store: StoreUrl | None = None,
 ) -> int:
     out_dir, db = output_places(out, db)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -70,6 +100,9 @@ def run(
             "Ctrl-C ends it safely (a standing patient is sat down first)"
         )
         recorder = Recorder(db)
+        # The loop writes to the journal only; a clinic's server gets it
+        # from the shipper's thread, whenever it is reachable.
+        shipper = None if store is None else shipper_for(db, store, _say_outage)
         session = recorder.start_session(
             patient.patient_id,
             f"{address.split('?')[0]} (embedded virtual stimulator)",
@@ -93,6 +126,8 @@ def run(
         finally:
             recorder.flush()
             recorder.close({"ended": ended, "reason": end.why or "end of the script"})
+            if shipper is not None:
+                _ship_the_rest(shipper)
     report["script"] = script.name
     (out_dir / "demo-report.json").write_text(json.dumps(report, indent=1))
     roles: dict[int, str] = {c.channel: c.role for c in patient.channels}

@@ -11,6 +11,7 @@ from hypothesis import HealthCheck, settings
 from hal.auth import VIRTUAL_DEVICE_KEY
 from stimulator.pairing_store import ENV_KEY
 from tests.backends import BACKENDS, Device, backend_params
+from tests.postgres_server import pg_server  # noqa: F401  (the store tests' server)
 from tests.realtime_modules import REALTIME_MODULES
 from tests.walker_session import Session
 

@@ -47,6 +47,10 @@ from stimulator.console.state import ConsoleConfig, ConsoleState, LinkUnavailabl
 from stimulator.data_dir import sessions_db
 from stimulator.safe_output import safe_print
 from stimulator.session_end import EXIT_CODES, SIGNAL_WORDS
+from stimulator.store.cli_options import add_store_option, store_failure
+from stimulator.store.errors import StoreUrlError
+from stimulator.store.url import passfile
+from stimulator.store.url import resolve as resolve_store
 
 log = logging.getLogger(__name__)
 
@@ -77,6 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         help=f"session record (default: {sessions_db(create=False)}); device logs go beside it",
     )
+    add_store_option(p)
     p.add_argument("--port", type=int, default=0, help="TCP port on 127.0.0.1 (0: any free)")
     p.add_argument(
         "--emg",
@@ -147,6 +152,11 @@ def main(argv: list[str] | None = None) -> int:
         safe_print(f"fes console: {problem}", file=sys.stderr)
         return exit_codes.LINK
     db = args.db if args.db is not None else sessions_db()
+    try:
+        store = resolve_store(args.store, db)
+        passfile(db.resolve().parent)
+    except StoreUrlError as exc:
+        return store_failure("fes console", exc)
     emg = _emg_channels(args)
     config = ConsoleConfig(
         link=link_address(args),
@@ -154,6 +164,7 @@ def main(argv: list[str] | None = None) -> int:
         patient=args.patient.resolve(),
         program=args.program.resolve(),
         db=db,
+        store=store,
         patients_dir=args.patient.resolve().parent,
         emg=emg,
         own_device=not (args.serial or args.can or args.link),

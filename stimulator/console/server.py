@@ -170,6 +170,9 @@ def create_app(state: ConsoleState, token: str, port: Callable[[], int]) -> ASGI
     async def get_state(_request: Request) -> Response:
         return JSONResponse(json_safe(state.snapshot()))
 
+    async def store_status(_request: Request) -> Response:
+        return JSONResponse(json_safe(await asyncio.to_thread(state.store_status)))
+
     async def loop_status(_request: Request) -> Response:
         status = await asyncio.to_thread(state.request_loop_status)
         if status is None:
@@ -312,6 +315,7 @@ def create_app(state: ConsoleState, token: str, port: Callable[[], int]) -> ASGI
             Route("/api/progress", progress_data),
             Route("/api/progress.csv", progress_csv),
             Route("/api/state", get_state),
+            Route("/api/store", store_status),
             Route("/api/loop_status", loop_status),
             Route("/api/stream", stream),
             Route("/api/press", press, methods=["POST"]),

@@ -45,6 +45,8 @@ from stimulator.errors import StimulatorError
 from stimulator.patient import load_patient
 from stimulator.recorder import Recorder
 from stimulator.safe_output import safe_print
+from stimulator.store.shipper import Shipper, shipper_for
+from stimulator.store.url import StoreUrl
 
 log = logging.getLogger(__name__)
 
@@ -136,6 +138,9 @@ class ConsoleConfig:
     bench: str = "giat"
     own_device: bool = False  # start the virtual stimulator in a process of its own
     loop_args: tuple[str, ...] = ()  # passed on to loop_main (--lsl, --allow-no-fallback)
+    # The clinic's store (--store, FES_STORE): the record is shipped there
+    # from ``db``, the journal the loop writes to (None: the journal is all).
+    store: StoreUrl | None = None
 
 
 @dataclass
@@ -146,6 +151,7 @@ class ConsoleState:
     config: ConsoleConfig
     hardware: HardwareProfile = field(init=False)
     recorder: Recorder = field(init=False)
+    shipper: Shipper | None = field(init=False, default=None)
     view: ViewCache = field(default_factory=ViewCache)
     profiles: ProfileStore = field(init=False)
     calibrations: CalibrationJobs = field(init=False)
@@ -169,6 +175,8 @@ class ConsoleState:
     def __post_init__(self) -> None:
         self.hardware = load_model(HardwareProfile, self.config.hardware)
         self.recorder = Recorder(self.config.db)
+        if self.config.store is not None:
+            self.shipper = shipper_for(self.config.db, self.config.store, self.say)
         self.profiles = ProfileStore(
             self.config.patients_dir, self.hardware, self.console_event, self.config.program
         )
@@ -586,6 +594,8 @@ class ConsoleState:
     def close(self) -> None:
         """However the console ends, the session ends safely (end_session)."""
         self.end_session("console closing")
+        if self.shipper is not None:
+            _tolerate("stopping the shipper", self.shipper.close)
 
     # ---------------------------------------------------------- stream
     def publish(self, msg: Message) -> None:
@@ -623,7 +633,21 @@ class ConsoleState:
                 },
                 "recorded": self.recorder.written,
                 "session_id": self.recorder.session_id,
+                **self.store_status(),
             }
+
+    def store_status(self) -> dict[str, Any]:
+        """Where the record goes and what has not reached it yet (the
+        page's store pill); never waits for the network."""
+        if self.shipper is None:
+            return {"store": str(self.config.db), "unshipped": 0, "store_reachable": None}
+        shipping = self.shipper.state()
+        return {
+            "store": self.shipper.target.shown,
+            "unshipped": shipping.unshipped,
+            "store_reachable": shipping.reachable,
+            "store_error": shipping.last_error,
+        }
 
     # ------------------------------------- the active patient's files
     def start_calibration(self, routine: str, channel: int) -> str | None:
