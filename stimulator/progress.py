@@ -304,13 +304,18 @@ def anchored(seed: TrainingProgress, anchor: dt.date) -> TrainingProgress:
     )
 
 
-def load_progress(profile: Path, today: dt.date | None = None) -> TrainingProgress | None:
+def load_progress(
+    profile: Path,
+    today: dt.date | None = None,
+    records_of: Callable[[str], TrainingProgress | None] = load_records,
+) -> TrainingProgress | None:
     """What the patient of ``profile`` has: the seed beside the profile (a
     simulated one anchored before the first real test, or ``today``), then
-    the tests recorded in the data folder."""
+    the tests recorded in the data folder (``records_of``: or in a store,
+    stimulator/store/progress_store.py)."""
     seed = load_seed(profile)
     patient_id = seed.patient_id if seed is not None else load_patient(profile).patient_id
-    records = load_records(patient_id)
+    records = records_of(patient_id)
     if seed is None:
         return records
     real = [t.date for t in records.tests] if records is not None else []

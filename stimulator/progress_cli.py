@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -24,6 +25,7 @@ from hal.bench import bench_models, open_bench_muscle
 from hal.config_loader import ConfigError, read_yaml
 from hal.configs import CONFIGS_DIR
 from stimulator import exit_codes
+from stimulator.data_dir import data_dir, sessions_db
 from stimulator.errors import StimulatorError
 from stimulator.patient import PatientProfile, load_patient
 from stimulator.progress import (
@@ -43,6 +45,14 @@ from stimulator.progress import (
     write_csv,
 )
 from stimulator.report import ROLE_NAMES
+from stimulator.store.cli_options import add_store_option, store_failure
+from stimulator.store.documents import EditConflict
+from stimulator.store.engine import open_engine
+from stimulator.store.errors import StoreError
+from stimulator.store.identity import laptop_id
+from stimulator.store.progress_store import StoredProgress
+from stimulator.store.store import Store
+from stimulator.store.url import ENV_VAR, resolve
 
 PATIENTS_DIR = CONFIGS_DIR / "patients"
 SHORT = {
@@ -167,7 +177,12 @@ def show(progress: TrainingProgress, sessions: bool) -> str:
     return "\n".join(out)
 
 
-def record_test(args: argparse.Namespace, profile_path: Path, patient: PatientProfile) -> int:
+def record_test(
+    args: argparse.Namespace,
+    profile_path: Path,
+    patient: PatientProfile,
+    stored: StoredProgress | None = None,
+) -> int:
     try:
         setup = patient.channel(args.channel)
     except KeyError:
@@ -181,7 +196,9 @@ def record_test(args: argparse.Namespace, profile_path: Path, patient: PatientPr
             file=sys.stderr,
         )
         return exit_codes.CONFIG
-    progress = load_progress(profile_path)
+    progress = (
+        load_progress(profile_path) if stored is None else load_progress(profile_path, None, stored)
+    )
     session = args.session if args.session is not None else next_session(progress)
     muscle = open_bench_muscle(args.bench, args.seed)
 
@@ -193,7 +210,11 @@ def record_test(args: argparse.Namespace, profile_path: Path, patient: PatientPr
     record = progress_record(
         measured, stimulation, setup, session, args.date, f"bench {args.bench} (seed {args.seed})"
     )
-    path = append_tests(profile_path, patient.patient_id, [record])
+    path: Path | str = (
+        append_tests(profile_path, patient.patient_id, [record])
+        if stored is None
+        else stored.append(profile_path, patient.patient_id, [record])
+    )
     fa = record.force_per_area_n_per_cm2
     print(
         f"session {session}, {ROLE_NAMES.get(setup.role, setup.role)}: maximal force "
@@ -246,12 +267,47 @@ def build_parser() -> argparse.ArgumentParser:
         help="--record-test: the session's date, YYYY-MM-DD (default: today)",
     )
     p.add_argument("--duration-s", type=float, default=180.0, help="--record-test: test length (s)")
+    add_store_option(p)
     return p
+
+
+def _stored(given: str | None) -> tuple[StoredProgress, Store] | None:
+    """The tests in a store when --store or FES_STORE names one (every
+    laptop's sessions); None: the data folder's files, as without a store."""
+    if given is None and not os.environ.get(ENV_VAR, "").strip():
+        return None
+    folder = data_dir()
+    url = resolve(given, sessions_db())
+    engine = open_engine(url, data_folder=folder)
+    return StoredProgress(engine, url.shown, laptop_id(folder)), Store(url, engine)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    try:
+        in_store = _stored(args.store)
+    except StoreError as exc:
+        return store_failure("fes progress", exc)
+    stored = None if in_store is None else in_store[0]
+    try:
+        return _run(parser, args, stored, None if in_store is None else in_store[1])
+    except EditConflict as exc:
+        print(f"fes progress: {exc}", file=sys.stderr)
+        return exit_codes.FAILED
+    except StoreError as exc:
+        return store_failure("fes progress", exc)
+    finally:
+        if in_store is not None:
+            in_store[1].close()
+
+
+def _run(
+    parser: argparse.ArgumentParser,
+    args: argparse.Namespace,
+    stored: StoredProgress | None,
+    store: Store | None,
+) -> int:
     try:
         profile_path = find_profile(args.patient, args.patients_dir)
         patient = load_patient(profile_path)
@@ -265,8 +321,12 @@ def main(argv: list[str] | None = None) -> int:
                     file=sys.stderr,
                 )
                 return exit_codes.CONFIG
-            return record_test(args, profile_path, patient)
-        progress = load_progress(profile_path)
+            return record_test(args, profile_path, patient, stored)
+        progress = (
+            load_progress(profile_path)
+            if stored is None
+            else load_progress(profile_path, None, stored)
+        )
     except PatientNotFound as exc:
         print(f"fes progress: {exc}", file=sys.stderr)
         return exit_codes.CONFIG
@@ -284,6 +344,12 @@ def main(argv: list[str] | None = None) -> int:
         )
         return exit_codes.FAILED
     print(show(progress, args.sessions))
+    if store is not None:
+        walks = store.list_sessions(patient.patient_id)
+        print(
+            f"{len(walks)} recorded sessions of {patient.patient_id} in {store.url.shown} "
+            f"(tests: version {stored.version if stored else 0})"
+        )
     if args.csv is not None:
         args.csv.parent.mkdir(parents=True, exist_ok=True)
         write_csv(progress, args.csv)

@@ -75,7 +75,8 @@ class PgServer:
         return f"{base}/{name}" + (f"?{query}" if query else "")
 
 
-def _own_cluster() -> tuple[PgServer | None, str]:
+def own_cluster() -> tuple[PgServer | None, str]:
+    """Our own cluster in a temp folder (None and why when it cannot start)."""
     bin_dir = _bin_dir()
     if bin_dir is None:
         return None, "no PostgreSQL server binaries (pg_ctl) on PATH or in /usr/lib/postgresql"
@@ -121,7 +122,7 @@ def pg_server() -> Iterator[PgServer]:
     if given:
         yield PgServer(given)
         return
-    server, why = _own_cluster()
+    server, why = own_cluster()
     if server is None:
         pytest.skip(f"PostgreSQL cases skipped: {why}")
     try:
@@ -131,3 +132,13 @@ def pg_server() -> Iterator[PgServer]:
             server.stop()
         assert server.folder is not None
         shutil.rmtree(server.folder, ignore_errors=True)
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def store_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    """A fresh, empty store on each engine (the PostgreSQL case skips, with
+    the reason, where no server can be had)."""
+    if request.param == "sqlite":
+        return str(tmp_path / "server.sqlite")
+    server: PgServer = request.getfixturevalue("pg_server")
+    return server.new_database()

@@ -31,7 +31,9 @@ from stimulator.store.schema import records, sessions
 from stimulator.store.shipper import Shipper
 from stimulator.store.store import open_store
 from stimulator.store.url import parse
-from tests.postgres_server import PgServer
+from tests.postgres_server import PgServer, store_url
+
+__all__ = ["store_url"]  # the fixture, on both engines
 
 # Schema 1, as stimulator/recorder.py wrote it before the store.
 SCHEMA_1 = """
@@ -50,15 +52,6 @@ CREATE TRIGGER sessions_no_delete BEFORE DELETE ON sessions
     BEGIN SELECT RAISE(ABORT, 'the session record is append-only'); END;
 PRAGMA user_version=1;
 """
-
-
-@pytest.fixture(params=["sqlite", "postgresql"])
-def store_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
-    """A fresh, empty store on each engine."""
-    if request.param == "sqlite":
-        return str(tmp_path / "server.sqlite")
-    server: PgServer = request.getfixturevalue("pg_server")
-    return server.new_database()
 
 
 def journal_with_session(folder: Path, n: int, patient: str = "p01") -> tuple[Path, str]:
