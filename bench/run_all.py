@@ -173,6 +173,15 @@ def takeover_repeat(rows: list[Row]) -> list[Figure]:
     ] + [(f"{stall}: {o[0]}", o[1], o[5], "") for o in rows[1:]]  # fmt: skip
 
 
+def store_shipping(rows: list[Row]) -> list[Figure]:
+    out: list[Figure] = []
+    for r in rows:
+        out.append((f"store shipping, {r[0]}", f"{r[1]} records/s", "—", "the journal: SQLite"))
+        out.append((f"ship one demo-sized session ({r[2]} records), {r[0]}", f"{r[3]} s", "—", ""))
+        out.append((f"progress view, 12 weeks x 3 sessions, {r[0]}", f"{r[4]} ms", "—", ""))
+    return out
+
+
 BENCHMARKS: list[tuple[str, list[str], list[str], Callable[[list[Row]], list[Figure]]]] = [
     ("link_latency.py", [], ["--n", "100", "--trials", "2"], link_latency),
     ("plant_speed.py", [], ["--seconds", "30", "--reference-s", "10"], plant_speed),
@@ -194,6 +203,7 @@ BENCHMARKS: list[tuple[str, list[str], list[str], Callable[[list[Row]], list[Fig
     ("battery_runtime.py", [], [], battery_runtime),
     ("local_exhaustive.py", [], ["--depth", "5", "--full-depth", "3"], local_exhaustive),
     ("takeover_repeat.py", [], ["--runs", "2"], takeover_repeat),
+    ("store_shipping.py", [], ["--quick"], store_shipping),
 ]
 
 

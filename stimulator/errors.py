@@ -15,6 +15,8 @@ that catch those)::
     +-- StoreError (RuntimeError)             the record's store could not be used
     |   |                                     (stimulator.store.errors)
     |   +-- StoreUrlError (ValueError)        a --store / FES_STORE that names no store
+    |   +-- EditConflict                      a save based on an older version of a patient
+    |                                         document (stimulator.store.documents)
     +-- DeviceStartError (RuntimeError)       the console's virtual device did not start
     +-- LinkUnavailable (RuntimeError)        the console cannot reach the stimulator
     |                                         (or the loop's set-up was refused)
