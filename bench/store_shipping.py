@@ -1,6 +1,7 @@
 """The store (stimulator/store/) on both engines: shipping throughput from a
 laptop's journal in records/s, the time to ship one session the size of a
-demo session, and the progress query for a patient with 12 weeks x 3
+demo session from a shipper just started (its connection and schema check
+included), and the progress query for a patient with 12 weeks x 3
 sessions (the recorded sessions listed and the progress tests loaded, as
 ``fes progress --store`` does).
 
@@ -31,7 +32,7 @@ from stimulator.store.store import Store
 from stimulator.store.url import parse
 from tests.postgres_server import PgServer, own_cluster
 
-DEMO_SESSION_RECORDS = 2400  # about what `fes demo` records (telemetry at 20 Hz, events, acks)
+DEMO_SESSION_RECORDS = 1650  # `fes demo` recorded 1649 (telemetry at 20 Hz, events, acks)
 PROFILE = CONFIGS_DIR / "patients" / "demo-patient.yaml"
 
 
@@ -48,13 +49,13 @@ def journal(folder: Path, sessions: int, per_session: int, patient: str = "demo-
 
 
 def ship_rate(tmp: Path, url: str, records: int) -> tuple[float, float]:
-    path = journal(tmp / "rate", 1, records)
+    path = journal(tmp / "rate", 1, records, patient="bench-rate")
     shipper = Shipper(path, parse(url))
     t0 = time.perf_counter()
     n = shipper.ship_all()
     rate = n / (time.perf_counter() - t0)
     shipper.close()
-    demo = journal(tmp / "demo", 1, DEMO_SESSION_RECORDS)
+    demo = journal(tmp / "demo", 1, DEMO_SESSION_RECORDS, patient="bench-demo")
     shipper = Shipper(demo, parse(url))
     t0 = time.perf_counter()
     shipper.ship_all()
