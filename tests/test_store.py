@@ -30,7 +30,7 @@ from stimulator.store.errors import StoreError, StoreUrlError
 from stimulator.store.schema import records, sessions
 from stimulator.store.shipper import Shipper
 from stimulator.store.store import open_store
-from stimulator.store.url import parse
+from stimulator.store.url import parse, passfile, resolve
 from tests.postgres_server import PgServer, store_url
 
 __all__ = ["store_url"]  # the fixture, on both engines
@@ -233,7 +233,7 @@ SHIP_FOREVER = """
 import sys, time
 from pathlib import Path
 from stimulator.store.shipper import Shipper
-from stimulator.store.url import parse
+from stimulator.store.url import parse, passfile, resolve
 s = Shipper(Path(sys.argv[1]), parse(sys.argv[2]), batch_rows=50)
 while s.ship_once():
     time.sleep(0.01)
@@ -316,3 +316,35 @@ def test_a_partition_keeps_the_loop_going_and_everything_arrives_once_in_order(
     assert rows == journal_rows(journal)
     assert [seq for seq, _k, _p in rows] == list(range(1, 902))
     assert worst_s < 0.05, f"record() waited {worst_s * 1e3:.1f} ms"
+
+
+def test_the_store_comes_from_the_option_then_the_environment_then_the_data_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("FES_STORE", raising=False)
+    default = tmp_path / "fes-sessions.sqlite"
+    assert resolve(None, default).path == default
+    monkeypatch.setenv("FES_STORE", "postgresql://clin@db.clinic/fes?sslmode=verify-full")
+    env = resolve(None, default)
+    assert (
+        env.is_server and env.url == "postgresql+psycopg://clin@db.clinic/fes?sslmode=verify-full"
+    )
+    assert resolve(f"sqlite:///{tmp_path}/x.sqlite", default).path == tmp_path / "x.sqlite"
+    with pytest.raises(StoreUrlError, match="pgpass"):
+        resolve("postgresql://clin@db.clinic/fes?password=x", default)
+
+
+def test_a_password_file_in_the_data_folder_only_its_owner_may_read(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("PGPASSFILE", raising=False)
+    assert passfile(tmp_path) is None
+    secret = tmp_path / "store.pgpass"
+    secret.write_text("db.clinic:5432:fes:clin:pw\n")
+    secret.chmod(0o644)
+    with pytest.raises(StoreUrlError, match="chmod 600"):
+        passfile(tmp_path)
+    secret.chmod(0o600)
+    assert passfile(tmp_path) == secret
+    monkeypatch.setenv("PGPASSFILE", str(tmp_path / "elsewhere"))
+    assert passfile(tmp_path) is None  # libpq's own setting wins
