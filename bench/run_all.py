@@ -182,6 +182,10 @@ def store_shipping(rows: list[Row]) -> list[Figure]:
     return out
 
 
+def startup_cpu(rows: list[Row]) -> list[Figure]:
+    return [(f"{r[0]}, CPU median", f"{r[1]} s", r[3], f"max {r[2]} s") for r in rows]
+
+
 BENCHMARKS: list[tuple[str, list[str], list[str], Callable[[list[Row]], list[Figure]]]] = [
     ("link_latency.py", [], ["--n", "100", "--trials", "2"], link_latency),
     ("plant_speed.py", [], ["--seconds", "30", "--reference-s", "10"], plant_speed),
@@ -204,6 +208,7 @@ BENCHMARKS: list[tuple[str, list[str], list[str], Callable[[list[Row]], list[Fig
     ("local_exhaustive.py", [], ["--depth", "5", "--full-depth", "3"], local_exhaustive),
     ("takeover_repeat.py", [], ["--runs", "2"], takeover_repeat),
     ("store_shipping.py", [], ["--quick"], store_shipping),
+    ("startup_cpu.py", [], ["--runs", "2"], startup_cpu),
 ]
 
 

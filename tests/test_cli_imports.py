@@ -1,6 +1,6 @@
 """``fes --help`` answers at once: it loads none of a session's modules
-(scipy, numpy, pydantic, the host loop and its controllers, the link
-backends). Checked by what is imported, in a subprocess, not by a timing
+(scipy, numpy, pydantic, YAML, cryptography, the host loop and its
+controllers, the link backends). Checked by what is imported, in a subprocess, not by a timing
 that a loaded machine would make flaky."""
 
 from __future__ import annotations
@@ -9,7 +9,19 @@ import json
 import subprocess
 import sys
 
-HEAVY_PACKAGES = {"scipy", "numpy", "pydantic", "cantools", "can", "matplotlib", "serial"}
+HEAVY_PACKAGES = {
+    "scipy",
+    "numpy",
+    "pydantic",
+    "yaml",
+    "cryptography",
+    "cantools",
+    "can",
+    "matplotlib",
+    "serial",
+    "numba",
+    "starlette",
+}
 HEAVY_MODULES = {
     "control.loop",
     "control.ptp_force",
