@@ -8,7 +8,8 @@ When stdin closes (the console went away) the loop does *not* stop a standing
 patient: it carries on with the walker's controls and stops, and leaves once
 the patient is seated.
 
-Output (stdout, one JSON object per line): {"type": "ready", ...} once the
+Output (stdout, one JSON object per line, the typed messages of
+``hal.ipc_messages``, which owns their wire form): {"type": "ready", ...} once the
 device is programmed and armed; {"type": "event", ...} for every loop event
 (transitions, refusals, supervisor corrections, faults); {"type": "status",
 ...} on request; {"type": "error", "detail": ...} for a command that could
@@ -26,25 +27,27 @@ stops reading: back-pressure falls on telemetry, never on the record."""
 
 from __future__ import annotations
 
-import json
 import logging
 import queue
 import threading
 import time
 from collections.abc import Callable
-from typing import IO, Any
-
-import numpy as np
+from typing import IO
 
 from control.ipc_commands import Command, IpcError, OwnerGone, parse_command
 from control.realtime import helper_thread
 from hal.deadline import Deadline
 from hal.guard_log import GuardLog
+from hal.ipc_messages import STREAM_TYPES, Error, Message, encode
 
 log = logging.getLogger(__name__)
 
-STREAM_TYPES = frozenset({"telemetry", "pulse", "mwave"})
-_FLUSH = object()
+
+class _Flush:
+    """The marker a flush queues behind the record lines."""
+
+
+_FLUSH = _Flush()
 
 
 class StdioIpc:
@@ -55,18 +58,17 @@ class StdioIpc:
         self.write_errors = 0
         # Record lines wait in an unbounded queue (a session makes a few per
         # second); stream lines in a bounded one, first to go.
-        self._record: queue.SimpleQueue[object] = queue.SimpleQueue()
-        self._stream: queue.Queue[dict[str, Any]] = queue.Queue(maxsize=max_backlog)
+        self._record: queue.SimpleQueue[Message | _Flush] = queue.SimpleQueue()
+        self._stream: queue.Queue[Message] = queue.Queue(maxsize=max_backlog)
         self._ready = threading.Event()
         self._flushed = threading.Event()
         self._writer = helper_thread("loop-ipc-out", self._write)
         self._writer.start()
 
-    def send(self, msg_type: str, /, **payload: Any) -> None:
-        """Hand a message to the writer; the caller must not change
-        ``payload``'s objects afterwards (they are encoded later)."""
-        message = {"type": msg_type, **payload}
-        if msg_type in STREAM_TYPES:
+    def send(self, message: Message) -> None:
+        """Hand a message to the writer; the caller must not change its
+        objects afterwards (they are encoded later, on the writer's thread)."""
+        if message.message_type in STREAM_TYPES:
             try:
                 self._stream.put_nowait(message)
             except queue.Full:
@@ -75,7 +77,7 @@ class StdioIpc:
             self._record.put(message)
         self._ready.set()
 
-    def _next(self) -> object | None:
+    def _next(self) -> Message | _Flush | None:
         try:
             return self._record.get_nowait()
         except queue.Empty:
@@ -85,14 +87,6 @@ class StdioIpc:
         except queue.Empty:
             return None
 
-    @staticmethod
-    def _encode_other(obj: object) -> object:
-        """A sample array (EMG) is rounded and listed here, on the writer's
-        thread: on the loop's it cost up to a millisecond per tick."""
-        if isinstance(obj, np.ndarray):
-            return [None if v != v else v for v in np.round(obj.astype(float), 4).tolist()]
-        return str(obj)
-
     def _write(self) -> None:
         while True:
             item = self._next()
@@ -100,11 +94,11 @@ class StdioIpc:
                 self._ready.wait(0.05)
                 self._ready.clear()
                 continue
-            if item is _FLUSH:
+            if isinstance(item, _Flush):
                 self._flushed.set()
                 continue
             try:
-                self.out.write(json.dumps(item, default=self._encode_other) + "\n")
+                self.out.write(encode(item))
                 self.out.flush()
             except (OSError, ValueError):
                 self.write_errors += 1  # the reader is gone; keep draining
@@ -130,11 +124,11 @@ class StdioIpc:
                 try:
                     handle(parse_command(line))
                 except IpcError as exc:
-                    self.send("error", detail=str(exc))
+                    self.send(Error(str(exc)))
                 except Exception as exc:
                     # A bug in a handler must not take the command channel
                     # (and with it the console's e-stop) down.
-                    self.send("error", detail=f"command failed: {exc!r}")
+                    self.send(Error(f"command failed: {exc!r}"))
                     guard.failed(line.strip()[:80])
             handle(OwnerGone())  # stdin closed: the console went away
 

@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from control.channel_plan import ChannelPlan
+from control.emg_monitor import MWaveFeature
 from control.ipc import StdioIpc
 from control.ipc_commands import (
     Arm,
@@ -38,11 +39,13 @@ from control.program import WalkingProgram
 from control.realtime import prepare_process
 from control.stance_control import ForceReading, KneeReading, StanceReading
 from control.walker_fsm import WalkerState
+from hal import ipc_messages as wire
 from hal.config_loader import ConfigError, load_model
 from hal.configs import CONFIGS_DIR
 from hal.deadline import wait_until
 from hal.emg_source import EmgBlock
 from hal.errors import CommandRejected, LinkError, Refused
+from hal.events import EventKind
 from hal.guard_log import GuardLog
 from hal.profile import HardwareProfile
 from hal.protocol import DeviceState, EStopSource, Phase
@@ -123,17 +126,17 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
         patient.check_against(hardware, str(args.patient))
         plans = channel_plans(patient)
     except ConfigError as exc:
-        ipc.send("error", detail=str(exc), cause="config")
+        ipc.send(wire.Error(str(exc), cause="config"))
         ipc.flush()  # the one line that says why, before the process goes
         return 2
     try:
         stim = open_stimulator(args.link, hardware, allow_no_fallback=args.allow_no_fallback)
     except ProfileMismatch as exc:  # nothing wrong with the address: the profile's the cause
-        ipc.send("error", detail=str(exc), cause="profile")
+        ipc.send(wire.Error(str(exc), cause="profile"))
         ipc.flush()
         return 2
     except LinkError as exc:
-        ipc.send("error", detail=str(exc))
+        ipc.send(wire.Error(str(exc)))
         ipc.flush()
         return 3
     loop = HostLoop(stim, plans, program, rate_hz=args.rate_hz)
@@ -141,32 +144,34 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
     stim.on_pulse(clock.on_pulse)
     stim.link.on_command(
         lambda r: ipc.send(
-            "command",
-            name=r.name,
-            signals=r.signals,
-            seq=r.seq,
-            outcome=r.outcome,
-            code=r.code,
-            field=r.field,
-            t_host_ns=r.done_ns,
-            rtt_ms=round((r.done_ns - r.sent_ns) / 1e6, 3),
-            t_device_us=clock.estimate_us(r.done_ns),
+            wire.CommandOutcome(
+                name=r.name,
+                signals=r.signals,
+                seq=r.seq,
+                outcome=r.outcome,
+                code=r.code,
+                field=r.field,
+                t_host_ns=r.done_ns,
+                rtt_ms=round((r.done_ns - r.sent_ns) / 1e6, 3),
+                t_device_us=clock.estimate_us(r.done_ns),
+            )
         )
     )
     owner_gone = threading.Event()
 
     def status() -> None:
         ipc.send(
-            "status",
-            state=loop.state.value,
-            steps=loop.fsm.steps,
-            latched=loop.supervisor.latched,
-            commanded_ma=dict(loop.commanded_ma),
-            ceilings_ma=dict(loop.supervisor.ceilings_ma),
-            stats={**loop.stats.summary(), **stim.link_summary()},
-            worst=loop.stats.worst(),
-            ipc_dropped=ipc.dropped,
-            inputs_dropped=loop.inputs_dropped,
+            wire.Status(
+                state=loop.state.value,
+                steps=loop.fsm.steps,
+                latched=loop.supervisor.latched,
+                commanded_ma=dict(loop.commanded_ma),
+                ceilings_ma=dict(loop.supervisor.ceilings_ma),
+                stats={**loop.stats.summary(), **stim.link_summary()},
+                worst=loop.stats.worst(),
+                ipc_dropped=ipc.dropped,
+                inputs_dropped=loop.inputs_dropped,
+            )
         )
 
     def handle(cmd: Command) -> None:
@@ -213,10 +218,10 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
     bench = bench_forces(stim)
     sensors: Any = None  # hal.lsl_sensors.BenchSensors
     stim.on_pulse(
-        lambda p: ipc.send(
-            "pulse", channel=p.channel, current_ma=p.current_ma,
+        lambda p: ipc.send(wire.Pulse(
+            channel=p.channel, current_ma=p.current_ma,
             t_device_us=p.device_time_us, t_host_ns=p.host_rx_ns,
-        )
+        ))
     )  # fmt: skip
     try:
         # LSL sources first: resolving them takes seconds, and once the
@@ -226,54 +231,53 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
                 sensors = _open_sensors(args.sensors)
             emg_lsl = _open_emg_lsl(args.emg, args.emg_lsl) if args.emg_lsl else None
         except RuntimeError as exc:  # an LSL sensor or amplifier not found
-            ipc.send("error", detail=str(exc))
+            ipc.send(wire.Error(str(exc)))
             return 3
         try:
             loop.program_device()
         except ValueError as exc:  # e.g. standing on a RehaStim 2 without the flag
-            ipc.send("error", detail=str(exc), cause="refused")
+            ipc.send(wire.Error(str(exc), cause="refused"))
             ipc.flush()
             return 4
         except CommandRejected as exc:  # e.g. a device in local mode
-            ipc.send("error", detail=refusal_words(exc, args.link), cause="refused")
+            ipc.send(wire.Error(refusal_words(exc, args.link), cause="refused"))
             ipc.flush()
             return 4
         if args.emg:
             try:
                 _start_emg(stim, loop, plans, args.emg, args.emg_rate_hz, ipc, emg_lsl)
             except Refused as exc:  # a device with no suppressor (the RehaStim 2)
-                ipc.send(
-                    "error", detail=emg_refusal_words(exc, args.emg, args.link), cause="refused"
-                )
+                ipc.send(wire.Error(emg_refusal_words(exc, args.emg, args.link), cause="refused"))
                 ipc.flush()
                 return 4
         controller = _standing_controller(args, patient, loop, sensors, bench)
         lsl = _lsl(stim, loop, patient.patient_id, args.link) if args.lsl else None
         ipc.send(
-            "ready",
-            realtime=realtime,
-            link=args.link,
-            patient=patient.patient_id,
-            channels={
-                p.channel: {
-                    "role": p.role,
-                    "ceiling_ma": p.ceiling_ma,
-                    "pulse_width_us": p.pulse_width_us,
-                    "frequency_hz": p.frequency_hz,
-                }
-                for p in plans
-            },
-            bench_force=bench is not None,
-            allow_no_fallback=args.allow_no_fallback,
-            lsl=args.lsl,
-            sensors=args.sensors,
-            controller=controller,
+            wire.Ready(
+                realtime=realtime,
+                link=args.link,
+                patient=patient.patient_id,
+                channels={
+                    p.channel: {
+                        "role": p.role,
+                        "ceiling_ma": p.ceiling_ma,
+                        "pulse_width_us": p.pulse_width_us,
+                        "frequency_hz": p.frequency_hz,
+                    }
+                    for p in plans
+                },
+                bench_force=bench is not None,
+                allow_no_fallback=args.allow_no_fallback,
+                lsl=args.lsl,
+                sensors=args.sensors,
+                controller=controller,
+            )
         )
         ipc.serve(handle)
-        loop.event_listeners.append(lambda ev: ipc.send("event", **ev))
-        end.say = lambda text: ipc.send(
-            "event", t_s=round(loop.now_s(), 4), kind="session", detail=text
+        loop.event_listeners.append(
+            lambda ev: ipc.send(wire.Event(ev["t_s"], ev["kind"], ev["detail"]))
         )
+        end.say = lambda text: ipc.send(wire.Event(round(loop.now_s(), 4), EventKind.SESSION, text))
         next_telemetry_ns = 0
 
         def each_tick(h: HostLoop) -> bool:
@@ -299,44 +303,47 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
                 forces = bench() if bench is not None else None
                 extra = sensors.read() if sensors is not None else {}
                 ipc.send(
-                    "telemetry",
-                    t_s=round(h.now_s(), 4),
-                    t_host_ns=now,
-                    t_device_us=clock.estimate_us(now),
-                    state=h.state.value,
-                    steps=h.fsm.steps,
-                    latched=h.supervisor.latched,
-                    commanded_ma=dict(h.commanded_ma),
-                    reported_ma={c: r.current_ma for c, r in stim.channel_reports.items()},
-                    force_n=extra.pop("force_n", forces),
-                    device_alive=stim.device_alive,
-                    device_state=(
-                        stim.device_state.name if stim.device_state is not None else None
-                    ),  # DISARMED is 0: falsy
-                    battery=(
-                        "critical"
-                        if h.view.battery_critical
-                        else "low"
-                        if h.view.battery_low
-                        else "ok"
-                    ),
-                    battery_time_left_min=h.view.battery_time_left_min,
-                    stance=h.stance.status() if h.stance is not None else None,
-                    **extra,
+                    wire.Telemetry(
+                        t_s=round(h.now_s(), 4),
+                        t_host_ns=now,
+                        t_device_us=clock.estimate_us(now),
+                        state=h.state.value,
+                        steps=h.fsm.steps,
+                        latched=h.supervisor.latched,
+                        commanded_ma=dict(h.commanded_ma),
+                        reported_ma={c: r.current_ma for c, r in stim.channel_reports.items()},
+                        force_n=extra.pop("force_n", forces),
+                        device_alive=stim.device_alive,
+                        device_state=(
+                            stim.device_state.name if stim.device_state is not None else None
+                        ),  # DISARMED is 0: falsy
+                        battery=(
+                            "critical"
+                            if h.view.battery_critical
+                            else "low"
+                            if h.view.battery_low
+                            else "ok"
+                        ),
+                        battery_time_left_min=h.view.battery_time_left_min,
+                        stance=h.stance.status() if h.stance is not None else None,
+                        knee_flexion_deg=extra.get("knee_flexion_deg"),
+                        sensor_age_s=extra.get("sensor_age_s"),
+                    )
                 )
 
         stats = loop.run(until=each_tick)
         loop.settle(1.0)
         ended = _leave(stim, loop)
         ipc.send(
-            "done",
-            stats=stats.summary(),
-            worst=stats.worst(),
-            ipc_dropped=ipc.dropped,
-            ended=ended,
-            reason=end.why,
-            sat_down=end.outcome == "sat down",
-            inputs_dropped=loop.inputs_dropped,
+            wire.Done(
+                stats=stats.summary(),
+                worst=stats.worst(),
+                ipc_dropped=ipc.dropped,
+                ended=ended,
+                reason=end.why,
+                sat_down=end.outcome == "sat down",
+                inputs_dropped=loop.inputs_dropped,
+            )
         )
         ipc.flush()
     finally:
@@ -475,11 +482,12 @@ def _start_emg(
 ) -> None:
     def record(b: EmgBlock) -> None:
         ipc.send(
-            "emg",
-            channel=b.channel,
-            t0_s=b.t0_s,
-            sample_rate_hz=b.sample_rate_hz,
-            samples_mv=b.samples_mv,  # listed by the IPC writer, not here
+            wire.Emg(
+                channel=b.channel,
+                t0_s=b.t0_s,
+                sample_rate_hz=b.sample_rate_hz,
+                samples_mv=b.samples_mv,  # listed by the IPC writer, not here
+            )
         )
 
     attach_emg(
@@ -489,8 +497,26 @@ def _start_emg(
         [int(c) for c in channels_arg.split(",")],
         rate_hz,
         lsl_source,
-        on_feature=lambda f: ipc.send("mwave", **f.as_dict()),
+        on_feature=lambda f: ipc.send(_mwave(f)),
         on_block=record,
+    )
+
+
+def _mwave(f: MWaveFeature) -> wire.Mwave:
+    num = wire.finite_or_none
+    return wire.Mwave(
+        channel=f.channel,
+        t_s=f.t_s,
+        valid=f.valid,
+        reason=f.reason,
+        ptp_mv=num(f.ptp_mv),
+        latency_ms=num(f.latency_ms),
+        duration_ms=num(f.duration_ms),
+        area_mv_ms=num(f.area_mv_ms),
+        ptp_norm=None if f.ptp_norm is None else num(f.ptp_norm),
+        fatigue_index=None if f.fatigue_index is None else num(f.fatigue_index),
+        force_ratio=None if f.force_ratio is None else num(f.force_ratio),
+        force_ratio_sd=None if f.force_ratio_sd is None else num(f.force_ratio_sd),
     )
 
 

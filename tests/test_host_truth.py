@@ -26,6 +26,8 @@ from control.device_watch import DeviceView, DeviceWatch, Finding
 from control.ipc import StdioIpc
 from control.loop import HostLoop
 from hal.config_loader import load_model
+from hal.events import EventKind
+from hal.ipc_messages import Event
 from hal.profile import HardwareProfile
 from hal.protocol import Control, DeviceState, EStopSource, Handle, Phase, ResetReason
 from hal.walker import RawInput
@@ -33,6 +35,7 @@ from hal.walker_core import WalkerState
 from stimulator.client import StimulatorClient
 from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
 from stimulator.patient import PatientProfile, channel_plans
+from tests.ipc_samples import telemetry
 from tests.waiting import eventually
 from tests.walker_fixtures import FAST
 from tests.walker_session import Session
@@ -231,9 +234,9 @@ def test_record_lines_are_never_dropped_stream_lines_are(tmp_path: Path) -> None
     out = _Stalled()
     ipc = StdioIpc(io.StringIO(), out, max_backlog=100)
     for k in range(1000):
-        ipc.send("telemetry", k=k, samples=list(range(50)))
+        ipc.send(telemetry(k, state="x" * 200))
         if k % 100 == 0:
-            ipc.send("event", kind="transition", detail=f"#{k}")
+            ipc.send(Event(None, EventKind.TRANSITION, f"#{k}"))
     assert ipc.dropped >= 800, "telemetry dropped while the reader is stuck"
     out.release.set()
     ipc.flush()

@@ -20,7 +20,9 @@ from control.ipc_commands import (
     encode_command,
     parse_command,
 )
+from hal.ipc_messages import Emg
 from hal.protocol import Control, Handle
+from tests.ipc_samples import telemetry
 
 
 @pytest.mark.parametrize(
@@ -105,7 +107,7 @@ def test_a_reader_that_stops_reading_never_blocks_the_sender() -> None:
     ipc = StdioIpc(io.StringIO(""), os.fdopen(w, "w"), max_backlog=100)
     t0 = time.monotonic()
     for k in range(5000):
-        ipc.send("telemetry", k=k, pad="x" * 100)
+        ipc.send(telemetry(k, state="x" * 100))
     # Never blocked: 5000 sends take a few ms; the bound is wide for a loaded
     # machine (a blocked writer would hang here for good).
     assert time.monotonic() - t0 < 5.0
@@ -135,7 +137,7 @@ def test_emg_samples_are_listed_on_the_writers_thread_with_gaps_as_null() -> Non
     it to 0.1 µV and writes a lost sample (NaN, invalid JSON) as null."""
     out = io.StringIO()
     ipc = StdioIpc(io.StringIO(""), out)
-    ipc.send("emg", channel=1, t0_s=0.5, samples_mv=np.array([1.234567, np.nan, -0.5, 2]))
+    ipc.send(Emg(1, 0.5, 2500.0, np.array([1.234567, np.nan, -0.5, 2])))
     ipc.flush()
     (line,) = out.getvalue().splitlines()
     assert json.loads(line)["samples_mv"] == [1.2346, None, -0.5, 2.0]

@@ -12,7 +12,7 @@ patient down before it leaves) and with a parent-death SIGTERM
 from __future__ import annotations
 
 import contextlib
-import json
+import logging
 import os
 import subprocess
 import sys
@@ -22,8 +22,12 @@ from pathlib import Path
 from typing import IO, Any
 
 from control.ipc_commands import Command, Stop, encode_command
+from hal import ipc_messages as wire
 from stimulator import lifetime
 
+log = logging.getLogger(__name__)
+# A message as the console keeps it: the loop's JSON object (hal.ipc_messages
+# checked it against its type), or one the console makes (loop_exit, bench).
 Message = dict[str, Any]
 
 
@@ -83,16 +87,20 @@ class LoopProcess:
         assert self.proc.stdout is not None
         for line in self.proc.stdout:
             try:
-                msg = json.loads(line)
-            except json.JSONDecodeError:
+                obj = wire.parse(line)
+                typed = wire.decode_object(obj)
+            except wire.IpcMessageError as exc:
+                # Logged and dropped: nothing the loop prints stops the
+                # reader (and with it the record and the page).
                 self.malformed += 1
+                log.warning("dropped a line from the host loop: %s", exc)
                 continue
-            if not isinstance(msg, dict):
-                self.malformed += 1
-                continue
-            if msg.get("type") == "ready":
+            assert isinstance(obj, dict)  # decode_object checked it
+            if isinstance(typed, wire.Ready):
                 self.ready.set()
-            self._on_message(msg)
+            # The page and the record keep the object as it came (channel
+            # keys as JSON strings), without the wire's version.
+            self._on_message({k: v for k, v in obj.items() if k != "v"})
         self.ended.set()
         self._on_message({"type": "loop_exit", "returncode": self.proc.wait()})
 
