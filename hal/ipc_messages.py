@@ -311,11 +311,16 @@ def _enum(kind: type[EventKind]) -> Check:
 
 def _union(options: list[Check], names: str) -> Check:
     def check(value: object, where: str) -> object:
+        deeper: _Wrong | None = None
         for option in options:
             try:
                 return option(value, where)
-            except _Wrong:
-                continue
+            except _Wrong as wrong:
+                # An object or list of the right shape, wrong inside: say where.
+                if wrong.where != where:
+                    deeper = wrong
+        if deeper is not None:
+            raise deeper
         raise _Wrong(where, f"expected {names}, got {value!r:.60}")
 
     return check

@@ -31,6 +31,31 @@ log = logging.getLogger(__name__)
 Message = dict[str, Any]
 
 
+class LoopLines:
+    """The loop's stdout, line by line: each line is checked against its
+    message type (hal.ipc_messages) and handed on as the JSON object it came
+    as (channel keys as strings, as the record and the page keep them),
+    without the wire's version. A line that is not a message is counted,
+    logged and dropped: nothing the loop prints stops the reader, and with
+    it the record and the page."""
+
+    def __init__(self, on_message: Callable[[Message], None]) -> None:
+        self._on_message = on_message
+        self.malformed = 0
+
+    def feed(self, line: str) -> wire.Message | None:
+        try:
+            obj = wire.parse(line)
+            typed = wire.decode_object(obj)
+        except wire.IpcMessageError as exc:
+            self.malformed += 1
+            log.warning("dropped a line from the host loop: %s", exc)
+            return None
+        assert isinstance(obj, dict)  # decode_object checked it
+        self._on_message({k: v for k, v in obj.items() if k != "v"})
+        return typed
+
+
 class LoopProcess:
     def __init__(
         self,
@@ -74,7 +99,7 @@ class LoopProcess:
         )
         self.ready = threading.Event()
         self.ended = threading.Event()
-        self.malformed = 0
+        self._lines = LoopLines(on_message)
         self._send_lock = threading.Lock()
         self._reader = threading.Thread(target=self._read, name="loop-reader", daemon=True)
         self._reader.start()
@@ -83,24 +108,16 @@ class LoopProcess:
     def pid(self) -> int:
         return self.proc.pid
 
+    @property
+    def malformed(self) -> int:
+        """Lines from the loop that were not a message (logged and dropped)."""
+        return self._lines.malformed
+
     def _read(self) -> None:
         assert self.proc.stdout is not None
         for line in self.proc.stdout:
-            try:
-                obj = wire.parse(line)
-                typed = wire.decode_object(obj)
-            except wire.IpcMessageError as exc:
-                # Logged and dropped: nothing the loop prints stops the
-                # reader (and with it the record and the page).
-                self.malformed += 1
-                log.warning("dropped a line from the host loop: %s", exc)
-                continue
-            assert isinstance(obj, dict)  # decode_object checked it
-            if isinstance(typed, wire.Ready):
+            if isinstance(self._lines.feed(line), wire.Ready):
                 self.ready.set()
-            # The page and the record keep the object as it came (channel
-            # keys as JSON strings), without the wire's version.
-            self._on_message({k: v for k, v in obj.items() if k != "v"})
         self.ended.set()
         self._on_message({"type": "loop_exit", "returncode": self.proc.wait()})
 
