@@ -43,6 +43,7 @@ from hal.walker import load_script
 from sim.battery import Pack
 from sim.device_runner import DeviceRunner
 from sim.nv_store import FileStore, MemoryStore
+from sim.plant_feed import PlantForceFeed
 from sim.pty_link import open_pty
 from sim.slcan_adapter import SlcanAdapterTransport
 from sim.tcp_link import TcpServerStream
@@ -82,6 +83,12 @@ def build_parser(parser: argparse.ArgumentParser | None = None) -> argparse.Argu
     )
     parser.add_argument(
         "--plant", action="store_true", help="attach a Giat/Mizrahi muscle to every channel"
+    )
+    parser.add_argument(
+        "--plant-forces-out",
+        action="store_true",
+        help="with --plant: after READY, print the plant's forces on stdout every 100 ms, "
+        "one hal.ipc_messages line each (the console's bench transducers)",
     )
     parser.add_argument(
         "--battery-pct",
@@ -215,6 +222,9 @@ def run(args: argparse.Namespace) -> int:
     if not 0.0 <= args.battery_pct <= 100.0:
         print(f"fes device: --battery-pct {args.battery_pct:g}: allowed 0–100 %", file=sys.stderr)
         return 2
+    if args.plant_forces_out and not args.plant:
+        print("fes device: --plant-forces-out needs --plant (no plant, no forces)", file=sys.stderr)
+        return 2
     faults = None
     if args.faults:
         from sim.fault_proxy import FaultyTransport, load_faults
@@ -287,10 +297,15 @@ def run(args: argparse.Namespace) -> int:
         print(f"fes device: --stop-input {args.stop_input}: {exc.strerror}", file=sys.stderr)
         return 2
     print(f"READY {address}", flush=True)
+    feed = PlantForceFeed(sys.stdout) if args.plant_forces_out else None
+    if feed is not None:  # after READY: the reader takes that line first
+        runner.plant_force_listeners.append(feed.put)
     done.wait()
     if stop_input is not None:
         stop_input.close()
     runner.close()
+    if feed is not None:
+        feed.close()
     if runner.daq is not None:
         runner.daq.close()
     if log_file is not None:

@@ -29,6 +29,7 @@ from typing import IO
 
 from hal.device_time import DeviceTimeUnwrapper
 from hal.framing import MAX_WIRE_BYTES, FrameReceiver
+from hal.guard_log import GuardLog
 from hal.profile import SERIAL_BAUDRATES, HardwareProfile, default_hardware_profile
 from hal.protocol import Control, DeviceState, Handle, ResetReason, Role
 from hal.transport import CanFrameTransport, FrameTransport
@@ -149,6 +150,10 @@ class DeviceRunner:
         self.plants = plants
         self.fault: Exception | None = None
         self.standing: StandingModel | None = None
+        # Who gets the plant's forces as they are logged (sim.plant_feed):
+        # called on the device's thread, so each must return at once.
+        self.plant_force_listeners: list[Callable[[int, dict[int, float]], None]] = []
+        self._plant_guard = GuardLog(log, "a plant force listener")
         self._pulse_clock = DeviceTimeUnwrapper()
         self.emg = DeviceEmg(self.firmware, plants)
         self.daq: DaqTap | None = None  # a bench's capture of the outputs
@@ -217,8 +222,14 @@ class DeviceRunner:
             DeviceState.FALLBACK_RAMP,
         )
         self.standing.step(now, fw.phase.name, roles, outputs_on)
-        forces = {f"ch{c}": round(self.plants.force_n(c), 1) for c in self.plants.plants}
+        force_n = {c: round(self.plants.force_n(c), 1) for c in self.plants.plants}
+        forces = {f"ch{c}": f for c, f in force_n.items()}
         fw.log_event(now, "plant_force_n", **forces, **self.standing.snapshot())
+        for listener in list(self.plant_force_listeners):
+            try:
+                listener(now, force_n)
+            except Exception:
+                self._plant_guard.failed()  # a listener's bug never stops the device
 
     def log_to(self, path: str) -> IO[str]:
         """Append the firmware's log to ``path`` as JSON lines, each flushed as

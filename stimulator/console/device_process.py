@@ -21,14 +21,17 @@ its path (``STOP-INPUT PATH``) after the device's ``READY`` line, and
 answer. The console checks at start that the input answers: a stop path
 never tried is no stop path.
 
-Its log (JSON lines, flushed per line) doubles as the bench's force
-transducers: ``BenchTail`` follows it and hands on each ``plant_force_n``."""
+The device owns the plant, and it sends the plant's forces (the bench's
+force transducers) as ``hal.ipc_messages.PlantForce`` lines on its stdout;
+the keeper relays them on its own, after its two start lines, and
+:class:`PlantForces` reads them there. Its log is the device's record
+only."""
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import json
+import logging
 import os
 import shutil
 import signal
@@ -36,17 +39,19 @@ import subprocess
 import sys
 import tempfile
 import threading
-import time
 from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
-from typing import Any
+from typing import IO, Any
 
+from hal import ipc_messages as wire
 from hal import stop_input
 from hal.deadline import wait_until
+from hal.guard_log import GuardLog
 from stimulator import lifetime, pairing_store
 from stimulator.errors import StimulatorError
 
+log = logging.getLogger(__name__)
 LOOP_GRACE_S = 30.0  # longest a host loop may take to sit a patient down and leave
 DEVICE_STOP_S = 5.0
 STOP_INPUT_CHECK_S = 2.0  # the start-up check of the stop input (a loaded laptop)
@@ -79,6 +84,7 @@ class DeviceProcess:
         self.address = line.removeprefix("READY ")
         pairing_store.trust_own_virtual_device(self.address)
         self.stop_input = self.proc.stdout.readline().strip().removeprefix("STOP-INPUT ")
+        self.forces = PlantForces(self.proc.stdout)
         check = stop_input.status(self.stop_input, STOP_INPUT_CHECK_S)
         if check.report is None:
             self.stop()
@@ -88,6 +94,11 @@ class DeviceProcess:
         """Press the device's stop input (not through the host loop) and
         wait at most ``timeout_s`` for the device's own confirmation."""
         return stop_input.press(self.stop_input, timeout_s)
+
+    def follow_forces(self, on_force: Callable[[dict[str, Any]], None] | None) -> None:
+        """The plant's forces from now on (the bench's transducers), from the
+        device by IPC: ``{"t_device_us", "force_n": {"1": N, ...}}``."""
+        self.forces.follow(on_force)
 
     def watch(self, pid: int) -> None:
         """The keeper keeps the device until this loop has left."""
@@ -108,6 +119,8 @@ class DeviceProcess:
         if self.proc.stdin is not None:
             with contextlib.suppress(OSError):
                 self.proc.stdin.close()
+        self.forces.follow(None)
+        self.forces.join(1.0)  # the keeper's stdout ends with it
         if self.proc.stdout is not None:
             self.proc.stdout.close()
 
@@ -152,6 +165,7 @@ def _keep(args: argparse.Namespace, stop: threading.Event, stop_path: Path) -> i
             [
                 sys.executable, "-m", "stimulator.cli", "device", "--serial", "pty", "--plant",
                 "--profile", args.profile, "--log", args.log, "--stop-input", str(stop_path),
+                "--plant-forces-out",
             ]
         ),
         stdout=subprocess.PIPE,
@@ -161,6 +175,7 @@ def _keep(args: argparse.Namespace, stop: threading.Event, stop_path: Path) -> i
     assert device.stdout is not None
     print(device.stdout.readline().strip(), flush=True)
     print(f"STOP-INPUT {stop_path}", flush=True)
+    threading.Thread(target=_relay, args=(device.stdout,), name="keeper-relay", daemon=True).start()
     watched: set[int] = set()
 
     def read_stdin() -> None:
@@ -184,43 +199,63 @@ def _keep(args: argparse.Namespace, stop: threading.Event, stop_path: Path) -> i
     return 0
 
 
-class BenchTail:
-    """Follows the device log; calls ``on_force`` with {channel: N}."""
+def _relay(device_out: IO[str]) -> None:
+    """The device's plant forces on to the console, as they came (the
+    console checks them): a console that stops reading blocks this thread
+    only, and the device's own writer drops readings, never its tick."""
+    with contextlib.suppress(OSError, ValueError):
+        for line in device_out:
+            sys.stdout.write(line)
+            sys.stdout.flush()
 
-    def __init__(self, log: Path, on_force: Callable[[dict[str, Any]], None]) -> None:
-        self.log, self.on_force = log, on_force
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="bench-tail", daemon=True)
+
+class PlantForces:
+    """The keeper's stdout after its two start lines: the device's
+    ``PlantForce`` messages, read as they come (the pipe never fills), each
+    handed as ``{"t_device_us", "force_n": {channel: N}}`` to the callback
+    :meth:`DeviceProcess.follow_forces` set; none is set, none is handed on.
+    A line that is not one is logged and dropped."""
+
+    def __init__(self, lines: IO[str]) -> None:
+        self.malformed = 0
+        self._on_force: Callable[[dict[str, Any]], None] | None = None
+        self._guard = GuardLog(log, "a plant force callback")
+        self._thread = threading.Thread(
+            target=self._run, args=(lines,), name="plant-forces", daemon=True
+        )
         self._thread.start()
 
-    def _run(self) -> None:
-        while not self.log.exists() and not self._stop.is_set():
-            time.sleep(0.05)
-        if self._stop.is_set():
-            return
-        with self.log.open() as fh:
-            partial = ""
-            while not self._stop.is_set():
-                chunk = fh.readline()
-                if not chunk:
-                    time.sleep(0.05)
-                    continue
-                partial += chunk
-                if not partial.endswith("\n"):
-                    continue  # a line still being written
-                line, partial = partial, ""
-                if '"plant_force_n"' not in line:
-                    continue
-                try:
-                    entry = json.loads(line)
-                except json.JSONDecodeError:
-                    continue
-                forces = {k[2:]: v for k, v in entry.items() if k.startswith("ch")}
-                self.on_force({"t_device_us": entry.get("t_us"), "force_n": forces})
+    def follow(self, on_force: Callable[[dict[str, Any]], None] | None) -> None:
+        self._on_force = on_force
 
-    def stop(self) -> None:
-        self._stop.set()
-        self._thread.join(timeout=1)
+    def feed(self, line: str) -> None:
+        try:
+            reading = wire.decode(line)
+        except wire.IpcMessageError as exc:
+            self.malformed += 1
+            log.warning("dropped a line from the virtual stimulator: %s", exc)
+            return
+        if not isinstance(reading, wire.PlantForce):
+            self.malformed += 1
+            log.warning("dropped a %s message from the virtual stimulator", reading.message_type)
+            return
+        on_force = self._on_force
+        if on_force is None:
+            return
+        # The record's ``bench`` form, as the device log's tail gave it.
+        forces = {str(ch): f for ch, f in reading.force_n.items()}
+        try:
+            on_force({"t_device_us": reading.t_device_us, "force_n": forces})
+        except Exception:
+            self._guard.failed()
+
+    def _run(self, lines: IO[str]) -> None:
+        with contextlib.suppress(OSError, ValueError):  # closed by DeviceProcess.stop
+            for line in lines:
+                self.feed(line)
+
+    def join(self, timeout_s: float) -> None:
+        self._thread.join(timeout_s)
 
 
 if __name__ == "__main__":

@@ -35,7 +35,7 @@ from hal.events import EventKind
 from hal.profile import HardwareProfile
 from stimulator.console.calibration_jobs import CalibrationJobs
 from stimulator.console.device_freshness import wall_of
-from stimulator.console.device_process import BenchTail, DeviceProcess, DeviceStartError
+from stimulator.console.device_process import DeviceProcess, DeviceStartError
 from stimulator.console.fatigue_watch import FatigueWatch
 from stimulator.console.loop_process import LoopProcess, Message
 from stimulator.console.profile_store import ProfileStore, progress_csv, progress_data
@@ -151,7 +151,6 @@ class ConsoleState:
     calibrations: CalibrationJobs = field(init=False)
     loop: LoopProcess | None = None
     device: DeviceProcess | None = None
-    bench_tail: BenchTail | None = None
     patient_id: str = ""
     say: Callable[[str], None] = safe_print
     last_stop: StopOutcome | None = None
@@ -224,7 +223,7 @@ class ConsoleState:
                 self._record(msg)
             self._pending = None
         if self.device is not None:
-            self.bench_tail = BenchTail(self.device.log, self._on_bench)
+            self.device.follow_forces(self._on_bench)  # the plant's, by IPC
 
     def _link_words(self) -> str:
         if self.device is not None:
@@ -578,8 +577,6 @@ class ConsoleState:
         return p.sit_down.ramp_s + p.limits.max_swing_s + p.limits.min_sit_down_s + 10.0
 
     def _close_device(self) -> None:
-        if self.bench_tail is not None:
-            self.bench_tail.stop()
         if self.device is not None:
             self.device.stop()
 
