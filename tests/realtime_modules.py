@@ -40,6 +40,7 @@ REALTIME_MODULES: dict[str, str] = {
     "test_hostile_peer.py": THREADS + " (two hosts on one device)",
     "test_local_e2e.py": DEVICE_PROCESS + " (a local-mode walk, the host killed)",
     "test_lsl.py": "LSL on loopback: stream discovery and clock offsets on real time",
+    "test_plant_forces.py": DEVICE_PROCESS + " (its last case: the console's device keeper)",
     "test_program_cli.py": DEVICE_PROCESS + " (a device that does not answer in time)",
     "test_recording.py": SIGNALS + " (the console killed with -9 mid-stance)",
     "test_rehastim2_client.py": "the RehaStim 2 emulator process and ScienceMode2's real timeouts",
