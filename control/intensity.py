@@ -30,6 +30,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
+from control.controller_notices import ControllerNotice, NoticeKind
 from control.muscle_model import MuscleModel
 
 Strategy = Literal[
@@ -77,7 +78,7 @@ class IntensityController:
     ceiling_ma: float
     strategy: Strategy
     settings: ControllerSettings = field(default_factory=ControllerSettings)
-    events: list[tuple[float, str]] = field(default_factory=list)
+    notices: list[ControllerNotice] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         # The model's fatigue state, propagated with what is commanded.
@@ -116,8 +117,13 @@ class IntensityController:
         return self._t_last
 
     # ----------------------------------------------------------- helpers
-    def _event(self, t_s: float, what: str) -> None:
-        self.events.append((round(t_s, 3), what))
+    def _notice(self, t_s: float, kind: NoticeKind, **numbers: float) -> None:
+        self.notices.append(ControllerNotice(round(t_s, 3), kind, **numbers))
+
+    @property
+    def events(self) -> list[tuple[float, str]]:
+        """The notices as (time, sentence): what the clinician reads."""
+        return [(n.t_s, n.text) for n in self.notices]
 
     def _fraction_for(self, target_n: float) -> float:
         fmax = self.model.recruitment.max_force_n * max(self.capacity_gain, 1e-6)
@@ -172,7 +178,7 @@ class IntensityController:
                     self._bumpless(target_n, ff)
                     if self._sensor_lost:
                         self._sensor_lost = False
-                        self._event(t_s, "sensor back: feedback resumed")
+                        self._notice(t_s, NoticeKind.SENSOR_BACK)
                 error = (target_n - measured_n) / max(target_n, 1e-6)
                 pushing_up = error > 0
                 at_top = self.current_ma >= self.ceiling_ma - 1e-9
@@ -184,7 +190,7 @@ class IntensityController:
             else:
                 if self._uses_feedback and self._sensor_ok and not sensor_ok:
                     self._sensor_lost = True
-                    self._event(t_s, "sensor lost: feed-forward only")
+                    self._notice(t_s, NoticeKind.SENSOR_LOST)
                 if self._uses_feedback:
                     mode = "feedforward (sensor lost)" if self._sensor_lost else "feedforward"
                 # The last correction is held (frozen integrator, no P term):
@@ -290,9 +296,7 @@ class IntensityController:
             )
             if self._seconds_left <= s.warn_s and "sit_down_soon" not in self.faults:
                 self.faults.add("sit_down_soon")
-                self._event(
-                    t_s, f"target reachable for about {self._seconds_left:.0f} s more: sit down"
-                )
+                self._notice(t_s, NoticeKind.SIT_DOWN_SOON, seconds_left=self._seconds_left)
         # The forecast trusts the model; the measured reserve does not: the
         # force now, scaled by how much more the ceiling recruits.
         curve = self.model.recruitment
@@ -304,9 +308,8 @@ class IntensityController:
                 reserve_n = measured_n * curve.fraction(self.ceiling_ma) / r_now
                 if reserve_n < target_n * (1 + s.warn_reserve):
                     self.faults.add("sit_down_soon")
-                    self._event(
-                        t_s,
-                        f"force reserve {reserve_n:.0f} N for a {target_n:.0f} N target: sit down",
+                    self._notice(
+                        t_s, NoticeKind.RESERVE_LOW, reserve_n=reserve_n, target_n=target_n
                     )
         short = (
             measured_n is not None
@@ -320,4 +323,4 @@ class IntensityController:
             self._short_since = t_s
         if t_s - self._short_since >= s.unreachable_after_s and "unreachable" not in self.faults:
             self.faults.add("unreachable")
-            self._event(t_s, "target unreachable at the ceiling: sit down now")
+            self._notice(t_s, NoticeKind.UNREACHABLE)

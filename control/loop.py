@@ -443,8 +443,10 @@ class HostLoop:
             self._run_posted()
         return done
 
-    def _event(self, t_s: float, kind: EventKind, detail: str) -> None:
-        event = {"t_s": round(t_s, 4), "kind": kind, "detail": detail}
+    def _event(self, t_s: float, kind: EventKind, detail: str, **fields: object) -> None:
+        # ``fields``: what the event is about, for code and reports to read
+        # instead of the sentence (a controller notice's channel and kind).
+        event = {"t_s": round(t_s, 4), "kind": kind, "detail": detail, **fields}
         self.events.append(event)
         for listener in list(self.event_listeners):
             try:
@@ -770,8 +772,8 @@ class HostLoop:
             t, phase if in_charge else None, currents, programme, output, self.fsm.preloading
         )
         self.fsm.carrier_ready(self.stance.ready_to_carry(t))
-        for text in self.stance.drain_events():
-            self._event(t, EventKind.CONTROLLER, text)
+        for ev in self.stance.drain():
+            self._event(t, EventKind.CONTROLLER, ev.text, **ev.fields())
         return out
 
     def _controller_applied(self, t: float, phase: Phase, approved: Approved) -> None:

@@ -34,6 +34,7 @@ import statistics
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 
+from control.controller_notices import NoticeKind
 from control.estimator import EmgCalibration
 from control.intensity import ControlOutput, Strategy
 from control.ptp_force import PtpForceFit
@@ -130,6 +131,23 @@ class ControlledQuad:
         return f"quad_{self.side}"
 
 
+@dataclass(frozen=True)
+class StanceEvent:
+    """One event for the loop's record: the sentence, the channel it is
+    about, and the controller's notice kind if it is one of its notices."""
+
+    text: str
+    channel: int
+    notice: NoticeKind | None = None
+
+    def fields(self) -> dict[str, object]:
+        """The event record's fields beside its sentence."""
+        out: dict[str, object] = {"channel": self.channel}
+        if self.notice is not None:
+            out["notice"] = self.notice.value
+        return out
+
+
 class StanceControl:
     def __init__(
         self,
@@ -143,7 +161,7 @@ class StanceControl:
         self.strategy = strategy
         self.settings = settings or StanceSettings()
         self.sensors = sorted({k for q in quads for k in q.controller.sensors})
-        self._events: list[str] = []
+        self._events: list[StanceEvent] = []
 
     # ------------------------------------------------------------ readings
     def on_mwave(self, channel: int, t_s: float, ptp_mv: float, pulse_ma: float) -> None:
@@ -160,8 +178,11 @@ class StanceControl:
             if cal is not None:
                 q.controller.calibrate_emg(cal)
                 self._events.append(
-                    f"channel {channel}: EMG reference {cal.ptp_per_recruited_mv:.2f} mV per "
-                    "recruited fraction from the first stance pulses"
+                    StanceEvent(
+                        f"channel {channel}: EMG reference {cal.ptp_per_recruited_mv:.2f} mV per "
+                        "recruited fraction from the first stance pulses",
+                        channel,
+                    )
                 )
         q.last_reading_s = t_s  # the sensor is there, whatever its reading says
         present = q.controller.intensity.current_ma
@@ -252,8 +273,12 @@ class StanceControl:
             if not q.in_fallback:
                 q.in_fallback = True
                 self._events.append(
-                    f"channel {q.channel}: no {'/'.join(sorted(q.controller.sensors))} reading for "
-                    f"{s.dropout_s:g} s: back to the programme's {programme_ma:g} mA"
+                    StanceEvent(
+                        f"channel {q.channel}: no {'/'.join(sorted(q.controller.sensors))} "
+                        f"reading for {s.dropout_s:g} s: back to the programme's "
+                        f"{programme_ma:g} mA",
+                        q.channel,
+                    )
                 )
             now = ctrl.intensity.current_ma
             last = ctrl.intensity.last_update_s
@@ -265,7 +290,11 @@ class StanceControl:
         if q.in_fallback:
             q.in_fallback = False
             ctrl.begin(t_s, ctrl.intensity.current_ma)
-            self._events.append(f"channel {q.channel}: readings back: the controller resumes")
+            self._events.append(
+                StanceEvent(
+                    f"channel {q.channel}: readings back: the controller resumes", q.channel
+                )
+            )
         q.last_output = ctrl.step(t_s, frame)
         return q.last_output.current_ma
 
@@ -304,14 +333,22 @@ class StanceControl:
                 )
 
     def _relay_events(self, q: ControlledQuad) -> None:
-        events = q.controller.events
-        for _t, text in events[q._events_seen :]:
-            self._events.append(f"channel {q.channel}: {text}")
-        q._events_seen = len(events)
+        notices = q.controller.notices
+        for notice in notices[q._events_seen :]:
+            self._events.append(
+                StanceEvent(f"channel {q.channel}: {notice.text}", q.channel, notice.kind)
+            )
+        q._events_seen = len(notices)
 
-    def drain_events(self) -> list[str]:
+    def drain(self) -> list[StanceEvent]:
+        """The events since the last drain; a controller's notice with its
+        channel and kind (what the record keeps beside the sentence)."""
         out, self._events = self._events, []
         return out
+
+    def drain_events(self) -> list[str]:
+        """The sentences of :meth:`drain`."""
+        return [e.text for e in self.drain()]
 
     # ---------------------------------------------------------- clinician
     def adjust(self, role: str | None, sign: int) -> str | None:

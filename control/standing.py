@@ -35,6 +35,7 @@ import math
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 
+from control.controller_notices import ControllerNotice
 from control.estimator import (
     CapacityEstimator,
     EmgCalibration,
@@ -197,7 +198,6 @@ class StandingController:
             inner_model = replace(model, fatigue=FatigueModel(1e12, 1.0, 1.0))
             inner_strategy = "feedforward"
         self.intensity = IntensityController(inner_model, ceiling_ma, inner_strategy, s.intensity)
-        self.events = self.intensity.events
         self.capacity = (
             CapacityEstimator(s.estimator)
             if strategy == "feedforward_feedback" and self.uses_force
@@ -225,6 +225,16 @@ class StandingController:
         self._knee_lost = False
         self._filtered: float | None = None
         self._t: float | None = None
+
+    @property
+    def notices(self) -> list[ControllerNotice]:
+        """What the controller told the clinician, typed (its intensity loop's)."""
+        return self.intensity.notices
+
+    @property
+    def events(self) -> list[tuple[float, str]]:
+        """The notices as (time, sentence)."""
+        return self.intensity.events
 
     @property
     def ceiling_ma(self) -> float:

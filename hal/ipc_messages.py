@@ -69,11 +69,16 @@ class Ready:
 @dataclass(frozen=True)
 class Event:
     """A loop event (a transition, a refusal, a fault...); ``detail`` is
-    the clinician's sentence."""
+    the clinician's sentence, rendered from what the event is about."""
 
     t_s: float | None
     kind: EventKind
     detail: str
+    # What it is about, for code to read instead of the sentence: the
+    # channel, and a standing controller's notice kind
+    # (control.controller_notices.NoticeKind).
+    channel: int | None = field(default=None, metadata=_OMIT_NONE)
+    notice: str | None = field(default=None, metadata=_OMIT_NONE)
     message_type: ClassVar[str] = "event"
     version: ClassVar[int] = 1
 

@@ -32,6 +32,7 @@ from typing import Any, Literal, Protocol
 import numpy as np
 
 from control.calibration import CalibrationError
+from control.controller_notices import WARNINGS, ControllerNotice, NoticeKind
 from control.estimator import EmgCalibration
 from control.intensity import ControllerSettings, Strategy
 from control.muscle_model import FatigueModel, MuscleModel, RecruitmentCurve
@@ -557,8 +558,11 @@ class StandStrategy(Protocol):
     """A standing controller or a yardstick, as run_stand drives it."""
 
     target_n: float
-    events: list[tuple[float, str]]
 
+    @property
+    def events(self) -> list[tuple[float, str]]: ...
+    @property
+    def notices(self) -> list[ControllerNotice]: ...
     def begin(self, t_s: float) -> None: ...
     def step(self, t_s: float, frame: SensorFrame) -> Any: ...
 
@@ -708,8 +712,9 @@ def run_stand(
         [(e[0], f"left: {e[1]}") for e in ctrls[0].events]
         + [(e[0], f"right: {e[1]}") for e in ctrls[1].events]
     )
-    warnings = [e[0] for e in events if "sit down" in e[1] and "now" not in e[1]]
-    unreachable = [e[0] for e in events if "unreachable" in e[1]]
+    notices = sorted((n.t_s, n.kind) for c in ctrls for n in c.notices)
+    warnings = [t for t, kind in notices if kind in WARNINGS]
+    unreachable = [t for t, kind in notices if kind is NoticeKind.UNREACHABLE]
     if buckled_leg is None:
         t_end = t
     return StandResult(

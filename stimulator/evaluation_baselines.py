@@ -21,6 +21,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal, Protocol
 
+from control.controller_notices import ControllerNotice
 from control.intensity import Strategy
 from control.muscle_model import RecruitmentCurve
 from control.standing import SensorFrame
@@ -55,6 +56,7 @@ class ConstantLevel:
     current_ma: float
     target_n: float = math.nan
     events: list[tuple[float, str]] = field(default_factory=list)
+    notices: list[ControllerNotice] = field(default_factory=list)  # a yardstick gives none
 
     def begin(self, t_s: float) -> None:
         return None
@@ -71,6 +73,7 @@ class ClinicianPolicy:
     ceiling_ma: float
     target_n: float = math.nan
     events: list[tuple[float, str]] = field(default_factory=list)
+    notices: list[ControllerNotice] = field(default_factory=list)  # a yardstick gives none
     _t0: float = 0.0
 
     def begin(self, t_s: float) -> None:
@@ -93,6 +96,7 @@ class Oracle:
     current_ma: float = 0.0
     target_n: float = math.nan
     events: list[tuple[float, str]] = field(default_factory=list)
+    notices: list[ControllerNotice] = field(default_factory=list)  # a yardstick gives none
     _truth: LegTruth | None = None
     _guarding: bool = False
 

@@ -275,7 +275,15 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
         )
         ipc.serve(handle)
         loop.event_listeners.append(
-            lambda ev: ipc.send(wire.Event(ev["t_s"], ev["kind"], ev["detail"]))
+            lambda ev: ipc.send(
+                wire.Event(
+                    ev["t_s"],
+                    ev["kind"],
+                    ev["detail"],
+                    channel=ev.get("channel"),
+                    notice=ev.get("notice"),
+                )
+            )
         )
         end.say = lambda text: ipc.send(wire.Event(round(loop.now_s(), 4), EventKind.SESSION, text))
         next_telemetry_ns = 0

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from control.controller_notices import NoticeKind
 from stimulator.data_dir import sessions_db
 from stimulator.session_data import SessionData, SessionNotFound, load_session
 
@@ -78,6 +79,21 @@ def _events(data: SessionData, *kinds: str) -> list[dict[str, Any]]:
     ]
 
 
+def unreachable_channel(event: dict[str, Any]) -> str | None:
+    """The channel a controller event says is unreachable at its ceiling,
+    or None. A record since the notices were typed says so in its fields
+    (``notice``, ``channel``); an older one only in its sentence, which is
+    read here (a migration on read: the stored records are not rewritten)."""
+    if "notice" in event:
+        if event["notice"] != NoticeKind.UNREACHABLE or event.get("channel") is None:
+            return None
+        return str(event["channel"])
+    detail = str(event.get("detail", ""))
+    if "unreachable" in detail and detail.startswith("channel "):
+        return detail.split()[1].rstrip(":")
+    return None
+
+
 FORECAST_EVERY_S = 10.0  # one forecast per channel this often in the report
 
 
@@ -99,9 +115,8 @@ def forecasts(data: SessionData) -> list[dict[str, Any]]:
                          bool(q.get("active"))))  # fmt: skip
     lost: dict[str, float] = {}
     for e in data.events("controller"):
-        detail = str(e.get("detail", ""))
-        if "unreachable" in detail and detail.startswith("channel "):
-            ch = detail.split()[1].rstrip(":")
+        ch = unreachable_channel(e)
+        if ch is not None:
             lost.setdefault(ch, float(e.get("t_s") or 0.0))
     # The loop's event times are on its own clock; the telemetry's t_s is too.
     loop_t = {(t - t0) / 1e9: float(p.get("t_s", 0.0)) for t, _d, p in tele}
