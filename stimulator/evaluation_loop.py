@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 from control.channel_plan import ChannelPlan
+from control.controller_notices import NoticeKind
 from control.loop import HostLoop
 from control.program import load_program
 from control.stance_control import (
@@ -277,6 +278,7 @@ def run_stand_loop(
         for ch, leg in zip(QUAD_CHANNELS, ("left", "right"), strict=True)
     }
     events: list[tuple[float, str]] = []
+    notices: list[tuple[float, NoticeKind]] = []
     for e in world.loop.events:
         if e["kind"] is EventKind.CONTROLLER:
             detail = str(e["detail"])
@@ -284,4 +286,6 @@ def run_stand_loop(
                 if detail.startswith(prefix):
                     detail = leg + detail[len(prefix) :]
             events.append((float(e["t_s"]), detail))
-    return score.result(index, strategy, period_s, sorted(events))
+            if e.get("notice") is not None:
+                notices.append((float(e["t_s"]), NoticeKind(e["notice"])))
+    return score.result(index, strategy, period_s, sorted(events), sorted(notices))

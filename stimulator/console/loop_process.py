@@ -12,7 +12,7 @@ patient down before it leaves) and with a parent-death SIGTERM
 from __future__ import annotations
 
 import contextlib
-import json
+import logging
 import os
 import subprocess
 import sys
@@ -22,9 +22,38 @@ from pathlib import Path
 from typing import IO, Any
 
 from control.ipc_commands import Command, Stop, encode_command
+from hal import ipc_messages as wire
 from stimulator import lifetime
 
+log = logging.getLogger(__name__)
+# A message as the console keeps it: the loop's JSON object (hal.ipc_messages
+# checked it against its type), or one the console makes (loop_exit, bench).
 Message = dict[str, Any]
+
+
+class LoopLines:
+    """The loop's stdout, line by line: each line is checked against its
+    message type (hal.ipc_messages) and handed on as the JSON object it came
+    as (channel keys as strings, as the record and the page keep them),
+    without the wire's version. A line that is not a message is counted,
+    logged and dropped: nothing the loop prints stops the reader, and with
+    it the record and the page."""
+
+    def __init__(self, on_message: Callable[[Message], None]) -> None:
+        self._on_message = on_message
+        self.malformed = 0
+
+    def feed(self, line: str) -> wire.Message | None:
+        try:
+            obj = wire.parse(line)
+            typed = wire.decode_object(obj)
+        except wire.IpcMessageError as exc:
+            self.malformed += 1
+            log.warning("dropped a line from the host loop: %s", exc)
+            return None
+        assert isinstance(obj, dict)  # decode_object checked it
+        self._on_message({k: v for k, v in obj.items() if k != "v"})
+        return typed
 
 
 class LoopProcess:
@@ -70,7 +99,7 @@ class LoopProcess:
         )
         self.ready = threading.Event()
         self.ended = threading.Event()
-        self.malformed = 0
+        self._lines = LoopLines(on_message)
         self._send_lock = threading.Lock()
         self._reader = threading.Thread(target=self._read, name="loop-reader", daemon=True)
         self._reader.start()
@@ -79,20 +108,16 @@ class LoopProcess:
     def pid(self) -> int:
         return self.proc.pid
 
+    @property
+    def malformed(self) -> int:
+        """Lines from the loop that were not a message (logged and dropped)."""
+        return self._lines.malformed
+
     def _read(self) -> None:
         assert self.proc.stdout is not None
         for line in self.proc.stdout:
-            try:
-                msg = json.loads(line)
-            except json.JSONDecodeError:
-                self.malformed += 1
-                continue
-            if not isinstance(msg, dict):
-                self.malformed += 1
-                continue
-            if msg.get("type") == "ready":
+            if isinstance(self._lines.feed(line), wire.Ready):
                 self.ready.set()
-            self._on_message(msg)
         self.ended.set()
         self._on_message({"type": "loop_exit", "returncode": self.proc.wait()})
 
