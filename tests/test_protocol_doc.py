@@ -108,14 +108,14 @@ def test_worked_command_and_nack() -> None:
         (0x100).to_bytes(2, "little") + data[1:] + (SESSION ^ 261 >> 8).to_bytes(4, "little")
     )
     assert crc_input == hexbytes("E2E CRC input")
-    assert f"t1008{data.hex().upper()}\\r" in DOC
+    assert f"\\rt1008{data.hex().upper()}\\r" in DOC
     after = "`SetChannel` channel 1"
     assert tag_input(0x100, data, SESSION, 0, 261) == hexbytes("tag input", after)
     auth = authenticator(0x100, data, STREAM_COMMANDS, 261)
     assert auth == hexbytes("Authenticator", after)
     assert encode_frame(0x0F4, auth) == hexbytes("serial", "Authenticator  :")
     assert f"id 0x0F4, DLC 8, {auth.hex(' ')}" in DOC
-    assert f"t0F48{auth.hex().upper()}\\r" in DOC
+    assert f"\\rt0F48{auth.hex().upper()}\\r" in DOC
     nack = {"acked_id": 0x100, "acked_seq": 5, "code": 2, "detail": 2, "detail_channel": 1}
     assert sealed("CommandAck", nack, 17, SESSION).hex(" ") in DOC
     v1 = sealed("Connect", {"host_nonce": 0x1234, "protocol_version": 1}, 3, None)

@@ -7,9 +7,9 @@ from __future__ import annotations
 from cryptography.hazmat.primitives import cmac
 from cryptography.hazmat.primitives.ciphers import algorithms
 
-# The virtual device's factory key. NOT on the page: "Pairing" names it
-# only by the code's symbol (`hal.auth.VIRTUAL_DEVICE_KEY`); it was copied
-# from there when protocol 3 came (commit 26b4a27). The protocol-3 tests
+# The virtual device's factory key, as the page ("Pairing") gives it (it
+# was first copied from `hal.auth.VIRTUAL_DEVICE_KEY`, commit 26b4a27, when
+# the page named only that symbol). The protocol-3 tests
 # (tests/test_doc_peer_v3.py) never use it: they pair their own key.
 VIRTUAL_DEVICE_KEY = bytes.fromhex("46455320766972747561 6c2064657631".replace(" ", ""))
 STREAM_COMMANDS = 0
