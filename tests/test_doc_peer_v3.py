@@ -4,8 +4,8 @@ as a black box: `python -m sim.device_main` started as README says (`--tcp`,
 `--can slcan`, `--unpaired`, `--pair-button`, SIGUSR2 for the button), reached
 over TCP and over SLCAN on a pty.
 
-The peer pairs its own random key: nothing here knows the device's factory
-key (the page does not give it). The hostile node is the peer's own link on
+The peer pairs its own random key: nothing here uses the device's factory
+key. The hostile node is the peer's own link on
 TCP (the one client the device talks to; a second connection is closed, see
 below) and a second writer on the SLCAN adapter's line (a second CAN node:
 the adapter cannot tell writers apart, page "SLCAN"). It has seen every frame
@@ -130,7 +130,7 @@ def test_worked_authenticator_bytes() -> None:
     auth = authenticator(0x100, set_channel[1], value)
     assert auth == h("e8 05 00 01 b0 80 94 83")
     assert encode_frame(AUTH_ID, auth) == h("00 02 f4 04 08 e8 05 0a 01 b0 80 94 83 8f 37 db 5e 00")
-    # The page's SLCAN lines are the bare `tIIIL…\r`; a host sends `\r` before it.
+    # The page's SLCAN lines, with the `\r` a host sends before every line.
     assert slcan_line(AUTH_ID, auth) == b"\rt0F48E8050001B0809483\r"
     assert slcan_line(0x100, set_channel) == b"\rt10088B05813E96C80000\r"
 
@@ -353,8 +353,8 @@ def test_pairing_needs_the_button_and_an_unpaired_device_refuses_sessions(transp
             assert_ack(peer.pair(first), Code.BAD_STATE, Detail.PAIRING)
             # A commit with the wrong check value, and one without the key's
             # four parts, are refused within the window.
-            # (The page does not say whether a refused commit discards the
-            # staged parts: the commit without parts goes first.)
+            # (A refused commit keeps the staged parts, page "Pairing": the
+            # commit without parts goes first.)
             commit_only = [pairing.steps(first)[-1]]
             ack = with_button(device, lambda: peer.pair_steps(commit_only))
             assert_ack(ack, Code.BAD_VALUE, Detail.PAIRING)
@@ -449,8 +449,8 @@ def test_forged_frames_between_a_frame_and_its_tag_do_not_push_it_out(
 ) -> None:
     """The device keeps the last 8 bound frames awaiting a tag: 7 forged
     frames of the same id and number between the owner's frame and its
-    Authenticator leave it there (with 8 the device pushes it out, which the
-    page says it does not: see the report)."""
+    Authenticator leave it there (with 8 or more the page says the device
+    pushes it out, and the host's retry recovers)."""
     session = owner.session_id
     assert session is not None
     freshness = owner.reserve_command_freshness()
@@ -707,28 +707,49 @@ def _ambiguous_offset(session: int, freshness: int) -> int | None:
     return None
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="page 'Which reading wins': an ambiguous command is answered twice, the second"
-    " the session-less NOT_OWNER 'a host without a session reads'; the device answers an"
-    " ambiguous frame only once a tag for the owner's session verifies, so a host without a"
-    " session (which sends no Authenticator) gets no answer at all",
-)
-def test_a_session_less_command_ambiguous_for_the_owner_gets_not_owner(
+def test_a_session_less_command_ambiguous_for_the_owner_is_answered_on_its_retry(
     owner: HostPeer, device: Device
 ) -> None:
-    session, skipping, offset = ambiguous_ahead(owner)
+    """Page "Which reading wins": another host's session-less command that
+    reads as ambiguous for the owner gets no answer (it has no Authenticator
+    for the owner's session); its retry under its next counter gets the
+    session-less NOT_OWNER, as any session-less command while another host
+    owns the device. The owner's session and stream are untouched."""
+    session, skipping, _ = ambiguous_ahead(owner)
     for number in range(skipping - 1, skipping - 1 - SKIP, -1):
         owner.restore_command_freshness(number)  # the owner skips nothing here
+    offset = _sessionless_ambiguous_offset(session, skipping)
     word = _word("SetSequence", channel=1, offset_us=offset)
     # Another host's session-less command, alive counter = the owner's number's low byte.
     frame = seal(SET_SEQUENCE_ID, word, skipping & 0xFF, None)
+    retry = seal(SET_SEQUENCE_ID, word, (skipping + 1) & 0xFF, None)
     assert verifies(SET_SEQUENCE_ID, frame, session, skipping)
     start = owner.mark()
     with hostile(owner, device) as send:
         send(SET_SEQUENCE_ID, frame)
-        ack = owner.wait_ack(SET_SEQUENCE_ID, skipping & 0xFF, 1.0, start, unused_too=True)
-    assert_session_survives(owner, session)
-    assert ack is not None, "no answer for a session-less command"
+        # SILENCE_S is above the page's ack timeout (100 ms by default).
+        silent = owner.wait_ack(SET_SEQUENCE_ID, frame[1], SILENCE_S, start, unused_too=True)
+        after = owner.mark()
+        send(SET_SEQUENCE_ID, retry)
+        ack = owner.wait_ack(SET_SEQUENCE_ID, retry[1], 1.0, after, unused_too=True)
+    assert silent is None, f"answered without its tag: {silent}"
+    assert ack is not None, "no answer for the retried session-less command"
     assert not ack.bound
     assert_ack(ack, Code.NOT_OWNER, Detail.MESSAGE)
+    assert not bound_acks(owner, start, SET_SEQUENCE_ID)
+    assert_session_survives(owner, session)
+
+
+def _sessionless_ambiguous_offset(session: int, freshness: int) -> int:
+    """A SetSequence offset whose session-less frame with the counter
+    `freshness & 0xFF` verifies for the owner's session at `freshness`, and
+    whose retry under the next counter does not at `freshness + 1` (so the
+    retry reads session-less only)."""
+    for offset in range(4096):
+        word = _word("SetSequence", channel=1, offset_us=offset)
+        first = seal(SET_SEQUENCE_ID, word, freshness & 0xFF, None)
+        if verifies(SET_SEQUENCE_ID, first, session, freshness):
+            retry = seal(SET_SEQUENCE_ID, word, (freshness + 1) & 0xFF, None)
+            if not verifies(SET_SEQUENCE_ID, retry, session, freshness + 1):
+                return offset
+    raise AssertionError("no session-less frame reads as ambiguous for this session")
