@@ -486,8 +486,10 @@ class Sessions:
 
     def ambiguous(self, frame_id: int, data: bytes, now_us: int) -> list[Tx]:
         """A command that verifies both bound (skipping commands) and
-        session-less: not applied, the owner's stream does not move. Answered
-        twice, so that whoever sent it reads an answer: bound BAD_SESSION
+        session-less: not applied, the owner's stream does not move. Called
+        once the owner's tag for it verified (a host without a session sends
+        no tag, so its ambiguous command goes unanswered and its retry under
+        its next counter is answered). Answered twice: bound BAD_SESSION
         (detail message) for the owner, who re-seals it under its next
         freshness (docs/protocol.md, "Which reading wins"), and session-less
         NOT_OWNER for a host without a session, as any session-less command.
