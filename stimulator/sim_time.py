@@ -32,7 +32,7 @@ from typing import Protocol
 
 from control.loop import HostLoop
 from hal.host_link import HostLink
-from hal.memory_transport import MemoryTransport
+from hal.transport import Frame
 
 # The device runner's nominal loop is 1 ms; half of it keeps a pulse within
 # 0.5 ms of its time when it is not the next thing due (the step is cut short
@@ -50,9 +50,20 @@ class SteppedDevice(Protocol):
     def next_pulse_in_s(self) -> float: ...
 
 
+class HostEnd(Protocol):
+    """The host's end of a link, read for it by this driver: a
+    ``hal.memory_transport.MemoryTransport``, or any end that never blocks
+    on ``recv(0)`` and says when it is closed (``sim.fault_line.LineEnd``)."""
+
+    @property
+    def closed(self) -> bool: ...
+
+    def recv(self, timeout_s: float) -> Frame | None: ...
+
+
 @dataclass(frozen=True)
 class _Host:
-    transport: MemoryTransport
+    transport: HostEnd
     link: HostLink
 
 
@@ -92,7 +103,7 @@ class SimTime:
     def attach_device(self, device: SteppedDevice) -> None:
         self.device = device
 
-    def attach_link(self, link: HostLink, transport: MemoryTransport) -> None:
+    def attach_link(self, link: HostLink, transport: HostEnd) -> None:
         """A host link on this clock, started without its threads
         (``start(connect=False, heartbeat_thread=False, receiver_thread=False)``):
         this driver hands it its frames and ticks its heartbeat. It leaves

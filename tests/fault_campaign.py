@@ -1,6 +1,8 @@
 """One scripted walk through the fault-injecting proxy: the virtual device
 (walker script played by its handle units) on one pty, the proxy between it
-and a second pty, the host loop on that. Scored against the device's own log.
+and a second pty, the host loop on that (``run_walk``, real time); or the
+same walk on one simulated clock, the proxy's faults on a serial line in
+memory (``run_walk_sim``). Scored against the device's own log.
 
 Used by tests/test_fault_campaigns.py (a short campaign) and
 bench/campaign.py (the full table)."""
@@ -11,6 +13,7 @@ import contextlib
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,11 +27,14 @@ from hal.streams import FdStream
 from hal.transport import SerialFrameTransport
 from hal.walker import WalkerScript
 from hal.walker_core import WalkerState
-from sim.device_runner import DeviceRunner
+from sim.device_runner import POLL_S, DeviceRunner
+from sim.fault_line import FaultyLine
 from sim.fault_proxy import LinkFaults, SerialFaultProxy
 from sim.pty_link import open_pty, open_raw
 from stimulator.client import StimulatorClient
 from stimulator.patient import PatientProfile, channel_plans
+from stimulator.sim_time import SimTime
+from tests.sim_world import START_NS, SimWorld
 
 
 @dataclass
@@ -113,51 +119,21 @@ def run_walk(
     host_pty = open_pty()
     proxy = SerialFaultProxy(FdStream(proxy_fd), FdStream(host_pty.master_fd), faults).start()
     sent: list[CommandRecord] = []
-    setup_ok, steps, final_state, rejected = False, 0, "STANDBY", 0
-    host_counters: dict[str, int] = {}
-    host_faults: list[str] = []
-    recovered = True
+    walked = Walked()
     notes: list[str] = []
     host_left_us = 2**63  # the host never connected: every fallback counts
     try:
         with StimulatorClient.open(f"serial:{host_pty.slave_path}", hardware) as stim:
             stim.link.on_command(sent.append)
             loop = HostLoop(stim, channel_plans(patient), program)
-            try:
-                loop.program_device()
-                setup_ok = True
-            except CommandError as exc:
-                notes.append(f"set-up failed, device never armed: {exc}")
-            if setup_ok:
-                # The handle units play the script from the device's first
-                # accepted Arm, the last step of the set-up: time the walk
-                # from here, not from the loop's start (a set-up slowed by
-                # retries or a loaded machine would eat the margin).
-                start = loop.now_s()
-                end = start + script.duration_s + margin_s
-                last_press = start + max(e.t_s + e.hold_s for e in script.events)
-                wanted = _expected_steps(script)
 
-                def over(h: HostLoop) -> bool:
-                    # Seated again after the script's last press with every
-                    # step made: nothing more can happen. Otherwise wait out
-                    # the script's settle time and the margin.
-                    t = h.now_s()
-                    if t >= end:
-                        return True
-                    done = h.state is WalkerState.STANDBY and h.fsm.steps >= wanted
-                    return done and t > last_press
-
-                loop.run(until=over)
+            def run(h: HostLoop, until: Callable[[HostLoop], bool]) -> None:
+                h.run(until=until)
                 # As the host's own shutdown does: the last commands (outputs
                 # to 0 mA, STANDBY) answered before the session is closed.
-                loop.settle(2.0)
-                steps, final_state = loop.fsm.steps, loop.state.value
-            host_faults = [e["detail"] for e in loop.events if e["kind"] == "fault"]
-            if faults.cuts:
-                # after the last cut the host must hear the device again
-                recovered = stim.wait_for(lambda s: s.device_alive, 2.0)
-            host_counters = stim.link.counters.snapshot()
+                h.settle(2.0)
+
+            walked = _walk(stim, loop, script, faults, margin_s, run, notes)
             # The host leaves without disarming a seated device: its heartbeat
             # stops and the device powers down (logged as a fallback). Only
             # fallbacks while the host held the link are the walk's.
@@ -171,6 +147,136 @@ def run_walk(
         for fd in (device_pty.slave_fd, host_pty.slave_fd, host_pty.master_fd):
             with contextlib.suppress(OSError):
                 os.close(fd)
+    return _scored(kind, rate, script, walked, sent, notes, host_left_us, device, proxy.counts())
+
+
+def run_walk_sim(
+    kind: str,
+    rate: float,
+    faults: LinkFaults,
+    script: WalkerScript,
+    hardware: HardwareProfile,
+    patient: PatientProfile,
+    program: WalkingProgram,
+    margin_s: float = 2.0,
+) -> WalkResult:
+    """``run_walk`` in simulated time: the device, the line and the host on
+    one clock (``tests/sim_world.py``), the proxy's faults on a serial line
+    in memory (``sim.fault_line``): the same walk and the same scoring,
+    deterministic for a seed, at any load."""
+    # Steps of the device runner's own 1 ms loop (sim.device_runner.POLL_S),
+    # each cut short to the next pulse due: the device ticks as often as the
+    # real one does, and half as often as at SimTime's default step.
+    clock = SimTime(START_NS, step_s=POLL_S)
+    line = FaultyLine(faults, clock)
+    world = SimWorld(hardware, clock=clock, line=line)
+    device = world.device
+    device.play_walker_script(script)
+    sent: list[CommandRecord] = []
+    walked = Walked()
+    notes: list[str] = []
+    host_left_us = 2**63  # the host never connected: every fallback counts
+
+    def run(h: HostLoop, until: Callable[[HostLoop], bool]) -> None:
+        clock.attach_loop(h)
+        try:
+            # ``HostLoop.run``'s end: the first tick that finds it over.
+            clock.run_until(lambda: until(h), script.duration_s + margin_s + 60.0)
+        finally:
+            clock.detach_loop()
+        # ``settle``: the loop no longer ticks, its sender thread would go
+        # on; here the clock makes the sender's calls.
+        clock.run_until(lambda: not h.pipeline.run_next() and h.pipeline.idle, 2.0)
+        h.settle(0.0)
+
+    try:
+        with world.open_client() as stim:
+            stim.link.on_command(sent.append)
+            loop = world.host_loop(stim, channel_plans(patient), program)
+            walked = _walk(stim, loop, script, faults, margin_s, run, notes)
+            host_left_us = device.now_us()  # as in run_walk
+    except CommandError as exc:
+        notes.append(f"could not connect: {exc}")
+    finally:
+        clock.run_for(0.05)  # run_walk's pause before the proxy stops
+    return _scored(kind, rate, script, walked, sent, notes, host_left_us, device, line.counts())
+
+
+@dataclass(frozen=True)
+class Walked:
+    """What a walk left to score, however it ran."""
+
+    setup_ok: bool = False
+    steps: int = 0
+    final_state: str = "STANDBY"
+    host_counters: dict[str, int] = field(default_factory=dict)
+    host_faults: list[str] = field(default_factory=list)
+    recovered: bool = True
+
+
+def _walk(
+    stim: StimulatorClient,
+    loop: HostLoop,
+    script: WalkerScript,
+    faults: LinkFaults,
+    margin_s: float,
+    run: Callable[[HostLoop, Callable[[HostLoop], bool]], None],
+    notes: list[str],
+) -> Walked:
+    """Set up, walk the script until it is over (``run`` runs the loop until
+    its predicate holds, then settles it), and read what the host saw."""
+    setup_ok, steps, final_state = False, 0, "STANDBY"
+    try:
+        loop.program_device()
+        setup_ok = True
+    except CommandError as exc:
+        notes.append(f"set-up failed, device never armed: {exc}")
+    if setup_ok:
+        # The handle units play the script from the device's first accepted
+        # Arm, the last step of the set-up: time the walk from here, not from
+        # the loop's start (a set-up slowed by retries or a loaded machine
+        # would eat the margin).
+        start = loop.now_s()
+        end = start + script.duration_s + margin_s
+        last_press = start + max(e.t_s + e.hold_s for e in script.events)
+        wanted = _expected_steps(script)
+
+        def over(h: HostLoop) -> bool:
+            # Seated again after the script's last press with every step
+            # made: nothing more can happen. Otherwise wait out the script's
+            # settle time and the margin.
+            t = h.now_s()
+            if t >= end:
+                return True
+            done = h.state is WalkerState.STANDBY and h.fsm.steps >= wanted
+            return done and t > last_press
+
+        run(loop, over)
+        steps, final_state = loop.fsm.steps, loop.state.value
+    host_faults = [e["detail"] for e in loop.events if e["kind"] == "fault"]
+    recovered = True
+    if faults.cuts:
+        # after the last cut the host must hear the device again
+        recovered = stim.wait_for(lambda s: s.device_alive, 2.0)
+    return Walked(
+        setup_ok, steps, final_state, stim.link.counters.snapshot(), host_faults, recovered
+    )
+
+
+def _scored(
+    kind: str,
+    rate: float,
+    script: WalkerScript,
+    walked: Walked,
+    sent: list[CommandRecord],
+    notes: list[str],
+    host_left_us: int,
+    device: DeviceRunner,
+    proxy_counts: dict[str, dict[str, int]],
+) -> WalkResult:
+    """The walk scored against the device's own log and both ends' counters."""
+    setup_ok, steps, final_state = walked.setup_ok, walked.steps, walked.final_state
+    host_counters = walked.host_counters
     rejected = sum(1 for r in sent if r.outcome != "ack")
     log = list(device.firmware.log)
     applied = [{**e.detail, "event": e.event, "t_us": e.t_us} for e in log if e.event in COMMANDS]
@@ -183,7 +289,7 @@ def run_walk(
     )
     device_counters = device.counters
     injected: dict[str, int] = {}
-    for direction in proxy.counts().values():
+    for direction in proxy_counts.values():
         for k, v in direction.items():
             if k != "frames":
                 injected[k] = injected.get(k, 0) + v
@@ -200,7 +306,7 @@ def run_walk(
     completed = setup_ok and final_state == "STANDBY" and steps >= _expected_steps(script)
     return WalkResult(
         kind, rate, setup_ok, completed, steps, final_state, safe_stops, rejected,
-        corrupted, stale, injected, detected, recovered, notes, host_faults,
+        corrupted, stale, injected, detected, walked.recovered, notes, walked.host_faults,
     )  # fmt: skip
 
 

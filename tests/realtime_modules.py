@@ -31,7 +31,9 @@ REALTIME_MODULES: dict[str, str] = {
     "test_device_plant.py": "the virtual device's own pulse timing against the plant, on real time",
     "test_doc_peer.py": THREADS + " (the peer written from docs/protocol.md)",
     "test_emg_link.py": DEVICE_PROCESS + ", and the EMG stream's pace",
-    "test_fault_campaigns.py": THREADS + ", through a fault proxy",
+    "test_fault_campaigns.py": THREADS
+    + " (smoke: walks through the fault proxy between two ptys, frame faults on a virtual"
+    + " CAN bus); its campaigns are sim_time",
     "test_hil_bench.py": DEVICE_PROCESS + ", a bench process, and a link cut for seconds",
     "test_host_link.py": THREADS,
     "test_host_loop.py": "the host loop ticking at 50 Hz on real time against an in-process device"

@@ -14,9 +14,10 @@ from control.loop import HostLoop
 from control.program import WalkingProgram
 from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.host_link import HostLink
-from hal.memory_transport import MemoryBus
+from hal.memory_transport import MemoryBus, MemoryTransport
 from hal.profile import HardwareProfile, default_hardware_profile
 from sim.device_runner import DeviceRunner
+from sim.fault_line import FaultyLine, LineEnd
 from sim.plant_bank import PlantBank
 from stimulator.client import StimulatorClient, timing_from_profile
 from stimulator.sim_time import SimTime
@@ -31,17 +32,22 @@ class SimWorld:
     plants: PlantBank | None = None
     clock: SimTime = field(default_factory=lambda: SimTime(START_NS))
     bus: MemoryBus = field(default_factory=MemoryBus)
+    # Another line than the bus (a ``sim.fault_line.FaultyLine`` on this
+    # clock): the device on its device end, a host on its host end.
+    line: FaultyLine | None = None
     device: DeviceRunner = field(init=False)
 
     def __post_init__(self) -> None:
-        self.device = DeviceRunner(
-            self.bus.device, self.hardware, clock_ns=self.clock, plants=self.plants
-        )
+        end = self.bus.device if self.line is None else self.line.device
+        self.device = DeviceRunner(end, self.hardware, clock_ns=self.clock, plants=self.plants)
         self.clock.attach_device(self.device)
 
     def open_client(self, alive_timeout_s: float = 2.0) -> StimulatorClient:
-        """A host on the device's bus, as ``StimulatorClient.open`` makes one."""
-        transport = self.bus.attach_host()
+        """A host on the device's bus (or the line's host end), as
+        ``StimulatorClient.open`` makes one."""
+        transport: MemoryTransport | LineEnd = (
+            self.bus.attach_host() if self.line is None else self.line.host
+        )
         # The virtual device leaves its factory paired with this key.
         link = HostLink(
             transport,

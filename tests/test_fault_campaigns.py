@@ -8,7 +8,14 @@ a scripted walk through the fault-injecting proxy:
   gaps, retries, duplicates, stale frames), never silent;
 * at 0.1 % the walk completes; at any rate the loop runs to the end;
 * a cut link runs the device's fallback and the host takes over when the
-  link returns."""
+  link returns.
+
+The campaigns run in simulated time (``tests.fault_campaign.run_walk_sim``:
+the device, the line and the host on one clock, the proxy's faults on a
+serial line in memory, ``sim.fault_line``), so a loaded machine changes no
+result. Two real-time smoke tests stay, alone in the exclusive phase: one
+campaign through the real proxy between two ptys, and the frame faults on a
+virtual CAN bus."""
 
 from __future__ import annotations
 
@@ -28,13 +35,16 @@ from sim.fault_proxy import FaultyTransport, LinkFaults
 from stimulator.client import StimulatorClient
 from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
 from stimulator.patient import PatientProfile
-from tests.fault_campaign import campaign_script, faults_of, run_walk, score_commands
+from tests.fault_campaign import (
+    WalkResult,
+    campaign_script,
+    faults_of,
+    run_walk,
+    run_walk_sim,
+    score_commands,
+)
 from tests.waiting import eventually
 from tests.walker_fixtures import FAST
-
-# The device, a fault proxy and the host as threads of this process on the
-# protocol's real timeouts: run alone (python -m tests, phase 2).
-pytestmark = pytest.mark.exclusive
 
 HARDWARE = load_model(HardwareProfile, DEFAULT_HARDWARE)
 PATIENT = load_model(PatientProfile, DEFAULT_PATIENT)
@@ -51,12 +61,54 @@ RATES = (0.05, 0.2)
 CORRUPTION = ("crc", "oversize", "cobs", "length")
 
 
+# Found by the simulated-time campaign, deterministic for seed 7 (a host bug,
+# not fixed here: the loop's behaviour is not this change's): a frame lost in
+# the sit-down ramp holds the sender for an ack timeout, SetPhase STANDBY goes
+# out before the standing channels' 0 mA, the device refuses it (PHASE_RULE,
+# CURRENT), the loop resumes the device's SIT_DOWN and never asks for STANDBY
+# again: the walk ends in SIT_DOWN. Strict: the day it is fixed, these pass
+# and the mark must go. Until then these two run in real time as before too
+# (``test_campaign_through_the_proxy_between_two_ptys``).
+SIT_DOWN_BUG = pytest.mark.xfail(
+    strict=True,
+    reason="host sends SetPhase STANDBY before the channels' 0 mA after a lost frame, "
+    "is refused, and stays in SIT_DOWN",
+)
+SIT_DOWN_BUG_CASES = {("drop", 0.05), ("truncate", 0.05)}
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("rate", RATES)
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.sim_time
+@pytest.mark.parametrize(
+    ("kind", "rate"),
+    [
+        pytest.param(k, r, marks=[SIT_DOWN_BUG] if (k, r) in SIT_DOWN_BUG_CASES else [])
+        for r in RATES
+        for k in KINDS
+    ],
+)
 def test_campaign(kind: str, rate: float) -> None:
+    r = run_walk_sim(kind, rate, faults_of(kind, rate, seed=7), campaign_script(), HARDWARE,
+                     PATIENT, FAST)  # fmt: skip
+    check_campaign(r, kind, rate)
+
+
+# The device, the proxy's two threads and the host as threads of this process
+# on the protocol's real timeouts, between two real ptys: run alone
+# (python -m tests, phase 2). Bit flips: the real proxy's splitting of a byte
+# stream and the serial ends' decoding of what it corrupts (the smoke test of
+# the pty backend); drop and truncate: the two cases the simulated campaign
+# shows a host bug in, still run as they were until it is fixed.
+@pytest.mark.slow
+@pytest.mark.exclusive
+@pytest.mark.parametrize(("kind", "rate"), [("bitflip", 0.05), *sorted(SIT_DOWN_BUG_CASES)])
+def test_campaign_through_the_proxy_between_two_ptys(kind: str, rate: float) -> None:
     r = run_walk(kind, rate, faults_of(kind, rate, seed=7), campaign_script(), HARDWARE,
                  PATIENT, FAST)  # fmt: skip
+    check_campaign(r, kind, rate)
+
+
+def check_campaign(r: WalkResult, kind: str, rate: float) -> None:
     assert r.corrupted_applied == 0 and r.stale_applied == 0, r.notes
     injected = sum(r.injected.values())
     if rate <= 0.05:
@@ -91,9 +143,10 @@ def test_campaign(kind: str, rate: float) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.sim_time
 def test_a_cut_link_runs_the_fallback_and_the_host_takes_over() -> None:
     faults = faults_of("cut", 0.6, seed=1, cut_at_s=2.0)
-    r = run_walk("cut", 0.6, faults, campaign_script(steps=3), HARDWARE, PATIENT, FAST)
+    r = run_walk_sim("cut", 0.6, faults, campaign_script(steps=3), HARDWARE, PATIENT, FAST)
     assert r.safe_stops >= 1, "the device held the stance on its own"
     assert r.recovered, "the host hears the device again"
     assert any("taking over" in f for f in r.host_faults), r.host_faults
@@ -101,6 +154,9 @@ def test_a_cut_link_runs_the_fallback_and_the_host_takes_over() -> None:
     assert r.final_state == "STANDBY", "the walk ended seated"
 
 
+# The device's CAN bus, its wrapper and the host as threads of this process on
+# the protocol's real timeouts: run alone (python -m tests, phase 2).
+@pytest.mark.exclusive
 def test_can_frames_with_faults_never_apply_a_corrupted_command() -> None:
     """The frame-level wrapper on the device's CAN side: 10 % bit flips and
     drops in both directions; the E2E CRC-8 catches every flip."""
