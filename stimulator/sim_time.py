@@ -5,7 +5,8 @@ advanced by one thread: no threads of their own, no sleeps, no wall clock.
 and the world it moves. Its ``step`` is one slice of time, in this order:
 the device's step (``DeviceRunner.step``: pulses, timers, status, plants,
 then the frames the host sent), every host link's frames handed to
-``HostLink.receive`` and its heartbeat ``tick`` when due, the loop's
+``HostLink.receive`` and its heartbeat ``tick`` when due, every other
+peer's step (``attach_peer``: a test's raw peer), the loop's
 ``tick`` when due (or at once when walker input or posted work woke it, as
 ``HostLoop.run`` does), one of the loop's pipeline calls (``run_next``),
 then the clock moves on.
@@ -77,6 +78,7 @@ class SimTime:
         self.device: SteppedDevice | None = None
         self.loop: HostLoop | None = None
         self._hosts: list[_Host] = []
+        self._peers: list[Callable[[int], None]] = []
         self._next_tick_ns = 0
         self._in_tick = False
         self._in_call = False
@@ -110,6 +112,13 @@ class SimTime:
         once its transport is closed (a host that went away)."""
         self._hosts.append(_Host(transport, link))
 
+    def attach_peer(self, step: Callable[[int], None]) -> None:
+        """Something else on the device's line stepped with the host links,
+        on this clock's ns (a test's raw peer: it reads its frames and sends
+        its heartbeats when due). It stays for the clock's life: a peer that
+        left makes its step do nothing."""
+        self._peers.append(step)
+
     def attach_loop(self, loop: HostLoop) -> None:
         """The loop ticks on this clock from now (its ``sender_thread`` off:
         this driver makes its pipeline's calls)."""
@@ -140,6 +149,8 @@ class SimTime:
             self._receive(host)
             if host.link.heartbeat_due(self.now_ns):
                 host.link.tick(self.now_ns)
+        for peer in self._peers:
+            peer(self.now_ns)
         loop = self.loop
         if loop is not None and not self._in_tick:
             self._tick(loop)

@@ -23,6 +23,7 @@ from hal.e2e import Freshness, intact, seal
 from hal.link import open_transport
 from hal.protocol import PROTOCOL_VERSION, NackCode, NackField
 from hal.sequence import Verdict
+from hal.transport import FrameTransport
 
 Frame = tuple[int, bytes]
 catalog = load_catalog()
@@ -47,9 +48,15 @@ class RawPeer:
     ``send`` (a recorder keeps both); a frame built by hand goes alone."""
 
     def __init__(
-        self, address: str, listen: bool = True, pairing_key: bytes = VIRTUAL_DEVICE_KEY
+        self,
+        address: str,
+        listen: bool = True,
+        pairing_key: bytes = VIRTUAL_DEVICE_KEY,
+        transport: FrameTransport | None = None,
     ) -> None:
-        self.transport = open_transport(address)
+        # ``transport``: an end already open (a simulated-time peer's, on a
+        # MemoryBus: tests/sim_peer.py), instead of opening ``address``.
+        self.transport = transport if transport is not None else open_transport(address)
         self.pairing_key = pairing_key
         self.key: SessionKey | None = None
         self.tags: dict[Frame, Frame] = {}
@@ -75,42 +82,65 @@ class RawPeer:
                 frame = self.transport.recv(0.02)
             except Exception:
                 continue
-            if frame is None:
-                continue
-            fid, data = frame
-            if not catalog.is_known(fid):
-                continue
-            msg = None
-            session = self.session
-            if session is not None:
-                # docs/protocol.md "Which reading wins": a frame that verifies
-                # session-less too is bound only if it continues its stream
-                # (a session-less status after the session ended verifies
-                # bound 1 in 256, and was once taken as bound here).
-                check = session.check(
-                    fid, data, resync_epochs=4, max_lost=0 if intact(fid, data) else None
-                )
-                if check.verdict is Verdict.NEW:
-                    msg = catalog.unpack(fid, data, check.freshness, True)
-                elif check.verdict is not None:
-                    continue
-            if msg is None:
-                check = self.rx_sessionless.check(fid, data)
-                if check.verdict is not Verdict.NEW:
-                    continue
-                msg = catalog.unpack(fid, data, check.freshness, False)
-            self.seen.append(Seen(msg, time.monotonic()))
+            if frame is not None:
+                self.take(frame)
+
+    def take(self, frame: Frame) -> None:
+        """One frame from the device: kept in ``seen`` if it verifies."""
+        fid, data = frame
+        if not catalog.is_known(fid):
+            return
+        msg = None
+        session = self.session
+        if session is not None:
+            # docs/protocol.md "Which reading wins": a frame that verifies
+            # session-less too is bound only if it continues its stream
+            # (a session-less status after the session ended verifies
+            # bound 1 in 256, and was once taken as bound here).
+            check = session.check(
+                fid, data, resync_epochs=4, max_lost=0 if intact(fid, data) else None
+            )
+            if check.verdict is Verdict.NEW:
+                msg = catalog.unpack(fid, data, check.freshness, True)
+            elif check.verdict is not None:
+                return
+        if msg is None:
+            check = self.rx_sessionless.check(fid, data)
+            if check.verdict is not Verdict.NEW:
+                return
+            msg = catalog.unpack(fid, data, check.freshness, False)
+        self.seen.append(Seen(msg, self.now_s()))
+
+    # ---------------------------------------------------------------- time
+    # The peer's clock: real time here; a simulated-time peer
+    # (tests/sim_peer.py) answers these on its world's clock.
+    def now_s(self) -> float:
+        return time.monotonic()
+
+    def pause(self, t_s: float) -> None:
+        """Let ``t_s`` pass (a test's pause between what it sends)."""
+        time.sleep(t_s)
+
+    def wait_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if done():
+                return True
+            time.sleep(0.005)
+        return False
 
     def wait(
         self, pred: Callable[[Decoded], bool], timeout_s: float = 2.0, since: int = 0
     ) -> Decoded:
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            for seen in self.seen[since:]:
-                if pred(seen.msg):
-                    return seen.msg
-            time.sleep(0.005)
-        raise AssertionError(f"no such message within {timeout_s} s")
+        found: list[Decoded] = []
+
+        def seen_one() -> bool:
+            found.extend(s.msg for s in self.seen[since:] if pred(s.msg))
+            return bool(found)
+
+        if not self.wait_until(seen_one, timeout_s):
+            raise AssertionError(f"no such message within {timeout_s} s")
+        return found[0]
 
     def status(self, timeout_s: float = ANSWER_S) -> Decoded:
         start = len(self.seen)

@@ -39,7 +39,9 @@ REALTIME_MODULES: dict[str, str] = {
     "test_host_loop.py": "the host loop ticking at 50 Hz on real time against an in-process device"
     + " (a starved loop ticks less and its controller lags)",
     "test_host_truth.py": DEVICE_PROCESS,
-    "test_hostile_peer.py": THREADS + " (two hosts on one device)",
+    "test_hostile_peer.py": THREADS
+    + " (smoke: a raw peer on a pty to a device process and on a virtual CAN bus, the store"
+    + " across a power cut); its cases are sim_time",
     "test_local_e2e.py": DEVICE_PROCESS + " (a local-mode walk, the host killed)",
     "test_lsl.py": "LSL on loopback: stream discovery and clock offsets on real time",
     "test_program_cli.py": DEVICE_PROCESS + " (a device that does not answer in time)",

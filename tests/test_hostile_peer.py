@@ -1,8 +1,14 @@
 """The device is safe on its own, whatever a host sends (issue: device safety
 kernel and protocol v2). A raw peer (tests/raw_peer.py) with no host-side
-checks drives the virtual stimulator over a real pty to another process and
-over a CAN bus, as a buggy host, a second host and a recorder/replayer on the
-line would. Every case below was accepted by protocol 1."""
+checks drives the virtual stimulator, as a buggy host, a second host and a
+recorder/replayer on the line would. Every case below was accepted by
+protocol 1.
+
+The cases run in simulated time (the device and the peers on one clock and
+one in-memory bus: tests/sim_peer.py), so a loaded machine cannot change a
+result. Real-time smoke tests stay, alone in the exclusive phase: the unsafe
+standing commands over a real pty to another process and over a virtual CAN
+bus, and the store across a device process's power cut."""
 
 from __future__ import annotations
 
@@ -11,30 +17,20 @@ import os
 import signal
 import subprocess
 import sys
-import time
-import uuid
 from collections.abc import Iterator
 from contextlib import AbstractContextManager, contextmanager
 from pathlib import Path
 
-import can
 import pytest
 
 from hal.crc import crc32c
 from hal.e2e import Freshness
 from hal.protocol import ConfigState, DeviceState, NackCode, NackField, Phase, ResetReason
 from hal.safety_config import SafetyConfig
-from hal.transport import CanFrameTransport
-from sim.device_runner import DeviceRunner
 from tests.backends import device_process, inprocess_can_virtual
 from tests.raw_peer import RawPeer
 from tests.safety_configs import standard_config
-
-# The CAN device and two peers (receive and heartbeat threads each) are
-# threads of this process on the protocol's real timeouts: run alone
-# (python -m tests, phase 2). Beside a busy second worker the owner's reset
-# went unanswered for 3 s twice in a row in CI.
-pytestmark = pytest.mark.exclusive
+from tests.sim_peer import open_peer, sim_device, world_at
 
 SWING_MAX_S = 1.5
 
@@ -43,13 +39,27 @@ def can_device() -> AbstractContextManager[str]:
     return inprocess_can_virtual("hostile")
 
 
+SIM = "memory-simtime"
 BACKENDS = {
     "serial-pty-process": lambda: device_process("--serial", "pty"),
     "can-virtual": can_device,
+    SIM: sim_device,
 }
+# The CAN device and the peers (receive and heartbeat threads each) are
+# threads of this process on the protocol's real timeouts: run alone
+# (python -m tests, phase 2). Beside a busy second worker the owner's reset
+# went unanswered for 3 s twice in a row in CI.
+REAL = pytest.mark.exclusive
+SIM_TIME = pytest.param(SIM, marks=pytest.mark.sim_time)
+# The real-time smoke: one case on each real backend, and on the simulated one.
+EVERY_BACKEND = [
+    pytest.param("serial-pty-process", marks=REAL),
+    pytest.param("can-virtual", marks=REAL),
+    SIM_TIME,
+]
 
 
-@pytest.fixture(params=sorted(BACKENDS))
+@pytest.fixture(params=[SIM_TIME])
 def address(request: pytest.FixtureRequest) -> Iterator[str]:
     with BACKENDS[request.param]() as addr:
         yield addr
@@ -57,7 +67,7 @@ def address(request: pytest.FixtureRequest) -> Iterator[str]:
 
 @contextmanager
 def peer(address: str) -> Iterator[RawPeer]:
-    p = RawPeer(address)
+    p = open_peer(address)
     try:
         p.status(2.0)
         yield p
@@ -94,7 +104,7 @@ def stand(p: RawPeer) -> None:
     assert p.cmd("SetPhase", phase=int(Phase.STAND_UP)) is NackCode.ACK
     for ch in (1, 2):
         assert set_ch(p, ch, 150) is NackCode.ACK
-    time.sleep(0.2)
+    p.pause(0.2)
     assert p.cmd("SetPhase", phase=int(Phase.STANCE)) is NackCode.ACK
 
 
@@ -115,6 +125,7 @@ def pulses_of(p: RawPeer, channel: int, since: int) -> list[tuple[int, float]]:
 
 
 # ------------------------------------------------ 1. unsafe standing commands
+@pytest.mark.parametrize("address", EVERY_BACKEND, indirect=True)
 def test_unsafe_commands_while_standing_are_refused_or_limited(address: str) -> None:
     with peer(address) as p:
         owned(p)
@@ -129,7 +140,7 @@ def test_unsafe_commands_while_standing_are_refused_or_limited(address: str) -> 
         # 150 -> 220 mA in one command: accepted, delivered within the rise rate.
         start = len(p.seen)
         assert set_ch(p, 1, 220) is NackCode.ACK
-        time.sleep(0.4)
+        p.pause(0.4)
         amps = [a for _, a in pulses_of(p, 1, start)]
         assert amps[-1] == 220
         assert all(b - a <= 1200 * 0.05 + 0.2 for a, b in itertools.pairwise(amps)), amps
@@ -141,9 +152,11 @@ def test_both_peroneals_never_on_and_a_held_swing_is_ended_by_the_device(address
         owned(p)
         stand(p)
         assert set_ch(p, 3, 90, 200) is NackCode.PHASE_RULE, "no peroneal in double stance"
-        swing_at = len(p.seen)
         assert p.cmd("SetPhase", phase=int(Phase.SWING_LEFT)) is NackCode.ACK
-        t_swing = time.monotonic()
+        # From the ack on: a status the device sent before it applied the
+        # swing still says STANCE (and once passed for the swing's end).
+        swing_at = len(p.seen)
+        t_swing = p.now_s()
         assert set_ch(p, 1, 0) is NackCode.ACK
         assert set_ch(p, 3, 90, 200) is NackCode.ACK
         assert set_ch(p, 4, 90, 200) is NackCode.PHASE_RULE, "never both peroneals"
@@ -155,9 +168,9 @@ def test_both_peroneals_never_on_and_a_held_swing_is_ended_by_the_device(address
             swing_at,
         )
         assert int(ended.signals["error_flags"]) & (1 << 5)
-        held_s = time.monotonic() - t_swing
+        held_s = p.now_s() - t_swing
         assert SWING_MAX_S - 0.1 <= held_s <= SWING_MAX_S + 0.5, held_s
-        time.sleep(0.2)
+        p.pause(0.2)
         assert reported(p, 3) == 0 and reported(p, 1) >= 60
 
 
@@ -189,7 +202,7 @@ def test_link_loss_holds_the_stored_level_whatever_the_host_last_sent(address: s
             1.0,
             start,
         )
-        time.sleep(0.4)
+        p.pause(0.4)
         assert reported(p, 1) == 160 and reported(p, 2) == 160, "the stored hold, not 0"
 
 
@@ -209,17 +222,17 @@ def test_recorded_frames_replayed_later_never_apply(address: str) -> None:
                 {"channel": 3, "current_ma": 120, "pulse_width_us": 300, "frequency_hz": 50},
             )
         )
-        time.sleep(0.1)
+        p.pause(0.1)
         set_ch(p, 3, 0)
         stand(p)
         # The window wrap: more than 128, then exactly 256 commands later.
         for _ in range(300):
             p.send(p.frame("SetSequence", {"channel": 6, "offset_us": 0}))
-        time.sleep(0.3)
+        p.pause(0.3)
         for frame in (zero_quad, hot):
             # Dropped (stale); at worst (1 in 256) refused as session-less.
             assert p.exchange(frame, 0.2)[0] in (None, NackCode.NOT_OWNER)
-        time.sleep(0.2)
+        p.pause(0.2)
         assert reported(p, 1) == 150 and reported(p, 3) == 0
 
 
@@ -262,7 +275,7 @@ def test_another_sessions_frames_never_apply(address: str) -> None:
                 )
             )
             p.send(p.frame("Arm", {"armed": 0}, k, session=foreign))
-        time.sleep(0.3)
+        p.pause(0.3)
         assert reported(p, 2) == 150
         status = p.status()
         assert status.signals["state"] == DeviceState.ARMED
@@ -278,11 +291,11 @@ def test_foreign_and_duplicate_heartbeats_do_not_mask_a_loss(address: str) -> No
         last = p.send(p.frame("HostHeartbeat", {"host_time_ms": 0}))
         foreign = Freshness(0x12345678)
         start = len(p.seen)
-        t0 = time.monotonic()
-        while time.monotonic() - t0 < 1.0:
+        t0 = p.now_s()
+        while p.now_s() - t0 < 1.0:
             p.send(last)  # a replayer repeating the host's last heartbeat
             p.send(p.frame("HostHeartbeat", {"host_time_ms": 0}, session=foreign))
-            time.sleep(0.02)
+            p.pause(0.02)
         msg = p.wait(
             lambda m: m.name == "DeviceStatus" and m.signals["state"] == DeviceState.FALLBACK_HOLD,
             0.1,
@@ -291,8 +304,8 @@ def test_foreign_and_duplicate_heartbeats_do_not_mask_a_loss(address: str) -> No
         assert not msg.bound, "the session ended with the link"
 
 
-def test_a_second_host_cannot_take_over_reset_or_co_control_but_can_stop() -> None:
-    with can_device() as address, peer(address) as owner, peer(address) as other:
+def test_a_second_host_cannot_take_over_reset_or_co_control_but_can_stop(address: str) -> None:
+    with peer(address) as owner, peer(address) as other:
         # The owner's session must outlive any GIL hiccup of this one process
         # (device, two peers, their heartbeat and receive threads): at 250 ms a
         # loaded run lost it, and the second host's Connect got a challenge.
@@ -344,6 +357,7 @@ def test_phase_and_outputs_after_stop_reset_and_a_new_session(address: str) -> N
 
 
 # ------------------------------------------------------------ 6. the store
+@REAL
 def test_the_stored_configuration_survives_a_restart_and_a_corrupt_store_refuses_to_arm(
     tmp_path: Path,
 ) -> None:
@@ -388,23 +402,18 @@ def test_the_stored_configuration_survives_a_restart_and_a_corrupt_store_refuses
         assert int(p.status().signals["error_flags"]) & (1 << 4)
 
 
-def test_a_watchdog_reset_comes_up_disarmed_and_says_why() -> None:
-    channel = f"wd-{uuid.uuid4().hex[:8]}"
-    bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-    runner = DeviceRunner(CanFrameTransport(bus)).start()
-    try:
-        with peer(f"can:virtual:{channel}") as p:
-            owned(p)
-            stand(p)
-            start = len(p.seen)
-            runner.restart(ResetReason.WATCHDOG)
-            status = p.wait(lambda m: m.name == "DeviceStatus" and not m.bound, 1.0, start)
-            assert (status.signals["state"], status.signals["phase"]) == (
-                DeviceState.DISARMED,
-                Phase.STANDBY,
-            )
-            safety = p.wait(lambda m: m.name == "SafetyStatus" and not m.bound, 1.0, start)
-            assert safety.signals["reset_reason"] == ResetReason.WATCHDOG
-            assert safety.signals["config_state"] == ConfigState.VALID
-    finally:
-        runner.close()
+def test_a_watchdog_reset_comes_up_disarmed_and_says_why(address: str) -> None:
+    runner = world_at(address).device
+    with peer(address) as p:
+        owned(p)
+        stand(p)
+        start = len(p.seen)
+        runner.restart(ResetReason.WATCHDOG)
+        status = p.wait(lambda m: m.name == "DeviceStatus" and not m.bound, 1.0, start)
+        assert (status.signals["state"], status.signals["phase"]) == (
+            DeviceState.DISARMED,
+            Phase.STANDBY,
+        )
+        safety = p.wait(lambda m: m.name == "SafetyStatus" and not m.bound, 1.0, start)
+        assert safety.signals["reset_reason"] == ResetReason.WATCHDOG
+        assert safety.signals["config_state"] == ConfigState.VALID
