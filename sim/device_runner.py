@@ -29,6 +29,7 @@ from typing import IO
 
 from hal.device_time import DeviceTimeUnwrapper
 from hal.framing import MAX_WIRE_BYTES, FrameReceiver
+from hal.link_clock import sleep_on
 from hal.profile import SERIAL_BAUDRATES, HardwareProfile, default_hardware_profile
 from hal.protocol import Control, DeviceState, Handle, ResetReason, Role
 from hal.transport import CanFrameTransport, FrameTransport
@@ -449,21 +450,24 @@ class DeviceRunner:
         self._window_dropped = self._window_backlog = self._window_late_us = 0
 
     def _run(self) -> None:
+        # Its pauses are on the runner's clock (the wall clock unless one was
+        # injected); a simulated-time driver never runs this loop, it calls
+        # ``step`` itself (stimulator/sim_time.py), so it never sleeps at all.
         while not self._stop.is_set():
             # A pulse due within the next tick: this tick waits for it, so
             # whatever work is due now (the status round: the costliest
             # tick) comes after that pulse in the same tick, not before it.
             soon = self._until_next_pulse_s()
             if 0 < soon < TICK_S:
-                time.sleep(soon)
-            started = time.monotonic()
+                sleep_on(self._clock_ns, soon)
+            started = self._clock_ns()
             try:
                 spent = self.step(POLL_S)
             except OSError:
                 if self._stop.is_set():
                     return
                 self.loop_errors += 1
-                time.sleep(0.01)
+                sleep_on(self._clock_ns, 0.01)
                 continue
             except Exception as exc:
                 # A firmware bug: the watchdog resets the device (outputs off,
@@ -473,6 +477,7 @@ class DeviceRunner:
                 self.restart(ResetReason.WATCHDOG)
                 continue
             if spent:
-                rest = min(TICK_S - (time.monotonic() - started), self._until_next_pulse_s())
+                elapsed_s = (self._clock_ns() - started) / 1e9
+                rest = min(TICK_S - elapsed_s, self._until_next_pulse_s())
                 if rest > 0:
-                    time.sleep(rest)
+                    sleep_on(self._clock_ns, rest)
