@@ -593,7 +593,7 @@ class HostLoop:
         if not phase.is_standing and self.fsm.state is WalkerState.STANDBY:
             return
         self._event(t, EventKind.LINK, f"{why}: resuming from the device's {phase.name}")
-        self.fsm.resume(t, phase, self._levels_by_role(view.reported_ma))
+        self.fsm.resume(t, phase, self._levels_by_role(self._resume_levels(view.reported_ma)))
         self.sent_phase = phase
 
     def _failed(self, t: float, outcome: Outcome) -> None:
@@ -746,6 +746,20 @@ class HostLoop:
         if self.stim.device_view().session_open is False:
             self.stim.connect(timeout_s=0.5)
         self.stim.arm()
+
+    def _resume_levels(self, reported: Mapping[int, float]) -> dict[int, float]:
+        """Where a resumed sit-down starts: what the device delivers, never
+        above what this host last asked for. A STANDBY refused because a
+        0 mA was still on its way would otherwise ramp the quadriceps back
+        up to the device's level while the patient sits (the fault
+        campaign's lost frame: 0 -> 24 -> 48 mA); after a take-over the
+        device's fallback is below the host's last levels anyway."""
+        out = dict(reported)
+        for ch, value in reported.items():
+            sent = self.sent_ma.get(ch)
+            if sent is not None:
+                out[ch] = min(value, sent)
+        return out
 
     def _levels_by_role(self, reported: Mapping[int, float]) -> dict[str, float]:
         return {role: reported.get(ch, 0.0) for role, ch in self.channels.items()}

@@ -22,7 +22,7 @@ from control.program import WalkingProgram
 from hal.errors import CommandError
 from hal.host_link import CommandRecord
 from hal.profile import HardwareProfile
-from hal.protocol import COMMANDS
+from hal.protocol import COMMANDS, Phase
 from hal.streams import FdStream
 from hal.transport import SerialFrameTransport
 from hal.walker import WalkerScript
@@ -243,13 +243,16 @@ def _walk(
 
         def over(h: HostLoop) -> bool:
             # Seated again after the script's last press with every step
-            # made: nothing more can happen. Otherwise wait out the script's
-            # settle time and the margin.
+            # made, on the host and on the device: nothing more can happen.
+            # The device's word counts: a STANDBY it refused (a 0 mA still
+            # on its way) sends the host back into the sit-down, which only
+            # a loop that goes on ticking finishes. Otherwise wait out the
+            # script's settle time and the margin.
             t = h.now_s()
             if t >= end:
                 return True
-            done = h.state is WalkerState.STANDBY and h.fsm.steps >= wanted
-            return done and t > last_press
+            seated = h.state is WalkerState.STANDBY and h.view.phase is Phase.STANDBY
+            return seated and h.fsm.steps >= wanted and t > last_press
 
         run(loop, over)
         steps, final_state = loop.fsm.steps, loop.state.value

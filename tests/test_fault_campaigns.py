@@ -61,31 +61,21 @@ RATES = (0.05, 0.2)
 CORRUPTION = ("crc", "oversize", "cobs", "length")
 
 
-# Found by the simulated-time campaign, deterministic for seed 7 (a host bug,
-# not fixed here: the loop's behaviour is not this change's): a frame lost in
-# the sit-down ramp holds the sender for an ack timeout, SetPhase STANDBY goes
-# out before the standing channels' 0 mA, the device refuses it (PHASE_RULE,
-# CURRENT), the loop resumes the device's SIT_DOWN and never asks for STANDBY
-# again: the walk ends in SIT_DOWN. Strict: the day it is fixed, these pass
-# and the mark must go. Until then these two run in real time as before too
-# (``test_campaign_through_the_proxy_between_two_ptys``).
-SIT_DOWN_BUG = pytest.mark.xfail(
-    strict=True,
-    reason="host sends SetPhase STANDBY before the channels' 0 mA after a lost frame, "
-    "is refused, and stays in SIT_DOWN",
-)
-SIT_DOWN_BUG_CASES = {("drop", 0.05), ("truncate", 0.05)}
+# Found by the simulated-time campaign, deterministic for seed 7: a frame
+# lost in the sit-down ramp, STANDBY refused (PHASE_RULE, current: a 0 mA
+# still on its way), the host resuming the device's sit-down. The walk is
+# over only when the device too says STANDBY (tests/fault_campaign.py), and
+# the resumed ramp starts no higher than the host's last levels
+# (control/loop.py ``_resume_levels``; it had ramped the quadriceps back up
+# from 0 to 48 mA). These two cases also run on real time.
+SIT_DOWN_CASES = {("drop", 0.05), ("truncate", 0.05)}
 
 
 @pytest.mark.slow
 @pytest.mark.sim_time
 @pytest.mark.parametrize(
     ("kind", "rate"),
-    [
-        pytest.param(k, r, marks=[SIT_DOWN_BUG] if (k, r) in SIT_DOWN_BUG_CASES else [])
-        for r in RATES
-        for k in KINDS
-    ],
+    [(k, r) for r in RATES for k in KINDS],
 )
 def test_campaign(kind: str, rate: float) -> None:
     r = run_walk_sim(kind, rate, faults_of(kind, rate, seed=7), campaign_script(), HARDWARE,
@@ -98,10 +88,10 @@ def test_campaign(kind: str, rate: float) -> None:
 # (python -m tests, phase 2). Bit flips: the real proxy's splitting of a byte
 # stream and the serial ends' decoding of what it corrupts (the smoke test of
 # the pty backend); drop and truncate: the two cases the simulated campaign
-# shows a host bug in, still run as they were until it is fixed.
+# found the refused STANDBY in, on real time too.
 @pytest.mark.slow
 @pytest.mark.exclusive
-@pytest.mark.parametrize(("kind", "rate"), [("bitflip", 0.05), *sorted(SIT_DOWN_BUG_CASES)])
+@pytest.mark.parametrize(("kind", "rate"), [("bitflip", 0.05), *sorted(SIT_DOWN_CASES)])
 def test_campaign_through_the_proxy_between_two_ptys(kind: str, rate: float) -> None:
     r = run_walk(kind, rate, faults_of(kind, rate, seed=7), campaign_script(), HARDWARE,
                  PATIENT, FAST)  # fmt: skip
