@@ -21,8 +21,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from hal.config_loader import load_model
 from hal.profile import HardwareProfile
-from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
-from stimulator.patient import PatientProfile
+from stimulator.prescription.patient import PatientProfile
+from stimulator.runtime.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
 from tests.fault_campaign import campaign_script, faults_of, run_walk
 from tests.walker_fixtures import FAST
 

@@ -42,7 +42,7 @@ TARGET_MS = 50.0
 
 def _loop_pid(tmp: Path) -> int:
     out = subprocess.run(
-        ["pgrep", "-f", f"stimulator.loop_main.*{tmp}"], capture_output=True, text=True
+        ["pgrep", "-f", f"stimulator.runtime.loop_main.*{tmp}"], capture_output=True, text=True
     )
     (pid,) = [int(p) for p in out.stdout.split()]
     return pid

@@ -1,5 +1,5 @@
 """``fes evaluate``'s stand on its own harness against the same stand
-through the product's loop (stimulator/evaluation_loop.py): both tables on
+through the product's loop (stimulator/evaluate/evaluation_loop.py): both tables on
 a small population, and the CPU time of each per patient-strategy-second,
 extrapolated to the issue 26 target (30 patients x 5 strategies x 400 s in
 <= 60 s on 2 cores).
@@ -18,10 +18,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 from hal.config_loader import load_model
-from stimulator import evaluation as E
-from stimulator.evaluation_baselines import EvalStrategy
-from stimulator.evaluation_config import EvaluationScenario
-from stimulator.evaluation_loop import PROGRAMME_LEVELS, run_stand_loop
+from stimulator.evaluate import evaluation as E
+from stimulator.evaluate.evaluation_baselines import EvalStrategy
+from stimulator.evaluate.evaluation_config import EvaluationScenario
+from stimulator.evaluate.evaluation_loop import PROGRAMME_LEVELS, run_stand_loop
 
 ROOT = Path(__file__).resolve().parent.parent
 TARGET_PSS = 30 * 5 * 400  # patient-strategy-seconds

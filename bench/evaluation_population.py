@@ -46,8 +46,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from hal.config_loader import load_model  # noqa: E402
-from stimulator.evaluation import evaluate, plot  # noqa: E402
-from stimulator.evaluation_config import EvaluationScenario  # noqa: E402
+from stimulator.evaluate.evaluation import evaluate, plot  # noqa: E402
+from stimulator.evaluate.evaluation_config import EvaluationScenario  # noqa: E402
 
 SCENARIO = ROOT / "configs" / "evaluations" / "population-giat.yaml"
 WEARABLE = ROOT / "configs" / "evaluations" / "wearable-giat.yaml"
@@ -221,7 +221,7 @@ def _truth_stand(base: EvaluationScenario, bench: Any, index: int, margin: float
     """One stand driven from the truth: margin None = the ceiling (open
     loop max); else an integral law on the true force against the true
     holding force x (1 + margin). Returns the standing time."""
-    from stimulator import evaluation as E
+    from stimulator.evaluate import evaluation as E
 
     stim = base.stimulation
     geometry = bench.leg_geometry()
@@ -254,7 +254,7 @@ def _truth_stand(base: EvaluationScenario, bench: Any, index: int, margin: float
 def bound(base: EvaluationScenario) -> None:
     import numpy as np
 
-    from stimulator import evaluation as E
+    from stimulator.evaluate import evaluation as E
 
     bench = E.open_standing_bench(base)
     print(f"\n### bound: a controller that sees the truth, {base.population.size} patients\n")

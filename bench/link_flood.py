@@ -57,9 +57,9 @@ from hal.config_loader import load_model
 from hal.configs import CONFIGS_DIR
 from hal.profile import SERIAL_BAUDRATES, default_hardware_profile
 from hal.protocol import Phase
-from stimulator.client import StimulatorClient
-from stimulator.pairing_store import provision_virtual_devices
-from stimulator.patient import PatientProfile, channel_plans
+from stimulator.clients.client import StimulatorClient
+from stimulator.clients.pairing_store import provision_virtual_devices
+from stimulator.prescription.patient import PatientProfile, channel_plans
 
 ROOT = Path(__file__).resolve().parent.parent
 STANCE = {1: 100.0, 2: 100.0, 5: 80.0, 6: 80.0}  # quadriceps and gluteals, mA

@@ -31,9 +31,9 @@ from hal.profile import default_hardware_profile
 from hal.protocol import DeviceState, Phase
 from hal.transport import CanFrameTransport
 from sim.device_runner import DeviceRunner
-from stimulator.client import StimulatorClient
-from stimulator.pairing_store import provision_virtual_devices
-from stimulator.patient import PatientProfile, channel_plans
+from stimulator.clients.client import StimulatorClient
+from stimulator.clients.pairing_store import provision_virtual_devices
+from stimulator.prescription.patient import PatientProfile, channel_plans
 
 CAN_BITS = 47 + 64 + 19  # classic 8-byte frame with worst-case bit stuffing
 SLCAN_CHARS = 1 + 3 + 1 + 16 + 1  # tIIIL<16 hex>\r

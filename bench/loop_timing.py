@@ -9,7 +9,7 @@ loop must not wait for).
 Conditions: the loop alone; beside a CPU-busy process; with the console and
 two browser tabs streaming its charts (Debian's chromium). The device runs
 in its own process over a pty, the loop in its own (python -m
-stimulator.loop_main, SCHED_FIFO when permitted: the row says which).
+stimulator.runtime.loop_main, SCHED_FIFO when permitted: the row says which).
 
 Targets (issue "host robustness"): lateness p99 <= 0.1 ms and max <= 2 ms,
 tick p99 <= 2 ms, heartbeat interval max <= half the device timeout (125 ms).

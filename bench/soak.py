@@ -35,9 +35,9 @@ from hal.streams import FdStream
 from hal.walker import RawInput
 from sim.fault_proxy import LinkFaults, SerialFaultProxy
 from sim.pty_link import open_pty, open_raw
-from stimulator.client import StimulatorClient
-from stimulator.pairing_store import provision_virtual_devices
-from stimulator.patient import PatientProfile, channel_plans
+from stimulator.clients.client import StimulatorClient
+from stimulator.clients.pairing_store import provision_virtual_devices
+from stimulator.prescription.patient import PatientProfile, channel_plans
 from tests.walker_fixtures import FAST
 
 SAMPLE_S = 10.0

@@ -1,6 +1,6 @@
 """CPU seconds a command spends before it is of use, against the targets of
 issue 27: ``fes --help`` (the entry point, loading what the parser needs) and
-the host loop process (``python -m stimulator.loop_main``) from its spawn to
+the host loop process (``python -m stimulator.runtime.loop_main``) from its spawn to
 its ``ready`` message, on a virtual device over a pty.
 
     python bench/startup_cpu.py [--runs 5]
@@ -20,7 +20,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from stimulator.pairing_store import provision_virtual_devices
+from stimulator.clients.pairing_store import provision_virtual_devices
 
 HELP_TARGET_S = 0.3
 LOOP_READY_TARGET_S = 1.0
@@ -58,7 +58,7 @@ def loop_ready_cpu_s() -> float:
     try:
         address = device.stdout.readline().split()[1]
         host = subprocess.Popen(
-            [sys.executable, "-m", "stimulator.loop_main", "--link", address],
+            [sys.executable, "-m", "stimulator.runtime.loop_main", "--link", address],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.DEVNULL,

@@ -23,8 +23,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from hal.configs import CONFIGS_DIR
-from stimulator.progress import ProgressTest, load_progress
-from stimulator.recorder import Recorder
+from stimulator.record.progress import ProgressTest, load_progress
+from stimulator.record.recorder import Recorder
 from stimulator.store.engine import open_engine
 from stimulator.store.progress_store import StoredProgress
 from stimulator.store.shipper import Shipper

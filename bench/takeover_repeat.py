@@ -30,7 +30,7 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
-from stimulator.pairing_store import provision_virtual_devices
+from stimulator.clients.pairing_store import provision_virtual_devices
 
 ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "configs" / "walker" / "short-walk.yaml"
@@ -72,7 +72,7 @@ def one_run(tmp: Path) -> tuple[int, dict[str, Any] | None]:
             return -1, None
         report = tmp / "r.json"
         run = subprocess.run(
-            [sys.executable, "-m", "stimulator.cli", "bench", str(SCRIPT),
+            [sys.executable, "-m", "stimulator.commands.cli", "bench", str(SCRIPT),
              "--link", line.removeprefix("READY "), "--pulses", f"capture:{capture}",
              "--report", str(report), "--cut-at", "12", "--cut-for", "3"],
             capture_output=True, text=True, timeout=RUN_TIMEOUT_S, cwd=ROOT,

@@ -27,8 +27,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from hal.config_loader import load_model  # noqa: E402
-from stimulator.evaluation import evaluate  # noqa: E402
-from stimulator.evaluation_config import EvaluationScenario  # noqa: E402
+from stimulator.evaluate.evaluation import evaluate  # noqa: E402
+from stimulator.evaluate.evaluation_config import EvaluationScenario  # noqa: E402
 
 SCENARIO = ROOT / "configs" / "evaluations" / "population-train.yaml"
 FFB_GRID: dict[str, list[Any]] = {

@@ -23,8 +23,13 @@ from control.program import WalkingProgram
 from hal.config_loader import load_model
 from hal.configs import CONFIGS_DIR
 from hal.profile import HardwareProfile
-from stimulator.patient import PatientProfile
-from stimulator.walk_session import input_latencies_ms, percentiles, read_device_log, run_session
+from stimulator.prescription.patient import PatientProfile
+from stimulator.runtime.walk_session import (
+    input_latencies_ms,
+    percentiles,
+    read_device_log,
+    run_session,
+)
 
 
 def script(events: int, gap_s: float) -> dict:  # type: ignore[type-arg]

@@ -20,7 +20,7 @@ Time: one clock, ``clock_ns`` (``time.perf_counter_ns`` unless injected;
 on Linux the same CLOCK_MONOTONIC as the link's ``time.monotonic_ns``),
 for the tick times, the input ages and the command pipeline it hands on to.
 ``tick`` is one step at the clock's now: ``run`` calls it on real time, a
-single-threaded simulated-time driver (``stimulator/sim_time.py``) calls it
+single-threaded simulated-time driver (``stimulator/runtime/sim_time.py``) calls it
 instead, with ``sender_thread=False`` so that it also makes the pipeline's
 calls (``CommandPipeline.run_next``).
 
@@ -28,7 +28,7 @@ Timing (blueprint, "Real time in CPython"): absolute clock deadlines,
 sleep until shortly before the deadline then spin, the collector
 frozen and run only in idle time (``control.realtime``); SCHED_FIFO and
 mlockall tried when permitted and never required. Run it in a process of its
-own (``python -m stimulator.loop_main`` or ``fes bench``); other processes talk
+own (``python -m stimulator.runtime.loop_main`` or ``fes bench``); other processes talk
 to it through ``control.ipc``.
 
 Walker emergency stop: both swing buttons pressed within 0.3 s of each other
@@ -124,8 +124,8 @@ class LinkWalker(Protocol):
 
 
 class Stimulator(Protocol):
-    """What the loop needs of a stimulator client (stimulator.client and
-    stimulator.rehastim2_client satisfy it); the loop never imports the
+    """What the loop needs of a stimulator client (stimulator.clients.client and
+    stimulator.clients.rehastim2_client satisfy it); the loop never imports the
     application layer."""
 
     hardware: HardwareProfile

@@ -25,7 +25,7 @@ patient's body mass, the walker share and leg geometry assumed at setup
   filters resume from where they are (bumpless).
 
 ``SensorFrame`` is all that crosses from the world into the controller per
-period; the evaluation harness (stimulator/evaluation.py) builds it from the
+period; the evaluation harness (stimulator/evaluate/evaluation.py) builds it from the
 rig's sensor readings, and tests/test_standing_controller.py checks that the
 controller cannot reach anything else."""
 
@@ -77,7 +77,7 @@ class NominalLeg:
     quad_moment_arm_m: float
     posture_offset_deg: float
     load_share: float = 0.5
-    # Measured standing on the calibration day (stimulator/holding_test.py):
+    # Measured standing on the calibration day (stimulator/evaluate/holding_test.py):
     # when set, it is the holding force, and the assumed geometry is not used.
     measured_holding_n: float | None = None
 

@@ -27,8 +27,8 @@ callers that catch those)::
     +-- AuthError (ValueError)     a pairing or session key of the wrong size (hal.auth)
 
 ``Refused`` is not in one layer's tree: it marks a request refused by a limit
-in any layer (the device's NACK here, ``stimulator.limits.LimitError`` and
-``ConfigRefused``, ``stimulator.rehastim2_client.NoFallbackError``), so that
+in any layer (the device's NACK here, ``stimulator.prescription.limits.LimitError`` and
+``ConfigRefused``, ``stimulator.clients.rehastim2_client.NoFallbackError``), so that
 ``except Refused`` catches every limit refusal and nothing else.
 """
 

@@ -25,7 +25,7 @@ class EventKind(StrEnum):
     SUPERVISOR = "supervisor"
     CONTROLLER = "controller"
     LINK = "link"
-    # The loop process (stimulator.loop_main): how the session is ending.
+    # The loop process (stimulator.runtime.loop_main): how the session is ending.
     SESSION = "session"
     # The console (stimulator.console.state).
     CONSOLE = "console"

@@ -4,7 +4,7 @@ own, and waits bounded on that clock.
 
 A driven clock (``DrivenClock``) is one whose time passes only when someone
 waits on it: a single-threaded simulated-time driver
-(``stimulator/sim_time.py``) is one. A wait on it hands the waiting over to
+(``stimulator/runtime/sim_time.py``) is one. A wait on it hands the waiting over to
 the clock, which steps the world (device, link, loop) until the condition
 holds or the timeout has passed on its own time; no thread and no sleep."""
 

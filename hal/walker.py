@@ -55,7 +55,7 @@ class InputEventKind(Enum):
 class InputEvent:
     """One conditioned walker input (debounced, repeats and stuck controls
     detected) as the state machine receives it; not the raw report the
-    device sends (``stimulator.client.WalkerReport``)."""
+    device sends (``stimulator.clients.client.WalkerReport``)."""
 
     t_s: float
     handle: Handle

@@ -463,7 +463,7 @@ class DeviceRunner:
     def _run(self) -> None:
         # Its pauses are on the runner's clock (the wall clock unless one was
         # injected); a simulated-time driver never runs this loop, it calls
-        # ``step`` itself (stimulator/sim_time.py), so it never sleeps at all.
+        # ``step`` itself (stimulator/runtime/sim_time.py), so it never sleeps at all.
         while not self._stop.is_set():
             # A pulse due within the next tick: this tick waits for it, so
             # whatever work is due now (the status round: the costliest

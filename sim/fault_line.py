@@ -12,7 +12,7 @@ own ``FrameDecoder``, so a flipped bit is a CRC or COBS error, and a
 truncated frame runs into the next one, where a serial end would catch it,
 in that end's counters.
 
-For a single-threaded simulated-time driver (``stimulator.sim_time``): an
+For a single-threaded simulated-time driver (``stimulator.runtime.sim_time``): an
 end never waits (``recv`` answers at once), and a frame whose release time
 has come is there at the next ``recv``."""
 

@@ -2,7 +2,7 @@
 
 import sys
 
-from stimulator.entry import main
+from stimulator.commands.entry import main
 
 if __name__ == "__main__":  # a tool that imports every module must not run it
     sys.exit(main())

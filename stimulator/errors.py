@@ -4,14 +4,14 @@ that catch those)::
 
     StimulatorError
     +-- LimitError (Refused, ValueError)      a host-side limit check: nothing
-    |                                         was sent (stimulator.limits)
+    |                                         was sent (stimulator.prescription.limits)
     +-- ConfigRefused (Refused, ValueError)   a safety configuration the device
-    |                                         would refuse (stimulator.limits)
+    |                                         would refuse (stimulator.prescription.limits)
     +-- NoFallbackError (Refused, ValueError) a RehaStim 2 session that would
     |                                         have no staged fallback
-    +-- PatientNotFound (LookupError)         (stimulator.progress_cli)
-    +-- SessionNotFound (LookupError)         (stimulator.session_data)
-    +-- RecordError (RuntimeError)            the session record (stimulator.recorder)
+    +-- PatientNotFound (LookupError)         (stimulator.commands.progress_cli)
+    +-- SessionNotFound (LookupError)         (stimulator.record.session_data)
+    +-- RecordError (RuntimeError)            the session record (stimulator.record.recorder)
     +-- StoreError (RuntimeError)             the record's store could not be used
     |   |                                     (stimulator.store.errors)
     |   +-- StoreUrlError (ValueError)        a --store / FES_STORE that names no store
@@ -21,9 +21,9 @@ that catch those)::
     +-- LinkUnavailable (RuntimeError)        the console cannot reach the stimulator
     |                                         (or the loop's set-up was refused)
     +-- ProfileMismatch (AddressError)        the hardware profile is for another kind of
-    |                                         stimulator than the address (stimulator.backends)
+    |                                         stimulator than the address (stimulator.clients.backends)
     +-- HoldingTestError (CalibrationError)   the holding test could not measure
-                                              (stimulator.holding_test)
+                                              (stimulator.evaluate.holding_test)
 
 ``Refused`` is ``hal.errors.Refused``, shared with the device's NACK
 (``hal.errors.CommandRejected``).

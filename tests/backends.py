@@ -25,7 +25,7 @@ from hal.streams import FdStream
 from hal.transport import CanFrameTransport, SerialFrameTransport
 from sim.device_runner import DeviceRunner
 from sim.pty_link import open_pty
-from stimulator.client import StimulatorClient
+from stimulator.clients.client import StimulatorClient
 from tests.sim_world import SimWorld
 
 READY_TIMEOUT_S = 20.0

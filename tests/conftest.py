@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 from hal.auth import VIRTUAL_DEVICE_KEY
-from stimulator.pairing_store import ENV_KEY
+from stimulator.clients.pairing_store import ENV_KEY
 from tests.backends import BACKENDS, Device, backend_params
 from tests.postgres_server import pg_server  # noqa: F401  (the store tests' server)
 from tests.realtime_modules import REALTIME_MODULES
@@ -53,7 +53,7 @@ def _data_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
     old = os.environ.get("FES_DATA_DIR")
     os.environ["FES_DATA_DIR"] = str(path)
     # Every virtual device a test starts leaves its factory with this key
-    # (stimulator/pairing_store.py); tests of an unpaired host remove it.
+    # (stimulator/clients/pairing_store.py); tests of an unpaired host remove it.
     old_key = os.environ.get(ENV_KEY)
     os.environ[ENV_KEY] = VIRTUAL_DEVICE_KEY.hex()
     try:

@@ -68,7 +68,7 @@ def console(tmp: Path, *extra: str, calibrated: bool = False) -> Iterator[Consol
     db = tmp / "sessions.sqlite"
     proc = subprocess.Popen(
         [
-            sys.executable, "-m", "stimulator.cli", "console", "--no-browser",
+            sys.executable, "-m", "stimulator.commands.cli", "console", "--no-browser",
             "--db", str(db), "--patient", str(patients / "demo-patient.yaml"),
             "--program", str(fast_program(tmp)), *extra,
         ],
@@ -77,7 +77,7 @@ def console(tmp: Path, *extra: str, calibrated: bool = False) -> Iterator[Consol
         text=True,
         cwd=tmp,
         # A data folder of its own: a progress test the console records
-        # stays with this test (stimulator/progress.py writes it there).
+        # stays with this test (stimulator/record/progress.py writes it there).
         env={**os.environ, "FES_DATA_DIR": str(tmp / "fes-data")},
         # A process group of its own, as a terminal gives a foreground job:
         # the tests send Ctrl-C to the group.
@@ -134,8 +134,8 @@ def describe(pids: list[int]) -> str:
 
 
 CHILD_PATTERNS = (
-    "stimulator.loop_main",
-    "stimulator.cli device",
+    "stimulator.runtime.loop_main",
+    "stimulator.commands.cli device",
     "stimulator.console.device_process",
 )
 

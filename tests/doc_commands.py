@@ -19,7 +19,7 @@ FENCE = re.compile(r"^```sh\n(.*?)^```", re.M | re.S)
 # What a long-running command prints once it is up.
 READY_SAYS = {
     "fes device": "READY ",
-    "python -m stimulator.loop_main": '"type": "ready"',
+    "python -m stimulator.runtime.loop_main": '"type": "ready"',
     "fes console": "CONSOLE ",
 }
 
@@ -40,7 +40,7 @@ def argv(command: str) -> list[str]:
     """``fes`` and ``python`` as this interpreter (the checkout's venv)."""
     words = shlex.split(command)
     if words[0] == "fes":
-        return [sys.executable, "-m", "stimulator.cli", *words[1:]]
+        return [sys.executable, "-m", "stimulator.commands.cli", *words[1:]]
     if words[0] in ("python", "python3"):
         return [sys.executable, *words[1:]]
     return words

@@ -31,9 +31,9 @@ from sim.device_runner import POLL_S, DeviceRunner
 from sim.fault_line import FaultyLine
 from sim.fault_proxy import LinkFaults, SerialFaultProxy
 from sim.pty_link import open_pty, open_raw
-from stimulator.client import StimulatorClient
-from stimulator.patient import PatientProfile, channel_plans
-from stimulator.sim_time import SimTime
+from stimulator.clients.client import StimulatorClient
+from stimulator.prescription.patient import PatientProfile, channel_plans
+from stimulator.runtime.sim_time import SimTime
 from tests.sim_world import START_NS, SimWorld
 
 

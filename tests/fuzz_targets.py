@@ -18,7 +18,7 @@ from hal.framing import FrameDecoder
 from hal.protocol import DeviceState, Phase
 from hal.safety_config import ImageError, from_bytes, problems
 from sim.nv_store import decode_store
-from stimulator.config_check import checkers
+from stimulator.commands.config_check import checkers
 from tests.firmware_driver import Driver
 
 catalog = load_catalog()

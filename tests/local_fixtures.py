@@ -11,8 +11,8 @@ from hal.profile import HardwareProfile
 from hal.program_image import ProgramImage
 from hal.protocol import NackCode
 from hal.safety_config import SafetyConfig
-from stimulator.patient import PatientProfile, channel_plans
-from stimulator.programs import compile_image
+from stimulator.prescription.patient import PatientProfile, channel_plans
+from stimulator.prescription.programs import compile_image
 from tests.firmware_driver import Driver
 
 HARDWARE = load_model(HardwareProfile, CONFIGS_DIR / "hardware" / "mizrahi-6ch.yaml")

@@ -1,5 +1,5 @@
 """A virtual stimulator, its host links and the host loop on one simulated
-clock (``stimulator.sim_time.SimTime``): the composition a simulated-time
+clock (``stimulator.runtime.sim_time.SimTime``): the composition a simulated-time
 test needs, built here because tests may import every layer.
 
 Deterministic: nothing here reads the wall clock or starts a thread; the
@@ -19,8 +19,8 @@ from hal.profile import HardwareProfile, default_hardware_profile
 from sim.device_runner import DeviceRunner
 from sim.fault_line import FaultyLine, LineEnd
 from sim.plant_bank import PlantBank
-from stimulator.client import StimulatorClient, timing_from_profile
-from stimulator.sim_time import SimTime
+from stimulator.clients.client import StimulatorClient, timing_from_profile
+from stimulator.runtime.sim_time import SimTime
 
 # Far from 0, as a host's monotonic clock is: no stamp may be mistaken for "unset".
 START_NS = 1_000_000_000_000

@@ -1,5 +1,5 @@
-"""One backend registry (stimulator.backends) and one abstract base
-(stimulator.stimulator_base.Stimulator) for both stimulator clients."""
+"""One backend registry (stimulator.clients.backends) and one abstract base
+(stimulator.clients.stimulator_base.Stimulator) for both stimulator clients."""
 
 from __future__ import annotations
 
@@ -11,11 +11,11 @@ from hal.config_loader import load_model
 from hal.configs import CONFIGS_DIR
 from hal.errors import AddressError
 from hal.profile import HardwareProfile
-from stimulator.backends import backend_for, backends
-from stimulator.client import StimulatorClient
-from stimulator.open_stimulator import open_stimulator
-from stimulator.rehastim2_client import RehaStim2Client
-from stimulator.stimulator_base import Stimulator
+from stimulator.clients.backends import backend_for, backends
+from stimulator.clients.client import StimulatorClient
+from stimulator.clients.open_stimulator import open_stimulator
+from stimulator.clients.rehastim2_client import RehaStim2Client
+from stimulator.clients.stimulator_base import Stimulator
 
 
 @pytest.mark.parametrize("address", ["usb:x", "bluetooth:00:11", "nothing"])

@@ -14,7 +14,7 @@ import pytest
 
 from control.clock_align import device_to_host
 from hal.profile import BenchTolerances
-from stimulator.bench_checks import (
+from stimulator.benches.bench_checks import (
     Command,
     FallbackExpectation,
     Pulse,

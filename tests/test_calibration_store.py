@@ -12,8 +12,8 @@ import yaml
 
 from hal.config_loader import ConfigError
 from hal.configs import CONFIGS_DIR
-from stimulator.calibrate import recruitment_record, store
-from stimulator.patient import calibration_path, load_patient
+from stimulator.evaluate.calibrate import recruitment_record, store
+from stimulator.prescription.patient import calibration_path, load_patient
 
 DEMO = CONFIGS_DIR / "patients" / "demo-patient.yaml"
 RECORD = {
@@ -92,7 +92,7 @@ def test_a_result_that_would_not_load_is_not_stored(patient: Path) -> None:
 def test_a_calibration_record_round_trips(patient: Path) -> None:
     from control.calibration import fit_recruitment, ramp_schedule
     from hal.bench import open_bench_muscle
-    from stimulator.calibrate import _drive
+    from stimulator.evaluate.calibrate import _drive
 
     _t, currents = ramp_schedule(220.0, 20.0)
     _t2, force, _p = _drive(open_bench_muscle("giat"), currents, 20.0, 300, lambda *_: None, "r")
@@ -102,7 +102,7 @@ def test_a_calibration_record_round_trips(patient: Path) -> None:
 
 def test_an_unknown_bench_is_one_clean_line(patient: Path) -> None:
     result = subprocess.run(
-        [sys.executable, "-m", "stimulator.cli", "calibrate", "ramp", "--patient", str(patient),
+        [sys.executable, "-m", "stimulator.commands.cli", "calibrate", "ramp", "--patient", str(patient),
          "--channel", "1", "--bench", "foo"],
         capture_output=True,
         text=True,

@@ -17,7 +17,10 @@ from hal.configs import CONFIGS_DIR
 
 def fes(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "stimulator.cli", *args], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "stimulator.commands.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
 
 

@@ -27,14 +27,14 @@ HEAVY_MODULES = {
     "control.ptp_force",
     "control.emg_monitor",
     "control.program",
-    "stimulator.client",
-    "stimulator.session_end",
+    "stimulator.clients.client",
+    "stimulator.runtime.session_end",
     "hal.config_loader",
 }
 
 PROBE = """
 import json, sys
-from stimulator import entry
+from stimulator.commands import entry
 sys.argv = ["fes"] + sys.argv[1:]
 try:
     entry.main()
@@ -67,7 +67,9 @@ def test_a_subcommands_help_imports_no_session_module() -> None:
 
 
 def test_the_session_end_module_leaves_the_loop_to_its_caller() -> None:
-    probe = "import json, sys, stimulator.session_end; print(json.dumps(sorted(sys.modules)))"
+    probe = (
+        "import json, sys, stimulator.runtime.session_end; print(json.dumps(sorted(sys.modules)))"
+    )
     result = subprocess.run(
         [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True
     )

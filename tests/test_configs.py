@@ -15,8 +15,8 @@ import yaml
 from hal.config_loader import ConfigError, load_model
 from hal.configs import CONFIGS_DIR
 from hal.profile import HardwareProfile
-from stimulator.config_check import check_file
-from stimulator.patient import PatientProfile
+from stimulator.commands.config_check import check_file
+from stimulator.prescription.patient import PatientProfile
 
 PATIENT = CONFIGS_DIR / "patients" / "demo-patient.yaml"
 HARDWARE = CONFIGS_DIR / "hardware" / "mizrahi-6ch.yaml"
@@ -139,7 +139,10 @@ def test_unknown_kind(tmp_path: Path) -> None:
 
 def run_fes(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "stimulator.cli", *args], capture_output=True, text=True, timeout=60
+        [sys.executable, "-m", "stimulator.commands.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
 
 

@@ -19,8 +19,8 @@ import pytest
 from hal.errors import CommandRejected
 from hal.protocol import DeviceState, EStopSource, NackCode, NackField, Phase
 from hal.safety_config import SafetyConfig
-from stimulator.client import PulseEvent, StimulatorClient
-from stimulator.limits import LimitError
+from stimulator.clients.client import PulseEvent, StimulatorClient
+from stimulator.prescription.limits import LimitError
 from tests.backends import Device
 from tests.safety_configs import standard_config
 

@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from stimulator.progress import anchored, load_seed
+from stimulator.record.progress import anchored, load_seed
 from tests.console_fixture import Console, console
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -323,7 +323,9 @@ def test_the_link_words_follow_the_device(page_and_console: PageAndConsole, tmp_
     """The device stops answering (its process paused): the header says so in words."""
     page, _c = page_and_console
     out = subprocess.run(
-        ["pgrep", "-f", f"stimulator.cli device.*{tmp_path}"], capture_output=True, text=True
+        ["pgrep", "-f", f"stimulator.commands.cli device.*{tmp_path}"],
+        capture_output=True,
+        text=True,
     )
     (pid,) = [int(p) for p in out.stdout.split()]
     os.kill(pid, signal.SIGSTOP)
@@ -347,7 +349,9 @@ def test_a_lost_devices_values_turn_stale_and_the_charts_stop(
     arm_and_stand(page)
     expect(page.locator("#device")).to_have_text("ARMED: may stimulate")
     out = subprocess.run(
-        ["pgrep", "-f", f"stimulator.cli device.*{tmp_path}"], capture_output=True, text=True
+        ["pgrep", "-f", f"stimulator.commands.cli device.*{tmp_path}"],
+        capture_output=True,
+        text=True,
     )
     (pid,) = [int(p) for p in out.stdout.split()]
     os.kill(pid, signal.SIGSTOP)
@@ -476,7 +480,7 @@ def test_a_rehastim2_says_it_has_no_fallback_and_shows_no_battery(tmp_path: Path
     battery (the device reports none)."""
     configs = ROOT / "configs"
     emulator = subprocess.Popen(
-        [sys.executable, "-m", "stimulator.cli", "device", "--rehastim2", "pty"],
+        [sys.executable, "-m", "stimulator.commands.cli", "device", "--rehastim2", "pty"],
         stdout=subprocess.PIPE, text=True, cwd=tmp_path, start_new_session=True,
     )  # fmt: skip
     try:

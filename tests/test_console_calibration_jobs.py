@@ -13,7 +13,7 @@ import pytest
 
 from stimulator.console import calibration_jobs
 from stimulator.console.calibration_jobs import CalibrationJobs
-from stimulator.patient import calibration_path
+from stimulator.prescription.patient import calibration_path
 
 DEMO_PATIENT = Path(__file__).resolve().parent.parent / "configs" / "patients" / "demo-patient.yaml"
 

@@ -40,7 +40,7 @@ def _state(c: Console) -> dict[str, Any]:
 
 def _device_pid(tmp: Path) -> int:
     out = subprocess.run(
-        ["pgrep", "-f", f"stimulator.cli device.*{tmp}"], capture_output=True, text=True
+        ["pgrep", "-f", f"stimulator.commands.cli device.*{tmp}"], capture_output=True, text=True
     )
     (pid,) = [int(p) for p in out.stdout.split()]
     return pid

@@ -14,7 +14,7 @@ from control.muscle_model import FatigueModel, MuscleModel, RecruitmentCurve
 from control.stance_control import StanceEvent
 from hal import ipc_messages as wire
 from hal.events import EventKind
-from stimulator.report import unreachable_channel
+from stimulator.record.report import unreachable_channel
 
 CURVE = RecruitmentCurve(30.0, 0.02, 110.0, 450.0)
 MODEL = MuscleModel(CURVE, FatigueModel(70.0, 0.1, 300.0))

@@ -18,7 +18,7 @@ from control.intensity import ControllerSettings, IntensityController
 from control.muscle_model import FatigueModel, MuscleModel, RecruitmentCurve
 from control.standing import trained_intensity
 from hal.bench import open_bench_muscle
-from stimulator.calibrate import run_fatigue, run_ramp
+from stimulator.evaluate.calibrate import run_fatigue, run_ramp
 
 CURVE = RecruitmentCurve(30.0, 0.02, 110.0, 450.0)
 MODEL = MuscleModel(CURVE, FatigueModel(70.0, 0.1, 300.0))
@@ -236,8 +236,8 @@ def test_any_measurement_stream_keeps_the_command_bounded(strategy, measurements
 def test_fes_calibrate_stores_results_and_a_refusal_changes_nothing(tmp_path: Path) -> None:
     import yaml
 
-    from stimulator.cli import main
-    from stimulator.patient import calibration_path, load_patient
+    from stimulator.commands.cli import main
+    from stimulator.prescription.patient import calibration_path, load_patient
 
     src = Path(__file__).resolve().parent.parent / "configs" / "patients" / "demo-patient.yaml"
     patient = tmp_path / "p.yaml"

@@ -61,7 +61,7 @@ def test_kill_9_of_the_host_loop(tmp_path: Path, seed: int) -> None:
     rng = random.Random(seed)
     with console(tmp_path) as c:
         state = _walk_until_random_point(c, rng)
-        os.kill(_pid(f"stimulator.loop_main.*{tmp_path}"), signal.SIGKILL)
+        os.kill(_pid(f"stimulator.runtime.loop_main.*{tmp_path}"), signal.SIGKILL)
         killed = time.monotonic()
         wait_records(c.db, lambda rows: any(k == "loop_exit" for k, _ in rows))
         time.sleep(max(0.0, 0.8 - (time.monotonic() - killed)))
@@ -79,7 +79,7 @@ def test_kill_9_of_the_device(tmp_path: Path, seed: int) -> None:
     rng = random.Random(seed)
     with console(tmp_path) as c:
         _walk_until_random_point(c, rng)
-        os.kill(_pid(f"stimulator.cli device.*{tmp_path}"), signal.SIGKILL)
+        os.kill(_pid(f"stimulator.commands.cli device.*{tmp_path}"), signal.SIGKILL)
         t_kill = time.monotonic_ns()
         rows = wait_records(
             c.db,

@@ -11,7 +11,7 @@ from hal.transport import CanFrameTransport
 from sim.device_runner import DeviceRunner
 from sim.plant.giat import GiatMizrahiPlant
 from sim.plant_bank import PlantBank
-from stimulator.client import StimulatorClient
+from stimulator.clients.client import StimulatorClient
 from tests.safety_configs import standard_config
 
 

@@ -38,7 +38,7 @@ def _said(outcome: Outcome) -> str:
 def test_the_docs_show_the_commands_the_tests_run() -> None:
     rs2 = commands(REHASTIM2_DOC)
     assert [c.split(" --")[0] for c in rs2] == [
-        "fes device", "fes device", "python -m stimulator.loop_main", "fes console",
+        "fes device", "fes device", "python -m stimulator.runtime.loop_main", "fes console",
     ]  # fmt: skip
     assert all(c.startswith(("fes ", "python ")) for c in commands(CONSOLE_DOC))
     assert len(commands(CONSOLE_DOC)) >= 4
@@ -66,7 +66,7 @@ def test_each_rehastim2_doc_command_works_as_written(command: str) -> None:
         emulator.stop()
     said = _said(out)
     assert out.ready_line is not None, said
-    if command.startswith("python -m stimulator.loop_main"):
+    if command.startswith("python -m stimulator.runtime.loop_main"):
         # the loop's own protocol: its done line says how, exit 0
         assert out.returncode == 0 and '"reason": "Ctrl-C (SIGINT)"' in said, said
     else:
@@ -166,4 +166,4 @@ def test_the_runner_reads_continuations_and_comments(tmp_path: Path) -> None:
     doc = tmp_path / "d.md"
     doc.write_text("x\n```sh\nfes a \\\n    --b c   # note\n# only a comment\nfes d\n```\n")
     assert commands(doc) == ["fes a --b c", "fes d"]
-    assert argv("fes d")[:3] == [sys.executable, "-m", "stimulator.cli"]
+    assert argv("fes d")[:3] == [sys.executable, "-m", "stimulator.commands.cli"]

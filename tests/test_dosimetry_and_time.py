@@ -7,7 +7,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from hal.device_time import WRAP, DeviceTimeUnwrapper
-from stimulator.dosimetry import dose
+from stimulator.prescription.dosimetry import dose
 
 
 def test_blueprint_figures_at_the_hardware_maximum() -> None:

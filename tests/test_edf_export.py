@@ -13,8 +13,8 @@ from edfio import read_edf
 
 from hal import edf
 from hal.emg_source import EdfReplay, write_edf
-from stimulator.cli import main as fes
-from stimulator.recorder import Recorder
+from stimulator.commands.cli import main as fes
+from stimulator.record.recorder import Recorder
 
 FS = 2500.0
 

@@ -31,8 +31,8 @@ from hal.emg_link import (
 )
 from hal.profile import default_hardware_profile
 from hal.protocol import NackCode, NackField
-from stimulator.client import StimulatorClient
-from stimulator.limits import LimitError
+from stimulator.clients.client import StimulatorClient
+from stimulator.prescription.limits import LimitError
 from tests.backends import device_process
 from tests.firmware_driver import Driver
 from tests.safety_configs import standard_config

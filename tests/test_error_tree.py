@@ -27,7 +27,7 @@ ROOTS: dict[str, tuple[ModuleType, type[Exception], str]] = {
     "sim": (sim, SimError, "sim.errors"),
 }
 # Not errors of the layer: control flow inside one function's module.
-INTERNAL = {"stimulator.cli._Terminated", "stimulator.program_cli._Fail"}
+INTERNAL = {"stimulator.commands.cli._Terminated", "stimulator.commands.program_cli._Fail"}
 
 
 def defined_exceptions(package: ModuleType) -> list[type[BaseException]]:
@@ -57,8 +57,8 @@ def test_every_exception_descends_from_its_layer_root_and_is_in_the_tree(layer: 
 
 
 def test_limit_refusals_are_refused_and_keep_their_old_bases() -> None:
-    from stimulator.limits import ConfigRefused, LimitError
-    from stimulator.rehastim2_client import NoFallbackError
+    from stimulator.clients.rehastim2_client import NoFallbackError
+    from stimulator.prescription.limits import ConfigRefused, LimitError
 
     for cls in (LimitError, ConfigRefused, NoFallbackError):
         assert issubclass(cls, Refused) and issubclass(cls, ValueError)

@@ -14,8 +14,8 @@ import yaml
 
 from hal.config_loader import ConfigError, load_model
 from sim.population import DRIFTING
-from stimulator import evaluation as E
-from stimulator.evaluation_config import (
+from stimulator.evaluate import evaluation as E
+from stimulator.evaluate.evaluation_config import (
     DRIFTING_TRAITS,
     TRAINING_POPULATION_SEED,
     EvaluationScenario,
@@ -162,7 +162,7 @@ def test_two_processes_give_the_same_numbers(result) -> None:  # type: ignore[no
 def test_fes_evaluate_writes_json_plot_and_progress(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from stimulator.cli import main
+    from stimulator.commands.cli import main
 
     path = tmp_path / "sc.yaml"
     path.write_text(yaml.safe_dump(small(duration_s=20).model_dump(mode="json")))

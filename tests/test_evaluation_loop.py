@@ -1,7 +1,7 @@
 """``fes evaluate``'s stand through the product (issue 26, item 2): the
 virtual device whose patient is the evaluation's standing rig, the
 product's host loop and stance control on simulated time
-(stimulator/evaluation_loop.py), scored like the evaluation's own harness."""
+(stimulator/evaluate/evaluation_loop.py), scored like the evaluation's own harness."""
 
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from typing import Any
 
 import pytest
 
-from stimulator import evaluation as E
-from stimulator.evaluation_config import EvaluationScenario
-from stimulator.evaluation_loop import run_stand_loop
+from stimulator.evaluate import evaluation as E
+from stimulator.evaluate.evaluation_config import EvaluationScenario
+from stimulator.evaluate.evaluation_loop import run_stand_loop
 from tests.test_evaluation import small
 
 pytestmark = pytest.mark.sim_time

@@ -1,5 +1,5 @@
 """Issue 26: an honest yardstick for the standing controller. The oracle
-(truth-seeing, stimulator/evaluation_baselines.py) is never below
+(truth-seeing, stimulator/evaluate/evaluation_baselines.py) is never below
 open_loop_max; the clinic's fixed and rule-of-thumb policies run beside it;
 a run still standing at the end is censored (survival statistics), and a
 patient the calibration refuses is a failure of every strategy, not a
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-import stimulator.evaluation as E
+import stimulator.evaluate.evaluation as E
 from control.calibration import CalibrationError
 from hal.config_loader import ConfigError
 from tests.test_evaluation import small

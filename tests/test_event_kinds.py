@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 
 from hal.events import EventKind
-from stimulator.report import CORRECTION_KINDS, FAULT_KINDS
+from stimulator.record.report import CORRECTION_KINDS, FAULT_KINDS
 
 
 def test_values_are_the_plain_strings_records_keep() -> None:

@@ -39,7 +39,7 @@ def test_a_silent_device_is_a_link_failure_as_the_readme_says() -> None:
             [
                 sys.executable,
                 "-m",
-                "stimulator.cli",
+                "stimulator.commands.cli",
                 "program",
                 "list",
                 "--link",

@@ -32,9 +32,9 @@ from hal.profile import HardwareProfile
 from hal.transport import CanFrameTransport
 from sim.device_runner import DeviceRunner
 from sim.fault_proxy import FaultyTransport, LinkFaults
-from stimulator.client import StimulatorClient
-from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
-from stimulator.patient import PatientProfile
+from stimulator.clients.client import StimulatorClient
+from stimulator.prescription.patient import PatientProfile
+from stimulator.runtime.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
 from tests.fault_campaign import (
     WalkResult,
     campaign_script,

@@ -53,7 +53,7 @@ def bench(
     script: Path, link: str, pulses: str, report: Path, *extra: str
 ) -> tuple[int, str, dict[str, Any] | None]:
     proc = subprocess.run(
-        [sys.executable, "-m", "stimulator.cli", "bench", str(script), "--link", link,
+        [sys.executable, "-m", "stimulator.commands.cli", "bench", str(script), "--link", link,
          "--pulses", pulses, "--report", str(report), *extra],
         capture_output=True, text=True, timeout=BENCH_TIMEOUT_S,
     )  # fmt: skip
@@ -159,7 +159,7 @@ def test_lsl_pulse_stream_from_a_capture(tmp_path: Path, script: Path) -> None:
         # Started as a shell starts a background job (SIGINT ignored): its
         # Ctrl-C must still end it with its count.
         publisher = subprocess.Popen(
-            [sys.executable, "-m", "stimulator.capture_publisher", str(capture), "--name", name],
+            [sys.executable, "-m", "stimulator.benches.capture_publisher", str(capture), "--name", name],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
         )  # fmt: skip

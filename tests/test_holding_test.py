@@ -1,7 +1,7 @@
 """Issue 15, load calibration: the holding test measures, standing on the
 calibration day, the force that just keeps the knees locked, from sensor
 readings only; the controller's target then comes from it instead of the
-assumed leg (stimulator/holding_test.py, docs/controllers.md)."""
+assumed leg (stimulator/evaluate/holding_test.py, docs/controllers.md)."""
 
 from __future__ import annotations
 
@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from stimulator import evaluation as E
-from stimulator.holding_test import HoldingPlan, HoldingTestError, run_holding_test
+from stimulator.evaluate import evaluation as E
+from stimulator.evaluate.holding_test import HoldingPlan, HoldingTestError, run_holding_test
 from tests.test_evaluation import small
 
 
@@ -152,7 +152,7 @@ def test_the_procedure_reads_readings_only() -> None:
     step only ``readings`` (never ``truth``)."""
     import ast
 
-    import stimulator.holding_test as H
+    import stimulator.evaluate.holding_test as H
 
     tree = ast.parse(Path(H.__file__).read_text(encoding="utf-8"))
     imported = {

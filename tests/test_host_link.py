@@ -27,7 +27,7 @@ from hal.protocol import DeviceState, ErrorFlag
 from hal.transport import CanFrameTransport, Frame
 from sim.device_runner import DeviceRunner
 from sim.pty_link import open_pty
-from stimulator.client import StimulatorClient
+from stimulator.clients.client import StimulatorClient
 from tests.safety_configs import standard_config
 
 catalog = load_catalog()

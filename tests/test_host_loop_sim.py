@@ -22,9 +22,9 @@ from hal.protocol import Control, DeviceState, Handle
 from hal.walker import RawInput, ScriptedSource
 from sim.plant.giat import GiatMizrahiPlant
 from sim.plant_bank import PlantBank
-from stimulator.client import StimulatorClient
-from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
-from stimulator.patient import PatientProfile, channel_plans
+from stimulator.clients.client import StimulatorClient
+from stimulator.prescription.patient import PatientProfile, channel_plans
+from stimulator.runtime.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
 from tests.sim_world import SimWorld
 from tests.walker_fixtures import FAST
 
@@ -149,8 +149,8 @@ def test_fatigue_controller_runs_in_the_loop_behind_the_supervisor() -> None:
     ramp stays the state machine's and the supervisor still bounds every
     command (ceiling 220 mA, rise rate)."""
     from control.stance_control import ForceReading
-    from stimulator.patient import load_patient
-    from stimulator.stance_setup import on_both_quads, stance_control_for
+    from stimulator.prescription.patient import load_patient
+    from stimulator.runtime.stance_setup import on_both_quads, stance_control_for
 
     patient = load_patient(DEFAULT_PATIENT)
     bank = PlantBank({c: GiatMizrahiPlant() for c in range(1, HARDWARE.channel_count + 1)})

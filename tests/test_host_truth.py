@@ -32,9 +32,9 @@ from hal.profile import HardwareProfile
 from hal.protocol import Control, DeviceState, EStopSource, Handle, Phase, ResetReason
 from hal.walker import RawInput
 from hal.walker_core import WalkerState
-from stimulator.client import StimulatorClient
-from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
-from stimulator.patient import PatientProfile, channel_plans
+from stimulator.clients.client import StimulatorClient
+from stimulator.prescription.patient import PatientProfile, channel_plans
+from stimulator.runtime.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
 from tests.ipc_samples import telemetry
 from tests.waiting import eventually
 from tests.walker_fixtures import FAST

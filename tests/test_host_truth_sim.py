@@ -2,7 +2,7 @@
 device supervision (take-over after a stall, a device reset, a latch kept
 across it, a battery sit-down, an Arm ack's word) end to end, the host loop,
 its link and the virtual device on one simulated clock driven by the test
-(``tests/sim_world.py``, ``stimulator/sim_time.py``).
+(``tests/sim_world.py``, ``stimulator/runtime/sim_time.py``).
 
 Moved from tests/test_host_truth.py (where they ran the loop in a thread on
 the wall clock, and waited on real time) with every assertion; no test here
@@ -22,9 +22,9 @@ from hal.profile import HardwareProfile
 from hal.protocol import Control, DeviceState, EStopSource, Handle, Phase, ResetReason
 from hal.walker import RawInput
 from hal.walker_core import WalkerState
-from stimulator.client import StimulatorClient
-from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
-from stimulator.patient import PatientProfile, channel_plans
+from stimulator.clients.client import StimulatorClient
+from stimulator.prescription.patient import PatientProfile, channel_plans
+from stimulator.runtime.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
 from tests.sim_world import SimWorld
 from tests.walker_fixtures import FAST
 

@@ -335,7 +335,7 @@ def test_two_images_differing_in_one_byte_list_different_crcs(
 
 def test_fes_program_upload_prints_the_images_own_crc(capsys: pytest.CaptureFixture[str]) -> None:
     from hal.configs import CONFIGS_DIR
-    from stimulator import program_cli
+    from stimulator.commands import program_cli
 
     walk = str(CONFIGS_DIR / "programs" / "standard-walk.yaml")
     patient = str(CONFIGS_DIR / "patients" / "demo-patient.yaml")

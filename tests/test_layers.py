@@ -146,9 +146,9 @@ def test_attached_device_interfaces_live_in_hal_and_sim_implements_them() -> Non
 
 
 def test_the_simulated_time_driver_reads_no_wall_clock_and_no_sim() -> None:
-    """stimulator/sim_time.py drives the product's loop for tests and ``fes
+    """stimulator/runtime/sim_time.py drives the product's loop for tests and ``fes
     evaluate``: it knows the device only by its interface (the caller builds
     the model), starts no thread and never reads or sleeps on real time."""
-    found = module_imports(ROOT / "stimulator" / "sim_time.py")
+    found = module_imports(ROOT / "stimulator" / "runtime" / "sim_time.py")
     assert not {name for name in found if name.split(".")[0] in ("sim", "time", "threading")}
     assert not module_imports(ROOT / "tests" / "sim_world.py") & {"time", "threading"}

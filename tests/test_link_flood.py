@@ -42,7 +42,7 @@ from sim.device_runner import (
     DeviceRunner,
 )
 from sim.pty_link import nonblocking_reader, open_pty
-from stimulator.client import PulseEvent, StimulatorClient
+from stimulator.clients.client import PulseEvent, StimulatorClient
 from tests.backends import device_process
 from tests.firmware_driver import Driver
 from tests.safety_configs import standard_config

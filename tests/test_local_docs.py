@@ -1,5 +1,5 @@
 """docs/local-mode.md states each shipped programme's purpose and dose: the
-dose figures are what the state machine delivers (stimulator.programs), and
+dose figures are what the state machine delivers (stimulator.prescription.programs), and
 one safety configuration serves every programme of a patient."""
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ import pytest
 
 from hal.configs import CONFIGS_DIR
 from hal.program_image import problems
-from stimulator.programs import session_dose
+from stimulator.prescription.programs import session_dose
 from tests.local_fixtures import config_for, image_of, program
 
 DOC = (Path(__file__).resolve().parent.parent / "docs" / "local-mode.md").read_text()

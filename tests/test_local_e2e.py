@@ -33,7 +33,7 @@ WALK = CONFIGS_DIR / "programs" / "standard-walk.yaml"
 
 def fes(*args: str, timeout: float = 60) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "stimulator.cli", *args],
+        [sys.executable, "-m", "stimulator.commands.cli", *args],
         capture_output=True,
         text=True,
         timeout=timeout,
@@ -100,7 +100,15 @@ def test_the_device_walks_the_patient_on_its_own_after_the_host_is_killed(
         chosen = fes("program", "select", "1", "--local", "--link", address)
         assert chosen.returncode == 0, chosen.stderr
         monitor = subprocess.Popen(
-            [sys.executable, "-m", "stimulator.cli", "program", "monitor", "--link", address],
+            [
+                sys.executable,
+                "-m",
+                "stimulator.commands.cli",
+                "program",
+                "monitor",
+                "--link",
+                address,
+            ],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,

@@ -11,7 +11,7 @@ from typing import Any, cast
 from control.device_watch import DeviceView
 from control.walker_fsm import WalkerState
 from hal.protocol import DeviceState, Phase
-from stimulator import loop_main
+from stimulator.runtime import loop_main
 
 
 @dataclass

@@ -23,10 +23,10 @@ from control.loop import HostLoop
 from hal.config_loader import load_model
 from hal.lsl_emg import LslEmgError, LslEmgSource
 from hal.profile import HardwareProfile
-from stimulator.client import StimulatorClient
-from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
-from stimulator.lsl_publisher import LslPublisher, StreamIdentity, attach_lsl
-from stimulator.patient import PatientProfile, channel_plans
+from stimulator.clients.client import StimulatorClient
+from stimulator.prescription.patient import PatientProfile, channel_plans
+from stimulator.runtime.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
+from stimulator.runtime.lsl_publisher import LslPublisher, StreamIdentity, attach_lsl
 from tests.walker_fixtures import FAST
 
 # The device and the host as threads of this process, LSL discovery and clock

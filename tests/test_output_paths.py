@@ -13,14 +13,14 @@ import pytest
 
 from hal.configs import CONFIGS_DIR
 from stimulator import exit_codes
-from stimulator.recorder import Recorder
+from stimulator.record.recorder import Recorder
 
 WALK_SCRIPT = CONFIGS_DIR / "walker" / "short-walk.yaml"
 
 
 def _fes(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "stimulator.cli", *args],
+        [sys.executable, "-m", "stimulator.commands.cli", *args],
         capture_output=True,
         text=True,
         timeout=120,

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from stimulator import pairing_store
+from stimulator.clients import pairing_store
 from tests.console_fixture import console
 
 
@@ -40,7 +40,7 @@ def test_a_device_the_host_did_not_start_needs_pairing(
         assert device.stdout is not None
         address = device.stdout.readline().split()[1]
         result = subprocess.run(
-            [sys.executable, "-m", "stimulator.cli", "program", "list", "--link", address],
+            [sys.executable, "-m", "stimulator.commands.cli", "program", "list", "--link", address],
             capture_output=True,
             text=True,
             timeout=60,

@@ -1,4 +1,4 @@
-"""The host's pairing keys (stimulator/pairing_store.py), without the test
+"""The host's pairing keys (stimulator/clients/pairing_store.py), without the test
 run's provisioned FES_PAIRING_KEY: the file a device's key lives in."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from hal.auth import VIRTUAL_DEVICE_KEY
-from stimulator import pairing_store
+from stimulator.clients import pairing_store
 
 
 @pytest.fixture

@@ -12,9 +12,9 @@ from control.pipeline import CallDropped, CommandPipeline
 from hal.config_loader import load_model
 from hal.profile import HardwareProfile
 from hal.protocol import EStopSource
-from stimulator.client import StimulatorClient
-from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
-from stimulator.patient import PatientProfile, channel_plans
+from stimulator.clients.client import StimulatorClient
+from stimulator.prescription.patient import PatientProfile, channel_plans
+from stimulator.runtime.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
 from tests.waiting import eventually
 from tests.walker_fixtures import FAST
 

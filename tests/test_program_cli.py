@@ -20,7 +20,7 @@ WALK = str(CONFIGS_DIR / "programs" / "standard-walk.yaml")
 
 def fes(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "stimulator.cli", "program", *args],
+        [sys.executable, "-m", "stimulator.commands.cli", "program", *args],
         capture_output=True,
         text=True,
         timeout=60,

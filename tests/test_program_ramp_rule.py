@@ -25,8 +25,8 @@ from hal.config_loader import ConfigError, validate_model
 from hal.configs import CONFIGS_DIR
 from hal.program_image import ProgramImage, problems
 from hal.protocol import NackCode, NackField
-from stimulator import program_cli
-from stimulator.programs import compile_image
+from stimulator.commands import program_cli
+from stimulator.prescription.programs import compile_image
 from tests.local_fixtures import HARDWARE, PLANS, config_for, image_of, program, stored_driver
 
 PATIENT = str(CONFIGS_DIR / "patients" / "demo-patient.yaml")

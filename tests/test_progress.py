@@ -18,8 +18,8 @@ import yaml
 
 from hal.config_loader import ConfigError, load_model, validate_model
 from hal.configs import CONFIGS_DIR
-from stimulator.patient import PatientProfile
-from stimulator.progress import (
+from stimulator.prescription.patient import PatientProfile
+from stimulator.record.progress import (
     ProgressTest,
     TrainingProgress,
     anchored,
@@ -46,7 +46,7 @@ def fes(*args: str, data: Path | None = None) -> subprocess.CompletedProcess[str
     """``fes progress``; ``data``: its data folder (default: the session's)."""
     env = dict(os.environ) if data is None else {**os.environ, "FES_DATA_DIR": str(data)}
     return subprocess.run(
-        [sys.executable, "-m", "stimulator.cli", "progress", *args],
+        [sys.executable, "-m", "stimulator.commands.cli", "progress", *args],
         capture_output=True,
         text=True,
         timeout=300,

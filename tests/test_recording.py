@@ -16,8 +16,8 @@ import pytest
 
 from hal.emg_source import EdfReplay
 from hal.protocol import COMMANDS, Phase
-from stimulator.cli import main as fes
-from stimulator.recorder import Recorder
+from stimulator.commands.cli import main as fes
+from stimulator.record.recorder import Recorder
 from tests.console_fixture import children_of, console
 from tests.session_records import force_panel_drawn, post, records, stand, wait_records
 
@@ -26,7 +26,7 @@ CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
 def loop_pid(tmp: Path) -> int:
     out = subprocess.run(
-        ["pgrep", "-f", f"stimulator.loop_main.*{tmp}"], capture_output=True, text=True
+        ["pgrep", "-f", f"stimulator.runtime.loop_main.*{tmp}"], capture_output=True, text=True
     ).stdout.split()
     assert len(out) == 1, out
     return int(out[0])

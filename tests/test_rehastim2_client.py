@@ -24,12 +24,12 @@ from hal.streams import FdStream
 from hal.walker import RawInput, ScriptedSource
 from sim.pty_link import open_pty
 from sim.rehastim2_runner import RehaStim2Runner
-from stimulator.dosimetry import dose
-from stimulator.limits import LimitError
-from stimulator.open_stimulator import open_stimulator
-from stimulator.patient import PatientProfile, channel_plans
-from stimulator.rehastim2_client import NoFallbackError, RehaStim2Client
-from stimulator.stimulator_base import Stimulator
+from stimulator.clients.open_stimulator import open_stimulator
+from stimulator.clients.rehastim2_client import NoFallbackError, RehaStim2Client
+from stimulator.clients.stimulator_base import Stimulator
+from stimulator.prescription.dosimetry import dose
+from stimulator.prescription.limits import LimitError
+from stimulator.prescription.patient import PatientProfile, channel_plans
 from tests.safety_configs import unused_config
 from tests.walker_fixtures import FAST
 
@@ -258,7 +258,15 @@ def test_the_host_loop_refuses_a_standing_programme_without_the_flag(device: Dev
 
 def test_over_tcp_from_another_process() -> None:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "stimulator.cli", "device", "--rehastim2", "--tcp", "127.0.0.1:0"],
+        [
+            sys.executable,
+            "-m",
+            "stimulator.commands.cli",
+            "device",
+            "--rehastim2",
+            "--tcp",
+            "127.0.0.1:0",
+        ],
         stdout=subprocess.PIPE,
         text=True,
     )

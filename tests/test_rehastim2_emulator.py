@@ -275,7 +275,7 @@ def test_emergency_switch_stops_and_reports(host: Host) -> None:
 def test_the_emulator_serves_a_new_client_after_the_last_one_closed() -> None:
     """Issue 29, item 9: a pty keeps the last client's speed but not its
     parity, and the next open at 460 800 8E1 failed with termios error 22."""
-    from stimulator.rehastim2_client import open_port
+    from stimulator.clients.rehastim2_client import open_port
 
     pty = open_pty()
     runner = RehaStim2Runner(FdStream(pty.master_fd), pty_slave_fd=pty.slave_fd).start()

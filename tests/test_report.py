@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from stimulator.cli import main as fes
-from stimulator.recorder import Recorder
-from stimulator.report import render_html, summary, title
-from stimulator.session_data import load_session
+from stimulator.commands.cli import main as fes
+from stimulator.record.recorder import Recorder
+from stimulator.record.report import render_html, summary, title
+from stimulator.record.session_data import load_session
 from tests.session_records import force_panel_drawn
 
 ROLES = {1: "quad_l", 2: "quad_r", 3: "peroneal_l", 4: "peroneal_r"}
@@ -151,7 +151,7 @@ def _stance_session(db: Path, lost_at_s: float | None) -> None:
 def test_the_report_compares_each_forecast_with_what_happened(tmp_path: Path) -> None:
     """Issue 26: the standing controller's forecasts of standing time left,
     every 10 s, against the time until it said the target was out of reach."""
-    from stimulator.report import forecasts
+    from stimulator.record.report import forecasts
 
     db = tmp_path / "lost.sqlite"
     _stance_session(db, lost_at_s=45.0)
@@ -177,7 +177,7 @@ def test_the_figure_names_muscles_colours_each_and_keeps_legends_off_the_traces(
     nothing to draw says why."""
     import matplotlib.pyplot as plt
 
-    from stimulator.report import figure
+    from stimulator.record.report import figure
 
     db = tmp_path / "s.sqlite"
     _session(db, force_in_telemetry=True)

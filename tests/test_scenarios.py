@@ -105,7 +105,10 @@ def test_bad_scenarios(
 
 def fes(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "stimulator.cli", *args], capture_output=True, text=True, timeout=120
+        [sys.executable, "-m", "stimulator.commands.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
 
 

@@ -110,7 +110,7 @@ def test_sigterm_to_the_console_ends_it_the_same_way(tmp_path: Path) -> None:
 
 def _demo(tmp: Path, script: Path) -> subprocess.Popen[str]:
     return subprocess.Popen(
-        [sys.executable, "-m", "stimulator.cli", "demo", "--script", str(script),
+        [sys.executable, "-m", "stimulator.commands.cli", "demo", "--script", str(script),
          "--out", str(tmp / "out")],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -229,7 +229,7 @@ def test_a_signal_while_the_command_is_still_loading_is_one_line(
 
 
 def test_the_entry_points_exit_codes_are_the_commands() -> None:
-    from stimulator import entry
+    from stimulator.commands import entry
 
     assert (entry.INTERRUPTED, entry.TERMINATED) == (
         exit_codes.INTERRUPTED,
@@ -250,7 +250,7 @@ BAD_CONSOLE_ADDRESSES = [
 def test_the_console_checks_the_address_first(tmp_path: Path, args: list[str], says: str) -> None:
     db = tmp_path / "s.sqlite"
     result = subprocess.run(
-        [sys.executable, "-m", "stimulator.cli", "console", "--no-browser", "--db", str(db),
+        [sys.executable, "-m", "stimulator.commands.cli", "console", "--no-browser", "--db", str(db),
          *args],
         capture_output=True,
         text=True,
@@ -272,7 +272,7 @@ def test_the_console_checks_the_address_first(tmp_path: Path, args: list[str], s
 )
 def test_limits_demo_and_the_loop_check_the_address_first(address: str) -> None:
     result = subprocess.run(
-        [sys.executable, "-m", "stimulator.cli", "limits-demo", "--link", address],
+        [sys.executable, "-m", "stimulator.commands.cli", "limits-demo", "--link", address],
         capture_output=True,
         text=True,
         timeout=60,
@@ -280,7 +280,7 @@ def test_limits_demo_and_the_loop_check_the_address_first(address: str) -> None:
     assert result.returncode == exit_codes.LINK
     assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
     loop = subprocess.run(
-        [sys.executable, "-m", "stimulator.loop_main", "--link", address],
+        [sys.executable, "-m", "stimulator.runtime.loop_main", "--link", address],
         capture_output=True,
         text=True,
         timeout=60,
@@ -304,7 +304,7 @@ def _until(proc: subprocess.Popen[str], text: str) -> list[str]:
 @pytest.mark.slow
 def test_ctrl_c_in_the_limits_demo_while_standing(tmp_path: Path) -> None:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "stimulator.cli", "limits-demo", "--stance-s", "60"],
+        [sys.executable, "-m", "stimulator.commands.cli", "limits-demo", "--stance-s", "60"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -327,7 +327,15 @@ def test_ctrl_c_in_the_bench_while_standing(tmp_path: Path) -> None:
     )
     report = tmp_path / "bench.json"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "stimulator.cli", "bench", str(script), "--report", str(report)],
+        [
+            sys.executable,
+            "-m",
+            "stimulator.commands.cli",
+            "bench",
+            str(script),
+            "--report",
+            str(report),
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

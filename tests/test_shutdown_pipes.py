@@ -37,8 +37,8 @@ import pytest
 from control.walker_fsm import WalkerState
 from hal.protocol import Control
 from stimulator import exit_codes
+from stimulator.runtime.session_end import EndRequest
 from stimulator.safe_output import safe_print
-from stimulator.session_end import EndRequest
 from tests.console_fixture import Console, _reap_loops, children_of, fast_patient_dir, fast_program
 from tests.session_records import (
     assert_sat_down_by_the_run_button,
@@ -129,7 +129,7 @@ def _ended(p: Piped) -> int:
 def _console_argv(tmp: Path) -> list[str]:
     patients = fast_patient_dir(tmp)
     return [
-        sys.executable, "-m", "stimulator.cli", "console", "--no-browser",
+        sys.executable, "-m", "stimulator.commands.cli", "console", "--no-browser",
         "--db", str(tmp / "sessions.sqlite"), "--patient", str(patients / "demo-patient.yaml"),
         "--program", str(fast_program(tmp)),
     ]  # fmt: skip
@@ -219,7 +219,7 @@ def test_ctrl_c_in_a_piped_demo_while_standing_sits_the_patient_down(
 ) -> None:
     out = tmp_path / "out"
     script = write_walker_script(tmp_path, RUN_AT_ONCE, 60.0)
-    argv = [sys.executable, "-m", "stimulator.cli", "demo", "--script", str(script),
+    argv = [sys.executable, "-m", "stimulator.commands.cli", "demo", "--script", str(script),
             "--out", str(out)]  # fmt: skip
     with piped(argv, tmp_path, piping) as p:
         p.wait_for("-> STANCE")
@@ -325,7 +325,7 @@ def test_a_sit_down_step_failing_on_every_tick_logs_a_bounded_number_of_tracebac
 
     loop.fsm.on_event = broken
     end.request("SIGTERM", signal.SIGTERM)
-    with caplog.at_level(logging.ERROR, logger="stimulator.session_end"):
+    with caplog.at_level(logging.ERROR, logger="stimulator.runtime.session_end"):
         for _ in range(200):
             assert end.step(loop) is False
     assert end.failures == 200

@@ -14,8 +14,8 @@ from control.stance_control import StanceControl, StanceSettings
 from control.walker_fsm import WalkerState, WalkerStateMachine
 from hal.configs import CONFIGS_DIR
 from hal.protocol import Phase
-from stimulator.patient import PatientProfile, load_patient
-from stimulator.stance_setup import on_both_quads, stance_control_for
+from stimulator.prescription.patient import PatientProfile, load_patient
+from stimulator.runtime.stance_setup import on_both_quads, stance_control_for
 
 PATIENT = CONFIGS_DIR / "patients" / "demo-patient.yaml"
 PERIOD_S = 0.02

@@ -1,6 +1,6 @@
 """The standing controller in the product, end to end (issue 26): the
 virtual stimulator with its muscles in one process, the host loop in another
-(python -m stimulator.loop_main) over a pty, the device's gated M-waves of
+(python -m stimulator.runtime.loop_main) over a pty, the device's gated M-waves of
 both quadriceps as the controller's sensor. The device's own log is the
 witness of what was delivered."""
 

@@ -242,10 +242,10 @@ def test_controller_modules_import_no_world(module: str) -> None:
 
 
 def test_the_harness_hands_the_controller_frames_built_from_readings() -> None:
-    """In stimulator/evaluation.py every ``.step(`` call on a controller
+    """In stimulator/evaluate/evaluation.py every ``.step(`` call on a controller
     passes a name bound only to ``frame_of(<sensor readings>)`` results (or
     empty frames): the truth objects never reach a controller."""
-    tree = ast.parse((ROOT / "stimulator" / "evaluation.py").read_text())
+    tree = ast.parse((ROOT / "stimulator" / "evaluate" / "evaluation.py").read_text())
     run_stand = next(
         n for n in ast.walk(tree) if isinstance(n, ast.FunctionDef) and n.name == "run_stand"
     )
@@ -286,8 +286,8 @@ class Block:
             raise ImportError("the controller must not need sim/: " + name)
 sys.meta_path.insert(0, Block())
 from control.standing import SensorFrame
-from stimulator.evaluation import controllers_for, Calibration
-from stimulator.evaluation_config import EvaluationScenario
+from stimulator.evaluate.evaluation import controllers_for, Calibration
+from stimulator.evaluate.evaluation_config import EvaluationScenario
 from control.muscle_model import MuscleModel, RecruitmentCurve, FatigueModel
 data = json.load(open(sys.argv[1]))
 sc = EvaluationScenario.model_validate(data["scenario"])
@@ -309,8 +309,8 @@ def test_the_controller_replays_from_frames_alone_without_sim(tmp_path: Path) ->
     import, into controllers built from the calibration: every current is
     the same, bit for bit. Whatever the controller used, it was in the
     frames (readings) and the clinic's numbers, nothing else."""
-    from stimulator import evaluation as E
-    from stimulator.evaluation_config import EvaluationScenario
+    from stimulator.evaluate import evaluation as E
+    from stimulator.evaluate.evaluation_config import EvaluationScenario
 
     sc = EvaluationScenario.model_validate(
         {

@@ -22,8 +22,8 @@ from sqlalchemy import func, select, text
 from sqlalchemy.exc import DBAPIError
 
 from stimulator import exit_codes
-from stimulator.cli import main as fes
-from stimulator.recorder import Recorder
+from stimulator.commands.cli import main as fes
+from stimulator.record.recorder import Recorder
 from stimulator.store import migrate
 from stimulator.store.engine import open_engine
 from stimulator.store.errors import StoreError, StoreUrlError
@@ -35,7 +35,7 @@ from tests.postgres_server import PgServer, store_url
 
 __all__ = ["store_url"]  # the fixture, on both engines
 
-# Schema 1, as stimulator/recorder.py wrote it before the store.
+# Schema 1, as stimulator/record/recorder.py wrote it before the store.
 SCHEMA_1 = """
 CREATE TABLE sessions (id INTEGER PRIMARY KEY, started_wall TEXT NOT NULL,
     started_host_ns INTEGER NOT NULL, patient TEXT NOT NULL, link TEXT NOT NULL,

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from hal.configs import CONFIGS_DIR
-from stimulator.progress import load_progress
+from stimulator.record.progress import load_progress
 from stimulator.store import documents
 from stimulator.store.documents import EditConflict
 from stimulator.store.engine import open_engine
@@ -32,7 +32,7 @@ def fes_progress(data: Path, *args: str) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "FES_DATA_DIR": str(data)}
     env.pop("FES_STORE", None)
     return subprocess.run(
-        [sys.executable, "-m", "stimulator.cli", "progress", *args],
+        [sys.executable, "-m", "stimulator.commands.cli", "progress", *args],
         capture_output=True,
         text=True,
         timeout=300,
@@ -72,7 +72,7 @@ def test_a_save_based_on_an_older_version_is_refused_naming_the_other_edit(
 def test_two_laptops_appending_tests_at_once_end_in_one_refusal(
     tmp_path: Path, store_url: str
 ) -> None:
-    from stimulator.progress import ProgressTest
+    from stimulator.record.progress import ProgressTest
 
     profile = tmp_path / "P.yaml"
     profile.write_text(PROFILE.read_text())

@@ -1,5 +1,5 @@
 """End to end through a real pty: the virtual stimulator in one process, the
-host loop in another (python -m stimulator.loop_main), driven over its IPC.
+host loop in another (python -m stimulator.runtime.loop_main), driven over its IPC.
 The device's own log (JSON lines, flushed per entry) is the witness."""
 
 from __future__ import annotations

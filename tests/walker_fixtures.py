@@ -52,9 +52,9 @@ FAST = PROGRAM.model_copy(
 def programmed_loop() -> Iterator[HostLoop]:
     """The demo patient's host loop on the in-process virtual device, the
     device programmed, driven tick by tick by the test (not its thread)."""
-    from stimulator.client import StimulatorClient
-    from stimulator.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
-    from stimulator.patient import PatientProfile, channel_plans
+    from stimulator.clients.client import StimulatorClient
+    from stimulator.prescription.patient import PatientProfile, channel_plans
+    from stimulator.runtime.demo import DEFAULT_HARDWARE, DEFAULT_PATIENT
 
     hardware = load_model(HardwareProfile, DEFAULT_HARDWARE)
     patient = load_model(PatientProfile, DEFAULT_PATIENT)

@@ -1,5 +1,5 @@
 """A walker session end to end: the virtual stimulator in one process, the host
-loop in another (python -m stimulator.loop_main), driven over its IPC; the
+loop in another (python -m stimulator.runtime.loop_main), driven over its IPC; the
 device's own log (JSON lines, flushed per entry) is the witness. Shared by the
 end-to-end test modules."""
 
@@ -73,7 +73,7 @@ class Session:
             [
                 sys.executable,
                 "-m",
-                "stimulator.loop_main",
+                "stimulator.runtime.loop_main",
                 "--link",
                 address,
                 "--hardware",

@@ -38,7 +38,7 @@ VIEWPORT = {"width": 1700, "height": 1150}
 def _console(tmp: Path, *extra: str) -> Iterator[str]:
     """``fes console`` in a process group of its own; yields its URL."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "stimulator.cli", "console", "--no-browser",
+        [sys.executable, "-m", "stimulator.commands.cli", "console", "--no-browser",
          "--db", str(tmp / "sessions.sqlite"), *extra],
         stdout=subprocess.PIPE, text=True, cwd=tmp, start_new_session=True,
     )  # fmt: skip
@@ -92,7 +92,7 @@ def virtual_states(browser: object, out: Path, tmp: Path) -> None:
         assert isinstance(page, Page)
         _arm_and_stand(page)
         page.wait_for_timeout(4_000)  # some trace to end
-        device = _pid_of(f"stimulator.cli device.*{tmp}")
+        device = _pid_of(f"stimulator.commands.cli device.*{tmp}")
         os.kill(device, signal.SIGSTOP)
         try:
             expect(page.locator("#device")).to_have_attribute("data-live", "no", timeout=10_000)
@@ -117,7 +117,7 @@ def rehastim2_state(browser: object, out: Path, tmp: Path) -> None:
     from playwright.sync_api import Page, expect
 
     emulator = subprocess.Popen(
-        [sys.executable, "-m", "stimulator.cli", "device", "--rehastim2", "pty"],
+        [sys.executable, "-m", "stimulator.commands.cli", "device", "--rehastim2", "pty"],
         stdout=subprocess.PIPE, text=True, cwd=tmp, start_new_session=True,
     )  # fmt: skip
     try:

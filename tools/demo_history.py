@@ -24,7 +24,7 @@ changes, all chosen and said here:
   leg.
 
 Sessions on Mondays, Wednesdays and Fridays of weeks 0-11 and the Monday of
-week 12 (37), one progress test per quadriceps (stimulator/progress.py: 3
+week 12 (37), one progress test per quadriceps (stimulator/record/progress.py: 3
 minutes at the ceiling, 30 Hz). The PCSA each test is scored with is the
 latest MRI's (Table 2.1's values at weeks 0, 4 and 8), the moment arm the
 profile's."""
@@ -48,8 +48,8 @@ from sim.plant.emg import EmgParams, load_emg  # noqa: E402
 from sim.plant.giat import GiatMizrahiPlant  # noqa: E402
 from sim.plant.params import GiatMizrahiParams, load_giat  # noqa: E402
 from sim.population import TRAINING_STATES  # noqa: E402
-from stimulator.patient import ChannelSetup, load_patient  # noqa: E402
-from stimulator.progress import (  # noqa: E402
+from stimulator.prescription.patient import ChannelSetup, load_patient  # noqa: E402
+from stimulator.record.progress import (  # noqa: E402
     ProgressTest,
     TrainingProgress,
     progress_path,
@@ -160,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     made = history()
     path = progress_path(PROFILE)
     if args.check:
-        from stimulator.progress import load_seed
+        from stimulator.record.progress import load_seed
 
         committed = load_seed(PROFILE)
         same = committed is not None and committed.model_dump() == made.model_dump()

@@ -2,7 +2,7 @@
 # --duration-s 120, on channels 1 and 2 (--seed 1, 2) of the giat bench muscle, the
 # muscle the virtual stimulator puts on its channels with ?plant=1. Written by fes
 # calibrate or the console's
-# calibration (stimulator/calibrate.py) and loaded with the profile. The
+# calibration (stimulator/evaluate/calibrate.py) and loaded with the profile. The
 # profile itself is never rewritten. Each fit: its values, 95 % CIs, R², the
 # bench it ran on and the date.
 schema_version: 1

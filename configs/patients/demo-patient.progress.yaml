@@ -1,5 +1,5 @@
 # Training progress of the patient of demo-patient.yaml: one progress test per
-# quadriceps per session (stimulator/progress.py has the protocol and what
+# quadriceps per session (stimulator/record/progress.py has the protocol and what
 # each figure means). Written by fes progress --record-test and the console;
 # the profile itself is never rewritten.
 schema_version: 1

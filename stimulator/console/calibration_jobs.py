@@ -16,7 +16,8 @@ from typing import Any
 from control.calibration import CalibrationError
 from hal.bench import BenchMuscle, open_bench_muscle
 from hal.config_loader import ConfigError
-from stimulator.calibrate import (
+from stimulator.console.loop_process import Message
+from stimulator.evaluate.calibrate import (
     fatigue_record,
     ptp_record,
     recruitment_record,
@@ -24,9 +25,14 @@ from stimulator.calibrate import (
     run_ramp,
     store,
 )
-from stimulator.console.loop_process import Message
-from stimulator.patient import ChannelCalibration, ChannelSetup, load_patient
-from stimulator.progress import append_tests, load_progress, next_session, progress_record, run_test
+from stimulator.prescription.patient import ChannelCalibration, ChannelSetup, load_patient
+from stimulator.record.progress import (
+    append_tests,
+    load_progress,
+    next_session,
+    progress_record,
+    run_test,
+)
 
 PROGRESS_EVERY_S = 0.1  # the page needs no more; the live stream gets less
 

@@ -48,8 +48,9 @@ from hal import ipc_messages as wire
 from hal import stop_input
 from hal.deadline import wait_until
 from hal.guard_log import GuardLog
-from stimulator import lifetime, pairing_store
+from stimulator.clients import pairing_store
 from stimulator.errors import StimulatorError
+from stimulator.runtime import lifetime
 
 log = logging.getLogger(__name__)
 LOOP_GRACE_S = 30.0  # longest a host loop may take to sit a patient down and leave
@@ -163,7 +164,7 @@ def _keep(args: argparse.Namespace, stop: threading.Event, stop_path: Path) -> i
     device = subprocess.Popen(
         lifetime.child_argv(
             [
-                sys.executable, "-m", "stimulator.cli", "device", "--serial", "pty", "--plant",
+                sys.executable, "-m", "stimulator.commands.cli", "device", "--serial", "pty", "--plant",
                 "--profile", args.profile, "--log", args.log, "--stop-input", str(stop_path),
                 "--plant-forces-out",
             ]

@@ -7,7 +7,7 @@ closed or crashed.
 It runs in a session of its own (a Ctrl-C typed at the console is the
 console's to handle: the console forwards it, and the loop sits a standing
 patient down before it leaves) and with a parent-death SIGTERM
-(stimulator.lifetime), so it never outlives the console."""
+(stimulator.runtime.lifetime), so it never outlives the console."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ from typing import IO, Any
 
 from control.ipc_commands import Command, Stop, encode_command
 from hal import ipc_messages as wire
-from stimulator import lifetime
+from stimulator.runtime import lifetime
 
 log = logging.getLogger(__name__)
 # A message as the console keeps it: the loop's JSON object (hal.ipc_messages
@@ -71,7 +71,7 @@ class LoopProcess:
         argv = [
             sys.executable,
             "-m",
-            "stimulator.loop_main",
+            "stimulator.runtime.loop_main",
             "--link",
             link,
             "--hardware",

@@ -45,8 +45,8 @@ from stimulator import exit_codes
 from stimulator.console.server import create_app
 from stimulator.console.state import ConsoleConfig, ConsoleState, LinkUnavailable
 from stimulator.data_dir import sessions_db
+from stimulator.runtime.session_end import EXIT_CODES, SIGNAL_WORDS
 from stimulator.safe_output import safe_print
-from stimulator.session_end import EXIT_CODES, SIGNAL_WORDS
 from stimulator.store.cli_options import add_store_option, store_failure
 from stimulator.store.errors import StoreUrlError
 from stimulator.store.url import passfile

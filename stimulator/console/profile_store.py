@@ -18,8 +18,8 @@ from hal.config_loader import ConfigError, load_model, validate_model
 from hal.profile import HardwareProfile
 from hal.protocol import NackField
 from hal.safety_config import problems
-from stimulator.patient import PatientProfile, channel_plans, load_patient
-from stimulator.progress import (
+from stimulator.prescription.patient import PatientProfile, channel_plans, load_patient
+from stimulator.record.progress import (
     COLUMNS,
     load_progress,
     progress_path,

@@ -36,7 +36,7 @@ from hal.events import EventKind
 from hal.os_priority import fifo
 from hal.protocol import Control, Handle
 from stimulator.console.state import ConsoleState, Subscriber
-from stimulator.recorder import json_safe
+from stimulator.record.recorder import json_safe
 
 STATIC = Path(__file__).resolve().parent / "static"
 Scope = MutableMapping[str, Any]

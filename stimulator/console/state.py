@@ -42,8 +42,8 @@ from stimulator.console.profile_store import ProfileStore, progress_csv, progres
 from stimulator.console.view_cache import ViewCache
 from stimulator.data_dir import device_logs_dir
 from stimulator.errors import StimulatorError
-from stimulator.patient import load_patient
-from stimulator.recorder import Recorder
+from stimulator.prescription.patient import load_patient
+from stimulator.record.recorder import Recorder
 from stimulator.safe_output import safe_print
 from stimulator.store.shipper import Shipper, shipper_for
 from stimulator.store.url import StoreUrl

@@ -11,15 +11,15 @@ from pathlib import Path
 from sqlalchemy.engine import Engine
 
 from hal.config_loader import ConfigError, validate_model
-from stimulator.patient import load_patient
-from stimulator.progress import ProgressTest, TrainingProgress
+from stimulator.prescription.patient import load_patient
+from stimulator.record.progress import ProgressTest, TrainingProgress
 from stimulator.store import documents
 
 KIND = "progress_tests"
 
 
 class StoredProgress:
-    """``records_of`` for stimulator.progress.load_progress, and the
+    """``records_of`` for stimulator.record.progress.load_progress, and the
     version the last load saw (an append is based on it)."""
 
     def __init__(self, engine: Engine, shown: str, laptop_id: str) -> None:

@@ -9,7 +9,7 @@ from typing import Any
 from sqlalchemy import case, func, select
 from sqlalchemy.engine import Engine
 
-from stimulator.session_data import SessionData, SessionNotFound
+from stimulator.record.session_data import SessionData, SessionNotFound
 from stimulator.store.schema import records, sessions
 
 

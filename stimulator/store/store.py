@@ -9,7 +9,7 @@ from typing import Any
 
 from sqlalchemy.engine import Engine
 
-from stimulator.session_data import SessionData, SessionNotFound
+from stimulator.record.session_data import SessionData, SessionNotFound
 from stimulator.store import reading
 from stimulator.store.engine import open_engine
 from stimulator.store.errors import StoreError

@@ -1,4 +1,4 @@
-"""The session record as schema 1 had it (stimulator/recorder.py before the
+"""The session record as schema 1 had it (stimulator/record/recorder.py before the
 store): sessions, records, and the triggers that make both append-only. A
 file made by that version is stamped with this revision and upgraded."""
 
