@@ -28,7 +28,8 @@ def main() -> int:
             with tempfile.TemporaryDirectory() as tmp:
                 t0 = time.monotonic()
                 run = subprocess.run(
-                    [sys.executable, "-m", "stimulator.commands.cli", "demo", "--out", str(Path(tmp) / "d")],
+                    [sys.executable, "-m", "stimulator.commands.cli", "demo",
+                     "--out", str(Path(tmp) / "d")],
                     capture_output=True, text=True, timeout=300,
                 )  # fmt: skip
                 took.append(time.monotonic() - t0)

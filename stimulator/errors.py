@@ -21,7 +21,8 @@ that catch those)::
     +-- LinkUnavailable (RuntimeError)        the console cannot reach the stimulator
     |                                         (or the loop's set-up was refused)
     +-- ProfileMismatch (AddressError)        the hardware profile is for another kind of
-    |                                         stimulator than the address (stimulator.clients.backends)
+    |                                         stimulator than the address
+    |                                         (stimulator.clients.backends)
     +-- HoldingTestError (CalibrationError)   the holding test could not measure
                                               (stimulator.evaluate.holding_test)
 

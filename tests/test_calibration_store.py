@@ -102,8 +102,8 @@ def test_a_calibration_record_round_trips(patient: Path) -> None:
 
 def test_an_unknown_bench_is_one_clean_line(patient: Path) -> None:
     result = subprocess.run(
-        [sys.executable, "-m", "stimulator.commands.cli", "calibrate", "ramp", "--patient", str(patient),
-         "--channel", "1", "--bench", "foo"],
+        [sys.executable, "-m", "stimulator.commands.cli", "calibrate", "ramp",
+         "--patient", str(patient), "--channel", "1", "--bench", "foo"],
         capture_output=True,
         text=True,
         timeout=60,

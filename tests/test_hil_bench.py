@@ -159,7 +159,8 @@ def test_lsl_pulse_stream_from_a_capture(tmp_path: Path, script: Path) -> None:
         # Started as a shell starts a background job (SIGINT ignored): its
         # Ctrl-C must still end it with its count.
         publisher = subprocess.Popen(
-            [sys.executable, "-m", "stimulator.benches.capture_publisher", str(capture), "--name", name],
+            [sys.executable, "-m", "stimulator.benches.capture_publisher", str(capture),
+             "--name", name],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
         )  # fmt: skip

@@ -250,8 +250,8 @@ BAD_CONSOLE_ADDRESSES = [
 def test_the_console_checks_the_address_first(tmp_path: Path, args: list[str], says: str) -> None:
     db = tmp_path / "s.sqlite"
     result = subprocess.run(
-        [sys.executable, "-m", "stimulator.commands.cli", "console", "--no-browser", "--db", str(db),
-         *args],
+        [sys.executable, "-m", "stimulator.commands.cli", "console", "--no-browser",
+         "--db", str(db), *args],
         capture_output=True,
         text=True,
         timeout=60,

@@ -164,9 +164,9 @@ def _keep(args: argparse.Namespace, stop: threading.Event, stop_path: Path) -> i
     device = subprocess.Popen(
         lifetime.child_argv(
             [
-                sys.executable, "-m", "stimulator.commands.cli", "device", "--serial", "pty", "--plant",
-                "--profile", args.profile, "--log", args.log, "--stop-input", str(stop_path),
-                "--plant-forces-out",
+                sys.executable, "-m", "stimulator.commands.cli", "device", "--serial", "pty",
+                "--plant", "--profile", args.profile, "--log", args.log,
+                "--stop-input", str(stop_path), "--plant-forces-out",
             ]
         ),
         stdout=subprocess.PIPE,
