@@ -38,6 +38,83 @@ def test_no_upward_imports(package: str) -> None:
     assert not bad
 
 
+# Inside the application layer the subpackages point down too: commands on
+# top; the console and the benches run sessions (runtime); a session writes
+# its record; calibration and the evaluation stand on the patient's
+# prescription alone; the clients on the prescription; the prescription on
+# nothing of the layer. The modules at stimulator/'s top (errors, exit_codes,
+# safe_output, data_dir, defaults) import no subpackage.
+APPLICATION = ("commands", "console", "benches", "runtime", "record", "evaluate", "clients",
+               "prescription")  # fmt: skip
+SUBPACKAGE_FORBIDDEN = {
+    "commands": set(),
+    "console": {"commands", "benches"},
+    "benches": {"commands", "console", "record", "evaluate"},
+    "runtime": {"commands", "console", "benches", "evaluate"},
+    "record": {"commands", "console", "benches", "runtime"},
+    "evaluate": {"commands", "console", "benches", "runtime", "record", "clients"},
+    "clients": {"commands", "console", "benches", "runtime", "record", "evaluate"},
+    "prescription": set(APPLICATION) - {"prescription"},
+}
+
+
+def subpackages_imported(path: Path) -> set[str]:
+    """The stimulator subpackages a module imports, at its top or in a function."""
+    out = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        names: list[str] = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            # ``from stimulator import record`` imports the subpackage itself.
+            names = [node.module, *(f"{node.module}.{a.name}" for a in node.names)]
+        for name in names:
+            parts = name.split(".")
+            if parts[0] == "stimulator" and len(parts) > 1 and parts[1] in APPLICATION:
+                out.add(parts[1])
+    return out
+
+
+def test_the_application_subpackages_are_the_ones_the_rules_name() -> None:
+    on_disk = {p.parent.name for p in (ROOT / "stimulator").glob("*/__init__.py")}
+    assert on_disk == set(APPLICATION) == set(SUBPACKAGE_FORBIDDEN)
+
+
+@pytest.mark.parametrize("subpackage", sorted(SUBPACKAGE_FORBIDDEN))
+def test_no_upward_imports_inside_the_application_layer(subpackage: str) -> None:
+    bad = {
+        str(p.relative_to(ROOT)): sorted(subpackages_imported(p) & SUBPACKAGE_FORBIDDEN[subpackage])
+        for p in (ROOT / "stimulator" / subpackage).rglob("*.py")
+        if subpackages_imported(p) & SUBPACKAGE_FORBIDDEN[subpackage]
+    }
+    assert not bad
+
+
+def test_the_application_layers_shared_modules_import_no_subpackage() -> None:
+    """``python -m stimulator`` (``__main__``) starts the command: that one
+    import is the point of it."""
+    bad = {
+        p.name: sorted(subpackages_imported(p))
+        for p in (ROOT / "stimulator").glob("*.py")
+        if p.name != "__main__.py" and subpackages_imported(p)
+    }
+    assert not bad
+    assert subpackages_imported(ROOT / "stimulator" / "__main__.py") == {"commands"}
+
+
+def test_the_rules_see_every_form_of_import(tmp_path: Path) -> None:
+    """What a client importing the console or a command would look like: the
+    rules read it, in a function too."""
+    path = tmp_path / "probe.py"
+    path.write_text(
+        "from stimulator.console import state\n"
+        "from stimulator import record\n"
+        "def f() -> None:\n"
+        "    import stimulator.commands.cli\n"
+    )
+    assert subpackages_imported(path) == {"console", "record", "commands"}
+
+
 def module_imports(path: Path) -> set[str]:
     """Full dotted names of what a module imports."""
     out = set()
