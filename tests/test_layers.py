@@ -45,15 +45,20 @@ def test_no_upward_imports(package: str) -> None:
 # nothing of the layer. The modules at stimulator/'s top (errors, exit_codes,
 # safe_output, data_dir, defaults) import no subpackage.
 APPLICATION = ("commands", "console", "benches", "runtime", "record", "evaluate", "clients",
-               "prescription")  # fmt: skip
+               "prescription", "store")  # fmt: skip
 SUBPACKAGE_FORBIDDEN = {
     "commands": set(),
     "console": {"commands", "benches"},
     "benches": {"commands", "console", "record", "evaluate"},
     "runtime": {"commands", "console", "benches", "evaluate"},
     "record": {"commands", "console", "benches", "runtime"},
-    "evaluate": {"commands", "console", "benches", "runtime", "record", "clients"},
-    "clients": {"commands", "console", "benches", "runtime", "record", "evaluate"},
+    # fes evaluate stands each patient through the product's loop, its client
+    # and the simulated-time driver (evaluation_loop): runtime and clients.
+    "evaluate": {"commands", "console", "benches", "record", "store"},
+    "clients": {"commands", "console", "benches", "runtime", "record", "evaluate", "store"},
+    # The record's engines: they read and write what record defines (the
+    # session data, the progress tests), and nothing that runs a session.
+    "store": {"commands", "console", "benches", "runtime", "evaluate", "clients"},
     "prescription": set(APPLICATION) - {"prescription"},
 }
 
