@@ -266,7 +266,8 @@ Check = Callable[[object, str], Any]  # (value, where) -> the value for the mess
 
 
 class _Wrong(Exception):
-    """A value at ``where`` (a field, or a path inside one) that is wrong."""
+    """A value at ``where`` (a field, or a path inside one) that is wrong;
+    never leaves ``decode``, which names it in an ``IpcMessageError``."""
 
     def __init__(self, where: str, why: str) -> None:
         super().__init__(why)

@@ -27,7 +27,12 @@ ROOTS: dict[str, tuple[ModuleType, type[Exception], str]] = {
     "sim": (sim, SimError, "sim.errors"),
 }
 # Not errors of the layer: control flow inside one function's module.
-INTERNAL = {"stimulator.commands.cli._Terminated", "stimulator.commands.program_cli._Fail"}
+# Raised and caught inside one function's call tree, never seen by a caller.
+INTERNAL = {
+    "stimulator.commands.cli._Terminated",
+    "stimulator.commands.program_cli._Fail",
+    "hal.ipc_messages._Wrong",  # decode turns it into an IpcMessageError
+}
 
 
 def defined_exceptions(package: ModuleType) -> list[type[BaseException]]:
