@@ -403,21 +403,9 @@ def _sensor_specs(sensors: list[Mapping[str, Any]]) -> list[SensorSpec]:
     return out
 
 
-class GiatStandingBench:
-    """Virtual patients (sim.population) on the standing rig: patient i's
-    calibration-day muscle for the clinic's tests, its use-day muscles (both
-    legs, drifted by ``drift_pct``) for the stand. Registered as ``giat``
-    in ``fes.standing_benches``."""
-
-    def __init__(self, population_seed: int, drift_pct: float | Mapping[str, float] = 0.0) -> None:
-        self.population_seed = population_seed
-        self.drift_pct = drift_pct
-        self._lengths: dict[int, _LengthTable] = {}
-
-    def _patient(self, index: int) -> VirtualPatient:
-        from sim.population import patient
-
-        return patient(self.population_seed, index)
+class _OnTheStandingRig:
+    """What both standing benches share: the leg's geometry, and the virtual
+    stimulator with a rig as its patient."""
 
     def leg_geometry(self) -> dict[str, float]:
         return _geometry()
@@ -436,6 +424,23 @@ class GiatStandingBench:
         from sim.standing_device import standing_device
 
         return standing_device(rig, transport, hardware, clock_ns, channels, before_period)
+
+
+class GiatStandingBench(_OnTheStandingRig):
+    """Virtual patients (sim.population) on the standing rig: patient i's
+    calibration-day muscle for the clinic's tests, its use-day muscles (both
+    legs, drifted by ``drift_pct``) for the stand. Registered as ``giat``
+    in ``fes.standing_benches``."""
+
+    def __init__(self, population_seed: int, drift_pct: float | Mapping[str, float] = 0.0) -> None:
+        self.population_seed = population_seed
+        self.drift_pct = drift_pct
+        self._lengths: dict[int, _LengthTable] = {}
+
+    def _patient(self, index: int) -> VirtualPatient:
+        from sim.population import patient
+
+        return patient(self.population_seed, index)
 
     def describe(self, index: int) -> dict[str, Any]:
         p = self._patient(index)
@@ -473,7 +478,7 @@ class GiatStandingBench:
         )
 
 
-class DingStandingBench:
+class DingStandingBench(_OnTheStandingRig):
     """The Ding 2003 muscle on the standing rig: every "patient" is the
     published muscle (no population, no drift: refused); the index only
     seeds the noise. Registered as ``ding``."""
@@ -483,24 +488,6 @@ class DingStandingBench:
         if any(d != 0 for d in drifts):
             raise ValueError("drift_pct: the Ding plant has no virtual patients to drift (use 0)")
         self.population_seed = population_seed
-
-    def leg_geometry(self) -> dict[str, float]:
-        return _geometry()
-
-    def device(
-        self,
-        rig: StandingRig,
-        transport: MemoryTransport,
-        hardware: HardwareProfile,
-        clock_ns: Callable[[], int],
-        channels: tuple[int, int],
-        before_period: Callable[[float], None],
-    ) -> StandingDevice:
-        """The virtual stimulator with ``rig`` as its patient (issue 26:
-        ``fes evaluate`` stands it through the product's host loop)."""
-        from sim.standing_device import standing_device
-
-        return standing_device(rig, transport, hardware, clock_ns, channels, before_period)
 
     def describe(self, index: int) -> dict[str, Any]:
         return {"training": "ding2003", "drift": {}}
