@@ -25,7 +25,7 @@ callers that catch those)::
     +-- LslEmgError (RuntimeError)   an LSL EMG stream (hal.lsl_emg)
     +-- LslSensorError (RuntimeError)  an LSL sensor stream (hal.lsl_sensors)
     +-- AuthError (ValueError)     a pairing or session key of the wrong size (hal.auth)
-    +-- IpcMessageError (ValueError)  a line between processes that is not a message (hal.ipc_messages)
+    +-- IpcMessageError (ValueError)  a line between processes, not a message (hal.ipc_messages)
 
 ``Refused`` is not in one layer's tree: it marks a request refused by a limit
 in any layer (the device's NACK here, ``stimulator.prescription.limits.LimitError`` and
