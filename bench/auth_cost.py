@@ -26,9 +26,12 @@ import statistics
 import sys
 import time
 from collections import Counter
+from pathlib import Path
 
 # The same device process and percentile as the round trip without tags.
 from link_latency import device_process, percentile
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # tests' firmware driver
 
 from hal.auth import STREAM_COMMANDS, VIRTUAL_DEVICE_KEY, SessionKey
 from hal.emg_link import CAN_FRAME_BITS, STREAM_RATE_RANGE_HZ, link_frame_capacity_per_s
