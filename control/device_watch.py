@@ -7,16 +7,30 @@ machine and the supervisor within one status period).
 
 Reported versus commanded: the device slews towards a demand within its
 stored rates and reports its output every other status period (100 ms), so a
-channel counts as *off* its command only when it differs by more than
-``max(TOLERANCE_MA, TOLERANCE_FRACTION x command)`` for ``RESEND_S`` on end
-(longer than a full 0–400 mA slew at 1200 mA/s plus one report period): the
-loop then sends the command again; still off at ``FAULT_S``, it is a fault
-with its safe action (above the command: the device is stimulating more than
-asked, e-stop; below it while standing: the device is not following, hand over
-to the device's own fallback; seated: e-stop). docs/safety.md rows 51-55."""
+channel counts as *off* its command only when it lies outside every command
+of the last ``FOLLOW_S`` by more than ``max(TOLERANCE_MA, TOLERANCE_FRACTION x
+command)``, for ``RESEND_S`` on end (longer than a full 0–400 mA slew at
+1200 mA/s plus one report period): the loop then sends the command again;
+still off at ``FAULT_S``, it is a fault with its safe action (above the
+command: the device is stimulating more than asked, e-stop; below it while
+standing: the device is not following, hand over to the device's own
+fallback; seated: e-stop). docs/safety.md rows 51-55.
+
+Why a band of recent commands and not the latest one: a ramp (stand-up,
+sit-down) changes the command every tick, and the device follows it at its
+stored rate on a tick that counts at most a bounded step of time (a stalled
+device loses the rest, on purpose: a clock jump must not move an output). On
+a busy machine its output therefore trails a ramp by a few tenths of a
+second. Against the latest command that lag read as "more than commanded"
+for a whole second of a sit-down and e-stopped a patient on the way down
+(measured: `fes demo` beside five busy processes, 66 mA delivered against
+41.7 mA commanded, 25 mA behind a 73 mA/s ramp). A device that delivers
+more than anything asked of it in the last ``FOLLOW_S`` is still caught,
+``FOLLOW_S`` later than before (docs/safety.md row 54)."""
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from enum import Enum
@@ -28,6 +42,11 @@ STALE_REPORTS_S = 0.3  # three report periods: older reports compare nothing
 TOLERANCE_FRACTION = 0.1
 RESEND_S = 0.5
 FAULT_S = 1.0
+# How long a command still counts as one the device may be delivering: the
+# last second of a ramp (73 mA of the 3 s sit-down from 220 mA; the lag
+# measured beside five busy processes was 0.30-0.35 s and growing slowly).
+# A device that ignores a step down is caught FOLLOW_S + FAULT_S after it.
+FOLLOW_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -80,6 +99,7 @@ class DeviceWatch:
     _off_since: dict[int, float] = field(default_factory=dict)
     _resent: set[int] = field(default_factory=set)
     _faulted: set[int] = field(default_factory=set)
+    _recent: dict[int, CommandBand] = field(default_factory=dict)
 
     def start(self, view: DeviceView) -> None:
         self.reset_reason_at_start = view.reset_reason
@@ -89,6 +109,7 @@ class DeviceWatch:
         self._off_since.clear()
         self._resent.clear()
         self._faulted.clear()
+        self._recent.clear()
 
     def check(
         self,
@@ -150,6 +171,10 @@ class DeviceWatch:
         self, t_s: float, view: DeviceView, commanded_ma: Mapping[int, float]
     ) -> list[Observation]:
         out: list[Observation] = []
+        bands = {
+            ch: self._recent.setdefault(ch, CommandBand()).note(t_s, commanded)
+            for ch, commanded in commanded_ma.items()
+        }
         if view.reports_age_s > STALE_REPORTS_S:
             self._off_since.clear()  # no word from the device: nothing to compare
             return out
@@ -157,8 +182,8 @@ class DeviceWatch:
             reported = view.reported_ma.get(ch)
             if reported is None:
                 continue
-            tolerance = max(TOLERANCE_MA, TOLERANCE_FRACTION * commanded)
-            if abs(reported - commanded) <= tolerance:
+            low_ma, high_ma = bands[ch]
+            if low_ma - tolerance_ma(low_ma) <= reported <= high_ma + tolerance_ma(high_ma):
                 self._off_since.pop(ch, None)
                 self._resent.discard(ch)
                 self._faulted.discard(ch)
@@ -168,9 +193,31 @@ class DeviceWatch:
             what = f"channel {ch}: device delivers {reported:g} mA, commanded {commanded:g} mA"
             if off_s >= FAULT_S and ch not in self._faulted:
                 self._faulted.add(ch)
-                finding = Finding.OVER_DELIVERY if reported > commanded else Finding.UNDER_DELIVERY
+                finding = Finding.OVER_DELIVERY if reported > high_ma else Finding.UNDER_DELIVERY
                 out.append(Observation(finding, f"{what} for {off_s:.1f} s", ch))
             elif off_s >= RESEND_S and ch not in self._resent:
                 self._resent.add(ch)
                 out.append(Observation(Finding.RESEND, f"{what}: sent again", ch))
         return out
+
+
+def tolerance_ma(commanded_ma: float) -> float:
+    return max(TOLERANCE_MA, TOLERANCE_FRACTION * commanded_ma)
+
+
+@dataclass
+class CommandBand:
+    """The lowest and highest command of the last ``FOLLOW_S`` on one
+    channel, counting the one already in effect when that window began."""
+
+    _changes: deque[tuple[float, float]] = field(default_factory=deque)
+
+    def note(self, t_s: float, commanded_ma: float) -> tuple[float, float]:
+        changes = self._changes
+        if not changes or changes[-1][1] != commanded_ma:
+            changes.append((t_s, commanded_ma))
+        # Drop a change once a later one was already in effect FOLLOW_S ago.
+        while len(changes) > 1 and changes[1][0] <= t_s - FOLLOW_S:
+            changes.popleft()
+        values = [ma for _, ma in changes]
+        return min(values), max(values)
