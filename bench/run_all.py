@@ -62,6 +62,13 @@ def walker_latency(rows: list[Row]) -> list[Figure]:
     return out
 
 
+def wakeup_floor(rows: list[Row]) -> list[Figure]:
+    return [
+        (f"1 ms sleep, late p50/p99/max, {r[0]}, {r[1]}", f"{r[3]} ms", "the floor", r[4])
+        for r in rows
+    ]
+
+
 def gating_cost(rows: list[Row]) -> list[Figure]:
     base = rows[0]
     return [
@@ -197,6 +204,7 @@ def startup_cpu(rows: list[Row]) -> list[Figure]:
 BENCHMARKS: list[tuple[str, list[str], list[str], Callable[[list[Row]], list[Figure]]]] = [
     ("link_latency.py", [], ["--n", "100", "--trials", "2"], link_latency),
     ("plant_speed.py", [], ["--seconds", "30", "--reference-s", "10"], plant_speed),
+    ("wakeup_floor.py", [], ["--seconds", "3"], wakeup_floor),
     ("walker_latency.py", [], ["--events", "200"], walker_latency),
     ("gating_cost.py", [], ["--seconds", "5"], gating_cost),
     ("controller_cost.py", [], ["--seconds", "20"], controller_cost),

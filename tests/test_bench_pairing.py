@@ -26,3 +26,15 @@ def test_a_bench_that_starts_a_device_gives_it_its_key(script: Path) -> None:
     assert "provision_virtual_devices()" in text, (
         f"{script.name} starts a virtual device but never calls provision_virtual_devices()"
     )
+
+
+IMPORTS_TESTS = sorted(p for p in BENCH.glob("*.py") if "from tests." in p.read_text())
+
+
+@pytest.mark.parametrize("script", IMPORTS_TESTS, ids=lambda p: p.name)
+def test_a_bench_that_imports_the_tests_puts_the_repo_on_its_path(script: Path) -> None:
+    """``python bench/X.py`` puts bench/ on the path, not the repo: a script
+    that reaches tests/ (its drivers, fixtures) must add the repo root, or it
+    fails with ModuleNotFoundError where it imports them (auth_cost.py did,
+    after printing its first table)."""
+    assert "sys.path.insert(0, str(Path(__file__).resolve().parent.parent" in script.read_text()
