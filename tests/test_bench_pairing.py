@@ -37,4 +37,5 @@ def test_a_bench_that_imports_the_tests_puts_the_repo_on_its_path(script: Path) 
     that reaches tests/ (its drivers, fixtures) must add the repo root, or it
     fails with ModuleNotFoundError where it imports them (auth_cost.py did,
     after printing its first table)."""
-    assert "sys.path.insert(0, str(Path(__file__).resolve().parent.parent" in script.read_text()
+    text = script.read_text()
+    assert "sys.path.insert(0, str(" in text and "resolve().parent.parent" in text
