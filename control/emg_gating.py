@@ -22,6 +22,7 @@ it; tests/test_emg_gating.py measures both against the ground truth.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from collections.abc import Callable, Iterable
@@ -97,8 +98,7 @@ def features(
 
     keep_from_s = s.blank_ms / 1000 if s.residual == "fit" else s.exclude_ms / 1000
     if s.residual == "fit":
-        times = (i_blank + np.arange(seg.shape[0])) / fs_hz + t0_s - pulse_t_s
-        seg = seg - _fitted_tail(seg, times, fs_hz, s)
+        seg = seg - _fitted_tail(seg, fs_hz, s)
     first_kept = _first_at_or_after(t_rel, keep_from_s, seg.shape[0])
     seg = seg[first_kept:]
     if seg.shape[0] < 10:
@@ -137,21 +137,52 @@ def _first_at_or_after(t_rel: Callable[[int], float], t_s: float, n: int) -> int
     return i
 
 
-def _fitted_tail(
-    seg: NDArray[np.float64], t_rel: NDArray[np.float64], fs_hz: float, s: GatingSettings
-) -> NDArray[np.float64]:
+def _fitted_tail(seg: NDArray[np.float64], fs_hz: float, s: GatingSettings) -> NDArray[np.float64]:
     """R·exp(−(t − t_blank)/τ) fitted by log-linear least squares on the first
-    fit_span_ms after the blank, where the M-wave has not started."""
+    fit_span_ms after the blank, where the M-wave has not started.
+
+    Per pulse in the loop (6 channels at 50 Hz), so the samples' equal spacing
+    does the work: with every head sample positive (the usual residual) the
+    slope is one dot product with weights that depend only on the head's
+    length, and the tail is exp of a line over a cached index."""
     n = max(3, int(s.fit_span_ms / 1000 * fs_hz))
     head = seg[:n]
     pos = head > 1e-3
-    if pos.sum() < 3:
+    kept = int(np.count_nonzero(pos))
+    if kept < 3:
         return np.zeros_like(seg)
-    x = t_rel[:n][pos] - s.blank_ms / 1000
-    slope, intercept = _line_fit(x, np.log(head[pos]))
-    if slope >= 0:
+    if kept == head.shape[0]:
+        weights, centre = _slope_weights(kept)
+        y = np.log(head)
+        slope_per_sample = float(weights @ y)
+        # The line through (centre, mean y), moved to the first sample.
+        intercept = float(y.mean()) - slope_per_sample * centre
+    else:
+        idx = np.flatnonzero(pos).astype(float)
+        slope_per_sample, intercept = _line_fit(idx, np.log(head[pos]))
+    if slope_per_sample >= 0:
         return np.zeros_like(seg)
-    return np.asarray(np.exp(intercept + slope * (t_rel - s.blank_ms / 1000)), dtype=float)
+    # In sample indices from the segment's first: the samples are equally
+    # spaced, so the fit and the tail need no time axis.
+    return np.asarray(np.exp(intercept + slope_per_sample * _index(seg.shape[0])), dtype=float)
+
+
+@functools.lru_cache(maxsize=64)
+def _slope_weights(n: int) -> tuple[NDArray[np.float64], float]:
+    """Weights whose dot product with y is the least-squares slope over the
+    indices 0..n-1 (per index), and the indices' mean."""
+    i = np.arange(n, dtype=float)
+    d = i - i.mean()
+    weights = d / float((d * d).sum())
+    weights.setflags(write=False)  # shared by every call
+    return weights, float(i.mean())
+
+
+@functools.lru_cache(maxsize=64)
+def _index(n: int) -> NDArray[np.float64]:
+    i = np.arange(n, dtype=float)
+    i.setflags(write=False)  # shared by every call
+    return i
 
 
 def _line_fit(x: NDArray[np.float64], y: NDArray[np.float64]) -> tuple[float, float]:
