@@ -8,6 +8,8 @@ reached through the same transports as a real one.
                                its handle units play, its log as JSON lines
     ...&store=PATH             its non-volatile store in this file (default:
                                in memory, forgotten at exit)
+    ...&plant=1&handles=1      the walker's handle load cells too (HandleLoad,
+                               computed from the standing patient)
 """
 
 from __future__ import annotations
@@ -69,9 +71,13 @@ class SimTransport:
 
 
 def _configure(device: DeviceRunner, options: dict[str, list[str]]) -> list[object]:
-    """?plant=1 (muscles on every channel), ?script=PATH (walker script the
+    """?handles=1 (the handles' load cells), ?script=PATH (walker script the
     handle units play), ?log=PATH (device log as JSON lines)."""
     extra: list[object] = []
+    if _flag(options, "handles"):
+        from sim.handle_cells import HandleLoadCells
+
+        device.handle_cells = HandleLoadCells()
     if options.get("script"):
         device.play_walker_script(load_script(options["script"][0]))
     if options.get("log"):
@@ -79,8 +85,12 @@ def _configure(device: DeviceRunner, options: dict[str, list[str]]) -> list[obje
     return extra
 
 
+def _flag(options: dict[str, list[str]], name: str) -> bool:
+    return options.get(name, ["0"])[0] in ("1", "true", "yes")
+
+
 def _plants(options: dict[str, list[str]], profile: HardwareProfile) -> PlantBank | None:
-    if options.get("plant", ["0"])[0] not in ("1", "true", "yes"):
+    if not _flag(options, "plant"):
         return None
     from sim.plant.giat import GiatMizrahiPlant
 
@@ -96,6 +106,8 @@ def open_sim_transport(rest: str, settings: LinkSettings) -> SimTransport:
         else default_hardware_profile()
     )
     plants = _plants(options, profile)
+    if _flag(options, "handles") and plants is None:  # before a pty or a bus is opened
+        raise AddressError("sim backend: handles=1 needs plant=1 (a patient to stand on)")
     store = FileStore(options["store"][0]) if options.get("store") else MemoryStore()
     if kind == "serial":
         pty = open_pty()

@@ -350,3 +350,25 @@ def test_a_device_with_load_cells_and_no_patient_is_refused_in_one_line() -> Non
     )
     assert done.returncode == 2
     assert done.stderr.strip() == "fes device: --handle-loads needs --plant (a patient to stand on)"
+
+
+def test_the_embedded_stimulator_has_load_cells_on_its_handles_when_asked() -> None:
+    """``fes demo``'s device (sim:serial?plant=1&handles=1): its handles carry
+    load cells, as an instrumented walker's do, so the demo's standing
+    controller reads them; without a patient there is nothing to weigh."""
+    from hal.errors import AddressError
+    from hal.link import LinkSettings
+    from sim.backend import open_sim_transport
+
+    transport = open_sim_transport("serial?plant=1&handles=1", LinkSettings())
+    try:
+        assert isinstance(transport.device.handle_cells, HandleLoadCells)
+    finally:
+        transport.close()
+    plain = open_sim_transport("serial?plant=1", LinkSettings())
+    try:
+        assert plain.device.handle_cells is None
+    finally:
+        plain.close()
+    with pytest.raises(AddressError, match=r"handles=1 needs plant=1 \(a patient to stand on\)"):
+        open_sim_transport("serial?handles=1", LinkSettings())

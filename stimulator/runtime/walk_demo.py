@@ -89,7 +89,11 @@ def run(
     end = EndRequest(say=lambda text: safe_print(f"fes demo: {text}"))
     with end_on_signals(end), tempfile.TemporaryDirectory() as tmp:
         log = Path(tmp) / "device.jsonl"
-        address = f"sim:serial?plant=1&script={quote(str(script_path))}&log={quote(str(log))}"
+        # The walker's handles carry load cells, as an instrumented walker's do:
+        # the standing controller reads them beside the device's EMG.
+        address = (
+            f"sim:serial?plant=1&handles=1&script={quote(str(script_path))}&log={quote(str(log))}"
+        )
         if hardware_path is not None:
             # The virtual device runs the same profile as the host (its link
             # speed sets what EMG the device may stream).

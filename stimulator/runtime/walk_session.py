@@ -10,6 +10,7 @@ measured on the device clock (input event -> first command applied after it).
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 from collections.abc import Callable
@@ -19,6 +20,7 @@ from typing import Any
 from control.loop import HostLoop
 from control.program import WalkingProgram
 from control.realtime import prepare_process
+from control.stance_control import StanceReading
 from hal.errors import CommandError
 from hal.guard_log import GuardLog
 from hal.profile import HardwareProfile
@@ -27,6 +29,7 @@ from stimulator.prescription.limits import LimitError
 from stimulator.prescription.patient import PatientProfile, StandingStrategy, channel_plans
 from stimulator.record.recorder import Recorder
 from stimulator.record.session_feed import SessionFeed
+from stimulator.runtime.handle_input import handle_reading
 from stimulator.runtime.loop_main import _leave as leave
 from stimulator.runtime.session_emg import attach_emg
 from stimulator.runtime.session_end import EndRequest
@@ -190,8 +193,10 @@ def _standing_controller(
     strategy: StandingStrategy | None,
 ) -> str:
     """The standing controller on the device's gated M-waves of both
-    quadriceps, if the device streams EMG at a rate the link carries; what
-    stands the patient, in one line."""
+    quadriceps, if the device streams EMG at a rate the link carries, and on
+    the walker's handle load cells if the device has reported them by now (it
+    sends them every 20 ms from the session's start, and programming the
+    device took longer); what stands the patient, in one line."""
     quads = [patient.by_role(f"quad_{side}").channel for side in ("l", "r")]
     kinds: dict[int, list[str]] = {ch: [] for ch in quads}
     if strategy != "off":
@@ -200,9 +205,21 @@ def _standing_controller(
             kinds = {ch: ["emg"] for ch in quads}
         except (LimitError, CommandError) as exc:
             logger.warning("no EMG for the standing controller: %s", exc)
+    has_handles = stim.handle_loads() is not None
+    if has_handles:
+        kinds = {ch: [*k, "handle_load"] for ch, k in kinds.items()}
     choice = stance_control_for(patient, kinds, strategy, loop.program.limits)
     loop.stance = choice.control
+    if choice.control is not None and has_handles:
+        loop.stance_sensors = functools.partial(_handle_readings, stim)
     return choice.summary
+
+
+def _handle_readings(stim: StimulatorClient) -> list[StanceReading]:
+    """The handles' loads while fresh: a stream that stopped delivers
+    nothing (the controller's dropout)."""
+    reading = handle_reading(stim)
+    return [] if reading is None else [reading]
 
 
 def _lsl(stim: StimulatorClient, loop: HostLoop, patient: str, address: str) -> Any:
