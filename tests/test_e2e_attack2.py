@@ -24,7 +24,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import hal.host_link
+import hal.link_handshake
 import sim.device.sessions
 from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.catalog import Decoded, load_catalog
@@ -773,7 +773,7 @@ def test_withstands_challenges_for_other_nonces_and_late_challenges(
     ours, previous = 0x1234, 0x4321
     nonces = iter((previous, ours))  # our two attempts' nonces
     fixed = SimpleNamespace(randbelow=lambda _n: next(nonces))
-    monkeypatch.setattr(hal.host_link, "secrets", fixed)
+    monkeypatch.setattr(hal.link_handshake, "secrets", fixed)
     wire = _LateChallenges(Driver(), previous)
     link = HostLink(
         wire,  # type: ignore[arg-type]

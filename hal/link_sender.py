@@ -1,0 +1,40 @@
+"""What the host link puts on the line: a frame (a port that went away is a
+lost frame, counted, never an exception mid-exchange) and the Authenticator
+that follows a bound frame (hal/auth.py)."""
+
+from __future__ import annotations
+
+from hal.auth import SessionKey
+from hal.catalog import Catalog
+from hal.counters import Count, LinkCounters
+from hal.e2e import seal
+from hal.transport import FrameTransport
+
+
+def authenticator(
+    catalog: Catalog, frame_id: int, data: bytes, stream: int, freshness: int, key: SessionKey
+) -> tuple[int, bytes]:
+    """The Authenticator frame for one bound frame: its id, its counter
+    byte and the tag over it at its full freshness (hal/auth.py)."""
+    auth_id, packed = catalog.pack(
+        "Authenticator",
+        {"tagged_id": frame_id, "tag": key.tag(frame_id, data, stream, freshness)},
+    )
+    return auth_id, seal(auth_id, packed, data[1])
+
+
+class FrameSender:
+    """The one way the link's parts send: the handshake, the commands and the heartbeat."""
+
+    def __init__(self, transport: FrameTransport, counters: LinkCounters) -> None:
+        self._transport = transport
+        self._counters = counters
+
+    def send(self, frame: tuple[int, bytes]) -> None:
+        try:
+            self._transport.send(*frame)
+        except OSError:
+            # The port went away (device unplugged or dead): an attempt that
+            # failed, like a lost frame; the caller gets CommandTimeout, never
+            # an OSError mid-loop.
+            self._counters.bump(Count.TX_ERRORS)
