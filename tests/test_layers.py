@@ -234,3 +234,31 @@ def test_the_simulated_time_driver_reads_no_wall_clock_and_no_sim() -> None:
     found = module_imports(ROOT / "stimulator" / "runtime" / "sim_time.py")
     assert not {name for name in found if name.split(".")[0] in ("sim", "time", "threading")}
     assert not module_imports(ROOT / "tests" / "sim_world.py") & {"time", "threading"}
+
+
+# The host link is a facade (hal/host_link.py) over parts with one job each;
+# they point down in this order, and none imports the facade, so each can be
+# read, built and tested with only what is below it.
+LINK_PARTS = (
+    "hal.link_timing",
+    "hal.link_sender",
+    "hal.link_listeners",
+    "hal.link_session",
+    "hal.device_liveness",
+    "hal.link_commands",
+    "hal.link_handshake",
+    "hal.link_heartbeat",
+    "hal.link_receiver",
+)
+
+
+def test_the_host_links_parts_point_down_and_never_at_the_facade() -> None:
+    bad = {}
+    for i, part in enumerate(LINK_PARTS):
+        path = ROOT / (part.replace(".", "/") + ".py")
+        above = (set(LINK_PARTS[i:]) | {"hal.host_link"}) & module_imports(path)
+        if above:
+            bad[part] = sorted(above)
+    assert not bad
+    # The facade wires every part.
+    assert set(LINK_PARTS) <= module_imports(ROOT / "hal" / "host_link.py")
