@@ -17,8 +17,8 @@ SIGNALS = "signals sent to real processes at real times, and their sit-down on r
 
 REALTIME_MODULES: dict[str, str] = {
     "test_auth_hostile.py": THREADS
-    + " (smoke: the brute force at the rate of a pty, TCP and a virtual CAN bus, the hijack"
-    + " by a second node of that bus); its cases are sim_time",
+    + " (smoke: each class once on a pty, TCP, a virtual CAN bus and SLCAN over a pty, the"
+    + " brute force at each line's rate); its cases are sim_time",
     "test_connect_binding.py": THREADS
     + " (smoke: a second host spamming Connect on a virtual CAN bus); its bus case is sim_time",
     "test_console_device_lost.py": CONSOLE + ", the device stopped with SIGSTOP, then Ctrl-C",

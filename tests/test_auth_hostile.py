@@ -5,14 +5,16 @@ tag. In each, nothing it sends is applied and the owner's session survives
 
 The cases run in simulated time (the device, the owner and the hostile
 node on one clock and one in-memory bus: tests/sim_peer.py), so a loaded
-machine cannot change a result. Real-time smoke tests stay, alone in the
-exclusive phase: the brute force at the rate of a real pty, TCP socket and
-virtual CAN bus, and the hijack by a second node of a real CAN bus."""
+machine cannot change a result. Each class also runs once on every real
+line the device has (issue 28's Show: serial, TCP and CAN), a short smoke
+alone in the exclusive phase: a pty, TCP, a virtual CAN bus and SLCAN over
+a pty. On a bus the hostile node is a second node; on a point-to-point line
+(pty, TCP, SLCAN's pty) a tap on the owner's port."""
 
 from __future__ import annotations
 
 import secrets
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager
 
 import pytest
@@ -52,30 +54,29 @@ def can_device() -> AbstractContextManager[str]:
 
 
 SIM = "memory-simtime"
-BACKENDS = {
+BACKENDS: dict[str, Callable[[], AbstractContextManager[str]]] = {
     "serial-pty": lambda: device_process("--serial", "pty"),
     "serial-tcp": lambda: device_process("--tcp", "127.0.0.1:0"),
     "can-virtual": can_device,
+    "can-slcan": lambda: device_process("--can", "slcan"),
     SIM: sim_device,
 }
 # Device and peers are threads of this process on real timeouts: run alone
 # (python -m tests, phase 2).
 REAL = pytest.mark.exclusive
 SIM_TIME = pytest.param(SIM, marks=pytest.mark.sim_time)
-# The smoke on real lines: the brute force's rate is the line's, so it runs
-# on each kind of line the device has (pty, TCP, CAN).
+# Every kind of line the device has, each a smoke run alone (phase 2), and
+# the in-memory bus in simulated time, where the cases are judged.
 EVERY_LINE = [
     pytest.param("can-virtual", marks=REAL),
+    pytest.param("can-slcan", marks=REAL),
     pytest.param("serial-pty", marks=REAL),
     pytest.param("serial-tcp", marks=REAL),
     SIM_TIME,
 ]
-# The smoke of a second node: a real CAN bus carries the node's frames and
-# the device's answers to both, on the bus's own threads and timing.
-SECOND_NODE = [pytest.param("can-virtual", marks=REAL), SIM_TIME]
 
 
-@pytest.fixture(params=[SIM_TIME])
+@pytest.fixture(params=EVERY_LINE)
 def address(request: pytest.FixtureRequest) -> Iterator[str]:
     with BACKENDS[request.param]() as addr:
         yield addr
@@ -83,8 +84,9 @@ def address(request: pytest.FixtureRequest) -> Iterator[str]:
 
 def on_a_bus(address: str) -> bool:
     """A CAN bus and the in-memory bus carry more than one node; a
-    point-to-point line (pty, TCP) only the owner's port."""
-    return address.startswith(("can:", SIM_PREFIX))
+    point-to-point line (pty, TCP, an SLCAN adapter's pty) only the owner's
+    port."""
+    return address.startswith(("can:virtual:", "can:socketcan:", SIM_PREFIX))
 
 
 @contextmanager
@@ -118,6 +120,29 @@ def forged(p: RawPeer, node: RawPeer, name: str, tag: int, **signals: float) -> 
     return [frame, auth]
 
 
+def line_frame_s(address: str) -> float:
+    """The time one frame takes at the line's own rate (half a try): none on
+    a pty, which blocks a writer that outruns it. The in-memory bus has no
+    rate, and its device drops what outruns its link budget, so it is given
+    a CAN bus's (unpaced, the 256 frames below were dropped there, and the
+    replay was never an epoch later)."""
+    if address.startswith(("can:", SIM_PREFIX)):
+        return CAN_PAIR_S / 2
+    if address.startswith("serial:socket://"):
+        return TCP_PAIR_S / 2
+    return 0.0
+
+
+def inject(address: str, p: RawPeer, node: RawPeer, frames: list[Frame]) -> None:
+    """``frames`` sent by the hostile node at the line's rate: a recording
+    replayed, not a flood (that is a jam: docs/threat-model.md)."""
+    frame_s = line_frame_s(address)
+    for frame in frames:
+        node.transport.send(*frame)
+        if frame_s:
+            p.pause(frame_s)
+
+
 def alive(p: RawPeer) -> bool:
     """The owner's session lives: its next command is acked."""
     return p.cmd("SetSequence", channel=6, offset_us=0) is NackCode.ACK
@@ -133,11 +158,14 @@ def test_replays_within_and_across_sessions_never_apply(address: str) -> None:
         recorded = list(p.sent[start:])  # frames with their Authenticators
         hot = recorded[:2]
         # Past the 8-bit window and a whole epoch: the low byte is "next" again.
+        # At the line's rate, so on a real line none is lost to the device's
+        # link budget (a lost one would leave its counter an epoch short).
         for _ in range(256):
-            p.send(p.frame("SetSequence", {"channel": 6, "offset_us": 0}))
-        p.pause(0.3)
-        for frame in hot:
-            node.transport.send(*frame)
+            last = p.send(p.frame("SetSequence", {"channel": 6, "offset_us": 0}))
+            if frame_s := line_frame_s(address):
+                p.pause(2 * frame_s)
+        assert p.ack_for(last) is not None
+        inject(address, p, node, hot)
         p.pause(0.2)
         assert reported(p, 3) == 0, "a frame of the last epoch applied"
         assert alive(p)
@@ -148,8 +176,7 @@ def test_replays_within_and_across_sessions_never_apply(address: str) -> None:
         p.stop_heartbeats()
         p.session = None
         owned(p)
-        for frame in everything:
-            node.transport.send(*frame)
+        inject(address, p, node, everything)
         p.pause(0.3)
         assert reported(p, 3) == 0, "a frame of the last session applied"
         assert alive(p)
@@ -182,7 +209,6 @@ def test_any_number_of_epochs_later_a_recorded_tag_fails() -> None:
 
 
 # ------------------------------------------------ hijack and forged owner
-@pytest.mark.parametrize("address", SECOND_NODE, indirect=True)
 def test_a_watcher_of_the_link_cannot_hijack_or_forge_the_owner(address: str) -> None:
     """It saw the challenge and every frame since, so it seals CRCs for the
     session at the right freshness (what took over protocol 2): without the
@@ -237,7 +263,6 @@ def test_a_host_without_the_key_cannot_open_a_session(address: str) -> None:
 
 
 # ------------------------------------------------------------ brute force
-@pytest.mark.parametrize("address", EVERY_LINE, indirect=True)
 def test_cmac_brute_force_at_the_lines_rate_applies_nothing(address: str) -> None:
     with owner_and_node(address) as (p, node):
         owned(p)
