@@ -172,7 +172,12 @@ class HostLink:
         # seals with (session-less and the session's) and the commands that
         # wait for acks.
         self._lock = threading.Lock()
-        self._verifier = LinkVerifier(self.catalog, self.timing.max_stream_rate_hz, clock())
+        self._verifier = LinkVerifier(
+            self.catalog,
+            self.timing.max_stream_rate_hz,
+            clock(),
+            status_timeout_ns=int(self.timing.device_timeout_s * 1e9),
+        )
         # Bound device frames wait here for their tags (hal/device_tags.py).
         self._tag_hold = TagHold(self.catalog)
         self._tx_sessionless = Freshness()

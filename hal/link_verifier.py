@@ -30,6 +30,16 @@ TELEMETRY_RESYNC_EPOCHS = 4
 # Session-less statuses (host link down) in a row that mean the device ended
 # our session; one could be a corrupt bound frame.
 SESSION_END_EVIDENCE = 2
+# Protocol 3 with device tags: the device tags its first statuses after it
+# ended a session under that session's key, at the next freshness values of
+# the session's DeviceStatus stream; the host tries this many values past
+# the last bound status it read (bound statuses lost just before the end).
+SESSION_END_TAG_WINDOW = 16
+# Without such a tag a session-less status counts only once no new bound
+# status came for this long (the host's device timeout): a device that reset
+# lost the key and cannot tag, and a forger cannot end a session whose
+# device still reports.
+STATUS_TIMEOUT_NS = 250_000_000
 
 
 class DropReason(Enum):
@@ -121,8 +131,15 @@ def _held(
 class LinkVerifier:
     """The receive state of one host link and the rule that moves it."""
 
-    def __init__(self, catalog: Catalog, max_stream_rate_hz: float, now_ns: int) -> None:
+    def __init__(
+        self,
+        catalog: Catalog,
+        max_stream_rate_hz: float,
+        now_ns: int,
+        status_timeout_ns: int = STATUS_TIMEOUT_NS,
+    ) -> None:
         self.catalog = catalog
+        self._status_timeout_ns = status_timeout_ns
         self._max_stream_rate_hz = max_stream_rate_hz
         self._estop_id = catalog.frame_id("EmergencyStop")
         self._tag_id = catalog.frame_id("DeviceAuthenticator")
@@ -139,6 +156,8 @@ class LinkVerifier:
         # session-less statuses with the host link down heard in this session
         self._evidence = Freshness()
         self._unbound_status = 0
+        # when the session's last new bound status arrived (or it opened)
+        self._bound_status_ns = now_ns
         # per device stream of this session: how fast it came (the catch-up's bound)
         self._pace: dict[int, StreamPace] = {}
         self._session_start_ns = now_ns
@@ -202,6 +221,7 @@ class LinkVerifier:
         self._opening = None
         self._unbound_status = 0
         self._evidence = Freshness()
+        self._bound_status_ns = now_ns
         # Whatever the device sent session-less before is history.
         self._sessionless.forget_rx()
         self._pace, self._session_start_ns = {}, now_ns
@@ -311,7 +331,9 @@ class LinkVerifier:
             # corrupt frame that passes the 8-bit check (1 in 256) puts the
             # host's window ahead of the device's genuine statuses.
             if sessionless_ok:
-                return self._unbound(frame_id, data, name, session if in_session else None)
+                return self._unbound(
+                    frame_id, data, name, session if in_session else None, now, tag
+                )
         else:
             check = self._sessionless.check(frame_id, data)
             if check.verdict is not None:
@@ -352,10 +374,17 @@ class LinkVerifier:
         return pace
 
     def _unbound(
-        self, frame_id: int, data: bytes, name: str, session: Freshness | None
+        self,
+        frame_id: int,
+        data: bytes,
+        name: str,
+        session: Freshness | None,
+        now_ns: int,
+        tag: int | None,
     ) -> Accepted | Dropped:
         """A session-less frame whose CRC verified, judged without its counter
-        (``session``: the one the host held when the frame arrived)."""
+        (``session``: the one the host held when the frame arrived; ``tag``:
+        the DeviceAuthenticator that came with it)."""
         if session is None:  # a SessionChallenge before a session
             return self._judged(frame_id, data, Verdict.NEW, data[1], 0, False)
         try:
@@ -363,12 +392,17 @@ class LinkVerifier:
         except ValueError:
             return Dropped(DropReason.DECODE)
         also: DropReason | None = None
-        if name == "DeviceStatus" and not int(msg.signals["host_link_ok"]):
+        if (
+            name == "DeviceStatus"
+            and not int(msg.signals["host_link_ok"])
+            and self._credible_end(session, frame_id, data, now_ns, tag)
+        ):
             # The device saying it ended the session (heartbeat timeout, a
             # reset): two in a row, the second newer than the first, with no
             # new bound status between, end it. Counted from this session's
             # first such status, so a device that reset and restarted its
-            # counters at 0 is believed within two status periods.
+            # counters at 0 is believed within two status periods of being
+            # credible.
             check = self._evidence.check(frame_id, data)
             if check.verdict is Verdict.STALE:
                 # Behind the first one heard: that one was forged, corrupt or
@@ -393,6 +427,28 @@ class LinkVerifier:
             return Accepted(msg)
         return Dropped(DropReason.UNBOUND_IN_SESSION, also)
 
+    def _credible_end(
+        self, session: Freshness, frame_id: int, data: bytes, now_ns: int, tag: int | None
+    ) -> bool:
+        """Whether a session-less host-link-down status may count towards the
+        session's end. Without a session key (protocol 2, a bench's baseline)
+        always, as before. With one, only with a tag that verifies under the
+        key at a freshness just past the session's last bound status (the
+        device tags its first statuses after the end so), or once no new
+        bound status came for the status timeout: two forged statuses no
+        longer end a session whose device still reports, and a device that
+        reset (no key, no tag) is believed once its bound statuses stopped."""
+        key = self._key
+        if key is None or now_ns - self._bound_status_ns > self._status_timeout_ns:
+            return True
+        if tag is None:
+            return False
+        last = session.last_rx(frame_id)
+        first = 0 if last is None else last + 1
+        return any(
+            key.verify_device(frame_id, data, first + k, tag) for k in range(SESSION_END_TAG_WINDOW)
+        )
+
     def _bound(
         self, frame_id: int, data: bytes, name: str, check: Check, now_ns: int
     ) -> Accepted | Dropped:
@@ -404,6 +460,7 @@ class LinkVerifier:
                 # statuses must not hide the session's end.
                 self._unbound_status = 0
                 self._evidence = Freshness()
+                self._bound_status_ns = now_ns
         return self._judged(frame_id, data, check.verdict, check.freshness, check.lost, True)
 
     def _judged(

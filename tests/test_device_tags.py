@@ -114,14 +114,69 @@ def test_a_replayed_device_frame_with_its_recorded_tag_is_dropped() -> None:
     assert link.counters["frames_rx"] == 3 and link.receive_view().position(STATUS) == 503
 
 
-def test_a_session_less_status_in_a_session_is_read_at_once() -> None:
-    """The device's statuses once it ended our session carry no tag: they
-    are judged as they arrive, and two of them end the session as before."""
-    link = _link()
+def _link_down(counter: int) -> Frame:
+    """A session-less DeviceStatus with the host link down: the device saying
+    it ended the session (or a forger saying so for it)."""
     fid, packed = catalog.pack("DeviceStatus", {**LIVE, "host_link_ok": 0})
-    link.receive(fid, seal(fid, packed, 40), 0)
+    return fid, seal(fid, packed, counter)
+
+
+@pytest.mark.parametrize("forged", [2, 20])
+def test_forged_session_less_statuses_do_not_end_the_session(forged: int) -> None:
+    """A node on the link seals session-less statuses with the host link
+    down (a CRC anyone can compute), bare or with a guessed tag: while the
+    device's bound statuses still come, none ends the host's session."""
+    link = _link()
+    t_ns = 0
+    for i in range(forged):
+        frame = _link_down(40 + i)
+        link.receive(*frame, t_ns)
+        if i % 2:
+            link.receive(*_tag(frame, 501 + i, tag=0x5EED0000 + i), t_ns)
+        t_ns += 10 * MS
+        if i % 5 == 4:  # the device's own bound status, every 50 ms
+            genuine = _status(501 + i // 5)
+            link.receive(*genuine, t_ns)
+            assert link.receive(*_tag(genuine, 501 + i // 5), t_ns) is not None
+    assert link.has_session and link.counters["sessions_lost"] == 0
+    assert link.counters["unbound_in_session"] >= forged
+
+
+def test_the_devices_tagged_end_statuses_end_the_session() -> None:
+    """The device tags its first statuses after the end under the ended
+    session's key, at the next values of the session's status stream: two
+    end the session at once, whatever the host heard just before."""
+    link = _link()
+    for counter, freshness in ((40, 501), (41, 502)):
+        frame = _link_down(counter)
+        link.receive(*frame, 0)  # read at once without its tag: no evidence
+        assert link.has_session
+        link.receive(*_tag(frame, freshness), 0)
+    assert not link.has_session and link.counters["sessions_lost"] == 1
+
+
+def test_a_tag_of_another_freshness_or_key_is_no_end() -> None:
+    """Only the ended session's key, just past its last bound status."""
+    link = _link()
+    other = SessionKey.derive(VIRTUAL_DEVICE_KEY, SESSION ^ 1, 7)
+    for counter, freshness, key in ((40, 501, other), (41, 502, other), (42, 400, KEY)):
+        frame = _link_down(counter)
+        link.receive(*frame, 0)
+        link.receive(*_tag(frame, freshness, key), 0)
     assert link.has_session
-    link.receive(fid, seal(fid, packed, 41), 0)
+
+
+def test_untagged_end_statuses_count_once_bound_statuses_stopped() -> None:
+    """A device that reset lost the session key and cannot tag: once no new
+    bound status came for the device timeout (250 ms), its session-less
+    statuses end the session as before."""
+    link = _link()
+    link.receive(*_link_down(0), 200 * MS)
+    link.receive(*_link_down(1), 240 * MS)
+    assert link.has_session, "the device's bound statuses stopped only 240 ms ago"
+    link.receive(*_link_down(2), 260 * MS)
+    assert link.has_session, "one credible status is not two"
+    link.receive(*_link_down(3), 300 * MS)
     assert not link.has_session and link.counters["sessions_lost"] == 1
 
 
@@ -228,3 +283,45 @@ def test_a_wrong_tag_sent_before_the_frame_does_not_take_it() -> None:
     assert link.counters["device_tag_failures"] == 1
     msg = link.receive(*_tag(frame, 501), MS)
     assert msg is not None and msg.counter == 501
+
+
+def test_the_device_tags_its_first_statuses_after_a_heartbeat_timeout() -> None:
+    """The firmware's side: after its heartbeat timeout the device's first
+    four statuses (session-less, host link down) carry a DeviceAuthenticator
+    under the ended session's key at the next values of that session's
+    status stream; later ones, and those after a CloseSession, none."""
+    d = Driver()
+    challenge = d.open_session()
+    d.advance(300_000)
+    d.advance(600_000, heartbeat_every_us=None)  # the host went silent
+    statuses = [tx for tx in d.sent if tx.name == "DeviceStatus"]
+    bound = [tx for tx in statuses if int(tx.signals["host_link_ok"])]
+    after = statuses[len(bound) :]
+    assert len(after) > 5 and not any(int(tx.signals["host_link_ok"]) for tx in after)
+    key = d.keys[challenge]
+    link = HostLink(_NoWire(), pairing_key=VIRTUAL_DEVICE_KEY, check_device_tags=True)  # type: ignore[arg-type]
+    link.adopt_session(challenge, 0, key=key)
+    for tx in bound:
+        assert tx.tag_frame is not None
+        link.receive(*tx.frame, 0)
+        assert link.receive(*tx.tag_frame, 0) is not None
+    last = link.receive_view().position(STATUS)
+    assert last is not None
+    for k, tx in enumerate(after[:4], start=1):
+        assert tx.tag_frame is not None
+        tag = int(catalog.unpack(TAG_ID, tx.tag_frame[1], tx.tag_frame[1][1]).signals["tag"])
+        assert key.verify_device(*tx.frame, last + k, tag)
+    assert all(tx.tag_frame is None for tx in after[4:])
+    # Read by the host holding the session: the first two tagged end it.
+    for tx in after[:2]:
+        assert tx.tag_frame is not None
+        link.receive(*tx.frame, 0)
+        link.receive(*tx.tag_frame, 0)
+    assert not link.has_session and link.counters["sessions_lost"] == 1
+    # A session the host closed ends untagged: the host knows already.
+    d.sent.clear()
+    d.open_session(nonce=2)
+    assert d.cmd("CloseSession", reason=0) is NackCode.ACK
+    d.advance(200_000, heartbeat_every_us=None)
+    closed = [tx for tx in d.sent if tx.name == "DeviceStatus" and not tx.signals["host_link_ok"]]
+    assert closed and all(tx.tag_frame is None for tx in closed)

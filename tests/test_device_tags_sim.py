@@ -16,7 +16,7 @@ import random
 
 from hal.catalog import load_catalog
 from hal.e2e import seal
-from hal.protocol import DeviceState, NackCode, NackField
+from hal.protocol import DeviceState, NackCode, NackField, ResetReason
 from hal.transport import FrameTransport
 from stimulator.clients.client import StimulatorClient
 from tests.forwarding_transport import ForwardingTransport
@@ -162,3 +162,89 @@ def test_when_the_devices_own_frames_stop_verifying_the_device_is_lost() -> None
         line.spoil = False
         assert world.clock.wait_for(lambda: stim.device_alive, 1.0)
         assert stim.link.last_status != heard
+
+
+# The host's device timeout and the device's status period (LinkTiming, the
+# default profile): what docs/safety.md promises a reset is noticed within.
+DEVICE_TIMEOUT_S = 0.25
+STATUS_PERIOD_S = 0.05
+HEARTBEAT_TIMEOUT_S = 0.25
+
+
+def _ended_after_s(stim: StimulatorClient, start_ns: int) -> float:
+    ended = stim.link.session_ended_ns
+    assert ended is not None
+    return (ended - start_ns) / 1e9
+
+
+def test_the_devices_tagged_end_of_a_session_is_believed_at_once() -> None:
+    """The owner's heartbeats stop (a hung host): the device ends the session
+    at its heartbeat timeout and tags its first statuses after the end under
+    the ended session's key; the host believes two of them as they come, so
+    it learns of the end within two status periods of it, long before its
+    own device timeout would let an untagged status count, and never calls
+    the device lost."""
+    world = SimWorld()
+    with world.open_client(2.0) as stim:
+        start = world.clock()
+        stim.link.pause_heartbeat()
+        assert world.clock.wait_for(lambda: stim.link.session_lost, 2.0)
+        noticed_s = _ended_after_s(stim, start)
+        assert noticed_s <= HEARTBEAT_TIMEOUT_S + 3 * STATUS_PERIOD_S, noticed_s
+        assert noticed_s < HEARTBEAT_TIMEOUT_S + DEVICE_TIMEOUT_S, "read by its tags"
+        assert stim.link.counters["device_lost"] == 0 and stim.device_alive
+        assert stim.link.counters["device_tag_failures"] == 0
+        print(f"\nheartbeat timeout: the host noticed the end {noticed_s * 1000:.0f} ms on")
+
+
+def test_a_device_reset_still_ends_the_session_within_the_device_timeout() -> None:
+    """A device that reset lost the session key: its statuses come
+    session-less and untagged. The host says DEVICE LOST at its device
+    timeout (docs/safety.md row 10) and believes the untagged statuses once
+    no bound status came for that timeout: the session ends within the
+    device timeout and two status periods."""
+    world = SimWorld()
+    with world.open_client(2.0) as stim:
+        world.clock.run_for(0.2)
+        start = world.clock()
+        world.device.restart(ResetReason.WATCHDOG)
+        assert world.clock.wait_for(lambda: stim.link.session_lost, 2.0)
+        noticed_s = _ended_after_s(stim, start)
+        lost = stim.link.lost_events
+        assert lost and (lost[0] - start) / 1e9 <= DEVICE_TIMEOUT_S + STATUS_PERIOD_S
+        assert noticed_s <= DEVICE_TIMEOUT_S + 2 * STATUS_PERIOD_S, noticed_s
+        assert world.clock.wait_for(lambda: stim.device_alive, 0.2), "heard again, session-less"
+        print(f"\ndevice reset: the host noticed the end {noticed_s * 1000:.0f} ms on")
+
+
+def test_forged_session_less_end_statuses_do_not_end_a_live_session() -> None:
+    """A node on the link says the device ended the session: session-less
+    DeviceStatus frames with the host link down (two, then twenty, in
+    pairs back to back, so that no bound status comes between the two of a
+    pair; every other one with a guessed tag). The device still reports,
+    bound and tagged: the host's session lives on, commands work."""
+    world = SimWorld()
+    rng = random.Random(31)
+    with world.open_client(2.0) as stim:
+        session_id = stim.link.session_id
+        fid, packed = catalog.pack(
+            "DeviceStatus", {"state": 1, "phase": 0, "battery_pct": 80, "host_link_ok": 0}
+        )
+        counter = 0
+        for forged in (2, 20):
+            for i in range(forged):
+                data = seal(fid, packed, counter)
+                counter += 1
+                stim.link.receive(fid, data, world.clock())
+                if i % 2:
+                    _, tag = catalog.pack(
+                        "DeviceAuthenticator", {"tagged_id": fid, "tag": rng.getrandbits(32)}
+                    )
+                    stim.link.receive(TAG_ID, seal(TAG_ID, tag, data[1]), world.clock())
+                    world.clock.run_for(STATUS_PERIOD_S)
+            assert stim.link.session_id == session_id and not stim.link.session_lost, forged
+        assert stim.link.counters["sessions_lost"] == 0 and stim.device_alive
+        stim.write_safety_config(standard_config())
+        stim.arm()
+        assert stim.wait_for(lambda s: s.device_state is DeviceState.ARMED, 1.0)
+        stim.disarm()

@@ -28,6 +28,7 @@ from hal.handle_load import (
     loads_of,
     signals_of,
 )
+from hal.link_verifier import Dropped, LinkVerifier
 from hal.protocol import DEVICE_TO_HOST, PROTOCOL_VERSION, NackCode, NackField, ResetReason
 from hal.safety_config import MAX_IMAGE_BYTES, image_size
 from tests.safety_configs import standard_config
@@ -191,3 +192,42 @@ def test_worked_device_tags() -> None:
         assert f"t0F68{auth.hex().upper()}\\r" in DOC
         # The host frame's tag over the same bytes is another: directions never mix.
         assert key.tag(0x020, data, STREAM_COMMANDS, freshness) != tag
+
+
+def test_worked_session_end_tag() -> None:
+    """The tagged end of a session: a session-less status, its tag under the
+    ended session's key at the next freshness of its status stream, and the
+    host's verifier believing it by that tag alone."""
+    after = "The first status after the worked session ended"
+    key = SessionKey.derive(PAIRING_KEY, SESSION, HOST_NONCE)
+    signals = {
+        "state": 0,
+        "phase": 0,
+        "error_flags": 0,
+        "battery_pct": 80,
+        "estop_source": 0,
+        "host_link_ok": 0,
+    }
+    status_id = catalog.frame_id("DeviceStatus")
+    data = sealed("DeviceStatus", signals, 12, None)
+    assert data == hexbytes("DeviceStatus", after)
+    assert encode_frame(status_id, data) == hexbytes("serial", after)
+    assert device_tag_input(SESSION, status_id, data, 41) == hexbytes("tag input", after)
+    tag = key.device_tag(status_id, data, 41)
+    auth = sealed("DeviceAuthenticator", {"tagged_id": status_id, "tag": tag}, data[1], None)
+    assert auth == hexbytes("DeviceAuthenticator", after)
+    assert f"(tag 0x{tag:08X})" in DOC[DOC.index(after) :]
+    tag_id = catalog.frame_id("DeviceAuthenticator")
+    assert f"serial         : {encode_frame(tag_id, auth).hex(' ')}" in DOC[DOC.index(after) :]
+    assert f"id 0x0F6, DLC 8, {auth.hex(' ')}" in DOC
+    assert f"t0F68{auth.hex().upper()}\\r" in DOC
+    # The host believes it by its tag, while the device's bound statuses
+    # were heard just before (freshness 40): no timeout had to pass.
+    verifier = LinkVerifier(catalog, 4000.0, 0)
+    verifier.open_session(SESSION, 0, {status_id: 40}, key=key)
+    assert isinstance(verifier.accept(status_id, data, 0), Dropped)
+    assert verifier.session_id == SESSION
+    second = sealed("DeviceStatus", signals, 13, None)
+    for frame, freshness in ((data, 41), (second, 42)):
+        verifier.accept(status_id, frame, 0, key.device_tag(status_id, frame, freshness))
+    assert verifier.session_id is None

@@ -13,7 +13,14 @@ verifies under the session key at the full freshness the device rebuilt
 (hal/auth.py). A frame whose tag fails is dropped, counted
 (``auth_failures``) and logged, rate-limited; it moves no stream and does
 not end the session: if the owner's own frames stop verifying, its heartbeat
-timeout ends it as for a lost link."""
+timeout ends it as for a lost link.
+
+When the heartbeat timeout ends a session, the device's first statuses after
+it (session-less, host link down) carry a DeviceAuthenticator under the
+ended session's key, at the next freshness values of that session's
+DeviceStatus stream: the owner's host believes the end only so (or once it
+heard no bound status for its device timeout), so a node on the link cannot
+end the host's session with forged session-less statuses."""
 
 from __future__ import annotations
 
@@ -56,6 +63,9 @@ COMMAND_ID_RANGE = range(0x100, 0x180)
 # Bound frames kept aside for their tag: a forger's frames sent between the
 # owner's frame and its Authenticator must not push the owner's out.
 UNTAGGED_KEPT = 8
+# Statuses tagged after the device ended a session by its heartbeat timeout:
+# the host needs two (hal/link_verifier.py); two more for a lost one.
+END_TAGGED_STATUSES = 4
 # Challenges alive at once (one per host nonce): more hosts than a link ever
 # has, with their retries (a host's retried Connect may carry a new nonce).
 MAX_CHALLENGES = 16
@@ -64,6 +74,14 @@ log = logging.getLogger(__name__)
 
 class FrameNotAuthentic(SimError):
     """A bound frame whose tag did not verify (raised only to be logged)."""
+
+
+@dataclass
+class EndTold:
+    """A session the heartbeat timeout ended, whose end the device tags."""
+
+    session: DeviceSession
+    statuses_left: int = END_TAGGED_STATUSES
 
 
 @dataclass(frozen=True)
@@ -87,6 +105,7 @@ class Sessions:
         self.closing = False  # CloseSession acked: the session ends once its ack is sealed
         self.after_ack: list[Tx] = []  # frames a command answers with, after its ack
         self.untagged: deque[Untagged] = deque(maxlen=UNTAGGED_KEPT)
+        self.end_told: EndTold | None = None
         self.auth_guard = GuardLog(log, "frame authentication")
 
     # ------------------------------------------------------------ sealing
@@ -95,22 +114,36 @@ class Sessions:
         a bound frame carries its DeviceAuthenticator (hal/auth.py)."""
         session = self.fw.session
         if session is None:
-            return self.fw.pack.seal(name, signals, self.sessionless)
-        return self.tagged(session, self.fw.pack.seal(name, signals, session.freshness))
+            tx = self.fw.pack.seal(name, signals, self.sessionless)
+            told = self.end_told
+            if told is None or name != "DeviceStatus" or not self.tags_frames(told.session, tx):
+                return tx
+            told.statuses_left -= 1
+            if told.statuses_left <= 0:
+                self.end_told = None
+            # The ended session's status stream goes on for the tag alone.
+            freshness = told.session.freshness.next_tx(tx.frame[0])
+            return self.with_tag(told.session, tx, freshness)
+        tx = self.fw.pack.seal(name, signals, session.freshness)
+        if not self.tags_frames(session, tx):
+            return tx
+        freshness = (session.freshness.peek_tx(tx.frame[0]) - 1) & FRESHNESS_MASK
+        return self.with_tag(session, tx, freshness)
 
-    def tagged(self, session: DeviceSession, tx: Tx) -> Tx:
-        """``tx`` with the tag of its frame, sealed for ``session`` at the
-        freshness its stream just used (none: no key, the v2 baseline of
-        ``--accept-untagged``, or a model run that packs nothing)."""
-        frame_id, data = tx.frame
-        if (
+    def tags_frames(self, session: DeviceSession, tx: Tx) -> bool:
+        """Whether ``tx`` gets a tag under ``session`` (none: no key, the v2
+        baseline of ``--accept-untagged``, a model run that packs nothing)."""
+        return not (
             session.key is None
             or self.fw.context.accept_untagged
-            or len(data) != 8
+            or len(tx.frame[1]) != 8
             or tx.name in UNTAGGED_DEVICE_FRAMES
-        ):
-            return tx
-        freshness = (session.freshness.peek_tx(frame_id) - 1) & FRESHNESS_MASK
+        )
+
+    def with_tag(self, session: DeviceSession, tx: Tx, freshness: int) -> Tx:
+        """``tx`` with its DeviceAuthenticator under ``session``'s key at ``freshness``."""
+        frame_id, data = tx.frame
+        assert session.key is not None
         auth_id, packed = self.fw.catalog.pack(
             "DeviceAuthenticator",
             {"tagged_id": frame_id, "tag": session.key.device_tag(frame_id, data, freshness)},
@@ -304,6 +337,7 @@ class Sessions:
         timeout_ms = fw.heartbeat_timeout_ms + fw.faults.link_loss_delay_ms
         if session is not None and session.expired(now_us, timeout_ms):
             fw.stops.end_session(now_us, "host_link_lost")
+            self.end_told = EndTold(session)
         self.prune_challenges(now_us)
 
     def prune_challenges(self, now_us: int) -> None:
@@ -438,6 +472,7 @@ class Sessions:
         # Single use, and the others would open nothing now (NOT_OWNER): a
         # host that comes after this session asks again.
         self.challenges.clear()
+        self.end_told = None
         fw.session = DeviceSession(challenge, now_us, now_us, key)
         fw.emg_mask = fw.emg_rate_hz = 0  # a new session asks for its own stream
         fw.log_event(now_us, "session_open", session=f"{challenge:08x}", state=fw.state.name)
