@@ -130,6 +130,7 @@ class HostLink:
             clock,
             send_tags=send_tags,
             check_tags=send_tags and check_device_tags,
+            status_timeout_ns=int(self.timing.device_timeout_s * 1e9),
         )
         self._listeners = LinkListeners(self.counters, clock, log)
         sender = FrameSender(transport, self.counters)

@@ -19,7 +19,7 @@ from hal.catalog import Catalog
 from hal.device_tags import Offered, Release, TagHold
 from hal.e2e import Freshness, seal
 from hal.link_clock import NsClock
-from hal.link_verifier import Accepted, Dropped, LinkVerifier, ReceiveView
+from hal.link_verifier import STATUS_TIMEOUT_NS, Accepted, Dropped, LinkVerifier, ReceiveView
 
 COMMAND_STREAM = "commands"
 HEARTBEAT_STREAM = "heartbeats"
@@ -54,12 +54,15 @@ class LinkSession:
         clock: NsClock,
         send_tags: bool,
         check_tags: bool,
+        status_timeout_ns: int = STATUS_TIMEOUT_NS,
     ) -> None:
         self._clock = clock
         self._send_tags = send_tags
         self._check_tags = check_tags
         self._lock = threading.Lock()
-        self._verifier = LinkVerifier(catalog, max_stream_rate_hz, clock())
+        self._verifier = LinkVerifier(
+            catalog, max_stream_rate_hz, clock(), status_timeout_ns=status_timeout_ns
+        )
         self._tag_hold = TagHold(catalog)
         self._tx_sessionless = Freshness()
         self._tx: Freshness | None = None
