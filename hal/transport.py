@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Sequence
 from typing import Any, Protocol
 
 import can
@@ -59,6 +60,23 @@ class SerialFrameTransport:
             self.counters.bump(Count.TX_DROPPED)
         else:
             self.counters.bump(Count.FRAMES_TX)
+
+    def send_frames(self, frames: Sequence[Frame]) -> None:
+        """Several frames in one write: a frame and the DeviceAuthenticator
+        after it reach the reader together, so a host that holds the frame
+        for its tag reads both in one wake-up instead of waiting on the
+        line's flush a second time. The bytes are those of one ``send``
+        after another; a short write drops the frames it did not finish."""
+        wires = [encode_frame(frame_id, data) for frame_id, data in frames]
+        blob = b"".join(wires)
+        with self._tx_lock:
+            written = self.stream.write(blob)
+        if written is None:
+            written = len(blob)
+        end = 0
+        for wire in wires:
+            end += len(wire)
+            self.counters.bump(Count.FRAMES_TX if end <= written else Count.TX_DROPPED)
 
     def recv(self, timeout_s: float) -> Frame | None:
         return self.receiver.recv(timeout_s)

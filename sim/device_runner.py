@@ -34,7 +34,7 @@ from hal.guard_log import GuardLog
 from hal.link_clock import sleep_on
 from hal.profile import SERIAL_BAUDRATES, HardwareProfile, default_hardware_profile
 from hal.protocol import Control, DeviceState, Handle, Mode, ResetReason, Role
-from hal.transport import CanFrameTransport, FrameTransport
+from hal.transport import CanFrameTransport, Frame, FrameTransport
 from hal.walker import WalkerScript
 from sim.battery import Pack
 from sim.daq_tap import DaqTap
@@ -314,6 +314,7 @@ class DeviceRunner:
         return [self.firmware.seal(name, signals) for name, signals in outgoing]
 
     def _send(self, outgoing: list[Tx]) -> None:
+        frames: list[Frame] = []
         for tx in outgoing:
             name, signals = tx.name, tx.signals
             if name == "PulseSync":
@@ -338,10 +339,18 @@ class DeviceRunner:
                 # a second copy with the same alive counter costs one frame,
                 # and the host drops it as a duplicate unless the first was
                 # lost (fault campaigns: a lost press was a lost step).
-                self.transport.send(*tx.frame)
+                frames.append(tx.frame)
                 if tx.tag_frame is not None:
                     # Right after its frame: the host holds the frame for it.
-                    self.transport.send(*tx.tag_frame)
+                    frames.append(tx.tag_frame)
+        # One write for a tick's frames where the line takes it (a frame and
+        # its tag arrive together: hal.transport.SerialFrameTransport).
+        send_frames = getattr(self.transport, "send_frames", None)
+        if send_frames is not None and len(frames) > 1:
+            send_frames(frames)
+        else:
+            for frame in frames:
+                self.transport.send(*frame)
 
     def _deliver_unreported(self) -> None:
         fw = self.firmware

@@ -110,3 +110,55 @@ def test_rejected_frames_leave_out_traffic_and_link_events() -> None:
     counters.bump(Count.DUPLICATES, 2)
     assert counters.rejected_frames() == 3
     assert counters.link_events() == 3
+
+
+class ShortWrites:
+    """A stream that takes at most ``room`` bytes in all (a full OS buffer)."""
+
+    def __init__(self, room: int) -> None:
+        self.room = room
+        self.taken = b""
+        self.writes = 0
+
+    def write(self, data: bytes) -> int:
+        self.writes += 1
+        n = max(0, min(len(data), self.room - len(self.taken)))
+        self.taken += data[:n]
+        return n
+
+    def read(self, size: int = 1) -> bytes:
+        return b""
+
+    @property
+    def in_waiting(self) -> int:
+        return 0
+
+    def close(self) -> None:
+        pass
+
+
+@given(
+    st.lists(st.tuples(st.integers(0, 0x7FF), st.binary(min_size=8, max_size=8)), max_size=6),
+    st.integers(0, 120),
+)
+def test_frames_sent_together_are_the_bytes_of_one_send_after_another(
+    frames: list[tuple[int, bytes]], room: int
+) -> None:
+    """A frame and its tag in one write (the host reads both in one wake-up):
+    the same bytes as separate sends, in one write, and a short write counts
+    the frames it did not finish as dropped, the finished ones as sent."""
+    wires = [encode_frame(i, d) for i, d in frames]
+    stream = ShortWrites(room)
+    t = SerialFrameTransport(stream)
+    t.send_frames(frames)
+    assert stream.writes == 1
+    assert stream.taken == b"".join(wires)[:room]
+    finished = 0
+    end = 0
+    for w in wires:
+        end += len(w)
+        finished += end <= room
+    assert t.counters[Count.FRAMES_TX.value] == finished
+    assert t.counters[Count.TX_DROPPED.value] == len(frames) - finished
+    decoder = FrameDecoder(LinkCounters())
+    assert list(decoder.feed(stream.taken)) == frames[:finished]
