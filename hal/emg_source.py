@@ -17,13 +17,15 @@ import re
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from hal import edf
 from hal.errors import HalError
+
+if TYPE_CHECKING:
+    from hal import edf
 
 EMG_LABEL = re.compile(r"EMG (?:\S+ )?ch(\d+)")
 
@@ -149,6 +151,10 @@ def write_edf(
 ) -> Path:
     """EDF+C through edfio: one "EMG ch<N>" signal per channel in mV, its
     physical range the signal's own peak rounded up (nothing clipped)."""
+    # Imported here: edfio is an EDF file's cost, not that of every process
+    # that handles EMG blocks (the host loop's start, issue 27 item 7).
+    from hal import edf
+
     signals = [
         edf.Signal(f"EMG ch{c}", "mV", sample_rate_hz, v, edf.symmetric_range(v))
         for c, v in channels.items()
@@ -165,6 +171,8 @@ class EdfReplay(_Replay):
         self.block_size = block_size
         if not self.path.exists():
             raise EmgFileError(path, "cannot read: no such file")
+        from hal import edf  # edfio only for an EDF file (write_edf says why)
+
         try:
             contents = edf.read(self.path)
         except Exception as exc:  # edfio raises several types for a bad file

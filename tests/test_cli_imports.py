@@ -75,3 +75,17 @@ def test_the_session_end_module_leaves_the_loop_to_its_caller() -> None:
     )
     modules = set(json.loads(result.stdout))
     assert "control.loop" not in modules and "scipy" not in modules
+
+
+def test_the_loop_process_starts_without_what_only_files_and_fits_need() -> None:
+    """The loop process must be ready in <= 1 s of CPU (issue 27, item 7):
+    EDF (edfio) is a recording's or a replay's cost and scipy a force fit's,
+    not the start's."""
+    probe = "import json, sys, stimulator.runtime.loop_main; print(json.dumps(sorted(sys.modules)))"
+    result = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True
+    )
+    modules = set(json.loads(result.stdout))
+    assert "stimulator.runtime.loop_main" in modules
+    assert not {m for m in modules if m.split(".")[0] in ("edfio", "scipy", "mne")}
+    assert "hal.edf" not in modules
