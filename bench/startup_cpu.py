@@ -99,6 +99,17 @@ def main() -> int:
         median = statistics.median(samples)
         met &= median <= target
         print(f"| {name} | {median:.3f} | {max(samples):.3f} | <= {target} | {median <= target} |")
+    if sys.flags.dont_write_bytecode:
+        # The children inherit it: a module with no cached .pyc (a fresh
+        # checkout's) is compiled from source on every start: 0.13 s of CPU
+        # of the loop process's imports on the 2-core machine (0.81 s against
+        # 0.68 s, the least of 6), which an installed fes does not spend.
+        print(
+            "note: PYTHONDONTWRITEBYTECODE is set: modules without a cached .pyc are "
+            "compiled on every start (set PYTHONPYCACHEPREFIX and unset it to measure "
+            "with cached bytecode)",
+            file=sys.stderr,
+        )
     return 0 if met else 1
 
 
