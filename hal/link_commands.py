@@ -183,8 +183,7 @@ class CommandPipeline:
             for attempt in range(attempts):
                 if attempt:
                     self._counters.bump(Count.RETRIES)
-                for frame in frames:
-                    self._sender.send(frame)
+                self._sender.send_all(frames)
                 if wait_event(pending.done, self._timing.ack_timeout_s, self._clock):
                     break
             else:

@@ -81,9 +81,9 @@ class Heartbeat:
             "HostHeartbeat", {"host_time_ms": (now // 1_000_000) & 0xFFFFFFFF}
         )
         sealed = self._session.seal_heartbeat(session, frame_id, packed)
-        self._sender.send((frame_id, sealed.data))
+        frames = [(frame_id, sealed.data)]
         if sealed.key is not None:
-            self._sender.send(
+            frames.append(
                 authenticator(
                     self._catalog,
                     frame_id,
@@ -93,6 +93,7 @@ class Heartbeat:
                     sealed.key,
                 )
             )
+        self._sender.send_all(frames)
         if self._last_sent_ns is not None:
             self.intervals_ns.append(now - self._last_sent_ns)
         self._last_sent_ns = now

@@ -38,3 +38,17 @@ class FrameSender:
             # failed, like a lost frame; the caller gets CommandTimeout, never
             # an OSError mid-loop.
             self._counters.bump(Count.TX_ERRORS)
+
+    def send_all(self, frames: list[tuple[int, bytes]]) -> None:
+        """Frames that go together (a bound frame and its Authenticator) in
+        one write where the line takes it: the device reads both in one poll
+        instead of holding the frame a poll longer for its tag."""
+        send_frames = getattr(self._transport, "send_frames", None)
+        if send_frames is None or len(frames) < 2:
+            for frame in frames:
+                self.send(frame)
+            return
+        try:
+            send_frames(frames)
+        except OSError:
+            self._counters.bump(Count.TX_ERRORS)
