@@ -15,6 +15,14 @@ so two workers on two cores take about 40 % off the wall time, which keeps
 ``.ci/run`` inside its 15 minutes. ``python -m pytest`` still runs
 everything in one process, as before.
 
+Bytecode: an environment with ``PYTHONDONTWRITEBYTECODE`` (this machine's)
+compiles every module from source in every process: pytest's collection of
+the suite cost 13.9 CPU-s instead of 6.2, three times a run, and each of the
+hundreds of device, loop and console processes the tests start paid its
+imports' compile again. The phases (and every process they start) cache it
+under ``PYTHONPYCACHEPREFIX`` in the temporary folder instead, so the tree
+still gets no ``__pycache__``; a prefix already set is kept.
+
 Exit status: pytest's, the worse of the two; 5 (nothing collected) only if
 neither phase ran a test, so a filter that selects tests of one phase is
 fine, a run that tests nothing is not."""
@@ -24,6 +32,8 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tempfile
+from pathlib import Path
 
 NO_TESTS = 5
 
@@ -59,10 +69,22 @@ def split_args(args: list[str]) -> tuple[str | None, str | None, list[str]]:
 SLOWEST = ["--durations=25"]
 
 
+def phase_env(environ: dict[str, str]) -> dict[str, str]:
+    """The phases' environment: bytecode cached outside the tree (module doc)."""
+    env = dict(environ)
+    if env.pop("PYTHONDONTWRITEBYTECODE", None) is not None and not env.get("PYTHONPYCACHEPREFIX"):
+        cache = Path(tempfile.gettempdir()) / f"fes-tests-pycache-{os.getuid()}"
+        env["PYTHONPYCACHEPREFIX"] = str(cache)
+    return env
+
+
 def phase(marker: str, user_marker: str | None, args: list[str], extra: list[str]) -> int:
     expr = marker if user_marker is None else f"({user_marker}) and {marker}"
     slowest = [] if any(a.startswith("--durations") for a in extra) else SLOWEST
-    return subprocess.call([sys.executable, "-m", "pytest", "-m", expr, *args, *slowest, *extra])
+    return subprocess.call(
+        [sys.executable, "-m", "pytest", "-m", expr, *args, *slowest, *extra],
+        env=phase_env(dict(os.environ)),
+    )
 
 
 def main(argv: list[str]) -> int:

@@ -5,6 +5,9 @@ fail it, and a caller's ``-m`` / ``-n`` must not undo the phases."""
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import pytest
 
 from tests import __main__ as runner
@@ -14,8 +17,9 @@ def run(monkeypatch: pytest.MonkeyPatch, argv: list[str], codes: list[int]):  # 
     calls: list[list[str]] = []
     answers = iter(codes)
 
-    def call(cmd: list[str]) -> int:
+    def call(cmd: list[str], env: dict[str, str]) -> int:
         calls.append(cmd[3:])  # after python -m pytest
+        assert env == runner.phase_env(dict(os.environ))
         return next(answers)
 
     monkeypatch.setattr("tests.__main__.subprocess.call", call)
@@ -144,3 +148,14 @@ def test_each_phase_lists_its_slowest_tests_unless_asked_otherwise(
     assert all("--durations=25" in c for c in calls)
     _, calls = run(monkeypatch, ["--durations=5"], [0, 0])
     assert all("--durations=25" not in c and "--durations=5" in c for c in calls)
+
+
+def test_the_phases_cache_bytecode_outside_the_tree_where_writing_it_is_off() -> None:
+    env = runner.phase_env({"PYTHONDONTWRITEBYTECODE": "1", "PATH": "/bin"})
+    assert "PYTHONDONTWRITEBYTECODE" not in env
+    assert env["PATH"] == "/bin"
+    prefix = env["PYTHONPYCACHEPREFIX"]
+    assert "fes-tests-pycache" in prefix and not prefix.startswith(str(Path.cwd()))
+    kept = runner.phase_env({"PYTHONDONTWRITEBYTECODE": "1", "PYTHONPYCACHEPREFIX": "/x"})
+    assert kept["PYTHONPYCACHEPREFIX"] == "/x"
+    assert runner.phase_env({"PATH": "/bin"}) == {"PATH": "/bin"}
