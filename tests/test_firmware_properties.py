@@ -19,6 +19,7 @@ from hal.protocol import DeviceState, Phase, Role
 from sim import kernel
 from tests.firmware_driver import Driver
 from tests.safety_configs import standard_config, with_channel
+from tests.search_depth import scaled
 
 channels = st.integers(0, 7)
 currents = st.integers(0, 4095).map(lambda raw: raw / 10)
@@ -211,10 +212,13 @@ class FirmwareMachine(RuleBasedStateMachine):
             assert len(on) <= 1, "never two swings"
 
 
-# 120 runs of 40 steps: several seconds, out of `pytest -m "not slow"`.
+# CI: RUNS runs of STEPS steps (tests/search_depth.py); FES_DEEP=1 searches
+# longer and deeper. Out of `pytest -m "not slow"` either way.
+RUNS = scaled(ci=40, deep=1000)
+STEPS = scaled(ci=40, deep=80)
 TestFirmwareMachine = pytest.mark.slow(FirmwareMachine.TestCase)
 TestFirmwareMachine.settings = hypothesis.settings(
-    max_examples=120, stateful_step_count=40, deadline=None
+    max_examples=RUNS, stateful_step_count=STEPS, deadline=None
 )
 
 

@@ -18,6 +18,7 @@ from hal.walker import InputEvent, InputEventKind
 from hal.walker_core import WalkerState
 from tests.firmware_driver import Driver
 from tests.safety_configs import standard_config
+from tests.search_depth import scaled
 from tests.walker_fixtures import make_fsm
 
 TICK_US = 1000
@@ -91,7 +92,9 @@ def _swing_spans(phases: list[tuple[int, Phase]]) -> dict[str, list[tuple[int, i
     return spans
 
 
-@hypothesis.settings(max_examples=40, deadline=None, derandomize=True)
+# 40 in CI is the least that finds the device without its double-stance rule
+# (20 did not; issue 27's check); FES_DEEP=1 tries 400 (tests/search_depth.py).
+@hypothesis.settings(max_examples=scaled(ci=40, deep=400), deadline=None, derandomize=True)
 @hypothesis.given(
     script=st.lists(
         st.tuples(
