@@ -22,6 +22,7 @@ from tests.exhaustive_local import (
     model_program,
 )
 from tests.local_fixtures import HARDWARE, config_for, image_of
+from tests.search_depth import scaled
 
 RUN = (Handle.RIGHT, Control.RUN)
 
@@ -37,19 +38,28 @@ def test_every_event_from_every_state_to_depth_3(name: str) -> None:
     assert report.local_refusals == 0, "the kernel never had to refuse the programme"
 
 
+# Without the joystick: depth 3 in CI (570 states, every phase, mode switches
+# and refused selections reached), 4 under FES_DEEP=1 (tests/search_depth.py);
+# bench/local_exhaustive.py goes to 12.
+NO_JOYSTICK_DEPTH = scaled(ci=3, deep=4)
+NO_JOYSTICK_MIN_STATES = {3: 500, 4: 1500}[NO_JOYSTICK_DEPTH]
+
+
 @pytest.mark.slow
 def test_walking_without_the_joystick_to_depth_4() -> None:
-    report = explore(world("standard-walk"), 4, NO_JOYSTICK)
-    assert report.states > 1500
+    report = explore(world("standard-walk"), NO_JOYSTICK_DEPTH, NO_JOYSTICK)
+    assert report.states > NO_JOYSTICK_MIN_STATES
     assert {"STAND_UP", "STANCE", "SWING_LEFT", "SWING_RIGHT", "SIT_DOWN"} <= set(report.by_phase)
     assert report.stats["mode_switches"] > 0 and report.stats["refused_select_PHASE_RULE"] > 0
 
 
 def test_the_checker_finds_a_mode_switch_while_standing(monkeypatch: pytest.MonkeyPatch) -> None:
-    """It would see a device that switched modes under a standing patient."""
+    """It would see a device that switched modes under a standing patient.
+    Depth 3 is the least that finds it; without the joystick events it is
+    found there too, at a fraction of the cost of every event."""
     monkeypatch.setattr(LocalMode, "seated", lambda self: None)
     with pytest.raises(Violation, match="mode switch accepted while not seated"):
-        explore(world("standard-walk"), 3, FULL)
+        explore(world("standard-walk"), 3, NO_JOYSTICK)
 
 
 def test_the_checker_finds_a_local_device_that_minds_a_lost_host(
