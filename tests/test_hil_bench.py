@@ -179,6 +179,15 @@ def test_lsl_pulse_stream_from_a_capture(tmp_path: Path, script: Path) -> None:
     assert report["pulses"]["captured"] > 100
 
 
+@pytest.fixture(scope="module")
+def idle_device() -> Iterator[str]:
+    """A good link for the cases whose pulse source is bad: the bench stops
+    at its plant, before the host loop opens the link, so one device process
+    serves them all instead of one each (issue 27)."""
+    with device_process("--serial", "pty") as address:
+        yield address
+
+
 @pytest.mark.parametrize(
     ("link", "pulses", "says"),
     [
@@ -188,10 +197,9 @@ def test_lsl_pulse_stream_from_a_capture(tmp_path: Path, script: Path) -> None:
     ],
 )
 def test_bad_addresses_and_sources_are_one_line(
-    tmp_path: Path, script: Path, link: str | None, pulses: str, says: str
+    tmp_path: Path, script: Path, link: str | None, pulses: str, says: str, idle_device: str
 ) -> None:
-    with device_process("--serial", "pty") as address:
-        rc, out, report = bench(script, link or address, pulses, tmp_path / "r.json")
+    rc, out, report = bench(script, link or idle_device, pulses, tmp_path / "r.json")
     assert rc == 3, out
     assert says in out and "Traceback" not in out
     assert report is None
