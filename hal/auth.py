@@ -42,6 +42,7 @@ from cryptography.hazmat.primitives import cmac
 from cryptography.hazmat.primitives.ciphers import algorithms
 from cryptography.hazmat.primitives.kdf.kbkdf import KBKDFCMAC, CounterLocation, Mode
 
+from hal.entropy import SYSTEM_ENTROPY, Entropy
 from hal.errors import HalError
 
 KEY_BYTES = 16
@@ -75,11 +76,12 @@ def check_key(key: bytes) -> bytes:
 
 
 def new_pairing_key() -> bytes:
+    # Always the OS's CSPRNG, never an injected source (hal/entropy.py).
     return secrets.token_bytes(KEY_BYTES)
 
 
-def new_host_nonce() -> int:
-    return secrets.randbits(HOST_NONCE_BITS)
+def new_host_nonce(entropy: Entropy = SYSTEM_ENTROPY) -> int:
+    return entropy.randbits(HOST_NONCE_BITS)
 
 
 def aes_cmac(key: bytes, message: bytes) -> bytes:

@@ -36,7 +36,6 @@ measures comes from CPU-bound threads). A listener that raises is counted
 from __future__ import annotations
 
 import logging
-import secrets
 import threading
 import time
 from collections import deque
@@ -44,6 +43,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from hal.auth import (
+    CONNECT_NONCE_BITS,
     STREAM_COMMANDS,
     STREAM_HEARTBEATS,
     SessionKey,
@@ -55,6 +55,7 @@ from hal.catalog import Decoded, load_catalog
 from hal.counters import Count
 from hal.device_tags import Release, TagHold
 from hal.e2e import Freshness, intact, seal
+from hal.entropy import SYSTEM_ENTROPY, Entropy
 from hal.errors import CommandRejected, CommandTimeout, DeviceFrameNotAuthentic, NotPaired
 from hal.guard_log import GuardLog
 from hal.link_clock import NsClock, wait_event, wait_until_on
@@ -144,6 +145,7 @@ class HostLink:
         pairing_key: bytes | None = None,
         send_tags: bool = True,
         check_device_tags: bool = True,
+        entropy: Entropy = SYSTEM_ENTROPY,
     ) -> None:
         """``pairing_key``: the key this host shares with the device (None:
         not paired, ``connect`` raises NotPaired). ``send_tags`` False: no
@@ -152,8 +154,11 @@ class HostLink:
         keeps its tag). ``check_device_tags``: read a bound device frame only
         with its DeviceAuthenticator (hal/device_tags.py): on by default in
         every protocol 3 session (one with a key); False only for a bench's
-        baseline that reads device frames by their CRC, as protocol 2 did."""
+        baseline that reads device frames by their CRC, as protocol 2 did.
+        ``entropy``: where the session nonces come from (hal/entropy.py; a
+        simulated-time test passes a seeded one)."""
         self.transport = transport
+        self._entropy = entropy
         self.send_tags = send_tags
         self.check_device_tags = check_device_tags
         self.pairing_key = check_key(pairing_key) if pairing_key is not None else None
@@ -250,7 +255,7 @@ class HostLink:
                 f"this host is not paired with the device on {self.transport.description}"
             )
         with self._cmd_lock:
-            nonce = new_host_nonce()
+            nonce = new_host_nonce(self._entropy)
             challenge, nonce = self._hello(nonce)
             session = Freshness(challenge)
             key = SessionKey.derive(self.pairing_key, challenge, nonce)
@@ -327,7 +332,7 @@ class HostLink:
             if attempt:
                 self.counters.bump(Count.RETRIES)
             if attempt:
-                nonce = (nonce & ~0xFFFF) | secrets.randbelow(1 << 16)
+                nonce = (nonce & ~0xFFFF) | self._entropy.randbits(CONNECT_NONCE_BITS)
             wait = _ChallengeWait(split_nonce(nonce)[0], threading.Event())
             frame_id, packed = self.catalog.pack(
                 "Connect", {"host_nonce": wait.nonce, "protocol_version": PROTOCOL_VERSION}

@@ -29,6 +29,7 @@ from typing import IO
 
 from hal.counters import Count
 from hal.device_time import DeviceTimeUnwrapper
+from hal.entropy import SYSTEM_ENTROPY, Entropy
 from hal.framing import MAX_WIRE_BYTES, FrameReceiver
 from hal.guard_log import GuardLog
 from hal.link_clock import sleep_on
@@ -126,7 +127,10 @@ class DeviceRunner:
         plants: PlantBank | None = None,
         store: MemoryStore | None = None,
         battery: Pack | None = None,
+        entropy: Entropy = SYSTEM_ENTROPY,
     ) -> None:
+        """``entropy``: the device's random source (its challenges); a
+        simulated-time test passes a seeded one (hal/entropy.py)."""
         self.transport = transport
         self.profile = profile or default_hardware_profile()
         self.store = store if store is not None else MemoryStore()
@@ -139,6 +143,7 @@ class DeviceRunner:
             self.store,
             self.battery,
             link_kind="can" if isinstance(transport, CanFrameTransport) else "serial",
+            entropy=entropy,
         )
         self.firmware = Firmware(context=self.context)
         self.faults = self.context.faults

@@ -2,8 +2,8 @@
 
 A watchdog reset or a brown-out restarts the firmware, not the device: the
 non-volatile store (configuration, program slots, the e-stop latch), the
-battery pack's charge, a bench's fault settings, the counters a bench reads
-and where the log goes all stay. A restart is a new ``Firmware`` on the same
+battery pack's charge, a bench's fault settings, the counters a bench reads,
+where the log goes and the random source all stay. A restart is a new ``Firmware`` on the same
 ``HardwareContext``; everything else (state, phase, session, outputs,
 timers) starts from power-on."""
 
@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.catalog import Catalog, load_catalog
 from hal.emg_link import LinkKind
+from hal.entropy import SYSTEM_ENTROPY, Entropy
 from hal.profile import HardwareProfile
 from sim.battery import Pack
 from sim.nv_store import MemoryStore
@@ -55,6 +56,10 @@ class HardwareContext:
     # frames on their CRC alone, the baseline the tags' cost is measured
     # against (``fes device --accept-untagged``). Never set otherwise.
     accept_untagged: bool = False
+    # The random source the challenges are drawn from (hal/entropy.py): the
+    # OS's CSPRNG; a simulated-time test passes a seeded one. It is
+    # hardware, so a restarted firmware draws on from where it was.
+    entropy: Entropy = SYSTEM_ENTROPY
 
     def count(self, kind: str, n: int = 1) -> None:
         self.counts[kind] = self.counts.get(kind, 0) + n

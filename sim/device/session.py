@@ -9,11 +9,11 @@ survives a link loss: a host that comes back opens a new one."""
 
 from __future__ import annotations
 
-import secrets
 from dataclasses import dataclass, field
 
 from hal.auth import SessionKey
 from hal.e2e import Freshness
+from hal.entropy import SYSTEM_ENTROPY, Entropy
 
 CHALLENGE_LIFETIME_US = 1_000_000
 COMMAND_STREAM = "commands"
@@ -30,10 +30,11 @@ class Challenge:
         return value == self.value and now_us - self.issued_us <= CHALLENGE_LIFETIME_US
 
 
-def new_challenge(host_nonce: int, now_us: int) -> Challenge:
+def new_challenge(host_nonce: int, now_us: int, entropy: Entropy = SYSTEM_ENTROPY) -> Challenge:
+    """``entropy``: the hardware's random source (``HardwareContext.entropy``)."""
     value = 0
     while value == 0:  # 0 is never a session id
-        value = secrets.randbits(32)
+        value = entropy.randbits(32)
     return Challenge(value, host_nonce, now_us)
 
 

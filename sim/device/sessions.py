@@ -393,7 +393,7 @@ class Sessions:
                         frame_id, data[1], NackCode.NOT_OWNER, NackField.CHALLENGE, sessionless=True
                     )
                 ]
-            offered = self.challenges[nonce] = new_challenge(nonce, now_us)
+            offered = self.challenges[nonce] = new_challenge(nonce, now_us, fw.context.entropy)
             fw.log_event(now_us, "challenge", host_nonce=nonce)
         return [
             self.sealed_sessionless(
