@@ -169,7 +169,7 @@ def run_walk_sim(
     # real one does, and half as often as at SimTime's default step.
     clock = SimTime(START_NS, step_s=POLL_S)
     line = FaultyLine(faults, clock)
-    world = SimWorld(hardware, clock=clock, line=line)
+    world = SimWorld(hardware, clock=clock, line=line, seed=faults.seed)
     device = world.device
     device.play_walker_script(script)
     sent: list[CommandRecord] = []

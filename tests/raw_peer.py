@@ -5,13 +5,14 @@ CAN bus as a host would) and keeps every message the device sends."""
 
 from __future__ import annotations
 
-import secrets
 import threading
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 from hal.auth import (
+    CONNECT_NONCE_BITS,
+    HOST_NONCE_BITS,
     STREAM_COMMANDS,
     STREAM_HEARTBEATS,
     VIRTUAL_DEVICE_KEY,
@@ -20,6 +21,7 @@ from hal.auth import (
 )
 from hal.catalog import Decoded, load_catalog
 from hal.e2e import Freshness, intact, seal
+from hal.entropy import SYSTEM_ENTROPY, Entropy
 from hal.link import open_transport
 from hal.protocol import PROTOCOL_VERSION, NackCode, NackField
 from hal.sequence import Verdict
@@ -53,9 +55,13 @@ class RawPeer:
         listen: bool = True,
         pairing_key: bytes = VIRTUAL_DEVICE_KEY,
         transport: FrameTransport | None = None,
+        entropy: Entropy = SYSTEM_ENTROPY,
     ) -> None:
         # ``transport``: an end already open (a simulated-time peer's, on a
         # MemoryBus: tests/sim_peer.py), instead of opening ``address``.
+        # ``entropy``: where its nonces come from (a simulated-time peer's
+        # is its world's seeded source).
+        self.entropy = entropy
         self.transport = transport if transport is not None else open_transport(address)
         self.pairing_key = pairing_key
         self.key: SessionKey | None = None
@@ -233,7 +239,7 @@ class RawPeer:
 
     # ------------------------------------------------------------- session
     def hello(self, nonce: int | None = None) -> tuple[int | None, NackCode | None]:
-        nonce = secrets.randbelow(1 << 16) if nonce is None else nonce
+        nonce = self.entropy.randbits(CONNECT_NONCE_BITS) if nonce is None else nonce
         self.nonce = nonce
         start = len(self.seen)
         frame = self.send(
@@ -262,7 +268,7 @@ class RawPeer:
             return refusal
         session = Freshness(challenge)
         self.session = session  # answers come sealed for it
-        nonce_hi = secrets.randbits(48)
+        nonce_hi = self.entropy.randbits(HOST_NONCE_BITS - CONNECT_NONCE_BITS)
         self.key = SessionKey.derive(self.pairing_key, challenge, join_nonce(self.nonce, nonce_hi))
         frame = self.frame("SessionOpen", {"host_nonce_hi": nonce_hi}, session=session)
         code, _ = self.exchange(frame)

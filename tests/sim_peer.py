@@ -30,7 +30,13 @@ class SimPeer(RawPeer):
         self._end: MemoryTransport = world.bus.attach_host()
         self._heartbeat_period_ns: int | None = None
         self._next_heartbeat_ns = 0
-        super().__init__("sim-time", listen=False, pairing_key=pairing_key, transport=self._end)
+        super().__init__(
+            "sim-time",
+            listen=False,
+            pairing_key=pairing_key,
+            transport=self._end,
+            entropy=world.entropy("peer"),
+        )
         world.clock.attach_peer(self._step)
 
     def _step(self, now_ns: int) -> None:

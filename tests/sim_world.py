@@ -3,10 +3,14 @@ clock (``stimulator.runtime.sim_time.SimTime``): the composition a simulated-tim
 test needs, built here because tests may import every layer.
 
 Deterministic: nothing here reads the wall clock or starts a thread; the
-device's randomness (plants, EMG) is seeded by the device itself."""
+device's randomness (plants, EMG) is seeded by the device itself, and the
+session's (the device's challenges, each host's nonces) comes from the
+world's ``seed`` (tests/seeded_entropy.py), one stream per party: a
+scenario replays byte for byte (tests/test_determinism.py)."""
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 from control.channel_plan import ChannelPlan
@@ -21,6 +25,7 @@ from sim.fault_line import FaultyLine, LineEnd
 from sim.plant_bank import PlantBank
 from stimulator.clients.client import StimulatorClient, timing_from_profile
 from stimulator.runtime.sim_time import SimTime
+from tests.seeded_entropy import SeededEntropy
 
 # Far from 0, as a host's monotonic clock is: no stamp may be mistaken for "unset".
 START_NS = 1_000_000_000_000
@@ -35,12 +40,27 @@ class SimWorld:
     # Another line than the bus (a ``sim.fault_line.FaultyLine`` on this
     # clock): the device on its device end, a host on its host end.
     line: FaultyLine | None = None
+    # Where the session's randomness comes from (``entropy``).
+    seed: int = 0
     device: DeviceRunner = field(init=False)
+    _parties: itertools.count[int] = field(init=False, default_factory=itertools.count)
 
     def __post_init__(self) -> None:
         end = self.bus.device if self.line is None else self.line.device
-        self.device = DeviceRunner(end, self.hardware, clock_ns=self.clock, plants=self.plants)
+        self.device = DeviceRunner(
+            end,
+            self.hardware,
+            clock_ns=self.clock,
+            plants=self.plants,
+            entropy=self.entropy("device"),
+        )
         self.clock.attach_device(self.device)
+
+    def entropy(self, party: str) -> SeededEntropy:
+        """A seeded random source of its own for the next party of this
+        world (the device, a host, a raw peer), numbered in the order they
+        join: the same seed and the same scenario draw the same values."""
+        return SeededEntropy(self.seed, f"{party}-{next(self._parties)}")
 
     def open_client(self, alive_timeout_s: float = 2.0) -> StimulatorClient:
         """A host on the device's bus (or the line's host end), as
@@ -54,6 +74,7 @@ class SimWorld:
             timing_from_profile(self.hardware),
             clock=self.clock,
             pairing_key=VIRTUAL_DEVICE_KEY,
+            entropy=self.entropy("host"),
         )
         link.start(connect=False, heartbeat_thread=False, receiver_thread=False)
         self.clock.attach_link(link, transport)

@@ -17,6 +17,7 @@ from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.catalog import load_catalog
 from hal.counters import LinkCounters
 from hal.e2e import intact, seal
+from hal.entropy import Entropy
 from hal.errors import CommandTimeout
 from hal.host_link import HostLink, LinkTiming
 from hal.protocol import NackCode, NackField
@@ -46,7 +47,7 @@ def ambiguous_case(freshness: int) -> tuple[int, int]:
 
 
 def fix_challenge(monkeypatch: pytest.MonkeyPatch, session_id: int) -> None:
-    def fixed(host_nonce: int, now_us: int) -> Challenge:
+    def fixed(host_nonce: int, now_us: int, entropy: Entropy) -> Challenge:
         return Challenge(session_id, host_nonce, now_us)
 
     monkeypatch.setattr(sim.device.sessions, "new_challenge", fixed)

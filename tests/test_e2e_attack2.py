@@ -19,17 +19,16 @@ from __future__ import annotations
 
 import itertools
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
-import hal.host_link
 import sim.device.sessions
 from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.catalog import Decoded, load_catalog
 from hal.counters import LinkCounters
 from hal.e2e import intact, seal
+from hal.entropy import Entropy
 from hal.errors import CommandRejected, CommandTimeout
 from hal.host_link import HostLink, LinkTiming
 from hal.link_verifier import Accepted, LinkVerifier
@@ -91,7 +90,7 @@ def _fix_challenge(monkeypatch: pytest.MonkeyPatch, session_id: int) -> None:
     """The device's next challenges (session ids) are ``session_id``: the
     search for a case is then deterministic."""
 
-    def fixed(host_nonce: int, now_us: int) -> Challenge:
+    def fixed(host_nonce: int, now_us: int, entropy: Entropy) -> Challenge:
         return Challenge(session_id, host_nonce, now_us)
 
     monkeypatch.setattr(sim.device.sessions, "new_challenge", fixed)
@@ -764,21 +763,34 @@ class _LateChallenges:
         self._deliver(d.send((frame_id, bytes(data))))
 
 
-def test_withstands_challenges_for_other_nonces_and_late_challenges(
-    monkeypatch: pytest.MonkeyPatch,
-) -> None:
+class _Nonces:
+    """A host's random source (hal/entropy.py) that draws the given values,
+    in order, each cut to the bits asked for."""
+
+    def __init__(self, *values: int) -> None:
+        self._values = iter(values)
+
+    def randbits(self, n_bits: int) -> int:
+        return next(self._values) & ((1 << n_bits) - 1)
+
+    def token_bytes(self, n_bytes: int) -> bytes:
+        raise AssertionError("a host link draws no bytes")
+
+
+def test_withstands_challenges_for_other_nonces_and_late_challenges() -> None:
     """A SessionChallenge is matched by our fresh nonce only: another host's
     challenge and the late answer to our previous attempt are not taken; ours
     is, whatever its counter byte (the device may have reset)."""
     ours, previous = 0x1234, 0x4321
-    nonces = iter((previous, ours))  # our two attempts' nonces
-    fixed = SimpleNamespace(randbelow=lambda _n: next(nonces))
-    monkeypatch.setattr(hal.host_link, "secrets", fixed)
+    # The first attempt's whole nonce (its low 16 bits are neither the other
+    # host's nor ours), then our two attempts' low 16 bits.
+    nonces = _Nonces(0x0123_4567_89AB_1111, previous, ours)
     wire = _LateChallenges(Driver(), previous)
     link = HostLink(
         wire,  # type: ignore[arg-type]
         LinkTiming(ack_timeout_s=0.02, max_retries=1),
         pairing_key=VIRTUAL_DEVICE_KEY,
+        entropy=nonces,
     )
     wire.link = link
     link.connect()
