@@ -11,11 +11,11 @@ seed its sessions differ."""
 from __future__ import annotations
 
 import inspect
+import secrets
 from dataclasses import dataclass, fields
 
 import pytest
 
-import hal.entropy
 from hal.auth import HOST_NONCE_BITS, new_host_nonce
 from hal.entropy import SYSTEM_ENTROPY, SystemEntropy
 from hal.host_link import HostLink
@@ -138,8 +138,8 @@ def test_the_default_source_is_the_os_csprng(monkeypatch: pytest.MonkeyPatch) ->
     assert new_host_nonce() != new_host_nonce()
     assert new_challenge(0, 0).value != new_challenge(0, 0).value
     # And they are the ``secrets`` module's.
-    monkeypatch.setattr(hal.entropy.secrets, "randbits", lambda n_bits: 0x5EC2E7 % (1 << n_bits))
-    monkeypatch.setattr(hal.entropy.secrets, "token_bytes", lambda n_bytes: b"\x5e" * n_bytes)
+    monkeypatch.setattr(secrets, "randbits", lambda n_bits: 0x5EC2E7 % (1 << n_bits))
+    monkeypatch.setattr(secrets, "token_bytes", lambda n_bytes: b"\x5e" * n_bytes)
     assert SYSTEM_ENTROPY.randbits(HOST_NONCE_BITS) == 0x5EC2E7
     assert SYSTEM_ENTROPY.token_bytes(3) == b"\x5e\x5e\x5e"
     assert new_host_nonce() == 0x5EC2E7
