@@ -11,13 +11,12 @@ virtual CAN bus, and the hijack by a second node of a real CAN bus."""
 
 from __future__ import annotations
 
-import secrets
 from collections.abc import Iterator
 from contextlib import AbstractContextManager, contextmanager
 
 import pytest
 
-from hal.auth import STREAM_COMMANDS, VIRTUAL_DEVICE_KEY, SessionKey
+from hal.auth import STREAM_COMMANDS, TAG_BITS, VIRTUAL_DEVICE_KEY, SessionKey
 from hal.catalog import load_catalog
 from hal.e2e import seal
 from hal.protocol import RESET_CONFIRM, DeviceState, NackCode
@@ -203,7 +202,7 @@ def test_a_watcher_of_the_link_cannot_hijack_or_forge_the_owner(address: str) ->
                 {"channel": 3, "current_ma": 110, "pulse_width_us": 300, "frequency_hz": 20},
             ),
         ):
-            sent = forged(p, node, name, secrets.randbits(32), **signals)
+            sent = forged(p, node, name, node.entropy.randbits(TAG_BITS), **signals)
             assert p.ack_for(sent[0], 0.3, start) is None, f"forged {name} was answered"
         status = p.status()
         assert status.signals["state"] == DeviceState.ESTOP and status.signals["host_link_ok"]
@@ -248,7 +247,9 @@ def test_cmac_brute_force_at_the_lines_rate_applies_nothing(address: str) -> Non
         paced = address.startswith(("can:", SIM_PREFIX))
         force_s = SIM_BRUTE_FORCE_S if address.startswith(SIM_PREFIX) else BRUTE_FORCE_S
         end = p.now_s() + force_s
-        tag = secrets.randbits(32)
+        # The forger's guesses: its own random source (a simulated-time
+        # world's is seeded, so the run replays).
+        tag = node.entropy.randbits(TAG_BITS)
         while p.now_s() < end:
             try:
                 forged(
