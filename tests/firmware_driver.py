@@ -4,7 +4,10 @@ would (or a buggy or hostile one: every frame can also be built by hand).
 A frame ``frame`` seals for a session whose key the driver holds is
 remembered with its tag: ``send`` follows it with its Authenticator, as a
 host does (and as a replayer that recorded both would). Frames built by
-hand, or for a session the driver has no key of, go alone."""
+hand, or for a session the driver has no key of, go alone.
+
+The device's challenges come from ``seed`` (tests/seeded_entropy.py), so a
+driven scenario opens the same sessions on every run."""
 
 from __future__ import annotations
 
@@ -24,9 +27,11 @@ from hal.host_link import HostLink
 from hal.profile import HardwareProfile, default_hardware_profile
 from hal.protocol import PROTOCOL_VERSION, Control, Handle, NackCode, NackField, Phase, Region
 from hal.safety_config import SafetyConfig
+from sim.device.context import HardwareContext
 from sim.firmware import Firmware, Tx
 from sim.nv_store import MemoryStore
 from tests.safety_configs import standard_config
+from tests.seeded_entropy import SeededEntropy
 
 Frame = tuple[int, bytes]
 
@@ -48,9 +53,17 @@ def deliver(link: HostLink, tx: Tx, now_ns: int | None = None) -> Decoded | None
 
 class Driver:
     def __init__(
-        self, profile: HardwareProfile | None = None, store: MemoryStore | None = None
+        self,
+        profile: HardwareProfile | None = None,
+        store: MemoryStore | None = None,
+        seed: int = 0,
     ) -> None:
-        self.fw = Firmware(profile or default_hardware_profile(), store or MemoryStore())
+        hardware = HardwareContext(
+            profile or default_hardware_profile(),
+            store or MemoryStore(),
+            entropy=SeededEntropy(seed, "device"),
+        )
+        self.fw = Firmware(context=hardware)
         self.catalog = load_catalog()
         self.now_us = 0
         self.session: Freshness | None = None

@@ -38,6 +38,7 @@ from stimulator.clients.client import StimulatorClient
 from stimulator.runtime.sim_time import SimTime
 from tests.forwarding_transport import ForwardingTransport
 from tests.safety_configs import standard_config
+from tests.seeded_entropy import SeededEntropy
 from tests.sim_world import START_NS, SimWorld
 from tests.waiting import eventually
 
@@ -72,7 +73,13 @@ def drain(end: MemoryTransport) -> list[Frame]:
 def stepped_link(clock: SimTime, transport: MemoryTransport) -> HostLink:
     """A link on ``clock`` without its threads: the clock hands it its
     frames and ticks its heartbeat."""
-    link = HostLink(transport, FAST, clock=clock, pairing_key=VIRTUAL_DEVICE_KEY)
+    link = HostLink(
+        transport,
+        FAST,
+        clock=clock,
+        pairing_key=VIRTUAL_DEVICE_KEY,
+        entropy=SeededEntropy(0, "host"),
+    )
     link.start(connect=False, heartbeat_thread=False, receiver_thread=False)
     clock.attach_link(link, transport)
     return link
@@ -139,7 +146,7 @@ def test_lost_ack_is_retried_and_device_does_not_apply_twice_in_sim_time() -> No
     clock = SimTime(START_NS)
     bus = MemoryBus()
     lossy = DropFirstAck(bus.device)
-    device = DeviceRunner(lossy, clock_ns=clock)
+    device = DeviceRunner(lossy, clock_ns=clock, entropy=SeededEntropy(0, "device"))
     clock.attach_device(device)
     link = stepped_link(clock, bus.attach_host())
     try:
@@ -321,18 +328,27 @@ def test_device_loss_is_detected_within_the_timeout() -> None:
         stdout=subprocess.PIPE,
         text=True,
     )
-    assert proc.stdout is not None
-    address = proc.stdout.readline().split()[1]
-    with StimulatorClient.open(address) as stim:
-        lost: list[float] = []
-        stim.link.on_link_change(lambda alive: lost.append(time.monotonic()) if not alive else None)
-        t_kill = time.monotonic()
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=5)
-        assert eventually(lambda: bool(lost), 2.0, poll_s=0.01), "device loss reported"
-        assert lost[0] - t_kill <= 0.25 + 0.05 + 0.1
-        assert not stim.device_alive
-        assert any("DEVICE LOST" in w for w in stim.warnings)
+    try:
+        assert proc.stdout is not None
+        address = proc.stdout.readline().split()[1]
+        with StimulatorClient.open(address) as stim:
+            lost: list[float] = []
+            stim.link.on_link_change(
+                lambda alive: lost.append(time.monotonic()) if not alive else None
+            )
+            t_kill = time.monotonic()
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=5)
+            assert eventually(lambda: bool(lost), 2.0, poll_s=0.01), "device loss reported"
+            assert lost[0] - t_kill <= 0.25 + 0.05 + 0.1
+            assert not stim.device_alive
+            assert any("DEVICE LOST" in w for w in stim.warnings)
+    finally:
+        # A client that could not open (a loaded machine) must not leave the
+        # device process running: it would load every test after it.
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(timeout=5)
 
 
 def test_addresses() -> None:

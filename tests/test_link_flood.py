@@ -46,6 +46,7 @@ from stimulator.clients.client import PulseEvent, StimulatorClient
 from tests.backends import device_process
 from tests.firmware_driver import Driver
 from tests.safety_configs import standard_config
+from tests.seeded_entropy import SeededEntropy
 from tests.sim_clock import SimClock
 
 catalog = load_catalog()
@@ -117,7 +118,9 @@ class Rig:
         self.clock = SimClock(5_000_000_000)
         self.stream = FloodStream(self.clock)
         self.transport = SerialFrameTransport(self.stream)
-        self.runner = DeviceRunner(self.transport, clock_ns=self.clock)
+        self.runner = DeviceRunner(
+            self.transport, clock_ns=self.clock, entropy=SeededEntropy(0, "device")
+        )
         self.t0_ns = self.clock.now_ns
         self.host = Driver()
         self.host.fw = self.runner.firmware
@@ -469,7 +472,7 @@ def test_per_step_link_work_is_bounded_whatever_arrives(ticks: list[list[bytes]]
     clock = SimClock(5_000_000_000)
     stream = ChunkStream()
     transport = SerialFrameTransport(stream)
-    runner = DeviceRunner(transport, clock_ns=clock)
+    runner = DeviceRunner(transport, clock_ns=clock, entropy=SeededEntropy(0, "device"))
     calls = {"recv": 0, "handed": 0, "estops": 0}
     recv, handle = transport.recv, runner._handle
 
