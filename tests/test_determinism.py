@@ -10,8 +10,12 @@ seed its sessions differ."""
 
 from __future__ import annotations
 
+import hashlib
 import inspect
+import os
 import secrets
+import subprocess
+import sys
 from dataclasses import dataclass, fields
 
 import pytest
@@ -106,6 +110,30 @@ def test_one_seed_replays_the_wire_byte_for_byte(faults: LinkFaults) -> None:
     assert len(first.frames) == len(second.frames)
     for n, (a, b) in enumerate(zip(first.frames, second.frames, strict=True)):
         assert a == b, f"frame {n} differs"
+
+
+def wire_digest(run: Run) -> str:
+    return hashlib.sha256(
+        repr([(f.t_ns, f.direction, f.wire) for f in run.frames]).encode()
+    ).hexdigest()
+
+
+@pytest.mark.sim_time
+def test_the_replay_holds_across_processes_and_hash_seeds() -> None:
+    """Another interpreter, with other string hashes (set and dict orders of
+    str keys), puts the same bytes on the wire."""
+    code = (
+        "from tests.test_determinism import SHUFFLED, scenario, wire_digest; "
+        "print(wire_digest(scenario(11, SHUFFLED)))"
+    )
+    digests = set()
+    for hash_seed in ("1", "2"):
+        env = {**os.environ, "PYTHONHASHSEED": hash_seed}
+        out = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+        )
+        digests.add(out.stdout.strip())
+    assert digests == {wire_digest(scenario(11, SHUFFLED))}
 
 
 @pytest.mark.sim_time
