@@ -53,6 +53,7 @@ from hal.catalog import Decoded, load_catalog
 from hal.counters import Count
 from hal.device_liveness import DeviceLiveness
 from hal.e2e import Freshness
+from hal.entropy import SYSTEM_ENTROPY, Entropy
 from hal.errors import CommandRejected, CommandTimeout
 from hal.link_clock import NsClock
 from hal.link_commands import CommandPipeline
@@ -107,6 +108,7 @@ class HostLink:
         pairing_key: bytes | None = None,
         send_tags: bool = True,
         check_device_tags: bool = True,
+        entropy: Entropy = SYSTEM_ENTROPY,
     ) -> None:
         """``pairing_key``: the key this host shares with the device (None:
         not paired, ``connect`` raises NotPaired). ``send_tags`` False: no
@@ -115,7 +117,9 @@ class HostLink:
         keeps its tag). ``check_device_tags``: read a bound device frame only
         with its DeviceAuthenticator (hal/device_tags.py): on by default in
         every protocol 3 session (one with a key); False only for a bench's
-        baseline that reads device frames by their CRC, as protocol 2 did."""
+        baseline that reads device frames by their CRC, as protocol 2 did.
+        ``entropy``: where the session nonces come from (hal/entropy.py; a
+        simulated-time test passes a seeded one)."""
         self.transport = transport
         self.send_tags = send_tags
         self.check_device_tags = check_device_tags
@@ -146,6 +150,7 @@ class HostLink:
             sender,
             self.counters,
             self._listeners,
+            entropy,
         )
         self._liveness = DeviceLiveness(
             self.timing.device_timeout_s, clock, self.counters, self._listeners

@@ -7,14 +7,14 @@ CommandRejected; no answer, a CommandTimeout."""
 
 from __future__ import annotations
 
-import secrets
 import threading
 from dataclasses import dataclass
 
-from hal.auth import SessionKey, new_host_nonce, split_nonce
+from hal.auth import CONNECT_NONCE_BITS, SessionKey, new_host_nonce, split_nonce
 from hal.catalog import Catalog, Decoded
 from hal.counters import Count, LinkCounters
 from hal.e2e import Freshness
+from hal.entropy import SYSTEM_ENTROPY, Entropy
 from hal.errors import CommandRejected, CommandTimeout, NotPaired
 from hal.link_clock import NsClock, wait_event
 from hal.link_commands import CommandPipeline, rejection
@@ -45,8 +45,10 @@ class Handshake:
         sender: FrameSender,
         counters: LinkCounters,
         listeners: LinkListeners,
+        entropy: Entropy = SYSTEM_ENTROPY,
     ) -> None:
         self._catalog = catalog
+        self._entropy = entropy
         self._timing = timing
         self._clock = clock
         self._session = session
@@ -63,7 +65,7 @@ class Handshake:
         if pairing_key is None:
             raise NotPaired(f"this host is not paired with the device on {description}")
         with self._commands.queue:
-            nonce = new_host_nonce()
+            nonce = new_host_nonce(self._entropy)
             challenge, nonce = self._hello(nonce)
             session = Freshness(challenge)
             key = SessionKey.derive(pairing_key, challenge, nonce)
@@ -99,7 +101,7 @@ class Handshake:
             if attempt:
                 self._counters.bump(Count.RETRIES)
             if attempt:
-                nonce = (nonce & ~0xFFFF) | secrets.randbelow(1 << 16)
+                nonce = (nonce & ~0xFFFF) | self._entropy.randbits(CONNECT_NONCE_BITS)
             wait = _ChallengeWait(split_nonce(nonce)[0], threading.Event())
             frame_id, packed = self._catalog.pack(
                 "Connect", {"host_nonce": wait.nonce, "protocol_version": PROTOCOL_VERSION}
