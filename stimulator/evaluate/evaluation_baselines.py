@@ -6,11 +6,26 @@ not controllers: the oracle reads the rig's truth, which no controller may
 * ``oracle``: sees the true holding force and the true quadriceps force of
   its leg after every pulse; aims ``ORACLE_MARGIN`` above the need with a
   fast law (the recruitment it has, scaled by need / force, half the way
-  per pulse, at the device's rise rate), and a knee guard: a knee flexed
+  per pulse, rising at ``ORACLE_RISE_MA_PER_S`` and falling no faster than
+  the device lets a standing channel fall: its hold level, the ceiling,
+  over the programme's minimum sit-down time; a faster fall is refused by
+  the device's output stage and the host stops on its over-delivery), and
+  a knee guard: a knee flexed
   past ``KNEE_GUARD_DEG`` gets the ceiling until it is straight again. It
   recruits only what the need takes, so the fibres it leaves at rest are
-  fresh when the need grows: it should stand at least as long as the
-  ceiling does (a test), which makes it the upper yardstick.
+  fresh when the need grows: it stands at least as long as the ceiling
+  does (a test), which makes it the upper yardstick.
+
+  It rations only a leg with room to ration: at the stand-up, at the
+  ceiling, once the leg's true force stops rising, a leg whose need with
+  the margin is ``ORACLE_RATION_BELOW`` of that force or more stays at the
+  ceiling for the whole stand, as ``open_loop_max`` does. Near its
+  capacity there is little to save, the leg soon stands on the arms'
+  catches (sim/standing_physiology.py), and how long that lasts is
+  chaotic: on the heavier need's patient 4 (walker share 0.3, need 0.86 of
+  the force at the ceiling) the ceiling stands 49.8 s, but 215-219 mA, or
+  190-210 mA for the first 13 s, stand 45.5-46.8 s; rationing stood 49.55
+  s (docs/controllers.md, "The yardstick").
 * ``open_loop_80pct``: 0.8 × the ceiling, constant.
 * ``clinician``: the holding test's level × 1.2, raised 10 mA every 20 s
   (a clinic's rule of thumb when no controller runs)."""
@@ -31,8 +46,12 @@ BASELINES: tuple[Baseline, ...] = ("oracle", "open_loop_80pct", "clinician")
 EvalStrategy = Strategy | Baseline
 
 ORACLE_MARGIN = 0.05
+ORACLE_RATION_BELOW = 0.8  # need / force at the ceiling, at the stand-up
 KNEE_GUARD_DEG = 0.3
 ORACLE_RISE_MA_PER_S = 1000.0
+# The programmes' min_sit_down_s (configs/programs/): a standing channel's
+# output falls no faster than its hold level over it (the device's slew).
+SIT_DOWN_S = 2.0
 CLINICIAN_FACTOR = 1.2
 CLINICIAN_STEP_MA = 10.0
 CLINICIAN_EVERY_S = 20.0
@@ -93,25 +112,50 @@ class Oracle:
     ceiling_ma: float
     period_s: float
     margin: float = ORACLE_MARGIN
+    ration_below: float = ORACLE_RATION_BELOW
     current_ma: float = 0.0
     target_n: float = math.nan
     events: list[tuple[float, str]] = field(default_factory=list)
     notices: list[ControllerNotice] = field(default_factory=list)  # a yardstick gives none
     _truth: LegTruth | None = None
     _guarding: bool = False
+    _rationing: bool | None = None  # decided at the stand-up's peak force
+    _peak_n: float = 0.0
 
     def begin(self, t_s: float) -> None:
         self.current_ma = self.ceiling_ma  # the stand-up reached the ceiling
 
     def observe(self, truth: LegTruth) -> None:
+        """The truth after a pulse: the next step acts on it."""
         self._truth = truth
 
     def step(self, t_s: float, frame: SensorFrame) -> BaselineOutput:
-        truth = self._truth
+        """One step of the law per pulse's truth: a caller that steps more
+        often (the product's loop ticks faster than the pulses) holds the
+        current until the next truth, as the harness's one step per pulse."""
+        truth, self._truth = self._truth, None
         if truth is None:
             return BaselineOutput(self.current_ma)
         need = truth.holding_n * (1.0 + self.margin)
         self.target_n = need
+        if self._rationing is None:
+            # At the ceiling still: once its force stops rising (the
+            # muscle's activation and potentiation at the stand-up), the
+            # true force is the leg's capacity.
+            peak, self._peak_n = self._peak_n, max(self._peak_n, truth.force_n)
+            if truth.force_n > peak:
+                return BaselineOutput(self.current_ma)
+            self._rationing = need < self.ration_below * self._peak_n
+            if not self._rationing:
+                self.events.append(
+                    (
+                        round(t_s, 3),
+                        f"need {need:.0f} N of {self._peak_n:.0f} N at the ceiling: "
+                        "no room to ration, the ceiling",
+                    )
+                )
+        if not self._rationing:
+            return BaselineOutput(self.current_ma)
         if truth.knee_deg > KNEE_GUARD_DEG:
             if not self._guarding:
                 self._guarding = True
@@ -126,5 +170,7 @@ class Oracle:
             else:
                 wanted = self.ceiling_ma
         rise = ORACLE_RISE_MA_PER_S * self.period_s
-        self.current_ma = min(max(wanted, 0.0), self.current_ma + rise, self.ceiling_ma)
+        fall = self.ceiling_ma / SIT_DOWN_S * self.period_s
+        lowest = max(self.current_ma - fall, 0.0)
+        self.current_ma = min(max(wanted, lowest), self.current_ma + rise, self.ceiling_ma)
         return BaselineOutput(self.current_ma)
