@@ -46,7 +46,7 @@ def main() -> None:
     parser.add_argument("--fixed-too", action="store_true", help="also the loop on fixed steps")
     args = parser.parse_args()
     base = load_model(EvaluationScenario, args.scenario)
-    strategies = [s for s in base.strategies if s not in ("clinician", "oracle")]
+    strategies = list(base.strategies)  # every one runs on the loop too, the yardsticks as well
     sc = base.model_copy(
         update={
             "population": base.population.model_copy(update={"size": args.patients}),

@@ -31,8 +31,9 @@ from __future__ import annotations
 
 import math
 import statistics
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 from control.controller_notices import NoticeKind
 from control.estimator import EmgCalibration
@@ -118,7 +119,22 @@ class HandleReading:
         stance.on_handles(t_s, self.left_n, self.right_n)
 
 
-StanceReading = KneeReading | ForceReading | HandleReading
+@dataclass(frozen=True)
+class BenchTruth:
+    """A bench's truth of one quadriceps after a pulse (its force, knee,
+    holding force): for a yardstick that is allowed to see it (``fes
+    evaluate``'s oracle), delivered as a bench transducer's reading is.
+    It goes to the quadriceps' ``truth_sink`` only, never into a
+    controller's frame: a controller reads sensors."""
+
+    channel: int
+    truth: Any
+
+    def deliver(self, stance: StanceControl, t_s: float) -> None:
+        stance.on_truth(self.channel, self.truth)
+
+
+StanceReading = KneeReading | ForceReading | HandleReading | BenchTruth
 
 
 @dataclass
@@ -129,6 +145,9 @@ class ControlledQuad:
     side: str
     controller: StandingController
     ptp_fit: PtpForceFit | None = None
+    # Where a bench's truth goes (BenchTruth): a yardstick's, never a
+    # controller's; None: this quadriceps takes none.
+    truth_sink: Callable[[Any], None] | None = None
     active: bool = False
     in_fallback: bool = False
     last_reading_s: float | None = None
@@ -230,6 +249,13 @@ class StanceControl:
         if q is not None and "force" in q.controller.sensors and math.isfinite(force_n):
             q._pending["force_n"] = force_n
             q.last_reading_s = t_s
+
+    def on_truth(self, channel: int, truth: Any) -> None:
+        """A bench's truth (BenchTruth): to the quadriceps' truth sink, if
+        it has one; it is no sensor reading (no dropout clock)."""
+        q = self.quads.get(channel)
+        if q is not None and q.truth_sink is not None:
+            q.truth_sink(truth)
 
     # ---------------------------------------------------------------- tick
     def step(

@@ -9,8 +9,10 @@ from typing import Any
 
 import pytest
 
+from control.intensity import STRATEGIES
+from control.stance_control import BenchTruth, ControlledQuad, StanceControl
 from stimulator.evaluate import evaluation as E
-from stimulator.evaluate.evaluation_baselines import EvalStrategy
+from stimulator.evaluate.evaluation_baselines import BASELINES, EvalStrategy
 from stimulator.evaluate.evaluation_config import EvaluationScenario
 from stimulator.evaluate.evaluation_loop import run_stand_loop
 from tests.test_evaluation import small
@@ -113,3 +115,71 @@ def test_the_clocks_idle_jumps_give_the_stand_of_fixed_steps(
         assert jumps.rms_error_pct is None
     else:
         assert jumps.rms_error_pct == pytest.approx(fixed.rms_error_pct, abs=0.5)
+
+
+# Every strategy the harness runs (the controllers' and the yardsticks').
+EVERY_STRATEGY: tuple[EvalStrategy, ...] = (*STRATEGIES, *BASELINES)
+PARITY_S = 30.0
+# The loop's stand differs from the harness's in its stand-up (the
+# programme's ramp, not the ceiling at once), in the supervisor and the
+# device's slew between a command and the muscle, and in a reading arriving
+# a loop tick later; where a knee goes is sensitive to all three near a
+# buckle (measured at 40 s: within 1 s but open_loop_constant's weaker
+# patient, 13.2 s on the harness, 15.9 s on the loop): within 2 s + 10 %.
+PARITY_TOLERANCE_S, PARITY_TOLERANCE = 2.0, 0.10
+
+
+@pytest.fixture(scope="module")
+def two_patients() -> tuple[EvaluationScenario, Any, list[E.Calibration]]:
+    """Two patients carrying nearly all their weight (walker share 0.05):
+    one buckles within the 30 s on most strategies, one stands through them;
+    the holding test for the clinician's policy."""
+    sc = scenario(
+        population={"size": 2, "seed": 5},
+        duration_s=PARITY_S,
+        calibration={"holding_test": True},
+        standing={"margin": 0.3, "leg": {"walker_share": 0.05}},
+    )
+    bench = E.open_standing_bench(sc)
+    return sc, bench, [E.calibrate(sc, bench, i) for i in range(2)]
+
+
+@pytest.mark.parametrize("strategy", EVERY_STRATEGY)
+def test_the_loop_path_stands_each_strategy_as_the_harness_does(
+    two_patients: tuple[EvaluationScenario, Any, list[E.Calibration]], strategy: EvalStrategy
+) -> None:
+    """One controller code path (issue 26, item 2): every strategy of the
+    harness, the yardsticks included, stands through the product's loop,
+    as long as on the harness within the stated tolerance."""
+    sc, bench, cals = two_patients
+    for i, cal in enumerate(cals):
+        old = E.run_stand(sc, bench, cal, strategy, i)
+        new = run_stand_loop(sc, bench, cal, strategy, i)
+        tolerance = PARITY_TOLERANCE_S + PARITY_TOLERANCE * old.standing_time_s
+        assert abs(new.standing_time_s - old.standing_time_s) <= tolerance, (
+            i,
+            old.standing_time_s,
+            new.standing_time_s,
+            new.events[:6],
+        )
+
+
+def test_the_bench_truth_reaches_a_truth_sink_and_no_controller(
+    calibrated: tuple[EvaluationScenario, Any, E.Calibration],
+) -> None:
+    """The oracle's truth is a bench-only reading: the stance control hands
+    it to the quadriceps' truth sink; a controlled quadriceps without one
+    (every controller's) gets nothing of it, in its frame or otherwise."""
+    sc, bench, cal = calibrated
+    ctrls = E.controllers_for(sc, cal, "feedforward_feedback", bench.leg_geometry(), 0)
+    seen: list[object] = []
+    quads = [
+        ControlledQuad(1, "l", ctrls[0], truth_sink=seen.append),
+        ControlledQuad(2, "r", ctrls[1]),
+    ]
+    stance = StanceControl(quads, "feedforward_feedback")
+    marker = object()
+    BenchTruth(1, marker).deliver(stance, 0.0)
+    BenchTruth(2, marker).deliver(stance, 0.0)
+    assert seen == [marker]
+    assert all(q.last_reading_s is None for q in quads), "no sensor reading"

@@ -28,13 +28,14 @@ from control.controller_notices import NoticeKind
 from control.loop import HostLoop
 from control.program import load_program
 from control.stance_control import (
+    BenchTruth,
     ControlledQuad,
     ForceReading,
     KneeReading,
     StanceControl,
     StanceReading,
 )
-from control.standing import SensorFrame
+from control.standing import SensorFrame, StandingController
 from hal.auth import VIRTUAL_DEVICE_KEY
 from hal.config_loader import load_model
 from hal.events import EventKind
@@ -50,12 +51,16 @@ from stimulator.evaluate.evaluation import (
     LoadSchedule,
     StandResult,
     StandScore,
+    StandStrategy,
     controllers_for,
+    nominal_leg,
     scenario_rig,
     stand_seed,
+    strategy_for,
 )
-from stimulator.evaluate.evaluation_baselines import EvalStrategy
+from stimulator.evaluate.evaluation_baselines import EvalStrategy, Oracle
 from stimulator.evaluate.evaluation_config import EvaluationScenario
+from stimulator.evaluate.yardstick_quad import YardstickQuad
 from stimulator.runtime.sim_time import MAX_IDLE_STEP_S, STEP_S, SimTime
 
 # Far from 0, as a host's monotonic clock is (tests/sim_world.py).
@@ -70,6 +75,8 @@ CHUNK_S = 0.5  # simulated time between looks at the knees
 TRACE_EVERY = 2  # periods between trace samples (as run_stand)
 PROGRAMME_LEVELS: dict[str, float] = {"open_loop_max": 1.0, "open_loop_80pct": 0.8}
 PROGRAMME_MIN_MA = 60.0  # the programme's min_stance_ma: no stance level below it
+# Yardsticks the stance control runs where a controller would (yardstick_quad).
+YARDSTICKS = ("oracle", "clinician")
 
 
 class PeriodLike(Protocol):
@@ -219,10 +226,29 @@ def run_stand_loop(
     rig = scenario_rig(sc, bench, index, stand_seed(sc, index), "use")
     schedule = LoadSchedule(sc, geometry, index)
     quads: list[ControlledQuad] | None = None
+    # What each leg aims at (a controller's target, a yardstick's): the score's.
+    aiming: list[StandingController | StandStrategy] = []
     if strategy in PROGRAMME_LEVELS:
         stance_ma = stand_level_ma(stim.ceiling_ma, PROGRAMME_LEVELS[strategy])
-    elif strategy in ("clinician", "oracle"):
-        raise ValueError(f"strategy {strategy}: not yet on the product's loop")
+    elif strategy in YARDSTICKS:
+        nominal = nominal_leg(sc, geometry, {})
+        policies = strategy_for(sc, cal, strategy, geometry, index)
+        yardsticks = [
+            YardstickQuad(p, cal.model, nominal, stim.ceiling_ma)  # type: ignore[arg-type]
+            for p in policies
+        ]
+        quads = [
+            ControlledQuad(
+                ch, side, y, truth_sink=y.policy.observe if isinstance(y.policy, Oracle) else None
+            )
+            for ch, side, y in zip(QUAD_CHANNELS, "lr", yardsticks, strict=True)
+        ]
+        aiming = list(policies)
+        # The programme's stance level: where the yardstick starts (the
+        # oracle at the ceiling, the clinician at the held level x 1.2).
+        first = strategy_for(sc, cal, strategy, geometry, index)[0]
+        first.begin(0.0)
+        stance_ma = stand_level_ma(max(first.step(0.0, SensorFrame()).current_ma, 0.0), 1.0)
     else:
         ctrls = controllers_for(sc, cal, strategy, geometry, index)  # type: ignore[arg-type]
         session = sc.controller.emg_reference == "session" and cal.emg is not None
@@ -231,6 +257,7 @@ def run_stand_loop(
             ControlledQuad(ch, side, ctrl, fit)
             for ch, side, ctrl in zip(QUAD_CHANNELS, "lr", ctrls, strict=True)
         ]
+        aiming = list(ctrls)
         # The programme's stance level: where the controller's own plan
         # starts (it takes over from the level the stand-up ramp reached).
         first = controllers_for(sc, cal, strategy, geometry, index)[0]  # type: ignore[arg-type]
@@ -248,6 +275,7 @@ def run_stand_loop(
     )
     score = StandScore(sc, trace)
     period_s = 1.0 / stim.frequency_hz
+    truth_wanted = quads is not None and any(q.truth_sink is not None for q in quads)
     last_forecast = [-math.inf]
 
     def drain() -> list[StanceReading]:
@@ -259,14 +287,19 @@ def run_stand_loop(
             if stance is None:
                 aims = (math.nan, math.nan)
             else:
-                ctl = [stance.quads[ch].controller for ch in QUAD_CHANNELS]
-                aims = (ctl[0].target_n, ctl[1].target_n)
+                aims = (aiming[0].target_n, aiming[1].target_n)
                 if p.t_s - last_forecast[0] >= 1.0 - 1e-9:
                     last_forecast[0] = p.t_s
                     told = [stance.quads[ch].last_output for ch in QUAD_CHANNELS]
                     score.forecast(p.t_s, [None if o is None else o.seconds_left for o in told])
             score.period(p.t_s, p.currents_ma, p.step, aims, rig.standing)
             out.extend(readings_of(p.step.readings))
+            if truth_wanted:
+                # A bench-only reading, as the transducer's: the oracle's.
+                out.extend(
+                    BenchTruth(ch, truth)
+                    for ch, truth in zip(QUAD_CHANNELS, p.step.truth, strict=True)
+                )
         return out
 
     world.loop.stance_sensors = drain
@@ -297,4 +330,10 @@ def run_stand_loop(
             events.append((float(e["t_s"]), detail))
             if e.get("notice") is not None:
                 notices.append((float(e["t_s"]), NoticeKind(e["notice"])))
+    if world.stance is not None:
+        # A yardstick's own record (it is no controller: it gives no notices).
+        for ch, leg in zip(QUAD_CHANNELS, ("left", "right"), strict=True):
+            ctrl = world.stance.quads[ch].controller
+            if isinstance(ctrl, YardstickQuad):
+                events.extend((t, f"{leg}: {text}") for t, text in ctrl.policy.events)
     return score.result(index, strategy, period_s, sorted(events), sorted(notices))
