@@ -156,7 +156,7 @@ def _fitted_tail(seg: NDArray[np.float64], fs_hz: float, s: GatingSettings) -> N
         y = np.log(head)
         slope_per_sample = float(weights @ y)
         # The line through (centre, mean y), moved to the first sample.
-        intercept = float(y.mean()) - slope_per_sample * centre
+        intercept = float(y.sum()) / kept - slope_per_sample * centre
     else:
         idx = np.flatnonzero(pos).astype(float)
         slope_per_sample, intercept = _line_fit(idx, np.log(head[pos]))
@@ -187,10 +187,14 @@ def _index(n: int) -> NDArray[np.float64]:
 
 def _line_fit(x: NDArray[np.float64], y: NDArray[np.float64]) -> tuple[float, float]:
     """Least-squares slope and intercept, the closed form of
-    ``np.polyfit(x, y, 1)`` (which solves a general lstsq per pulse)."""
-    dx = x - x.mean()
-    slope = float((dx * (y - y.mean())).sum() / (dx * dx).sum())
-    return slope, float(y.mean()) - slope * float(x.mean())
+    ``np.polyfit(x, y, 1)`` from four sums (``x`` here is a few sample
+    indices, so the sums cancel nothing; ``ndarray.mean`` costs several
+    microseconds a call, four times a pulse)."""
+    n = float(x.shape[0])
+    sx, sy = float(x.sum()), float(y.sum())
+    sxx, sxy = float(x @ x), float(x @ y)
+    slope = (n * sxy - sx * sy) / (n * sxx - sx * sx)
+    return slope, (sy - slope * sx) / n
 
 
 class FatigueMonitor:
