@@ -67,6 +67,7 @@ from hal.link_listeners import (
     Listener,
     SessionListener,
 )
+from hal.link_parts import LinkParts
 from hal.link_receiver import LinkReceiver
 from hal.link_sender import FrameSender, authenticator
 from hal.link_session import LinkSession
@@ -138,20 +139,11 @@ class HostLink:
         )
         self._listeners = LinkListeners(self.counters, clock, log)
         sender = FrameSender(transport, self.counters)
-        self._commands = CommandPipeline(
+        parts = LinkParts(
             self.catalog, self.timing, clock, self._session, sender, self.counters, self._listeners
         )
-        self._handshake = Handshake(
-            self.catalog,
-            self.timing,
-            clock,
-            self._session,
-            self._commands,
-            sender,
-            self.counters,
-            self._listeners,
-            entropy,
-        )
+        self._commands = CommandPipeline(parts)
+        self._handshake = Handshake(parts, self._commands, entropy)
         self._liveness = DeviceLiveness(
             self.timing.device_timeout_s, clock, self.counters, self._listeners
         )

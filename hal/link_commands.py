@@ -15,15 +15,13 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 from hal.auth import STREAM_COMMANDS, SessionKey
-from hal.catalog import Catalog, Decoded
-from hal.counters import Count, LinkCounters
+from hal.catalog import Decoded
+from hal.counters import Count
 from hal.e2e import Freshness, intact, seal
 from hal.errors import CommandRejected, CommandTimeout
-from hal.link_clock import NsClock, wait_event
-from hal.link_listeners import LinkListeners
-from hal.link_sender import FrameSender, authenticator
-from hal.link_session import LinkSession
-from hal.link_timing import LinkTiming
+from hal.link_clock import wait_event
+from hal.link_parts import LinkParts
+from hal.link_sender import authenticator
 from hal.protocol import NackCode, NackField
 
 
@@ -62,24 +60,9 @@ def rejection(command: str, ack: Decoded, channel: int | None) -> CommandRejecte
 
 
 class CommandPipeline:
-    def __init__(
-        self,
-        catalog: Catalog,
-        timing: LinkTiming,
-        clock: NsClock,
-        session: LinkSession,
-        sender: FrameSender,
-        counters: LinkCounters,
-        listeners: LinkListeners,
-    ) -> None:
-        self._catalog = catalog
-        self._timing = timing
-        self._clock = clock
-        self._session = session
-        self._sender = sender
-        self._counters = counters
-        self._listeners = listeners
-        self._session_open_id = catalog.frame_id("SessionOpen")
+    def __init__(self, parts: LinkParts) -> None:
+        self._p = parts
+        self._session_open_id = parts.catalog.frame_id("SessionOpen")
         # One command exchange at a time (emergency_stop does not queue here).
         self.queue = threading.Lock()
         self._pending_lock = threading.Lock()
@@ -88,7 +71,7 @@ class CommandPipeline:
     def command(self, name: str, signals: Mapping[str, float | int], strict: bool) -> Decoded:
         with self.queue:
             return self.exchange(
-                name, signals, 1 + self._timing.max_retries, 1, self._session.tx, strict
+                name, signals, 1 + self._p.timing.max_retries, 1, self._p.session.tx, strict
             )
 
     def emergency_stop(self, source: int) -> Decoded:
@@ -96,9 +79,9 @@ class CommandPipeline:
         return self.exchange(
             "EmergencyStop",
             {"source": source},
-            1 + self._timing.max_retries,
-            self._timing.estop_copies,
-            self._session.tx,
+            1 + self._p.timing.max_retries,
+            self._p.timing.estop_copies,
+            self._p.session.tx,
         )
 
     def exchange(
@@ -115,8 +98,8 @@ class CommandPipeline:
         ack, retried and re-sealed; the command listeners told its outcome.
         ``key``: the tags' key (the session's unless given: SessionOpen's
         is the session being opened)."""
-        key = key if key is not None else self._session.key_to_send
-        sent_ns = self._clock()
+        key = key if key is not None else self._p.session.key_to_send
+        sent_ns = self._p.clock()
         counter = -1
         try:
             # A command the device found ambiguous (it verifies session-less
@@ -124,19 +107,19 @@ class CommandPipeline:
             # and never will be under this freshness: re-seal it under the
             # next one, as the page says, at most ``attempts`` times.
             for _ in range(attempts if resealable(name, session) else 1):
-                frame_id, packed = self._catalog.pack(name, signals, strict)
-                data, counter = self._session.seal_command(name, frame_id, packed, session)
+                frame_id, packed = self._p.catalog.pack(name, signals, strict)
+                data, counter = self._p.session.seal_command(name, frame_id, packed, session)
                 frames = self._frames(name, frame_id, data, counter, copies, session, key)
                 ambiguous = resealable(name, session) and intact(frame_id, data)
                 ack = self._await_ack(name, frames, counter, attempts, ambiguous)
                 if not (ambiguous and int(ack.signals["code"]) == NackCode.BAD_SESSION):
                     break
-                self._counters.bump(Count.RESEALS)
+                self._p.counters.bump(Count.RESEALS)
             self._raise_nack(name, signals, ack)
         except (CommandRejected, CommandTimeout) as exc:
-            self._listeners.tell_command(name, signals, counter, sent_ns, exc)
+            self._p.listeners.tell_command(name, signals, counter, sent_ns, exc)
             raise
-        self._listeners.tell_command(name, signals, counter, sent_ns, ack)
+        self._p.listeners.tell_command(name, signals, counter, sent_ns, ack)
         return ack
 
     def _frames(
@@ -154,7 +137,7 @@ class CommandPipeline:
         if name != "EmergencyStop" and session is not None and key is not None:
             # The device uses a bound frame only once its tag
             # verifies: a retry re-sends both, identical.
-            tagged = authenticator(self._catalog, frame_id, data, STREAM_COMMANDS, counter, key)
+            tagged = authenticator(self._p.catalog, frame_id, data, STREAM_COMMANDS, counter, key)
             frames = [(frame_id, data), tagged] * copies
         if name == "EmergencyStop" and session is not None:
             # Every other copy session-less: the device honours that
@@ -182,15 +165,15 @@ class CommandPipeline:
         try:
             for attempt in range(attempts):
                 if attempt:
-                    self._counters.bump(Count.RETRIES)
-                self._sender.send_all(frames)
-                if wait_event(pending.done, self._timing.ack_timeout_s, self._clock):
+                    self._p.counters.bump(Count.RETRIES)
+                self._p.sender.send_all(frames)
+                if wait_event(pending.done, self._p.timing.ack_timeout_s, self._p.clock):
                     break
             else:
-                self._counters.bump(Count.ACK_TIMEOUTS)
+                self._p.counters.bump(Count.ACK_TIMEOUTS)
                 raise CommandTimeout(
                     f"{name}: no ack after {attempts} attempt(s) of "
-                    f"{self._timing.ack_timeout_s * 1000:.0f} ms"
+                    f"{self._p.timing.ack_timeout_s * 1000:.0f} ms"
                 )
         finally:
             with self._pending_lock:
@@ -201,7 +184,7 @@ class CommandPipeline:
 
     def _raise_nack(self, name: str, signals: Mapping[str, float | int], ack: Decoded) -> None:
         if int(ack.signals["code"]) != NackCode.ACK:
-            self._counters.bump(Count.NACKS)
+            self._p.counters.bump(Count.NACKS)
             channel = signals.get("channel")
             raise rejection(name, ack, int(channel) if channel is not None else None)
 
@@ -217,7 +200,7 @@ class CommandPipeline:
             and not pending.may_be_ambiguous
             and pending.frame_id != self._session_open_id
         ):
-            self._counters.bump(Count.UNMATCHED_ACKS)
+            self._p.counters.bump(Count.UNMATCHED_ACKS)
             return
         pending.ack = msg
         pending.done.set()

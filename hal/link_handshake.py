@@ -11,17 +11,14 @@ import threading
 from dataclasses import dataclass
 
 from hal.auth import CONNECT_NONCE_BITS, SessionKey, new_host_nonce, split_nonce
-from hal.catalog import Catalog, Decoded
-from hal.counters import Count, LinkCounters
+from hal.catalog import Decoded
+from hal.counters import Count
 from hal.e2e import Freshness
 from hal.entropy import SYSTEM_ENTROPY, Entropy
 from hal.errors import CommandRejected, CommandTimeout, NotPaired
-from hal.link_clock import NsClock, wait_event
+from hal.link_clock import wait_event
 from hal.link_commands import CommandPipeline, rejection
-from hal.link_listeners import LinkListeners
-from hal.link_sender import FrameSender
-from hal.link_session import LinkSession
-from hal.link_timing import LinkTiming
+from hal.link_parts import LinkParts
 from hal.protocol import PROTOCOL_VERSION, NackCode
 
 
@@ -36,27 +33,12 @@ class _ChallengeWait:
 
 class Handshake:
     def __init__(
-        self,
-        catalog: Catalog,
-        timing: LinkTiming,
-        clock: NsClock,
-        session: LinkSession,
-        commands: CommandPipeline,
-        sender: FrameSender,
-        counters: LinkCounters,
-        listeners: LinkListeners,
-        entropy: Entropy = SYSTEM_ENTROPY,
+        self, parts: LinkParts, commands: CommandPipeline, entropy: Entropy = SYSTEM_ENTROPY
     ) -> None:
-        self._catalog = catalog
-        self._entropy = entropy
-        self._timing = timing
-        self._clock = clock
-        self._session = session
+        self._p = parts
         self._commands = commands
-        self._sender = sender
-        self._counters = counters
-        self._listeners = listeners
-        self._connect_id = catalog.frame_id("Connect")
+        self._entropy = entropy
+        self._connect_id = parts.catalog.frame_id("Connect")
         self._challenge_wait: _ChallengeWait | None = None
 
     def connect(self, pairing_key: bytes | None, description: str) -> Decoded:
@@ -72,13 +54,13 @@ class Handshake:
             signals = {"host_nonce_hi": split_nonce(nonce)[1]}
             # The device's ack is sealed for the session it opens: check
             # frames against it while it is being opened.
-            self._session.begin_opening(challenge, key)
+            self._p.session.begin_opening(challenge, key)
             try:
                 ack = self._commands.exchange(
-                    "SessionOpen", signals, 1 + self._timing.max_retries, 1, session, key=key
+                    "SessionOpen", signals, 1 + self._p.timing.max_retries, 1, session, key=key
                 )
             except CommandRejected as exc:
-                self._session.end_opening()
+                self._p.session.end_opening()
                 if exc.code is NackCode.NOT_PAIRED:
                     raise NotPaired(
                         f"the device on {description} refused this host's "
@@ -86,31 +68,31 @@ class Handshake:
                     ) from exc
                 raise
             except BaseException:
-                self._session.end_opening()
+                self._p.session.end_opening()
                 raise
-            self._session.open(session, key=key)
-        self._listeners.tell_session(True)
+            self._p.session.open(session, key=key)
+        self._p.listeners.tell_session(True)
         return ack
 
     def _hello(self, nonce: int) -> tuple[int, int]:
         """Connect until the device answers with a challenge for our nonce
         (its low 16 bits travel in Connect; each retry draws them afresh,
         so the nonce the key is derived from is the answered one's)."""
-        attempts = 1 + self._timing.max_retries
+        attempts = 1 + self._p.timing.max_retries
         for attempt in range(attempts):
             if attempt:
-                self._counters.bump(Count.RETRIES)
+                self._p.counters.bump(Count.RETRIES)
             if attempt:
                 nonce = (nonce & ~0xFFFF) | self._entropy.randbits(CONNECT_NONCE_BITS)
             wait = _ChallengeWait(split_nonce(nonce)[0], threading.Event())
-            frame_id, packed = self._catalog.pack(
+            frame_id, packed = self._p.catalog.pack(
                 "Connect", {"host_nonce": wait.nonce, "protocol_version": PROTOCOL_VERSION}
             )
-            frame = frame_id, self._session.seal_sessionless(frame_id, packed)
+            frame = frame_id, self._p.session.seal_sessionless(frame_id, packed)
             wait.counter = frame[1][1]
             self._challenge_wait = wait
-            self._sender.send(frame)
-            answered = wait_event(wait.done, self._timing.ack_timeout_s, self._clock)
+            self._p.sender.send(frame)
+            answered = wait_event(wait.done, self._p.timing.ack_timeout_s, self._p.clock)
             self._challenge_wait = None
             # A challenge for our nonce wins over a refusal: on a shared bus
             # another node's refused Connect may carry our counter byte too.
@@ -118,7 +100,7 @@ class Handshake:
                 return wait.challenge, nonce
             if wait.refusal is not None:
                 raise rejection("Connect", wait.refusal, None)
-        self._counters.bump(Count.ACK_TIMEOUTS)
+        self._p.counters.bump(Count.ACK_TIMEOUTS)
         raise CommandTimeout(f"Connect: no challenge after {attempts} attempt(s)")
 
     def on_challenge(self, msg: Decoded) -> None:
@@ -136,7 +118,7 @@ class Handshake:
             return False
         if int(msg.signals["acked_seq"]) != wait.counter:
             # another node's Connect refused (a second host, a v1 peer)
-            self._counters.bump(Count.UNMATCHED_ACKS)
+            self._p.counters.bump(Count.UNMATCHED_ACKS)
             return True
         wait.refusal = msg
         wait.done.set()

@@ -244,6 +244,7 @@ LINK_PARTS = (
     "hal.link_sender",
     "hal.link_listeners",
     "hal.link_session",
+    "hal.link_parts",
     "hal.device_liveness",
     "hal.link_commands",
     "hal.link_handshake",
