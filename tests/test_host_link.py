@@ -236,6 +236,16 @@ def send_replays(raw: FrameTransport, nxt: int, session: int) -> None:
     raw.send(fid, bytes(flipped))
 
 
+def assert_refused_and_link_works(stim: StimulatorClient) -> None:
+    """After ``send_replays`` and garbage (and 0.3 s for the device to say so):
+    nothing applied, the rejection flagged, the owner's next command applied."""
+    assert stim.ceiling_ma(1) == 100, "nothing corrupted or stale was applied"
+    assert stim.link.last_status is not None
+    assert int(stim.link.last_status.signals["error_flags"]) & ErrorFlag.REJECTED_FRAMES
+    stim.set_ceiling(1, 120)  # and the link still works
+    assert stim.wait_for(lambda s: s.ceiling_ma(1) == 120, 1.0)
+
+
 @pytest.mark.sim_time
 def test_device_ignores_garbage_and_replays_beside_the_host_in_sim_time() -> None:
     """As the device process's case below, on the in-memory bus: the
@@ -258,11 +268,7 @@ def test_device_ignores_garbage_and_replays_beside_the_host_in_sim_time() -> Non
         send_replays(raw, nxt, session)
         raw.close()
         world.run_for(0.3)
-        assert stim.ceiling_ma(1) == 100, "nothing corrupted or stale was applied"
-        assert stim.link.last_status is not None
-        assert int(stim.link.last_status.signals["error_flags"]) & ErrorFlag.REJECTED_FRAMES
-        stim.set_ceiling(1, 120)  # and the link still works
-        assert stim.wait_for(lambda s: s.ceiling_ma(1) == 120, 1.0)
+        assert_refused_and_link_works(stim)
     finally:
         stim.close()
 
@@ -291,11 +297,7 @@ def test_device_process_ignores_garbage_and_replays_on_the_wire() -> None:
             send_replays(raw, nxt, session)
             raw.close()
             time.sleep(0.3)
-            assert stim.ceiling_ma(1) == 100, "nothing corrupted or stale was applied"
-            assert stim.link.last_status is not None
-            assert int(stim.link.last_status.signals["error_flags"]) & ErrorFlag.REJECTED_FRAMES
-            stim.set_ceiling(1, 120)  # and the link still works
-            assert stim.wait_for(lambda s: s.ceiling_ma(1) == 120, 1.0)
+            assert_refused_and_link_works(stim)
     finally:
         proc.terminate()
         proc.wait(timeout=5)
