@@ -20,7 +20,6 @@ from typing import Any
 from control.loop import HostLoop
 from control.program import WalkingProgram
 from control.realtime import prepare_process
-from control.stance_control import StanceReading
 from hal.errors import CommandError
 from hal.guard_log import GuardLog
 from hal.profile import HardwareProfile
@@ -29,8 +28,8 @@ from stimulator.prescription.limits import LimitError
 from stimulator.prescription.patient import PatientProfile, StandingStrategy, channel_plans
 from stimulator.record.recorder import Recorder
 from stimulator.record.session_feed import SessionFeed
-from stimulator.runtime.handle_input import handle_reading
 from stimulator.runtime.loop_main import _leave as leave
+from stimulator.runtime.loop_main import _stance_readings as stance_readings
 from stimulator.runtime.session_emg import attach_emg
 from stimulator.runtime.session_end import EndRequest
 from stimulator.runtime.stance_setup import stance_control_for
@@ -211,15 +210,9 @@ def _standing_controller(
     choice = stance_control_for(patient, kinds, strategy, loop.program.limits)
     loop.stance = choice.control
     if choice.control is not None and has_handles:
-        loop.stance_sensors = functools.partial(_handle_readings, stim)
+        # The console loop's reading of the sensors, with the handles alone.
+        loop.stance_sensors = functools.partial(stance_readings, None, None, stim)
     return choice.summary
-
-
-def _handle_readings(stim: StimulatorClient) -> list[StanceReading]:
-    """The handles' loads while fresh: a stream that stopped delivers
-    nothing (the controller's dropout)."""
-    reading = handle_reading(stim)
-    return [] if reading is None else [reading]
 
 
 def _lsl(stim: StimulatorClient, loop: HostLoop, patient: str, address: str) -> Any:
