@@ -20,6 +20,10 @@ from tests.walker_session import Session
 # Multi-second: the device and the host loop walking in two processes over a pty.
 pytestmark = pytest.mark.slow
 
+# How far a loaded machine may stretch a timed device phase: ticks that came
+# late (CI measured 53 ms on the hold beside the parallel phase).
+LATE_TICKS_MS = 400
+
 
 def test_full_walk(session: Session) -> None:
     session.send(cmd="press", handle="right", control="run")
@@ -64,6 +68,12 @@ def test_host_killed_while_standing(session: Session) -> None:
     assert seen_at and seen_at[0] <= 0.25 + 0.15, seen_at
     log = {r["event"]: r for r in session.device_log()}
     hold, ramp, done = log["fallback_hold"], log["fallback_ramp"], log["fallback_done"]
-    assert (ramp["t_us"] - hold["t_us"]) / 1000 == pytest.approx(600, abs=5)
-    assert (done["t_us"] - ramp["t_us"]) / 1000 == pytest.approx(1000, abs=5)
+    # The hold and the ramp count the device's bounded ticks, so a starved
+    # device (clock_faults in its counters) stretches them in its own t_us but
+    # never shortens them. Their exact lengths are checked in simulated time
+    # (tests/test_walker_sim.py); here, only that real time never cuts them.
+    hold_ms = (ramp["t_us"] - hold["t_us"]) / 1000
+    ramp_ms = (done["t_us"] - ramp["t_us"]) / 1000
+    assert 595 <= hold_ms <= 600 + LATE_TICKS_MS, hold_ms
+    assert 995 <= ramp_ms <= 1000 + LATE_TICKS_MS, ramp_ms
     assert log["host_link_lost"]["phase"] == "STANCE"
