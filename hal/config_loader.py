@@ -25,7 +25,9 @@ MAX_CONFIG_CHARS = 1_000_000
 class FrozenModel(BaseModel):
     """Base of every config model: immutable, unknown keys refused."""
 
-    model_config = ConfigDict(frozen=True, extra="forbid", strict=False, validate_default=True)
+    model_config = ConfigDict(
+        frozen=True, extra="forbid", strict=False, validate_default=True, defer_build=True
+    )
 
 
 class ConfigError(HalError, ValueError):
