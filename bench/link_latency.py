@@ -24,12 +24,12 @@ import can
 
 from control.channel_plan import device_safety_config
 from control.program import load_program
+from hal.can_transport import CanFrameTransport
 from hal.config_loader import load_model
 from hal.configs import CONFIGS_DIR
 from hal.framing import MAX_WIRE_BYTES
 from hal.profile import default_hardware_profile
 from hal.protocol import DeviceState, Phase
-from hal.transport import CanFrameTransport
 from sim.device_runner import DeviceRunner
 from stimulator.clients.client import StimulatorClient
 from stimulator.clients.pairing_store import provision_virtual_devices

@@ -18,14 +18,15 @@ from __future__ import annotations
 import socket
 from dataclasses import dataclass
 from importlib.metadata import entry_points
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import can
 import serial
 
 from hal.errors import AddressError, LinkOpenError
-from hal.slcan_bus import DelimitedSlcanBus
-from hal.transport import CanFrameTransport, FrameTransport, SerialFrameTransport
+from hal.transport import FrameTransport, SerialFrameTransport
+
+if TYPE_CHECKING:
+    from hal.can_transport import CanFrameTransport
 
 ENTRY_POINT_GROUP = "fes.link_backends"
 
@@ -54,6 +55,12 @@ def open_serial(url: str, settings: LinkSettings) -> SerialFrameTransport:
 
 
 def open_can(interface: str, channel: str, settings: LinkSettings) -> CanFrameTransport:
+    # python-can only for a CAN address: a serial session never pays its import.
+    import can
+
+    from hal.can_transport import CanFrameTransport
+    from hal.slcan_bus import DelimitedSlcanBus
+
     kwargs: dict[str, Any] = {"interface": interface, "channel": channel}
     if interface == "slcan":
         kwargs["bitrate"] = settings.can_bitrate
@@ -62,13 +69,16 @@ def open_can(interface: str, channel: str, settings: LinkSettings) -> CanFrameTr
         kwargs["bitrate"] = settings.can_bitrate
     else:
         kwargs["receive_own_messages"] = False
-    if interface == "slcan":
-        # Every line after a delimiter too (hal/slcan_bus.py): noise on the
-        # line must not spoil the next frame.
-        del kwargs["interface"]
-        bus: can.BusABC = DelimitedSlcanBus(**kwargs)
-    else:
-        bus = can.Bus(**kwargs)
+    try:
+        if interface == "slcan":
+            # Every line after a delimiter too (hal/slcan_bus.py): noise on the
+            # line must not spoil the next frame.
+            del kwargs["interface"]
+            bus: can.BusABC = DelimitedSlcanBus(**kwargs)
+        else:
+            bus = can.Bus(**kwargs)
+    except can.CanError as exc:
+        raise LinkOpenError(f"cannot open 'can:{interface}:{channel}': {exc}") from exc
     return CanFrameTransport(
         bus, description=f"can:{interface}:{channel}", bitrate=settings.can_bitrate
     )
@@ -77,7 +87,7 @@ def open_can(interface: str, channel: str, settings: LinkSettings) -> CanFrameTr
 def open_transport(address: str, settings: LinkSettings | None = None) -> FrameTransport:
     try:
         return _open(address, settings or LinkSettings())
-    except (serial.SerialException, can.CanError, OSError) as exc:
+    except (serial.SerialException, OSError) as exc:
         raise LinkOpenError(f"cannot open {address!r}: {exc}") from exc
 
 

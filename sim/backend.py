@@ -21,12 +21,13 @@ from urllib.parse import parse_qs
 import can
 
 from hal.attached_device import MuscleForces
+from hal.can_transport import CanFrameTransport
 from hal.config_loader import load_model
 from hal.errors import AddressError
 from hal.link import LinkSettings, open_can, open_serial
 from hal.profile import HardwareProfile, default_hardware_profile
 from hal.streams import FdStream
-from hal.transport import CanFrameTransport, Frame, FrameTransport, SerialFrameTransport
+from hal.transport import Frame, FrameTransport, SerialFrameTransport
 from hal.walker import load_script
 from sim.device_runner import DeviceRunner
 from sim.nv_store import FileStore, MemoryStore

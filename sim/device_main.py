@@ -33,12 +33,13 @@ from types import FrameType
 
 import can
 
+from hal.can_transport import CanFrameTransport
 from hal.config_loader import ConfigError, load_model
 from hal.os_priority import realtime_or_nice
 from hal.profile import HardwareProfile, default_hardware_profile
 from hal.stop_input import DeviceReport, StopInputServer
 from hal.streams import FdStream
-from hal.transport import CanFrameTransport, FrameTransport, SerialFrameTransport
+from hal.transport import FrameTransport, SerialFrameTransport
 from hal.walker import load_script
 from sim.battery import Pack
 from sim.device_runner import DeviceRunner

@@ -27,6 +27,7 @@ import time
 from collections.abc import Callable
 from typing import IO
 
+from hal.can_transport import CanFrameTransport
 from hal.counters import Count
 from hal.device_time import DeviceTimeUnwrapper
 from hal.entropy import SYSTEM_ENTROPY, Entropy
@@ -35,7 +36,7 @@ from hal.guard_log import GuardLog
 from hal.link_clock import sleep_on
 from hal.profile import SERIAL_BAUDRATES, HardwareProfile, default_hardware_profile
 from hal.protocol import Control, DeviceState, Handle, Mode, ResetReason, Role
-from hal.transport import CanFrameTransport, Frame, FrameTransport
+from hal.transport import Frame, FrameTransport
 from hal.walker import WalkerScript
 from sim.battery import Pack
 from sim.daq_tap import DaqTap

@@ -21,8 +21,9 @@ from dataclasses import dataclass
 import can
 import pytest
 
+from hal.can_transport import CanFrameTransport
 from hal.streams import FdStream
-from hal.transport import CanFrameTransport, SerialFrameTransport
+from hal.transport import SerialFrameTransport
 from sim.device_runner import DeviceRunner
 from sim.pty_link import open_pty
 from stimulator.clients.client import StimulatorClient

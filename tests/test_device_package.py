@@ -10,8 +10,8 @@ from pathlib import Path
 
 import can
 
+from hal.can_transport import CanFrameTransport
 from hal.protocol import COMMANDS, RESET_CONFIRM, DeviceState, NackCode, Phase, ResetReason
-from hal.transport import CanFrameTransport
 from sim.device.commands import HANDLERS
 from sim.device.transitions import TRANSITIONS, allowed, transition
 from sim.device_runner import DeviceRunner

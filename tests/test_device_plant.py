@@ -7,7 +7,7 @@ import uuid
 
 import can
 
-from hal.transport import CanFrameTransport
+from hal.can_transport import CanFrameTransport
 from sim.device_runner import DeviceRunner
 from sim.plant.giat import GiatMizrahiPlant
 from sim.plant_bank import PlantBank

@@ -25,11 +25,11 @@ import uuid
 import can
 import pytest
 
+from hal.can_transport import CanFrameTransport
 from hal.config_loader import load_model
 from hal.errors import CommandError
 from hal.host_link import CommandRecord
 from hal.profile import HardwareProfile
-from hal.transport import CanFrameTransport
 from sim.device_runner import DeviceRunner
 from sim.fault_proxy import FaultyTransport, LinkFaults
 from stimulator.clients.client import StimulatorClient

@@ -22,6 +22,7 @@ import can
 import pytest
 
 from hal.auth import VIRTUAL_DEVICE_KEY
+from hal.can_transport import CanFrameTransport
 from hal.catalog import load_catalog
 from hal.counters import LinkCounters
 from hal.e2e import seal
@@ -31,7 +32,7 @@ from hal.host_link import HostLink, LinkTiming
 from hal.link import open_transport
 from hal.memory_transport import MemoryBus, MemoryTransport, memory_pair
 from hal.protocol import DeviceState, ErrorFlag
-from hal.transport import CanFrameTransport, Frame, FrameTransport
+from hal.transport import Frame, FrameTransport
 from sim.device_runner import DeviceRunner
 from sim.pty_link import open_pty
 from stimulator.clients.client import StimulatorClient

@@ -51,7 +51,6 @@ from hal.protocol import (
     enum_or,
 )
 from hal.safety_config import SafetyConfig, problems
-from hal.transport import CanFrameTransport
 from stimulator.clients.pairing_store import load_key
 from stimulator.clients.stimulator_base import ChannelReport as ChannelReport  # re-exported
 from stimulator.clients.stimulator_base import HandleLoadReport, Stimulator
@@ -430,7 +429,9 @@ class StimulatorClient(Stimulator):
     @property
     def link_kind(self) -> LinkKind:
         wire = wire_transport(self.link.transport)
-        return "can" if isinstance(wire, CanFrameTransport) else "serial"
+        # By the transport's own word, not its class: importing the CAN
+        # transport's class would import python-can into a serial session.
+        return "can" if getattr(wire, "kind", "serial") == "can" else "serial"
 
     def handle_loads(self) -> HandleLoadReport | None:
         return self.handle_report
