@@ -1,5 +1,6 @@
-"""The message catalog: one DBC (``configs/can/fes.dbc``) read with cantools,
-used by host and device alike, over CAN and inside serial frames.
+"""The message catalog: one DBC (``configs/can/fes.dbc``), compiled with
+cantools into ``hal/catalog_table.py`` (hal/catalog_compile.py), used by host
+and device alike, over CAN and inside serial frames.
 
 Every message is 8 bytes: byte 0 is a CRC-8/AUTOSAR over the 16-bit data ID
 (the frame id), bytes 1..7 and, for a message bound to a session, an implicit
@@ -14,20 +15,20 @@ protection to ``hal.e2e``; ``encode``/``decode`` are the session-less shortcut
 
 from __future__ import annotations
 
-import math
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-import cantools
-
+from hal.catalog_spec import MessageCodec, MessageSpec
 from hal.configs import CONFIGS_DIR
 from hal.e2e import MESSAGE_LENGTH, e2e_crc, seal
-from hal.errors import E2ECrcError, FrameLengthError, SignalDecodeError, UnknownMessageError
+from hal.errors import E2ECrcError, FrameLengthError, UnknownMessageError
 
 DEFAULT_DBC = CONFIGS_DIR / "can" / "fes.dbc"
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True, slots=True)
@@ -44,25 +45,34 @@ class Decoded:
 
 
 class Catalog:
-    """The message catalog (the CAN database, configs/can/*.dbc) loaded with
-    cantools: packs and unpacks every message's signals by name or frame id
-    (the E2E bytes are sealed and checked by ``hal.e2e``)."""
+    """The message catalog (the CAN database, configs/can/*.dbc): packs and
+    unpacks every message's signals by name or frame id (the E2E bytes are
+    sealed and checked by ``hal.e2e``). The default DBC comes compiled
+    (hal/catalog_table.py) while its hash matches; any other DBC, or an
+    edited one, is compiled with cantools here."""
 
     def __init__(self, dbc_path: Path = DEFAULT_DBC) -> None:
-        db = cantools.database.load_file(str(dbc_path), strict=True)
-        if not isinstance(db, cantools.database.can.Database):
-            raise TypeError(f"{dbc_path} is not a CAN database")
-        self.db = db
-        self._by_name = {m.name: m for m in self.db.messages}
-        self._by_id = {m.frame_id: m for m in self.db.messages}
-        # Decimal places per scaled signal, so 200.1 mA decodes as 200.1, not
-        # 200.10000000000002, and equality tests mean what they say.
-        self._decimals: dict[str, dict[str, int]] = {
-            m.name: {
-                s.name: max(0, -math.floor(math.log10(s.scale))) for s in m.signals if s.scale != 1
-            }
-            for m in self.db.messages
+        self.dbc_path = dbc_path
+        self._messages = _specs(dbc_path)
+        codecs = [MessageCodec(m) for m in self._messages]
+        self._by_name = {c.name: c for c in codecs}
+        self._by_id = {c.frame_id: c for c in codecs}
+        self._signal_names = {
+            m.name: [s.name for s in m.signals if s.name not in ("crc", "counter")]
+            for m in self._messages
         }
+
+    @property
+    def messages(self) -> tuple[MessageSpec, ...]:
+        return self._messages
+
+    @property
+    def db(self) -> Any:
+        """The DBC as cantools reads it, for tools and tests that need
+        cantools' own view (the codec never uses it)."""
+        import cantools
+
+        return cantools.database.load_file(str(self.dbc_path), strict=True)
 
     @property
     def names(self) -> list[str]:
@@ -78,11 +88,10 @@ class Catalog:
             raise UnknownMessageError(f"unknown frame id 0x{frame_id:03X}") from None
 
     def signal_names(self, name: str) -> list[str]:
-        return [s.name for s in self._by_name[name].signals if s.name not in ("crc", "counter")]
+        return list(self._signal_names[name])
 
     def choices(self, name: str, signal: str) -> dict[int, str]:
-        sig = self._by_name[name].get_signal_by_name(signal)
-        return {int(k): str(v) for k, v in (sig.choices or {}).items()}
+        return dict(self._by_name[name].spec.signal(signal).choices)
 
     def is_known(self, frame_id: int) -> bool:
         return frame_id in self._by_id
@@ -104,7 +113,7 @@ class Catalog:
         message = self._by_name.get(name)
         if message is None:
             raise UnknownMessageError(f"unknown message {name!r}")
-        values: dict[str, Any] = dict.fromkeys(self.signal_names(name), 0)
+        values: dict[str, Any] = dict.fromkeys(self._signal_names[name], 0)
         unknown = set(signals) - set(values)
         if unknown:
             raise ValueError(f"{name}: unknown signal(s) {sorted(unknown)}")
@@ -112,10 +121,10 @@ class Catalog:
         values["crc"] = 0
         values["counter"] = 0
         try:
-            data = message.encode(values, strict=strict, scaling=True)
-        except (cantools.database.EncodeError, ValueError, TypeError, OverflowError) as exc:
+            data = message.encode(values, strict=strict)
+        except (ValueError, TypeError, OverflowError) as exc:
             raise ValueError(f"{name}: {exc}") from exc
-        return int(message.frame_id), bytes(data)
+        return message.frame_id, data
 
     def decode(self, frame_id: int, data: bytes | bytearray) -> Decoded:
         """Check session-less, then unpack."""
@@ -137,18 +146,20 @@ class Catalog:
             raise UnknownMessageError(f"unknown frame id 0x{frame_id:03X}")
         if len(data) != MESSAGE_LENGTH:
             raise FrameLengthError(f"{message.name}: {len(data)} bytes, expected {MESSAGE_LENGTH}")
-        try:
-            raw: dict[str, Any] = message.decode(bytes(data), decode_choices=False, scaling=True)  # type: ignore[assignment]
-        except Exception as exc:  # cantools raises several types for bad payloads
-            raise SignalDecodeError(f"{message.name}: {exc}") from exc
-        decimals = self._decimals[message.name]
-        signals: dict[str, float | int] = {}
-        for key, value in raw.items():
-            if key in ("crc", "counter"):
-                continue
-            places = decimals.get(key)
-            signals[key] = round(float(value), places) if places is not None else int(value)
-        return Decoded(str(message.name), int(frame_id), int(counter), signals, bound)
+        signals = message.decode(bytes(data))
+        return Decoded(message.name, frame_id, counter, signals, bound)
+
+
+def _specs(dbc_path: Path) -> tuple[MessageSpec, ...]:
+    from hal import catalog_table
+    from hal.catalog_compile import compile_dbc, dbc_sha256
+
+    if dbc_sha256(dbc_path) == catalog_table.DBC_SHA256:
+        return catalog_table.MESSAGES
+    if dbc_path.resolve() == DEFAULT_DBC.resolve():
+        # An edited DBC with a stale table: correct, only slower to load.
+        log.warning("%s differs from hal/catalog_table.py: compiling it with cantools", dbc_path)
+    return compile_dbc(dbc_path)
 
 
 @lru_cache(maxsize=4)
