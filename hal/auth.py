@@ -29,6 +29,13 @@ under a key only the paired host and the device hold closes all of it.
   owner's tags back to it). The device frame's freshness stream is its
   frame id, which the input already holds.
 
+* **EMG batch tag** (device to host, hal/emg_tags.py): one tag per batch of
+  up to 8 EmgSamples frames, ``CMAC(K_s, "FESb" | session_id:u32le |
+  frame_id:u16le | count:u8 | the count frames' 8 bytes, in order |
+  freshness of the last:u32le)`` truncated to 32 bits, in one
+  DeviceAuthenticator after the batch. A domain of its own again: a batch
+  of one never verifies as that frame's device tag.
+
 The tag travels in its own frame on every transport (serial, TCP, CAN), so a
 message stays 8 bytes everywhere; docs/protocol.md "Authentication" gives the
 latency cost."""
@@ -54,6 +61,7 @@ CONNECT_NONCE_BITS = 16
 SESSION_LABEL = b"FES3 session"
 TAG_DOMAIN = b"FES3"
 DEVICE_TAG_DOMAIN = b"FESd"
+BATCH_TAG_DOMAIN = b"FESb"
 KEY_CHECK_LABEL = b"FES3 key check"
 # Tag stream numbers (the freshness streams of the host's bound frames).
 STREAM_COMMANDS = 0
@@ -135,6 +143,19 @@ def device_tag_input(session_id: int, frame_id: int, data: bytes, freshness: int
     )
 
 
+def batch_tag_input(
+    session_id: int, frame_id: int, frames: tuple[bytes, ...], last_freshness: int
+) -> bytes:
+    return (
+        BATCH_TAG_DOMAIN
+        + (session_id & 0xFFFFFFFF).to_bytes(4, "little")
+        + (frame_id & 0xFFFF).to_bytes(2, "little")
+        + bytes([len(frames) & 0xFF])
+        + b"".join(bytes(f) for f in frames)
+        + (last_freshness & 0xFFFFFFFF).to_bytes(4, "little")
+    )
+
+
 @dataclass(frozen=True)
 class SessionKey:
     """One session's key and id: computes and checks the tags of its frames."""
@@ -165,6 +186,19 @@ class SessionKey:
     def verify_device(self, frame_id: int, data: bytes, freshness: int, tag: int) -> bool:
         return secrets.compare_digest(
             self.device_tag(frame_id, data, freshness).to_bytes(4, "little"),
+            (tag & 0xFFFFFFFF).to_bytes(4, "little"),
+        )
+
+    def batch_tag(self, frame_id: int, frames: tuple[bytes, ...], last_freshness: int) -> int:
+        """The tag of a batch of frames of one id the device sends (EMG)."""
+        mac = aes_cmac(self.key, batch_tag_input(self.session_id, frame_id, frames, last_freshness))
+        return int.from_bytes(mac[:TAG_BYTES], "little")
+
+    def verify_batch(
+        self, frame_id: int, frames: tuple[bytes, ...], last_freshness: int, tag: int
+    ) -> bool:
+        return secrets.compare_digest(
+            self.batch_tag(frame_id, frames, last_freshness).to_bytes(4, "little"),
             (tag & 0xFFFFFFFF).to_bytes(4, "little"),
         )
 

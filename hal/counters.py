@@ -72,6 +72,9 @@ class Count(StrEnum):
     DEVICE_TAGS_UNCHECKED = "device_tags_unchecked"
     DEVICE_TAG_HOLD_OVERFLOWS = "device_tag_hold_overflows"
     DEVICE_TAGS_WITHOUT_FRAME = "device_tags_without_frame"
+    # EmgSamples held for a batch tag that failed or never came, given up
+    # whole (hal.emg_tags): one per batch (its frames: device_tags_missing)
+    EMG_BATCHES_DROPPED = "emg_batches_dropped"
     RESYNCS = "resyncs"
     RESEALS = "reseals"
     UNMATCHED_ACKS = "unmatched_acks"

@@ -65,6 +65,10 @@ class Release:
     data: bytes
     arrived_ns: int
     tag: int | None = None
+    # EmgSamples (hal/emg_tags.py): the freshness its verified batch tag
+    # covers it at; ``batch_dropped``: the first frame of a batch given up.
+    batch_freshness: int | None = None
+    batch_dropped: bool = False
 
 
 @dataclass(frozen=True)

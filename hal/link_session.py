@@ -18,6 +18,7 @@ from hal.auth import SessionKey
 from hal.catalog import Catalog
 from hal.device_tags import Offered, Release, TagHold
 from hal.e2e import Freshness, seal
+from hal.emg_tags import EmgBatchGate
 from hal.link_clock import NsClock
 from hal.link_verifier import STATUS_TIMEOUT_NS, Accepted, Dropped, LinkVerifier, ReceiveView
 
@@ -64,6 +65,8 @@ class LinkSession:
             catalog, max_stream_rate_hz, clock(), status_timeout_ns=status_timeout_ns
         )
         self._tag_hold = TagHold(catalog)
+        # EmgSamples and their batch tags, while the session has a key
+        self._emg_gate = EmgBatchGate(catalog)
         self._tx_sessionless = Freshness()
         self._tx: Freshness | None = None
         self._key: SessionKey | None = None
@@ -122,6 +125,7 @@ class LinkSession:
             self._verifier.open_session(
                 session.session_id, started, positions, key if self._check_tags else None
             )
+            self._emg_gate.clear()
             self._tx, self.session_id, self.session_lost = session, session.session_id, False
 
     def set_closing(self, closing: bool) -> None:
@@ -135,6 +139,7 @@ class LinkSession:
         and the close is over."""
         with self._lock:
             self._verifier.end_session()
+            self._emg_gate.clear()
             self._tx, self.session_id, self._key = None, None, None
             if lost:
                 self.session_lost = True
@@ -145,16 +150,25 @@ class LinkSession:
     def offer(self, frame_id: int, data: bytes, now_ns: int) -> Offered:
         """One device frame to the tag hold: what to judge now."""
         with self._lock:
+            key = self._verifier.session_key
+            if key is not None and self._emg_gate.takes(frame_id, data):
+                last = self._verifier.last_read(self._emg_gate.emg_id)
+                return self._emg_gate.offer(frame_id, data, now_ns, key, last)
             return self._tag_hold.offer(frame_id, data, now_ns, self._verifier.holds(frame_id))
 
     def expire(self, now_ns: int) -> tuple[Release, ...]:
         with self._lock:
-            return self._tag_hold.expire(now_ns)
+            return self._tag_hold.expire(now_ns) + self._emg_gate.expire(now_ns)
 
     def judge(self, release: Release) -> Judged:
         with self._lock:
             verdict = self._verifier.accept(
-                release.frame_id, release.data, release.arrived_ns, release.tag
+                release.frame_id,
+                release.data,
+                release.arrived_ns,
+                release.tag,
+                release.batch_freshness,
+                release.batch_dropped,
             )
             ended = isinstance(verdict, Accepted) and verdict.ended_session is not None
             if ended:

@@ -20,7 +20,12 @@ from hal.auth import SessionKey
 from hal.catalog import Catalog, Decoded
 from hal.counters import Count
 from hal.e2e import Check, Freshness, intact
-from hal.protocol import DEVICE_TO_HOST, SESSIONLESS, UNTAGGED_DEVICE_FRAMES
+from hal.protocol import (
+    BATCH_TAGGED_DEVICE_FRAMES,
+    DEVICE_TO_HOST,
+    SESSIONLESS,
+    UNTAGGED_DEVICE_FRAMES,
+)
 from hal.sequence import Verdict
 from hal.stream_pace import StreamPace
 
@@ -60,6 +65,8 @@ class DropReason(Enum):
     TAG_MISSING = Count.DEVICE_TAGS_MISSING
     # A DeviceAuthenticator when this host checks no device tags (no key).
     TAG_UNCHECKED = Count.DEVICE_TAGS_UNCHECKED
+    # EmgSamples: the first frame of a batch given up (hal/emg_tags.py).
+    EMG_BATCH = Count.EMG_BATCHES_DROPPED
 
 
 @dataclass(frozen=True)
@@ -235,6 +242,16 @@ class LinkVerifier:
         self._session = None
         self._key = None
 
+    @property
+    def session_key(self) -> SessionKey | None:
+        """The key the open session's device frames verify under (None: none,
+        or a host that checks no device tags)."""
+        return self._key if self._session is not None else None
+
+    def last_read(self, frame_id: int) -> int | None:
+        """Where the open session's stream of ``frame_id`` was last read."""
+        return self._session.last_rx(frame_id) if self._session is not None else None
+
     def view(self) -> ReceiveView:
         return ReceiveView(
             self.session_id,
@@ -253,18 +270,56 @@ class LinkVerifier:
 
     # -------------------------------------------------------------- receive
     def accept(
-        self, frame_id: int, data: bytes, now_ns: int, tag: int | None = None
+        self,
+        frame_id: int,
+        data: bytes,
+        now_ns: int,
+        tag: int | None = None,
+        batch_freshness: int | None = None,
+        batch_dropped: bool = False,
     ) -> Accepted | Dropped:
         """The frame as a message if it passes its end-to-end check and is
         new; otherwise why it was dropped. ``now_ns``: when it arrived (the
         link's monotonic clock). ``tag``: its DeviceAuthenticator's tag
         (hal/device_tags.py); with a session key a bound frame is read only
         at a freshness this tag verifies at, so a frame without one, or
-        with a wrong one, moves no stream and no view of the device."""
+        with a wrong one, moves no stream and no view of the device.
+        ``batch_freshness``: an EmgSamples' freshness, which its batch's tag
+        verified (hal/emg_tags.py); with a session key an EmgSamples is read
+        only so (``batch_dropped``: the first frame of a batch given up)."""
+        if (
+            self.session_key is not None
+            and self.catalog.is_known(frame_id)
+            and self.catalog.name_of(frame_id) in BATCH_TAGGED_DEVICE_FRAMES
+        ):
+            return self._batched(frame_id, data, now_ns, batch_freshness, batch_dropped)
         verdict = self._accept(frame_id, data, now_ns, tag)
         if self._tag_failed and isinstance(verdict, Dropped) and verdict.reason is DropReason.CRC:
             return Dropped(DropReason.TAG if tag is not None else DropReason.TAG_MISSING)
         return verdict
+
+    def _batched(
+        self,
+        frame_id: int,
+        data: bytes,
+        now_ns: int,
+        freshness: int | None,
+        dropped: bool,
+    ) -> Accepted | Dropped:
+        """An EmgSamples in a session with a key: read at the freshness its
+        batch's tag verified at (the gate checked its CRC there), if that is
+        new on the stream; never without one."""
+        session = self._session
+        if freshness is None or session is None or len(data) != 8:
+            return Dropped(DropReason.TAG_MISSING, DropReason.EMG_BATCH if dropped else None)
+        last = session.last_rx(frame_id)
+        if last is not None and freshness <= last:
+            verdict = Verdict.DUPLICATE if freshness == last else Verdict.STALE
+            return Dropped(DropReason(verdict.value))
+        session.accept(frame_id, freshness)
+        self._pace_of(frame_id).heard(now_ns, freshness)
+        lost = 0 if last is None else freshness - last - 1
+        return self._judged(frame_id, data, Verdict.NEW, freshness, lost, True)
 
     def _authentic(
         self, candidate: Freshness, frame_id: int, data: bytes, tag: int | None

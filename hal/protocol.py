@@ -340,8 +340,10 @@ DEVICE_TO_HOST = frozenset(
 # DeviceAuthenticator too: its counter is the tagged frame's byte 1, its CRC
 # session-less (the tag inside is what binds it).
 SESSIONLESS = frozenset({"Connect", "SessionChallenge", "DeviceAuthenticator"})
-# Bound device frames sent without a DeviceAuthenticator: a tag per EMG
-# frame would double the stream, and at its maximum (half of a 1 Mbit/s CAN
-# bus) the bus would not carry it (docs/protocol.md, "Device tags"). The
-# host reads them by their CRC alone, as in protocol 2 (docs/threat-model.md).
+# Bound device frames sent without a DeviceAuthenticator of their own: a
+# tag per EMG frame would double the stream, and at its maximum (half of a
+# 1 Mbit/s CAN bus) the bus would not carry it (docs/protocol.md, "Device
+# tags"). They are tagged per batch instead (hal/emg_tags.py): one
+# DeviceAuthenticator after up to 8 of them.
 UNTAGGED_DEVICE_FRAMES = frozenset({"EmgSamples"})
+BATCH_TAGGED_DEVICE_FRAMES = UNTAGGED_DEVICE_FRAMES

@@ -238,6 +238,8 @@ class Firmware(DeviceData):
         self.clock.tick_steps(now_us)
         self.slots.retry_latch()
         self.sessions.expire(now_us)
+        # Before this tick's EMG: a batch ends at its age, or with its stream or session.
+        out.extend(self.sessions.emg_batches.due(now_us, self.session, bool(self.emg_mask)))
         self.power.rules(now_us)
         if not self.powered:
             return out

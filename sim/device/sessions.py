@@ -33,6 +33,7 @@ from hal.auth import STREAM_COMMANDS, STREAM_HEARTBEATS, SessionKey, join_nonce
 from hal.e2e import FRESHNESS_MASK, Freshness, intact, rebuild, seal
 from hal.guard_log import GuardLog
 from hal.protocol import (
+    BATCH_TAGGED_DEVICE_FRAMES,
     HOST_TO_DEVICE,
     PROTOCOL_VERSION,
     UNTAGGED_DEVICE_FRAMES,
@@ -42,6 +43,7 @@ from hal.protocol import (
 )
 from hal.sequence import Verdict
 from sim.device.data import Signals, Tx
+from sim.device.emg_batches import EmgBatches
 from sim.device.kernel import Nack
 from sim.device.pairing import PairingRefused
 from sim.device.session import (
@@ -107,6 +109,7 @@ class Sessions:
         self.untagged: deque[Untagged] = deque(maxlen=UNTAGGED_KEPT)
         self.end_told: EndTold | None = None
         self.auth_guard = GuardLog(log, "frame authentication")
+        self.emg_batches = EmgBatches(fw.catalog)
 
     # ------------------------------------------------------------ sealing
     def seal(self, name: str, signals: Signals) -> Tx:
@@ -125,9 +128,11 @@ class Sessions:
             freshness = told.session.freshness.next_tx(tx.frame[0])
             return self.with_tag(told.session, tx, freshness)
         tx = self.fw.pack.seal(name, signals, session.freshness)
+        freshness = (session.freshness.peek_tx(tx.frame[0]) - 1) & FRESHNESS_MASK
+        if tx.name in BATCH_TAGGED_DEVICE_FRAMES and self.tags_batches(session, tx):
+            return self.emg_batches.add(session, tx, freshness, self.fw.clock.last_tick_us)
         if not self.tags_frames(session, tx):
             return tx
-        freshness = (session.freshness.peek_tx(tx.frame[0]) - 1) & FRESHNESS_MASK
         return self.with_tag(session, tx, freshness)
 
     def tags_frames(self, session: DeviceSession, tx: Tx) -> bool:
@@ -139,6 +144,11 @@ class Sessions:
             or len(tx.frame[1]) != 8
             or tx.name in UNTAGGED_DEVICE_FRAMES
         )
+
+    def tags_batches(self, session: DeviceSession, tx: Tx) -> bool:
+        """Whether ``tx`` (EmgSamples) goes in a batch its tag covers
+        (sim/device/emg_batches.py): as ``tags_frames``, one tag per batch."""
+        return not (session.key is None or self.fw.context.accept_untagged or len(tx.frame[1]) != 8)
 
     def with_tag(self, session: DeviceSession, tx: Tx, freshness: int) -> Tx:
         """``tx`` with its DeviceAuthenticator under ``session``'s key at ``freshness``."""
