@@ -47,6 +47,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
+from itertools import pairwise
 
 from hal.auth import SessionKey
 from hal.catalog import Catalog
@@ -155,7 +156,7 @@ class EmgBatchGate:
             run = held[end - count + 1 : end + 1]
             if any(len(h.data) != 8 for h in run):
                 continue
-            if any((b.data[1] - a.data[1]) & 0xFF != 1 for a, b in zip(run, run[1:], strict=False)):
+            if any((b.data[1] - a.data[1]) & 0xFF != 1 for a, b in pairwise(run)):
                 continue
             for last_value in self._candidates(last, counter):
                 first = last_value - count + 1

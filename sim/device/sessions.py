@@ -130,7 +130,8 @@ class Sessions:
         tx = self.fw.pack.seal(name, signals, session.freshness)
         freshness = (session.freshness.peek_tx(tx.frame[0]) - 1) & FRESHNESS_MASK
         if tx.name in BATCH_TAGGED_DEVICE_FRAMES and self.tags_batches(session, tx):
-            return self.emg_batches.add(session, tx, freshness, self.fw.clock.last_tick_us)
+            tick_us = self.fw.clock.last_tick_us  # sealed in the tick that sampled it
+            return self.emg_batches.add(session, tx, freshness, 0 if tick_us is None else tick_us)
         if not self.tags_frames(session, tx):
             return tx
         return self.with_tag(session, tx, freshness)
