@@ -13,7 +13,8 @@ it).
 Bus load: the virtual firmware run for 1 s of simulated time in a session
 with all six channels at 50 Hz (its frames and tags counted, the owner's
 heartbeats too), plus the largest EMG stream the device accepts on the bus
-(hal/emg_link.py's budget), each frame at the worst-case 135 bits.
+(hal/emg_link.py's budget) from the firmware's EMG front end, with its batch
+tags (hal/emg_tags.py), each frame at the worst-case 135 bits.
 
 A pty moves bytes as fast as the kernel does, so the wire's share of the
 extra frame (18 bytes: 1.56 ms at 115 200 baud; ~130 bits on CAN: 0.26 ms at
@@ -34,6 +35,7 @@ from link_latency import device_process, percentile
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # tests' firmware driver
 
 from hal.auth import STREAM_COMMANDS, VIRTUAL_DEVICE_KEY, SessionKey
+from hal.catalog import load_catalog
 from hal.emg_link import CAN_FRAME_BITS, STREAM_RATE_RANGE_HZ, link_frame_capacity_per_s
 from hal.errors import CommandRejected
 from hal.host_link import HostLink, LinkTiming
@@ -47,6 +49,7 @@ LINKS = (
 
 
 CAN_BITRATE = 1_000_000
+EMG_ID = load_catalog().frame_id("EmgSamples")
 EMG_RATES_HZ = (1000, 2000, 2500, 5000)
 
 
@@ -72,19 +75,19 @@ def tag_cost_us(n: int) -> tuple[float, float, float, float]:
     return tuple(statistics.median(x) for x in (made, checked, dev_made, dev_checked))  # type: ignore[return-value]
 
 
-def max_emg_frames_per_s() -> float:
-    """EmgSamples/s of the largest stream the device accepts on the bus."""
+def max_emg_stream() -> tuple[int, int]:
+    """(channel mask, rate Hz) of the largest EMG stream the device accepts on the bus."""
     profile = default_hardware_profile()
     link = profile.link.__class__(**{**vars(profile.link), "can_bitrate": CAN_BITRATE})
     budget = link_frame_capacity_per_s(profile.__class__(**{**vars(profile), "link": link}), "can")
     lo, hi = STREAM_RATE_RANGE_HZ
-    best = max(
-        n * rate
+    _, rate, n = max(
+        (n * rate, rate, n)
         for n in range(1, profile.channel_count + 1)
         for rate in EMG_RATES_HZ
         if lo <= rate <= hi and n * rate <= budget  # half the frames, two samples each
     )
-    return best / 2
+    return (1 << n) - 1, rate
 
 
 def measured_frames_per_s() -> tuple[Counter[str], int, int]:
@@ -105,9 +108,27 @@ def measured_frames_per_s() -> tuple[Counter[str], int, int]:
     return names, tags, 2 * 20  # Driver heartbeats every 50 ms, each with its tag
 
 
+def measured_emg_per_s() -> tuple[int, int, str]:
+    """1 s of the largest EMG stream on a 1 Mbit/s CAN bus from the virtual
+    firmware and its EMG front end: EmgSamples, their batch tags, and what
+    the stream is."""
+    from tests.emg_rig import EmgRig, is_emg_tag
+
+    mask, rate = max_emg_stream()
+    rig = EmgRig(kind="can")
+    rig.open()
+    rig.stream(mask, rate)
+    rig.run(200_000)
+    wire = rig.run(1_000_000)
+    frames = sum(s.frame[0] == EMG_ID for s in wire)
+    tags = sum(is_emg_tag(s.frame) for s in wire)
+    n = bin(mask).count("1")
+    return frames, tags, f"{n * rate} samples/s ({n} x {rate // 1000} kHz)"
+
+
 def print_bus_load() -> None:
     names, tags, host = measured_frames_per_s()
-    emg = max_emg_frames_per_s()
+    emg, emg_tags, stream = measured_emg_per_s()
     device = sum(names.values())
     capacity = CAN_BITRATE / CAN_FRAME_BITS
     print(
@@ -120,19 +141,17 @@ def print_bus_load() -> None:
         ("device frames (6 ch x 50 Hz PulseSync + statuses), measured", device),
         ("their DeviceAuthenticators (one per bound frame), measured", tags),
         ("owner's heartbeats and their Authenticators", host),
-        (f"EMG at its maximum accepted stream ({2 * emg:.0f} samples/s), untagged", emg),
+        (f"EMG at its maximum accepted stream, {stream}, measured", emg),
+        ("its batch DeviceAuthenticators (one per batch of <= 8), measured", emg_tags),
     ]
     for what, n in rows:
         print(f"| {what} | {n:.0f} | {100 * n / capacity:.1f} % |")
-    total = device + tags + host + emg
+    total = device + tags + host + emg + emg_tags
     print(f"| **total, as built** | {total:.0f} | {100 * total / capacity:.1f} % |")
-    per_frame = total + emg
+    per_frame = total - emg_tags + emg
     print(
-        f"| (EMG with a tag per frame too) | {per_frame:.0f} | {100 * per_frame / capacity:.1f} % |"
-    )
-    batched = total + emg / 8
-    print(
-        f"| (EMG with one tag per 8 frames) | {batched:.0f} | {100 * batched / capacity:.1f} % |\n"
+        f"| (EMG with a tag per frame instead) | {per_frame:.0f} | "
+        f"{100 * per_frame / capacity:.1f} % |\n"
     )
 
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import logging
 import random
-from dataclasses import dataclass
 
 import pytest
 
@@ -19,73 +18,14 @@ from hal.e2e import seal
 from hal.emg_tags import BATCH_FRAMES, BATCH_MAX_US, HELD_MAX, WAIT_NS
 from hal.host_link import HostLink
 from hal.protocol import NackCode
-from sim.emg_device import DeviceEmg
-from sim.firmware import Tx
-from tests.firmware_driver import Driver
+from tests.emg_rig import EmgRig, Sent, is_emg_tag
 from tests.test_e2e_catch_up import _NoWire
-from tests.test_emg_link import with_link
 
 catalog = load_catalog()
 EMG = catalog.frame_id("EmgSamples")
 TAG_ID = catalog.frame_id("DeviceAuthenticator")
 Frame = tuple[int, bytes]
 US = 1000  # ns
-
-
-@dataclass(frozen=True)
-class Sent:
-    """One frame on the wire, and when the device sent it."""
-
-    t_us: int
-    frame: Frame
-
-
-class EmgRig:
-    """The firmware and its EMG front end, ticked as the device loop does
-    (sim/device_runner.py: the firmware's tick, then its EMG, sealed)."""
-
-    def __init__(self, seed: int = 0) -> None:
-        self.d = Driver(with_link(serial_baudrate=1000000), seed=seed)
-        self.emg = DeviceEmg(self.d.fw, None, seed=seed)
-        self.wire: list[Sent] = []
-
-    def open(self, nonce: int = 1) -> SessionKey:
-        self.d.connect_and_arm()
-        session = self.d.fw.session
-        assert session is not None
-        return self.d.keys[session.session_id]
-
-    def stream(self, mask: int, rate_hz: int) -> None:
-        assert self.d.cmd("SetEmgStream", channel_mask=mask, sample_rate_hz=rate_hz) is NackCode.ACK
-
-    def run(self, dt_us: int) -> list[Sent]:
-        start = len(self.wire)
-        end = self.d.now_us + dt_us
-        while self.d.now_us < end:
-            self.d.now_us += 1000
-            if self.d.now_us % 50_000 == 0:
-                self.d.heartbeat()
-            now = self.d.now_us
-            out = self.d.fw.tick(now)
-            out += [self.d.fw.seal(n, s) for n, s in self.emg.produce(now)]
-            self._put(now, out)
-        return self.wire[start:]
-
-    def command(self, name: str, **signals: float) -> NackCode | None:
-        out = self.d.send(self.d.frame(name, signals))
-        self._put(self.d.now_us, out)
-        return self.d.code(out)
-
-    def _put(self, now_us: int, out: list[Tx]) -> None:
-        for tx in out:
-            self.wire.append(Sent(now_us, tx.frame))
-            if tx.tag_frame is not None:
-                self.wire.append(Sent(now_us, tx.tag_frame))
-
-
-def is_emg_tag(frame: Frame) -> bool:
-    fid, data = frame
-    return fid == TAG_ID and int(catalog.unpack(fid, data, data[1]).signals["tagged_id"]) == EMG
 
 
 def batches(wire: list[Sent]) -> list[tuple[list[Sent], Sent]]:
