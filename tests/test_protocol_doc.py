@@ -4,6 +4,7 @@ worked session must be what the code does."""
 from __future__ import annotations
 
 import re
+import sys
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -11,6 +12,7 @@ from hal.auth import (
     STREAM_COMMANDS,
     STREAM_HEARTBEATS,
     SessionKey,
+    batch_tag_input,
     device_tag_input,
     key_check_value,
     split_nonce,
@@ -231,3 +233,41 @@ def test_worked_session_end_tag() -> None:
     for frame, freshness in ((data, 41), (second, 42)):
         verifier.accept(status_id, frame, 0, key.device_tag(status_id, frame, freshness))
     assert verifier.session_id is None
+
+
+def test_worked_emg_batch() -> None:
+    """The worked EMG batch: the page's block is what tools/worked_emg_batch.py
+    makes with the product's code, its tag verifies under the worked session's
+    key, and the host's batch gate reads the three frames at their freshness
+    (and nothing if one byte of the batch differs)."""
+    from hal.emg_tags import EmgBatchGate
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "tools"))
+    from worked_emg_batch import FIRST_FRESHNESS, block, frames
+
+    assert block() in DOC
+    after = "The worked batch"
+    emg_id = catalog.frame_id("EmgSamples")
+    key = SessionKey.derive(PAIRING_KEY, SESSION, HOST_NONCE)
+    batch = frames()
+    assert [hexbytes(f"EmgSamples {k + 1}", after) for k in range(3)] == batch
+    auth = hexbytes("DeviceAuthenticator", after)
+    tag = int(catalog.unpack(catalog.frame_id("DeviceAuthenticator"), auth, auth[1]).signals["tag"])
+    last = FIRST_FRESHNESS + 2
+    assert key.verify_batch(emg_id, tuple(batch), last, tag)
+    assert batch_tag_input(SESSION, emg_id, tuple(batch), last) == hexbytes(
+        "batch tag input", after
+    )
+    assert not key.verify_device(emg_id, batch[-1], last, tag)  # not a frame's own tag
+    for spoiled in (None, 1):
+        gate = EmgBatchGate(catalog)
+        sent = list(batch)
+        if spoiled is not None:
+            sent[spoiled] = sent[spoiled][:7] + bytes([sent[spoiled][7] ^ 1])
+        for data in sent:
+            assert not gate.offer(emg_id, data, 0, key, FIRST_FRESHNESS - 1).releases
+        released = gate.offer(0x0F6, auth, 0, key, FIRST_FRESHNESS - 1).releases
+        if spoiled is None:
+            assert [r.batch_freshness for r in released] == [261, 262, 263]
+        else:
+            assert released == ()
