@@ -9,13 +9,20 @@ machine cannot change a result. Each class also runs once on every real
 line the device has (issue 28's Show: serial, TCP and CAN), a short smoke
 alone in the exclusive phase: a pty, TCP, a virtual CAN bus and SLCAN over
 a pty. On a bus the hostile node is a second node; on a point-to-point line
-(pty, TCP, SLCAN's pty) a tap on the owner's port."""
+(pty, TCP, SLCAN's pty) a tap on the owner's port.
+
+Forged EMG targets the host, not the device: on a bus a second node reaches
+the host (the in-memory bus and a tap on the owner's port carry host frames
+to the device only), so its smoke runs on the virtual CAN bus; its cases
+run in simulated time through the host's receive path (tests/test_emg_tags.py)."""
 
 from __future__ import annotations
 
+import random
 from collections.abc import Callable, Iterator
 from contextlib import AbstractContextManager, contextmanager
 
+import numpy as np
 import pytest
 
 from hal.auth import STREAM_COMMANDS, TAG_BITS, VIRTUAL_DEVICE_KEY, SessionKey
@@ -24,7 +31,7 @@ from hal.e2e import seal
 from hal.protocol import RESET_CONFIRM, DeviceState, NackCode
 from tests.backends import device_process, inprocess_can_virtual
 from tests.firmware_driver import Driver
-from tests.raw_peer import Frame, RawPeer
+from tests.raw_peer import ANSWER_S, Frame, RawPeer
 from tests.sim_peer import SIM_PREFIX, open_peer, sim_device
 from tests.test_hostile_peer import owned, reported, set_ch
 
@@ -307,3 +314,62 @@ def test_cmac_brute_force_at_the_lines_rate_applies_nothing(address: str) -> Non
         assert p.status().signals["host_link_ok"]
         assert alive(p)
         assert set_ch(p, 3, 20) is NackCode.ACK
+
+
+# ------------------------------------------------------------- EMG batches
+def _forged_emg(session_id: int, freshness: int) -> Frame:
+    """An EmgSamples a watcher of the bus seals right (the session id is the
+    challenge on the bus, the freshness the stream's next) with its own
+    samples: 60 mV, far above any M-wave."""
+    fid, packed = catalog.pack(
+        "EmgSamples", {"channel": 1, "sample_index": 0, "sample0": 30000, "sample1": 30000}
+    )
+    return fid, seal(fid, packed, freshness, session_id)
+
+
+@pytest.mark.parametrize("line", [pytest.param("can-virtual", marks=REAL)])
+def test_forged_emg_on_the_bus_never_reaches_the_host_s_assembler(line: str) -> None:
+    """The host is the target: a second node on the bus sends EmgSamples
+    sealed for the owner's session at the stream's next freshness values,
+    each run closed by a DeviceAuthenticator for 0x600 with a guessed tag
+    (hal/emg_tags.py). No forged sample reaches the EMG assembler, the
+    failures are counted, and the owner's EMG goes on."""
+    from hal.emg_link import from_count
+    from hal.profile import default_hardware_profile
+    from stimulator.clients.client import StimulatorClient
+
+    emg_id = catalog.frame_id("EmgSamples")
+    rng = random.Random(28)
+    with BACKENDS[line]() as addr, StimulatorClient.open(addr, default_hardware_profile()) as stim:
+        node = open_peer(addr)
+        try:
+            stim.set_emg_stream([1], 2500)
+            assert stim.link.wait_alive(ANSWER_S)
+            node.pause(0.3)
+            before = len(stim.emg.drain())
+            assert before > 0
+            session_id = stim.link.session_id
+            assert session_id is not None
+            sent = 0
+            end = node.now_s() + 0.5
+            while node.now_s() < end:
+                position = stim.link.receive_view().position(emg_id) or 0
+                for k in range(1, 9):
+                    node.transport.send(*_forged_emg(session_id, position + k))
+                aid, apacked = catalog.pack(
+                    "DeviceAuthenticator", {"tagged_id": emg_id, "tag": rng.getrandbits(32)}
+                )
+                node.transport.send(aid, seal(aid, apacked, (position + 8) & 0xFF))
+                sent += 9
+                node.pause(9 * CAN_PAIR_S / 2)
+            node.pause(0.3)
+            blocks = stim.emg.drain()
+            counters = stim.link.counters
+            print(f"forged EMG frames and tags sent: {sent}; counters {dict(counters.snapshot())}")
+            forged_mv = from_count(30000)
+            assert blocks, "the owner's EMG stopped"
+            assert all(np.nanmax(np.abs(b.samples_mv)) < forged_mv / 2 for b in blocks)
+            assert counters["device_tag_failures"] > 0
+            assert stim.link.has_session
+        finally:
+            node.close()
