@@ -309,3 +309,33 @@ def test_a_host_that_checks_no_device_tags_reads_emg_by_its_crc_as_before() -> N
     feed(link, wire)
     assert [m.counter for m, _ in read] == list(range(len(emg_of(wire))))
     assert link.counters["device_tags_unchecked"] == len([s for s in wire if s.frame[0] == TAG_ID])
+
+
+def test_a_batch_tag_that_overtakes_its_last_frame_still_releases_the_batch() -> None:
+    """On CAN the tag (0x0F6) wins arbitration over a waiting 0x600: it may
+    arrive before the batch's last frame. It is kept and tried when that
+    frame comes; a forged one kept so costs the owner nothing."""
+    key, wire = recorded()
+    link, read = host(key)
+    (first, tag1), (second, tag2) = batches(wire)[:2]
+    frames = [s.frame for s in first]
+    feed(link, [*frames[:-1], tag1.frame, frames[-1]], 0)
+    assert [m.counter for m, _ in read] == list(range(len(first)))
+    assert link.counters["device_tags_without_frame"] == 1
+    frames = [s.frame for s in second]
+    forged = emg_tag(frames[-1][1][1], 0x0BADF00D)
+    feed(link, [*frames[:-1], forged, frames[-1], tag2.frame], 0)
+    assert [m.counter for m, _ in read] == list(range(len(first) + len(second)))
+    assert link.counters["device_tag_failures"] == 1
+    assert link.counters["emg_batches_dropped"] == 0
+
+
+def test_a_baseline_device_sends_no_batch_tags() -> None:
+    """``--accept-untagged`` (bench/auth_cost.py's protocol-2 baseline): no
+    tag of any kind, EMG included."""
+    rig = EmgRig()
+    rig.open()
+    rig.d.fw.context.accept_untagged = True
+    rig.stream(0b1, 2500)
+    wire = rig.run(100_000)
+    assert emg_of(wire) and not any(s.frame[0] == TAG_ID for s in wire)
