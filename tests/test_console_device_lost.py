@@ -56,9 +56,17 @@ def test_freshness_keeps_the_first_loss_and_the_last_answer() -> None:
 
 
 def test_a_monotonic_stamp_becomes_wall_clock() -> None:
+    # Exact, on one instant given on both clocks.
+    mono_ns = 7_000_000_000
+    assert wall_of(mono_ns - 2_000_000_000, 1000.0, mono_ns) == 998.0
+    assert wall_of(mono_ns + 1_000_000, 1000.0, mono_ns) == 1000.0, "a stamp from the future: now"
+    assert wall_of(None, 1000.0, mono_ns) == 1000.0
+    # On the real clocks only the direction is certain: the stamp is at least
+    # 2 s old when wall_of reads the monotonic clock, later than ``now``; how
+    # much later depends on the machine's load (it was once a 0.1 s bound).
     now = time.time()
     ago = time.monotonic_ns() - 2_000_000_000
-    assert abs(wall_of(ago, now) - (now - 2.0)) < 0.1
+    assert now - 2.0 - 5.0 < wall_of(ago, now) <= now - 2.0
     assert wall_of(None, now) == now
 
 

@@ -19,13 +19,18 @@ from typing import Any
 STALE_AFTER_S = 2.0
 
 
-def wall_of(t_host_ns: object, now_wall_s: float | None = None) -> float:
+def wall_of(
+    t_host_ns: object, now_wall_s: float | None = None, now_monotonic_ns: int | None = None
+) -> float:
     """The wall-clock time (s since the epoch) of a CLOCK_MONOTONIC stamp;
-    now when the stamp is missing or from the future."""
+    now when the stamp is missing or from the future. ``now_wall_s`` and
+    ``now_monotonic_ns``: one instant on both clocks (a test's exact one;
+    by default the clocks are read now)."""
     wall = time.time() if now_wall_s is None else now_wall_s
     if not isinstance(t_host_ns, int):
         return wall
-    age_s = (time.monotonic_ns() - t_host_ns) / 1e9
+    mono_ns = time.monotonic_ns() if now_monotonic_ns is None else now_monotonic_ns
+    age_s = (mono_ns - t_host_ns) / 1e9
     return wall - max(0.0, age_s)
 
 
