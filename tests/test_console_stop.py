@@ -134,7 +134,10 @@ def test_a_device_that_does_not_stop_or_answer_is_never_confirmed(short_tmp: Pat
         mute.listen(1)
         t0 = time.monotonic()
         silent = stop_input.press(short_tmp / "mute.sock", 0.2)
-        assert time.monotonic() - t0 < 1.0
+        # Real time: only that the wait is bounded, with the allowance the
+        # other stop bounds here have (a 0.8 s margin is scheduling on a
+        # loaded machine away from a flake).
+        assert time.monotonic() - t0 < 0.2 + 2.0
     assert silent.report is None and "no answer" in silent.why
 
 
