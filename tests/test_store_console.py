@@ -20,7 +20,8 @@ from typing import Any
 
 import pytest
 import yaml
-from sqlalchemy import select
+from sqlalchemy import func, select
+from sqlalchemy.engine import Engine
 
 from stimulator.store.engine import open_engine
 from stimulator.store.schema import records, sessions
@@ -28,7 +29,8 @@ from stimulator.store.shipper import Shipper
 from stimulator.store.url import parse
 from tests.console_fixture import Console, console
 from tests.postgres_server import PgServer
-from tests.session_records import stand, wait_records
+from tests.session_records import Rows, stand
+from tests.session_records import records as journal_records
 
 
 def _store(c: Console) -> dict[str, Any]:
@@ -77,21 +79,61 @@ def _journal(db: Path) -> dict[str, list[tuple[Any, ...]]]:
         conn.close()
 
 
-def _on_server(url: str) -> dict[str, list[tuple[Any, ...]]]:
-    engine = open_engine(parse(url))
-    try:
-        with engine.connect() as conn:
-            rows = conn.execute(
-                select(sessions.c.session_uuid, records.c.seq, records.c.kind, records.c.payload)
-                .join(sessions, sessions.c.id == records.c.session_id)
-                .order_by(records.c.id)
-            ).all()
-    finally:
-        engine.dispose()
+def _on_server(server: Engine) -> dict[str, list[tuple[Any, ...]]]:
+    """Each session's records on the server, by session uuid, in order.
+    One engine per test: ``open_engine`` runs the schema migration's check,
+    which polling at 10 Hz paid for again on every look."""
+    with server.connect() as conn:
+        rows = conn.execute(
+            select(sessions.c.session_uuid, records.c.seq, records.c.kind, records.c.payload)
+            .join(sessions, sessions.c.id == records.c.session_id)
+            .order_by(records.c.id)
+        ).all()
     found: dict[str, list[tuple[Any, ...]]] = {}
     for uuid_, seq, kind, payload in rows:
         found.setdefault(uuid_, []).append((seq, kind, payload))
     return found
+
+
+def _sessions_on_server(server: Engine) -> int:
+    """How many sessions have records on the server (``len(_on_server(...))``
+    without reading every record back at each look)."""
+    with server.connect() as conn:
+        return int(
+            conn.execute(select(func.count(func.distinct(records.c.session_id)))).scalar_one()
+        )
+
+
+def _records_on_server(server: Engine, session_uuid: str) -> int:
+    with server.connect() as conn:
+        return int(
+            conn.execute(
+                select(func.count())
+                .select_from(records.join(sessions, sessions.c.id == records.c.session_id))
+                .where(sessions.c.session_uuid == session_uuid)
+            ).scalar_one()
+        )
+
+
+def _journal_count(db: Path) -> int:
+    try:
+        conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    except sqlite3.Error:
+        return 0
+    try:
+        return int(conn.execute("SELECT COUNT(*) FROM records").fetchone()[0])
+    except sqlite3.Error:  # not created yet
+        return 0
+    finally:
+        conn.close()
+
+
+def _wait_journal(db: Path, more_than: int, timeout_s: float = 15.0) -> Rows:
+    """The journal once it holds more than ``more_than`` records, read back
+    (and integrity-checked) once: a walk's record is thousands of rows, and
+    reading them all at each look cost more CPU than the look."""
+    _until(f"more than {more_than} records", lambda: _journal_count(db) > more_than, timeout_s)
+    return journal_records(db)
 
 
 def _until(what: str, pred: Any, timeout_s: float = 30.0) -> None:
@@ -117,8 +159,8 @@ def test_the_console_ships_through_a_partition_and_shows_what_is_not_shipped(
             assert _store(c)["store"] == url
             pg_server.stop()
             stopped = True
-            before = len(wait_records(c.db, lambda rows: len(rows) > 0))
-            rows = wait_records(c.db, lambda rows: len(rows) > before + 100)
+            before = len(_wait_journal(c.db, 0))
+            rows = _wait_journal(c.db, before + 100)
             assert len(rows) > before + 100  # the walk goes on into the journal
             _until("the page says so", lambda: _store(c)["store_reachable"] is False)
             assert _store(c)["unshipped"] > 0
@@ -161,13 +203,14 @@ def test_two_consoles_on_one_server_share_the_patient_and_refuse_one_of_two_edit
     (tmp_path / "b").mkdir()
     # Not the profile in use: nothing of it may change under a standing patient.
     name = "second-patient.yaml"
+    server = open_engine(parse(url))
     with console(tmp_path / "a", "--store", url) as a, console(tmp_path / "b", "--store", url) as b:
         stand(a)
         stand(b)  # both walk at once: their records interleave on the server
-        wait_records(b.db, lambda rows: len(rows) > 200)
+        _wait_journal(b.db, 200)
         # While both walk, "nothing unshipped" is a moment, not a state:
         # wait for both sessions on the server instead.
-        _until("both sessions on the server", lambda: len(_on_server(url)) == 2, 60.0)
+        _until("both sessions on the server", lambda: _sessions_on_server(server) == 2, 60.0)
         status, progress, _h = _call(a, "/api/progress")
         assert status == 200, progress
         laptops = {(p / "laptop-id").read_text().strip() for p in (tmp_path / "a", tmp_path / "b")}
@@ -191,14 +234,13 @@ def test_two_consoles_on_one_server_share_the_patient_and_refuse_one_of_two_edit
     on_b = yaml.safe_load((tmp_path / "b" / "patients" / name).read_text())
     assert on_b["channels"][3]["frequency_hz"] != 30, "laptop b wrote nothing"
     # The two sessions overlapped in time: interleaved, not one after the other.
-    engine = open_engine(parse(url))
-    with engine.connect() as conn:
+    with server.connect() as conn:
         spans = conn.execute(
             select(sessions.c.laptop_id, records.c.t_host_ns).join(
                 sessions, sessions.c.id == records.c.session_id
             )
         ).all()
-    engine.dispose()
+    server.dispose()
     by_laptop: dict[str, list[int]] = {}
     for laptop_id, t_ns in spans:
         by_laptop.setdefault(laptop_id, []).append(int(t_ns))
@@ -210,23 +252,26 @@ def test_kill_9_of_the_console_mid_shipping_then_a_restart_ships_the_journal_onc
     tmp_path: Path, pg_server: PgServer
 ) -> None:
     url = pg_server.new_database()
+    server = open_engine(parse(url))
     with console(tmp_path, "--store", url) as c:
         stand(c)
-        _until("shipping under way", lambda: len(_on_server(url)) == 1)
-        wait_records(c.db, lambda rows: len(rows) > 300)
+        _until("shipping under way", lambda: _sessions_on_server(server) == 1)
+        _wait_journal(c.db, 300)
         c.proc.kill()  # kill -9, mid-walk and mid-shipping
         c.proc.wait(timeout=30)
     (killed,) = _journal(c.db)
-    shipped = len(_on_server(url)[killed])
+    shipped = len(_on_server(server)[killed])
     assert shipped < len(_journal(c.db)[killed])  # killed mid-shipping: a part was not yet
     with console(tmp_path, "--store", url, again=True) as again:
         # The killed session is complete in the journal: the restart ships
         # the rest of it, each record once, in order.
         whole = _journal(again.db)[killed]
         _until(
-            "the killed session shipped", lambda: len(_on_server(url)[killed]) >= len(whole), 60.0
+            "the killed session shipped",
+            lambda: _records_on_server(server, killed) >= len(whole),
+            60.0,
         )
-        assert _on_server(url)[killed] == whole
+        assert _on_server(server)[killed] == whole
         again.proc.send_signal(signal.SIGINT)
         again.proc.wait(timeout=60)
     # What the restart recorded after its last ship goes on its next start;
@@ -234,5 +279,6 @@ def test_kill_9_of_the_console_mid_shipping_then_a_restart_ships_the_journal_onc
     shipper = Shipper(again.db, parse(url))
     shipper.ship_all()
     shipper.close()
-    assert _on_server(url) == _journal(again.db)
+    assert _on_server(server) == _journal(again.db)
     assert len(_journal(again.db)) == 2
+    server.dispose()
