@@ -42,7 +42,7 @@ if CHROMIUM is None:
         "no Chromium here: apt install chromium to run the browser tests", allow_module_level=True
     )
 
-from playwright.sync_api import Page, expect, sync_playwright  # noqa: E402
+from playwright.sync_api import Browser, Page, expect, sync_playwright  # noqa: E402
 
 # Multi-second: a console process and Chromium.
 pytestmark = pytest.mark.slow
@@ -56,11 +56,23 @@ def shot(page: Page, name: str, full_page: bool = True) -> None:
 PageAndConsole = tuple[Page, Console]
 
 
-@pytest.fixture
-def page_and_console(tmp_path: Path) -> Iterator[tuple[Page, Console]]:
-    with console(tmp_path) as c, sync_playwright() as p:
+@pytest.fixture(scope="module")
+def chromium() -> Iterator[Browser]:
+    """One Chromium for the module: its launch is seconds of CPU a test. Each
+    test's page has a browser context of its own (``new_page``: no storage,
+    cookies or cache from an earlier test), and a console of its own."""
+    with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=LAUNCH_ARGS)
-        page = browser.new_page(viewport={"width": 1700, "height": 1150})
+        try:
+            yield browser
+        finally:
+            browser.close()
+
+
+@pytest.fixture
+def page_and_console(tmp_path: Path, chromium: Browser) -> Iterator[tuple[Page, Console]]:
+    with console(tmp_path) as c:
+        page = chromium.new_page(viewport={"width": 1700, "height": 1150})
         errors: list[str] = []
         page.on("pageerror", lambda e: errors.append(str(e)))
         page.goto(c.url)
@@ -68,7 +80,7 @@ def page_and_console(tmp_path: Path) -> Iterator[tuple[Page, Console]]:
         try:
             yield page, c
         finally:
-            browser.close()
+            page.context.close()
         assert errors == [], f"the page's script failed: {errors}"
 
 
@@ -468,15 +480,15 @@ def test_the_progress_page_plots_the_history_and_a_new_test_joins_it(
 
 
 def test_the_standing_controller_panel_shows_target_capacity_margin_and_time_left(
-    tmp_path: Path,
+    tmp_path: Path, chromium: Browser
 ) -> None:
     """Issue 26: a calibrated patient stands on the controller; the page
     shows per quadriceps what it aims at and estimates, and the joystick
     moves the margin, not the current."""
-    with console(tmp_path, calibrated=True) as c, sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=LAUNCH_ARGS)
+    # The module's Chromium: a second Playwright in one thread is refused.
+    with console(tmp_path, calibrated=True) as c:
+        page = chromium.new_page(viewport={"width": 1400, "height": 1000})
         try:
-            page = browser.new_page(viewport={"width": 1400, "height": 1000})
             page.goto(c.url)
             expect(page.locator("#stance-summary")).to_contain_text(
                 "standing controller feedforward_feedback on emg", timeout=15_000
@@ -499,10 +511,12 @@ def test_the_standing_controller_panel_shows_target_capacity_margin_and_time_lef
             assert commanded < 150, "the controller, not the programme's 160 mA"
             shot(page, "console-standing-controller.png")
         finally:
-            browser.close()
+            page.context.close()
 
 
-def test_a_rehastim2_says_it_has_no_fallback_and_shows_no_battery(tmp_path: Path) -> None:
+def test_a_rehastim2_says_it_has_no_fallback_and_shows_no_battery(
+    tmp_path: Path, chromium: Browser
+) -> None:
     """Issue 29, item 8: on a RehaStim 2 (its emulator) the page says, above
     everything, that the device has no fallback on link loss, and shows no
     battery (the device reports none)."""
@@ -514,24 +528,20 @@ def test_a_rehastim2_says_it_has_no_fallback_and_shows_no_battery(tmp_path: Path
     try:
         assert emulator.stdout is not None
         address = emulator.stdout.readline().split()[1]
-        with (
-            console(
-                tmp_path,
-                "--link",
-                address,
-                "--hardware",
-                str(configs / "hardware" / "rehastim2.yaml"),
-                "--patient",
-                str(configs / "patients" / "demo-patient-rehastim2.yaml"),
-                "--allow-no-fallback",
-                "--emg",
-                "",
-            ) as c,  # fmt: skip
-            sync_playwright() as p,
-        ):
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=LAUNCH_ARGS)
+        with console(
+            tmp_path,
+            "--link",
+            address,
+            "--hardware",
+            str(configs / "hardware" / "rehastim2.yaml"),
+            "--patient",
+            str(configs / "patients" / "demo-patient-rehastim2.yaml"),
+            "--allow-no-fallback",
+            "--emg",
+            "",
+        ) as c:  # fmt: skip
+            page = chromium.new_page(viewport={"width": 1700, "height": 1150})
             try:
-                page = browser.new_page(viewport={"width": 1700, "height": 1150})
                 page.goto(c.url)
                 page.wait_for_function("window.__fes && window.__fes.telemetry > 3", timeout=30_000)
                 banner = page.locator("#device-banner")
@@ -541,7 +551,7 @@ def test_a_rehastim2_says_it_has_no_fallback_and_shows_no_battery(tmp_path: Path
                 expect(page.locator("#battery-box")).to_be_hidden()
                 assert page.evaluate("FALLBACK_WORDS()").startswith("a RehaStim 2 has NO fallback")
             finally:
-                browser.close()
+                page.context.close()
     finally:
         emulator.send_signal(signal.SIGTERM)
         try:
