@@ -128,6 +128,15 @@ def _journal_count(db: Path) -> int:
         conn.close()
 
 
+def _session_uuid(db: Path) -> str:
+    conn = sqlite3.connect(f"file:{db}?mode=ro", uri=True)
+    try:
+        (uuid_,) = conn.execute("SELECT session_uuid FROM sessions").fetchone()
+        return str(uuid_)
+    finally:
+        conn.close()
+
+
 def _wait_journal(db: Path, more_than: int, timeout_s: float = 15.0) -> Rows:
     """The journal once it holds more than ``more_than`` records, read back
     (and integrity-checked) once: a walk's record is thousands of rows, and
@@ -149,12 +158,19 @@ def test_the_console_ships_through_a_partition_and_shows_what_is_not_shipped(
     if not pg_server.own:
         pytest.skip("FES_TEST_POSTGRES_URL names a server this test cannot stop")
     url = pg_server.new_database()
+    server = open_engine(parse(url))
     stopped = False
     try:
         with console(tmp_path, "--store", url) as c:
             stand(c)
+            # While the patient stands, "nothing unshipped" is a moment, not
+            # a state (a loaded machine may never poll it): wait on what only
+            # grows, the session's records on the server.
+            _wait_journal(c.db, 0)
+            uuid_ = _session_uuid(c.db)
             _until(
-                "all shipped", lambda: _store(c)["unshipped"] == 0 and _store(c)["store_reachable"]
+                "shipping",
+                lambda: _store(c)["store_reachable"] and _records_on_server(server, uuid_) > 0,
             )
             assert _store(c)["store"] == url
             pg_server.stop()
@@ -166,7 +182,13 @@ def test_the_console_ships_through_a_partition_and_shows_what_is_not_shipped(
             assert _store(c)["unshipped"] > 0
             pg_server.start()
             stopped = False
-            _until("shipped once back", lambda: _store(c)["unshipped"] == 0, 60.0)
+            server.dispose()  # its pooled connections died with the server
+            _until(
+                "shipped past the outage once back",
+                lambda: _records_on_server(server, uuid_) > len(rows),
+                60.0,
+            )
+            _until("the page says so again", lambda: _store(c)["store_reachable"] is True)
             c.proc.send_signal(signal.SIGINT)
             c.proc.wait(timeout=60)
             err = c.proc.stderr.read() if c.proc.stderr else ""
@@ -180,8 +202,8 @@ def test_the_console_ships_through_a_partition_and_shows_what_is_not_shipped(
     # start; what was shipped is exactly the journal's start, once, in order.
     journal = sqlite3.connect(c.db)
     local = journal.execute("SELECT seq, kind, payload FROM records ORDER BY id").fetchall()
-    (uuid_,) = journal.execute("SELECT session_uuid FROM sessions").fetchone()
     journal.close()
+    server.dispose()
     engine = open_engine(parse(url))
     with engine.connect() as conn:
         shipped = conn.execute(
