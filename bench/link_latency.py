@@ -2,7 +2,10 @@
 p50/p99, beside the physical floor (bits on the wire / line rate), plus the
 time from a host going quiet to the host seeing the device's fallback.
 
-    python bench/link_latency.py [--n 500]
+    python bench/link_latency.py [--n 500] [--trace]
+
+``--trace``: only the 1 Mbaud pty, and where each round trip's time goes,
+stage by stage (hal/latency_trace.py, stimulator/benches/latency_breakdown.py).
 
 A pty has no baud rate: it moves bytes as fast as the kernel does, so over a
 pty the measured time can be *below* the floor a real UART at that rate would
@@ -11,19 +14,23 @@ impose. The floor column says what the wire itself would cost."""
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import can
 
 from control.channel_plan import device_safety_config
 from control.program import load_program
+from hal import latency_trace
 from hal.config_loader import load_model
 from hal.configs import CONFIGS_DIR
 from hal.framing import MAX_WIRE_BYTES
@@ -31,6 +38,7 @@ from hal.profile import default_hardware_profile
 from hal.protocol import DeviceState, Phase
 from hal.transport import CanFrameTransport
 from sim.device_runner import DeviceRunner
+from stimulator.benches.latency_breakdown import COMMAND_PATH, breakdown, table
 from stimulator.clients.client import StimulatorClient
 from stimulator.clients.pairing_store import provision_virtual_devices
 from stimulator.prescription.patient import PatientProfile, channel_plans
@@ -48,9 +56,12 @@ class Link:
 
 
 @contextmanager
-def device_process(*args: str) -> Iterator[str]:
+def device_process(*args: str, env: dict[str, str] | None = None) -> Iterator[str]:
     proc = subprocess.Popen(
-        [sys.executable, "-m", "sim.device_main", *args], stdout=subprocess.PIPE, text=True
+        [sys.executable, "-m", "sim.device_main", *args],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
     )
     assert proc.stdout is not None
     try:
@@ -154,12 +165,40 @@ def measure_fallback(address: str, trials: int) -> list[float]:
     return out
 
 
+def trace_rtt(n: int) -> int:
+    """The 1 Mbaud pty's round trip, and where its time goes."""
+    with tempfile.TemporaryDirectory() as tmp:
+        marks = Path(tmp) / "marks"
+        env = {**os.environ, latency_trace.ENV: str(marks)}
+        with device_process("--serial", "pty", env=env) as address:
+            latency_trace.start(marks)
+            try:
+                rtt = measure_rtt(address, 1_000_000, n)
+            finally:
+                latency_trace.stop()
+        rows = latency_trace.load(marks)
+    print(
+        f"Command round trip, 1 Mbaud pty (other process), {n} commands (SetSequence -> "
+        f"CommandAck): p50 / p99 / max {statistics.median(rtt):.2f} / "
+        f"{percentile(rtt, 0.99):.2f} / {max(rtt):.2f} ms, wire floor "
+        f"{serial_floor_ms(1_000_000):.2f} ms\n"
+    )
+    print("\n".join(table(breakdown(rows, COMMAND_PATH))))
+    print(f"\nload average: {Path('/proc/loadavg').read_text().split()[:3]}")
+    return 0
+
+
 def main() -> int:
     provision_virtual_devices()  # the devices this script starts are its own
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--n", type=int, default=500, help="commands per link")
     parser.add_argument("--trials", type=int, default=5, help="heartbeat-loss trials per link")
+    parser.add_argument(
+        "--trace", action="store_true", help="the 1 Mbaud pty only, with its per-stage breakdown"
+    )
     args = parser.parse_args()
+    if args.trace:
+        return trace_rtt(args.n)
     print(
         f"Command round trip, {args.n} commands per link (SetCeiling -> CommandAck); "
         f"heartbeat loss: device timeout 100 ms, host heartbeat 50 ms, status 50 ms\n"

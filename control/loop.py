@@ -70,6 +70,7 @@ from hal.emg_source import EmgBlock
 from hal.errors import CommandError, CommandTimeout
 from hal.events import EventKind
 from hal.guard_log import GuardLog
+from hal.latency_trace import mark
 from hal.link_clock import NsClock
 from hal.profile import HardwareProfile
 from hal.protocol import Control, DeviceState, EStopSource, Handle, Phase
@@ -293,6 +294,7 @@ class HostLoop:
         self.post(self._stopped, why, sent)
 
     def _on_link_walker(self, ev: LinkWalker) -> None:
+        mark("h_walker")
         raw = from_link(ev.handle, ev.control, ev.pressed, 0)
         if raw is None:
             return
@@ -435,11 +437,13 @@ class HostLoop:
                 self._listener_guard.failed(str(kind))
 
     def _submit(self, key: Any, label: str, fn: Callable[..., Any], *args: Any) -> None:
+        mark("h_submit")
         self.pipeline.submit(key, label, fn, *args)
         self.stats.commands += 1
 
     # ----------------------------------------------------------------- tick
     def tick(self) -> Approved:
+        mark("h_tick")
         started = self._clock_ns()
         t = self.now_s()
         self.stim.prove_alive()

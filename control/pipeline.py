@@ -27,6 +27,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from control.errors import ControlError
+from hal.latency_trace import mark
 from hal.link_clock import NsClock, wait_until_on
 
 
@@ -165,6 +166,7 @@ class CommandPipeline:
     def _make(self, call: _Call) -> None:
         """One call, its outcome kept (``_busy`` set by the caller)."""
         error: BaseException | None = None
+        mark("h_sender")
         try:
             call.fn(*call.args)
         except Exception as exc:

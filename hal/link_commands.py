@@ -19,6 +19,7 @@ from hal.catalog import Decoded
 from hal.counters import Count
 from hal.e2e import Freshness, intact, seal
 from hal.errors import CommandRejected, CommandTimeout
+from hal.latency_trace import mark
 from hal.link_clock import wait_event
 from hal.link_parts import LinkParts
 from hal.link_sender import authenticator
@@ -107,9 +108,12 @@ class CommandPipeline:
             # and never will be under this freshness: re-seal it under the
             # next one, as the page says, at most ``attempts`` times.
             for _ in range(attempts if resealable(name, session) else 1):
+                mark("h_command")
                 frame_id, packed = self._p.catalog.pack(name, signals, strict)
+                mark("h_packed", frame_id)
                 data, counter = self._p.session.seal_command(name, frame_id, packed, session)
                 frames = self._frames(name, frame_id, data, counter, copies, session, key)
+                mark("h_sealed", frame_id)
                 ambiguous = resealable(name, session) and intact(frame_id, data)
                 ack = self._await_ack(name, frames, counter, attempts, ambiguous)
                 if not (ambiguous and int(ack.signals["code"]) == NackCode.BAD_SESSION):
@@ -167,7 +171,9 @@ class CommandPipeline:
                 if attempt:
                     self._p.counters.bump(Count.RETRIES)
                 self._p.sender.send_all(frames)
+                mark("h_written", frame_id)
                 if wait_event(pending.done, self._p.timing.ack_timeout_s, self._p.clock):
+                    mark("h_ack_woke", frame_id)
                     break
             else:
                 self._p.counters.bump(Count.ACK_TIMEOUTS)
@@ -204,3 +210,4 @@ class CommandPipeline:
             return
         pending.ack = msg
         pending.done.set()
+        mark("h_ack_matched")

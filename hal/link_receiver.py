@@ -19,6 +19,7 @@ from hal.device_liveness import DeviceLiveness
 from hal.device_tags import Release
 from hal.errors import DeviceFrameNotAuthentic
 from hal.guard_log import GuardLog
+from hal.latency_trace import mark
 from hal.link_clock import NsClock
 from hal.link_commands import CommandPipeline
 from hal.link_handshake import Handshake
@@ -63,6 +64,7 @@ class LinkReceiver:
         """One frame from the device: the message used, of this frame or of
         the one its tag released. ``now_ns``: when it arrived (the link's
         clock unless given)."""
+        mark("h_rx", frame_id)
         now = self._clock() if now_ns is None else now_ns
         offered = self._session.offer(frame_id, data, now)
         for name in offered.counts:
@@ -92,6 +94,7 @@ class LinkReceiver:
         if verdict.lost:
             self._counters.bump(Count.LOST_FRAMES, verdict.lost)
         self._counters.bump(Count.FRAMES_RX)
+        mark("h_accepted", release.frame_id)
         self._dispatch(verdict.message, release.arrived_ns)
         return verdict.message
 

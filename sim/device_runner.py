@@ -32,6 +32,7 @@ from hal.device_time import DeviceTimeUnwrapper
 from hal.entropy import SYSTEM_ENTROPY, Entropy
 from hal.framing import MAX_WIRE_BYTES, FrameReceiver
 from hal.guard_log import GuardLog
+from hal.latency_trace import mark
 from hal.link_clock import sleep_on
 from hal.profile import SERIAL_BAUDRATES, HardwareProfile, default_hardware_profile
 from hal.protocol import Control, DeviceState, Handle, Mode, ResetReason, Role
@@ -289,6 +290,7 @@ class DeviceRunner:
         remaining = []
         for start, stop, handle, control in script:
             if start is not None and rel >= start:
+                mark("dev_press")
                 out.append(self.firmware.walker_event(handle, control, True, now))
                 start = None
             if start is None and rel >= stop:
@@ -356,6 +358,8 @@ class DeviceRunner:
         else:
             for frame in frames:
                 self.transport.send(*frame)
+        if frames:
+            mark("dev_tx", frames[0][0])
 
     def _deliver_unreported(self) -> None:
         fw = self.firmware
@@ -369,8 +373,10 @@ class DeviceRunner:
         fw.unreported_pulses.clear()
 
     def _handle(self, frame_id: int, data: bytes) -> None:
+        mark("dev_rx", frame_id)
         with self._lock:
             self._send(self.firmware.receive_frame(frame_id, data, self.now_us()))
+        mark("dev_handled", frame_id)
 
     def restart(self, reason: ResetReason) -> None:
         """A device reset: the firmware starts again from its store, as after
