@@ -1,0 +1,71 @@
+"""The latency trace (hal/latency_trace.py) and its breakdown
+(stimulator/benches/latency_breakdown.py) on made-up marks: each occurrence
+followed step by step, stage walls and one-thread CPU, hand-offs apart, an
+occurrence that never reached its end left out."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from hal import latency_trace
+from hal.catalog import load_catalog
+from stimulator.benches.latency_breakdown import Step, breakdown, follow
+
+CATALOG = load_catalog()
+ACK = CATALOG.frame_id("CommandAck")
+STATUS = CATALOG.frame_id("DeviceStatus")
+
+PATH = (Step("a"), Step("rx", ("CommandAck",)), Step("done"))
+
+
+def row(
+    stage: str, t_us: int, cpu_us: int, thread: str, detail: int = 0, pid: int = 1
+) -> dict[str, object]:
+    return {
+        "stage": stage,
+        "detail": detail,
+        "t_ns": t_us * 1000,
+        "cpu_ns": cpu_us * 1000,
+        "thread": thread,
+        "pid": pid,
+    }
+
+
+def test_each_occurrence_is_followed_to_the_first_matching_mark_of_each_step() -> None:
+    rows = [
+        row("a", 0, 0, "main"),
+        row("rx", 100, 0, "rx", STATUS),  # another frame: not this step
+        row("rx", 300, 50, "rx", ACK),
+        row("done", 500, 80, "rx"),
+        row("a", 1000, 0, "main"),
+        row("rx", 1200, 90, "rx", ACK),
+        row("done", 1600, 170, "rx"),
+        row("a", 2000, 0, "main"),  # never acked: left out
+    ]
+    chains, started = follow(rows, PATH, {"CommandAck": ACK})
+    assert started == 3
+    assert [[int(r["t_ns"]) // 1000 for r in c] for c in chains] == [
+        [0, 300, 500],
+        [1000, 1200, 1600],
+    ]  # type: ignore[call-overload]
+    result = breakdown(rows, PATH)
+    assert (result.traced, result.started) == (2, 3)
+    first, second = result.stages
+    assert first.handoff and first.cpu_p50_ms is None
+    assert first.wall_max_ms == 0.3
+    assert not second.handoff
+    assert (second.wall_p50_ms, second.wall_max_ms) == (0.4, 0.4)
+    assert second.cpu_p50_ms == 0.08
+    assert result.total_max_ms == 0.6
+
+
+def test_marks_are_kept_only_while_tracing_and_read_back_in_time_order(tmp_path: Path) -> None:
+    latency_trace.mark("before")  # off: nothing kept
+    latency_trace.start(tmp_path)
+    latency_trace.mark("one", 7)
+    latency_trace.mark("two")
+    latency_trace.stop()
+    latency_trace.mark("after")
+    rows = latency_trace.load(tmp_path)
+    assert [(r["stage"], r["detail"]) for r in rows] == [("one", 7), ("two", 0)]
+    assert int(rows[0]["t_ns"]) <= int(rows[1]["t_ns"])  # type: ignore[call-overload]
