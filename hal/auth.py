@@ -36,7 +36,7 @@ latency cost."""
 from __future__ import annotations
 
 import secrets
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from cryptography.hazmat.primitives import cmac
 from cryptography.hazmat.primitives.ciphers import algorithms
@@ -141,13 +141,25 @@ class SessionKey:
 
     key: bytes
     session_id: int
+    # The key's CMAC set up once (its AES key schedule and context): each
+    # tag copies it, 0.5 us instead of 11 us for a new one, on every bound
+    # frame of both directions (bench/walker_latency.py --trace).
+    _keyed: cmac.CMAC = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_keyed", cmac.CMAC(algorithms.AES(self.key)))
+
+    def _cmac(self, message: bytes) -> bytes:
+        mac = self._keyed.copy()
+        mac.update(message)
+        return mac.finalize()
 
     @classmethod
     def derive(cls, pairing_key: bytes, challenge: int, host_nonce: int) -> SessionKey:
         return cls(derive_session_key(pairing_key, challenge, host_nonce), challenge)
 
     def tag(self, frame_id: int, data: bytes, stream: int, freshness: int) -> int:
-        mac = aes_cmac(self.key, tag_input(frame_id, data, self.session_id, stream, freshness))
+        mac = self._cmac(tag_input(frame_id, data, self.session_id, stream, freshness))
         return int.from_bytes(mac[:TAG_BYTES], "little")
 
     def verify(self, frame_id: int, data: bytes, stream: int, freshness: int, tag: int) -> bool:
@@ -159,7 +171,7 @@ class SessionKey:
 
     def device_tag(self, frame_id: int, data: bytes, freshness: int) -> int:
         """The tag of a bound frame the device sends (its own direction)."""
-        mac = aes_cmac(self.key, device_tag_input(self.session_id, frame_id, data, freshness))
+        mac = self._cmac(device_tag_input(self.session_id, frame_id, data, freshness))
         return int.from_bytes(mac[:TAG_BYTES], "little")
 
     def verify_device(self, frame_id: int, data: bytes, freshness: int, tag: int) -> bool:
