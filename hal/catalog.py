@@ -26,7 +26,6 @@ import cantools
 from hal.configs import CONFIGS_DIR
 from hal.e2e import MESSAGE_LENGTH, e2e_crc, seal
 from hal.errors import E2ECrcError, FrameLengthError, SignalDecodeError, UnknownMessageError
-from hal.fast_codec import MessageCodec, codec_for
 
 DEFAULT_DBC = CONFIGS_DIR / "can" / "fes.dbc"
 
@@ -62,15 +61,6 @@ class Catalog:
             m.name: {
                 s.name: max(0, -math.floor(math.log10(s.scale))) for s in m.signals if s.scale != 1
             }
-            for m in self.db.messages
-        }
-        # The hot paths' codec (hal.fast_codec): the same bytes as cantools,
-        # without its per-call cost; None where cantools does it all.
-        self._codecs: dict[str, MessageCodec | None] = {
-            m.name: codec_for(m) for m in self.db.messages
-        }
-        self._signal_names: dict[str, tuple[str, ...]] = {
-            m.name: tuple(s.name for s in m.signals if s.name not in ("crc", "counter"))
             for m in self.db.messages
         }
 
@@ -114,17 +104,13 @@ class Catalog:
         message = self._by_name.get(name)
         if message is None:
             raise UnknownMessageError(f"unknown message {name!r}")
-        values: dict[str, Any] = dict.fromkeys(self._signal_names[name], 0)
-        if not signals.keys() <= values.keys():
-            unknown = set(signals) - set(values)
+        values: dict[str, Any] = dict.fromkeys(self.signal_names(name), 0)
+        unknown = set(signals) - set(values)
+        if unknown:
             raise ValueError(f"{name}: unknown signal(s) {sorted(unknown)}")
         values.update(signals)
         values["crc"] = 0
         values["counter"] = 0
-        codec = self._codecs[name] if strict else None
-        fast = codec.encode(values) if codec is not None else None
-        if fast is not None:
-            return int(message.frame_id), fast
         try:
             data = message.encode(values, strict=strict, scaling=True)
         except (cantools.database.EncodeError, ValueError, TypeError, OverflowError) as exc:
@@ -151,14 +137,10 @@ class Catalog:
             raise UnknownMessageError(f"unknown frame id 0x{frame_id:03X}")
         if len(data) != MESSAGE_LENGTH:
             raise FrameLengthError(f"{message.name}: {len(data)} bytes, expected {MESSAGE_LENGTH}")
-        codec = self._codecs[message.name]
-        if codec is not None:
-            raw: dict[str, Any] = codec.decode(bytes(data))
-        else:
-            try:
-                raw = message.decode(bytes(data), decode_choices=False, scaling=True)  # type: ignore[assignment]
-            except Exception as exc:  # cantools raises several types for bad payloads
-                raise SignalDecodeError(f"{message.name}: {exc}") from exc
+        try:
+            raw: dict[str, Any] = message.decode(bytes(data), decode_choices=False, scaling=True)  # type: ignore[assignment]
+        except Exception as exc:  # cantools raises several types for bad payloads
+            raise SignalDecodeError(f"{message.name}: {exc}") from exc
         decimals = self._decimals[message.name]
         signals: dict[str, float | int] = {}
         for key, value in raw.items():
