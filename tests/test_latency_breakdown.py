@@ -5,6 +5,7 @@ occurrence that never reached its end left out."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
 
 from hal import latency_trace
@@ -31,6 +32,12 @@ def row(
     }
 
 
+def t_ns(r: Mapping[str, object]) -> int:
+    value = r["t_ns"]
+    assert isinstance(value, int)
+    return value
+
+
 def test_each_occurrence_is_followed_to_the_first_matching_mark_of_each_step() -> None:
     rows = [
         row("a", 0, 0, "main"),
@@ -44,10 +51,7 @@ def test_each_occurrence_is_followed_to_the_first_matching_mark_of_each_step() -
     ]
     chains, started = follow(rows, PATH, {"CommandAck": ACK})
     assert started == 3
-    assert [[int(r["t_ns"]) // 1000 for r in c] for c in chains] == [
-        [0, 300, 500],
-        [1000, 1200, 1600],
-    ]  # type: ignore[call-overload]
+    assert [[t_ns(r) // 1000 for r in c] for c in chains] == [[0, 300, 500], [1000, 1200, 1600]]
     result = breakdown(rows, PATH)
     assert (result.traced, result.started) == (2, 3)
     first, second = result.stages
@@ -68,4 +72,4 @@ def test_marks_are_kept_only_while_tracing_and_read_back_in_time_order(tmp_path:
     latency_trace.mark("after")
     rows = latency_trace.load(tmp_path)
     assert [(r["stage"], r["detail"]) for r in rows] == [("one", 7), ("two", 0)]
-    assert int(rows[0]["t_ns"]) <= int(rows[1]["t_ns"])  # type: ignore[call-overload]
+    assert t_ns(rows[0]) <= t_ns(rows[1])
