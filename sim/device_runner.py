@@ -12,10 +12,7 @@ bounded amount of link work (``RX_BYTES_PER_TICK`` bytes read and decoded,
 ``RX_FRAMES_PER_TICK`` frames handed to the firmware); frames decoded beyond
 that are dropped and counted (``rx_over_budget``), bytes beyond it stay in
 the OS buffer until the next tick, and a loop whose budget was spent waits
-out the rest of its millisecond instead of spinning. A loop that waits for a
-pulse due within its tick does one more such bounded pass meanwhile, up to
-``PULSE_GUARD_S`` before the pulse, instead of sleeping blind (a command
-that came then waited up to a tick). A byte flood, garbage
+out the rest of its millisecond instead of spinning. A byte flood, garbage
 or valid frames, at a line's full rate or a pty's, moves no pulse by more
 than one iteration (bench/link_flood.py, docs/reliability.md)."""
 
@@ -97,13 +94,6 @@ TICK_S = POLL_S
 # shared machine; hal.framing.FrameReceiver, sim.pty_link). A sleep ends on
 # time; a byte waits at most this much longer than with select.
 RX_POLL_S = 0.00025
-# A loop waiting for a pulse due within the tick reads its input meanwhile,
-# up to this long before the pulse: a frame handled then (a command and its
-# tag, ~0.1-0.3 ms on the 2-core machine) is done before the pulse is due.
-# Before, that wait was a blind sleep: a command that came during it waited
-# up to a tick more (bench/walker_latency.py --trace: the host's write to
-# the device's read, p99 1.9 ms).
-PULSE_GUARD_S = 0.0003
 # At most one log line (and one firmware log entry) this often about input
 # over budget, with the counts of the interval: a flood must not log a line
 # per frame.
@@ -527,31 +517,19 @@ class DeviceRunner:
         self._overload_logged_us = now
         self._window_dropped = self._window_backlog = self._window_late_us = 0
 
-    def _await_pulse(self, soon_s: float) -> None:
-        """Wait ``soon_s`` for a pulse due within the tick: one bounded pass
-        of link work (its own budget, as a step's) while more than
-        PULSE_GUARD_S remain, then sleep to the pulse."""
-        if soon_s > PULSE_GUARD_S:
-            self._service_link(soon_s - PULSE_GUARD_S)
-        rest = self._until_next_pulse_s()
-        if rest > 0:
-            sleep_on(self._clock_ns, rest)
-
     def _run(self) -> None:
         # Its pauses are on the runner's clock (the wall clock unless one was
         # injected); a simulated-time driver never runs this loop, it calls
         # ``step`` itself (stimulator/runtime/sim_time.py), so it never sleeps at all.
         while not self._stop.is_set():
+            # A pulse due within the next tick: this tick waits for it, so
+            # whatever work is due now (the status round: the costliest
+            # tick) comes after that pulse in the same tick, not before it.
+            soon = self._until_next_pulse_s()
+            if 0 < soon < TICK_S:
+                sleep_on(self._clock_ns, soon)
             started = self._clock_ns()
             try:
-                # A pulse due within the next tick: this tick waits for it,
-                # so whatever work is due now (the status round: the
-                # costliest tick) comes after that pulse in the same tick,
-                # not before it; input read while it waits (_await_pulse).
-                soon = self._until_next_pulse_s()
-                if 0 < soon < TICK_S:
-                    self._await_pulse(soon)
-                    started = self._clock_ns()
                 spent = self.step(POLL_S)
             except OSError:
                 if self._stop.is_set():
