@@ -25,7 +25,7 @@ from stimulator import exit_codes
 from stimulator.commands.cli import main as fes
 from stimulator.record.recorder import Recorder
 from stimulator.store import migrate
-from stimulator.store.engine import open_engine
+from stimulator.store.engine import CONNECT_TIMEOUT_S, open_engine
 from stimulator.store.errors import StoreError, StoreUrlError
 from stimulator.store.schema import records, sessions
 from stimulator.store.shipper import Shipper
@@ -315,7 +315,10 @@ def test_a_partition_keeps_the_loop_going_and_everything_arrives_once_in_order(
     rows = server_rows(url, rec.session_uuid)
     assert rows == journal_rows(journal)
     assert [seq for seq, _k, _p in rows] == list(range(1, 902))
-    assert worst_s < 0.05, f"record() waited {worst_s * 1e3:.1f} ms"
+    # record() never waits on the server: a wait behind the shipper's
+    # connect would take its 3 s timeout. A tighter wall-clock bound only
+    # measures how loaded the machine is (bench/store_lateness.py times it).
+    assert worst_s < CONNECT_TIMEOUT_S / 3, f"record() waited {worst_s * 1e3:.1f} ms"
 
 
 def test_the_store_comes_from_the_option_then_the_environment_then_the_data_folder(
