@@ -95,48 +95,30 @@ def test_capture_closes_the_loop_and_the_checks_pass(tmp_path: Path, script: Pat
     assert "traceback" not in out.lower()
 
 
-def test_an_output_stage_at_half_its_demand_is_flagged(tmp_path: Path, script: Path) -> None:
-    """Channel 5 (a gluteal) delivers half its demand. The host itself sees
-    it in the device's reports and hands over to the device's fallback; the
-    bench's capture names the channel."""
-    with device_with_daq(tmp_path, "--output-fault", "5:0.5") as (address, capture):
-        rc, out, report = bench(script, address, f"capture:{capture}", tmp_path / "r.json")
-    assert report is not None, out
-    assert rc == 1
-    amplitude = checks(report)["amplitude delivered vs commanded"]
-    assert not amplitude["passed"]
-    assert amplitude["detail"]["failing_channels"] == [5]
-    assert "FAIL  amplitude delivered vs commanded" in out
-
-
-def test_link_cut_fallback_on_time_and_late(tmp_path: Path, script: Path) -> None:
+def test_link_cut_fallback_on_time(tmp_path: Path, script: Path) -> None:
     """The host stalls (SIGSTOP) for 3 s while he stands: the device holds
-    and ramps on its own; on time it passes, 400 ms late it fails."""
-    results = {}
-    for name, fault in (("on time", ()), ("late", ("--late-fallback-ms", "400"))):
-        (tmp_path / name).mkdir()
-        with device_with_daq(tmp_path / name, *fault) as (address, capture):
-            _, out, report = bench(
-                script, address, f"capture:{capture}", tmp_path / name / "r.json",
-                "--cut-at", "2.5", "--cut-for", "3",
-            )  # fmt: skip
-        assert report is not None, out
-        results[name] = checks(report)["link-loss fallback on the outputs"]
-        # Seated by the device's fallback, not buckled.
-        assert report["walk"]["final_state"] == "STANDBY" and not report["walk"]["buckled"]
-        # The two swings pressed during the stall reached the host in one go
-        # when it ran again: too old, dropped, never the two-button chord
-        # (issue 29); nobody cut the outputs while the fallback had him.
-        details = [e["detail"] for e in report["events"]]
-        assert report["walk"]["inputs_dropped"] == 2, details
-        assert not any("both swing buttons" in d for d in details)
-        assert checks(report)["no cut during the fallback"]["passed"], checks(report)
-    assert results["on time"]["passed"], results["on time"]
-    assert not results["late"]["passed"], results["late"]
-    late_by = (
-        results["late"]["detail"]["ramp_start_ms"] - results["on time"]["detail"]["ramp_start_ms"]
-    )
-    assert late_by == pytest.approx(400, abs=120)
+    and ramps on its own, and the bench passes it. The output stage at half
+    its demand, a fallback 400 ms late (failed, 400 ms later on the
+    outputs) and the DAQ clock are judged in simulated time
+    (tests/test_hil_bench_sim.py); this walk is what only processes show:
+    the presses made while the host was stopped."""
+    with device_with_daq(tmp_path) as (address, capture):
+        _, out, report = bench(
+            script, address, f"capture:{capture}", tmp_path / "r.json",
+            "--cut-at", "2.5", "--cut-for", "3",
+        )  # fmt: skip
+    assert report is not None, out
+    on_time = checks(report)["link-loss fallback on the outputs"]
+    assert on_time["passed"], on_time
+    # Seated by the device's fallback, not buckled.
+    assert report["walk"]["final_state"] == "STANDBY" and not report["walk"]["buckled"]
+    # The two swings pressed during the stall reached the host in one go
+    # when it ran again: too old, dropped, never the two-button chord
+    # (issue 29); nobody cut the outputs while the fallback had him.
+    details = [e["detail"] for e in report["events"]]
+    assert report["walk"]["inputs_dropped"] == 2, details
+    assert not any("both swing buttons" in d for d in details)
+    assert checks(report)["no cut during the fallback"]["passed"], checks(report)
 
 
 def test_pulsesync_source(tmp_path: Path, script: Path) -> None:
