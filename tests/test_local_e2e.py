@@ -4,7 +4,9 @@ playing a walker script; `fes program upload` and `fes program select --local`
 from the command line; a monitoring host (`fes program monitor`) killed with
 SIGKILL once the patient stands. The device alone stands him up, takes ten
 steps and sits him down, all in its own log (JSON lines, flushed per entry),
-and the simulated quadriceps hold both knees throughout."""
+and the simulated quadriceps hold both knees throughout. The walk's exact
+lengths are in tests/test_local_sim.py, in simulated time: this is the
+real-process smoke."""
 
 from __future__ import annotations
 
@@ -161,7 +163,17 @@ def test_the_device_walks_the_patient_on_its_own_after_the_host_is_killed(
         and str(r["detail"]).startswith("STAND_UP -> STANCE")
     )  # fmt: skip
     assert killed_at > stance_at, "the host died with the patient standing"
-    assert sum(1 for r in rows if r["event"] == "local_transition" and r["t_us"] > killed_at) > 18
+    # The device walked on after it lost the host, to the sit-down, with no
+    # fallback (below): it never dropped him. How much of the walk (all ten steps, > 18 transitions)
+    # is exact in simulated time (tests/test_local_sim.py): here it depends
+    # on when a loaded machine got round to the kill and the device to its
+    # heartbeat timeout (3 of 20 here beside a busy neighbour).
+    after = [
+        t for r, t in zip([r for r in rows if r["event"] == "local_transition"],
+                          transitions(rows), strict=True)
+        if r["t_us"] > killed_at
+    ]  # fmt: skip
+    assert after and after[-1] == "SIT_DOWN -> STANDBY", transitions(rows)
     assert "local_mode_unaffected" in names
     for bad in ("fallback_hold", "nack", "local_kernel_refused", "brown_out", "estop"):
         assert bad not in names, bad
