@@ -156,12 +156,11 @@ def test_a_device_that_does_not_deliver_what_is_commanded_is_caught(
     s = Session(tmp_path, device_args=("--output-fault", fault))
     try:
         s.send(cmd="press", handle="right", control="run")
-        t0 = time.monotonic()
-        found = s.wait(lambda m: finding in m.get("detail", ""), 6.0)
-        # Bound: stand-up ramp 0.5 s + off every command of the last
-        # FOLLOW_S (1.0 s) for FAULT_S (1.0 s) + reports; wide for a loaded
-        # 2-core machine.
-        assert time.monotonic() - t0 <= 4.0, found
+        # Found, and acted on, through two processes. How soon (the stand-up
+        # ramp + FOLLOW_S + FAULT_S + a report) is exact in simulated time
+        # (tests/test_host_truth_sim.py): here the wait is only a load
+        # allowance, as a starved loop or device stretches it.
+        s.wait(lambda m: finding in m.get("detail", ""), 10.0)
         # The device's log catches up (the event, not a time, is the claim).
         assert eventually(lambda: device_event in [r["event"] for r in s.device_log()], 3.0)
     finally:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import pytest
 
-from control.device_watch import DeviceView
+from control.device_watch import FAULT_S, FOLLOW_S, DeviceView
 from control.loop import HostLoop
 from hal.config_loader import load_model
 from hal.profile import HardwareProfile
@@ -221,3 +221,27 @@ def test_a_device_reset_while_latched_keeps_both_latches(running: Running) -> No
     world.run_for(0.2)
     assert loop.state is WalkerState.STANDBY, "no stand-up while latched"
     assert all(v == 0 for v in loop.commanded_ma.values()), "nothing while latched"
+
+
+@pytest.mark.parametrize(
+    ("scale", "finding", "device_event"),
+    [(0.5, "does not follow", "fallback_hold"), (1.3, "more than commanded", "estop")],
+)
+def test_a_device_that_does_not_deliver_what_is_commanded_is_caught_in_time(
+    running: Running, scale: float, finding: str, device_event: str
+) -> None:
+    """Channel 1's output stage at ``scale`` of its demand (``fes device
+    --output-fault 1:SCALE``): the loop finds it from the device's reports
+    within the stand-up ramp, plus FOLLOW_S (a command still counts that
+    long) and FAULT_S (off that long is a fault), plus the report period;
+    the device acts on the loop's safe action. Moved from the real-time
+    bound of tests/test_host_truth.py (4 s of wall clock there)."""
+    running.world.device.faults.output_scale[1] = scale
+    t0 = running.world.clock.seconds()
+    press_run(running)
+    assert running.until(lambda: running.said(finding), 6.0), list(running.loop.events)
+    found_after_s = running.world.clock.seconds() - t0
+    # 2.28 s at half, 1.38 s at 1.3 of the demand; 0.1 s: one report period.
+    assert found_after_s <= FAST.stand_up.ramp_s + FOLLOW_S + FAULT_S + 0.1, found_after_s
+    fw = running.world.device.firmware
+    assert running.until(lambda: any(e.event == device_event for e in fw.log), 3.0)
