@@ -92,9 +92,12 @@ def test_kill_9_of_the_device(tmp_path: Path, seed: int) -> None:
             p["t_host_ns"] for k, p in rows
             if k == "telemetry" and not p["device_alive"] and p["t_host_ns"] > t_kill
         )  # fmt: skip
-        # the loop keeps running and says so: the 250 ms timeout, plus the
-        # 50 ms telemetry period and scheduling on a loaded 2-core machine
-        assert (lost - t_kill) / 1e6 < 250 + 400
+        # the loop keeps running and says so. Within the 250 ms timeout and
+        # a report is exact in simulated time (tests/test_host_link.py,
+        # test_device_loss_is_detected_within_the_timeout_in_sim_time); here,
+        # through the console's processes on a loaded 2-core machine, with a
+        # load allowance (was 250 + 400).
+        assert (lost - t_kill) / 1e6 < 250 + 2000
         # The console still answers: a dead device cannot confirm the stop.
         assert post(c, "/api/estop", {}) == 504
     assert records(c.db)

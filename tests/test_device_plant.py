@@ -13,6 +13,7 @@ from sim.plant.giat import GiatMizrahiPlant
 from sim.plant_bank import PlantBank
 from stimulator.clients.client import StimulatorClient
 from tests.safety_configs import standard_config
+from tests.waiting import eventually
 
 
 def test_device_pulses_drive_the_muscle() -> None:
@@ -29,13 +30,15 @@ def test_device_pulses_drive_the_muscle() -> None:
             time.sleep(0.2)
             assert bank.force_n(1) == 0.0
             stim.set_channel(1, current_ma=200, pulse_width_us=300, frequency_hz=30)
-            time.sleep(0.8)
+            # Waits on the muscle, not fixed sleeps (0.8 s and 0.6 s): a
+            # starved device delivers the same pulses later, not others.
+            assert eventually(lambda: bank.force_n(1) > 300, 10.0), "tetanus on channel 1"
             loaded = bank.force_n(1)
-            assert loaded > 300, "tetanus on channel 1"
             assert bank.force_n(2) == 0.0, "channel 2 was never stimulated"
             stim.set_channel(1, current_ma=0)
-            time.sleep(0.6)
-            assert bank.force_n(1) < 0.1 * loaded, "relaxes when the device stops"
+            assert eventually(lambda: bank.force_n(1) < 0.1 * loaded, 10.0), (
+                "relaxes when the device stops"
+            )
     finally:
         device.close()
 

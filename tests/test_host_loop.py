@@ -58,5 +58,8 @@ def test_stand_step_sit_on_the_virtual_stimulator(loop: HostLoop) -> None:
     assert max(r.reported_ma.get(1, 0) for r in stance) == 160, "the device applied it"
     swing = [r for r in loop.timeline if r.state == "SWING_LEFT"]
     assert swing and all(r.commanded_ma[2] >= 60 for r in swing), "right quadriceps kept on"
-    assert stats.command_errors == 0 and stats.ticks > 150
+    # Every period ticks in simulated time (tests/test_host_loop_sim.py); on
+    # the wall clock a starved loop ticks less: half its 180 is the load
+    # allowance (was > 150).
+    assert stats.command_errors == 0 and stats.ticks > 90
     # Lateness is a benchmark figure (bench/loop_timing.py), not a test bound.

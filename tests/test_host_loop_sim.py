@@ -100,6 +100,11 @@ def test_stand_step_sit_on_the_virtual_stimulator(world: SimWorld, loop: HostLoo
     swing = [r for r in loop.timeline if r.state == "SWING_LEFT"]
     assert swing and all(r.commanded_ma[2] >= 60 for r in swing), "right quadriceps kept on"
     assert loop.stats.command_errors == 0 and loop.stats.ticks > 150
+    # On this clock the loop misses no period of its 3.6 s (the first and
+    # the last are partial): the exact count that tests/test_host_loop.py's
+    # real-time walk bounds from below only (a starved loop ticks less).
+    periods = 3.6e9 / loop.period_ns
+    assert periods - 2 <= loop.stats.ticks <= periods, loop.stats.ticks
 
 
 def test_the_same_walk_gives_the_same_timeline() -> None:
