@@ -10,6 +10,7 @@ import re
 import socket
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -132,30 +133,32 @@ def test_a_device_in_local_mode_is_named_as_the_cause() -> None:
     assert f"'fes program select --remote --link {address}'" in line and "LOCAL_MODE" in line
 
 
-def test_emg_asked_of_a_rehastim2_is_refused_naming_the_suppressor() -> None:
+@pytest.fixture(scope="module")
+def idle_emulator() -> Iterator[str]:
+    """One RehaStim 2 emulator for the consoles that are refused before they
+    start a session: each only opens the link and leaves, so one emulator
+    serves them all instead of one each (issue 27)."""
     emulator = start(EMULATOR, ROOT)
     try:
-        address = emulator.ready_line.split()[1]
-        result = _console(
-            address,
-            "--hardware", "configs/hardware/rehastim2.yaml",
-            "--patient", "configs/patients/demo-patient-rehastim2.yaml",
-            "--allow-no-fallback", "--emg", "1",
-        )  # fmt: skip
+        yield emulator.ready_line.split()[1]
     finally:
         emulator.stop()
+
+
+def test_emg_asked_of_a_rehastim2_is_refused_naming_the_suppressor(idle_emulator: str) -> None:
+    result = _console(
+        idle_emulator,
+        "--hardware", "configs/hardware/rehastim2.yaml",
+        "--patient", "configs/patients/demo-patient-rehastim2.yaml",
+        "--allow-no-fallback", "--emg", "1",
+    )  # fmt: skip
     assert result.returncode == 4, result.stderr
     line = _one_line(result)
     assert "--emg 1:" in line and "no suppressor" in line and "--emg ''" in line
 
 
-def test_a_rehastim2_without_its_hardware_profile_says_which_profile() -> None:
-    emulator = start(EMULATOR, ROOT)
-    try:
-        address = emulator.ready_line.split()[1]
-        result = _console(address)
-    finally:
-        emulator.stop()
+def test_a_rehastim2_without_its_hardware_profile_says_which_profile(idle_emulator: str) -> None:
+    result = _console(idle_emulator)
     assert result.returncode == 2, result.stderr
     line = _one_line(result)
     assert "hardware profile 'mizrahi-6ch' has no rehastim2 section" in line
