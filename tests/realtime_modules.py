@@ -41,7 +41,10 @@ REALTIME_MODULES: dict[str, str] = {
     "test_fault_campaigns.py": THREADS
     + " (smoke: walks through the fault proxy between two ptys, frame faults on a virtual"
     + " CAN bus); its campaigns are sim_time",
-    "test_hil_bench.py": DEVICE_PROCESS + ", a bench process, and a link cut for seconds",
+    "test_hil_bench.py": DEVICE_PROCESS
+    + ", a bench process, and a link cut for seconds (smoke: a capture, the on-time cut, pulsesync,"
+    + " LSL); the half-demand output stage and the late fallback are in test_hil_bench_sim.py,"
+    + " sim_time",
     "test_host_link.py": THREADS
     + " (smoke: a silent pty, a lossy virtual CAN bus, garbage on a device process's pty, the"
     + " device process killed, the embedded sim backends); its link cases are sim_time",
@@ -51,7 +54,9 @@ REALTIME_MODULES: dict[str, str] = {
     "test_hostile_peer.py": THREADS
     + " (smoke: a raw peer on a pty to a device process and on a virtual CAN bus, the store"
     + " across a power cut); its cases are sim_time",
-    "test_local_e2e.py": DEVICE_PROCESS + " (a local-mode walk, the host killed)",
+    "test_local_e2e.py": DEVICE_PROCESS
+    + " (smoke: a local-mode walk, the host killed); the walk's lengths are in"
+    + " test_local_sim.py, sim_time",
     "test_lsl.py": "LSL on loopback: stream discovery and clock offsets on real time",
     "test_plant_forces.py": DEVICE_PROCESS + " (its last case: the console's device keeper)",
     "test_program_cli.py": DEVICE_PROCESS + " (a device that does not answer in time)",
