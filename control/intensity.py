@@ -17,8 +17,12 @@ fatigue-model feed-forward, PI feedback, or both.
   resumes bumplessly.
 * **unreachable target**: the command at the ceiling with the force short by
   more than ``unreachable_error_pct`` for ``unreachable_after_s`` raises the
-  ``unreachable`` fault; before that, the model's ``seconds_left`` below
-  ``warn_s`` raises ``sit_down_soon``: the patient must be told in time.
+  ``unreachable`` fault; before that, the model's time until the target is
+  out of reach, or the standing time left (``seconds_left``: with a
+  ``forecaster``, control.standing_forecast, the time until the force that
+  holds the knee is), below ``warn_s`` raises ``sit_down_soon``: the
+  patient must be told in time, never later than the target's own
+  forecast would have told him.
 
 Every output is also bounded by the ceiling and the rise rate here; the
 safety supervisor checks it again before the link, and the device a third
@@ -32,6 +36,7 @@ from typing import Literal
 
 from control.controller_notices import ControllerNotice, NoticeKind
 from control.muscle_model import MuscleModel
+from control.standing_forecast import StandingForecast
 
 Strategy = Literal[
     "open_loop_constant", "open_loop_max", "feedforward", "feedback", "feedforward_feedback"
@@ -92,6 +97,14 @@ class IntensityController:
         # The sustained target the forecasts plan for, if the caller's target
         # carries transient boosts (the standing controller's knee catch).
         self.plan_target_n: float | None = None
+        # The standing time left (control.standing_forecast), if the caller
+        # says what the force that holds the knee is (``need_n``, the target
+        # without its margin) and how far the capacity correction is to be
+        # trusted for it (``forecast_gain``); without one, ``seconds_left``
+        # is the target's own forecast.
+        self.forecaster: StandingForecast | None = None
+        self.need_n: float | None = None
+        self.forecast_gain = 1.0
         self.integral = 0.0
         self._integrated = 0.0  # this period's integration step
         self.current_ma = 0.0
@@ -207,7 +220,10 @@ class IntensityController:
         if self._uses_feedback and sensor_ok:
             self._back_calculate(new, wanted)
         self.current_ma = new
-        self.fatigue.step(dt, self.model.recruitment.fraction(self.current_ma))
+        recruited = self.model.recruitment.fraction(self.current_ma)
+        self.fatigue.step(dt, recruited)
+        if self.forecaster is not None:
+            self.forecaster.observe(dt, recruited)
         plan = target_n if self.plan_target_n is None else self.plan_target_n
         # The measured reserve means something only while the target is the
         # sustained one (not during a transient boost of the command).
@@ -245,7 +261,10 @@ class IntensityController:
         sent, so taking over again is bumpless and planned with the true
         state."""
         dt = 0.0 if self._t_last is None else max(0.0, t_s - self._t_last)
-        self.fatigue.step(dt, self.model.recruitment.fraction(self.current_ma))
+        recruited = self.model.recruitment.fraction(self.current_ma)
+        self.fatigue.step(dt, recruited)
+        if self.forecaster is not None:
+            self.forecaster.observe(dt, recruited)
         self.current_ma = min(max(current_ma, 0.0), self.ceiling_ma)
         self._t_last = t_s
         self._sensor_ok = False  # re-initialise the integrator on the next valid sample
@@ -291,10 +310,21 @@ class IntensityController:
         s = self.settings
         if t_s >= self._next_forecast_s:
             self._next_forecast_s = t_s + 1.0  # a forecast a second is plenty
-            self._seconds_left = self.model.seconds_left(
+            target_left = self.model.seconds_left(
                 self.fatigue, target_n / max(self.capacity_gain, 1e-6), self.ceiling_ma
             )
-            if self._seconds_left <= s.warn_s and "sit_down_soon" not in self.faults:
+            self._seconds_left = target_left
+            if self.forecaster is not None and self.need_n is not None:
+                self._seconds_left = self.forecaster.forecast(
+                    self.model,
+                    self.fatigue,
+                    self.need_n,
+                    target_n,
+                    self.ceiling_ma,
+                    self.forecast_gain,
+                ).seconds_left
+            soon = min(target_left, self._seconds_left) <= s.warn_s
+            if soon and "sit_down_soon" not in self.faults:
                 self.faults.add("sit_down_soon")
                 self._notice(t_s, NoticeKind.SIT_DOWN_SOON, seconds_left=self._seconds_left)
         # The forecast trusts the model; the measured reserve does not: the

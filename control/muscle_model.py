@@ -110,6 +110,9 @@ class FatigueState(Protocol):
         ...
 
     def copy(self) -> FatigueState: ...
+    def with_law(self, law: FatigueModel) -> FatigueState:
+        """A copy whose fibres are where these are, stepping with ``law``."""
+        ...
 
 
 @dataclass
@@ -131,6 +134,9 @@ class WholeMuscleFatigue:
 
     def copy(self) -> WholeMuscleFatigue:
         return WholeMuscleFatigue(self.law, self.phi)
+
+    def with_law(self, law: FatigueModel) -> WholeMuscleFatigue:
+        return WholeMuscleFatigue(law, self.phi)
 
 
 @dataclass
@@ -184,6 +190,9 @@ class PooledFatigue:
 
     def copy(self) -> PooledFatigue:
         return PooledFatigue(self.law, list(self.phi))
+
+    def with_law(self, law: FatigueModel) -> PooledFatigue:
+        return PooledFatigue(law, list(self.phi))
 
 
 @dataclass(frozen=True)

@@ -45,6 +45,7 @@ from control.estimator import (
 )
 from control.intensity import ControllerSettings, ControlOutput, IntensityController, Strategy
 from control.muscle_model import FatigueModel, MuscleModel
+from control.standing_forecast import Forecast, ForecastSettings, StandingForecast
 
 GRAVITY = 9.81
 SENSOR_KINDS = ("force", "knee_angle", "emg", "handle_load")
@@ -154,6 +155,7 @@ class StandingSettings:
     # alone, docs/controllers.md "In the product").
     emg_upper_bound: bool = True
     load: LoadSettings = field(default_factory=LoadSettings)
+    forecast: ForecastSettings = field(default_factory=ForecastSettings)
 
 
 class StandingController:
@@ -198,6 +200,12 @@ class StandingController:
             inner_model = replace(model, fatigue=FatigueModel(1e12, 1.0, 1.0))
             inner_strategy = "feedforward"
         self.intensity = IntensityController(inner_model, ceiling_ma, inner_strategy, s.intensity)
+        # The standing time left: until the force that holds the knee (the
+        # target without its margin) is out of the ceiling's reach.
+        self.intensity.forecaster = StandingForecast(inner_model, s.forecast)
+        # The capacity correction is two-sided only on a force transducer;
+        # the M-wave's only lowers it (``emg_upper_bound``).
+        self._forecast_trusts_gain = "force" in self.sensors or not s.emg_upper_bound
         self.capacity = (
             CapacityEstimator(s.estimator)
             if strategy == "feedforward_feedback" and self.uses_force
@@ -401,5 +409,14 @@ class StandingController:
         self.intensity.plan_target_n = (
             self.nominal_target_n * self.load_ratio * (1.0 + max(self._integral, 0.0))
         )
+        self.intensity.need_n = self.intensity.plan_target_n / (1.0 + self.margin)
+        self.intensity.forecast_gain = (
+            self.intensity.capacity_gain if self._forecast_trusts_gain else 1.0
+        )
         self.intensity.hold_floor_ma = self.intensity.current_ma if self.unlocking else 0.0
         return self.intensity.update(t_s, self.target_n, measured)
+
+    def forecast(self) -> Forecast | None:
+        """The last forecast of standing time left, with its band."""
+        f = self.intensity.forecaster
+        return None if f is None else f.last
