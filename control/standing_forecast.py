@@ -120,11 +120,10 @@ def forecast(
                 replace(model, fatigue=law), other, need_n, plan_n, ceiling_ma, gain, settings
             )
         )
-    return Forecast(mid, min(ends + [mid]), max(ends + [mid]))
+    return Forecast(mid, min([*ends, mid]), max([*ends, mid]))
 
 
-
-def _at_ceiling_s(state: WholeMuscleFatigue, r_max: float, need_fraction: float) -> float:
+def seconds_at_ceiling(state: WholeMuscleFatigue, r_max: float, need_fraction: float) -> float:
     """Closed form for the whole-muscle law driven at ``r_max``: seconds
     until ``r_max`` · φ falls to ``need_fraction``; inf if it never does."""
     law = state.law
@@ -186,7 +185,7 @@ class StandingForecast:
         r_max = curve.fraction(ceiling_ma)
         need = need_n / (curve.max_force_n * max(gain, 1e-6))
         left = sorted(
-            x for x in (_at_ceiling_s(st, r_max, need) for st in self._slower) if x > 0
+            x for x in (seconds_at_ceiling(st, r_max, need) for st in self._slower) if x > 0
         )
         if not left:
             self.last = own

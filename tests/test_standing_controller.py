@@ -223,7 +223,8 @@ def test_the_frame_carries_readings_only() -> None:
 
 
 CONTROLLER_MODULES = ["control/standing.py", "control/estimator.py", "control/intensity.py",
-                      "control/muscle_model.py", "control/ptp_force.py"]  # fmt: skip
+                      "control/muscle_model.py", "control/ptp_force.py",
+                      "control/standing_forecast.py"]  # fmt: skip
 
 
 @pytest.mark.parametrize("module", CONTROLLER_MODULES)
