@@ -353,6 +353,9 @@ def wearable(quick: bool) -> None:
         if forecast["median"] is not None:
             checks.append(("ffb forecast error 30 s before the end, median (%)",
                            forecast["median"], "<=", 15.0))  # fmt: skip
+            print(f"\nffb forecast error 30 s before the end (%): median {forecast['median']:.1f}, "
+                  f"p90 {forecast['p90']:.1f}, worst {forecast['worst']:.1f} "
+                  f"({forecast['n']} stands that ended)")  # fmt: skip
         print("\n| target | value | goal | met |")
         print("|---|---|---|---|")
         for what, value, op, goal in checks:

@@ -462,6 +462,7 @@ class StanceControl:
             c = q.controller
             out = q.last_output
             left = None if out is None or not math.isfinite(out.seconds_left) else out.seconds_left
+            band = c.forecast() if out is not None else None
             per[str(ch)] = {
                 "role": q.role,
                 "sensors": sorted(c.sensors),
@@ -475,6 +476,13 @@ class StanceControl:
                 "capacity_n": round(c.capacity_n(), 1),
                 "margin_pct": round(100 * c.margin, 1),
                 "seconds_left": None if left is None else round(left, 1),
+                # The forecast's band (control.standing_forecast): None = unbounded.
+                "seconds_left_low": _finite(band.low_s if band is not None else None),
+                "seconds_left_high": _finite(band.high_s if band is not None else None),
                 "faults": list(out.faults) if out is not None else [],
             }
         return {"strategy": self.strategy, "channels": per}
+
+
+def _finite(seconds: float | None) -> float | None:
+    return None if seconds is None or not math.isfinite(seconds) else round(seconds, 1)
