@@ -8,9 +8,8 @@ Why not the old forecast (``MuscleModel.seconds_left`` of the target): it
 answered "how long does the target *with its margin* stay reachable", and the
 margin (30 % on the wearable scenarios) is exactly the force the patient
 stands on after the target is lost. Measured on the wearable headline
-population (docs/controllers.md, "The forecast"): 30 s before the knee gave,
-that forecast was 0 s in 22 of 29 stands, because the weaker half's target is
-out of reach from the first seconds while they stand on for a minute.
+population (docs/controllers.md, "The forecast of standing time left"): 30 s
+before the knee gave, that forecast was 0 s in 25 of 29 stands.
 
 What is forecast here: the muscle driven as the controller will drive it
 (the recruitment the target needs, up to the ceiling's), until the force at
@@ -25,7 +24,7 @@ floor ±``spread`` (the model's per-parameter mismatch the evaluation draws,
 ±20 %).
 
 When the model itself says the need is already out of reach and the patient
-still stands, the model's fatigue runs ahead of the muscle (measured: 22 of
+still stands, the model's fatigue runs ahead of the muscle (measured: 12 of
 29 headline stands, for up to 200 s). Standing is then the evidence: the
 forecast keeps the same law at slower fatigue rates (the time constant ×
 κ, κ on a log grid from 0.7 to 12), each propagated with the recruitment
