@@ -45,6 +45,10 @@ from control.muscle_model import FatigueState, MuscleModel, WholeMuscleFatigue
 @dataclass(frozen=True)
 class ForecastSettings:
     step_s: float = 2.0  # the crossing is interpolated inside a step
+    # Beyond ``fine_s`` ahead the grain is coarser: a forecast minutes away
+    # does not need 2 s, and the evaluation asks twice a second per stand.
+    fine_s: float = 60.0
+    coarse_step_s: float = 10.0
     horizon_s: float = 600.0  # beyond it: inf
     spread: float = 0.2  # the band: the fatigue law's tau and floor x (1 -/+ spread)
     # The slower fatigue rates standing is evidence for (module docstring).
@@ -86,12 +90,18 @@ def seconds_to_need(
         return 0.0
     t = 0.0
     while t < settings.horizon_s:
-        s.step(settings.step_s, min(s.recruitment_for(plan), r_max))
+        wanted = s.recruitment_for(plan)
+        if wanted >= r_max and isinstance(s, WholeMuscleFatigue):
+            # At the ceiling from here on (the need only grows as φ falls):
+            # the whole-muscle law has a closed form there.
+            return t + seconds_at_ceiling(s, r_max, need)
+        dt = settings.step_s if t < settings.fine_s else settings.coarse_step_s
+        s.step(dt, min(wanted, r_max))
         after = s.force_fraction(r_max) - need
         if after <= 0:
-            return t + settings.step_s * surplus / (surplus - after)
+            return t + dt * surplus / (surplus - after)
         surplus = after
-        t += settings.step_s
+        t += dt
     return math.inf
 
 
@@ -152,7 +162,18 @@ class StandingForecast:
         ]
         self._charge = 0.0  # recruitment x s since the last forecast
         self._span_s = 0.0
-        self.last: Forecast | None = None
+        self._last: Forecast | None = None
+        # The own forecast's band is computed when asked (the console), not
+        # every second (the evaluation never asks): its inputs are kept.
+        self._band_of: tuple[MuscleModel, FatigueState, float, float, float, float] | None = None
+
+    @property
+    def last(self) -> Forecast | None:
+        """The last forecast with its band."""
+        if self._band_of is not None:
+            self._last = forecast(*self._band_of, settings=self.settings)
+            self._band_of = None
+        return self._last
 
     def observe(self, dt_s: float, recruited: float) -> None:
         """The recruitment sent over the last ``dt_s``."""
@@ -168,7 +189,8 @@ class StandingForecast:
         ceiling_ma: float,
         gain: float = 1.0,
     ) -> Forecast:
-        """The forecast now: the controller's own model and ``state`` first;
+        """The forecast now (its band: ``last``): the controller's own model
+        and ``state`` first;
         if those say the need is already lost, the slower rates that
         standing has not ruled out."""
         if self._span_s > 0:
@@ -176,10 +198,12 @@ class StandingForecast:
             for st in self._slower:
                 st.step(self._span_s, mean)
         self._charge, self._span_s = 0.0, 0.0
-        own = forecast(model, state, need_n, plan_n, ceiling_ma, gain, self.settings)
-        if own.seconds_left > 0:
-            self.last = own
-            return own
+        mid = seconds_to_need(model, state, need_n, plan_n, ceiling_ma, gain, self.settings)
+        if mid > 0:
+            self._band_of = (model, state.copy(), need_n, plan_n, ceiling_ma, gain)
+            self._last = Forecast(mid, mid, mid)
+            return self._last
+        self._band_of = None
         curve = model.recruitment
         r_max = curve.fraction(ceiling_ma)
         need = need_n / (curve.max_force_n * max(gain, 1e-6))
@@ -187,8 +211,8 @@ class StandingForecast:
             x for x in (seconds_at_ceiling(st, r_max, need) for st in self._slower) if x > 0
         )
         if not left:
-            self.last = own
-            return own
+            self._last = Forecast(0.0, 0.0, 0.0)
+            return self._last
         pick = left[min(len(left) - 1, int(self.settings.quantile * len(left)))]
-        self.last = Forecast(pick, left[0], left[len(left) // 2])
-        return self.last
+        self._last = Forecast(pick, left[0], left[len(left) // 2])
+        return self._last
