@@ -20,8 +20,10 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from hal.errors import HalError
 
-class SignalRangeError(ValueError):
+
+class SignalRangeError(HalError, ValueError):
     """A value a signal cannot carry (its DBC range, or its bits)."""
 
 

@@ -18,6 +18,7 @@ callers that catch those)::
     |   |   +-- CommandTimeout               no ack: the device state is unknown
     |   +-- DeviceLost                   no valid status within the timeout
     |   +-- NotPaired                    no pairing key for the device, or not its key
+    +-- SignalRangeError (ValueError)  a value a message's signal cannot carry (hal.catalog_spec)
     +-- ConfigError (ValueError)     a configuration file (hal.config_loader)
     +-- CobsError (ValueError)       a COBS chunk that does not decode (hal.cobs)
     +-- PacketError (ValueError)     a ScienceMode2 packet (hal.sciencemode2.packet)

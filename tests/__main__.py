@@ -23,6 +23,12 @@ imports' compile again. The phases (and every process they start) cache it
 under ``PYTHONPYCACHEPREFIX`` in the temporary folder instead, so the tree
 still gets no ``__pycache__``; a prefix already set is kept.
 
+Signals: a shell that starts the command in the background (``cmd &`` in a
+script, ``nohup``) hands it SIGINT ignored, and every process the tests
+start would inherit that: the Ctrl-C tests (tests/test_shutdown*.py) would
+then test a patient nobody can interrupt, and fail. The phases get SIGINT's
+default back.
+
 Exit status: pytest's, the worse of the two; 5 (nothing collected) only if
 neither phase ran a test, so a filter that selects tests of one phase is
 fine, a run that tests nothing is not."""
@@ -30,6 +36,7 @@ fine, a run that tests nothing is not."""
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -87,7 +94,15 @@ def phase(marker: str, user_marker: str | None, args: list[str], extra: list[str
     )
 
 
+def restore_sigint() -> None:
+    """SIGINT's default for the phases, if this process was started with it
+    ignored (module doc): a handler, unlike SIG_IGN, is not inherited."""
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
 def main(argv: list[str]) -> int:
+    restore_sigint()
     user_marker, asked_workers, extra = split_args(argv)
     workers = asked_workers or os.environ.get("FES_TEST_WORKERS", "2")
     try:

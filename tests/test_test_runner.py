@@ -6,6 +6,9 @@ fail it, and a caller's ``-m`` / ``-n`` must not undo the phases."""
 from __future__ import annotations
 
 import os
+import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -159,3 +162,30 @@ def test_the_phases_cache_bytecode_outside_the_tree_where_writing_it_is_off() ->
     kept = runner.phase_env({"PYTHONDONTWRITEBYTECODE": "1", "PYTHONPYCACHEPREFIX": "/x"})
     assert kept["PYTHONPYCACHEPREFIX"] == "/x"
     assert runner.phase_env({"PATH": "/bin"}) == {"PATH": "/bin"}
+
+
+def test_the_phases_get_sigints_default_back_when_started_with_it_ignored() -> None:
+    """A script's ``python -m tests &`` ignores SIGINT; the Ctrl-C tests need
+    the processes they start to take it."""
+    probe = (
+        "import signal, subprocess, sys\n"
+        "from tests.__main__ import restore_sigint\n"
+        "if sys.argv[1] == 'restore':\n"
+        "    restore_sigint()\n"
+        "child = 'import signal; print(signal.getsignal(signal.SIGINT) is signal.SIG_IGN)'\n"
+        "print(subprocess.run([sys.executable, '-c', child], capture_output=True, text=True)"
+        ".stdout.strip())\n"
+    )
+
+    def child_ignores(mode: str) -> str:
+        return subprocess.run(
+            [sys.executable, "-c", probe, mode],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=True,
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+        ).stdout.strip()
+
+    assert child_ignores("keep") == "True"  # what the shell handed down
+    assert child_ignores("restore") == "False"
