@@ -44,15 +44,18 @@ BRUTE_FORCE_S = 2.0
 SIM_BRUTE_FORCE_S = 0.3
 # Two 8-byte frames (~2 x 130 bits) at 500 kbit/s: 0.52 ms a try at the bus's full rate.
 CAN_PAIR_S = 0.00052
-# Serial over TCP stands for a serial line: two frames of up to 18 bytes at
-# its fastest, 1 Mbaud (100 kB/s), are 0.36 ms a try. Loopback TCP has no
-# rate of its own, and a socket's buffer takes megabytes before the writer
+# A pty and serial over TCP stand for a serial line: two frames of up to 18
+# bytes at its fastest, 1 Mbaud (100 kB/s), are 0.36 ms a try. Neither has a
+# rate of its own. A pty forger unpaced reached 6 800 tries a second once
+# sealing got cheaper (stop 32): 245 kB/s, the device's whole drain, and the
+# owner's session ended in 2 of 3 runs. Loopback TCP has no
+# rate of its own either, and a socket's buffer takes megabytes before the writer
 # blocks: a forger unpaced on the owner's own connection queued ~28 000
 # frames a second, twice what the device drains (256 bytes a millisecond),
 # so the owner's heartbeats waited behind them past the device's timeout and
 # the fallback took the patient. That is jamming, not a forged tag, and it
 # ends safely; it is not what this test measures (docs/threat-model.md).
-TCP_PAIR_S = 0.00036
+SERIAL_PAIR_S = 0.00036
 
 
 def can_device() -> AbstractContextManager[str]:
@@ -135,7 +138,7 @@ def line_frame_s(address: str) -> float:
     if address.startswith(("can:", SIM_PREFIX)):
         return CAN_PAIR_S / 2
     if address.startswith("serial:socket://"):
-        return TCP_PAIR_S / 2
+        return SERIAL_PAIR_S / 2
     return 0.0
 
 
@@ -302,8 +305,8 @@ def test_cmac_brute_force_at_the_lines_rate_applies_nothing(address: str) -> Non
                 # wins over the forger's 0x0F4 and 0x100. The virtual bus
                 # does not, so the forger leaves the half a bus carries.
                 p.pause(CAN_PAIR_S)
-            elif address.startswith("serial:socket://"):
-                p.pause(TCP_PAIR_S)
+            elif address.startswith("serial:"):
+                p.pause(SERIAL_PAIR_S)
         print(
             f"\nCMAC brute force on {address}: {tries} forged tags in {force_s:g} s "
             f"({tries / force_s:.0f}/s); expected tries for one success 2^31"

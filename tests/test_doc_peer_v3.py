@@ -59,9 +59,11 @@ HEARTBEAT_PERIOD_S = 0.025
 # Long enough for the virtual device (one 0.5 ms loop) on a loaded 2-core
 # machine; a refusal by silence is waited for this long.
 SILENCE_S = 0.4
-# The page's brute force: "~3 600 tries/s measured" on a pty. The hostile
-# sends at most this many pairs a second, for BRUTE_FORCE_S.
+# The page's brute force: a serial line at its fastest, 1 Mbaud, carries
+# "~2 800 pairs/s"; faster than the line is jamming, which the page says
+# ends in the fallback. The hostile sends at most that, for BRUTE_FORCE_S.
 BRUTE_FORCE_S = 1.0
+LINE_PAIRS_PER_S = 2800
 WORKED_KEY = bytes(range(16))
 WORKED_SESSION = 0xC0FFEE42
 WORKED_NONCE = 0x0123456789AB1234
@@ -595,6 +597,7 @@ def test_a_brute_force_of_tags_for_a_second_is_refused(owner: HostPeer, device: 
             send(ARM_ID, frame)
             send(AUTH_ID, authenticator(ARM_ID, frame[1], secrets.randbits(32)))
             tries += 1
+            time.sleep(1 / LINE_PAIRS_PER_S)
     print(f"brute force on {device.transport}: {tries} tries in {BRUTE_FORCE_S} s")
     time.sleep(SILENCE_S)
     assert tries >= 10
