@@ -3,7 +3,9 @@ command of the README and of ``.ci/run``.
 
 1. Everything not marked ``exclusive``, on two worker processes
    (pytest-xdist, ``--dist loadfile``: a module's tests stay on one worker,
-   so a module-scoped device is started once).
+   so a module-scoped device is started once), handed out longest module
+   first (``tests/module_weights.py``), so no long module is left to run
+   alone at the end.
 2. The ``exclusive`` tests, alone: the ones that run the device, a fault
    proxy and the host as threads of the test process on the protocol's real
    timeouts (fault campaigns, LSL clock alignment). Beside a second busy
@@ -106,7 +108,12 @@ def main(argv: list[str]) -> int:
     user_marker, asked_workers, extra = split_args(argv)
     workers = asked_workers or os.environ.get("FES_TEST_WORKERS", "2")
     try:
-        parallel = phase("not exclusive", user_marker, ["-n", workers, "--dist", "loadfile"], extra)
+        parallel = phase(
+            "not exclusive",
+            user_marker,
+            ["-n", workers, "--dist", "loadfile", "--no-loadscope-reorder"],
+            extra,
+        )
         alone = phase("exclusive", user_marker, [], extra)
     except KeyboardInterrupt:  # pytest got the Ctrl-C too and said what it stopped
         return 130

@@ -11,6 +11,7 @@ from hypothesis import HealthCheck, settings
 from hal.auth import VIRTUAL_DEVICE_KEY
 from stimulator.clients.pairing_store import ENV_KEY
 from tests.backends import BACKENDS, Device, backend_params
+from tests.module_weights import load_table, longest_first
 from tests.postgres_server import pg_server  # noqa: F401  (the store tests' server)
 from tests.realtime_modules import REALTIME_MODULES
 from tests.walker_session import Session
@@ -43,6 +44,12 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             and (mark is not None or item.path.name in REALTIME_MODULES)
         ):
             item.add_marker(pytest.mark.flaky(reruns=REALTIME_RERUNS))
+    # Longest modules first (tests/module_weights.py: the parallel phase hands
+    # modules out in this order); a module's own tests keep their order.
+    rank = {
+        name: i for i, name in enumerate(longest_first([i.path.name for i in items], load_table()))
+    }
+    items.sort(key=lambda item: rank[item.path.name])
 
 
 @pytest.fixture(scope="session", autouse=True)
