@@ -51,16 +51,22 @@ class Outputs:
         dt_s = fw.clock.step_us / 1e6
         outputs_on = fw.state is DeviceState.ARMED or fw.state.in_fallback
         sit_ms = fw.config.min_sit_down_ms if fw.config is not None else 1
+        phase = fw.phase
+        scale = fw.faults.output_scale
         for ch in fw.channels.values():
-            if not outputs_on or ch.safety is None:
+            safety = ch.safety
+            if not outputs_on or safety is None:
                 ch.output_ma, ch.stood = 0.0, False
                 continue
-            target = ch.target_ma * fw.faults.output_scale.get(ch.channel, 1.0)
-            ch.output_ma = round(
-                kernel.slew(ch.output_ma, target, dt_s, ch.safety, fw.phase, sit_ms, ch.stood),
-                3,
-            )
-            ch.stood = kernel.still_stood(ch.stood, ch.output_ma, ch.safety, fw.phase)
+            target = ch.target_ma * scale.get(ch.channel, 1.0) if scale else ch.target_ma
+            # An output at its demand stays there (slew returns the demand,
+            # and an output is already rounded): most ticks of a stand, and
+            # the device's tick is most of a simulated stand's CPU.
+            if target != ch.output_ma:
+                ch.output_ma = round(
+                    kernel.slew(ch.output_ma, target, dt_s, safety, phase, sit_ms, ch.stood), 3
+                )
+            ch.stood = kernel.still_stood(ch.stood, ch.output_ma, safety, phase)
 
     def pulses(self, now_us: int) -> list[Tx]:
         fw = self.fw

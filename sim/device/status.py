@@ -79,13 +79,8 @@ class StatusReporter:
 
     def frames(self, now_us: int) -> list[Tx]:
         fw = self.fw
-        key = (
-            int(fw.state),
-            int(fw.phase),
-            int(fw.host_link_ok),
-            int(fw.estop_source),
-            self.error_flags(),
-        )
+        flags = self.error_flags()
+        key = (int(fw.state), int(fw.phase), int(fw.host_link_ok), int(fw.estop_source), flags)
         due = now_us >= self.next_status_us
         out: list[Tx] = []
         program = self.program_signals(now_us)
@@ -104,7 +99,7 @@ class StatusReporter:
                     {
                         "state": int(fw.state),
                         "phase": int(fw.phase),
-                        "error_flags": self.error_flags(),
+                        "error_flags": flags,
                         "battery_pct": int(fw.battery.pct),
                         "estop_source": int(fw.estop_source),
                         "host_link_ok": int(fw.host_link_ok),
