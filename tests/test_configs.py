@@ -12,7 +12,7 @@ from typing import Any
 import pytest
 import yaml
 
-from hal.config_loader import ConfigError, load_model
+from hal.config_loader import ConfigError, load_model, parse_yaml
 from hal.configs import CONFIGS_DIR
 from hal.profile import HardwareProfile
 from stimulator.commands.config_check import check_file
@@ -173,3 +173,22 @@ def test_range_minimum_above_maximum(tmp_path: Path) -> None:
     data["ranges"]["frequency"] = {"min_hz": 40, "max_hz": 20}
     with pytest.raises(ConfigError, match="min_hz 40 is above max_hz 20"):
         load_model(HardwareProfile, write(tmp_path, data))
+
+
+def test_a_parsed_text_is_remembered_as_a_copy_and_a_bad_one_refused_every_time() -> None:
+    """parse_yaml remembers what it parsed (the evaluation reads the same
+    plant files once per stand): what it hands out is a fresh copy, so one
+    caller's change never reaches the next, and a text that failed is
+    parsed, and refused, again."""
+    text = "schema_version: 1\nlimits: {ceiling_ma: [100, 120]}\n"
+    first = parse_yaml(text, "a.yaml")
+    first["limits"]["ceiling_ma"].append(999)
+    first["added"] = True
+    second = parse_yaml(text, "b.yaml")
+    assert second == {"schema_version": 1, "limits": {"ceiling_ma": [100, 120]}}
+    assert second is not first and second["limits"] is not first["limits"]
+    for _ in range(2):
+        with pytest.raises(ConfigError, match="line 3, column 1: YAML syntax error"):
+            parse_yaml("a: 1\nb: [1, 2\n", "bad.yaml")
+        with pytest.raises(ConfigError, match="top level must be a mapping"):
+            parse_yaml("- 1\n- 2\n", "list.yaml")
