@@ -836,10 +836,14 @@ def evaluate_patient(sc: EvaluationScenario, index: int) -> PatientResult:
             for st in sc.strategies
         ]
         return PatientResult(index, description, None, failed, refused=str(exc))
-    results = [
-        run_stand(sc, bench, cal, strategy, index, trace=index == sc.trace_patient)
-        for strategy in sc.strategies
-    ]
+    trace = index == sc.trace_patient
+    if sc.stand == "product_loop":
+        # Imported here: the loop's path builds on this module.
+        from stimulator.evaluate.evaluation_loop import run_stand_loop
+
+        results = [run_stand_loop(sc, bench, cal, st, index, trace) for st in sc.strategies]
+    else:
+        results = [run_stand(sc, bench, cal, st, index, trace=trace) for st in sc.strategies]
     return PatientResult(index, description, cal.report, results)
 
 
@@ -1126,11 +1130,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--workers", type=int, default=None, help="processes (default: up to 2 cores)"
     )
+    parser.add_argument(
+        "--through-loop",
+        action="store_true",
+        help="each stand through the product's host loop, link and virtual device "
+        "(the scenario's stand: product_loop; about 25 x slower)",
+    )
     args = parser.parse_args(argv)
     try:
         sc = load_model(EvaluationScenario, args.scenario)
     except ConfigError as exc:
         return exit_codes.config_failure(exc)
+    if args.through_loop:
+        sc = sc.model_copy(update={"stand": "product_loop"})
     try:
         summary, patients = evaluate(sc, args.workers, _stderr_progress)
     except ValueError as exc:

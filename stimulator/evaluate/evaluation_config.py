@@ -234,6 +234,13 @@ class EvaluationScenario(FrozenModel):
     # Keep simulating after a knee buckles (the standing time is still the
     # first buckle): for the speed figure, which times whole runs.
     run_to_end: bool = False
+    # Where each stand runs: ``harness`` (run_stand: the controllers and the
+    # rig, period by period) or ``product_loop`` (run_stand_loop: the
+    # virtual device firmware, the link, the host loop and its stance
+    # control on one simulated clock; the same controllers, about 25 x the
+    # CPU; the M-wave does not reach the loop there yet). ``fes evaluate
+    # --through-loop`` sets it.
+    stand: Literal["harness", "product_loop"] = "harness"
 
     @property
     def sensors(self) -> list[SensorConfig]:
