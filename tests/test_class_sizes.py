@@ -1,7 +1,8 @@
 """No class in the packages grows past MAX_METHODS methods (issue 27's
 Show): an object that does everything is where every change costs most.
 Methods are what a class body defines with ``def`` (properties included);
-nested classes are counted on their own."""
+nested classes are counted on their own. The tests' own helpers are held to
+it too: the doc peer (tests/doc_peer) is a host of its own."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import ast
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-PACKAGES = ("hal", "sim", "control", "stimulator")
+PACKAGES = ("hal", "sim", "control", "stimulator", "tests")
 MAX_METHODS = 40
 
 

@@ -534,7 +534,7 @@ def test_peer_takes_a_frame_that_verifies_both_ways_as_bound_only_if_it_continue
     assert statuses[:3] == [(True, 200), (False, 9), (True, 201)]
     assert statuses[-2:] == [(True, 265), (False, 150)]
     peer.receive(0x081, _status(151, None, 0))
-    assert peer.session_id is None and peer.session_ended_s is not None
+    assert peer.session_id is None and peer.inbox.session_ended_s is not None
 
 
 def test_a_session_less_ack_never_moves_a_never_read_ack_stream_past_its_first_frame() -> None:
@@ -580,7 +580,7 @@ def test_peer_judges_session_less_frames_in_its_session_by_crc_alone() -> None:
     assert peer.wait_ack(0x010, 2, 0.0, start) is not None
     assert peer.wait_ack(0x100, 5, 0.0, start) is None
     assert peer.wait_ack(0x100, 5, 0.0, start, unused_too=True) is not None
-    assert peer.latest("DeviceStatus") is None and peer.last_status_s is None
+    assert peer.latest("DeviceStatus") is None and peer.inbox.last_status_s is None
     # A device that reset restarts its counters at 0 and must be believed at
     # once: the same counter twice is no duplicate here, and the two statuses
     # that end the session count from this session's first one.
@@ -739,7 +739,7 @@ def test_an_end_status_stale_against_the_first_counted_starts_the_count_again() 
     peer.receive(0x081, _status(20, None, 0))  # stale against it: 1st again
     assert peer.session_id == OFFLINE_SESSION
     peer.receive(0x081, _status(21, None, 0))  # new against 20: the 2nd
-    assert peer.session_id is None and peer.session_ended_s is not None
+    assert peer.session_id is None and peer.inbox.session_ended_s is not None
     # Judged against the first one counted, not the latest.
     peer = offline_peer(FakeClock())
     for counter in (30, 150):  # 150 is new against 30: the 2nd
@@ -1362,7 +1362,7 @@ def test_link_loss_holds_then_ramps_then_disarms(peer: HostPeer) -> None:
     done = wait_status(peer, State.DISARMED, Phase.STANDBY, ramp_s + WALL_MARGIN_S, start)
     assert done.t_host_s - last_heartbeat_s >= timeout_s + grace_s + ramp_s - 0.005
     assert ramp.t_host_s < done.t_host_s
-    assert peer.session_id is None and peer.session_ended_s is not None
+    assert peer.session_id is None and peer.inbox.session_ended_s is not None
 
     hold_dma = round(QUAD_HOLD_MA * 10)
     quad = pulses(peer.frames[start:], QUAD_L)

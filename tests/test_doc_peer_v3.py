@@ -329,7 +329,7 @@ def assert_session_survives(peer: HostPeer, session_id: int) -> None:
         for r in peer.frames
         if r.name == "DeviceStatus" and not r.bound and r.signals["host_link_ok"] == 0 and r.used
     ]
-    assert peer.session_ended_s is None, f"session ended: {len(ended)} end statuses"
+    assert peer.inbox.session_ended_s is None, f"session ended: {len(ended)} end statuses"
     start = peer.mark()
     ack = peer.command("SetSequence", channel=1, offset_us=0)
     assert_ack(ack, Code.ACK)
@@ -537,14 +537,14 @@ def test_replayed_heartbeats_do_not_keep_a_silent_owner_s_session(
     nxt = owner.heartbeat_freshness
     t_stop = time.monotonic()
     with hostile(owner, device) as send:
-        while owner.session_ended_s is None and time.monotonic() - t_stop < 2.0:
+        while owner.inbox.session_ended_s is None and time.monotonic() - t_stop < 2.0:
             send(0x080, beat)
             send(AUTH_ID, beat_auth)
             send_pair(send, 0x080, forged(0x080, word, nxt, session, recorded_tag))
             time.sleep(HEARTBEAT_PERIOD_S)
-    assert owner.session_ended_s is not None, "replayed heartbeats kept the session alive"
+    assert owner.inbox.session_ended_s is not None, "replayed heartbeats kept the session alive"
     # The page: the timeout is 250 ms; the end reaches the host two statuses later.
-    assert owner.session_ended_s - t_stop < 0.25 + 0.1 + 1.0
+    assert owner.inbox.session_ended_s - t_stop < 0.25 + 0.1 + 1.0
 
 
 def test_a_node_that_saw_the_challenge_cannot_open_or_claim_the_session(

@@ -12,6 +12,10 @@ makes the peer re-send the identical frame (and its Authenticator) up to
 `max_retries` times; a bound BAD_SESSION for a frame that verifies
 session-less too makes it re-seal the command under its next freshness.
 Pairing (`pair`, `unpair`) is the page's "Pairing" table.
+
+Its collaborators, one job each: session.py holds the session, its stream
+numbers and the Authenticator; inbox.py verifies, judges and keeps the
+device's frames. The peer sends, waits and runs the two threads.
 """
 
 from __future__ import annotations
@@ -26,59 +30,44 @@ from types import TracebackType
 import serial
 
 from tests.doc_peer import pairing
-from tests.doc_peer.auth import (
-    STREAM_COMMANDS,
-    STREAM_HEARTBEATS,
-    VIRTUAL_DEVICE_KEY,
-    session_key,
-    tag,
-)
+from tests.doc_peer.auth import STREAM_COMMANDS, STREAM_HEARTBEATS, VIRTUAL_DEVICE_KEY, session_key
 from tests.doc_peer.catalog import (
-    BY_ID,
     BY_NAME,
     NOT_ON_COMMAND_STREAM,
     PROTOCOL_VERSION,
     Code,
     Detail,
     pack_signals,
-    unpack_signals,
 )
 from tests.doc_peer.codec import crc32c
-from tests.doc_peer.e2e import Judgement, StreamReceiver, Verdict, seal, verifies
+from tests.doc_peer.e2e import seal, verifies
+from tests.doc_peer.inbox import ESTOP_ID, SESSION_END_STATUSES, Counters, Inbox, Received
 from tests.doc_peer.links import Link, open_link
-from tests.doc_peer.pace import StreamPace, distance_past
 from tests.doc_peer.safety_image import chunks
+from tests.doc_peer.session import AUTH_ID, PeerError, PeerSession, authenticator
+
+__all__ = [
+    "AUTH_ID",
+    "DEVICE_TIMEOUT_S",
+    "ESTOP_ID",
+    "PAIR_ID",
+    "SESSION_END_STATUSES",
+    "Ack",
+    "AckTimeout",
+    "Counters",
+    "HostPeer",
+    "PeerError",
+    "Received",
+    "SessionRefused",
+    "authenticator",
+    "pulses",
+    "unwrap_us",
+]
 
 # The page: the host declares the device lost after this long without a new DeviceStatus.
 DEVICE_TIMEOUT_S = 0.25
 REGION_SAFETY = 0
-# The page: "our host waits for two in a row" session-less DeviceStatus with host_link_ok 0.
-SESSION_END_STATUSES = 2
-ESTOP_ID = 0x010
-AUTH_ID = 0x0F4
 PAIR_ID = 0x0F5
-
-
-@dataclass(frozen=True)
-class Received:
-    """One device frame that verified and was judged new.
-
-    `used` False: a session-less frame that arrived during the peer's session
-    and verified by its CRC alone (page, Sessions 7a: never judged by the
-    table), but which the page's host does not use there ("Which reading
-    wins": only a DeviceStatus with host_link_ok 0; Sessions 8: a CommandAck
-    of an EmergencyStop). The peer keeps it for observation only (what a
-    second host on the line would get); nothing of its own acts on it.
-    """
-
-    name: str
-    frame_id: int
-    signals: Mapping[str, int]
-    bound: bool
-    freshness: int
-    t_host_s: float
-    message: bytes
-    used: bool = True
 
 
 @dataclass(frozen=True)
@@ -115,10 +104,6 @@ class Ack:
         )
 
 
-class PeerError(RuntimeError):
-    pass
-
-
 class AckTimeout(PeerError):
     """No ack after every retry: the command's effect is unknown."""
 
@@ -127,27 +112,6 @@ class SessionRefused(PeerError):
     def __init__(self, ack: Ack) -> None:
         super().__init__(f"session refused: {ack.describe()}")
         self.ack = ack
-
-
-@dataclass
-class Counters:
-    crc_failures: int = 0
-    duplicates: int = 0
-    stale: int = 0
-    lost: int = 0
-    unknown_ids: int = 0
-    retries: int = 0
-    # Catch-up values found and held (their frames dropped, see e2e.py).
-    held: int = 0
-    # Readings that verified but that the pace bound refused (see pace.py).
-    paced_out: int = 0
-    # Session-less frames that verified for the session too but did not
-    # continue its bound stream: read session-less ("Which reading wins").
-    ambiguous: int = 0
-    # Session-less streams restarted by two stale frames in a row (Sessions 7a).
-    restarts: int = 0
-    # Ambiguous commands re-sealed under the next freshness ("Which reading wins").
-    reseals: int = 0
 
 
 class HostPeer:
@@ -166,8 +130,6 @@ class HostPeer:
         `clock_ns` is the clock of the pace bound (pace.py); a test may give its own.
         `pairing_key`: the key shared with the device (protocol 3, "Pairing")."""
         self.pairing_key = pairing_key
-        self._key: bytes | None = None  # the session key
-        self._connect_nonce = 0  # the last Connect's host_nonce (the nonce's bits 0-15)
         self.last_session_open = b""
         # The page's "Timing defaults" table: what a host may be configured to.
         for name, value, low, high in (
@@ -182,8 +144,12 @@ class HostPeer:
         self.max_retries = max_retries
         self.heartbeat_period_s = heartbeat_period_s
         self._clock_ns = clock_ns
-        self.counters = Counters()
-        self.frames: list[Received] = []
+        self._cond = threading.Condition()
+        self._session = PeerSession()
+        # The receive path; `frames` and `counters` are its own objects, never replaced.
+        self.inbox = Inbox(self._cond, self._session, clock_ns)
+        self.frames: list[Received] = self.inbox.frames
+        self.counters: Counters = self.inbox.counters
         # Every frame this peer wrote, in order: what any node on the link saw.
         self.sent: list[tuple[int, bytes]] = []
         self.heartbeats_enabled = True
@@ -194,36 +160,15 @@ class HostPeer:
         # Simulated lost acks: this many CommandAck frames are dropped unread.
         self.drop_acks = 0
         self.last_heartbeat_sent_s: float | None = None
-        self.last_status_s: float | None = None
-        self.session_ended_s: float | None = None
         # The reader found the link closed (TCP: the device closed our connection).
         self.link_closed = False
 
         self._link: Link | None = None
-        self._cond = threading.Condition()
         self._write_lock = threading.Lock()
         self._command_lock = threading.Lock()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._t0 = time.monotonic()
-
-        self._session_id: int | None = None
-        self._session_confirmed = False
-        self._command_next = 0
-        self._heartbeat_next = 0
-        self._bound_rx: dict[int, StreamReceiver] = {}
-        self._pace: dict[int, StreamPace] = {}
-        self._session_start_ns = 0
-        self._sessionless_rx: dict[int, StreamReceiver] = {}
-        # Per session-less stream: the counter byte of a stale frame that the
-        # stream's next judged frame may confirm as a restart (Sessions 7a).
-        self._sessionless_stale: dict[int, int] = {}
-        self._link_down_statuses = 0
-        # The counter byte of the first end status counted (Sessions 7a).
-        self._link_down_first: int | None = None
-        self._connect_counter = 0
-        self._sessionless_command_counter = 0
-        self._estop_counter = 0
 
     # -- lifecycle -------------------------------------------------------
 
@@ -263,7 +208,7 @@ class HostPeer:
     @property
     def session_id(self) -> int | None:
         with self._cond:
-            return self._session_id
+            return self._session.id
 
     def connect(
         self, host_nonce: int | None = None, protocol_version: int = PROTOCOL_VERSION
@@ -294,7 +239,8 @@ class HostPeer:
         and plays another host here, whose answer is a session-less frame its
         own session does not use (see Received.used).
         """
-        self._connect_nonce = host_nonce & 0xFFFF
+        with self._cond:
+            self._session.connect_nonce = host_nonce & 0xFFFF
         start = self.mark()
         sent: set[int] = set()
 
@@ -310,8 +256,7 @@ class HostPeer:
 
         for _ in range(1 + self.max_retries):
             with self._cond:
-                counter = self._connect_counter
-                self._connect_counter = (counter + 1) % 256
+                counter = self._session.next_connect()
             word = pack_signals(
                 BY_NAME["Connect"], {"host_nonce": host_nonce, "protocol_version": protocol_version}
             )
@@ -335,19 +280,21 @@ class HostPeer:
         Connect carried, and its Authenticator under the session key.
         (`protocol_version` travels in Connect only since protocol 3.)"""
         nonce_hi = secrets.randbits(48)
-        nonce = (nonce_hi << 16) | self._connect_nonce
         with self._cond:
-            self._begin_session(challenge)
-            self._key = session_key(self.pairing_key, challenge, nonce)
+            nonce = (nonce_hi << 16) | self._session.connect_nonce
+            self.inbox.begin_session(challenge)
+            self._session.key = session_key(self.pairing_key, challenge, nonce)
         word = pack_signals(BY_NAME["SessionOpen"], {"host_nonce_hi": nonce_hi})
         frame = seal(0x0F2, word, 0, challenge)
         self.last_session_open = frame
-        ack = self._exchange(0x0F2, 0, frame, self._tagged(0x0F2, frame, STREAM_COMMANDS, 0))
+        with self._cond:
+            auth = self._session.tagged(0x0F2, frame, STREAM_COMMANDS, 0)
+        ack = self._exchange(0x0F2, 0, frame, auth)
         with self._cond:
             if ack.ok and ack.bound:
-                self._session_confirmed = True
+                self._session.confirmed = True
             else:
-                self._clear_session()
+                self.inbox.end_session()
         if not (ack.ok and ack.bound):  # an ACK must be sealed for the new session
             raise SessionRefused(ack)
         return ack
@@ -356,7 +303,7 @@ class HostPeer:
         ack = self.command("CloseSession", reason=reason)
         if ack.ok:
             with self._cond:
-                self._clear_session()
+                self.inbox.end_session()
         return ack
 
     def adopt_session(self, session_id: int) -> None:
@@ -366,32 +313,8 @@ class HostPeer:
         peer's own receiving rules.
         """
         with self._cond:
-            self._begin_session(session_id)
-            self._session_confirmed = True
-
-    def _begin_session(self, session_id: int) -> None:
-        self._session_id = session_id
-        self._session_confirmed = False
-        self._command_next = 1  # SessionOpen is command 0
-        self._heartbeat_next = 0
-        self._bound_rx = {}
-        self._pace = {}
-        self._session_start_ns = self._clock_ns()
-        self._sessionless_rx = {}
-        self._sessionless_stale = {}
-        self._link_down_statuses = 0
-        self._link_down_first = None
-        self.session_ended_s = None
-
-    def _clear_session(self) -> None:
-        self._session_id = None
-        self._session_confirmed = False
-        self._bound_rx = {}
-        self._pace = {}
-        self._sessionless_rx = {}
-        self._sessionless_stale = {}
-        self._link_down_statuses = 0
-        self._link_down_first = None
+            self.inbox.begin_session(session_id)
+            self._session.confirmed = True
 
     # -- commands --------------------------------------------------------
 
@@ -407,28 +330,16 @@ class HostPeer:
             # the same command goes again under the next freshness (the
             # identical frame would be ambiguous again), max_retries + 1 times.
             for _ in range(self.max_retries + 2):
-                ack, frame = self._command_once(message.frame_id, word)
+                with self._cond:
+                    session_id = self._session.id
+                    freshness = self._session.next_command()
+                    frame = seal(message.frame_id, word, freshness, session_id)
+                    auth = self._session.tagged(message.frame_id, frame, STREAM_COMMANDS, freshness)
+                ack = self._exchange(message.frame_id, freshness & 0xFF, frame, auth)
                 if not (_ambiguous_refusal(ack) and verifies(message.frame_id, frame, None, 0)):
                     return ack
                 self.counters.reseals += 1
             return ack
-
-    def _command_once(self, frame_id: int, word: int) -> tuple[Ack, bytes]:
-        with self._cond:
-            session_id = self._session_id
-            if session_id is not None:
-                freshness = self._command_next
-                self._command_next += 1
-            else:
-                freshness = self._sessionless_command_counter
-                self._sessionless_command_counter = (freshness + 1) % 256
-        frame = seal(frame_id, word, freshness, session_id)
-        auth = (
-            self._tagged(frame_id, frame, STREAM_COMMANDS, freshness)
-            if session_id is not None
-            else None
-        )
-        return self._exchange(frame_id, freshness & 0xFF, frame, auth), frame
 
     # -- pairing ("Pairing") ---------------------------------------------
 
@@ -438,25 +349,18 @@ class HostPeer:
         Returns the first refusal, or the commit's ack; on ACK the peer
         uses `key` from its next session on.
         """
-        ack = self._pair_steps(pairing.steps(key))
+        ack = self.pair_steps(pairing.steps(key))
         if ack.ok:
             self.pairing_key = key
         return ack
 
     def pair_steps(self, steps: list[tuple[int, int]]) -> Ack:
         """Any Pair frames (step, data) in order: the first refusal or the last ack."""
-        return self._pair_steps(steps)
-
-    def unpair(self) -> Ack:
-        return self._pair_steps([(pairing.STEP_UNPAIR, 0)])
-
-    def _pair_steps(self, steps: list[tuple[int, int]]) -> Ack:
         ack: Ack | None = None
         with self._command_lock:
             for step, data in steps:
                 with self._cond:
-                    counter = self._sessionless_command_counter
-                    self._sessionless_command_counter = (counter + 1) % 256
+                    counter = self._session.next_sessionless()
                 word = pack_signals(BY_NAME["Pair"], {"step": step, "data": data})
                 ack = self._exchange(PAIR_ID, counter, seal(PAIR_ID, word, counter, None))
                 if not ack.ok:
@@ -465,27 +369,24 @@ class HostPeer:
             raise ValueError("no Pair step to send")
         return ack
 
+    def unpair(self) -> Ack:
+        return self.pair_steps([(pairing.STEP_UNPAIR, 0)])
+
     def reserve_command_freshness(self) -> int:
         """Take the next number of the session's command stream, for a hand-made frame."""
         with self._cond:
-            if self._session_id is None:
-                raise PeerError("no session: the command stream has no freshness")
-            freshness = self._command_next
-            self._command_next += 1
-            return freshness
+            return self._session.reserve_command()
 
     @property
     def heartbeat_freshness(self) -> int:
         """The freshness the session's next HostHeartbeat will carry."""
         with self._cond:
-            return self._heartbeat_next
+            return self._session.heartbeat_next
 
     def restore_command_freshness(self, freshness: int) -> None:
         """Give back the number last reserved: a hand-made frame the device did not use."""
         with self._cond:
-            if self._command_next != freshness + 1:
-                raise PeerError(f"{freshness} is not the last number reserved")
-            self._command_next = freshness
+            self._session.restore_command(freshness)
 
     def last_sent(self, frame_id: int) -> tuple[bytes, bytes]:
         """The last frame of `frame_id` this peer sent and the Authenticator sent for it."""
@@ -553,9 +454,8 @@ class HostPeer:
         counters = []
         for copy in range(copies):
             with self._cond:
-                counter = self._estop_counter
-                self._estop_counter = (counter + 1) % 256
-                session_id = self._session_id if bound and copy % 2 == 0 else None
+                counter = self._session.next_estop()
+                session_id = self._session.id if bound and copy % 2 == 0 else None
             self.send_message(ESTOP_ID, seal(ESTOP_ID, word, counter, session_id))
             counters.append(counter)
         return counters
@@ -563,26 +463,18 @@ class HostPeer:
     def send_tagged(self, frame_id: int, frame: bytes, freshness: int) -> None:
         """A hand-made frame of the command stream and its Authenticator."""
         self.send_message(frame_id, frame)
-        auth = self._tagged(frame_id, frame, STREAM_COMMANDS, freshness)
+        with self._cond:
+            auth = self._session.tagged(frame_id, frame, STREAM_COMMANDS, freshness)
         if auth is not None:
             self.send_message(AUTH_ID, auth)
 
     def command_authenticator(self, frame_id: int, frame: bytes, freshness: int) -> bytes:
         """The Authenticator of a hand-made frame of the session's command stream."""
-        auth = self._tagged(frame_id, frame, STREAM_COMMANDS, freshness)
+        with self._cond:
+            auth = self._session.tagged(frame_id, frame, STREAM_COMMANDS, freshness)
         if auth is None:
             raise PeerError("no session: nothing to tag for")
         return auth
-
-    def _tagged(self, frame_id: int, frame: bytes, stream: int, freshness: int) -> bytes | None:
-        """The Authenticator message for a bound frame ("Authentication")."""
-        with self._cond:
-            key, session_id = self._key, self._session_id
-        if key is None or session_id is None:
-            return None
-        return authenticator(
-            frame_id, frame[1], tag(key, frame_id, frame, session_id, stream, freshness)
-        )
 
     def _exchange(self, frame_id: int, seq: int, frame: bytes, auth: bytes | None = None) -> Ack:
         start = self.mark()
@@ -643,11 +535,10 @@ class HostPeer:
         word_message = BY_NAME["HostHeartbeat"]
         while not self._stop.wait(self.heartbeat_period_s):
             with self._cond:
-                session_id = self._session_id
+                session_id = self._session.id
                 if session_id is None or not self.heartbeats_enabled:
                     continue
-                freshness = self._heartbeat_next
-                self._heartbeat_next += 1
+                freshness = self._session.next_heartbeat()
             now = time.monotonic()
             host_time_ms = int((now - self._t0) * 1000) & 0xFFFFFFFF
             word = pack_signals(word_message, {"host_time_ms": host_time_ms})
@@ -656,7 +547,8 @@ class HostPeer:
             try:
                 beat = seal(0x080, word, freshness, session_id)
                 self.send_message(0x080, beat)
-                auth = self._tagged(0x080, beat, STREAM_HEARTBEATS, freshness)
+                with self._cond:
+                    auth = self._session.tagged(0x080, beat, STREAM_HEARTBEATS, freshness)
                 if auth is not None:
                     self.send_message(AUTH_ID, auth)
             except (PeerError, serial.SerialException, OSError):
@@ -679,208 +571,11 @@ class HostPeer:
                 if frame_id == 0x020 and self.drop_acks > 0:
                     self.drop_acks -= 1
                     continue
-                self._accept(frame_id, payload)
+                self.inbox.accept(frame_id, payload)
 
     def receive(self, frame_id: int, message: bytes) -> None:
         """Judge one deframed device frame, as the reader thread does."""
-        self._accept(frame_id, message)
-
-    def _accept(self, frame_id: int, message: bytes) -> None:
-        catalog = BY_ID.get(frame_id)
-        if catalog is None or catalog.host_to_device or len(message) != 8:
-            self.counters.unknown_ids += 1
-            return
-        now = time.monotonic()
-        now_ns = self._clock_ns()
-        name = catalog.name
-        low = message[1]
-        with self._cond:
-            session_id = self._session_id
-            sessionless = verifies(frame_id, message, None, 0)
-            if session_id is None:
-                self._accept_sessionless(name, frame_id, message, sessionless, now)
-                return
-            # Page, "Which reading wins": first the session (the rebuilt
-            # value), then session-less, then the catch-up; the first that
-            # verifies is the reading. A session-less frame that verifies for
-            # the session too is taken as bound only if it continues its bound
-            # stream (see _continues); otherwise it is read session-less and
-            # the bound stream does not move.
-            rx = self._bound_rx.setdefault(frame_id, StreamReceiver(bound=True))
-            pace = self._pace.setdefault(frame_id, StreamPace(read_ns=self._session_start_ns))
-
-            def check(freshness: int) -> bool:
-                return verifies(frame_id, message, session_id, freshness)
-
-            def admits(freshness: int) -> bool:
-                return pace.admits(distance_past(rx.last, freshness), now_ns, catch_up=False)
-
-            def admits_catch_up(freshness: int) -> bool:
-                return pace.admits(distance_past(rx.last, freshness), now_ns, catch_up=True)
-
-            judgement = rx.peek(low, check)
-            refused = False
-            if judgement.verdict is Verdict.NEW:
-                assert judgement.freshness is not None
-                if not admits(judgement.freshness):
-                    refused = True
-                    judgement = Judgement(Verdict.FAILED, None)
-            if (
-                judgement.verdict is not Verdict.FAILED
-                and sessionless
-                and not _continues(rx, judgement)
-            ):
-                self.counters.ambiguous += 1
-                judgement = Judgement(Verdict.FAILED, None)
-            if judgement.verdict is not Verdict.FAILED:
-                self._settle_bound(rx, pace, judgement, name, frame_id, message, now, now_ns)
-                return
-            if sessionless:
-                # Read session-less: not a frame of the bound stream, so
-                # neither a reading nor a counted arrival of it.
-                if self._session_confirmed:
-                    self._accept_sessionless_in_session(name, frame_id, message, now)
-                else:  # SessionOpen not acked yet: still before the session
-                    self._accept_sessionless(name, frame_id, message, True, now)
-                return
-            # The catch-up, tried last: a held value confirmed by this frame,
-            # else a new value to hold (see e2e.StreamReceiver); none at all
-            # for a never-read stream whose frames keep failing (pace.py).
-            if pace.may_catch_up(rx.last is None, now_ns):
-                judgement = rx.peek_confirmation(low, check, admits)
-                if judgement.verdict is Verdict.FAILED:
-                    judgement = rx.peek_after_outage(low, check, admits_catch_up)
-            if judgement.verdict is Verdict.HELD:
-                rx.accept(judgement)  # held, not used: this frame is dropped
-                pace.arrived(low)  # ... and did not move the stream
-                self.counters.held += 1
-                return
-            if judgement.verdict is Verdict.NEW:
-                self._settle_bound(rx, pace, judgement, name, frame_id, message, now, now_ns)
-                return
-            pace.arrived(low)
-            if refused:
-                self.counters.paced_out += 1
-            else:
-                self.counters.crc_failures += 1
-
-    def _settle_bound(
-        self,
-        rx: StreamReceiver,
-        pace: StreamPace,
-        judgement: Judgement,
-        name: str,
-        frame_id: int,
-        message: bytes,
-        now: float,
-        now_ns: int,
-    ) -> None:
-        """Commit, count and deliver a bound reading (NEW, DUPLICATE or STALE)."""
-        assert judgement.freshness is not None
-        rx.accept(judgement)
-        self._count(judgement.verdict, judgement.lost)
-        if judgement.verdict is Verdict.NEW:
-            pace.read(judgement.freshness, now_ns)
-            self._deliver(name, frame_id, message, True, judgement.freshness, now)
-        else:  # verified stale or duplicate: it arrived and did not move the stream
-            pace.arrived(message[1])
-
-    def _accept_sessionless(
-        self, name: str, frame_id: int, message: bytes, verified: bool, now: float
-    ) -> None:
-        """A frame before a session: session-less, judged by the table (page, Sessions 7a).
-
-        Except a SessionChallenge and a Connect's refusal, which are matched
-        by what they answer (request_challenge), never by their counter; and
-        two stale frames of a stream in a row, the second after the first,
-        restart that stream there (a device that reset restarts at 0).
-        """
-        if not verified:
-            self.counters.crc_failures += 1
-            return
-        signals = unpack_signals(BY_ID[frame_id], message)
-        if name == "SessionChallenge" or (name == "CommandAck" and signals["acked_id"] == 0x0F0):
-            # Its counter is neither judged nor moves the stream's `last`.
-            self._deliver(name, frame_id, message, False, message[1], now)
-            return
-        low = message[1]
-        rx = self._sessionless_rx.setdefault(frame_id, StreamReceiver(bound=False))
-        judgement = rx.peek(low, lambda _f: True)
-        if judgement.verdict is Verdict.STALE:
-            first = self._sessionless_stale.get(frame_id)
-            if first is not None and 1 <= (low - first) % 256 <= 127:
-                # The second stale frame in a row, after the first: the stream
-                # restarts there, with this frame as its first.
-                del self._sessionless_stale[frame_id]
-                rx.last, rx.held = low, []
-                self.counters.restarts += 1
-                self._deliver(name, frame_id, message, False, low, now)
-                return
-            self._sessionless_stale[frame_id] = low
-        else:
-            self._sessionless_stale.pop(frame_id, None)
-        rx.accept(judgement)
-        assert judgement.freshness is not None
-        self._count(judgement.verdict, judgement.lost)
-        if judgement.verdict is Verdict.NEW:
-            self._deliver(name, frame_id, message, False, judgement.freshness, now)
-
-    def _accept_sessionless_in_session(
-        self, name: str, frame_id: int, message: bytes, now: float
-    ) -> None:
-        """A session-less frame during the session: its CRC alone, the counters never move.
-
-        Used only as the page says: a DeviceStatus with host_link_ok 0 ("Which
-        reading wins", Sessions 7 and 7a) and a CommandAck of an EmergencyStop
-        (Sessions 8); every other one is kept unused (see Received.used).
-        """
-        signals = unpack_signals(BY_ID[frame_id], message)
-        used = (name == "DeviceStatus" and signals["host_link_ok"] == 0) or (
-            name == "CommandAck" and signals["acked_id"] == ESTOP_ID
-        )
-        self._deliver(name, frame_id, message, False, message[1], now, used=used)
-
-    def _count(self, verdict: Verdict, lost: int) -> None:
-        if verdict is Verdict.DUPLICATE:
-            self.counters.duplicates += 1
-        elif verdict is Verdict.STALE:
-            self.counters.stale += 1
-        self.counters.lost += lost
-
-    def _deliver(
-        self,
-        name: str,
-        frame_id: int,
-        message: bytes,
-        bound: bool,
-        freshness: int,
-        now: float,
-        *,
-        used: bool = True,
-    ) -> None:
-        signals = unpack_signals(BY_ID[frame_id], message)
-        self.frames.append(Received(name, frame_id, signals, bound, freshness, now, message, used))
-        if used and name == "DeviceStatus":
-            self.last_status_s = now
-            if self._session_confirmed:
-                # Sessions 7a: counted from this session's first session-less
-                # host_link_ok 0 status; only a new bound status sets it back;
-                # one stale against the first counted starts the count again
-                # from it (a forged or corrupt first one cannot hide the end).
-                if bound:
-                    self._link_down_statuses = 0
-                    self._link_down_first = None
-                elif signals["host_link_ok"] == 0:
-                    first = self._link_down_first
-                    if first is None or (message[1] - first) % 256 >= 128:
-                        self._link_down_first = message[1]
-                        self._link_down_statuses = 1
-                    else:
-                        self._link_down_statuses += 1
-                    if self._link_down_statuses >= SESSION_END_STATUSES:
-                        self._clear_session()
-                        self.session_ended_s = now
-        self._cond.notify_all()
+        self.inbox.accept(frame_id, message)
 
     # -- observation -----------------------------------------------------
 
@@ -924,7 +619,7 @@ class HostPeer:
     def device_lost(self, timeout_s: float = DEVICE_TIMEOUT_S) -> bool:
         """No new DeviceStatus (the device heartbeat) for `timeout_s`."""
         with self._cond:
-            last = self.last_status_s
+            last = self.inbox.last_status_s
         return last is None or time.monotonic() - last > timeout_s
 
     def since(self, start: int, name: str) -> list[Received]:
@@ -939,25 +634,9 @@ class HostPeer:
         return None
 
 
-def authenticator(tagged_id: int, counter: int, tag_value: int) -> bytes:
-    """The Authenticator message: `tagged_id`, `tag`, counter byte = the
-    tagged frame's byte 1, CRC session-less ("Authentication")."""
-    word = pack_signals(BY_NAME["Authenticator"], {"tagged_id": tagged_id, "tag": tag_value})
-    return seal(AUTH_ID, word, counter, None)
-
-
 def _ambiguous_refusal(ack: Ack) -> bool:
     """The device's bound answer to an ambiguous command ("Which reading wins")."""
     return ack.bound and ack.code == Code.BAD_SESSION and ack.detail == Detail.MESSAGE
-
-
-def _continues(rx: StreamReceiver, judgement: Judgement) -> bool:
-    """Does a bound reading continue its stream: delta 1, or freshness 0 for its first frame?"""
-    if judgement.verdict is not Verdict.NEW:
-        return False
-    if rx.last is None:
-        return judgement.freshness == 0
-    return judgement.freshness == rx.last + 1
 
 
 def unwrap_us(stamps: list[int]) -> list[int]:
