@@ -14,7 +14,7 @@ import os
 import subprocess
 import sys
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from contextlib import AbstractContextManager, contextmanager
 from dataclasses import dataclass
 
@@ -146,10 +146,10 @@ SOCKETCAN_SKIP = "SocketCAN: set FES_TEST_SOCKETCAN=vcan0 (a vcan or real CAN in
 BACKENDS["can-socketcan"] = by_address(lambda: socketcan(SOCKETCAN_CHANNEL))
 
 
-def backend_params() -> list[object]:
-    """Every backend as a fixture parameter; SocketCAN marked, and skipped
-    unless an interface is named; the simulated-time one marked ``sim_time``
-    (deterministic: never rerun)."""
+def backend_params(names: Iterable[str] | None = None) -> list[object]:
+    """Every backend (or those `names`) as a fixture parameter; SocketCAN
+    marked, and skipped unless an interface is named; the simulated-time one
+    marked ``sim_time`` (deterministic: never rerun)."""
     marks: dict[str, list[pytest.MarkDecorator]] = {
         "can-socketcan": [
             pytest.mark.socketcan,
@@ -157,4 +157,8 @@ def backend_params() -> list[object]:
         ],
         SIM_TIME: [pytest.mark.sim_time],
     }
-    return [pytest.param(name, marks=marks.get(name, [])) for name in sorted(BACKENDS)]
+    chosen = sorted(BACKENDS) if names is None else sorted(names)
+    unknown = set(chosen) - set(BACKENDS)
+    if unknown:
+        raise ValueError(f"no such backend: {sorted(unknown)}")
+    return [pytest.param(name, marks=marks.get(name, [])) for name in chosen]

@@ -6,7 +6,17 @@ The host cannot tell them apart.
 No fixed sleeps: a test that must let time pass (nothing changes after a
 NACK, no pulse while latched) waits for the device's reports from that much
 later (``observe``), on the client's clock: the wall clock on the real
-backends, the simulated one on ``memory-simtime``."""
+backends, the simulated one on ``memory-simtime``.
+
+What differs per backend runs on every one: the encoding of every setting and
+of the device's reports (the round trip), a NACK carried back (the ceiling),
+the emergency stop's copies, the heartbeat loss while standing on the link's
+real timeouts, a host that vanishes and the next one (reconnection), and a
+second host on a shared bus. The device's own decisions, the same whatever
+carried the frame (which NACK for which command, the rules while standing,
+no fallback when seated), run in simulated time and on one real backend, a
+device process on a pty (``DEVICE_LOGIC``): on all six they were half of the
+module's time (issue 27)."""
 
 from __future__ import annotations
 
@@ -21,8 +31,14 @@ from hal.protocol import DeviceState, EStopSource, NackCode, NackField, Phase
 from hal.safety_config import SafetyConfig
 from stimulator.clients.client import PulseEvent, StimulatorClient
 from stimulator.prescription.limits import LimitError
-from tests.backends import Device
+from tests.backends import SIM_TIME, Device, backend_params
 from tests.safety_configs import standard_config
+
+# The device's decisions, judged where the frame's carrier cannot matter:
+# simulated time, and the product's arrangement (a device process on a pty).
+DEVICE_LOGIC = pytest.mark.parametrize(
+    "device", backend_params((SIM_TIME, "serial-pty-process")), indirect=True, scope="module"
+)
 
 
 @contextmanager
@@ -150,6 +166,7 @@ def test_device_enforces_ceiling_when_host_check_bypassed(device: Device) -> Non
         ),
     ],
 )
+@DEVICE_LOGIC
 def test_set_channel_nack_codes(
     device: Device, signals: dict[str, float], code: NackCode, field: NackField
 ) -> None:
@@ -161,6 +178,7 @@ def test_set_channel_nack_codes(
         assert (info.value.code, info.value.field) == (code, field)
 
 
+@DEVICE_LOGIC
 def test_other_nack_codes(device: Device) -> None:
     with fresh(device) as stim:
         stim.set_ceiling(1, 200)
@@ -327,6 +345,7 @@ def test_heartbeat_loss_while_standing_runs_safe_behaviour(device: Device) -> No
         assert stim.wait_for(state_is(DeviceState.ARMED), 1.0)
 
 
+@DEVICE_LOGIC
 def test_heartbeat_loss_while_sitting_keeps_outputs_at_zero(device: Device) -> None:
     config = standard_config(
         heartbeat_timeout_ms=100, grace_ms=300, ramp_down_ms=600, min_sit_down_ms=500
@@ -366,6 +385,7 @@ def test_a_second_host_is_refused_while_the_first_is_alive(device: Device) -> No
     del first
 
 
+@DEVICE_LOGIC
 def test_the_device_refuses_unsafe_standing_commands(device: Device) -> None:
     with fresh(device) as stim:
         stim.arm()
