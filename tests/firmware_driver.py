@@ -66,6 +66,8 @@ class Driver:
         self.fw = Firmware(context=hardware)
         self.catalog = load_catalog()
         self.now_us = 0
+        # When tick() beats next: a host's own cadence across calls.
+        self._next_beat_us = 0
         self.session: Freshness | None = None
         self.sessionless = Freshness()
         self.sent: list[Tx] = []
@@ -189,6 +191,15 @@ class Driver:
             out.extend(self.fw.tick(self.now_us))
         self.sent.extend(out)
         return out
+
+    def tick(self, *, heartbeat_every_us: int | None = 50_000) -> list[Tx]:
+        """One 1 ms tick, the host beating every `heartbeat_every_us` across
+        calls (`advance` beats at the start of each call: a loop of 1 ms
+        advances would beat every tick, the frames most of its cost)."""
+        beat = heartbeat_every_us is not None and self.now_us + 1000 >= self._next_beat_us
+        if beat and heartbeat_every_us is not None:
+            self._next_beat_us = self.now_us + 1000 + heartbeat_every_us
+        return self.advance(1000, heartbeat_every_us if beat else None)
 
     # ----------------------------------------------------------- set-up
     def store(self, config: SafetyConfig) -> NackCode | None:

@@ -132,7 +132,7 @@ def test_a_critical_battery_sits_the_patient_down_from_every_armed_state(
     sitting_from: dict[int, float] | None = None
     for tick in range(40_000):
         before = {c: ch.output_ma for c, ch in fw.channels.items()}
-        d.advance(1000, heartbeat_every_us=50_000 if heartbeat else None)
+        d.tick(heartbeat_every_us=50_000 if heartbeat else None)
         if tick % 100 == 0:
             _stubborn_host(d)
         assert fw.powered, f"{situation}: browned out in {fw.phase.name}"

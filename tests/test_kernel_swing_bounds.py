@@ -22,7 +22,6 @@ from tests.search_depth import scaled
 from tests.walker_fixtures import make_fsm
 
 TICK_US = 1000
-HEARTBEAT_EVERY_US = 50_000  # the driver's own cadence (firmware_driver.Driver.advance)
 
 
 def _standing() -> Driver:
@@ -114,17 +113,11 @@ def test_no_command_sequence_breaks_double_stance_or_the_swing_share(
     assert config is not None
     window_us, budget_us = config.swing_window_ms * 1000, config.swing_bounds.budget_us
     seen: list[tuple[int, Phase]] = [(d.now_us, d.fw.phase)]
-    # The phase is read every tick, the host beats at its own 50 ms: a beat
-    # per tick (advance's own, one call per tick) was most of each example.
-    next_beat_us = d.now_us
+    # The phase is read every tick; the host beats at its own 50 ms (Driver.tick).
     for phase, wait_ms in script:
         d.phase(phase)
         for _ in range(wait_ms):
-            if d.now_us + TICK_US >= next_beat_us:
-                next_beat_us = d.now_us + TICK_US + HEARTBEAT_EVERY_US
-                d.advance(TICK_US)
-            else:
-                d.advance(TICK_US, heartbeat_every_us=None)
+            d.tick()
             seen.append((d.now_us, d.fw.phase))
     spans = _swing_spans(seen)
     ends = sorted((b, a) for side in spans.values() for a, b in side)
