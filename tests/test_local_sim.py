@@ -29,7 +29,8 @@ from sim.plant.giat import GiatMizrahiPlant
 from sim.plant_bank import PlantBank
 from stimulator.prescription.patient import channel_plans, load_patient
 from stimulator.prescription.programs import compile_image
-from tests.sim_world import SimWorld
+from stimulator.runtime.sim_time import MAX_IDLE_STEP_S, SimTime
+from tests.sim_world import START_NS, SimWorld
 
 pytestmark = pytest.mark.sim_time
 
@@ -51,7 +52,9 @@ def test_the_device_walks_the_patient_on_its_own_after_the_host_is_gone() -> Non
     program = load_training_program(WALK)
     # As ``fes device --plant --walker-script short-walk.yaml``.
     plants = PlantBank({c: GiatMizrahiPlant() for c in range(1, hardware.channel_count + 1)})
-    world = SimWorld(hardware, plants=plants)
+    # Idle jumps (SimTime): a walk of simulated minutes, mostly between pulses.
+    clock = SimTime(START_NS, idle_step_s=MAX_IDLE_STEP_S)
+    world = SimWorld(hardware, plants=plants, clock=clock)
     world.device.play_walker_script(load_model(WalkerScript, SCRIPT))
 
     # The firmware's log as the device process writes it (JSON lines,
