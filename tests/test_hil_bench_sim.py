@@ -46,7 +46,8 @@ from stimulator.clients.client import StimulatorClient
 from stimulator.clients.stimulator_base import PulseEvent
 from stimulator.defaults import DEFAULT_HARDWARE, DEFAULT_PATIENT, DEFAULT_PROGRAM
 from stimulator.prescription.patient import channel_plans, load_patient
-from tests.sim_world import SimWorld
+from stimulator.runtime.sim_time import MAX_IDLE_STEP_S, SimTime
+from tests.sim_world import START_NS, SimWorld
 
 pytestmark = pytest.mark.sim_time
 
@@ -143,7 +144,8 @@ def bench(tmp_path: Path) -> Iterator[Callable[..., Bench]]:
         hardware = load_model(HardwareProfile, DEFAULT_HARDWARE)
         plans = channel_plans(load_patient(DEFAULT_PATIENT))
         program = load_model(WalkingProgram, DEFAULT_PROGRAM)
-        world = SimWorld(hardware)
+        # Idle jumps (SimTime) between pulses: each bench is a walk of simulated seconds.
+        world = SimWorld(hardware, clock=SimTime(START_NS, idle_step_s=MAX_IDLE_STEP_S))
         # As ``fes device --output-fault`` and ``--late-fallback-ms`` set them.
         world.device.faults.output_scale.update(output_scale or {})
         world.device.faults.link_loss_delay_ms = late_fallback_ms
