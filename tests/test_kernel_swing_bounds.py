@@ -113,10 +113,11 @@ def test_no_command_sequence_breaks_double_stance_or_the_swing_share(
     assert config is not None
     window_us, budget_us = config.swing_window_ms * 1000, config.swing_bounds.budget_us
     seen: list[tuple[int, Phase]] = [(d.now_us, d.fw.phase)]
+    # The phase is read every tick; the host beats at its own 50 ms (Driver.tick).
     for phase, wait_ms in script:
         d.phase(phase)
         for _ in range(wait_ms):
-            d.advance(TICK_US)
+            d.tick()
             seen.append((d.now_us, d.fw.phase))
     spans = _swing_spans(seen)
     ends = sorted((b, a) for side in spans.values() for a, b in side)
