@@ -27,12 +27,16 @@ When the model itself says the need is already out of reach and the patient
 still stands, the model's fatigue runs ahead of the muscle (measured: 12 of
 29 headline stands, for up to 200 s). Standing is then the evidence: the
 forecast keeps the same law at slower fatigue rates (the time constant ×
-κ, κ on a log grid from 0.7 to 12), each propagated with the recruitment
+κ, κ on a log grid from 0.7 to 20), each propagated with the recruitment
 actually sent; a κ whose muscle could no longer give the need is ruled out
-by the patient still standing, and the forecast is that of the lower
-quartile of the κ still standing (the band: the lowest and the median).
-The quartile was chosen on the wearable headline population (the only
-population this was measured on: docs/controllers.md says so)."""
+by the patient still standing. The κ still in are weighted by a prior over
+κ, log-normal, fitted on the training population (wearable-train.yaml,
+seed 1000: the hindsight κ of each stand, the one whose forecast 30 s
+before the end was the 30 s left; bench/forecast_training.py), and the
+forecast is the posterior's median (the band: its 10th and 90th
+percentiles). Until stop 32 the answer was the lower quartile of a flat
+log grid 0.7-12, chosen on 20 headline patients of an evaluation
+population; nothing here is chosen on one now."""
 
 from __future__ import annotations
 
@@ -51,11 +55,25 @@ class ForecastSettings:
     coarse_step_s: float = 10.0
     horizon_s: float = 600.0  # beyond it: inf
     spread: float = 0.2  # the band: the fatigue law's tau and floor x (1 -/+ spread)
-    # The slower fatigue rates standing is evidence for (module docstring).
+    # The model's own forecast runs its fatigue law's time constant x
+    # ``model_kappa``. 1: the calibrated law as it is. On the training
+    # population 1.1 measured 31.0 % against 33.8 % (median error,
+    # bench/forecast_training.py), but it forecasts a muscle that is the
+    # model 10 % long; not taken (docs/controllers.md).
+    model_kappa: float = 1.0
+    # The slower fatigue rates standing is evidence for (module docstring):
+    # a log grid of kappa, weighted by a log-normal prior over kappa.
     kappa_min: float = 0.7
-    kappa_max: float = 12.0
-    kappa_points: int = 20
-    quantile: float = 0.25
+    kappa_max: float = 20.0
+    kappa_points: int = 30
+    # The prior over kappa: log-normal, mean and SD of ln kappa (SD inf: flat
+    # on the log grid, as at stop 32), fitted on the training population to
+    # the hindsight ratio of its 75 stands that ended (bench/forecast_training.py:
+    # the kappa whose forecast 30 s before the end was 30 s; median 1.7).
+    prior_ln_mean: float = 0.51
+    prior_ln_sd: float = 0.70
+    quantile: float = 0.5  # the answer: the posterior's median (chosen on training)
+    band: tuple[float, float] | None = (0.1, 0.9)  # the band's quantiles; None: lowest and median
 
 
 @dataclass(frozen=True)
@@ -65,6 +83,9 @@ class Forecast:
     seconds_left: float
     low_s: float
     high_s: float
+    # What answered: "model" (the controller's own law), "survival" (the
+    # slower rates standing has not ruled out), "lost" (none is left).
+    source: str = "model"
 
 
 def seconds_to_need(
@@ -155,11 +176,18 @@ class StandingForecast:
         n = max(s.kappa_points, 2)
         ratio = math.log(s.kappa_max / s.kappa_min)
         self.kappas = tuple(s.kappa_min * math.exp(ratio * j / (n - 1)) for j in range(n))
+        self.prior = tuple(prior_weight(k, s) for k in self.kappas)
         law = model.fatigue
         self._slower = [
             WholeMuscleFatigue(replace(law, tau_fatigue_s=law.tau_fatigue_s * k, pools=1))
             for k in self.kappas
         ]
+        # The model's own answer at its fitted rate: its own state, propagated
+        # with what is sent (the controller's state runs the calibrated rate).
+        self._own_law = replace(law, tau_fatigue_s=law.tau_fatigue_s * s.model_kappa)
+        self._own: FatigueState | None = (
+            None if s.model_kappa == 1.0 else WholeMuscleFatigue(replace(self._own_law, pools=1))
+        )
         self._charge = 0.0  # recruitment x s since the last forecast
         self._span_s = 0.0
         self._last: Forecast | None = None
@@ -171,7 +199,16 @@ class StandingForecast:
     def last(self) -> Forecast | None:
         """The last forecast with its band."""
         if self._band_of is not None:
-            self._last = forecast(*self._band_of, settings=self.settings)
+            mid = self._last
+            band = forecast(*self._band_of, settings=self.settings)
+            if mid is not None:
+                band = Forecast(
+                    mid.seconds_left,
+                    min(band.low_s, mid.seconds_left),
+                    max(band.high_s, mid.seconds_left),
+                    mid.source,
+                )
+            self._last = band
             self._band_of = None
         return self._last
 
@@ -190,29 +227,59 @@ class StandingForecast:
         gain: float = 1.0,
     ) -> Forecast:
         """The forecast now (its band: ``last``): the controller's own model
-        and ``state`` first;
+        and ``state`` first (at its fitted rate);
         if those say the need is already lost, the slower rates that
-        standing has not ruled out."""
+        standing has not ruled out, weighted by the prior."""
         if self._span_s > 0:
             mean = self._charge / self._span_s
             for st in self._slower:
                 st.step(self._span_s, mean)
+            if self._own is not None:
+                self._own.step(self._span_s, mean)
         self._charge, self._span_s = 0.0, 0.0
-        mid = seconds_to_need(model, state, need_n, plan_n, ceiling_ma, gain, self.settings)
-        if mid > 0:
-            self._band_of = (model, state.copy(), need_n, plan_n, ceiling_ma, gain)
-            self._last = Forecast(mid, mid, mid)
-            return self._last
-        self._band_of = None
         curve = model.recruitment
         r_max = curve.fraction(ceiling_ma)
         need = need_n / (curve.max_force_n * max(gain, 1e-6))
-        left = sorted(
-            x for x in (seconds_at_ceiling(st, r_max, need) for st in self._slower) if x > 0
-        )
-        if not left:
-            self._last = Forecast(0.0, 0.0, 0.0)
+        if state.force_fraction(r_max) > need:
+            own_model, own = model, state
+            if self._own is not None:
+                own_model, own = replace(model, fatigue=self._own_law), self._own
+            mid = seconds_to_need(own_model, own, need_n, plan_n, ceiling_ma, gain, self.settings)
+            self._band_of = (own_model, own.copy(), need_n, plan_n, ceiling_ma, gain)
+            self._last = Forecast(mid, mid, mid, "model")
             return self._last
-        pick = left[min(len(left) - 1, int(self.settings.quantile * len(left)))]
-        self._last = Forecast(pick, left[0], left[len(left) // 2])
+        self._band_of = None
+        left = [seconds_at_ceiling(st, r_max, need) for st in self._slower]
+        alive = [(x, w) for x, w in zip(left, self.prior, strict=True) if x > 0 and w > 0]
+        if not alive:
+            self._last = Forecast(0.0, 0.0, 0.0, "lost")
+            return self._last
+        s = self.settings
+        pick = weighted_quantile(alive, s.quantile)
+        if s.band is None:
+            low, high = alive[0][0], weighted_quantile(alive, 0.5)
+        else:
+            low, high = (weighted_quantile(alive, q) for q in s.band)
+        self._last = Forecast(pick, min(low, pick), max(high, pick), "survival")
         return self._last
+
+
+def prior_weight(kappa: float, settings: ForecastSettings) -> float:
+    """The prior's weight of a grid point (the grid is even in ln kappa)."""
+    if not math.isfinite(settings.prior_ln_sd):
+        return 1.0
+    z = (math.log(kappa) - settings.prior_ln_mean) / settings.prior_ln_sd
+    return math.exp(-0.5 * z * z)
+
+
+def weighted_quantile(values: list[tuple[float, float]], q: float) -> float:
+    """The ``q`` quantile of (value, weight) pairs sorted by value (the
+    forecasts of the kappa grid rise with kappa): the first value whose
+    cumulative weight reaches ``q`` of the whole."""
+    total = sum(w for _x, w in values)
+    run = 0.0
+    for x, w in values:
+        run += w
+        if run >= q * total - 1e-12:
+            return x
+    return values[-1][0]

@@ -1,0 +1,43 @@
+# The training population of the forecast of standing time left (issue 26,
+# control/standing_forecast.py): the conditions of wearable-giat.yaml (no
+# force transducer: the clinic's goniometer and the gated M-wave, the same
+# drift, weight shifts and mismatch) on the training population's patients
+# (seed 1000, as population-train.yaml). bench/forecast_training.py fits the
+# forecast's choices here, never on the evaluation populations; a test checks
+# that it differs from wearable-giat.yaml only in name, population and purpose.
+schema_version: 2
+kind: evaluation_scenario
+name: wearable-train
+plant: giat
+population: {size: 30, seed: 1000}
+purpose: training           # the forecast is fitted on these patients (bench/forecast_training.py)
+drift_pct: 10
+duration_s: 400
+stimulation: {frequency_hz: 20, pulse_width_us: 300, ceiling_ma: 220}
+standing:
+  margin: 0.3
+  warmup_s: 3
+  leg: {body_mass_kg: 70, walker_share: 0.4}
+random_disturbances:
+  every_s: 20
+  duration_s: [2, 5]
+  left_share_dev: 0.1
+  walker_share_dev: 0.05
+calibration: {fatigue_test_ma: 160, fatigue_test_s: 90}
+mismatch:
+  signs: random
+  pct: {threshold_ma: 10, slope_per_ma: 10, midpoint_ma: 10, max_force_n: 10, tau_fatigue_s: 20,
+        floor: 20, tau_recovery_s: 30, walker_share: 10, posture_offset_deg: 10, quad_moment_arm_m: 5}
+strategies: [open_loop_max, open_loop_80pct, feedforward, feedforward_feedback, oracle]
+sensor:
+  - {kind: emg, noise_sd_pct: 10, delay_ms: 20}          # PTP SD 10 % of the reading
+  # A goniometer as fitted in the clinic (docs/controllers.md, "The yardstick"):
+  # 0.3 deg noise, reading 1 deg straighter than the knee is, and straighter
+  # by 0.15 deg more every minute (strap slip): both the unflattering way.
+  - {kind: knee_angle, noise_sd_deg: 0.3, bias_deg: -1.0, drift_deg_per_min: -0.15, delay_ms: 20}
+controller:                  # the knee gains bench/train_gains.py chose for a 1 deg goniometer
+  sensor_delay_ms: 20
+  knee_noise_deg: 0.3
+  knee_deadband_deg: 2
+  knee_kp_per_deg: 0.3
+  max_rise_ma_per_s: 1000
