@@ -275,11 +275,12 @@ def prior_weight(kappa: float, settings: ForecastSettings) -> float:
 def weighted_quantile(values: list[tuple[float, float]], q: float) -> float:
     """The ``q`` quantile of (value, weight) pairs sorted by value (the
     forecasts of the kappa grid rise with kappa): the first value whose
-    cumulative weight reaches ``q`` of the whole."""
+    cumulative weight exceeds ``q`` of the whole (on equal weights, the
+    stop-32 forecast's ``sorted[int(q * n)]``)."""
     total = sum(w for _x, w in values)
     run = 0.0
     for x, w in values:
         run += w
-        if run >= q * total - 1e-12:
+        if run > q * total:
             return x
     return values[-1][0]

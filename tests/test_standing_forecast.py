@@ -10,19 +10,25 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from control.controller_notices import NoticeKind
 from control.intensity import Strategy
 from control.muscle_model import FatigueModel, MuscleModel, RecruitmentCurve, WholeMuscleFatigue
 from control.standing import NominalLeg, SensorFrame, StandingController, StandingSettings
 from control.standing_forecast import (
+    ForecastSettings,
     StandingForecast,
     forecast,
     seconds_at_ceiling,
     seconds_to_need,
+    weighted_quantile,
 )
+from hal.config_loader import load_model
+from stimulator.evaluate.evaluation_config import TRAINING_POPULATION_SEED, EvaluationScenario
 
 CURVE = RecruitmentCurve(30.0, 0.02, 110.0, 450.0)
 MODEL = MuscleModel(CURVE, FatigueModel(60.0, 0.2, 300.0))
@@ -30,12 +36,18 @@ NOMINAL = NominalLeg(70.0, 0.3, 0.45, 0.05, 5.0)
 CEILING_MA = 140.0
 PERIOD_S = 0.05
 LEAD_S = 30.0
+EVAL_DIR = Path(__file__).resolve().parent.parent / "configs" / "evaluations"
+# The stop-32 forecast: the lower quartile of a flat log grid 0.7-12.
+STOP_32 = ForecastSettings(
+    kappa_max=12.0, kappa_points=20, prior_ln_sd=math.inf, quantile=0.25, band=None
+)
 
 
 @dataclass(frozen=True)
 class Stand:
     end_s: float  # the force at the ceiling fell below the holding force
     told: list[tuple[float, float]]  # (t, seconds_left) once a second
+    warned_s: float | None  # the first sit_down_soon
 
     def at(self, t_s: float) -> float:
         return [left for t, left in self.told if t <= t_s][-1]
@@ -45,7 +57,13 @@ class Stand:
         return 100.0 * abs(left - LEAD_S) / LEAD_S
 
 
-def stand(kappa: float, strategy: Strategy, sensors: list[str], seed: int = 3) -> Stand:
+def stand(
+    kappa: float,
+    strategy: Strategy,
+    sensors: list[str],
+    seed: int = 3,
+    settings: ForecastSettings | None = None,
+) -> Stand:
     """The model's muscle with its fatigue time constant x ``kappa``, a
     first-order activation, a force transducer 5 % of the holding force
     noisy (if ``sensors`` has it)."""
@@ -57,7 +75,7 @@ def stand(kappa: float, strategy: Strategy, sensors: list[str], seed: int = 3) -
         CEILING_MA,
         strategy,
         sensors,
-        StandingSettings(margin=0.3),
+        StandingSettings(margin=0.3, forecast=settings or ForecastSettings()),
     )
     need_n = ctrl.holding_n
     phi, recruited, force_n = 1.0, 0.0, None
@@ -73,7 +91,8 @@ def stand(kappa: float, strategy: Strategy, sensors: list[str], seed: int = 3) -
         phi = law.step(phi, PERIOD_S, recruited)
         force_n = CURVE.max_force_n * recruited * phi
         if t > 2.0 and CURVE.max_force_n * CURVE.fraction(CEILING_MA) * phi < need_n:
-            return Stand(t, told)
+            warned = [n.t_s for n in ctrl.notices if n.kind is NoticeKind.SIT_DOWN_SOON]
+            return Stand(t, told, warned[0] if warned else None)
     raise AssertionError("the stand did not end in 600 s")
 
 
@@ -149,3 +168,87 @@ def test_the_slower_rates_answer_when_the_model_says_the_need_is_lost() -> None:
     out = f.forecast(MODEL, lost, need_n, need_n, CEILING_MA)
     assert seconds_to_need(MODEL, lost, need_n, need_n, CEILING_MA) == 0.0
     assert 0.0 < out.low_s <= out.seconds_left <= out.high_s
+
+
+def test_the_training_scenario_is_the_wearable_one_on_the_training_patients() -> None:
+    """The forecast's choices are fitted on wearable-train.yaml: the
+    conditions it is graded on (wearable-giat.yaml), other patients."""
+    ev = load_model(EvaluationScenario, EVAL_DIR / "wearable-giat.yaml")
+    train = load_model(EvaluationScenario, EVAL_DIR / "wearable-train.yaml")
+    assert train.purpose == "training" and ev.purpose == "evaluation"
+    assert train.population.seed == TRAINING_POPULATION_SEED != ev.population.seed
+    skip = {"name", "population", "purpose"}
+    assert {k: v for k, v in ev.model_dump().items() if k not in skip} == {
+        k: v for k, v in train.model_dump().items() if k not in skip
+    }
+
+
+def test_with_nothing_ruled_out_the_answer_is_the_priors_median() -> None:
+    """Every rate of the grid can still give the need: the posterior is the
+    prior, and the answer is the grid's rate at the prior's median
+    (exp 0.51 = 1.67), inside its 10-90 % band."""
+    s = ForecastSettings()
+    r_max = CURVE.fraction(CEILING_MA)
+    f = StandingForecast(MODEL, s)
+    f.observe(1.0, r_max)
+    need_n = 0.3 * CURVE.max_force_n * r_max  # the model itself: lost at phi 0.29
+    lost = WholeMuscleFatigue(MODEL.fatigue, 0.28)
+    out = f.forecast(MODEL, lost, need_n, need_n, CEILING_MA)
+    cumulative = np.cumsum([math.exp(-0.5 * ((math.log(k) - 0.51) / 0.70) ** 2) for k in f.kappas])
+    median_kappa = f.kappas[int(np.searchsorted(cumulative, 0.5 * cumulative[-1], side="right"))]
+    assert 1.5 < median_kappa < 1.9
+    law = replace(MODEL.fatigue, tau_fatigue_s=MODEL.fatigue.tau_fatigue_s * median_kappa)
+    at_median = WholeMuscleFatigue(law)
+    at_median.step(1.0, r_max)
+    assert out.source == "survival"
+    assert out.seconds_left == pytest.approx(
+        seconds_at_ceiling(at_median, r_max, need_n / CURVE.max_force_n)
+    )
+    assert out.low_s < out.seconds_left < out.high_s
+
+
+def test_the_weighted_quantile_is_the_first_value_that_reaches_it() -> None:
+    """On equal weights it is the stop-32 forecast's ``sorted[int(q * n)]``."""
+    values = [(1.0, 1.0), (2.0, 1.0), (3.0, 2.0)]
+    assert weighted_quantile(values, 0.2) == 1.0
+    assert weighted_quantile(values, 0.25) == 2.0
+    assert weighted_quantile(values, 0.5) == 3.0
+    assert weighted_quantile(values, 1.0) == 3.0
+    equal = [(float(x), 1.0) for x in range(20)]
+    assert [weighted_quantile(equal, q) for q in (0.0, 0.25, 0.5, 0.99)] == [0.0, 5.0, 10.0, 19.0]
+
+
+@pytest.mark.parametrize(
+    ("kappa", "bound_pct"),
+    [
+        # The muscle 1.16 x slower than the model (the prior's 30th
+        # percentile): the model's own forecast answers, 36.7 % (seed 3).
+        (1.16, 40.0),
+        # 1.67 x (the prior's median): the survival part answers, 142 %:
+        # on the model's own law the stand ends the moment the capacity
+        # crosses the need, earlier than the plant's stands it was fitted on
+        # (their arms and passive lock carry on past it), so it answers long.
+        (1.67, 150.0),
+    ],
+)
+def test_a_muscle_slower_than_the_model_is_forecast_within_the_measured_bound(
+    kappa: float, bound_pct: float
+) -> None:
+    """No force reading (the wearable case): 30 s before the known end the
+    error is within the stated bound, and the answer is never 0 s while the
+    patient stands on."""
+    s = stand(kappa, "feedforward", [])
+    assert s.error_pct() <= bound_pct, (s.end_s, s.at(s.end_s - LEAD_S))
+    assert min(left for t, left in s.told if 3.0 <= t <= s.end_s - 5.0) > 0.0
+
+
+@pytest.mark.parametrize("kappa", [0.68, 1.67, 2.4])
+def test_the_warning_is_never_later_than_the_stop_32_forecasts(kappa: float) -> None:
+    """The sit-down warning, on muscles at the prior's 10th, 50th
+    and 70th percentiles: with the fitted prior it comes no later than with the
+    stop-32 forecast (both warn before the end)."""
+    new = stand(kappa, "feedforward", [])
+    old = stand(kappa, "feedforward", [], settings=STOP_32)
+    assert new.end_s == old.end_s  # the forecast never changes the currents
+    assert new.warned_s is not None and old.warned_s is not None
+    assert new.warned_s <= old.warned_s < new.end_s
