@@ -228,7 +228,7 @@ def score(rp: Replayed, make: Factory) -> Scored:
     err = E.forecast_error_pct(forecasts, end) if rp.rec.buckled else None
     at = [x for x in series if x[0] <= end - LEAD_S]
     said, case = (at[-1][1][0], at[-1][1][1]) if at else (None, "?")
-    last = [(round(end - t, 1), left) for t, (left, _s) in series if end - t <= 60.0]
+    last = [(round(end - t, 1), left) for t, (left, _s) in series if end - t <= 61.0]
     return Scored(rp.rec.share, rp.rec.index, end, err, said, case, last)
 
 
