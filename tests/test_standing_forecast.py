@@ -131,8 +131,9 @@ def test_standing_on_after_the_models_end_is_evidence_of_slower_fatigue() -> Non
     """No force reading, the muscle 2 x slower than the model: past the
     model's own end (74 s) the forecast is not 0 s while the patient still
     stands, because the slower rates are not ruled out. It is not accurate
-    there (181 % at 30 s before the end, seed 3: the rates it keeps span
-    0.7-12 x; docs/controllers.md): the test holds only the property."""
+    there (211 % at 30 s before the end, seed 3, 181 % with the stop-32
+    quartile: survival bounds the rate only from below; docs/controllers.md):
+    the test holds only the property."""
     model_end = stand(1.0, "feedforward", []).end_s
     s = stand(2.0, "feedforward", [])
     assert s.end_s > model_end + 40.0
@@ -158,8 +159,8 @@ def test_the_closed_form_at_the_ceiling_agrees_with_the_stepped_forecast() -> No
 
 def test_the_slower_rates_answer_when_the_model_says_the_need_is_lost() -> None:
     """The model's own state can no longer give the need, a second at the
-    ceiling has passed: the answer is the lower quartile of the slower rates
-    that can, inside its band."""
+    ceiling has passed: the answer is the prior-weighted median of the
+    slower rates that can, inside its band."""
     r_max = CURVE.fraction(CEILING_MA)
     f = StandingForecast(MODEL)
     f.observe(1.0, r_max)
