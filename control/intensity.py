@@ -94,6 +94,12 @@ class IntensityController:
         # A floor the caller may set for one tick (the standing controller
         # while a knee is unlocking: never let go then).
         self.hold_floor_ma = 0.0
+        # A current the caller has found itself (the standing controller's
+        # knee-lock anchor, control/knee_probe.py): replaces the strategy's
+        # own for as long as it is set, through the same floor, rate limit
+        # and ceiling; the PI is frozen meanwhile and re-initialised
+        # bumplessly when it is cleared.
+        self.override_ma: float | None = None
         # The sustained target the forecasts plan for, if the caller's target
         # carries transient boosts (the standing controller's knee catch).
         self.plan_target_n: float | None = None
@@ -176,7 +182,10 @@ class IntensityController:
         # sensor still within its timeout) integrates nothing, so the
         # back-calculation must not take back the last period's step again.
         self._integrated = 0.0
-        if self.strategy == "open_loop_max":
+        if self.override_ma is not None:
+            wanted = min(max(self.override_ma, 0.0), self.ceiling_ma)
+            sensor_ok = False  # the PI starts afresh when the override ends
+        elif self.strategy == "open_loop_max":
             wanted = self.ceiling_ma
         elif self.strategy == "open_loop_constant":
             if self._constant_ma is None:

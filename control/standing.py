@@ -44,6 +44,7 @@ from control.estimator import (
     KneeObserver,
 )
 from control.intensity import ControllerSettings, ControlOutput, IntensityController, Strategy
+from control.knee_probe import KneeProbe, ProbeSettings
 from control.muscle_model import FatigueModel, MuscleModel
 from control.standing_forecast import Forecast, ForecastSettings, StandingForecast
 
@@ -156,6 +157,9 @@ class StandingSettings:
     emg_upper_bound: bool = True
     load: LoadSettings = field(default_factory=LoadSettings)
     forecast: ForecastSettings = field(default_factory=ForecastSettings)
+    # The use-day operating-point anchor (control/knee_probe.py): off by
+    # default; needs the knee loop's goniometer.
+    probe: ProbeSettings = field(default_factory=ProbeSettings)
 
 
 class StandingController:
@@ -226,6 +230,14 @@ class StandingController:
         )
         if self.load is not None and self._weight_n <= 0:
             raise ValueError("handle_load needs the patient's body mass")
+        # The knee-lock probe: the holding force found standing, on the
+        # goniometer, replaces the set-up's (control/knee_probe.py).
+        self.probe = KneeProbe(s.probe) if s.probe.enabled and self.knee is not None else None
+        # The level the probe stands on, as the model's force fraction (set
+        # when the first probe starts: from then on the probe owns the
+        # current, through the intensity controller's override).
+        self.stand_fraction: float | None = None
+        self._probe_events: list[tuple[float, str]] = []
         self.boost = 0.0
         self.unlocking = False
         self._integral = 0.0
@@ -241,8 +253,10 @@ class StandingController:
 
     @property
     def events(self) -> list[tuple[float, str]]:
-        """The notices as (time, sentence)."""
-        return self.intensity.events
+        """The notices as (time, sentence), with the knee probe's."""
+        if not self._probe_events:
+            return self.intensity.events
+        return sorted(self.intensity.events + self._probe_events)
 
     @property
     def ceiling_ma(self) -> float:
@@ -405,7 +419,8 @@ class StandingController:
                 self._knee_loop(t_s, dt, frame.knee_deg)
         if self.load is not None:
             self._load_loop(dt, frame)
-        self.target_n = self.nominal_target_n * self.load_ratio * (1.0 + self.boost)
+        scale, hold = self._probe_loop(t_s, frame)
+        self.target_n = self.nominal_target_n * self.load_ratio * scale * (1.0 + self.boost)
         self.intensity.plan_target_n = (
             self.nominal_target_n * self.load_ratio * (1.0 + max(self._integral, 0.0))
         )
@@ -413,8 +428,61 @@ class StandingController:
         self.intensity.forecast_gain = (
             self.intensity.capacity_gain if self._forecast_trusts_gain else 1.0
         )
-        self.intensity.hold_floor_ma = self.intensity.current_ma if self.unlocking else 0.0
+        self.intensity.hold_floor_ma = (
+            self.intensity.current_ma if self.unlocking or hold else 0.0
+        )
         return self.intensity.update(t_s, self.target_n, measured)
+
+    def _probe_loop(self, t_s: float, frame: SensorFrame) -> tuple[float, bool]:
+        """The knee-lock probe (control/knee_probe.py). Once it has started,
+        the current is the model's for a force fraction found on the knee:
+        the level that held × (1 + margin), carried forward by the model's
+        fatigue law as a relative decline (the same force fraction needs
+        more recruitment as φ̂ falls), raised by the knee loop's boost. The
+        model's absolute force, its capacity correction and the PI are not
+        used for it: near the steep part of the recruitment curve they are
+        what is wrong. Returns (1, hold): the target is not scaled."""
+        probe = self.probe
+        if probe is None:
+            return 1.0, False
+        assert self.knee is not None
+        ctrl = self.intensity
+        curve = ctrl.model.recruitment
+        # The knee loop not pushing (its integral may still be leaking away).
+        ready = not self.unlocking and self.boost <= self._integral + 0.01
+        reading = frame.knee_deg
+        if reading is not None and not math.isfinite(reading):
+            reading = None
+        present = ctrl.fatigue.force_fraction(curve.fraction(ctrl.current_ma))
+        base = present if self.stand_fraction is None else self.stand_fraction
+        probes = probe.probes
+        out = probe.update(t_s, reading, self.knee.velocity_deg_s, base, ctrl.current_ma, ready)
+        margin = self.settings.probe.margin
+        if probe.probes > probes and self.stand_fraction is None:
+            # Bumpless: the probe starts from what the muscle gets now,
+            # which has held the knee.
+            self.stand_fraction = present
+            self._integral = min(self._integral, 0.0)
+        if out.anchor is not None:
+            self.stand_fraction = out.anchor * (1.0 + margin)
+            self._integral = min(self._integral, 0.0)
+            self.boost = min(self.boost, 0.0)
+        elif out.gave_unprobed and self.stand_fraction is not None:
+            # The knee gave at the level it stood on: the need is above it.
+            self.stand_fraction *= 1.0 + margin
+        if out.event is not None:
+            self._probe_events.append((round(t_s, 3), out.event))
+        if self.stand_fraction is None:
+            ctrl.override_ma = None
+            return 1.0, out.hold
+        wanted = self.stand_fraction * out.scale * (1.0 + self.boost)
+        recruited = ctrl.fatigue.recruitment_for(wanted)
+        r_max = curve.fraction(ctrl.ceiling_ma)
+        current = ctrl.ceiling_ma if recruited >= r_max else curve.current_for(recruited)
+        # Never below the programme's standing floor (the supervisor's rule,
+        # kept here too: the probe does not rely on it).
+        ctrl.override_ma = max(current, min(self.settings.probe.min_stance_ma, ctrl.ceiling_ma))
+        return 1.0, out.hold
 
     def forecast(self) -> Forecast | None:
         """The last forecast of standing time left, with its band."""

@@ -38,9 +38,20 @@ sensor:
   # 0.3 deg noise, reading 1 deg straighter than the knee is, and straighter
   # by 0.15 deg more every minute (strap slip): both the unflattering way.
   - {kind: knee_angle, noise_sd_deg: 0.3, bias_deg: -1.0, drift_deg_per_min: -0.15, delay_ms: 20}
+  # A load cell in each walker handle (docs/controllers.md, "Results on
+  # sensors a patient can wear"): SD 2.5 % of one handle's nominal load
+  # (137 N: 3.4 N), a 1 % offset, 20 ms late.
+  - {kind: handle_load, noise_sd_pct: 2.5, bias_pct: 1.0, delay_ms: 20}
 controller:                  # the knee gains bench/train_gains.py chose for a 1 deg goniometer
   sensor_delay_ms: 20
   knee_noise_deg: 0.3
   knee_deadband_deg: 2
   knee_kp_per_deg: 0.3
   max_rise_ma_per_s: 1000
+  # The use-day knee-lock anchor (control/knee_probe.py): lower the current
+  # once the knee is locked until the goniometer shows it leave its stop,
+  # stand 15 % above the level that held. The rate was chosen on the
+  # training patients (wearable-train.yaml, 8 patients x 120 s: 0.01, 0.03,
+  # 0.06 per s; docs/controllers.md).
+  knee_probe: true
+  probe_rate_per_s: 0.06

@@ -365,6 +365,15 @@ def standing_settings(sc: EvaluationScenario) -> StandingSettings:
         leak_s=pick(c.knee_leak_s, k.leak_s),
         relief_per_s=pick(c.knee_relief_per_s, k.relief_per_s),
     )
+    p = base.probe
+    probe = replace(
+        p,
+        enabled=pick(c.knee_probe, p.enabled),
+        margin=pick(c.probe_margin, p.margin),
+        rate_per_s=pick(c.probe_rate_per_s, p.rate_per_s),
+        reprobe_s=pick(c.probe_reprobe_s, p.reprobe_s),
+        give_deg=pick(c.probe_give_deg, p.give_deg),
+    )
     return StandingSettings(
         margin=sc.standing.margin,
         intensity=intensity,
@@ -373,6 +382,7 @@ def standing_settings(sc: EvaluationScenario) -> StandingSettings:
         knee_feedback=pick(c.knee_feedback, base.knee_feedback),
         feedback_filter_s=pick(c.feedback_filter_s, base.feedback_filter_s),
         fatigue_pools=pick(c.fatigue_pools, base.fatigue_pools),
+        probe=probe,
     )
 
 

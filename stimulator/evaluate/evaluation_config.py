@@ -199,6 +199,13 @@ class ControllerConfig(FrozenModel):
     knee_relief_per_s: float | None = Field(None, ge=0.0, le=0.5)
     feedback_filter_s: float | None = Field(None, gt=0.0, le=10.0)
     fatigue_pools: int | None = Field(None, ge=1, le=50)
+    # The use-day operating-point anchor (control/knee_probe.py): probe
+    # the level that holds the knee on the goniometer, stand above it.
+    knee_probe: bool | None = None
+    probe_margin: float | None = Field(None, ge=0.0, le=1.0)
+    probe_rate_per_s: float | None = Field(None, gt=0.0, le=0.2)
+    probe_reprobe_s: float | None = Field(None, gt=0.0, le=3600.0)
+    probe_give_deg: float | None = Field(None, gt=0.0, le=10.0)
     # Where the EMG estimate's M-wave reference comes from: the first
     # standing pulses of the session, as the product takes it, or the
     # calibration day's fatigue test (issue 15's evaluations).

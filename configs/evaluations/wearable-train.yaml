@@ -1,0 +1,62 @@
+# The wearable training population (issue 26): the conditions of
+# wearable-giat.yaml on the training patients (seed 1000, as
+# population-train.yaml); the knee probe's settings are chosen here.
+# A test checks the two differ only in name, population and purpose.
+# Issue 26: the standing controller on sensors a patient can wear, against
+# the yardsticks: the population of population-giat.yaml (30 virtual
+# patients never used to choose the gains, 10 % drift, the same unannounced
+# weight shifts, the controller's model and leg off per parameter), with no
+# force transducer: a 0.3 deg knee goniometer and the gated M-wave. No
+# holding test: on the goniometer alone (holding_test: true runs it so, the
+# calibrated model turning the level into a force) it made the weakest
+# patients buckle at the stand's start (p10 0.17 against 1.00 without it,
+# docs/controllers.md), so the holding force is the assumed leg's, off by
+# the mismatch. The oracle sees the truth (the upper yardstick);
+# open_loop_max and open_loop_80pct are the clinic's fixed levels.
+schema_version: 2
+kind: evaluation_scenario
+name: wearable-train
+plant: giat
+population: {size: 20, seed: 1000}
+purpose: training           # the probe's settings are chosen here, never on wearable-giat
+drift_pct: 10
+duration_s: 400
+stimulation: {frequency_hz: 20, pulse_width_us: 300, ceiling_ma: 220}
+standing:
+  margin: 0.3
+  warmup_s: 3
+  leg: {body_mass_kg: 70, walker_share: 0.4}
+random_disturbances:
+  every_s: 20
+  duration_s: [2, 5]
+  left_share_dev: 0.1
+  walker_share_dev: 0.05
+calibration: {fatigue_test_ma: 160, fatigue_test_s: 90}
+mismatch:
+  signs: random
+  pct: {threshold_ma: 10, slope_per_ma: 10, midpoint_ma: 10, max_force_n: 10, tau_fatigue_s: 20,
+        floor: 20, tau_recovery_s: 30, walker_share: 10, posture_offset_deg: 10, quad_moment_arm_m: 5}
+strategies: [open_loop_max, open_loop_80pct, feedforward, feedforward_feedback, oracle]
+sensor:
+  - {kind: emg, noise_sd_pct: 10, delay_ms: 20}          # PTP SD 10 % of the reading
+  # A goniometer as fitted in the clinic (docs/controllers.md, "The yardstick"):
+  # 0.3 deg noise, reading 1 deg straighter than the knee is, and straighter
+  # by 0.15 deg more every minute (strap slip): both the unflattering way.
+  - {kind: knee_angle, noise_sd_deg: 0.3, bias_deg: -1.0, drift_deg_per_min: -0.15, delay_ms: 20}
+  # A load cell in each walker handle (docs/controllers.md, "Results on
+  # sensors a patient can wear"): SD 2.5 % of one handle's nominal load
+  # (137 N: 3.4 N), a 1 % offset, 20 ms late.
+  - {kind: handle_load, noise_sd_pct: 2.5, bias_pct: 1.0, delay_ms: 20}
+controller:                  # the knee gains bench/train_gains.py chose for a 1 deg goniometer
+  sensor_delay_ms: 20
+  knee_noise_deg: 0.3
+  knee_deadband_deg: 2
+  knee_kp_per_deg: 0.3
+  max_rise_ma_per_s: 1000
+  # The use-day knee-lock anchor (control/knee_probe.py): lower the current
+  # once the knee is locked until the goniometer shows it leave its stop,
+  # stand 15 % above the level that held. The rate was chosen on the
+  # training patients (wearable-train.yaml, 8 patients x 120 s: 0.01, 0.03,
+  # 0.06 per s; docs/controllers.md).
+  knee_probe: true
+  probe_rate_per_s: 0.06
