@@ -225,7 +225,10 @@ class KneeProbe:
                 return ProbeOutput(
                     1.0, False, event="knee probe: no give down to its floor, level kept"
                 )
-            step = s.rate_per_s * dt * self._start / max(base, 1e-9)
+            # Lowered only on a period with a reading: a knee not seen is
+            # not lowered on (before the timeout says it is lost).
+            seen = self._seen_s == t_s
+            step = s.rate_per_s * dt * self._start / max(base, 1e-9) if seen else 0.0
             self.scale = max(self.scale - step, lowest)
             return ProbeOutput(self.scale, False)
 

@@ -428,9 +428,7 @@ class StandingController:
         self.intensity.forecast_gain = (
             self.intensity.capacity_gain if self._forecast_trusts_gain else 1.0
         )
-        self.intensity.hold_floor_ma = (
-            self.intensity.current_ma if self.unlocking or hold else 0.0
-        )
+        self.intensity.hold_floor_ma = self.intensity.current_ma if self.unlocking or hold else 0.0
         return self.intensity.update(t_s, self.target_n, measured)
 
     def _probe_loop(self, t_s: float, frame: SensorFrame) -> tuple[float, bool]:

@@ -65,11 +65,28 @@ def test_shipped_scenarios_load_and_the_evaluation_is_not_the_training_populatio
         load_model(EvaluationScenario, path)
 
 
+def test_the_wearable_training_population_differs_only_in_name_population_and_purpose() -> None:
+    """The knee probe's settings are chosen on wearable-train.yaml: the
+    conditions of wearable-giat.yaml (sensors, handle loads, probe on) on
+    the training patients."""
+    ev = load_model(EvaluationScenario, EVAL_DIR / "wearable-giat.yaml")
+    train = load_model(EvaluationScenario, EVAL_DIR / "wearable-train.yaml")
+    assert train.population.seed == TRAINING_POPULATION_SEED and train.purpose == "training"
+    assert ev.population.seed != train.population.seed and ev.purpose == "evaluation"
+    skip = {"name", "population", "purpose"}
+    assert {k: v for k, v in ev.model_dump().items() if k not in skip} == {
+        k: v for k, v in train.model_dump().items() if k not in skip
+    }
+    assert {s.kind for s in ev.sensors} == {"emg", "knee_angle", "handle_load"}
+    assert ev.controller.knee_probe is True
+
+
 BAD = [
     ({"schema_version": 1}, "schema_version", "1"),
     ({"population": {"size": 0, "seed": 1}}, "population.size", "0"),
     ({"population": {"size": 5, "seed": TRAINING_POPULATION_SEED}}, "training population", ""),
     ({"drift_pct": 80}, "drift_pct", "80"),
+    ({"controller": {"probe_rate_per_s": 0.5}}, "probe_rate_per_s", "0.5"),
     ({"drift_pct": {"bogus": 5}}, "drift_pct.bogus", "drifting trait"),
     ({"sensor": {"kind": "sonar"}}, "sensor", "sonar"),
     ({"sensor": {"kind": "force", "noise_sd_pct": 150}}, "noise_sd_pct", "150"),
