@@ -3,6 +3,7 @@
 population), by a grid search, and print every combination's result.
 
     python bench/train_gains.py [--patients 20] [--quick]
+    python bench/train_gains.py --probe [--patients 8] [--seconds 120]
 
 For ``feedforward_feedback`` the grid covers the knee loop (deadband, gain,
 probing below the target while locked), the estimator's drift rate and the
@@ -102,6 +103,46 @@ def search(
     return choice[1]
 
 
+WEARABLE_TRAIN = ROOT / "configs" / "evaluations" / "wearable-train.yaml"
+# The knee-lock probe's variants measured on the wearable training patients
+# (control/knee_probe.py): off, and the descent rates.
+PROBE_VARIANTS: list[dict[str, Any]] = [
+    {"knee_probe": False},
+    {"knee_probe": True, "probe_rate_per_s": 0.01},
+    {"knee_probe": True, "probe_rate_per_s": 0.03},
+    {"knee_probe": True, "probe_rate_per_s": 0.06},
+]
+
+
+def probe_runs(patients: int, seconds: float) -> None:
+    """feedforward_feedback with each probe variant on wearable-train.yaml,
+    against open_loop_max and the oracle (per-patient ratios)."""
+    import statistics
+
+    base = load_model(EvaluationScenario, WEARABLE_TRAIN)
+    if base.purpose != "training":
+        raise SystemExit(f"{WEARABLE_TRAIN}: purpose must be training")
+    print("| controller | ffb / open_loop_max median / p10 / worst | ffb / oracle median |")
+    print("|---|---|---|")
+    for variant in PROBE_VARIANTS:
+        data = base.model_dump()
+        data["population"]["size"] = patients
+        data["duration_s"] = seconds
+        data["strategies"] = ["open_loop_max", "feedforward_feedback", "oracle"]
+        data["controller"] = {**data["controller"], **variant}
+        summary, _ = evaluate(EvaluationScenario.model_validate(data))
+        by: dict[int, dict[str, float]] = {}
+        for r in summary["results"]:
+            by.setdefault(r["patient"], {})[r["strategy"]] = r["standing_time_s"]
+        ratio = summary["summary"]["feedforward_feedback"]["ratio_to_open_loop_max"]
+        oracle = statistics.median(v["feedforward_feedback"] / v["oracle"] for v in by.values())
+        print(
+            f"| {variant} | {ratio['median']:.2f} / {ratio['p10']:.2f} / {ratio['worst']:.2f} "
+            f"| {oracle:.2f} |",
+            flush=True,
+        )
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--patients", type=int, default=None)
@@ -112,7 +153,14 @@ def main() -> int:
         default=None,
         help="train the knee loop for this goniometer noise instead (feedforward_feedback only)",
     )
+    parser.add_argument(
+        "--probe", action="store_true", help="the knee probe's variants on wearable-train.yaml"
+    )
+    parser.add_argument("--seconds", type=float, default=120.0, help="with --probe")
     args = parser.parse_args()
+    if args.probe:
+        probe_runs(args.patients or 8, args.seconds)
+        return 0
     base = load_model(EvaluationScenario, SCENARIO)
     if base.purpose != "training":
         raise SystemExit(f"{SCENARIO}: purpose must be training")

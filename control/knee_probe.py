@@ -16,13 +16,15 @@ stays a force, the feed-forward inverts it with the fatigue state of now),
 and a re-probe now and then corrects what that law gets wrong.
 
 Evidence of a knee that gives is bias-free: the rise of the goniometer's
-short mean above its own locked reading, and the knee observer's velocity;
-never the absolute angle (the goniometer reads a degree off and drifts).
-The probe acts on a factor on the controller's target (``scale``) and
-reports the level that held (``anchor_n``); the standing controller
-(control/standing.py) owns the target, the knee loop and the intensity
-controller. It reads the goniometer reading, the observer's velocity and
-the present command, nothing else.
+short mean above its own locked reading, with the knee observer's velocity
+flexing; never the absolute angle (the goniometer reads a degree off and
+drifts). (At 0.3 deg noise the observer's velocity swings by ±20 deg/s from
+period to period, so in practice the rise decides.) The probe acts on a
+factor (``scale``) on a level it is given, in any unit proportional to
+force, and reports the level that held (``anchor``); the standing
+controller (control/standing.py) turns it into a current. It reads the
+goniometer reading, the observer's velocity and the present command,
+nothing else.
 
 Safety: the probe never lowers the target while the knee is not locked and
 quiet; it stops at ``floor_fraction`` of the set-up's holding force and at
@@ -42,8 +44,10 @@ from enum import Enum
 @dataclass(frozen=True)
 class ProbeSettings:
     # Off by default: the standing controller then behaves as before. The
-    # values below are what bench/train_gains.py --probe chose on the
-    # wearable training population (configs/evaluations/wearable-train.yaml).
+    # descent rate of the wearable scenario was chosen on the wearable
+    # training population (bench/train_gains.py --probe on
+    # configs/evaluations/wearable-train.yaml); the rest are chosen values
+    # (docs/controllers.md says which were measured).
     enabled: bool = False
     start_s: float = 8.0  # after the take-over: stood up, knees loaded
     settle_s: float = 3.0  # the knee quiet this long before a probe starts
