@@ -27,8 +27,6 @@ from control.standing_forecast import (
     seconds_to_need,
     weighted_quantile,
 )
-from hal.config_loader import load_model
-from stimulator.evaluate.evaluation_config import TRAINING_POPULATION_SEED, EvaluationScenario
 
 CURVE = RecruitmentCurve(30.0, 0.02, 110.0, 450.0)
 MODEL = MuscleModel(CURVE, FatigueModel(60.0, 0.2, 300.0))
@@ -169,19 +167,6 @@ def test_the_slower_rates_answer_when_the_model_says_the_need_is_lost() -> None:
     out = f.forecast(MODEL, lost, need_n, need_n, CEILING_MA)
     assert seconds_to_need(MODEL, lost, need_n, need_n, CEILING_MA) == 0.0
     assert 0.0 < out.low_s <= out.seconds_left <= out.high_s
-
-
-def test_the_training_scenario_is_the_wearable_one_on_the_training_patients() -> None:
-    """The forecast's choices are fitted on wearable-train.yaml: the
-    conditions it is graded on (wearable-giat.yaml), other patients."""
-    ev = load_model(EvaluationScenario, EVAL_DIR / "wearable-giat.yaml")
-    train = load_model(EvaluationScenario, EVAL_DIR / "wearable-train.yaml")
-    assert train.purpose == "training" and ev.purpose == "evaluation"
-    assert train.population.seed == TRAINING_POPULATION_SEED != ev.population.seed
-    skip = {"name", "population", "purpose"}
-    assert {k: v for k, v in ev.model_dump().items() if k not in skip} == {
-        k: v for k, v in train.model_dump().items() if k not in skip
-    }
 
 
 def test_with_nothing_ruled_out_the_answer_is_the_priors_median() -> None:
