@@ -76,6 +76,21 @@ def test_demo_reports_an_unknown_address_scheme() -> None:
     assert "Traceback" not in result.stderr
 
 
+def quick_program(tmp: Path) -> Path:
+    """The standard walk with its 2 s stand-up and 3 s sit-down ramps at
+    0.6 s (as the console tests' program), its 0.8 s swing kept: the walks
+    below last 5-6 s instead of 8-10, with the same steps, the same gaps
+    between a swing's end and the next press, the same swing refused
+    mid-swing (0.5 s into it, 0.3 s before its end) and the same checks."""
+    prog = yaml.safe_load((CONFIGS_DIR / "programs" / "standard-walk.yaml").read_text())
+    prog["stand_up"]["ramp_s"] = 0.6
+    prog["sit_down"]["ramp_s"] = 0.6
+    prog["limits"]["min_sit_down_s"] = 0.5
+    path = tmp / "quick-walk.yaml"
+    path.write_text(yaml.safe_dump(prog))
+    return path
+
+
 @pytest.mark.slow
 @pytest.mark.realtime_flaky(reason="a walk of the embedded device and the host loop on real time")
 def test_walker_demo_on_the_embedded_stimulator(tmp_path: Path) -> None:
@@ -86,17 +101,20 @@ def test_walker_demo_on_the_embedded_stimulator(tmp_path: Path) -> None:
                 "schema_version": 1,
                 "kind": "walker_script",
                 "name": "t",
-                "settle_s": 3.5,
+                "settle_s": 1.5,
                 "events": [
                     {"t_s": 0.3, "handle": "right", "control": "run"},
-                    {"t_s": 3.0, "handle": "left", "control": "swing"},
-                    {"t_s": 4.5, "handle": "right", "control": "swing"},
-                    {"t_s": 6.0, "handle": "right", "control": "run"},
+                    {"t_s": 1.5, "handle": "left", "control": "swing"},
+                    {"t_s": 3.0, "handle": "right", "control": "swing"},
+                    {"t_s": 4.5, "handle": "right", "control": "run"},
                 ],
             }
         )
     )
-    result = fes("demo", "--script", str(script), "--out", str(tmp_path / "out"))
+    program = str(quick_program(tmp_path))
+    result = fes(
+        "demo", "--script", str(script), "--program", program, "--out", str(tmp_path / "out")
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     assert "steps taken          2" in result.stdout and "demo finished: ok" in result.stdout
     assert (tmp_path / "out" / "demo-timeline.png").read_bytes()[:4] == b"\x89PNG"
@@ -114,18 +132,19 @@ def test_bench_report_over_a_pty(tmp_path: Path) -> None:
                 "schema_version": 1,
                 "kind": "walker_script",
                 "name": "b",
-                "settle_s": 3.5,
+                "settle_s": 1.5,
                 "events": [
                     {"t_s": 0.3, "handle": "right", "control": "run"},
-                    {"t_s": 2.5, "handle": "left", "control": "swing"},
-                    {"t_s": 3.0, "handle": "right", "control": "swing"},
-                    {"t_s": 4.5, "handle": "right", "control": "run"},
+                    {"t_s": 1.5, "handle": "left", "control": "swing"},
+                    {"t_s": 2.0, "handle": "right", "control": "swing"},
+                    {"t_s": 3.5, "handle": "right", "control": "run"},
                 ],
             }
         )
     )
     report_path = tmp_path / "report.json"
-    result = fes("bench", str(script), "--report", str(report_path))
+    program = str(quick_program(tmp_path))
+    result = fes("bench", str(script), "--report", str(report_path), "--program", program)
     assert result.returncode == 0, result.stdout + result.stderr
     report = json.loads(report_path.read_text())
     assert report["steps"] == 1, "the second swing came mid-swing"
