@@ -19,7 +19,7 @@ from typing import Any
 import pytest
 
 from stimulator import exit_codes
-from tests.console_fixture import children_of, console
+from tests.console_fixture import children_of, console, fast_program
 from tests.session_records import (
     assert_sat_down_by_the_run_button,
     assert_the_device_sat_him_down,
@@ -109,9 +109,11 @@ def test_sigterm_to_the_console_ends_it_the_same_way(tmp_path: Path) -> None:
 
 
 def _demo(tmp: Path, script: Path) -> subprocess.Popen[str]:
+    # The console tests' program (0.6 s stand-up and sit-down ramps): the
+    # same sit-down on a signal, 4 s sooner than the standard walk's.
     return subprocess.Popen(
         [sys.executable, "-m", "stimulator.commands.cli", "demo", "--script", str(script),
-         "--out", str(tmp / "out")],
+         "--program", str(fast_program(tmp)), "--out", str(tmp / "out")],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -335,6 +337,8 @@ def test_ctrl_c_in_the_bench_while_standing(tmp_path: Path) -> None:
             str(script),
             "--report",
             str(report),
+            "--program",
+            str(fast_program(tmp_path)),  # 0.6 s ramps, as _demo's
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

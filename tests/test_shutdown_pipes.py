@@ -219,8 +219,9 @@ def test_ctrl_c_in_a_piped_demo_while_standing_sits_the_patient_down(
 ) -> None:
     out = tmp_path / "out"
     script = write_walker_script(tmp_path, RUN_AT_ONCE, 60.0)
+    # The console's fast program (0.6 s ramps): the same sit-down, 4 s sooner.
     argv = [sys.executable, "-m", "stimulator.commands.cli", "demo", "--script", str(script),
-            "--out", str(out)]  # fmt: skip
+            "--program", str(fast_program(tmp_path)), "--out", str(out)]  # fmt: skip
     with piped(argv, tmp_path, piping) as p:
         p.wait_for("-> STANCE")
         p.ctrl_c()
