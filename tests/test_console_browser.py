@@ -8,19 +8,25 @@ ones the docs show (docs/console.md) there instead."""
 from __future__ import annotations
 
 import datetime as dt
+import json
 import os
 import re
 import shutil
 import signal
 import subprocess
 import sys
+import urllib.request
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from stimulator.record.progress import anchored, load_seed
 from tests.console_fixture import Console, console
+from tests.session_records import post
+from tests.waiting import eventually
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 ROOT = Path(__file__).resolve().parent.parent
@@ -69,19 +75,79 @@ def chromium() -> Iterator[Browser]:
             browser.close()
 
 
-@pytest.fixture
-def page_and_console(tmp_path: Path, chromium: Browser) -> Iterator[tuple[Page, Console]]:
-    with console(tmp_path) as c:
-        page = chromium.new_page(viewport={"width": 1700, "height": 1150})
-        errors: list[str] = []
-        page.on("pageerror", lambda e: errors.append(str(e)))
+@contextmanager
+def console_page(chromium: Browser, c: Console) -> Iterator[Page]:
+    """A page of its own (a fresh browser context) on console ``c``, once it
+    shows telemetry; no script error on it by the end."""
+    page = chromium.new_page(viewport={"width": 1700, "height": 1150})
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    try:
         page.goto(c.url)
         page.wait_for_function("window.__fes && window.__fes.telemetry > 3", timeout=30_000)
-        try:
-            yield page, c
-        finally:
-            page.context.close()
-        assert errors == [], f"the page's script failed: {errors}"
+        yield page
+    finally:
+        page.context.close()
+    assert errors == [], f"the page's script failed: {errors}"
+
+
+@pytest.fixture
+def page_and_console(tmp_path: Path, chromium: Browser) -> Iterator[tuple[Page, Console]]:
+    """A console of its own: for a test that counts the log's lines (a new
+    page replays the console's last 100 events), saves the profile, leaves
+    the console in a state a reset does not undo (a level adjusted, a step
+    counted, a progress test recorded, a device lost while standing)."""
+    with console(tmp_path) as c, console_page(chromium, c) as page:
+        yield page, c
+
+
+@pytest.fixture(scope="module")
+def shared_console(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Console]:
+    """One console for the tests that leave it seated, disarmed and
+    connected (``page_on_the_shared_console`` checks that after each): a
+    console start is 5-8 s of a test's setup."""
+    with console(tmp_path_factory.mktemp("shared-console")) as c:
+        yield c
+
+
+@pytest.fixture
+def page_on_the_shared_console(
+    shared_console: Console, chromium: Browser
+) -> Iterator[tuple[Page, Console]]:
+    """A page of its own on the module's console; after the test, the patient
+    sat down by the run button and the stimulator disarmed, and the console
+    checked to be as the next test expects it (a fresh one's state)."""
+    with console_page(chromium, shared_console) as page:
+        yield page, shared_console
+    seat_and_disarm(shared_console)
+
+
+def _state(c: Console) -> dict[str, Any]:
+    req = urllib.request.Request(
+        c.base + "/api/state", headers={"Authorization": f"Bearer {c.token}"}
+    )
+    with urllib.request.urlopen(req, timeout=10) as r:
+        data: dict[str, Any] = json.loads(r.read())
+    return data
+
+
+def _seen(c: Console) -> tuple[str | None, str | None, bool]:
+    """The walker's state, the device's, and whether the device is heard now."""
+    snap = _state(c)
+    telemetry = snap.get("telemetry") or {}
+    heard = snap["device_heard"]["lost_wall_s"] is None
+    return telemetry.get("state"), telemetry.get("device_state"), heard
+
+
+def seat_and_disarm(c: Console) -> None:
+    """Back to a fresh console's state: seated (the run button's sit-down,
+    not a stop), disarmed, the device answering."""
+    walker, _device, _heard = _seen(c)
+    if walker not in (None, "STANDBY"):
+        assert post(c, "/api/press", {"handle": "right", "control": "run"}) == 200
+        assert eventually(lambda: _seen(c)[0] == "STANDBY", 15.0), _seen(c)
+    assert post(c, "/api/disarm", {}) == 200
+    assert eventually(lambda: _seen(c) == ("STANDBY", "DISARMED", True), 15.0), _seen(c)
 
 
 def row(page: Page, channel: int, field: str) -> float:
@@ -108,16 +174,6 @@ def lit_fraction(page: Page, canvas: str, y: float, x_from: float, x_to: float) 
                  }
                  return lit / cols; }""",
             [canvas, y, x_from, x_to],
-        )
-    )
-
-
-def pixel(page: Page, canvas: str, x: float, y: float) -> list[int]:
-    return list(
-        page.evaluate(
-            """([id, x, y]) => Array.from(document.getElementById(id).getContext('2d')
-                 .getImageData(Math.round(x), Math.round(y), 1, 1).data).slice(0, 3)""",
-            [canvas, x, y],
         )
     )
 
@@ -149,12 +205,24 @@ def test_the_page_never_arms_and_states_the_link_in_words(page_and_console: Page
     arm_and_stand(page)
 
 
+def _at_stance_level(page: Page) -> bool:
+    """Both quadriceps delivering their 160 mA stance level, the bench force up."""
+    try:
+        return all(
+            abs(row(page, ch, "reported") - 160.0) < 1.0 and row(page, ch, "force") > 100
+            for ch in (1, 2)
+        )
+    except ValueError:  # not a number yet
+        return False
+
+
 def test_each_muscle_by_name_with_numbers_ceilings_sides_and_time_axis(
-    page_and_console: PageAndConsole,
+    page_on_the_shared_console: PageAndConsole,
 ) -> None:
-    page, _c = page_and_console
+    page, _c = page_on_the_shared_console
     arm_and_stand(page)
-    page.wait_for_timeout(1500)  # settle at the stance level, the bench force up
+    # settle at the stance level, the bench force up (was a fixed 1.5 s)
+    eventually(lambda: _at_stance_level(page), 15.0, poll_s=0.1)
     names = page.locator("#chan-table tbody tr td:first-child").all_inner_texts()
     assert [n.strip() for n in names] == [
         "quad L", "quad R", "peroneal L", "peroneal R", "gluteal L", "gluteal R",
@@ -212,14 +280,25 @@ def test_each_muscle_by_name_with_numbers_ceilings_sides_and_time_axis(
 
 
 def pixel_near_line(page: Page, canvas: str, y: float, x: float = 300) -> list[int]:
-    """The brightest pixel within ±2 rows of y (a thin line may fall between rows)."""
-    best = [0, 0, 0]
-    for dy in (-2, -1, 0, 1, 2):
-        for dx in range(0, 12):
-            p = pixel(page, canvas, x + dx, y + dy)
-            if sum(p) > sum(best):
-                best = p
-    return best
+    """The brightest pixel within ±2 rows of y (a thin line may fall between
+    rows), x to x + 11: the first brightest, rows then columns, as the
+    pixel-by-pixel reads found it, in one read instead of 60 round trips to
+    the browser (seconds on a loaded machine)."""
+    return list(
+        page.evaluate(
+            """([id, x, y]) => {
+                 const d = document.getElementById(id).getContext('2d')
+                   .getImageData(Math.round(x), Math.round(y) - 2, 12, 5).data;
+                 let best = [0, 0, 0];
+                 for (let dy = 0; dy < 5; dy++)
+                   for (let dx = 0; dx < 12; dx++) {
+                     const i = 4 * (dy * 12 + dx), p = [d[i], d[i + 1], d[i + 2]];
+                     if (p[0] + p[1] + p[2] > best[0] + best[1] + best[2]) best = p;
+                   }
+                 return best; }""",
+            [canvas, x, y],
+        )
+    )
 
 
 def test_walker_keyboard_map_selection_and_adjustment(page_and_console: PageAndConsole) -> None:
@@ -313,9 +392,9 @@ def test_stop_esc_reset_and_styles(page_and_console: PageAndConsole) -> None:
 
 
 def test_an_invalid_ceiling_is_refused_on_screen_and_by_the_server(
-    page_and_console: PageAndConsole,
+    page_on_the_shared_console: PageAndConsole,
 ) -> None:
-    page, _c = page_and_console
+    page, _c = page_on_the_shared_console
     field = page.get_by_label("ceiling channel 1")
     field.fill("500")
     page.get_by_role("button", name="Save profile").click()
@@ -359,11 +438,11 @@ def test_a_stale_save_shows_the_other_edit_and_one_after_a_reload_lands(
     assert [saved[0]["frequency_hz"], saved[2]["frequency_hz"]] == [25, 25]  # both edits kept
 
 
-def test_the_link_words_follow_the_device(page_and_console: PageAndConsole, tmp_path: Path) -> None:
+def test_the_link_words_follow_the_device(page_on_the_shared_console: PageAndConsole) -> None:
     """The device stops answering (its process paused): the header says so in words."""
-    page, _c = page_and_console
+    page, c = page_on_the_shared_console
     out = subprocess.run(
-        ["pgrep", "-f", f"stimulator.commands.cli device.*{tmp_path}"],
+        ["pgrep", "-f", f"stimulator.commands.cli device.*{c.db.parent}"],
         capture_output=True,
         text=True,
     )
