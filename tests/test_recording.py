@@ -4,6 +4,7 @@ and of the console, and read back by fes sessions and fes report."""
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import os
 import signal
@@ -19,7 +20,7 @@ from hal.protocol import COMMANDS, Phase
 from stimulator.commands.cli import main as fes
 from stimulator.record.recorder import Recorder
 from tests.console_fixture import children_of, console
-from tests.session_records import force_panel_drawn, post, records, stand, wait_records
+from tests.session_records import Rows, force_panel_drawn, post, records, stand, wait_records
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
 
@@ -47,6 +48,33 @@ def test_the_record_is_append_only(tmp_path: Path) -> None:
         conn.execute("SELECT payload FROM records WHERE kind='event'").fetchone()[0]
     )
     assert payload == {"detail": "x", "nan": None}  # NaN is not JSON: stored as null
+
+
+def _states(rows: Rows) -> list[str]:
+    """The walker's states in the record's telemetry, each run of one state once."""
+    seen: list[str] = []
+    for k, p in rows:
+        if k == "telemetry" and (not seen or seen[-1] != p["state"]):
+            seen.append(p["state"])
+    return seen
+
+
+def _swings_done(rows: Rows) -> int:
+    """How many swings the record shows over, back in double stance."""
+    states = _states(rows)
+    return sum(
+        1
+        for before, after in itertools.pairwise(states)
+        if before.startswith("SWING_") and after == "STANCE"
+    )
+
+
+def _standing(db: Path, swings_done: int = 0) -> None:
+    """Until the record shows the patient in double stance after ``swings_done``
+    swings (instead of a fixed sleep long enough for a stand-up or a swing)."""
+    wait_records(
+        db, lambda rows: _swings_done(rows) >= swings_done and _states(rows)[-1:] == ["STANCE"]
+    )
 
 
 @pytest.mark.slow
@@ -128,11 +156,11 @@ def test_sessions_and_report_read_a_session_back(
 ) -> None:
     with console(tmp_path) as c:
         stand(c)
-        time.sleep(1.5)
+        _standing(c.db)  # these three were fixed sleeps of 1.5, 1.0 and 0.8 s
         post(c, "/api/press", {"handle": "left", "control": "swing"})
-        time.sleep(1.0)
+        _standing(c.db, swings_done=1)
         post(c, "/api/press", {"handle": "left", "control": "swing"})  # refused? no: right stance
-        time.sleep(0.8)
+        _standing(c.db, swings_done=2)
         post(c, "/api/press", {"handle": "right", "control": "run"})
         wait_records(
             c.db,
