@@ -101,7 +101,7 @@ def page_and_console(tmp_path: Path, chromium: Browser) -> Iterator[tuple[Page, 
         yield page, c
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="class")
 def shared_console(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Console]:
     """One console for the tests that leave it seated, disarmed and
     connected (``page_on_the_shared_console`` checks that after each): a
@@ -216,69 +216,6 @@ def _at_stance_level(page: Page) -> bool:
         return False
 
 
-def test_each_muscle_by_name_with_numbers_ceilings_sides_and_time_axis(
-    page_on_the_shared_console: PageAndConsole,
-) -> None:
-    page, _c = page_on_the_shared_console
-    arm_and_stand(page)
-    # settle at the stance level, the bench force up (was a fixed 1.5 s)
-    eventually(lambda: _at_stance_level(page), 15.0, poll_s=0.1)
-    names = page.locator("#chan-table tbody tr td:first-child").all_inner_texts()
-    assert [n.strip() for n in names] == [
-        "quad L", "quad R", "peroneal L", "peroneal R", "gluteal L", "gluteal R",
-    ]  # fmt: skip
-    for ch in (1, 2):
-        assert row(page, ch, "commanded") == 160.0
-        assert abs(row(page, ch, "reported") - 160.0) < 1.0  # what the device says it delivers
-        assert row(page, ch, "ceiling") == 220.0
-        assert row(page, ch, "force") > 100, "the bench transducer"
-    assert row(page, 3, "commanded") == 0.0 and row(page, 3, "ceiling") == 120.0
-    # Issue 29, item 8: per channel its pulse width, frequency and dose; the
-    # session and standing timers; the M-wave heading in mV as shown.
-    assert row(page, 1, "pulse_width") == 300.0 and row(page, 1, "frequency") == 20.0
-    dose = page.locator("#ch-row-1 [data-field='dose']").inner_text()
-    assert dose == "48.0 / 12.4", dose  # 160 mA × 300 µs; 160 mA × sqrt(300 µs × 20 Hz)
-    expect(page.locator("#session-timer")).to_have_text(re.compile(r"^\d+:\d\d$"))
-    expect(page.locator("#standing-timer")).to_have_text(re.compile(r"^\d+:\d\d$"))
-    expect(page.locator("h2", has_text="M-wave")).to_contain_text("(mV)", use_inner_text=True)
-    assert page.locator("#battery-box").is_visible()
-    expect(page.locator("#device-banner")).to_be_hidden()
-    legend = page.locator("#legend-ma-left").inner_text()
-    for text in ("quad L commanded", "quad L device-reported", "quad L ceiling 220 mA"):
-        assert text in legend
-    assert "quad R commanded" in page.locator("#legend-ma-right").inner_text()
-    assert "quad L force (bench)" in page.locator("#legend-force").inner_text()
-    assert "quad R force (bench)" in page.locator("#legend-force").inner_text()
-    geo = page.evaluate("JSON.parse(JSON.stringify(window.__fes.geometry))")
-    left, right = geo["ma_left"], geo["ma_right"]
-    assert left["ticks"] == ["−30", "−25", "−20", "−15", "−10", "−5", "now"]
-    # the ceilings are drawn: quad L's dotted line in quad L's colour, at 220 mA
-    (quad_l,) = [d for d in left["drawn"] if d["role"] == "quad_l"]
-    assert 0.3 < lit_fraction(page, "chart-ma-left", quad_l["ceiling_y"], 80, 600) < 0.9
-    r, _g, b = pixel_near_line(page, "chart-ma-left", quad_l["ceiling_y"])
-    assert b > 200 and r < 150, "quad L's colour (light blue)"
-    # left solid, right dashed: the stance level of each quadriceps over the last 0.5 s...
-    y160 = left["y0"] - (left["y0"] - left["y1"]) * 160 / left["ymax"]
-    x_from, x_to = left["x1"] - 60, left["x1"] - 2
-    # Measured again until both traces have reached the right edge: on a loaded
-    # machine the latest telemetry can arrive a few hundred ms after "now"
-    # (a full run saw the solid line 88 % lit), the lines' style does not change.
-    for _ in range(20):
-        solid = lit_fraction(page, "chart-ma-left", y160, x_from, x_to)
-        dashed = lit_fraction(page, "chart-ma-right", y160, x_from, x_to)
-        if solid > 0.95 and 0.4 < dashed < 0.85:
-            break
-        page.wait_for_timeout(250)
-    assert solid > 0.95 and 0.4 < dashed < 0.85, (solid, dashed)
-    # ...and in two colours
-    rl, _gl, bl = pixel_near_line(page, "chart-ma-left", y160, x=left["x1"] - 30)
-    rr, _gr, br = pixel_near_line(page, "chart-ma-right", y160, x=right["x1"] - 30)
-    assert bl > rl and rr > br, "quad L blue, quad R orange"
-    # the time axis has its labels drawn under the plot
-    assert lit_fraction(page, "chart-ma-left", left["y0"] + 20, left["x0"] - 20, left["x1"]) > 0.05
-    shot(page, "console-standing.png")
-
-
 def pixel_near_line(page: Page, canvas: str, y: float, x: float = 300) -> list[int]:
     """The brightest pixel within ±2 rows of y (a thin line may fall between
     rows), x to x + 11: the first brightest, rows then columns, as the
@@ -299,6 +236,115 @@ def pixel_near_line(page: Page, canvas: str, y: float, x: float = 300) -> list[i
             [canvas, x, y],
         )
     )
+
+
+class TestOnOneConsole:
+    """The tests that leave the console seated, disarmed and connected, on
+    one console (``shared_console``, class-scoped: it ends with the class, so
+    no other test's console runs beside it)."""
+
+    def test_each_muscle_by_name_with_numbers_ceilings_sides_and_time_axis(
+        self,
+        page_on_the_shared_console: PageAndConsole,
+    ) -> None:
+        page, _c = page_on_the_shared_console
+        arm_and_stand(page)
+        # settle at the stance level, the bench force up (was a fixed 1.5 s)
+        eventually(lambda: _at_stance_level(page), 15.0, poll_s=0.1)
+        names = page.locator("#chan-table tbody tr td:first-child").all_inner_texts()
+        assert [n.strip() for n in names] == [
+            "quad L", "quad R", "peroneal L", "peroneal R", "gluteal L", "gluteal R",
+        ]  # fmt: skip
+        for ch in (1, 2):
+            assert row(page, ch, "commanded") == 160.0
+            assert abs(row(page, ch, "reported") - 160.0) < 1.0  # what the device says it delivers
+            assert row(page, ch, "ceiling") == 220.0
+            assert row(page, ch, "force") > 100, "the bench transducer"
+        assert row(page, 3, "commanded") == 0.0 and row(page, 3, "ceiling") == 120.0
+        # Issue 29, item 8: per channel its pulse width, frequency and dose; the
+        # session and standing timers; the M-wave heading in mV as shown.
+        assert row(page, 1, "pulse_width") == 300.0 and row(page, 1, "frequency") == 20.0
+        dose = page.locator("#ch-row-1 [data-field='dose']").inner_text()
+        assert dose == "48.0 / 12.4", dose  # 160 mA × 300 µs; 160 mA × sqrt(300 µs × 20 Hz)
+        expect(page.locator("#session-timer")).to_have_text(re.compile(r"^\d+:\d\d$"))
+        expect(page.locator("#standing-timer")).to_have_text(re.compile(r"^\d+:\d\d$"))
+        expect(page.locator("h2", has_text="M-wave")).to_contain_text("(mV)", use_inner_text=True)
+        assert page.locator("#battery-box").is_visible()
+        expect(page.locator("#device-banner")).to_be_hidden()
+        legend = page.locator("#legend-ma-left").inner_text()
+        for text in ("quad L commanded", "quad L device-reported", "quad L ceiling 220 mA"):
+            assert text in legend
+        assert "quad R commanded" in page.locator("#legend-ma-right").inner_text()
+        assert "quad L force (bench)" in page.locator("#legend-force").inner_text()
+        assert "quad R force (bench)" in page.locator("#legend-force").inner_text()
+        geo = page.evaluate("JSON.parse(JSON.stringify(window.__fes.geometry))")
+        left, right = geo["ma_left"], geo["ma_right"]
+        assert left["ticks"] == ["−30", "−25", "−20", "−15", "−10", "−5", "now"]
+        # the ceilings are drawn: quad L's dotted line in quad L's colour, at 220 mA
+        (quad_l,) = [d for d in left["drawn"] if d["role"] == "quad_l"]
+        assert 0.3 < lit_fraction(page, "chart-ma-left", quad_l["ceiling_y"], 80, 600) < 0.9
+        r, _g, b = pixel_near_line(page, "chart-ma-left", quad_l["ceiling_y"])
+        assert b > 200 and r < 150, "quad L's colour (light blue)"
+        # left solid, right dashed: the stance level of each quadriceps over the last 0.5 s...
+        y160 = left["y0"] - (left["y0"] - left["y1"]) * 160 / left["ymax"]
+        x_from, x_to = left["x1"] - 60, left["x1"] - 2
+        # Measured again until both traces have reached the right edge: on a loaded
+        # machine the latest telemetry can arrive a few hundred ms after "now"
+        # (a full run saw the solid line 88 % lit), the lines' style does not change.
+        for _ in range(20):
+            solid = lit_fraction(page, "chart-ma-left", y160, x_from, x_to)
+            dashed = lit_fraction(page, "chart-ma-right", y160, x_from, x_to)
+            if solid > 0.95 and 0.4 < dashed < 0.85:
+                break
+            page.wait_for_timeout(250)
+        assert solid > 0.95 and 0.4 < dashed < 0.85, (solid, dashed)
+        # ...and in two colours
+        rl, _gl, bl = pixel_near_line(page, "chart-ma-left", y160, x=left["x1"] - 30)
+        rr, _gr, br = pixel_near_line(page, "chart-ma-right", y160, x=right["x1"] - 30)
+        assert bl > rl and rr > br, "quad L blue, quad R orange"
+        # the time axis has its labels drawn under the plot
+        assert (
+            lit_fraction(page, "chart-ma-left", left["y0"] + 20, left["x0"] - 20, left["x1"]) > 0.05
+        )
+        shot(page, "console-standing.png")
+
+    def test_an_invalid_ceiling_is_refused_on_screen_and_by_the_server(
+        self,
+        page_on_the_shared_console: PageAndConsole,
+    ) -> None:
+        page, _c = page_on_the_shared_console
+        field = page.get_by_label("ceiling channel 1")
+        field.fill("500")
+        page.get_by_role("button", name="Save profile").click()
+        expect(page.locator("#profile-error")).to_contain_text("refused")
+        expect(page.locator("#profile-error")).to_contain_text("ceiling channel 1: 500")
+        # the page's own check bypassed, the server's is not
+        status = page.evaluate(
+            "async () => { const p = await api('/api/profiles/demo-patient.yaml');"
+            " p.channels[0].ceiling_ma = 999;"
+            " try { await api('/api/profiles/demo-patient.yaml', p, 'PUT'); return 'saved'; }"
+            " catch (e) { return e.message; } }"
+        )
+        assert "ceiling_ma" in status
+
+    def test_the_link_words_follow_the_device(
+        self, page_on_the_shared_console: PageAndConsole
+    ) -> None:
+        """The device stops answering (its process paused): the header says so in words."""
+        page, c = page_on_the_shared_console
+        out = subprocess.run(
+            ["pgrep", "-f", f"stimulator.commands.cli device.*{c.db.parent}"],
+            capture_output=True,
+            text=True,
+        )
+        (pid,) = [int(p) for p in out.stdout.split()]
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            expect(page.locator("#link")).to_contain_text("DEVICE LOST", timeout=5_000)
+            expect(page.locator("#link")).to_contain_text("its own fallback")
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        expect(page.locator("#link")).to_contain_text("connected", timeout=10_000)
 
 
 def test_walker_keyboard_map_selection_and_adjustment(page_and_console: PageAndConsole) -> None:
@@ -391,25 +437,6 @@ def test_stop_esc_reset_and_styles(page_and_console: PageAndConsole) -> None:
     expect(page.locator("#device")).to_have_attribute("data-state", "ESTOP", timeout=5_000)
 
 
-def test_an_invalid_ceiling_is_refused_on_screen_and_by_the_server(
-    page_on_the_shared_console: PageAndConsole,
-) -> None:
-    page, _c = page_on_the_shared_console
-    field = page.get_by_label("ceiling channel 1")
-    field.fill("500")
-    page.get_by_role("button", name="Save profile").click()
-    expect(page.locator("#profile-error")).to_contain_text("refused")
-    expect(page.locator("#profile-error")).to_contain_text("ceiling channel 1: 500")
-    # the page's own check bypassed, the server's is not
-    status = page.evaluate(
-        "async () => { const p = await api('/api/profiles/demo-patient.yaml');"
-        " p.channels[0].ceiling_ma = 999;"
-        " try { await api('/api/profiles/demo-patient.yaml', p, 'PUT'); return 'saved'; }"
-        " catch (e) { return e.message; } }"
-    )
-    assert "ceiling_ma" in status
-
-
 def test_a_stale_save_shows_the_other_edit_and_one_after_a_reload_lands(
     page_and_console: PageAndConsole,
 ) -> None:
@@ -436,24 +463,6 @@ def test_a_stale_save_shows_the_other_edit_and_one_after_a_reload_lands(
     expect(error).to_have_text("")
     saved = page.evaluate("async () => (await api('/api/profiles/demo-patient.yaml')).channels")
     assert [saved[0]["frequency_hz"], saved[2]["frequency_hz"]] == [25, 25]  # both edits kept
-
-
-def test_the_link_words_follow_the_device(page_on_the_shared_console: PageAndConsole) -> None:
-    """The device stops answering (its process paused): the header says so in words."""
-    page, c = page_on_the_shared_console
-    out = subprocess.run(
-        ["pgrep", "-f", f"stimulator.commands.cli device.*{c.db.parent}"],
-        capture_output=True,
-        text=True,
-    )
-    (pid,) = [int(p) for p in out.stdout.split()]
-    os.kill(pid, signal.SIGSTOP)
-    try:
-        expect(page.locator("#link")).to_contain_text("DEVICE LOST", timeout=5_000)
-        expect(page.locator("#link")).to_contain_text("its own fallback")
-    finally:
-        os.kill(pid, signal.SIGCONT)
-    expect(page.locator("#link")).to_contain_text("connected", timeout=10_000)
 
 
 def test_a_lost_devices_values_turn_stale_and_the_charts_stop(
