@@ -132,7 +132,11 @@ class LoadSettings:
     arm_coupling: float = 0.5  # how far the arms follow a weight shift (assumed)
     filter_s: float = 0.15  # the load's low-pass: a step of the handles, not their noise
     hold_s: float = 5.0  # a lost reading's ratio leaks back to the set-up's over this
-    min_ratio: float = 0.5
+    # The handles may raise a leg's target, never lower it below the
+    # set-up's: the arms push hardest when a knee gives, and a push read as
+    # a lighter leg took force away from the knee that was going (a headline
+    # patient fell at 7.5 s, stop 33). A lighter need is the probe's to find.
+    min_ratio: float = 1.0
     max_ratio: float = 2.0
 
 

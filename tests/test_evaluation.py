@@ -68,7 +68,7 @@ def test_shipped_scenarios_load_and_the_evaluation_is_not_the_training_populatio
 def test_the_wearable_training_population_differs_only_in_name_population_and_purpose() -> None:
     """The knee probe's settings and the forecast's prior are chosen on
     wearable-train.yaml: the conditions of wearable-giat.yaml (sensors,
-    handle loads, probe on) on the training patients."""
+    handle loads, probe settings) on the training patients."""
     ev = load_model(EvaluationScenario, EVAL_DIR / "wearable-giat.yaml")
     train = load_model(EvaluationScenario, EVAL_DIR / "wearable-train.yaml")
     assert train.population.seed == TRAINING_POPULATION_SEED and train.purpose == "training"
@@ -78,7 +78,9 @@ def test_the_wearable_training_population_differs_only_in_name_population_and_pu
         k: v for k, v in train.model_dump().items() if k not in skip
     }
     assert {s.kind for s in ev.sensors} == {"emg", "knee_angle", "handle_load"}
-    assert ev.controller.knee_probe is True
+    # The probe is built and tested (tests/test_standing_probe.py) but off:
+    # on the training patients it cost the worst patient half his stand.
+    assert ev.controller.knee_probe is False
 
 
 BAD = [

@@ -60,3 +60,21 @@ def test_the_load_feed_forward_needs_the_body_mass() -> None:
         StandingController(
             MODEL, NominalLeg.measured(150.0), 220.0, "feedforward_feedback", ["handle_load"]
         )
+
+
+def test_the_arms_pushing_harder_never_lower_a_legs_target() -> None:
+    """When a knee gives, the arms push: the handles then carry more, which
+    read as a lighter leg took force away from the knee that was going (a
+    headline patient fell at 7.5 s, stop 33). The handles raise a target,
+    never lower it below the set-up's."""
+    c = _controller()
+    nominal = c.nominal_target_n
+    push = WEIGHT * 0.7 / 2  # the arms take 70 % of the weight, both handles
+    assert _stand(c, 0.0, 2.0, SensorFrame(handle_n=push, other_handle_n=push)) == pytest.approx(
+        nominal, rel=1e-3
+    )
+    # Pushing on the other side's handle: this leg's share, read from the
+    # difference, falls; still no less than the set-up's target.
+    half = WEIGHT * 0.4 / 2
+    side = _stand(c, 2.0, 4.0, SensorFrame(handle_n=0.6 * half, other_handle_n=1.4 * half))
+    assert side >= nominal * (1 - 1e-3)

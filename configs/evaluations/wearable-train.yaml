@@ -50,6 +50,10 @@ controller:                  # the knee gains bench/train_gains.py chose for a 1
   # once the knee is locked until the goniometer shows it leave its stop,
   # stand 15 % above the level that held. The rate was chosen on the
   # training patients (wearable-train.yaml, 8 patients x 120 s: 0.01, 0.03,
-  # 0.06 per s; docs/controllers.md).
-  knee_probe: true
+  # 0.06 per s; docs/controllers.md). Off: on all 30 training patients
+  # x 400 s it gained 0.01 of median and cost the lighter need's worst
+  # patient half his standing time (0.50 of open_loop_max, 0.99 without
+  # it; p10 0.98 against 1.00): a level found just above the need meets
+  # the next weight shift (docs/controllers.md, stop 33).
+  knee_probe: false
   probe_rate_per_s: 0.06
