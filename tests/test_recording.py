@@ -18,6 +18,7 @@ import pytest
 from hal.emg_source import EdfReplay
 from hal.protocol import COMMANDS, Phase
 from stimulator.commands.cli import main as fes
+from stimulator.console.device_process import DEVICE_STOP_S, LOOP_GRACE_S
 from stimulator.record.recorder import Recorder
 from tests.console_fixture import children_of, console
 from tests.session_records import Rows, force_panel_drawn, post, records, stand, wait_records
@@ -126,17 +127,24 @@ def test_kill_9_of_the_console_leaves_a_clean_record_and_the_patient_sat_down(
         assert len(children_of(tmp_path)) == 3  # loop, device keeper, device
         c.proc.kill()
         c.proc.wait()
-        end = time.monotonic() + 20
+        # The keeper may hold the device for a loop still sitting the patient
+        # down (LOOP_GRACE_S), then gives it DEVICE_STOP_S to stop: the bound
+        # waited for is the design's (about 1.5 s idle, more on a loaded
+        # machine), and the keeper's own record says which way it went.
+        end = time.monotonic() + LOOP_GRACE_S + DEVICE_STOP_S + 5
         while children_of(tmp_path) and time.monotonic() < end:
             time.sleep(0.1)
         left = children_of(tmp_path)
-        # Which process stayed and in what state, for the next time it happens
-        # (seen once in a loaded full run: two of the three after 20 s).
+        (keeper_log,) = (tmp_path / "device-logs").glob("device-*.keeper.log")
+        keeper = keeper_log.read_text()
         assert left == [], "nothing outlives the console: " + "; ".join(
             subprocess.run(["ps", "-o", "pid,stat,etime,args", "-p", str(pid)],
                            capture_output=True, text=True).stdout.replace("\n", " | ")
             for pid in left
-        )  # fmt: skip
+        ) + "\nkeeper:\n" + keeper  # fmt: skip
+    # The device stopped because the loop had left, not because the keeper gave up on it.
+    assert "loops gone: terminating the device" in keeper, keeper
+    assert "still running after" not in keeper and "did not stop" not in keeper, keeper
     rows = records(c.db)
     assert rows and not any(k == "session_end" for k, _ in rows)
     assert any(k == "telemetry" and p["state"] == "STANCE" for k, p in rows)

@@ -141,14 +141,32 @@ def _alive(pid: int) -> bool:
     return stat.rsplit(")", 1)[-1].split()[0] != "Z"
 
 
+def keeper_log_path(device_log: Path) -> Path:
+    """The keeper's own record beside the device's log (``device-X.keeper.log``):
+    when the console went, which loops it waited for and when the device
+    stopped, so a device that outlived its console says why."""
+    return device_log.with_name(device_log.stem + ".keeper.log")
+
+
+def _log_to(path: Path) -> None:
+    with contextlib.suppress(OSError):  # no record is no reason to leave a patient's device
+        path.parent.mkdir(parents=True, exist_ok=True)
+        handler = logging.FileHandler(path, encoding="utf-8")
+        handler.setFormatter(logging.Formatter("%(asctime)s.%(msecs)03d %(message)s", "%H:%M:%S"))
+        logging.getLogger().addHandler(handler)
+        logging.getLogger().setLevel(logging.INFO)
+
+
 def keeper_main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m stimulator.console.device_process")
     parser.add_argument("--profile", required=True)
     parser.add_argument("--log", required=True)
     args = parser.parse_args(argv)
+    _log_to(keeper_log_path(Path(args.log)))
     stop = threading.Event()
 
-    def on_signal(_signum: int, _frame: FrameType | None) -> None:
+    def on_signal(signum: int, _frame: FrameType | None) -> None:
+        log.info("signal %d: the console is gone or asks the device to stop", signum)
         stop.set()
 
     signal.signal(signal.SIGTERM, on_signal)
@@ -184,19 +202,28 @@ def _keep(args: argparse.Namespace, stop: threading.Event, stop_path: Path) -> i
             word, _, pid = line.strip().partition(" ")
             if word == "watch" and pid.isdigit():
                 watched.add(int(pid))
-        stop.set()  # the console is gone
+                log.info("watching loop %s", pid)
+        log.info("stdin closed: the console is gone")
+        stop.set()
 
     threading.Thread(target=read_stdin, name="keeper-stdin", daemon=True).start()
     while not stop.is_set() and device.poll() is None:
         stop.wait(0.2)
-    wait_until(lambda: not any(_alive(pid) for pid in list(watched)), LOOP_GRACE_S, 0.05)
+    running = [pid for pid in list(watched) if _alive(pid)]
+    log.info("stopping: device %s, loops still running %s", device.poll(), running)
+    if not wait_until(lambda: not any(_alive(pid) for pid in list(watched)), LOOP_GRACE_S, 0.05):
+        log.warning("loops %s still running after %.0f s: stopping the device anyway",
+                    [pid for pid in list(watched) if _alive(pid)], LOOP_GRACE_S)  # fmt: skip
     if device.poll() is None:
+        log.info("loops gone: terminating the device (pid %d)", device.pid)
         device.terminate()
         try:
             device.wait(timeout=DEVICE_STOP_S)
         except subprocess.TimeoutExpired:
+            log.warning("the device did not stop in %.0f s: killed", DEVICE_STOP_S)
             device.kill()
             device.wait()
+    log.info("device ended (%s): keeper leaves", device.returncode)
     return 0
 
 
