@@ -24,7 +24,17 @@ import math
 import types
 from collections.abc import Callable
 from dataclasses import MISSING, dataclass, field, fields
-from typing import Any, ClassVar, Union, get_args, get_origin, get_type_hints
+from typing import (
+    Any,
+    ClassVar,
+    Generic,
+    Protocol,
+    TypeVar,
+    Union,
+    get_args,
+    get_origin,
+    get_type_hints,
+)
 
 import numpy as np
 import numpy.typing as npt
@@ -36,6 +46,14 @@ from hal.events import EventKind
 # standing controller's status): checked to be JSON, not field by field.
 Json = Any
 _OMIT_NONE = {"omit_none": True}  # absent on the wire (and in the record) when None
+
+
+class Typed(Protocol):
+    """Any message of a vocabulary: a frozen dataclass with its wire name and version."""
+
+    __dataclass_fields__: ClassVar[dict[str, Any]]
+    message_type: ClassVar[str]
+    version: ClassVar[int]
 
 
 class IpcMessageError(HalError, ValueError):
@@ -246,7 +264,7 @@ def _listed(obj: object) -> object:
     return str(obj)
 
 
-def fields_of(msg: Message) -> dict[str, Any]:
+def fields_of(msg: Typed) -> dict[str, Any]:
     """The message as the JSON object it travels as, without the version:
     also what the session record keeps of it."""
     out: dict[str, Any] = {"type": msg.message_type}
@@ -258,7 +276,7 @@ def fields_of(msg: Message) -> dict[str, Any]:
     return out
 
 
-def encode(msg: Message) -> str:
+def encode(msg: Typed) -> str:
     """One line (newline included). Cheap on the sender's side if called
     on a writer thread: arrays are listed here."""
     body = fields_of(msg)
@@ -391,12 +409,12 @@ def _checker(annotation: object) -> Check:
 
 @dataclass(frozen=True)
 class _Schema:
-    kind: type[Message]
+    kind: type[Any]
     checks: dict[str, Check]
     required: frozenset[str]
 
 
-def _schema(kind: type[Message]) -> _Schema:
+def _schema(kind: type[Typed]) -> _Schema:
     hints = get_type_hints(kind)
     own = fields(kind)
     return _Schema(
@@ -406,12 +424,62 @@ def _schema(kind: type[Message]) -> _Schema:
     )
 
 
-SCHEMAS: dict[str, _Schema] = {k.message_type: _schema(k) for k in MESSAGE_TYPES}
+M = TypeVar("M", bound=Typed)
+
+
+class Vocabulary(Generic[M]):
+    """The message types one receiver knows (the loop's, the bench plant's):
+    a type name means one schema within a vocabulary, so two conversations
+    may each have their own ``pulse``."""
+
+    def __init__(self, kinds: tuple[type[M], ...]) -> None:
+        self.kinds = kinds
+        self.schemas = {k.message_type: _schema(k) for k in kinds}
+
+    def decode(self, line: str | bytes) -> M:
+        """One received line as its message; IpcMessageError naming what was wrong."""
+        return self.decode_object(parse(line))
+
+    def decode_object(self, obj: object) -> M:
+        """A parsed line as its message. A receiver that keeps the JSON
+        object as it came (the console's record and page) checks it with
+        this first."""
+        if not isinstance(obj, dict):
+            raise IpcMessageError("", "", f"expected a JSON object, got {type(obj).__name__}")
+        name = obj.get("type")
+        if not isinstance(name, str):
+            raise IpcMessageError("", "type", f"expected a message type, got {name!r:.60}")
+        schema = self.schemas.get(name)
+        if schema is None:
+            known = ", ".join(self.schemas)
+            raise IpcMessageError(name, "type", f"unknown message type (known: {known})")
+        version = obj.get("v")
+        if version != schema.kind.version or not _is_int(version):
+            raise IpcMessageError(
+                name, "v", f"version {version!r:.20} (this receiver speaks {schema.kind.version})"
+            )
+        values = {k: v for k, v in obj.items() if k not in ("type", "v")}
+        missing = sorted(schema.required - values.keys())
+        if missing:
+            raise IpcMessageError(name, missing[0], "missing")
+        unknown = sorted(values.keys() - schema.checks.keys())
+        if unknown:
+            raise IpcMessageError(name, unknown[0], "not a field of this message")
+        try:
+            checked: dict[str, Any] = {k: schema.checks[k](v, k) for k, v in values.items()}
+        except _Wrong as wrong:
+            raise IpcMessageError(name, wrong.where, wrong.why) from None
+        message: M = schema.kind(**checked)
+        return message
+
+
+LOOP: Vocabulary[Message] = Vocabulary(MESSAGE_TYPES)
+SCHEMAS: dict[str, _Schema] = LOOP.schemas
 
 
 def decode(line: str | bytes) -> Message:
-    """One received line as its message; IpcMessageError naming what was wrong."""
-    return decode_object(parse(line))
+    """One line from the loop (or the device's plant) as its message."""
+    return LOOP.decode(line)
 
 
 def parse(line: str | bytes) -> object:
@@ -423,33 +491,8 @@ def parse(line: str | bytes) -> object:
 
 
 def decode_object(obj: object) -> Message:
-    """A parsed line as its message. A receiver that keeps the JSON object
-    as it came (the console's record and page) checks it with this first."""
-    if not isinstance(obj, dict):
-        raise IpcMessageError("", "", f"expected a JSON object, got {type(obj).__name__}")
-    name = obj.get("type")
-    if not isinstance(name, str):
-        raise IpcMessageError("", "type", f"expected a message type, got {name!r:.60}")
-    schema = SCHEMAS.get(name)
-    if schema is None:
-        raise IpcMessageError(name, "type", f"unknown message type (known: {', '.join(SCHEMAS)})")
-    version = obj.get("v")
-    if version != schema.kind.version or not _is_int(version):
-        raise IpcMessageError(
-            name, "v", f"version {version!r:.20} (this receiver speaks {schema.kind.version})"
-        )
-    values = {k: v for k, v in obj.items() if k not in ("type", "v")}
-    missing = sorted(schema.required - values.keys())
-    if missing:
-        raise IpcMessageError(name, missing[0], "missing")
-    unknown = sorted(values.keys() - schema.checks.keys())
-    if unknown:
-        raise IpcMessageError(name, unknown[0], "not a field of this message")
-    try:
-        checked: dict[str, Any] = {k: schema.checks[k](v, k) for k, v in values.items()}
-    except _Wrong as wrong:
-        raise IpcMessageError(name, wrong.where, wrong.why) from None
-    return schema.kind(**checked)
+    """A parsed line from the loop as its message (:meth:`Vocabulary.decode_object`)."""
+    return LOOP.decode_object(obj)
 
 
 def finite_or_none(value: float) -> float | None:

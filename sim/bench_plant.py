@@ -12,13 +12,13 @@ by whoever reads them: the bench), ``lsl:STREAM`` (a marker stream of
 detected pulses, e.g. ``fes-demo-001-mizrahi-6ch-pulses``), ``capture:PATH`` (a sampled
 current signal, live or recorded: ``hal.capture_file``).
 
-stdin (JSON lines): ``{"type": "phase", "phase": "STANCE"}`` the walker
-phase (the standing model loads a leg only upright), ``{"type": "pulse",
-"channel": 1, "t_s": ..., "current_ma": ..., "width_us": ...}`` for
-``pulsesync``. stdout (JSON lines): ``ready``, ``sensors`` at 20 Hz
-(``force_n`` per channel, ``knee_flexion_deg`` and ``buckled`` per leg),
-and ``pulse`` for every pulse the muscles got (the bench's record of what
-was delivered).
+stdin (``hal.bench_messages``, typed JSON lines): ``WalkerPhase`` (the
+standing model loads a leg only upright) and, for ``pulsesync``, the
+device's ``PulseSync`` reports; a line it cannot read is logged and
+dropped. stdout: ``PlantReady`` (or ``PlantError``), ``RigSensors`` at
+20 Hz (``force_n`` per channel, ``knee_flexion_deg`` and ``buckled`` per
+leg), and a ``DeliveredPulse`` for every pulse the muscles got (the bench's
+record of what was delivered).
 
 ``--publish PREFIX``: the same sensors on Lab Streaming Layer as a lab's
 amplifiers would publish them (``sim.bench_sensors``: ``PREFIX-force``,
@@ -28,21 +28,23 @@ sensor interfaces (``fes bench --link`` does this)."""
 from __future__ import annotations
 
 import argparse
-import contextlib
-import json
+import logging
 import sys
 import threading
 import time
 from collections import deque
 from pathlib import Path
-from typing import Any
 
+from hal import bench_messages as bench
 from hal.capture_file import CaptureSource
 from hal.config_loader import ConfigError
+from hal.ipc_messages import IpcMessageError, encode
 from hal.os_priority import realtime_or_nice
 from hal.pulse_source import DeliveredPulse, PulseSource
 from sim.plant.giat import GiatMizrahiPlant
 from sim.plant_bank import PlantBank, StandingModel
+
+log = logging.getLogger(__name__)
 
 STEP_S = 0.01
 SENSOR_PERIOD_S = 0.05
@@ -62,13 +64,8 @@ class StdinPulses:
         self._latest_s = 0.0
         self._latest_wall = time.monotonic()
 
-    def add(self, msg: dict[str, Any]) -> None:
-        pulse = DeliveredPulse(
-            int(msg["channel"]),
-            float(msg["t_s"]),
-            float(msg["current_ma"]),
-            float(msg["width_us"]) if msg.get("width_us") is not None else None,
-        )
+    def add(self, msg: bench.PulseSync) -> None:
+        pulse = DeliveredPulse(msg.channel, msg.t_s, msg.current_ma, msg.width_us)
         self._pulses.append(pulse)
         if pulse.t_s > self._latest_s:
             self._latest_s, self._latest_wall = pulse.t_s, time.monotonic()
@@ -180,20 +177,34 @@ class BenchPlant:
         upright = self.phase in StandingModel.UPRIGHT
         self.standing.step(now_us, self.phase, self.roles, upright)
 
-    def sensors(self, t_s: float) -> dict[str, Any]:
+    def sensors(self, t_s: float) -> bench.RigSensors:
         snap = self.standing.snapshot()
-        return {
-            "type": "sensors",
-            "t_s": round(t_s, 4),
-            "force_n": {c: round(self.bank.force_n(c), 1) for c in self.bank.plants},
-            "knee_flexion_deg": {s: snap[f"knee_{s}_deg"] for s in ("l", "r")},
-            "buckled": {s: bool(snap[f"buckled_{s}"]) for s in ("l", "r")},
-        }
+        return bench.RigSensors(
+            round(t_s, 4),
+            {c: round(self.bank.force_n(c), 1) for c in self.bank.plants},
+            {s: float(snap[f"knee_{s}_deg"]) for s in ("l", "r")},
+            {s: bool(snap[f"buckled_{s}"]) for s in ("l", "r")},
+        )
 
 
-def _emit(msg: dict[str, Any]) -> None:
-    sys.stdout.write(json.dumps(msg) + "\n")
+def _emit(msg: bench.FromPlant) -> None:
+    sys.stdout.write(encode(msg))
     sys.stdout.flush()
+
+
+def _take(line: str, plant: BenchPlant, source: object) -> None:
+    """One line from the bench; one it cannot read is logged and dropped."""
+    try:
+        msg = bench.TO_PLANT.decode(line)
+    except IpcMessageError as exc:
+        log.warning("dropped a line from the bench: %s", exc)
+        return
+    if isinstance(msg, bench.WalkerPhase):
+        plant.phase = msg.phase
+    elif isinstance(source, StdinPulses):
+        source.add(msg)
+    else:
+        log.warning("dropped a device pulse report: the pulses come from %s", source)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -214,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
         roles = {k: int(v) for k, v in (item.split("=") for item in args.roles.split(","))}
         source = open_source(args.pulses)
     except (ConfigError, OSError, ValueError) as exc:
-        _emit({"type": "error", "detail": str(exc)})
+        _emit(bench.PlantError(str(exc)))
         return 2
     plant = BenchPlant(roles, sorted(set(roles.values())), origin_s=source.now_s())
     outlets = None
@@ -227,25 +238,18 @@ def main(argv: list[str] | None = None) -> int:
 
     def reader() -> None:
         for line in sys.stdin:
-            with contextlib.suppress(json.JSONDecodeError, KeyError, TypeError, ValueError):
-                msg = json.loads(line)
-                if msg.get("type") == "phase":
-                    plant.phase = str(msg["phase"])
-                elif msg.get("type") == "pulse" and isinstance(source, StdinPulses):
-                    source.add(msg)
+            _take(line, plant, source)
         stop.set()  # the bench went away
 
     threading.Thread(target=reader, name="bench-stdin", daemon=True).start()
     resolution = getattr(getattr(source, "detector", None), "resolution_us", None)
-    _emit({"type": "ready", "source": args.pulses, "clock": source.clock,
-           "width_resolution_us": resolution})  # fmt: skip
+    _emit(bench.PlantReady(args.pulses, source.clock, resolution))
     next_sensors = time.monotonic()
     try:
         while not stop.is_set():
             pulses = source.poll()
             for p in pulses:
-                _emit({"type": "pulse", "channel": p.channel, "t_s": p.t_s,
-                       "current_ma": p.amplitude_ma, "width_us": p.width_us})  # fmt: skip
+                _emit(bench.DeliveredPulse(p.channel, p.t_s, p.amplitude_ma, p.width_us))
             plant.pulses(pulses)
             now = source.now_s()
             plant.advance(now)
@@ -260,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
                 reading = plant.sensors(now)
                 _emit(reading)
                 if outlets is not None:
-                    outlets.sensors(now - LATE_MARGIN_S, reading["knee_flexion_deg"])
+                    outlets.sensors(now - LATE_MARGIN_S, reading.knee_flexion_deg)
             stop.wait(STEP_S)
     except KeyboardInterrupt:
         pass

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
 import queue
 import signal
@@ -22,12 +23,14 @@ import sys
 import threading
 import time
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, Generic, TypeVar
 
 from control import ipc_commands as ipc
 from control.channel_plan import ChannelPlan, device_safety_config
 from control.ipc_commands import Arm, Estop, Press, Stop, encode_command
 from control.program import WalkingProgram
+from hal import bench_messages as bench_msg
+from hal import ipc_messages as wire
 from hal.deadline import Deadline
 from hal.profile import HardwareProfile
 from hal.protocol import Control, Handle
@@ -51,20 +54,30 @@ END_MARGIN_S = 3.0
 WATCH_AFTER_S = 1.0  # after a cut has ended the walk (seated again)
 
 
-class _Lines:
-    """A child's stdout as JSON lines, read on a thread."""
+log = logging.getLogger(__name__)
+M = TypeVar("M", bound=wire.Typed)
 
-    def __init__(self, stream: IO[str]) -> None:
-        self.q: queue.Queue[dict[str, Any]] = queue.Queue()
-        self.all: list[dict[str, Any]] = []
+
+class _Lines(Generic[M]):
+    """A child's stdout as its messages (``vocabulary``), read on a thread;
+    a line that is not one is logged, counted and dropped."""
+
+    def __init__(self, stream: IO[str], vocabulary: wire.Vocabulary[M], who: str) -> None:
+        self.q: queue.Queue[M] = queue.Queue()
+        self.all: list[M] = []
+        self.malformed = 0
+        self._vocabulary, self._who = vocabulary, who
         threading.Thread(target=self._read, args=(stream,), daemon=True).start()
 
     def _read(self, stream: IO[str]) -> None:
         for line in stream:
-            with contextlib.suppress(json.JSONDecodeError):
-                self.q.put(json.loads(line))
+            try:
+                self.q.put(self._vocabulary.decode(line))
+            except wire.IpcMessageError as exc:
+                self.malformed += 1
+                log.warning("dropped a line from %s: %s", self._who, exc)
 
-    def drain(self) -> list[dict[str, Any]]:
+    def drain(self) -> list[M]:
         got = []
         while True:
             try:
@@ -75,32 +88,31 @@ class _Lines:
             got.append(msg)
         return got
 
-    def wait(self, kind: str, timeout_s: float) -> dict[str, Any] | None:
+    def wait(self, kinds: tuple[type[M], ...], timeout_s: float) -> M | None:
+        """The first message of one of ``kinds`` (a ready or an error), or None."""
         deadline = Deadline(timeout_s)
         while not deadline.expired:
             for msg in self.drain():
-                if msg.get("type") == kind:
-                    return msg
-                if msg.get("type") == "error":
+                if isinstance(msg, kinds):
                     return msg
             time.sleep(0.01)
         return None
 
 
-def _wait_event(lines: _Lines, detail: str, timeout_s: float) -> bool:
+def _wait_event(lines: _Lines[wire.Message], detail: str, timeout_s: float) -> bool:
     deadline = Deadline(timeout_s)
     while not deadline.expired:
         for msg in lines.drain():
-            if msg.get("type") == "event" and msg.get("detail") == detail:
+            if isinstance(msg, wire.Event) and msg.detail == detail:
                 return True
         time.sleep(0.01)
     return False
 
 
-def _send(proc: subprocess.Popen[str], msg: dict[str, Any]) -> None:
+def _send(proc: subprocess.Popen[str], msg: bench_msg.ToPlant) -> None:
     with contextlib.suppress(BrokenPipeError, OSError, ValueError):
         assert proc.stdin is not None
-        proc.stdin.write(json.dumps(msg) + "\n")
+        proc.stdin.write(wire.encode(msg))
         proc.stdin.flush()
 
 
@@ -136,13 +148,13 @@ def run(
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
     )  # fmt: skip
     assert bench.stdout is not None
-    bench_lines = _Lines(bench.stdout)
+    bench_lines = _Lines(bench.stdout, bench_msg.FROM_PLANT, "the bench plant")
     loop: subprocess.Popen[str] | None = None
-    loop_lines: _Lines | None = None
+    loop_lines: _Lines[wire.Message] | None = None
     try:
-        b_ready = bench_lines.wait("ready", READY_S)
-        if b_ready is None or b_ready.get("type") == "error":
-            why = b_ready.get("detail") if b_ready else "did not start"
+        b_ready = bench_lines.wait((bench_msg.PlantReady, bench_msg.PlantError), READY_S)
+        if not isinstance(b_ready, bench_msg.PlantReady):
+            why = b_ready.detail if isinstance(b_ready, bench_msg.PlantError) else "did not start"
             print(f"fes bench: the bench plant: {why}", file=sys.stderr)
             return 3
         # The host reads the rig's sensors as it would a lab's amplifiers.
@@ -156,14 +168,14 @@ def run(
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
         )  # fmt: skip
         assert loop.stdout is not None
-        loop_lines = _Lines(loop.stdout)
-        l_ready = loop_lines.wait("ready", READY_S)
-        if l_ready is None or l_ready.get("type") == "error":
-            why = l_ready.get("detail") if l_ready else "did not start"
+        loop_lines = _Lines(loop.stdout, wire.LOOP, "the host loop")
+        l_ready = loop_lines.wait((wire.Ready, wire.Error), READY_S)
+        if not isinstance(l_ready, wire.Ready):
+            why = l_ready.detail if isinstance(l_ready, wire.Error) else "did not start"
             print(f"fes bench: the host loop: {why}", file=sys.stderr)
             return 3
-        print(f"bench: host loop on {link}, pulses from {pulses} ({b_ready['clock']} clock)")
-        print(f"bench: {l_ready.get('controller')}")
+        print(f"bench: host loop on {link}, pulses from {pulses} ({b_ready.clock} clock)")
+        print(f"bench: {l_ready.controller}")
         # The script's times are from arming, as on the device's walker units.
         _command(loop, Arm())
         if not _wait_event(loop_lines, "armed", ARM_S):
@@ -193,14 +205,17 @@ def run(
         script,
         loop_lines.all,
         bench_lines.all,
-        b_ready["clock"],
+        b_ready.clock,
         plans,
         hardware,
         program,
         events,
-        b_ready.get("width_resolution_us"),
+        b_ready.width_resolution_us,
     )
-    report["controller"] = l_ready.get("controller")
+    report["controller"] = l_ready.controller
+    # Lines a reader could not read (logged as they came): a message the
+    # report counted nowhere.
+    report["lines_dropped"] = {"host": loop_lines.malformed, "rig": bench_lines.malformed}
     report_path.parent.mkdir(parents=True, exist_ok=True)
     report_path.write_text(json.dumps(report, indent=1))
     # Everything both processes said, for whoever checks the report's figures.
@@ -208,7 +223,7 @@ def run(
     with record.open("w") as out:
         for source, msgs in (("host", loop_lines.all), ("rig", bench_lines.all)):
             for msg in msgs:
-                out.write(json.dumps({"from": source, **msg}) + "\n")
+                out.write(json.dumps({"from": source, **wire.fields_of(msg)}) + "\n")
     if not report["independent_capture"]:
         print("  (pulsesync: the device's own reports; a capture is what checks delivery)")
     for check in report["device_checks"]:
@@ -237,8 +252,8 @@ def _play(
     script: WalkerScript,
     loop: subprocess.Popen[str],
     bench: subprocess.Popen[str],
-    loop_lines: _Lines,
-    bench_lines: _Lines,
+    loop_lines: _Lines[wire.Message],
+    bench_lines: _Lines[bench_msg.FromPlant],
     pulses: str,
     plans: list[ChannelPlan],
     cut: tuple[float, float] | None,
@@ -270,7 +285,7 @@ def _play(
             done["cut_s"], stopped = time.monotonic(), True
             # The device's fallback sits him down; the rig does not judge it
             # as standing (the fallback check on the outputs does).
-            _send(bench, {"type": "phase", "phase": "DEVICE_FALLBACK"})
+            _send(bench, bench_msg.WalkerPhase("DEVICE_FALLBACK"))
         if cut is not None and stopped and "resumed_s" not in done and now >= cut[0] + cut[1]:
             os.kill(loop.pid, signal.SIGCONT)
             done["resumed_s"] = time.monotonic()
@@ -292,8 +307,8 @@ def _play(
 
 
 def _relay(
-    loop_lines: _Lines,
-    bench_lines: _Lines,
+    loop_lines: _Lines[wire.Message],
+    bench_lines: _Lines[bench_msg.FromPlant],
     bench: subprocess.Popen[str],
     pulses: str,
     plans: list[ChannelPlan],
@@ -303,25 +318,23 @@ def _relay(
     widths = {p.channel: p.pulse_width_us for p in plans}
     state: str | None = None
     for msg in loop_lines.drain():
-        kind = msg.get("type")
-        if kind == "telemetry" and str(msg.get("device_state")).startswith("FALLBACK"):
-            _send(bench, {"type": "phase", "phase": "DEVICE_FALLBACK"})
+        if isinstance(msg, wire.Telemetry) and str(msg.device_state).startswith("FALLBACK"):
+            _send(bench, bench_msg.WalkerPhase("DEVICE_FALLBACK"))
             state = "DEVICE_FALLBACK"
-        elif kind == "telemetry":
-            _send(bench, {"type": "phase", "phase": msg["state"]})
-            state = msg["state"]
-        elif kind == "pulse" and pulses == "pulsesync":
-            _send(bench, {"type": "pulse", "channel": msg["channel"],
-                          "t_s": msg["t_device_us"] / 1e6, "current_ma": msg["current_ma"],
-                          "width_us": widths.get(msg["channel"])})  # fmt: skip
+        elif isinstance(msg, wire.Telemetry):
+            _send(bench, bench_msg.WalkerPhase(msg.state))
+            state = msg.state
+        elif isinstance(msg, wire.Pulse) and pulses == "pulsesync":
+            _send(bench, bench_msg.PulseSync(msg.channel, msg.t_device_us / 1e6, msg.current_ma,
+                                             widths.get(msg.channel)))  # fmt: skip
     bench_lines.drain()
     return state
 
 
 def _report(
     script: WalkerScript,
-    loop_msgs: list[dict[str, Any]],
-    bench_msgs: list[dict[str, Any]],
+    loop_msgs: list[wire.Message],
+    bench_msgs: list[bench_msg.FromPlant],
     clock: str,
     plans: list[ChannelPlan],
     hardware: HardwareProfile,
@@ -329,30 +342,30 @@ def _report(
     events: dict[str, float],
     resolution_us: float | None = None,
 ) -> dict[str, Any]:
-    reports = [m for m in loop_msgs if m.get("type") == "pulse"]
+    reports = [m for m in loop_msgs if isinstance(m, wire.Pulse)]
     # Two steps: the capture onto the device's own pulse times (free of the
     # link's jitter, so the pulses pair tightly and a clock rate shows), then
     # the device clock onto the host's through the transit's lower envelope.
     device_clock = device_to_host(
-        [m["t_device_us"] / 1e6 for m in reports], [m["t_host_ns"] / 1e9 for m in reports]
+        [m.t_device_us / 1e6 for m in reports], [m.t_host_ns / 1e9 for m in reports]
     )
-    device = [Pulse(m["channel"], m["t_device_us"] / 1e6, m["current_ma"], None) for m in reports]
+    device = [Pulse(m.channel, m.t_device_us / 1e6, m.current_ma, None) for m in reports]
     captured = [
-        Pulse(m["channel"], m["t_s"], m["current_ma"], m.get("width_us"))
+        Pulse(m.channel, m.t_s, m.current_ma, m.width_us)
         for m in bench_msgs
-        if m.get("type") == "pulse"
+        if isinstance(m, bench_msg.DeliveredPulse)
     ]
     commands = [
         Command(
-            int(m["signals"]["channel"]),
+            int(m.signals["channel"]),
             # When it was sent: the device applies it before its ack comes back.
-            m["t_host_ns"] / 1e9 - m["rtt_ms"] / 1000,
-            float(m["signals"]["current_ma"]),
-            float(m["signals"]["pulse_width_us"]),
-            float(m["signals"]["frequency_hz"]),
+            m.t_host_ns / 1e9 - m.rtt_ms / 1000,
+            float(m.signals["current_ma"]),
+            float(m.signals["pulse_width_us"]),
+            float(m.signals["frequency_hz"]),
         )
         for m in loop_msgs
-        if m.get("type") == "command" and m.get("name") == "SetChannel" and m["outcome"] == "ack"
+        if isinstance(m, wire.CommandOutcome) and m.name == "SetChannel" and m.outcome == "ack"
     ]
     if not captured or not device:
         alignment = Alignment("none (no pulses)")
@@ -394,19 +407,19 @@ def _report(
         pulses, commands, hardware.bench, offsets, quiet, fallback, events.get("estop_s"),
         slew_window_s, width_min_ma=10.0, width_resolution_us=resolution_us or 0.0,
     )  # fmt: skip
-    sensors = [m for m in bench_msgs if m.get("type") == "sensors"]
-    telemetry = [m for m in loop_msgs if m.get("type") == "telemetry"]
+    sensors = [m for m in bench_msgs if isinstance(m, bench_msg.RigSensors)]
+    telemetry = [m for m in loop_msgs if isinstance(m, wire.Telemetry)]
     if fallback is not None:
         checks.append(_no_cut(pulses, fallback, hardware, plans, telemetry, events))
-    done = next((m for m in loop_msgs if m.get("type") == "done"), {})
-    steps = max((t.get("steps", 0) for t in telemetry), default=0)
-    final = telemetry[-1]["state"] if telemetry else "unknown"
-    flexion = max((max(s["knee_flexion_deg"].values()) for s in sensors), default=0.0)
-    buckled = any(any(s["buckled"].values()) for s in sensors)
+    done = next((m for m in loop_msgs if isinstance(m, wire.Done)), None)
+    steps = max((t.steps for t in telemetry), default=0)
+    final = telemetry[-1].state if telemetry else "unknown"
+    flexion = max((max(s.knee_flexion_deg.values()) for s in sensors), default=0.0)
+    buckled = any(any(s.buckled.values()) for s in sensors)
     expected = sum(1 for e in script.events if e.control == "swing")
-    read = [t for t in telemetry if t.get("knee_flexion_deg")]
-    ages = [t["sensor_age_s"] for t in read if t.get("sensor_age_s") is not None]
-    mwaves = [m for m in loop_msgs if m.get("type") == "mwave"]
+    read = [t for t in telemetry if t.knee_flexion_deg]
+    ages = [t.sensor_age_s for t in read if t.sensor_age_s is not None]
+    mwaves = [m for m in loop_msgs if isinstance(m, wire.Mwave)]
     faulted = "cut_s" in events or "estop_s" in events
     played_until = events.get("walk_ended_s", float("inf")) - events["start_s"]
     return {
@@ -420,10 +433,10 @@ def _report(
             # A cut or an e-stop ends the walk early by design: it must end
             # seated (the device's fallback or the stop), never buckled.
             "completed": final == "STANDBY" and not buckled and (faulted or steps >= expected),
-            "ended": done.get("ended"),
+            "ended": done.ended if done else None,
             # Presses older than the loop's input age (made while it was
             # stopped): dropped by the loop, never acted on.
-            "inputs_dropped": done.get("inputs_dropped"),
+            "inputs_dropped": done.inputs_dropped if done else None,
             # After a cut that ended the walk, the script's rest is not played.
             "presses_not_played": sum(1 for e in script.events if e.t_s > played_until),
         },
@@ -432,7 +445,7 @@ def _report(
             "telemetry": len(telemetry),
             "max_age_s": max(ages, default=None),
             "mwave_features": len(mwaves),
-            "mwave_valid": sum(1 for m in mwaves if m.get("valid")),
+            "mwave_valid": sum(1 for m in mwaves if m.valid),
         },
         "alignment": {
             "capture_to_device": {
@@ -455,17 +468,20 @@ def _report(
         "pulses": {"captured": len(captured), "device_reports": len(device)},
         "scenario": {k: round(v - events["start_s"], 3) for k, v in events.items()},
         "events": [
-            {k: m[k] for k in ("t_s", "kind", "detail") if k in m}
+            {"t_s": m.t_s, "kind": m.kind, "detail": m.detail}
             for m in loop_msgs
-            if m.get("type") == "event"
+            if isinstance(m, wire.Event)
         ],
-        "sensors": sensors[:: max(1, len(sensors) // 400)],
+        "sensors": [
+            {k: v for k, v in wire.fields_of(s).items() if k != "type"}
+            for s in sensors[:: max(1, len(sensors) // 400)]
+        ],
         # What the host read of the rig's sensors, on the host clock.
         "host_sensor_trace": [
             {
-                "t_s": t["t_host_ns"] / 1e9,
-                "knee_flexion_deg": t["knee_flexion_deg"],
-                "force_n": t.get("force_n") or {},
+                "t_s": t.t_host_ns / 1e9,
+                "knee_flexion_deg": t.knee_flexion_deg,
+                "force_n": t.force_n or {},
             }
             for t in read[:: max(1, len(read) // 600)]
         ],
@@ -483,17 +499,17 @@ def _no_cut(
     fallback: FallbackExpectation,
     hardware: HardwareProfile,
     plans: list[ChannelPlan],
-    telemetry: list[dict[str, Any]],
+    telemetry: list[wire.Telemetry],
     events: dict[str, float],
 ) -> Check:
     """``fallback_not_cut`` on this run: the device's ESTOP reports (the
     bench's own ``--estop-at`` excepted: that stop is the scenario's), until
     the host's first swing after its return (the walk resumed)."""
     own_stop = events.get("estop_s", float("inf")) - IN_CHARGE_MARGIN_S
-    times = [(m["t_host_ns"] / 1e9, m) for m in telemetry]
-    stops = [t for t, m in times if m.get("device_state") == "ESTOP" and t < own_stop]
+    times = [(m.t_host_ns / 1e9, m) for m in telemetry]
+    stops = [t for t, m in times if m.device_state == "ESTOP" and t < own_stop]
     back = fallback.host_back_s if fallback.host_back_s is not None else fallback.cut_s
-    swings = [t for t, m in times if t >= back and str(m.get("state")).startswith("SWING")]
+    swings = [t for t, m in times if t >= back and m.state.startswith("SWING")]
     until = min([*swings[:1], own_stop + IN_CHARGE_MARGIN_S], default=None)
     return fallback_not_cut(
         pulses,
@@ -509,7 +525,7 @@ def _no_cut(
 IN_CHARGE_MARGIN_S = 0.3
 
 
-def _device_in_charge(loop_msgs: list[dict[str, Any]]) -> list[tuple[float, float]]:
+def _device_in_charge(loop_msgs: list[wire.Message]) -> list[tuple[float, float]]:
     """Host-time spans where the device runs its own programme (its fallback,
     an e-stop, a session the host handed over or lost), from the host's
     20 Hz telemetry: the host's commands say nothing of the outputs there."""
@@ -517,10 +533,10 @@ def _device_in_charge(loop_msgs: list[dict[str, Any]]) -> list[tuple[float, floa
     start: float | None = None
     last = 0.0
     for m in loop_msgs:
-        if m.get("type") != "telemetry":
+        if not isinstance(m, wire.Telemetry):
             continue
-        t = m["t_host_ns"] / 1e9
-        device_runs = m.get("latched") or str(m.get("device_state")).startswith(
+        t = m.t_host_ns / 1e9
+        device_runs = bool(m.latched) or str(m.device_state).startswith(
             ("FALLBACK", "ESTOP")
         )  # FALLBACK_HOLD, FALLBACK_RAMP
         if device_runs and start is None:
