@@ -51,13 +51,17 @@ class RigSensors:
 
 
 @dataclass(frozen=True)
-class DeliveredPulse:
-    """A pulse the plant's muscles got, on the pulse source's clock."""
-
+class _OnePulse:
     channel: int
     t_s: float
     current_ma: float
     width_us: float | None
+
+
+@dataclass(frozen=True)
+class DeliveredPulse(_OnePulse):
+    """A pulse the plant's muscles got, on the pulse source's clock."""
+
     message_type: ClassVar[str] = "pulse"
     version: ClassVar[int] = 1
 
@@ -72,13 +76,10 @@ class WalkerPhase:
 
 
 @dataclass(frozen=True)
-class PulseSync:
-    """A pulse the device reported delivering (``pulsesync``), device clock."""
+class PulseSync(_OnePulse):
+    """A pulse the device reported delivering (``pulsesync``), on its clock:
+    the same fields as :class:`DeliveredPulse`, the other direction."""
 
-    channel: int
-    t_s: float
-    current_ma: float
-    width_us: float | None
     message_type: ClassVar[str] = "pulse"
     version: ClassVar[int] = 1
 
