@@ -23,6 +23,7 @@ from sim.plant.giat import GiatMizrahiPlant
 from sim.plant.leg import Leg, LegParams, load_leg
 from sim.population import Day, VirtualPatient
 from sim.sensors import Sensor, SensorSpec
+from sim.standing_physiology import handle_load_n
 
 if TYPE_CHECKING:
     from hal.memory_transport import MemoryTransport
@@ -362,7 +363,7 @@ class StandingRig:
         """The true vertical force on the handle of the side whose leg
         carries ``leg_share`` of the weight the walker (``walker_share``,
         the arms' push included) does not."""
-        return self.weight_n * walker_share * (0.5 + self.arm_coupling * (leg_share - 0.5))
+        return handle_load_n(self.weight_n, walker_share, leg_share, self.arm_coupling)
 
     def handle_loads_n(self) -> tuple[float, float]:
         """Both handles' true force (left, right) at the last period, as the

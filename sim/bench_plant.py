@@ -42,7 +42,8 @@ from hal.config_loader import ConfigError
 from hal.os_priority import realtime_or_nice
 from hal.pulse_source import DeliveredPulse, PulseSource
 from sim.plant.giat import GiatMizrahiPlant
-from sim.plant_bank import PlantBank, StandingModel
+from sim.plant_bank import PlantBank
+from sim.standing_model import StandingModel
 
 STEP_S = 0.01
 SENSOR_PERIOD_S = 0.05

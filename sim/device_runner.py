@@ -47,8 +47,9 @@ from sim.device.firmware import Firmware, Outgoing
 from sim.emg_device import DeviceEmg
 from sim.handle_cells import HandleLoadCells
 from sim.nv_store import MemoryStore
-from sim.plant_bank import PlantBank, StandingModel
+from sim.plant_bank import PlantBank
 from sim.pty_link import nonblocking_reader
+from sim.standing_model import StandingModel
 
 log = logging.getLogger(__name__)
 
@@ -218,11 +219,11 @@ class DeviceRunner:
     def inject_walker(self, handle: Handle, control: Control, pressed: bool) -> None:
         self._injected.put(lambda now: [self.firmware.walker_event(handle, control, pressed, now)])
 
-    def _log_forces(self, now: int) -> None:
-        """Bench record of what the simulated patient does (every 100 ms)."""
-        if self.plants is None or now - getattr(self, "_forces_logged_us", -(10**9)) < 100_000:
+    def _stand(self, now: int) -> None:
+        """The standing model every tick (it runs its own periods, so the
+        handle loads sent every 20 ms are never more than one period old)."""
+        if self.plants is None:
             return
-        self._forces_logged_us = now
         fw = self.firmware
         roles = {
             ch.role.name.lower(): c for c, ch in fw.channels.items() if ch.role is not Role.NONE
@@ -235,6 +236,15 @@ class DeviceRunner:
             DeviceState.FALLBACK_RAMP,
         )
         self.standing.step(now, fw.phase.name, roles, outputs_on)
+
+    def _log_forces(self, now: int) -> None:
+        """Bench record of what the simulated patient does (every 100 ms)."""
+        if self.plants is None or now - getattr(self, "_forces_logged_us", -(10**9)) < 100_000:
+            return
+        self._forces_logged_us = now
+        fw = self.firmware
+        if self.standing is None:
+            return
         force_n = {c: round(self.plants.force_n(c), 1) for c in self.plants.plants}
         forces = {f"ch{c}": f for c, f in force_n.items()}
         fw.log_event(now, "plant_force_n", **forces, **self.standing.snapshot())
@@ -443,6 +453,7 @@ class DeviceRunner:
             self._send(out)
             if self.plants is not None:
                 self.plants.advance(now)
+                self._stand(now)
                 self._log_forces(now)
             self._send_handle_loads(now)
             if self.daq is not None:

@@ -3,11 +3,12 @@ what they read of the patient the device stands, sent as HandleLoad every
 20 ms (docs/protocol.md).
 
 The force on each handle is the standing model's (``handle_loads_n``: the
-rig's arms when the device stands an evaluation patient, the walker bench's
-``StandingModel`` otherwise) plus the cell's own noise, white and seeded:
-0.5 % of a 1000 N cell's span by default (5 N SD), a mid-range strain-gauge
-cell with its amplifier as fitted to a walker. A cell may be absent or made
-to fail (``fail``): its handle then reports no reading, with its state."""
+rig's arms when the device stands an evaluation patient, the median
+patient's in ``sim.standing_model.StandingModel`` otherwise, the same knee
+and behaviour) plus the cell's own noise, white and seeded: 0.5 % of a
+1000 N cell's span by default (5 N SD), a mid-range strain-gauge cell with
+its amplifier as fitted to a walker. A cell may be absent or made to fail
+(``fail``): its handle then reports no reading, with its state."""
 
 from __future__ import annotations
 

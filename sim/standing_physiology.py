@@ -213,6 +213,14 @@ class Spasms:
         return self.traits.spasm_force_n * math.sin(math.pi * w)
 
 
+def handle_load_n(weight_n: float, walker_share: float, leg_share: float, coupling: float) -> float:
+    """The true vertical force on the handle of the side whose leg carries
+    ``leg_share`` of the weight the walker (``walker_share`` of ``weight_n``,
+    the arms' push included) does not: the arms follow a weight shift
+    between the legs onto that side's handle by ``coupling``."""
+    return weight_n * walker_share * (0.5 + coupling * (leg_share - 0.5))
+
+
 class StandingBehaviour:
     """The four behaviours together, as the rig asks for them each period."""
 

@@ -37,7 +37,8 @@ from hal.walker import RawInput, ScriptedSource
 from sim.handle_cells import HandleLoadCells
 from sim.plant.giat import GiatMizrahiPlant
 from sim.plant.leg import load_leg
-from sim.plant_bank import PlantBank, StandingModel
+from sim.plant_bank import PlantBank
+from sim.standing_model import StandingModel
 from stimulator.clients.client import StimulatorClient
 from stimulator.prescription.patient import PatientProfile, channel_plans, load_patient
 from stimulator.runtime.demo import DEFAULT_HARDWARE
@@ -243,9 +244,9 @@ def test_the_host_reads_the_device_s_handle_loads_as_the_patient_stands_and_step
         return h.now_s() > 2.6
 
     _run(world, loop, until)
-    # The device steps its standing model every 100 ms: the first samples
-    # of a phase may still be the last one's (and a landing leg takes its
-    # half back over 0.4 s).
+    # The host sees a phase change a little after the device (and a
+    # landing leg takes its half back over 0.4 s): the first samples of a
+    # phase may still be the last one's.
     stance = [(lt, rt) for since, lt, rt in seen[WalkerState.STANCE] if since > 0.5]
     swing = [(lt, rt) for since, lt, rt in seen[WalkerState.SWING_LEFT] if since > 0.15]
     assert len(stance) > 30 and len(swing) >= 5, (len(stance), len(swing))
