@@ -20,10 +20,11 @@ from sim.plant.ding import DingPlant
 from sim.plant.emg import EmgGenerator, EmgParams, load_emg
 from sim.plant.excitation import Excitation
 from sim.plant.giat import GiatMizrahiPlant
-from sim.plant.leg import Leg, LegParams, load_leg
+from sim.plant.knee import Knee, holding_force_n, leg_weight_n
+from sim.plant.leg import LegParams, load_leg
 from sim.population import Day, VirtualPatient
 from sim.sensors import Sensor, SensorSpec
-from sim.standing_physiology import handle_load_n
+from sim.standing_physiology import StandingBehaviour, StandingTraits, handle_load_n
 
 if TYPE_CHECKING:
     from hal.memory_transport import MemoryTransport
@@ -43,7 +44,11 @@ class SimBenchMuscle:
         emg: EmgParams | None = None,
     ) -> None:
         self.plant = plant
-        self.leg = Leg(leg or load_leg())
+        self.leg = leg or load_leg()
+        # The standing rig's knee (sim.plant.knee), on the leg's own walker
+        # share and lean.
+        self.knee = Knee(self.leg)
+        self._last_force_n = 0.0  # the force at the last read, where the knee left off
         self.standing = False
         self.load_share = 0.5
         self.emg = EmgGenerator(emg, seed=seed)
@@ -102,19 +107,23 @@ class SimBenchMuscle:
         forces = out[:, self._i_force]
         self._state = dict(zip(self.plant.observable_names, out[-1].tolist(), strict=True))
         if self.standing:
-            for k in range(n):
-                self.leg.step((t_s - t0) / n, float(forces[k]), self.load_share)
-        s = self.leg.state
+            leg = self.leg
+            load_n = leg_weight_n(leg, leg.walker_share, self.load_share)
+            self.knee.advance(
+                self._last_force_n, forces, (t_s - t0) / n, load_n, leg.posture_offset_deg
+            )
+        self._last_force_n = float(forces[-1])
         return BenchReading(
             t_s,
             float(forces.sum()) / n,
             self._ptp,
-            float(np.degrees(s.knee_flexion_rad)),
-            s.buckled,
+            self.knee.flexion_deg,
+            self.knee.buckled,
         )
 
     def holding_force_n(self, load_share: float) -> float:
-        return self.leg.holding_force_n(1) * load_share
+        leg = self.leg
+        return holding_force_n(leg, leg.walker_share, load_share, leg.posture_offset_deg)
 
 
 def _leg(overrides: dict[str, float]) -> LegParams:
@@ -299,9 +308,6 @@ class StandingRig:
         lengths: _LengthTable | None = None,
         standing_factors: Mapping[str, float] | None = None,
     ) -> None:
-        from sim.plant.knee import Knee
-        from sim.standing_physiology import StandingBehaviour, StandingTraits
-
         # What each sensor's noise and bias are percentages of (sim.sensors).
         weight_n = leg.body_mass_kg * 9.81
         scales = {
@@ -375,8 +381,6 @@ class StandingRig:
         return self.handle_load_n(left, walker), self.handle_load_n(1.0 - left, walker)
 
     def pulse(self, t_s: float, currents_ma: tuple[float, float]) -> RigStep:
-        from sim.plant.knee import holding_force_n, leg_weight_n
-
         truths: list[LegTruth] = []
         readings: list[dict[str, float | None]] = []
         t_end = t_s + self.period_s

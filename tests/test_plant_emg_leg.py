@@ -1,6 +1,5 @@
 from __future__ import annotations
 
-import itertools
 import math
 
 import numpy as np
@@ -11,7 +10,6 @@ from sim.plant.base import PulseTrain
 from sim.plant.emg import EmgGenerator, EmgStream, EmgTruth, PulseDrive, load_emg
 from sim.plant.excitation import Excitation, excitation
 from sim.plant.giat import GiatMizrahiPlant
-from sim.plant.leg import Leg
 
 FS = 10_000
 
@@ -149,43 +147,3 @@ def test_noise_level() -> None:
     drive = PulseDrive(*(np.zeros(0) for _ in range(6)))
     rec = EmgGenerator(seed=1).synthesize(drive, 0.0, 50_000)
     assert np.std(rec.raw_mv) * 1000 == pytest.approx(load_emg().noise_uv_rms, rel=0.05)
-
-
-# --------------------------------------------------------------------- leg
-def test_knee_holds_with_enough_force_and_buckles_without() -> None:
-    leg = Leg()
-    hold = leg.holding_force_n(2)
-    for _ in range(200):
-        leg.step(0.01, 1.3 * hold, 0.5)
-    assert not leg.state.buckled and leg.state.knee_flexion_rad <= 0.01
-    weak = Leg()
-    for _ in range(500):
-        weak.step(0.01, 0.7 * hold, 0.5)
-    assert weak.state.buckled, "30 % short of the holding force: buckles within 5 s"
-
-
-def test_single_stance_needs_more_than_double() -> None:
-    leg = Leg()
-    assert leg.holding_force_n(1) == pytest.approx(2 * leg.holding_force_n(2))
-
-
-def test_flexion_reflex_habituates_and_recovers() -> None:
-    leg = Leg()
-    lifts = []
-    for _ in range(20):
-        lifts.append(leg.start_swing(1.0))
-        leg.end_swing()
-    assert lifts[-1] < 0.5 * lifts[0]
-    assert all(b <= a for a, b in itertools.pairwise(lifts))
-    leg.rest(300.0)
-    assert leg.start_swing(1.0) > 0.9 * lifts[0]
-    leg.end_swing()
-    weak = Leg()
-    weak.start_swing(0.2)
-    assert weak.state.steps_failed == 1, "too little peroneal recruitment: the foot drags"
-
-
-def test_gluteal_hip_extension_criterion() -> None:
-    leg = Leg()
-    assert not leg.hip_stable(0.0)
-    assert leg.hip_stable(200.0)

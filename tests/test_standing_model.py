@@ -7,14 +7,17 @@ forces set by the test."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
+import yaml
 
 from hal.config_loader import load_model
 from hal.configs import CONFIGS_DIR
 from hal.profile import HardwareProfile
 from sim.plant.giat import GiatMizrahiPlant
 from sim.plant.knee import Knee, holding_force_n
-from sim.plant.leg import LegParams, load_leg
+from sim.plant.leg import RETIRED_KEYS, LegParams, load_leg
 from sim.plant_bank import PlantBank
 from sim.standing_model import StandingModel
 from stimulator.runtime.demo import DEFAULT_HARDWARE
@@ -167,3 +170,23 @@ def test_the_same_steps_give_the_same_knees() -> None:
         return run(model, 0.0, 20.0)
 
     assert once() == once()
+
+
+def test_a_leg_file_with_the_retired_reflex_and_hip_keys_still_loads(tmp_path: Path) -> None:
+    """The old leg model's flexion reflex and hip went with it; a file that
+    still has their keys loads as if it had not."""
+    data = LEG.model_dump() | {
+        "reflex_gain": 1.0,
+        "reflex_clearance_m": 0.06,
+        "reflex_min_clearance_m": 0.02,
+        "habituation_per_swing": 0.04,
+        "habituation_recovery_s": 90.0,
+        "hip_moment_arm_m": 0.06,
+        "trunk_offset_m": 0.03,
+    }
+    assert set(data) - set(LEG.model_dump()) == RETIRED_KEYS
+    path = tmp_path / "leg.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert load_leg(str(path)) == LEG
+    with pytest.raises(ValueError, match="reflex_gian"):
+        LegParams.model_validate(LEG.model_dump() | {"reflex_gian": 1.0})

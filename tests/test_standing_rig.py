@@ -33,6 +33,8 @@ def test_holding_force_is_the_documented_189_n() -> None:
     """docs/plant.md: 70 kg, 30 % on the walker, double stance: 189 N."""
     assert holding_force_n(LEG, 0.3, 0.5, 5.0) == pytest.approx(188.5, abs=0.5)
     assert leg_weight_n(LEG, 0.3, 0.5) == pytest.approx(70 * 9.81 * 0.7 * 0.5)
+    # single stance (a swing): the one leg carries all of it, twice the force
+    assert holding_force_n(LEG, 0.3, 1.0, 5.0) == pytest.approx(377.1, abs=0.5)
 
 
 def test_unloaded_knee_rests_on_the_stop_where_the_torques_balance() -> None:

@@ -14,14 +14,7 @@ extension_stop_deg: 0          # where the stop engages (the knee's end of range
 knee_stiffness_nm_per_rad: 5   # passive elastic moment towards the neutral angle (capsule, passive muscle)
 knee_neutral_deg: 0            # angle of zero passive elastic moment
 buckle_angle_deg: 30           # knee flexion beyond this while loaded = the knee buckled
-reflex_gain: 1.0               # flexion reflex lift per recruited peroneal fraction
-reflex_clearance_m: 0.06       # foot clearance of a full reflex
-reflex_min_clearance_m: 0.02   # below this the foot drags: the step fails
-habituation_per_swing: 0.04    # reflex response lost per elicited swing
-habituation_recovery_s: 90     # recovers at rest with this time constant
 load_transfer_s: 0.4           # after a swing the landing leg takes its share over this time
-hip_moment_arm_m: 0.06         # gluteus maximus
-trunk_offset_m: 0.03           # trunk weight ahead of the hip: extension torque needed
 # Standing physiology (issue 26 item 4, sim/standing_physiology.py; sources in docs/plant.md).
 # The median patient: each virtual patient scales rates and strengths (sim/population.py).
 c_posture_per_min: 0.5         # how often he hangs forward into the C-posture (Kralj et al. 1986)

@@ -1,24 +1,13 @@
-"""Leg mechanics for FES standing and stepping. Simple and physical:
-
-* knee: I·θ̈ = W_leg·L·sin(θ + θ0) − F_quad·r_q − c·θ̇ − stop(θ), with θ the
-  knee flexion angle (0 = straight, < 0 hyperextended against a passive
-  stop), W_leg the share of body weight that leg carries (body weight less
-  the walker share, split between the legs in stance), θ0 the posture offset
-  that makes standing cost torque. The knee **buckles** when θ exceeds the
-  buckle angle while loaded;
-* flexion reflex (peroneal nerve, seed Fig 2.6): the swing lifts the foot by
-  clearance·gain·r·h, where r is the recruited peroneal fraction and h a
-  habituation level that loses a fixed share per elicited swing and recovers
-  at rest exponentially;
-* gluteal hip extension: torque F_glut·r_hip against the trunk's W·d; the
-  hip is stable while it is at least that.
-"""
+"""A standing patient's leg, as the standing knee (sim/plant/knee.py) and
+the standing physiology (sim/standing_physiology.py) take it: body mass
+and the walker's share, the knee's geometry, inertia, passive moments and
+buckle angle, the landing leg's load transfer after a swing, and the
+behaviour's rates and strengths for the population's median patient
+(configs/plant/leg.yaml; docs/plant.md)."""
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import Field, model_validator
 
@@ -26,6 +15,20 @@ from hal.config_loader import FrozenModel, load_model
 from sim.plant.params import PLANT_DIR
 
 GRAVITY = 9.81
+# Keys of the flexion reflex and the hip of the old leg model, retired with
+# it (issue 26 item 2: nothing read them): an older leg file that has them
+# still loads, and they are dropped.
+RETIRED_KEYS = frozenset(
+    {
+        "reflex_gain",
+        "reflex_clearance_m",
+        "reflex_min_clearance_m",
+        "habituation_per_swing",
+        "habituation_recovery_s",
+        "hip_moment_arm_m",
+        "trunk_offset_m",
+    }
+)
 
 
 class LegParams(FrozenModel):
@@ -48,14 +51,9 @@ class LegParams(FrozenModel):
     knee_stiffness_nm_per_rad: float = Field(5.0, ge=0, le=200)
     knee_neutral_deg: float = Field(0.0, ge=-15, le=90)
     buckle_angle_deg: float = Field(gt=0, le=90)
-    reflex_gain: float = Field(ge=0)
-    reflex_clearance_m: float = Field(gt=0)
-    reflex_min_clearance_m: float = Field(gt=0)
-    habituation_per_swing: float = Field(ge=0, lt=1)
-    habituation_recovery_s: float = Field(gt=0)
+    # After a swing the landing leg takes its half over this (the device's
+    # standing model, sim/standing_model.py).
     load_transfer_s: float = Field(0.4, ge=0, le=3)
-    hip_moment_arm_m: float = Field(gt=0)
-    trunk_offset_m: float = Field(ge=0)
     # Standing physiology (sim/standing_physiology.py, issue 26 item 4): the
     # population's median patient; each virtual patient scales the rates and
     # strengths by his own factors (sim/population.py). 0 turns one off.
@@ -78,6 +76,13 @@ class LegParams(FrozenModel):
     spasm_max_s: float = Field(3.0, gt=0, le=30)
     spasm_force_n: float = Field(100.0, ge=0, le=1000)
 
+    @model_validator(mode="before")
+    @classmethod
+    def _drop_retired(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            return {k: v for k, v in data.items() if k not in RETIRED_KEYS}
+        return data
+
     @model_validator(mode="after")
     def _ordered(self) -> LegParams:
         if self.load_ramp_max_s < self.load_ramp_min_s:
@@ -91,96 +96,3 @@ class LegParams(FrozenModel):
 
 def load_leg(path: str | None = None) -> LegParams:
     return load_model(LegParams, path or PLANT_DIR / "leg.yaml")
-
-
-@dataclass
-class LegState:
-    knee_flexion_rad: float = 0.0
-    knee_velocity_rad_s: float = 0.0
-    buckled: bool = False
-    habituation: float = 1.0
-    swinging: bool = False
-    clearance_m: float = 0.0
-    steps_failed: int = 0
-
-
-class Leg:
-    def __init__(self, params: LegParams | None = None) -> None:
-        self.params = params or load_leg()
-        self.state = LegState()
-
-    def weight_share_n(self, load_share: float) -> float:
-        """Weight on this leg when it carries ``load_share`` of what the walker
-        does not (0.5 each in double stance, 1 in single stance)."""
-        q = self.params
-        return q.body_mass_kg * GRAVITY * (1.0 - q.walker_share) * max(0.0, load_share)
-
-    def holding_force_n(self, legs_in_stance: int = 2) -> float:
-        """Quadriceps force that just holds the straight knee."""
-        q = self.params
-        return (
-            self.weight_share_n(1.0 / legs_in_stance)
-            * q.shank_length_m
-            * math.sin(math.radians(q.posture_offset_deg))
-            / q.quad_moment_arm_m
-        )
-
-    def step(self, dt_s: float, quad_force_n: float, load_share: float) -> LegState:
-        """Advance the knee by dt with this quadriceps force and share of the
-        load (semi-implicit Euler, sub-stepped to 1 ms)."""
-        q, s = self.params, self.state
-        if s.swinging:
-            return s
-        n = max(1, math.ceil(dt_s / 0.001))
-        h = dt_s / n
-        load = self.weight_share_n(load_share)
-        theta0 = math.radians(q.posture_offset_deg)
-        for _ in range(n):
-            torque = (
-                load * q.shank_length_m * math.sin(s.knee_flexion_rad + theta0)
-                - quad_force_n * q.quad_moment_arm_m
-                - q.knee_damping_nm_s_per_rad * s.knee_velocity_rad_s
-            )
-            if s.knee_flexion_rad < 0:
-                # An inelastic contact: stiff and damped, so the knee settles
-                # into the stop instead of bouncing out of it.
-                torque -= (
-                    q.extension_stop_nm_per_rad * s.knee_flexion_rad
-                    + q.extension_stop_damping_nm_s_per_rad * s.knee_velocity_rad_s
-                )
-            s.knee_velocity_rad_s += h * torque / q.knee_inertia_kg_m2
-            s.knee_flexion_rad += h * s.knee_velocity_rad_s
-            if s.knee_flexion_rad > math.pi / 2:
-                s.knee_flexion_rad, s.knee_velocity_rad_s = math.pi / 2, 0.0
-        if load > 0 and math.degrees(s.knee_flexion_rad) > q.buckle_angle_deg:
-            s.buckled = True
-        return s
-
-    def start_swing(self, peroneal_recruited: float) -> float:
-        """The flexion reflex lifts the leg; returns the foot clearance."""
-        q, s = self.params, self.state
-        s.swinging = True
-        s.clearance_m = q.reflex_clearance_m * min(
-            1.0, q.reflex_gain * peroneal_recruited * s.habituation
-        )
-        s.habituation *= 1.0 - q.habituation_per_swing
-        if s.clearance_m < q.reflex_min_clearance_m:
-            s.steps_failed += 1
-        return s.clearance_m
-
-    def end_swing(self) -> None:
-        self.state.swinging = False
-        self.state.knee_flexion_rad = 0.0
-        self.state.knee_velocity_rad_s = 0.0
-        self.state.clearance_m = 0.0
-
-    def rest(self, dt_s: float) -> None:
-        s = self.state
-        s.habituation = 1.0 - (1.0 - s.habituation) * math.exp(
-            -dt_s / self.params.habituation_recovery_s
-        )
-
-    def hip_stable(self, gluteal_force_n: float) -> bool:
-        q = self.params
-        needed = q.body_mass_kg * GRAVITY * (1 - q.walker_share) * q.trunk_offset_m
-        return gluteal_force_n * q.hip_moment_arm_m * 2 >= needed
