@@ -49,7 +49,7 @@ from sim.handle_cells import HandleLoadCells
 from sim.nv_store import MemoryStore
 from sim.plant_bank import PlantBank
 from sim.pty_link import nonblocking_reader
-from sim.standing_model import StandingModel
+from sim.standing_model import DeviceStanding, StandingModel
 
 log = logging.getLogger(__name__)
 
@@ -160,7 +160,8 @@ class DeviceRunner:
         self.loop_errors = 0
         self.plants = plants
         self.fault: Exception | None = None
-        self.standing: StandingModel | None = None
+        # Made now, not at the first tick: its knee compiles on creation.
+        self.standing: DeviceStanding | None = StandingModel(plants) if plants is not None else None
         # Load cells in the walker's handle units (None: units without
         # cells, or none plugged in: no HandleLoad is sent).
         self.handle_cells: HandleLoadCells | None = None
@@ -222,14 +223,12 @@ class DeviceRunner:
     def _stand(self, now: int) -> None:
         """The standing model every tick (it runs its own periods, so the
         handle loads sent every 20 ms are never more than one period old)."""
-        if self.plants is None:
+        if self.standing is None:
             return
         fw = self.firmware
         roles = {
             ch.role.name.lower(): c for c, ch in fw.channels.items() if ch.role is not Role.NONE
         }
-        if self.standing is None:
-            self.standing = StandingModel(self.plants)
         outputs_on = fw.state in (
             DeviceState.ARMED,
             DeviceState.FALLBACK_HOLD,

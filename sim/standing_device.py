@@ -158,6 +158,6 @@ def standing_device(
     ``handle_cells``: load cells in its walker's handles, on the rig's arms."""
     plants = RigPlants(rig, channels, before_period)
     runner = DeviceRunner(transport, hardware, clock_ns=clock_ns, plants=plants)
-    runner.standing = RigStandingModel(plants)  # type: ignore[assignment]
+    runner.standing = RigStandingModel(plants)
     runner.handle_cells = handle_cells
     return StandingDevice(runner, plants)

@@ -29,6 +29,7 @@ quadriceps force is taken as linear between the times it was read."""
 from __future__ import annotations
 
 import math
+from typing import Protocol
 
 import numpy as np
 
@@ -46,6 +47,17 @@ PERIOD_S = 0.02
 ARM_COUPLING = 0.5
 # Float slack on period ends (device microseconds against float seconds).
 EDGE_S = 1e-9
+
+
+class DeviceStanding(Protocol):
+    """What the device runner asks of its standing patient: this module's
+    model, or an evaluation patient's rig (sim.standing_device)."""
+
+    def step(self, now_us: int, phase: str, roles: dict[str, int], upright_ok: bool) -> None: ...
+
+    def handle_loads_n(self) -> tuple[float, float]: ...
+
+    def snapshot(self) -> dict[str, float | int]: ...
 
 
 class StandingModel:
@@ -71,6 +83,10 @@ class StandingModel:
         # (walker share, each leg's share of the rest) of the last period
         self._loads: tuple[float, dict[str, float]] | None = None
         self._sample = np.zeros(1)
+        # numba compiles the knee on first use: now, not at the first stand
+        # inside the device loop, where a multi-second stall would look like
+        # a dead device (as PlantBank does for the muscles).
+        Knee(self.leg).advance(0.0, self._sample, PERIOD_S, 0.0, 0.0)
 
     def step(self, now_us: int, phase: str, roles: dict[str, int], upright_ok: bool) -> None:
         """``roles``: role name -> channel; ``upright_ok`` False while outputs
