@@ -61,6 +61,10 @@ class DeviceStanding(Protocol):
 
 
 class StandingModel:
+    """Both knees of the median patient on ``bank``'s quadriceps channels
+    (the module's docstring says what it does); ``leg`` and ``seed`` for
+    another leg file or another draw of the behaviour."""
+
     UPRIGHT = ("STANCE", "SWING_LEFT", "SWING_RIGHT")
 
     def __init__(self, bank: PlantBank, leg: LegParams | None = None, seed: int = 0) -> None:
