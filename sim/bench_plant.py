@@ -42,7 +42,8 @@ from hal.ipc_messages import IpcMessageError, encode
 from hal.os_priority import realtime_or_nice
 from hal.pulse_source import DeliveredPulse, PulseSource
 from sim.plant.giat import GiatMizrahiPlant
-from sim.plant_bank import PlantBank, StandingModel
+from sim.plant_bank import PlantBank
+from sim.standing_model import StandingModel
 
 log = logging.getLogger(__name__)
 
