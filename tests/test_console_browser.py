@@ -96,7 +96,9 @@ def page_and_console(tmp_path: Path, chromium: Browser) -> Iterator[tuple[Page, 
     """A console of its own: for a test that counts the log's lines (a new
     page replays the console's last 100 events), saves the profile, leaves
     the console in a state a reset does not undo (a level adjusted, a step
-    counted, a progress test recorded, a device lost while standing)."""
+    counted, a progress test recorded, a device lost while standing). The
+    checks that need this are grouped in a few such tests, each in an order
+    where none disturbs the next (a console start is about 13 s of CPU)."""
     with console(tmp_path) as c, console_page(chromium, c) as page:
         yield page, c
 
@@ -185,8 +187,7 @@ def arm_and_stand(page: Page) -> None:
     expect(page.locator("#walker")).to_have_text("STANCE", timeout=10_000)
 
 
-def test_the_page_never_arms_and_states_the_link_in_words(page_and_console: PageAndConsole) -> None:
-    page, _c = page_and_console
+def _the_page_never_arms_and_states_the_link_in_words(page: Page) -> None:
     expect(page.locator("#link")).to_contain_text("connected: the stimulator answers")
     expect(page.locator("#device")).to_have_attribute("data-state", "DISARMED")
     expect(page.locator("#device")).to_contain_text("press Arm")
@@ -347,8 +348,7 @@ class TestOnOneConsole:
         expect(page.locator("#link")).to_contain_text("connected", timeout=10_000)
 
 
-def test_walker_keyboard_map_selection_and_adjustment(page_and_console: PageAndConsole) -> None:
-    page, _c = page_and_console
+def _walker_keyboard_map_selection_and_adjustment(page: Page) -> None:
     keymap = page.locator("#keymap").inner_text()
     for key in ("Esc", "U", "Q / O", "A / D", "W / S", "L / J", "I / K"):
         assert key in keymap
@@ -376,8 +376,7 @@ def test_walker_keyboard_map_selection_and_adjustment(page_and_console: PageAndC
     expect(page.locator("#steps")).to_have_text("1", timeout=5000)
 
 
-def test_stop_esc_reset_and_styles(page_and_console: PageAndConsole) -> None:
-    page, _c = page_and_console
+def _stop_esc_reset_and_styles(page: Page) -> None:
     arm_and_stand(page)
     # a supervisor's correction is a note, not a fault
     page.evaluate(
@@ -437,10 +436,7 @@ def test_stop_esc_reset_and_styles(page_and_console: PageAndConsole) -> None:
     expect(page.locator("#device")).to_have_attribute("data-state", "ESTOP", timeout=5_000)
 
 
-def test_a_stale_save_shows_the_other_edit_and_one_after_a_reload_lands(
-    page_and_console: PageAndConsole,
-) -> None:
-    page, c = page_and_console
+def _a_stale_save_shows_the_other_edit_and_one_after_a_reload_lands(page: Page, c: Console) -> None:
     # Another clinician saves first, on the version this page loaded.
     other = page.evaluate(
         "async () => { const got = await apiTagged('/api/profiles/demo-patient.yaml');"
@@ -465,19 +461,16 @@ def test_a_stale_save_shows_the_other_edit_and_one_after_a_reload_lands(
     assert [saved[0]["frequency_hz"], saved[2]["frequency_hz"]] == [25, 25]  # both edits kept
 
 
-def test_a_lost_devices_values_turn_stale_and_the_charts_stop(
-    page_and_console: PageAndConsole, tmp_path: Path
-) -> None:
+def _a_lost_devices_values_turn_stale_and_the_charts_stop(page: Page, c: Console) -> None:
     """Issue 29, item 3: the device stops answering while the patient stands.
     Nothing it reported stays live: the device pill, the battery, the walker
     state, device-reported mA and force are greyed with "last heard
     HH:MM:SS"; "ARMED: may stimulate" is gone; the traces end where it was
     lost, marked on the chart, instead of running on as flat lines."""
-    page, _c = page_and_console
     arm_and_stand(page)
     expect(page.locator("#device")).to_have_text("ARMED: may stimulate")
     out = subprocess.run(
-        ["pgrep", "-f", f"stimulator.commands.cli device.*{tmp_path}"],
+        ["pgrep", "-f", f"stimulator.commands.cli device.*{c.db.parent}"],
         capture_output=True,
         text=True,
     )
@@ -511,10 +504,7 @@ def test_a_lost_devices_values_turn_stale_and_the_charts_stop(
     expect(page.locator("#device")).to_have_attribute("data-live", "yes", timeout=5_000)
 
 
-def test_the_progress_page_plots_the_history_and_a_new_test_joins_it(
-    page_and_console: PageAndConsole,
-) -> None:
-    page, c = page_and_console
+def _the_progress_page_plots_the_history_and_a_new_test_joins_it(page: Page, c: Console) -> None:
     page.get_by_role("link", name="training progress").click()
     page.wait_for_function("window.__progress && window.__progress.data", timeout=10_000)
     expect(page.locator("#patient")).to_have_text("demo-001")
@@ -565,6 +555,43 @@ def test_the_progress_page_plots_the_history_and_a_new_test_joins_it(
     records = c.patients.parent / "fes-data" / "progress" / "demo-001.progress.yaml"
     assert records.read_text().count("session: 38") == 1
     assert "session: 38" not in (c.patients / "demo-patient.progress.yaml").read_text()
+
+
+def test_never_armed_then_the_progress_history_and_a_test_joining_it_then_a_lost_device(
+    page_and_console: PageAndConsole,
+) -> None:
+    """Three checks that each need a fresh console's log and history, on one
+    console (a console start is about 13 s of CPU up to its first telemetry,
+    in its console, loop and device processes): standing refused until Arm and
+    the link in words (the page's first refusal); the progress page's
+    simulated history and a progress test joining it (a seated patient does
+    not change it); then, last because the console is left with a device
+    lost while standing, the lost device's values going stale."""
+    page, c = page_and_console
+    _the_page_never_arms_and_states_the_link_in_words(page)
+    seat_and_disarm(c)
+    _the_progress_page_plots_the_history_and_a_new_test_joins_it(page, c)
+    page.get_by_role("link", name="back to the console").click()  # it ends on the progress page
+    page.wait_for_function("window.__fes && window.__fes.telemetry > 3", timeout=30_000)
+    _a_lost_devices_values_turn_stale_and_the_charts_stop(page, c)
+
+
+def test_a_stale_save_then_stop_esc_reset_and_styles_then_the_keyboard_map(
+    page_and_console: PageAndConsole,
+) -> None:
+    """On one console (a console start is about 13 s of CPU): a stale profile save
+    refused and one after a reload landing (it makes no refusal); the
+    emergency stop from Esc, its latch, reset and the log's styles (it
+    counts its own refusals); then, after a reset of the last stop, the
+    walker's keyboard map, selection and level adjustment, last because it
+    leaves a level adjusted and a step counted."""
+    page, c = page_and_console
+    _a_stale_save_shows_the_other_edit_and_one_after_a_reload_lands(page, c)
+    _stop_esc_reset_and_styles(page)
+    page.get_by_role("button", name="Reset stop").click()
+    expect(page.locator("#device")).to_have_attribute("data-state", "DISARMED", timeout=5_000)
+    expect(page.locator("#walker")).to_have_text("STANDBY")
+    _walker_keyboard_map_selection_and_adjustment(page)
 
 
 def test_the_standing_controller_panel_shows_target_capacity_margin_and_time_left(
