@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import curve_fit
 
 from control.errors import ControlError
 from control.muscle_model import FatigueModel, RecruitmentCurve
@@ -88,6 +87,11 @@ def _fit(
     bounds: tuple[list[float], list[float]],
     what: str,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    # Imported here: scipy.optimize is about 1 s of CPU, and every console
+    # process (which imports this module for its calibration jobs) paid it
+    # at start whether or not a calibration ever ran (issue 27).
+    from scipy.optimize import curve_fit
+
     try:
         popt, pcov = curve_fit(f, x, y, p0=p0, bounds=bounds, maxfev=20_000)
     except (RuntimeError, ValueError) as exc:
