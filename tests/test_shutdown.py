@@ -44,6 +44,19 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _catches(pid: int, sig: signal.Signals) -> bool:
+    """Whether the process has a handler of its own for ``sig`` (the
+    ``SigCgt`` mask of /proc/PID/status)."""
+    try:
+        status = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return False
+    for line in status.splitlines():
+        if line.startswith("SigCgt:"):
+            return bool(int(line.split()[1], 16) >> (sig - 1) & 1)
+    return False
+
+
 def _finish(proc: subprocess.Popen[str], timeout_s: float = 30) -> tuple[int, str, str]:
     out, err = proc.communicate(timeout=timeout_s)
     return proc.returncode, out, err
@@ -215,15 +228,26 @@ def test_a_signal_while_the_command_is_still_loading_is_one_line(
     """Ctrl-C in the first second, while ``fes`` is still importing numpy,
     scipy and its backends: the same one line and exit code as later, not a
     KeyboardInterrupt traceback (found in CI: an early Ctrl-C ended the
-    command with one, exit -2). Sent at 0.15 s of CPU: past Python's own
-    start, well inside the imports (about 1 s of CPU)."""
+    command with one, exit -2). Sent once the entry point's handlers are in
+    (SIGTERM caught: Python catches only SIGINT by itself; the entry point
+    sets both, SIGINT first), at least 0.15 s of CPU in, well inside the
+    imports (about 1 s of CPU). Sent at 0.15 s of CPU alone, it came before
+    them now and then: Python's own start with the checkout's editable
+    install is 0.11-0.13 s of CPU here, the entry point in at 0.18-0.21 s."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "stimulator", "simulate", "configs/scenarios/recovery.yaml",
          "--out", str(tmp_path / "r.json")],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
         cwd=Path(__file__).resolve().parent.parent,
     )  # fmt: skip
-    eventually(lambda: _cpu_s(proc.pid) >= 0.15 or proc.poll() is not None, 60.0)
+    eventually(
+        lambda: (
+            (_cpu_s(proc.pid) >= 0.15 and _catches(proc.pid, signal.SIGTERM))
+            or proc.poll() is not None
+        ),
+        60.0,
+        poll_s=0.005,
+    )
     os.killpg(proc.pid, sig)
     status, _out, err = _finish(proc)
     assert (status, err.strip()) == (code, f"fes simulate: {words}")
