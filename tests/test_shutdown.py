@@ -263,6 +263,47 @@ def test_the_entry_points_exit_codes_are_the_commands() -> None:
     )
 
 
+def _entry_with(
+    monkeypatch: pytest.MonkeyPatch, run: Any, capsys: pytest.CaptureFixture[str]
+) -> tuple[int, str, dict[signal.Signals, Any]]:
+    """``entry.main`` on a command that is ``run``, the process's SIGINT and
+    SIGTERM handlers as it left them (restored for the rest of the suite)."""
+    from stimulator.commands import cli, entry
+
+    monkeypatch.setattr(cli, "main", run)
+    monkeypatch.setattr(sys, "argv", ["fes", "simulate"])
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        code = entry.main()
+        left = {sig: signal.getsignal(sig) for sig in saved}
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+    return code, capsys.readouterr().err, left
+
+
+def test_a_ctrl_c_outside_the_command_s_own_handling_is_the_same_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Seen in loaded full runs: a Ctrl-C as ``fes simulate`` finished ended
+    it by signal (exit -2): the KeyboardInterrupt came after the command's
+    own handler had returned."""
+
+    def interrupted_after_the_command() -> int:
+        raise KeyboardInterrupt
+
+    code, err, _left = _entry_with(monkeypatch, interrupted_after_the_command, capsys)
+    assert (code, err.strip()) == (exit_codes.INTERRUPTED, "fes simulate: interrupted (Ctrl-C)")
+
+
+def test_once_the_command_is_over_a_signal_changes_nothing(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, err, left = _entry_with(monkeypatch, lambda: 0, capsys)
+    assert (code, err) == (0, "")
+    assert left == {signal.SIGINT: signal.SIG_IGN, signal.SIGTERM: signal.SIG_IGN}
+
+
 # ------------------------------------------------------------ addresses
 BAD_CONSOLE_ADDRESSES = [
     (["--serial", "/dev/ttyUSB9"], "cannot open 'serial:/dev/ttyUSB9'"),

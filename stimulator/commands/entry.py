@@ -16,8 +16,12 @@ from __future__ import annotations
 import signal
 import sys
 from types import FrameType
+from typing import TYPE_CHECKING
 
 from stimulator.safe_output import safe_print
+
+if TYPE_CHECKING:
+    from collections.abc import Mapping
 
 INTERRUPTED = 130  # = stimulator.exit_codes.INTERRUPTED
 TERMINATED = 143  # = stimulator.exit_codes.TERMINATED
@@ -48,4 +52,22 @@ def main() -> int:
         for sig, handler in previous.items():
             if signal.getsignal(sig) is starting:
                 signal.signal(sig, handler)
-    return cli.main()
+    try:
+        code = cli.main()
+    except KeyboardInterrupt:
+        # Outside the command's own handling: parsing its arguments, or
+        # just after it returned (seen: a Ctrl-C as a simulation finished
+        # ended it by signal, exit -2). The same one line.
+        words, code = WORDS[signal.SIGINT]
+        safe_print(f"{name}: {words}", file=sys.stderr)
+    finished(previous)
+    return code
+
+
+def finished(previous: Mapping[signal.Signals, object]) -> None:
+    """The command is over and its exit code decided: a signal now (the
+    interpreter's shutdown) changes nothing, rather than ending it by
+    signal or in a traceback."""
+    for sig, handler in previous.items():
+        if handler is not signal.SIG_IGN:
+            signal.signal(sig, signal.SIG_IGN)
