@@ -20,7 +20,7 @@ from hal.protocol import COMMANDS, Phase
 from stimulator.commands.cli import main as fes
 from stimulator.console.device_process import DEVICE_STOP_S, LOOP_GRACE_S
 from stimulator.record.recorder import Recorder
-from tests.console_fixture import children_of, console
+from tests.console_fixture import Console, children_of, console
 from tests.session_records import Rows, force_panel_drawn, post, records, stand, wait_records
 
 CONFIGS = Path(__file__).resolve().parent.parent / "configs"
@@ -68,6 +68,35 @@ def _swings_done(rows: Rows) -> int:
         for before, after in itertools.pairwise(states)
         if before.startswith("SWING_") and after == "STANCE"
     )
+
+
+def _refusals(rows: Rows) -> list[str]:
+    return [str(p.get("detail")) for k, p in rows if k == "event" and p.get("kind") == "refused"]
+
+
+def _swing_when_ready(c: Console, side: str, swings_done: int) -> None:
+    """A swing press, pressed again while the walker refuses it (a press in
+    the first few hundred ms of double stance is refused by design: the last
+    step's quadriceps is still coming back on, hal/walker_core.py), as a
+    patient would; then until the record shows it done."""
+    refused: list[str] = []
+    for _ in range(20):
+        before = len(_refusals(records(c.db)))
+        post(c, "/api/press", {"handle": side, "control": "swing"})
+        rows = wait_records(
+            c.db,
+            lambda rows, before=before: (  # type: ignore[misc]
+                len(_refusals(rows)) > before
+                or _swings_done(rows) >= swings_done
+                or _states(rows)[-1:] == [f"SWING_{side.upper()}"]
+            ),
+        )
+        refused = _refusals(rows)[before:]
+        if not refused:
+            break
+        time.sleep(0.1)
+    assert not refused, refused
+    _standing(c.db, swings_done=swings_done)
 
 
 def _standing(db: Path, swings_done: int = 0) -> None:
@@ -165,10 +194,8 @@ def test_sessions_and_report_read_a_session_back(
     with console(tmp_path) as c:
         stand(c)
         _standing(c.db)  # these three were fixed sleeps of 1.5, 1.0 and 0.8 s
-        post(c, "/api/press", {"handle": "left", "control": "swing"})
-        _standing(c.db, swings_done=1)
-        post(c, "/api/press", {"handle": "left", "control": "swing"})  # refused? no: right stance
-        _standing(c.db, swings_done=2)
+        _swing_when_ready(c, "left", swings_done=1)
+        _swing_when_ready(c, "left", swings_done=2)  # the same leg again: allowed
         post(c, "/api/press", {"handle": "right", "control": "run"})
         wait_records(
             c.db,
