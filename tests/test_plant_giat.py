@@ -18,6 +18,14 @@ from sim.plant.recruitment import eq21_coefficients, recruited_fraction
 from tests.plant_reference import giat_reference
 
 PARAMS = load_giat()
+# The isometric dynamometer tests the literature figures come from (twitch
+# and tetanus, the seed's 3-minute test, Rabischong & Guiraud's 110 s
+# curves) run here at 60 deg of knee flexion, on the flat top of the
+# force-length curve, where force follows activation and the metabolic
+# state. Near extension the fibres sit on the steep ascending limb, and the
+# length changes of a contraction move their force-length too
+# (test_fatigue_reads_milder_near_extension).
+RIG_DEG = 60.0
 
 
 def ramp_pulses(
@@ -74,13 +82,20 @@ def test_ramp_shows_threshold_and_derecruitment_hysteresis() -> None:
 
 
 def test_twitch_is_a_fifth_of_the_tetanus() -> None:
-    """Item 6. Peak twitch force / 50 Hz tetanic force = 0.21 (was 0.37).
-    Electrically evoked human quadriceps twitches are ~0.1-0.25 of the
-    tetanus; paralysed muscle is faster (twitch rise ~80 ms, Bickel 2004)
-    and faster muscle has the higher ratio: ~0.2, peak at ~67 ms."""
+    """Item 6. Peak twitch force / 50 Hz tetanic force = 0.17 at 60 deg, the
+    dynamometer's angle (was 0.21 at 0 deg on the previous force-length
+    curve, 0.37 before issue 14). Electrically evoked human quadriceps
+    twitches are ~0.1-0.25 of the tetanus; paralysed muscle is faster (twitch
+    rise ~80 ms, Bickel 2004) and faster muscle has the higher ratio; peak at
+    ~67 ms. At 0 deg the ratio reads 0.25: a twitch shortens the fibres less
+    than a tetanus, so on the steep ascending limb it keeps more of its
+    force-length (the length-dependent Ca sensitivity that lowers it there in
+    real muscle is not modelled)."""
     t_out = np.arange(0.0005, 1.2, 0.0005)
-    twitch = GiatMizrahiPlant(fatigue=False).simulate(PulseTrain.full_activation([0.0]), t_out)
-    tetanus = GiatMizrahiPlant(fatigue=False).simulate(
+    twitch = GiatMizrahiPlant(fatigue=False, knee_angle_deg=RIG_DEG).simulate(
+        PulseTrain.full_activation([0.0]), t_out
+    )
+    tetanus = GiatMizrahiPlant(fatigue=False, knee_angle_deg=RIG_DEG).simulate(
         PulseTrain.full_activation(np.arange(0, 1, 1 / 50)), t_out
     )
     ratio = twitch.force_n.max() / tetanus.force_n[(t_out > 0.5) & (t_out < 1.0)].mean()
@@ -236,12 +251,15 @@ def test_knee_angle_changes_force_but_normalised_recruitment_agrees() -> None:
 
 
 def test_stimulated_force_peaks_at_intermediate_knee_flexion() -> None:
-    """Item 4. Tetanic force above rest, fresh, 50 Hz: 820 N at 0 deg, 1039 N
-    at 60-70 deg (the peak), 1017 N at 90 deg (pretrained then: 597, 534, 397 N: the
+    """Item 4 (issue 26). Tetanic force above rest, fresh, 50 Hz: 649 N at
+    0 deg, 1042 N at 70 deg (the peak), 1017 N at 90 deg: 0 deg gives 0.62 of
+    the peak (was 820 N, 0.79, with zeros of eq 3.5 at L = 0.6/1.4 and a
+    0.091 m optimum; pretrained before issue 14: 597, 534, 397 N, the
     descending limb everywhere). Quadriceps knee extension torque peaks at
-    about 60-70 deg of flexion; the rig's moment arm is constant (eq 3.1), so
-    torque follows force. The fibres sit on the ascending limb (L < 1) at
-    every angle and lengthen with flexion."""
+    about 60-70 deg of flexion and is roughly 0.5-0.7 of that peak at full
+    extension; the rig's moment arm is constant (eq 3.1), so torque follows
+    force. The fibres sit on the ascending limb (L < 1) at every angle and
+    lengthen with flexion."""
     pulses = PulseTrain.full_activation(np.arange(0, 1, 1 / 50))
     force, length = {}, {}
     for angle in range(0, 91, 5):
@@ -250,7 +268,8 @@ def test_stimulated_force_peaks_at_intermediate_knee_flexion() -> None:
         length[angle] = res.observables["fibre_length_m"][0]
     peak = max(force, key=lambda a: force[a])
     assert 55 <= peak <= 75
-    assert force[0] < 0.85 * force[peak] and force[90] > 0.9 * force[peak]
+    assert 0.5 <= force[0] / force[peak] <= 0.7, "full extension: 0.5-0.7 of the peak"
+    assert force[90] > 0.9 * force[peak]
     lz = PARAMS.musculotendon.optimal_fibre_length_m
     assert all(length[a] < lz for a in force), "ascending limb"
     assert all(np.diff([length[a] for a in sorted(length)]) > 0), "fibres lengthen with flexion"
@@ -372,6 +391,7 @@ def fatigue_run(
     test_s: float = 0.0,
     f: float = 30.0,
     params: object = None,
+    knee_angle_deg: float = RIG_DEG,
 ) -> tuple[np.ndarray, np.ndarray]:
     t = np.arange(0, seconds, 1 / f)
     if test_s:
@@ -379,16 +399,19 @@ def fatigue_run(
     c = np.full(t.shape, np.nan if current_ma is None else current_ma)
     pulses = PulseTrain(t, c, np.full(t.shape, 300.0))
     t_out = np.arange(0.1, seconds + rest_s + test_s, 0.1)
-    res = GiatMizrahiPlant(params).simulate(pulses, t_out)  # type: ignore[arg-type]
+    plant = GiatMizrahiPlant(params, knee_angle_deg=knee_angle_deg)  # type: ignore[arg-type]
+    res = plant.simulate(pulses, t_out)
     return t_out, res.force_n
 
 
 def test_fatigue_decays_like_an_exponential_from_the_start() -> None:
-    """Item 1. Continuous supramaximal 30 Hz (300 mA) for 3 min: force peaks
-    within the first second, is 0.82 of peak at 10 s (was 0.975-1.00: a flat
-    start), decays fastest in the first seconds, a single exponential
-    (tau ~25 s) fits 1-90 s with r2 = 0.985, and ends low and non-zero (0.26
-    at 110 s, Rabischong 1993: 21.1 +/- 10.6 %; 0.26 at 180 s)."""
+    """Item 1. Continuous supramaximal 30 Hz (300 mA) for 3 min at 60 deg:
+    force peaks within the first second, is 0.78 of peak at 10 s (was
+    0.975-1.00 before issue 14: a flat start; 0.82 at 0 deg on the previous
+    force-length curve), decays fastest in the first seconds, a single
+    exponential (tau ~24 s) fits 1-90 s with r2 = 0.984, and ends low and
+    non-zero (0.22 at 110 s, Rabischong 1993: 21.1 +/- 10.6 %; 0.22 at 180 s;
+    were 0.26 and 0.26 at 0 deg on the previous curve)."""
     t, force = fatigue_run(300.0, 180.0)
     peak = force.max()
     assert t[np.argmax(force)] < 1.0
@@ -406,9 +429,28 @@ def test_fatigue_decays_like_an_exponential_from_the_start() -> None:
     assert 0.15 < force[-1] / peak < 0.3, "low, non-zero, functionless at 3 min (seed 2.2.2)"
 
 
+def test_fatigue_reads_milder_near_extension() -> None:
+    """The same 3-minute test at 0 deg (the standing knee) leaves 0.30 of the
+    peak at 180 s against 0.22 at 60 deg, and decays a little slower at first
+    (0.85 at 10 s against 0.78): the fibres start on the steep ascending limb
+    (L = 0.79 during the fresh tetanus) and, as the force and the tendon's
+    stretch fall, lengthen towards the optimum. Still inside Rabischong's
+    21.1 +/- 10.6 %. Real muscle also loses Ca sensitivity at short lengths,
+    which makes fatigue larger there (not modelled: docs/plant.md)."""
+    t, straight = fatigue_run(300.0, 180.0, knee_angle_deg=0.0)
+    _t, flexed = fatigue_run(300.0, 180.0)
+    rel_straight = straight[-1] / straight.max()
+    rel_flexed = flexed[-1] / flexed.max()
+    assert 0.27 < rel_straight < 0.32
+    assert rel_straight > rel_flexed + 0.05
+    at_10 = np.argmin(abs(t - 10))
+    assert straight[at_10] / straight.max() > flexed[at_10] / flexed.max()
+
+
 def test_ischaemia_lowers_the_residual_force() -> None:
-    """Without perfusion (a tourniquet) the 110 s residual drops from 0.26
-    to 0.18 (Rabischong & Guiraud 1993: 21.1 % -> 14.7 %)."""
+    """Without perfusion (a tourniquet) the 110 s residual drops from 0.22
+    to 0.15 at 60 deg (Rabischong & Guiraud 1993: 21.1 % -> 14.7 +/- 2.3 %;
+    was 0.26 -> 0.18 at 0 deg on the previous force-length curve)."""
     met = PARAMS.metabolic.model_copy(update={"occlusion_force_fraction": 1e-6})
     tourniquet = PARAMS.model_copy(update={"metabolic": met})
     _t, free = fatigue_run(300.0, 110.0)
@@ -418,10 +460,11 @@ def test_ischaemia_lowers_the_residual_force() -> None:
 
 
 def test_fatigue_level_depends_on_the_dose() -> None:
-    """Item 2. After 10 min the force left (of its initial value) depends on
-    the dose: 10 Hz at 300 mA 0.42 > 20 Hz 0.28 > 50 Hz at 400 mA 0.25 (were
-    0.215 and 0.201 for 10 and 50 Hz); with recovery balancing it, 10 Hz has
-    settled (< 2 % change over the last 2 min)."""
+    """Item 2. After 10 min at 60 deg the force left (of its initial value)
+    depends on the dose: 10 Hz at 300 mA 0.39 > 20 Hz 0.25 > 50 Hz at 400 mA
+    0.21 (0.42 / 0.28 / 0.25 at 0 deg on the previous force-length curve;
+    0.215 and 0.201 for 10 and 50 Hz before issue 14); with recovery
+    balancing it, 10 Hz has settled (< 2 % change over the last 2 min)."""
     ends = {}
     for f, cur in ((10, 300.0), (20, 300.0), (50, 400.0)):
         t, force = fatigue_run(cur, 600.0, f=f)
@@ -431,21 +474,22 @@ def test_fatigue_level_depends_on_the_dose() -> None:
             assert (late.max() - late.min()) / late.mean() < 0.02
     assert ends[10] > ends[20] + 0.1
     assert ends[20] > ends[50] + 0.02
-    assert ends[10] > 0.4
+    assert ends[10] > 0.35
 
 
 def test_over_stimulation_fatigues_faster_and_spends_the_reserve() -> None:
     """Item 2 / seed ch. 3: a stronger current fatigues more of the muscle.
     After 3 min at 110 mA (r = 0.45) the relative force left is higher than at
-    300 mA, and raising the current then to 300 mA recruits fresh fibres:
-    2.45x the force left after 3 min at 300 mA."""
+    300 mA (0.25 vs 0.22 at 60 deg), and raising the current then to 300 mA
+    recruits fresh fibres: 2.63x the force left after 3 min at 300 mA (2.45x
+    at 0 deg on the previous force-length curve)."""
     _t, moderate = fatigue_run(110.0, 180.0)
     _t, strong = fatigue_run(300.0, 180.0)
     assert strong[-1] / strong.max() < moderate[-1] / moderate.max()
     pulses = np.arange(0, 185, 1 / 30)
     cur = np.where(pulses < 180, 110.0, 300.0)
     switched = (
-        GiatMizrahiPlant()
+        GiatMizrahiPlant(knee_angle_deg=RIG_DEG)
         .simulate(PulseTrain(pulses, cur, np.full(cur.shape, 300.0)), np.array([184.0]))
         .force_n[0]
     )
@@ -453,11 +497,12 @@ def test_over_stimulation_fatigues_faster_and_spends_the_reserve() -> None:
 
 
 def test_recovery_has_a_fast_and_a_slow_component() -> None:
-    """Item 3. After the 3-min test (0.26 of fresh force) a 2 s test train
-    gives 0.51 after 1 min (a fast phase: Pi/PCr, tau 90 s), 0.75 after 6
-    min, 0.90 after 15 min and 0.98 after 40 min (the slow phase: pH, back
-    at 35-40 min). Was 0.24 (1 min), 0.46 (6 min), 0.88 (20 min): no fast
-    phase."""
+    """Item 3. After the 3-min test at 60 deg (0.22 of fresh force) a 2 s
+    test train gives 0.45 after 1 min (a fast phase: Pi/PCr, tau 90 s), 0.71
+    after 6 min, 0.88 after 15 min and 0.98 after 40 min (the slow phase: pH,
+    back at 35-40 min); 0.51 / 0.75 / 0.90 / 0.98 from 0.26 at 0 deg on the
+    previous force-length curve. Before issue 14: 0.24 (1 min), 0.46 (6 min),
+    0.88 (20 min): no fast phase."""
     got = {}
     for rest_min in (1, 6, 15, 40):
         t, force = fatigue_run(300.0, 180.0, rest_s=rest_min * 60.0, test_s=2.0)
@@ -466,7 +511,7 @@ def test_recovery_has_a_fast_and_a_slow_component() -> None:
     assert 0.65 < got[6] < 0.82
     assert 0.82 < got[15] < 0.94, "slow: still short of fresh after 15 min"
     assert got[40] > 0.95
-    fatigued = 0.26
+    fatigued = 0.22
     fast_share = (got[1] - fatigued) / (1 - fatigued)
     slow_rate = (got[15] - got[6]) / 9.0
     assert fast_share / 1.0 > 5 * slow_rate, "first minute recovers >5x faster than min 6-15"

@@ -30,7 +30,7 @@ activation:                  # eqs 3.18-3.20; constants not printed in the seed,
 musculotendon:               # eqs 3.2-3.6, 3.10-3.13
   force_per_area_n_per_cm2: 40   # seed Table 2.1 after 8 weeks of FES training (pretrained 27, 4 weeks 28):
   pcsa_cm2: 32.0                 # the patient who stands and walks -> F_z = 1280 N (pretrained 28.2 cm2, 760 N)
-  optimal_fibre_length_m: 0.091  # rectus femoris fibres ~8-10 cm; chosen with the next two so that the
+  optimal_fibre_length_m: 0.087  # rectus femoris fibres ~8-10 cm; chosen with the next two and fl_b so that the
   passive_slack_fibre_length_m: 0.06  # fibres sit on the ascending limb and stimulated force peaks at ~65 deg
   pennation_deg: 14              # rectus femoris (seed 3.2 picks that head)
   tendon_slack_length_m: 0.32    # (quadriceps knee torque peaks at 60-70 deg flexion; docs/plant.md)
@@ -41,7 +41,7 @@ musculotendon:               # eqs 3.2-3.6, 3.10-3.13
   passive_kpe_per_m: 108
   damping_n_s_per_m: 500         # eq 3.4: small (seed: negligible effect); keeps the ODE non-stiff
   vmax_m_per_s: 1.0              # ~10 fibre lengths per second
-  fl_b: [-9.8175, 19.6350, -8.2467]  # eq 3.5: peak 1 at L=1, zero at L=0.6 and 1.4
+  fl_b: [-20.0357, 40.0713, -18.4649]  # eq 3.5: peak 1 at L=1, zero at L=0.72 and 1.28: 0 deg at 0.62 of the peak
   fv_c: [0.0, -0.310, 1.247]         # eq 3.6: fv(-Vmax) = 0, fv(+0.5 Vmax) = 1.5
   c_lmt: {0: 0.952, 30: 0.935, 60: 0.920, 90: 0.901}   # seed Table 3.1
   knee_angle_deg: 0
