@@ -220,6 +220,10 @@ class VirtualPatient:
         for name in ("ph", "pi"):
             _time_scale(met[name]["fatigue"], v["fatigue_rate"])
             _time_scale(met[name]["recovery"], v["recovery_rate"])
+        # The slow store on the same clocks: a fatigable patient empties it
+        # sooner, a fast recoverer refills it sooner.
+        met["slow"]["depletion_tau_s"] /= v["fatigue_rate"]
+        met["slow"]["recovery_tau_s"] /= v["recovery_rate"]
         return validate_model(GiatMizrahiParams, base, f"virtual patient {self.index} ({day})")
 
     def emg_params(

@@ -18,6 +18,14 @@ from sim.plant.recruitment import eq21_coefficients, recruited_fraction
 from tests.plant_reference import giat_reference
 
 PARAMS = load_giat()
+# The same muscle without the slow store (issue 26): its metabolic part alone.
+NO_STORE = PARAMS.model_copy(
+    update={
+        "metabolic": PARAMS.metabolic.model_copy(
+            update={"slow": PARAMS.metabolic.slow.model_copy(update={"floor": 1.0})}
+        )
+    }
+)
 # The isometric dynamometer tests the literature figures come from (twitch
 # and tetanus, the seed's 3-minute test, Rabischong & Guiraud's 110 s
 # curves) run here at 60 deg of knee flexion, on the flat top of the
@@ -410,8 +418,9 @@ def test_fatigue_decays_like_an_exponential_from_the_start() -> None:
     0.975-1.00 before issue 14: a flat start; 0.82 at 0 deg on the previous
     force-length curve), decays fastest in the first seconds, a single
     exponential (tau ~24 s) fits 1-90 s with r2 = 0.984, and ends low and
-    non-zero (0.22 at 110 s, Rabischong 1993: 21.1 +/- 10.6 %; 0.22 at 180 s;
-    were 0.26 and 0.26 at 0 deg on the previous curve)."""
+    non-zero (0.22 at 110 s, Rabischong 1993: 21.1 +/- 10.6 %; 0.21 at 180 s,
+    the slow store's share; were 0.26 and 0.26 at 0 deg on the previous
+    curve)."""
     t, force = fatigue_run(300.0, 180.0)
     peak = force.max()
     assert t[np.argmax(force)] < 1.0
@@ -449,8 +458,9 @@ def test_fatigue_reads_milder_near_extension() -> None:
 
 def test_ischaemia_lowers_the_residual_force() -> None:
     """Without perfusion (a tourniquet) the 110 s residual drops from 0.22
-    to 0.15 at 60 deg (Rabischong & Guiraud 1993: 21.1 % -> 14.7 +/- 2.3 %;
-    was 0.26 -> 0.18 at 0 deg on the previous force-length curve)."""
+    to 0.15 at 60 deg (0.146 with the slow store; Rabischong & Guiraud
+    1993: 21.1 % -> 14.7 +/- 2.3 %; was 0.26 -> 0.18 at 0 deg on the
+    previous force-length curve)."""
     met = PARAMS.metabolic.model_copy(update={"occlusion_force_fraction": 1e-6})
     tourniquet = PARAMS.model_copy(update={"metabolic": met})
     _t, free = fatigue_run(300.0, 110.0)
@@ -461,17 +471,21 @@ def test_ischaemia_lowers_the_residual_force() -> None:
 
 def test_fatigue_level_depends_on_the_dose() -> None:
     """Item 2. After 10 min at 60 deg the force left (of its initial value)
-    depends on the dose: 10 Hz at 300 mA 0.39 > 20 Hz 0.25 > 50 Hz at 400 mA
-    0.21 (0.42 / 0.28 / 0.25 at 0 deg on the previous force-length curve;
-    0.215 and 0.201 for 10 and 50 Hz before issue 14); with recovery
-    balancing it, 10 Hz has settled (< 2 % change over the last 2 min)."""
+    depends on the dose: 10 Hz at 300 mA 0.37 > 20 Hz 0.23 > 50 Hz at 400 mA
+    0.17 (0.39 / 0.25 / 0.21 without the slow store; 0.42 / 0.28 / 0.25 at
+    0 deg on the previous force-length curve; 0.215 and 0.201 for 10 and
+    50 Hz before issue 14); with recovery
+    balancing it, 10 Hz's metabolic state has settled (< 2 % change over
+    the last 2 min without the slow store)."""
     ends = {}
     for f, cur in ((10, 300.0), (20, 300.0), (50, 400.0)):
         t, force = fatigue_run(cur, 600.0, f=f)
         ends[f] = force[-1] / force[t < 3].max()
-        if f == 10:
-            late = force[t > 480]
-            assert (late.max() - late.min()) / late.mean() < 0.02
+    # The metabolic state settles; the slow store keeps falling (1.6 % over
+    # the last 2 min with it, 0.6 % without).
+    t, force = fatigue_run(300.0, 600.0, f=10, params=NO_STORE)
+    late = force[t > 480]
+    assert (late.max() - late.min()) / late.mean() < 0.02
     assert ends[10] > ends[20] + 0.1
     assert ends[20] > ends[50] + 0.02
     assert ends[10] > 0.35
@@ -480,9 +494,10 @@ def test_fatigue_level_depends_on_the_dose() -> None:
 def test_over_stimulation_fatigues_faster_and_spends_the_reserve() -> None:
     """Item 2 / seed ch. 3: a stronger current fatigues more of the muscle.
     After 3 min at 110 mA (r = 0.45) the relative force left is higher than at
-    300 mA (0.25 vs 0.22 at 60 deg), and raising the current then to 300 mA
-    recruits fresh fibres: 2.63x the force left after 3 min at 300 mA (2.45x
-    at 0 deg on the previous force-length curve)."""
+    300 mA (0.24 vs 0.21 at 60 deg), and raising the current then to 300 mA
+    recruits fresh fibres: 2.73x the force left after 3 min at 300 mA (2.63x
+    without the slow store, 2.45x at 0 deg on the previous force-length
+    curve)."""
     _t, moderate = fatigue_run(110.0, 180.0)
     _t, strong = fatigue_run(300.0, 180.0)
     assert strong[-1] / strong.max() < moderate[-1] / moderate.max()
@@ -497,12 +512,13 @@ def test_over_stimulation_fatigues_faster_and_spends_the_reserve() -> None:
 
 
 def test_recovery_has_a_fast_and_a_slow_component() -> None:
-    """Item 3. After the 3-min test at 60 deg (0.22 of fresh force) a 2 s
-    test train gives 0.45 after 1 min (a fast phase: Pi/PCr, tau 90 s), 0.71
-    after 6 min, 0.88 after 15 min and 0.98 after 40 min (the slow phase: pH,
-    back at 35-40 min); 0.51 / 0.75 / 0.90 / 0.98 from 0.26 at 0 deg on the
-    previous force-length curve. Before issue 14: 0.24 (1 min), 0.46 (6 min),
-    0.88 (20 min): no fast phase."""
+    """Item 3. After the 3-min test at 60 deg (0.21 of fresh force) a 2 s
+    test train gives 0.43 after 1 min (a fast phase: Pi/PCr, tau 90 s), 0.67
+    after 6 min, 0.83 after 15 min and 0.93 after 40 min (the slow phase: pH,
+    back at 35-40 min; then the slow store, over hours). Without the slow
+    store (before it, issue 26): 0.45 / 0.71 / 0.88 / 0.98; 0.51 / 0.75 /
+    0.90 / 0.98 from 0.26 at 0 deg on the previous force-length curve. Before
+    issue 14: 0.24 (1 min), 0.46 (6 min), 0.88 (20 min): no fast phase."""
     got = {}
     for rest_min in (1, 6, 15, 40):
         t, force = fatigue_run(300.0, 180.0, rest_s=rest_min * 60.0, test_s=2.0)
@@ -510,11 +526,41 @@ def test_recovery_has_a_fast_and_a_slow_component() -> None:
     assert 0.4 < got[1] < 0.6, "fast: a quarter of the loss back within a minute"
     assert 0.65 < got[6] < 0.82
     assert 0.82 < got[15] < 0.94, "slow: still short of fresh after 15 min"
-    assert got[40] > 0.95
-    fatigued = 0.22
+    # 40 min: the metabolites are back (without the slow store 0.98); what
+    # is left is the store's loss, refilled over hours (0.93).
+    assert 0.88 < got[40] < 0.95
+    t, force = fatigue_run(300.0, 180.0, rest_s=40 * 60.0, test_s=2.0, params=NO_STORE)
+    assert force[-5:].max() / force[t < 10].max() > 0.95
+    fatigued = 0.21
     fast_share = (got[1] - fatigued) / (1 - fatigued)
     slow_rate = (got[15] - got[6]) / 9.0
     assert fast_share / 1.0 > 5 * slow_rate, "first minute recovers >5x faster than min 6-15"
+
+
+def test_force_keeps_falling_past_the_metabolic_plateau() -> None:
+    """Issue 26: continuous 20 Hz at 300 mA on the standing knee (0 deg).
+    The metabolic state plateaus within minutes (0.313 of the first
+    second's force from 3 to 60 min without the slow store); the slow store
+    keeps force falling: 0.283 at 10 min, 0.24 at 30 min, 0.20 at 60 min
+    (0.90 / 0.77 / 0.65 of the metabolic plateau), so a strong patient does
+    not stand for ever at the ceiling. It refills over hours: 2 h after,
+    the metabolites are long back and a 2 s test train gives 0.74 of the
+    fresh muscle's force."""
+    t = np.arange(0, 3600, 1 / 20)
+    train = PulseTrain(t, np.full(t.shape, 300.0), np.full(t.shape, 300.0))
+    marks = np.array([1.0, 180.0, 600.0, 1800.0, 3600.0])
+    flat = GiatMizrahiPlant(NO_STORE, knee_angle_deg=0.0).simulate(train, marks).force_n
+    slow = GiatMizrahiPlant(PARAMS, knee_angle_deg=0.0).simulate(train, marks).force_n
+    assert np.ptp(flat[1:]) / flat[1] < 0.01, "the metabolic part plateaus"
+    rel = slow / slow[0]
+    assert np.all(np.diff(rel[1:]) < -0.015), "and the force keeps falling"
+    assert 0.55 < slow[-1] / flat[-1] < 0.75
+    t2 = np.concatenate([t, 3600 + 7200 + np.arange(0, 2, 1 / 20)])
+    train2 = PulseTrain(t2, np.full(t2.shape, 300.0), np.full(t2.shape, 300.0))
+    after = GiatMizrahiPlant(PARAMS, knee_angle_deg=0.0).simulate(train2, np.array([1.0, 10801.9]))
+    rel_after = after.force_n[1] / after.force_n[0]
+    # 0.65 of the plateau at the end, 0.74 of fresh 2 h later
+    assert slow[-1] / flat[-1] + 0.05 < rel_after < 0.9, "the store refills over hours"
 
 
 def test_metabolites_recover_in_35_to_40_minutes() -> None:

@@ -65,6 +65,10 @@ metabolic:                     # docs/plant.md "Metabolic fatigue and recovery" 
     fatigue: {k1: 71.26487108511922, k2: 0.025, k3: -30.001, k4: -40.264871085119225}  # same time course as pH
     recovery: {k1: -60.0, k2: 0.005555555555555556, k3: 0.0, k4: 65.0}   # PCr resynthesis, tau 90 s
     force: {d5: 1.0, d6: 0.1, d7: 34.34140874715594}  # F_Pi = 0.3 at the plateau
+  slow:                        # the slow store (issue 26): force keeps falling past the metabolic plateau
+    depletion_tau_s: 1800      # chosen: at dose 1 (fully recruited, 30 Hz) the store empties over 30 min
+    recovery_tau_s: 21600      # chosen: refills over hours (glycogen resynthesis takes ~a day)
+    floor: 0.4                 # chosen: an empty store leaves 0.4 of the metabolic capacity
   h2po4_force: {d5: 1.0, d6: 0.1, d7: 25.22791030391044}  # [H2PO4-] from Pi and pH (pK 6.75), descriptor h2po4
   printed_table_3_1:           # as printed: gives pH(0) = 5.83 < d7, i.e. negative force
     {d1: -0.5021, d2: 0.0406, d3: -30.0010, d4: 6.2500, d5: 1136.0, d6: -0.0097, d7: 6.0934}

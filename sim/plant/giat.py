@@ -78,6 +78,9 @@ def pack(
     p[K.P_KAPPA] = met.occlusion_force_fraction
     p[K.P_OXIDATIVE] = met.oxidative_capacity
     p[K.P_DT_MET] = met.update_s
+    p[K.P_STORE_TAU] = met.slow.depletion_tau_s
+    p[K.P_STORE_REC_TAU] = met.slow.recovery_tau_s
+    p[K.P_STORE_FLOOR] = met.slow.floor
     p[K.P_E_REF] = 1.0
     p[K.P_E_REF] = reference_demand(p.copy(), met.reference_frequency_hz)
     p[K.P_FT_REST] = K.tendon_force(p[K.P_LMT] - rest_fibre_length(p) * p[K.P_COSA], p)
@@ -139,6 +142,7 @@ class GiatMizrahiPlant(PulseDrivenPlant):
         self.state[K.LM] = rest_fibre_length(self.p)
         self.state[K.PH0 : K.PH0 + K.N_POOL] = self.params.metabolic.ph.rest
         self.state[K.PI0 : K.PI0 + K.N_POOL] = self.params.metabolic.pi.rest
+        self.state[K.STORE0 : K.STORE0 + K.N_POOL] = 1.0
         self.state[K.U_END] = -1.0
         self.state[K.PHI_EFF] = 1.0
         self.state[K.PERF] = 1.0

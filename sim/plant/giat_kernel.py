@@ -42,7 +42,8 @@ MEAN_PH, MEAN_PI, MEAN_H2PO4, MEAN_CAP = range(14, 18)  # pool means, kept by su
 PH0 = 18
 PI0 = PH0 + N_POOL
 DOSE0 = PI0 + N_POOL
-N_STATE = DOSE0 + N_POOL
+STORE0 = DOSE0 + N_POOL  # per pool: the slow energy store (1 fresh), issue 26
+N_STATE = STORE0 + N_POOL
 # ---- parameter vector
 (
     P_R0,
@@ -116,8 +117,11 @@ N_STATE = DOSE0 + N_POOL
     P_OXIDATIVE,
     P_DT_MET,
     P_E_REF,
-) = range(71)
-N_PARAM = 71
+    P_STORE_TAU,
+    P_STORE_REC_TAU,
+    P_STORE_FLOOR,
+) = range(74)
+N_PARAM = 74
 # ---- observables
 (
     O_FORCE,
@@ -241,6 +245,14 @@ def fatigue_factor(ph: float, pi: float, p: NDArray[np.float64]) -> float:
 
 
 @njit(cache=True)
+def pool_factor(s: NDArray[np.float64], j: int, p: NDArray[np.float64]) -> float:
+    """Force capacity of pool j: the metabolic factor (eq 3.9) times what
+    the slow store leaves, floor + (1 - floor)·store."""
+    store = p[P_STORE_FLOOR] + (1.0 - p[P_STORE_FLOOR]) * s[STORE0 + j]
+    return fatigue_factor(s[PH0 + j], s[PI0 + j], p) * store
+
+
+@njit(cache=True)
 def pool_share(r: float, j: int) -> float:
     """How much of pool j a recruited fraction r recruits: pools are equal
     slices of eq 2.1's recruited fraction, lowest threshold first, so the
@@ -264,12 +276,12 @@ def update_phi_eff(s: NDArray[np.float64], p: NDArray[np.float64]) -> None:
     for j in range(N_POOL):
         q = pool_share(r, j)
         if q > 0.0:
-            total += q * fatigue_factor(s[PH0 + j], s[PI0 + j], p)
+            total += q * pool_factor(s, j, p)
             weight += q
     if weight > 0.0:
         s[PHI_EFF] = total / weight
     else:
-        s[PHI_EFF] = fatigue_factor(s[PH0], s[PI0], p)
+        s[PHI_EFF] = pool_factor(s, 0, p)
 
 
 @njit(cache=True)
@@ -324,6 +336,12 @@ def metabolic_step(s: NDArray[np.float64], p: NDArray[np.float64]) -> None:
         k_ph, k_pi = metabolic_rates(ph + 0.5 * dt * k_ph, pi + 0.5 * dt * k_pi, rho, perf, p)
         s[PH0 + j] = ph + dt * k_ph
         s[PI0 + j] = pi + dt * k_pi
+        # The slow store: used with the dose over P_STORE_TAU (at dose 1),
+        # refilled over P_STORE_REC_TAU; linear, so stepped exactly.
+        k_use = rho / p[P_STORE_TAU]
+        k_back = 1.0 / p[P_STORE_REC_TAU]
+        g_inf = k_back / (k_use + k_back)
+        s[STORE0 + j] = g_inf + (s[STORE0 + j] - g_inf) * math.exp(-dt * (k_use + k_back))
     update_phi_eff(s, p)
     summarise(s, p)
 
@@ -340,7 +358,7 @@ def summarise(s: NDArray[np.float64], p: NDArray[np.float64]) -> None:
         ph += s[PH0 + j]
         pi += s[PI0 + j]
         hp += h2po4(s[PH0 + j], s[PI0 + j])
-        cap += fatigue_factor(s[PH0 + j], s[PI0 + j], p) if p[P_FATIGUE_ON] == 1.0 else 1.0
+        cap += pool_factor(s, j, p) if p[P_FATIGUE_ON] == 1.0 else 1.0
     s[MEAN_PH] = ph / N_POOL
     s[MEAN_PI] = pi / N_POOL
     s[MEAN_H2PO4] = hp / N_POOL

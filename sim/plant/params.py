@@ -118,6 +118,15 @@ class Descriptor(FrozenModel):
     force: ForceFn
 
 
+class SlowFatigue(FrozenModel):
+    """The slow store (issue 26): what keeps force falling past the
+    metabolic plateau (docs/plant.md, "Slow fatigue")."""
+
+    depletion_tau_s: float = Field(gt=0)  # at dose 1 (a fully recruited fibre at 30 Hz)
+    recovery_tau_s: float = Field(gt=0)
+    floor: float = Field(ge=0, le=1)  # force factor of an empty store
+
+
 class Metabolic(FrozenModel):
     descriptor: Literal["pi_ph", "ph", "pi", "h2po4"]
     activation_cost_share: float = Field(ge=0, le=1)
@@ -128,6 +137,7 @@ class Metabolic(FrozenModel):
     ph: Descriptor
     pi: Descriptor
     h2po4_force: ForceFn
+    slow: SlowFatigue
     printed_table_3_1: dict[str, float]
 
 
