@@ -224,6 +224,8 @@ class VirtualPatient:
         # sooner, a fast recoverer refills it sooner.
         met["slow"]["depletion_tau_s"] /= v["fatigue_rate"]
         met["slow"]["recovery_tau_s"] /= v["recovery_rate"]
+        met["low_frequency"]["rate_per_s"] *= v["fatigue_rate"]
+        met["low_frequency"]["recovery_tau_s"] /= v["recovery_rate"]
         return validate_model(GiatMizrahiParams, base, f"virtual patient {self.index} ({day})")
 
     def emg_params(

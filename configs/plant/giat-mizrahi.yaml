@@ -69,6 +69,10 @@ metabolic:                     # docs/plant.md "Metabolic fatigue and recovery" 
     depletion_tau_s: 1800      # chosen: at dose 1 (fully recruited, 30 Hz) the store empties over 30 min
     recovery_tau_s: 21600      # chosen: refills over hours (glycogen resynthesis takes ~a day)
     floor: 0.4                 # chosen: an empty store leaves 0.4 of the metabolic capacity
+  low_frequency:               # long-lasting low-frequency force loss (issue 26): SR Ca release lost
+    max_release_loss: 0.25     # chosen: eq 3.19's release falls at most by a quarter
+    rate_per_s: 0.0051         # chosen: 0.15 lost after the seed's 3-minute test (dose 1)
+    recovery_tau_s: 28800      # chosen: heals over hours (LFF lasts hours to a day: Edwards 1977)
   h2po4_force: {d5: 1.0, d6: 0.1, d7: 25.22791030391044}  # [H2PO4-] from Pi and pH (pK 6.75), descriptor h2po4
   printed_table_3_1:           # as printed: gives pH(0) = 5.83 < d7, i.e. negative force
     {d1: -0.5021, d2: 0.0406, d3: -30.0010, d4: 6.2500, d5: 1136.0, d6: -0.0097, d7: 6.0934}

@@ -81,6 +81,9 @@ def pack(
     p[K.P_STORE_TAU] = met.slow.depletion_tau_s
     p[K.P_STORE_REC_TAU] = met.slow.recovery_tau_s
     p[K.P_STORE_FLOOR] = met.slow.floor
+    p[K.P_LFF_MAX] = met.low_frequency.max_release_loss
+    p[K.P_LFF_RATE] = met.low_frequency.rate_per_s
+    p[K.P_LFF_REC_TAU] = met.low_frequency.recovery_tau_s
     p[K.P_E_REF] = 1.0
     p[K.P_E_REF] = reference_demand(p.copy(), met.reference_frequency_hz)
     p[K.P_FT_REST] = K.tendon_force(p[K.P_LMT] - rest_fibre_length(p) * p[K.P_COSA], p)

@@ -43,7 +43,9 @@ PH0 = 18
 PI0 = PH0 + N_POOL
 DOSE0 = PI0 + N_POOL
 STORE0 = DOSE0 + N_POOL  # per pool: the slow energy store (1 fresh), issue 26
-N_STATE = STORE0 + N_POOL
+ECC0 = STORE0 + N_POOL  # per pool: lost share of SR Ca release (0 fresh), issue 26
+ECC_EFF = ECC0 + N_POOL  # that of the fibres the latest pulse recruits
+N_STATE = ECC_EFF + 1
 # ---- parameter vector
 (
     P_R0,
@@ -120,8 +122,11 @@ N_STATE = STORE0 + N_POOL
     P_STORE_TAU,
     P_STORE_REC_TAU,
     P_STORE_FLOOR,
-) = range(74)
-N_PARAM = 74
+    P_LFF_MAX,
+    P_LFF_RATE,
+    P_LFF_REC_TAU,
+) = range(77)
+N_PARAM = 77
 # ---- observables
 (
     O_FORCE,
@@ -249,7 +254,7 @@ def pool_factor(s: NDArray[np.float64], j: int, p: NDArray[np.float64]) -> float
     """Force capacity of pool j: the metabolic factor (eq 3.9) times what
     the slow store leaves, floor + (1 - floor)·store."""
     store = p[P_STORE_FLOOR] + (1.0 - p[P_STORE_FLOOR]) * s[STORE0 + j]
-    return fatigue_factor(s[PH0 + j], s[PI0 + j], p) * store
+    return float(fatigue_factor(s[PH0 + j], s[PI0 + j], p) * store)
 
 
 @njit(cache=True)
@@ -269,19 +274,24 @@ def update_phi_eff(s: NDArray[np.float64], p: NDArray[np.float64]) -> None:
     fatigue factor); with nothing recruited, that of the next pool to come."""
     if p[P_FATIGUE_ON] != 1.0:
         s[PHI_EFF] = 1.0
+        s[ECC_EFF] = 0.0
         return
     r = s[REC]
     total = 0.0
+    ecc = 0.0
     weight = 0.0
     for j in range(N_POOL):
         q = pool_share(r, j)
         if q > 0.0:
             total += q * pool_factor(s, j, p)
+            ecc += q * s[ECC0 + j]
             weight += q
     if weight > 0.0:
         s[PHI_EFF] = total / weight
+        s[ECC_EFF] = ecc / weight
     else:
         s[PHI_EFF] = pool_factor(s, 0, p)
+        s[ECC_EFF] = s[ECC0]
 
 
 @njit(cache=True)
@@ -342,6 +352,12 @@ def metabolic_step(s: NDArray[np.float64], p: NDArray[np.float64]) -> None:
         k_back = 1.0 / p[P_STORE_REC_TAU]
         g_inf = k_back / (k_use + k_back)
         s[STORE0 + j] = g_inf + (s[STORE0 + j] - g_inf) * math.exp(-dt * (k_use + k_back))
+        # Low-frequency fatigue: the share of SR Ca release lost grows with
+        # the dose towards P_LFF_MAX and heals over hours (linear, exact).
+        k_hit = p[P_LFF_RATE] * rho
+        k_heal = 1.0 / p[P_LFF_REC_TAU]
+        e_inf = k_hit * p[P_LFF_MAX] / (k_hit + k_heal)
+        s[ECC0 + j] = e_inf + (s[ECC0 + j] - e_inf) * math.exp(-dt * (k_hit + k_heal))
     update_phi_eff(s, p)
     summarise(s, p)
 
@@ -408,7 +424,10 @@ def derivatives(
     ca, y1, lm, fac = s[CA], s[Y1], s[LM], s[FAC]
     rec = s[REC]
     pump = p[P_VM] * ca / (ca + p[P_KM])
-    out[CA] = p[P_R0] * (1.0 - ca / p[P_CAS]) * u - pump
+    # Eq 3.19's release, less what low-frequency fatigue has taken from the
+    # recruited fibres: a smaller Ca transient costs a 20 Hz tetanus more
+    # force than a 50 Hz one, whose troponin stays nearer saturation.
+    out[CA] = p[P_R0] * (1.0 - s[ECC_EFF]) * (1.0 - ca / p[P_CAS]) * u - pump
     out[Y1] = (1.0 - y1) * ca / p[P_TATC] - y1 / p[P_TDTC]
     a = y1 * y1
     drive = a * rec if p[P_MODEL_B] == 1.0 else a

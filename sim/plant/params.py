@@ -127,6 +127,15 @@ class SlowFatigue(FrozenModel):
     floor: float = Field(ge=0, le=1)  # force factor of an empty store
 
 
+class LowFrequencyFatigue(FrozenModel):
+    """Long-lasting low-frequency force loss (issue 26): a lost share of SR
+    Ca release (docs/plant.md, "Low-frequency fatigue")."""
+
+    max_release_loss: float = Field(ge=0, lt=1)
+    rate_per_s: float = Field(gt=0)  # at dose 1
+    recovery_tau_s: float = Field(gt=0)
+
+
 class Metabolic(FrozenModel):
     descriptor: Literal["pi_ph", "ph", "pi", "h2po4"]
     activation_cost_share: float = Field(ge=0, le=1)
@@ -138,6 +147,7 @@ class Metabolic(FrozenModel):
     pi: Descriptor
     h2po4_force: ForceFn
     slow: SlowFatigue
+    low_frequency: LowFrequencyFatigue
     printed_table_3_1: dict[str, float]
 
 
