@@ -318,7 +318,7 @@ def test_training_state_scales_strength() -> None:
     pulses = PulseTrain.full_activation(np.arange(0, 1, 1 / 30))
     # At the optimum (65 deg): on the ascending limb a stronger muscle
     # stretches its tendon more and its fibres lose force-length, so 0 deg
-    # would understate the strength ratio (1.50 instead of 1.68).
+    # would understate the strength ratio (1.44 instead of 1.70).
     before = GiatMizrahiPlant(pretrained, False, 65).simulate(pulses, out).force_n[0]
     after = GiatMizrahiPlant(PARAMS, False, 65).simulate(pulses, out).force_n[0]
     assert after / before == pytest.approx(1280 / 761.4, rel=0.08), "Table 2.1: 760 -> 1280 N"
