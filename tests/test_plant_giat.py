@@ -13,35 +13,11 @@ from sim.plant import giat_kernel as G
 from sim.plant.base import PulseTrain
 from sim.plant.giat import GiatMizrahiPlant
 from sim.plant.metabolic import ForceRelation, TanhCurve, concatenate
-from sim.plant.params import GiatMizrahiParams, load_giat
+from sim.plant.params import load_giat
 from sim.plant.recruitment import eq21_coefficients, recruited_fraction
 from tests.plant_reference import giat_reference
 
 PARAMS = load_giat()
-
-
-def without(store: bool = False, low_frequency: bool = False) -> GiatMizrahiParams:
-    """The default muscle without issue 26's slow store and/or its
-    low-frequency fatigue."""
-    met = PARAMS.metabolic
-    update: dict[str, object] = {}
-    if store:
-        update["slow"] = met.slow.model_copy(update={"floor": 1.0})
-    if low_frequency:
-        update["low_frequency"] = met.low_frequency.model_copy(update={"max_release_loss": 0.0})
-    return PARAMS.model_copy(update={"metabolic": met.model_copy(update=update)})
-
-
-# The metabolic part alone (pH, Pi), what the seed's chapter 3 models.
-METABOLIC_ONLY = without(store=True, low_frequency=True)
-# The isometric dynamometer tests the literature figures come from (twitch
-# and tetanus, the seed's 3-minute test, Rabischong & Guiraud's 110 s
-# curves) run here at 60 deg of knee flexion, on the flat top of the
-# force-length curve, where force follows activation and the metabolic
-# state. Near extension the fibres sit on the steep ascending limb, and the
-# length changes of a contraction move their force-length too
-# (test_fatigue_reads_milder_near_extension).
-RIG_DEG = 60.0
 
 
 def ramp_pulses(
@@ -98,20 +74,13 @@ def test_ramp_shows_threshold_and_derecruitment_hysteresis() -> None:
 
 
 def test_twitch_is_a_fifth_of_the_tetanus() -> None:
-    """Item 6. Peak twitch force / 50 Hz tetanic force = 0.17 at 60 deg, the
-    dynamometer's angle (was 0.21 at 0 deg on the previous force-length
-    curve, 0.37 before issue 14). Electrically evoked human quadriceps
-    twitches are ~0.1-0.25 of the tetanus; paralysed muscle is faster (twitch
-    rise ~80 ms, Bickel 2004) and faster muscle has the higher ratio; peak at
-    ~67 ms. At 0 deg the ratio reads 0.25: a twitch shortens the fibres less
-    than a tetanus, so on the steep ascending limb it keeps more of its
-    force-length (the length-dependent Ca sensitivity that lowers it there in
-    real muscle is not modelled)."""
+    """Item 6. Peak twitch force / 50 Hz tetanic force = 0.21 (was 0.37).
+    Electrically evoked human quadriceps twitches are ~0.1-0.25 of the
+    tetanus; paralysed muscle is faster (twitch rise ~80 ms, Bickel 2004)
+    and faster muscle has the higher ratio: ~0.2, peak at ~67 ms."""
     t_out = np.arange(0.0005, 1.2, 0.0005)
-    twitch = GiatMizrahiPlant(fatigue=False, knee_angle_deg=RIG_DEG).simulate(
-        PulseTrain.full_activation([0.0]), t_out
-    )
-    tetanus = GiatMizrahiPlant(fatigue=False, knee_angle_deg=RIG_DEG).simulate(
+    twitch = GiatMizrahiPlant(fatigue=False).simulate(PulseTrain.full_activation([0.0]), t_out)
+    tetanus = GiatMizrahiPlant(fatigue=False).simulate(
         PulseTrain.full_activation(np.arange(0, 1, 1 / 50)), t_out
     )
     ratio = twitch.force_n.max() / tetanus.force_n[(t_out > 0.5) & (t_out < 1.0)].mean()
@@ -267,15 +236,12 @@ def test_knee_angle_changes_force_but_normalised_recruitment_agrees() -> None:
 
 
 def test_stimulated_force_peaks_at_intermediate_knee_flexion() -> None:
-    """Item 4 (issue 26). Tetanic force above rest, fresh, 50 Hz: 649 N at
-    0 deg, 1042 N at 70 deg (the peak), 1017 N at 90 deg: 0 deg gives 0.62 of
-    the peak (was 820 N, 0.79, with zeros of eq 3.5 at L = 0.6/1.4 and a
-    0.091 m optimum; pretrained before issue 14: 597, 534, 397 N, the
+    """Item 4. Tetanic force above rest, fresh, 50 Hz: 820 N at 0 deg, 1039 N
+    at 60-70 deg (the peak), 1017 N at 90 deg (pretrained then: 597, 534, 397 N: the
     descending limb everywhere). Quadriceps knee extension torque peaks at
-    about 60-70 deg of flexion and is roughly 0.5-0.7 of that peak at full
-    extension; the rig's moment arm is constant (eq 3.1), so torque follows
-    force. The fibres sit on the ascending limb (L < 1) at every angle and
-    lengthen with flexion."""
+    about 60-70 deg of flexion; the rig's moment arm is constant (eq 3.1), so
+    torque follows force. The fibres sit on the ascending limb (L < 1) at
+    every angle and lengthen with flexion."""
     pulses = PulseTrain.full_activation(np.arange(0, 1, 1 / 50))
     force, length = {}, {}
     for angle in range(0, 91, 5):
@@ -284,8 +250,7 @@ def test_stimulated_force_peaks_at_intermediate_knee_flexion() -> None:
         length[angle] = res.observables["fibre_length_m"][0]
     peak = max(force, key=lambda a: force[a])
     assert 55 <= peak <= 75
-    assert 0.5 <= force[0] / force[peak] <= 0.7, "full extension: 0.5-0.7 of the peak"
-    assert force[90] > 0.9 * force[peak]
+    assert force[0] < 0.85 * force[peak] and force[90] > 0.9 * force[peak]
     lz = PARAMS.musculotendon.optimal_fibre_length_m
     assert all(length[a] < lz for a in force), "ascending limb"
     assert all(np.diff([length[a] for a in sorted(length)]) > 0), "fibres lengthen with flexion"
@@ -318,7 +283,7 @@ def test_training_state_scales_strength() -> None:
     pulses = PulseTrain.full_activation(np.arange(0, 1, 1 / 30))
     # At the optimum (65 deg): on the ascending limb a stronger muscle
     # stretches its tendon more and its fibres lose force-length, so 0 deg
-    # would understate the strength ratio (1.44 instead of 1.70).
+    # would understate the strength ratio (1.50 instead of 1.68).
     before = GiatMizrahiPlant(pretrained, False, 65).simulate(pulses, out).force_n[0]
     after = GiatMizrahiPlant(PARAMS, False, 65).simulate(pulses, out).force_n[0]
     assert after / before == pytest.approx(1280 / 761.4, rel=0.08), "Table 2.1: 760 -> 1280 N"
@@ -407,7 +372,7 @@ def fatigue_run(
     test_s: float = 0.0,
     f: float = 30.0,
     params: object = None,
-    knee_angle_deg: float = RIG_DEG,
+    knee_angle_deg: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     t = np.arange(0, seconds, 1 / f)
     if test_s:
@@ -421,14 +386,11 @@ def fatigue_run(
 
 
 def test_fatigue_decays_like_an_exponential_from_the_start() -> None:
-    """Item 1. Continuous supramaximal 30 Hz (300 mA) for 3 min at 60 deg:
-    force peaks within the first second, is 0.78 of peak at 10 s (was
-    0.975-1.00 before issue 14: a flat start; 0.82 at 0 deg on the previous
-    force-length curve), decays fastest in the first seconds, a single
-    exponential (tau ~24 s) fits 1-90 s with r2 = 0.984, and ends low and
-    non-zero (0.21 at 110 s, Rabischong 1993: 21.1 +/- 10.6 %; 0.20 at 180 s;
-    0.22 and 0.22 without issue 26's slow store and low-frequency fatigue;
-    were 0.26 and 0.26 at 0 deg on the previous curve)."""
+    """Item 1. Continuous supramaximal 30 Hz (300 mA) for 3 min: force peaks
+    within the first second, is 0.82 of peak at 10 s (was 0.975-1.00: a flat
+    start), decays fastest in the first seconds, a single exponential
+    (tau ~25 s) fits 1-90 s with r2 = 0.985, and ends low and non-zero (0.26
+    at 110 s, Rabischong 1993: 21.1 +/- 10.6 %; 0.26 at 180 s)."""
     t, force = fatigue_run(300.0, 180.0)
     peak = force.max()
     assert t[np.argmax(force)] < 1.0
@@ -446,31 +408,9 @@ def test_fatigue_decays_like_an_exponential_from_the_start() -> None:
     assert 0.15 < force[-1] / peak < 0.3, "low, non-zero, functionless at 3 min (seed 2.2.2)"
 
 
-def test_fatigue_reads_milder_near_extension() -> None:
-    """The same 3-minute test at 0 deg (the standing knee) leaves 0.27 of the
-    peak at 180 s against 0.20 at 60 deg (0.30 and 0.22 without issue 26's
-    slow store and low-frequency fatigue), and decays a little slower at
-    first (0.85 at 10 s against 0.78): the fibres start on the steep ascending limb
-    (L = 0.79 during the fresh tetanus) and, as the force and the tendon's
-    stretch fall, lengthen towards the optimum. Still inside Rabischong's
-    21.1 +/- 10.6 %. Real muscle also loses Ca sensitivity at short lengths,
-    which makes fatigue larger there (not modelled: docs/plant.md)."""
-    t, straight = fatigue_run(300.0, 180.0, knee_angle_deg=0.0)
-    _t, flexed = fatigue_run(300.0, 180.0)
-    rel_straight = straight[-1] / straight.max()
-    rel_flexed = flexed[-1] / flexed.max()
-    assert 0.24 < rel_straight < 0.3
-    assert rel_straight > rel_flexed + 0.05
-    at_10 = np.argmin(abs(t - 10))
-    assert straight[at_10] / straight.max() > flexed[at_10] / flexed.max()
-
-
 def test_ischaemia_lowers_the_residual_force() -> None:
-    """Without perfusion (a tourniquet) the 110 s residual drops from 0.22
-    to 0.14 at 60 deg (0.15 without issue 26's slow store and low-frequency
-    fatigue; Rabischong & Guiraud
-    1993: 21.1 % -> 14.7 +/- 2.3 %; was 0.26 -> 0.18 at 0 deg on the
-    previous force-length curve)."""
+    """Without perfusion (a tourniquet) the 110 s residual drops from 0.26
+    to 0.18 (Rabischong & Guiraud 1993: 21.1 % -> 14.7 %)."""
     met = PARAMS.metabolic.model_copy(update={"occlusion_force_fraction": 1e-6})
     tourniquet = PARAMS.model_copy(update={"metabolic": met})
     _t, free = fatigue_run(300.0, 110.0)
@@ -480,42 +420,34 @@ def test_ischaemia_lowers_the_residual_force() -> None:
 
 
 def test_fatigue_level_depends_on_the_dose() -> None:
-    """Item 2. After 10 min at 60 deg the force left (of its initial value)
-    depends on the dose: 10 Hz at 300 mA 0.34 > 20 Hz 0.20 > 50 Hz at 400 mA
-    0.17 (0.37 / 0.23 / 0.17 with the slow store alone, 0.39 / 0.25 / 0.21
-    without issue 26's slow store and low-frequency fatigue; 0.42 / 0.28 / 0.25 at
-    0 deg on the previous force-length curve; 0.215 and 0.201 for 10 and
-    50 Hz before issue 14); with recovery
-    balancing it, 10 Hz's metabolic state has settled (< 2 % change over
-    the last 2 min without the slow store)."""
+    """Item 2. After 10 min the force left (of its initial value) depends on
+    the dose: 10 Hz at 300 mA 0.42 > 20 Hz 0.28 > 50 Hz at 400 mA 0.25 (were
+    0.215 and 0.201 for 10 and 50 Hz); with recovery balancing it, 10 Hz has
+    settled (< 2 % change over the last 2 min)."""
     ends = {}
     for f, cur in ((10, 300.0), (20, 300.0), (50, 400.0)):
         t, force = fatigue_run(cur, 600.0, f=f)
         ends[f] = force[-1] / force[t < 3].max()
-    # The metabolic state settles (0.6 % over the last 2 min); the whole
-    # muscle keeps falling (2.4 %: the slow store and the lost Ca release).
-    t, force = fatigue_run(300.0, 600.0, f=10, params=METABOLIC_ONLY)
-    late = force[t > 480]
-    assert (late.max() - late.min()) / late.mean() < 0.02
+        if f == 10:
+            late = force[t > 480]
+            assert (late.max() - late.min()) / late.mean() < 0.02
     assert ends[10] > ends[20] + 0.1
     assert ends[20] > ends[50] + 0.02
-    assert ends[10] > 0.3
+    assert ends[10] > 0.4
 
 
 def test_over_stimulation_fatigues_faster_and_spends_the_reserve() -> None:
     """Item 2 / seed ch. 3: a stronger current fatigues more of the muscle.
     After 3 min at 110 mA (r = 0.45) the relative force left is higher than at
-    300 mA (0.22 vs 0.20 at 60 deg), and raising the current then to 300 mA
-    recruits fresh fibres: 2.80x the force left after 3 min at 300 mA (2.63x
-    without issue 26's slow store and low-frequency fatigue, 2.45x at 0 deg
-    on the previous force-length curve)."""
+    300 mA, and raising the current then to 300 mA recruits fresh fibres:
+    2.45x the force left after 3 min at 300 mA."""
     _t, moderate = fatigue_run(110.0, 180.0)
     _t, strong = fatigue_run(300.0, 180.0)
     assert strong[-1] / strong.max() < moderate[-1] / moderate.max()
     pulses = np.arange(0, 185, 1 / 30)
     cur = np.where(pulses < 180, 110.0, 300.0)
     switched = (
-        GiatMizrahiPlant(knee_angle_deg=RIG_DEG)
+        GiatMizrahiPlant()
         .simulate(PulseTrain(pulses, cur, np.full(cur.shape, 300.0)), np.array([184.0]))
         .force_n[0]
     )
@@ -523,101 +455,23 @@ def test_over_stimulation_fatigues_faster_and_spends_the_reserve() -> None:
 
 
 def test_recovery_has_a_fast_and_a_slow_component() -> None:
-    """Item 3, the metabolic part (pH, Pi: issue 26's slow store and
-    low-frequency fatigue off). After the 3-min test at 60 deg (0.22 of
-    fresh force) a 2 s test train gives 0.45 after 1 min (a fast phase:
-    Pi/PCr, tau 90 s), 0.71 after 6 min, 0.88 after 15 min and 0.98 after
-    40 min (the slow phase: pH, back at 35-40 min); 0.51 / 0.75 / 0.90 /
-    0.98 from 0.26 at 0 deg on the previous force-length curve. Before issue
-    14: 0.24 (1 min), 0.46 (6 min), 0.88 (20 min): no fast phase. The whole
-    muscle: 0.39 / 0.60 / 0.74 / 0.84 from 0.20 (the store and the lost Ca
-    release heal over hours: test_low_frequency_force_loss_outlasts_the_metabolites)."""
+    """Item 3. After the 3-min test (0.26 of fresh force) a 2 s test train
+    gives 0.51 after 1 min (a fast phase: Pi/PCr, tau 90 s), 0.75 after 6
+    min, 0.90 after 15 min and 0.98 after 40 min (the slow phase: pH, back
+    at 35-40 min). Was 0.24 (1 min), 0.46 (6 min), 0.88 (20 min): no fast
+    phase."""
     got = {}
     for rest_min in (1, 6, 15, 40):
-        t, force = fatigue_run(
-            300.0, 180.0, rest_s=rest_min * 60.0, test_s=2.0, params=METABOLIC_ONLY
-        )
+        t, force = fatigue_run(300.0, 180.0, rest_s=rest_min * 60.0, test_s=2.0)
         got[rest_min] = force[-5:].max() / force[t < 10].max()
     assert 0.4 < got[1] < 0.6, "fast: a quarter of the loss back within a minute"
     assert 0.65 < got[6] < 0.82
     assert 0.82 < got[15] < 0.94, "slow: still short of fresh after 15 min"
     assert got[40] > 0.95
-    # The whole muscle at 40 min: the metabolites are back, the store and the
-    # Ca release are not (high-frequency force is not fully back an hour
-    # after a fatiguing protocol, e.g. Rankin & Stokes 1992: 68-80 % at 50 Hz).
-    t, force = fatigue_run(300.0, 180.0, rest_s=40 * 60.0, test_s=2.0)
-    assert 0.75 < force[-5:].max() / force[t < 10].max() < 0.92
-    fatigued = 0.22
+    fatigued = 0.26
     fast_share = (got[1] - fatigued) / (1 - fatigued)
     slow_rate = (got[15] - got[6]) / 9.0
     assert fast_share / 1.0 > 5 * slow_rate, "first minute recovers >5x faster than min 6-15"
-
-
-def test_force_keeps_falling_past_the_metabolic_plateau() -> None:
-    """Issue 26: continuous 20 Hz at 300 mA on the standing knee (0 deg),
-    the slow store alone (low-frequency fatigue off).
-    The metabolic state plateaus within minutes (0.313 of the first
-    second's force from 3 to 60 min without the slow store); the slow store
-    keeps force falling: 0.283 at 10 min, 0.24 at 30 min, 0.20 at 60 min
-    (0.90 / 0.77 / 0.65 of the metabolic plateau), so a strong patient does
-    not stand for ever at the ceiling. It refills over hours: 2 h after,
-    the metabolites are long back and a 2 s test train gives 0.74 of the
-    fresh muscle's force."""
-    t = np.arange(0, 3600, 1 / 20)
-    train = PulseTrain(t, np.full(t.shape, 300.0), np.full(t.shape, 300.0))
-    marks = np.array([1.0, 180.0, 600.0, 1800.0, 3600.0])
-    store_only = without(low_frequency=True)
-    flat = GiatMizrahiPlant(METABOLIC_ONLY, knee_angle_deg=0.0).simulate(train, marks).force_n
-    slow = GiatMizrahiPlant(store_only, knee_angle_deg=0.0).simulate(train, marks).force_n
-    assert np.ptp(flat[1:]) / flat[1] < 0.01, "the metabolic part plateaus"
-    rel = slow / slow[0]
-    assert np.all(np.diff(rel[1:]) < -0.015), "and the force keeps falling"
-    assert 0.55 < slow[-1] / flat[-1] < 0.75
-    t2 = np.concatenate([t, 3600 + 7200 + np.arange(0, 2, 1 / 20)])
-    train2 = PulseTrain(t2, np.full(t2.shape, 300.0), np.full(t2.shape, 300.0))
-    after = GiatMizrahiPlant(store_only, knee_angle_deg=0.0).simulate(
-        train2, np.array([1.0, 10801.9])
-    )
-    rel_after = after.force_n[1] / after.force_n[0]
-    # 0.65 of the plateau at the end, 0.74 of fresh 2 h later
-    assert slow[-1] / flat[-1] + 0.05 < rel_after < 0.9, "the store refills over hours"
-
-
-def after_the_3_minute_test(params: GiatMizrahiParams, rest_s: float, f_hz: float) -> float:
-    """Force of a 1.5 s test train at f_hz after the 3-minute test (60 deg,
-    300 mA, 30 Hz) and rest_s of rest, over that of a fresh muscle."""
-    t = np.arange(0, 180, 1 / 30)
-    test = np.arange(0, 1.5, 1 / f_hz)
-    t = np.concatenate([t, 180 + rest_s + test])
-    out = np.array([180 + rest_s + 1.45])
-
-    def force(pulses: np.ndarray) -> float:
-        train = PulseTrain(pulses, np.full(pulses.shape, 300.0), np.full(pulses.shape, 300.0))
-        plant = GiatMizrahiPlant(params, knee_angle_deg=RIG_DEG)
-        return float(plant.simulate(train, out).force_n[0])
-
-    fresh_train = PulseTrain(test, np.full(test.shape, 300.0), np.full(test.shape, 300.0))
-    fresh = GiatMizrahiPlant(params, knee_angle_deg=RIG_DEG).simulate(fresh_train, np.array([1.45]))
-    return force(t) / float(fresh.force_n[0])
-
-
-def test_low_frequency_force_loss_outlasts_the_metabolites() -> None:
-    """Issue 26: long-lasting low-frequency force loss (Edwards et al. 1977;
-    Jones 1996; Allen et al. 2008: less Ca released per action potential,
-    which costs the partly saturated 20 Hz tetanus more than the 50 Hz one,
-    and heals over hours to a day). After the 3-minute test, with the
-    metabolites back: 20 Hz 0.83 and 50 Hz 0.93 of fresh at 1 h, 0.88 and
-    0.96 at 4 h, 0.99 and 1.00 at 24 h. The metabolic part alone has no such
-    frequency signature (it is back at 1 h)."""
-    h = 3600.0
-    at_1h = {f: after_the_3_minute_test(PARAMS, h, f) for f in (20.0, 50.0)}
-    assert at_1h[20.0] < 0.88
-    assert 1 - at_1h[20.0] > 2 * (1 - at_1h[50.0]), "low frequencies lose more"
-    at_4h = {f: after_the_3_minute_test(PARAMS, 4 * h, f) for f in (20.0, 50.0)}
-    assert at_1h[20.0] < at_4h[20.0] < 0.92 and at_4h[20.0] / at_4h[50.0] < 0.95
-    assert after_the_3_minute_test(PARAMS, 24 * h, 20.0) > 0.97, "healed within a day"
-    metabolic = {f: after_the_3_minute_test(METABOLIC_ONLY, h, f) for f in (20.0, 50.0)}
-    assert all(v > 0.97 for v in metabolic.values())
 
 
 def test_metabolites_recover_in_35_to_40_minutes() -> None:

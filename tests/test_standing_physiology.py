@@ -213,19 +213,13 @@ def test_a_spasm_adds_force_on_one_quadriceps_only() -> None:
         BENCH.rig(0, {**STILL, "spasms_per_min": rate}, [{"kind": "force"}], 200.0, 20.0, 300.0, 0)
         for rate in (0.0, 30.0)
     )
-    # 200 mA (335 N fresh) for 30 s, so that fatigue does not drop the knee:
-    # on the force-length curve of issue 26 (0 deg at 0.62 of the peak)
-    # 160 mA gives 275 N (was 300 N) and both the quiet and the spastic knee
-    # gave at ~46 s (the quiet one gave at 49 s before too; the spastic one
-    # happened to be held by its spasms); at 200 mA with the slow store both
-    # give at ~61 s. That is fatigue, not what this test is about.
     for rig in (quiet, spastic):
-        run(rig, 0, 40, 200.0)
+        run(rig, 0, 40, 160.0)
         rig.standing = True
     extra = []
-    for k in range(40, 40 + 20 * 30):
-        a = quiet.pulse(k * PERIOD_S, (200.0, 200.0)).readings
-        b = spastic.pulse(k * PERIOD_S, (200.0, 200.0)).readings
+    for k in range(40, 40 + 20 * 60):
+        a = quiet.pulse(k * PERIOD_S, (160.0, 160.0)).readings
+        b = spastic.pulse(k * PERIOD_S, (160.0, 160.0)).readings
         diff = [y["force"] - x["force"] for x, y in zip(a, b, strict=True)]  # type: ignore[operator]
         extra.append((diff[0], diff[1]))
     left, right = np.array(extra).T

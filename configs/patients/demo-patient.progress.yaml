@@ -24,9 +24,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 385.26
-  residual_force_n: 90.07
-  force_impulse_n_s: 23735.3
+  max_force_n: 434.61
+  residual_force_n: 104.05
+  force_impulse_n_s: 26335.7
   max_ptp_mv: 5.2112
 - date: '2024-01-08'
   session: 1
@@ -40,9 +40,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 398.91
-  residual_force_n: 94.06
-  force_impulse_n_s: 24740.7
+  max_force_n: 452.2
+  residual_force_n: 108.78
+  force_impulse_n_s: 27505.7
   max_ptp_mv: 5.2902
 - date: '2024-01-10'
   session: 2
@@ -56,9 +56,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 395.47
-  residual_force_n: 93.06
-  force_impulse_n_s: 24490.2
+  max_force_n: 447.74
+  residual_force_n: 107.59
+  force_impulse_n_s: 27213.1
   max_ptp_mv: 4.978
 - date: '2024-01-10'
   session: 2
@@ -72,9 +72,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 405.44
-  residual_force_n: 96.16
-  force_impulse_n_s: 25271.1
+  max_force_n: 460.68
+  residual_force_n: 111.24
+  force_impulse_n_s: 28120.6
   max_ptp_mv: 4.5924
 - date: '2024-01-12'
   session: 3
@@ -88,9 +88,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 408.23
-  residual_force_n: 96.96
-  force_impulse_n_s: 25470.4
+  max_force_n: 464.33
+  residual_force_n: 112.19
+  force_impulse_n_s: 28354.4
   max_ptp_mv: 5.0017
 - date: '2024-01-12'
   session: 3
@@ -104,9 +104,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 396.7
-  residual_force_n: 93.44
-  force_impulse_n_s: 24583.6
+  max_force_n: 449.34
+  residual_force_n: 108.03
+  force_impulse_n_s: 27321.7
   max_ptp_mv: 5.2687
 - date: '2024-01-15'
   session: 4
@@ -120,9 +120,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 405.5
-  residual_force_n: 96.15
-  force_impulse_n_s: 25266.3
+  max_force_n: 460.76
+  residual_force_n: 111.23
+  force_impulse_n_s: 28115.4
   max_ptp_mv: 4.9101
 - date: '2024-01-15'
   session: 4
@@ -136,9 +136,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 406.16
-  residual_force_n: 96.27
-  force_impulse_n_s: 25295.4
+  max_force_n: 461.62
+  residual_force_n: 111.38
+  force_impulse_n_s: 28151.3
   max_ptp_mv: 4.6958
 - date: '2024-01-17'
   session: 5
@@ -152,9 +152,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 415.75
-  residual_force_n: 99.26
-  force_impulse_n_s: 26046.6
+  max_force_n: 474.2
+  residual_force_n: 114.92
+  force_impulse_n_s: 29027.8
   max_ptp_mv: 5.1082
 - date: '2024-01-17'
   session: 5
@@ -168,9 +168,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 401.94
-  residual_force_n: 95.05
-  force_impulse_n_s: 24990.5
+  max_force_n: 456.13
+  residual_force_n: 109.93
+  force_impulse_n_s: 27794.1
   max_ptp_mv: 5.0438
 - date: '2024-01-19'
   session: 6
@@ -184,9 +184,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 415.15
-  residual_force_n: 98.85
-  force_impulse_n_s: 25939.2
+  max_force_n: 473.4
+  residual_force_n: 114.47
+  force_impulse_n_s: 28907.7
   max_ptp_mv: 4.5326
 - date: '2024-01-19'
   session: 6
@@ -200,9 +200,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 408.93
-  residual_force_n: 97.23
-  force_impulse_n_s: 25538.1
+  max_force_n: 465.24
+  residual_force_n: 112.5
+  force_impulse_n_s: 28431.4
   max_ptp_mv: 4.9965
 - date: '2024-01-22'
   session: 7
@@ -216,9 +216,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 412.76
-  residual_force_n: 98.14
-  force_impulse_n_s: 25760.6
+  max_force_n: 470.26
+  residual_force_n: 113.62
+  force_impulse_n_s: 28698.1
   max_ptp_mv: 4.8223
 - date: '2024-01-22'
   session: 7
@@ -232,9 +232,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 403.63
-  residual_force_n: 95.48
-  force_impulse_n_s: 25097.5
+  max_force_n: 458.33
+  residual_force_n: 110.45
+  force_impulse_n_s: 27920.4
   max_ptp_mv: 5.2942
 - date: '2024-01-24'
   session: 8
@@ -248,9 +248,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 410.44
-  residual_force_n: 97.61
-  force_impulse_n_s: 25632.5
+  max_force_n: 467.22
+  residual_force_n: 112.96
+  force_impulse_n_s: 28543.3
   max_ptp_mv: 4.6735
 - date: '2024-01-24'
   session: 8
@@ -264,9 +264,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 413.71
-  residual_force_n: 98.73
-  force_impulse_n_s: 25915.1
+  max_force_n: 471.51
+  residual_force_n: 114.27
+  force_impulse_n_s: 28870.7
   max_ptp_mv: 4.8909
 - date: '2024-01-26'
   session: 9
@@ -280,9 +280,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 411.11
-  residual_force_n: 97.92
-  force_impulse_n_s: 25713.5
+  max_force_n: 468.1
+  residual_force_n: 113.32
+  force_impulse_n_s: 28635.0
   max_ptp_mv: 5.2062
 - date: '2024-01-26'
   session: 9
@@ -296,9 +296,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 414.62
-  residual_force_n: 98.74
-  force_impulse_n_s: 25911.6
+  max_force_n: 472.7
+  residual_force_n: 114.32
+  force_impulse_n_s: 28873.5
   max_ptp_mv: 4.7921
 - date: '2024-01-29'
   session: 10
@@ -312,9 +312,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 401.99
-  residual_force_n: 95.06
-  force_impulse_n_s: 24993.7
+  max_force_n: 456.2
+  residual_force_n: 109.94
+  force_impulse_n_s: 27796.8
   max_ptp_mv: 5.2247
 - date: '2024-01-29'
   session: 10
@@ -328,9 +328,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 438.41
-  residual_force_n: 106.11
-  force_impulse_n_s: 27747.6
+  max_force_n: 504.34
+  residual_force_n: 123.1
+  force_impulse_n_s: 31031.5
   max_ptp_mv: 4.7483
 - date: '2024-01-31'
   session: 11
@@ -344,9 +344,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 420.66
-  residual_force_n: 100.82
-  force_impulse_n_s: 26435.4
+  max_force_n: 480.67
+  residual_force_n: 116.75
+  force_impulse_n_s: 29481.0
   max_ptp_mv: 5.5208
 - date: '2024-01-31'
   session: 11
@@ -360,9 +360,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 436.57
-  residual_force_n: 105.59
-  force_impulse_n_s: 27619.5
+  max_force_n: 501.86
+  residual_force_n: 122.47
+  force_impulse_n_s: 30878.6
   max_ptp_mv: 4.9684
 - date: '2024-02-02'
   session: 12
@@ -376,9 +376,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 453.06
-  residual_force_n: 110.97
-  force_impulse_n_s: 28950.9
+  max_force_n: 524.17
+  residual_force_n: 128.86
+  force_impulse_n_s: 32449.9
   max_ptp_mv: 5.3353
 - date: '2024-02-02'
   session: 12
@@ -392,9 +392,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 28.2
   moment_arm_m: 0.0273
-  max_force_n: 428.91
-  residual_force_n: 103.16
-  force_impulse_n_s: 27014.4
+  max_force_n: 491.62
+  residual_force_n: 119.57
+  force_impulse_n_s: 30166.6
   max_ptp_mv: 4.9471
 - date: '2024-02-05'
   session: 13
@@ -408,9 +408,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 416.97
-  residual_force_n: 99.53
-  force_impulse_n_s: 26111.2
+  max_force_n: 475.79
+  residual_force_n: 115.25
+  force_impulse_n_s: 29104.4
   max_ptp_mv: 5.3336
 - date: '2024-02-05'
   session: 13
@@ -424,9 +424,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 425.19
-  residual_force_n: 102.05
-  force_impulse_n_s: 26740.5
+  max_force_n: 486.67
+  residual_force_n: 118.25
+  force_impulse_n_s: 29843.0
   max_ptp_mv: 5.2569
 - date: '2024-02-07'
   session: 14
@@ -440,9 +440,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 443.94
-  residual_force_n: 107.94
-  force_impulse_n_s: 28199.9
+  max_force_n: 511.8
+  residual_force_n: 125.26
+  force_impulse_n_s: 31563.1
   max_ptp_mv: 5.3933
 - date: '2024-02-07'
   session: 14
@@ -456,9 +456,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 448.78
-  residual_force_n: 109.42
-  force_impulse_n_s: 28564.8
+  max_force_n: 518.35
+  residual_force_n: 127.04
+  force_impulse_n_s: 31996.6
   max_ptp_mv: 5.6561
 - date: '2024-02-09'
   session: 15
@@ -472,9 +472,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 431.3
-  residual_force_n: 104.02
-  force_impulse_n_s: 27229.9
+  max_force_n: 494.81
+  residual_force_n: 120.57
+  force_impulse_n_s: 30416.6
   max_ptp_mv: 5.0917
 - date: '2024-02-09'
   session: 15
@@ -488,9 +488,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 479.58
-  residual_force_n: 119.58
-  force_impulse_n_s: 31056.3
+  max_force_n: 560.81
+  residual_force_n: 139.21
+  force_impulse_n_s: 34961.7
   max_ptp_mv: 5.5745
 - date: '2024-02-12'
   session: 16
@@ -504,9 +504,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 460.17
-  residual_force_n: 113.16
-  force_impulse_n_s: 29485.9
+  max_force_n: 533.9
+  residual_force_n: 131.5
+  force_impulse_n_s: 33087.5
   max_ptp_mv: 5.469
 - date: '2024-02-12'
   session: 16
@@ -520,9 +520,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 485.51
-  residual_force_n: 121.74
-  force_impulse_n_s: 31585.1
+  max_force_n: 569.13
+  residual_force_n: 141.77
+  force_impulse_n_s: 35590.5
   max_ptp_mv: 5.5722
 - date: '2024-02-14'
   session: 17
@@ -536,9 +536,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 486.3
-  residual_force_n: 121.98
-  force_impulse_n_s: 31644.1
+  max_force_n: 570.24
+  residual_force_n: 142.07
+  force_impulse_n_s: 35661.7
   max_ptp_mv: 5.5677
 - date: '2024-02-14'
   session: 17
@@ -552,9 +552,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 471.06
-  residual_force_n: 116.8
-  force_impulse_n_s: 30379.3
+  max_force_n: 548.94
+  residual_force_n: 135.85
+  force_impulse_n_s: 34150.0
   max_ptp_mv: 5.3392
 - date: '2024-02-16'
   session: 18
@@ -568,9 +568,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 507.78
-  residual_force_n: 129.41
-  force_impulse_n_s: 33435.9
+  max_force_n: 600.84
+  residual_force_n: 151.03
+  force_impulse_n_s: 37820.9
   max_ptp_mv: 5.7621
 - date: '2024-02-16'
   session: 18
@@ -584,9 +584,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 474.18
-  residual_force_n: 117.75
-  force_impulse_n_s: 30609.1
+  max_force_n: 553.28
+  residual_force_n: 137.01
+  force_impulse_n_s: 34426.7
   max_ptp_mv: 5.1683
 - date: '2024-02-19'
   session: 19
@@ -600,9 +600,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 522.88
-  residual_force_n: 135.0
-  force_impulse_n_s: 34778.8
+  max_force_n: 622.76
+  residual_force_n: 157.77
+  force_impulse_n_s: 39443.7
   max_ptp_mv: 5.6683
 - date: '2024-02-19'
   session: 19
@@ -616,9 +616,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 507.74
-  residual_force_n: 129.34
-  force_impulse_n_s: 33419.1
+  max_force_n: 600.79
+  residual_force_n: 150.96
+  force_impulse_n_s: 37801.7
   max_ptp_mv: 5.0027
 - date: '2024-02-21'
   session: 20
@@ -632,9 +632,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 530.51
-  residual_force_n: 137.82
-  force_impulse_n_s: 35452.5
+  max_force_n: 633.97
+  residual_force_n: 161.19
+  force_impulse_n_s: 40263.0
   max_ptp_mv: 5.5713
 - date: '2024-02-21'
   session: 20
@@ -648,9 +648,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 490.33
-  residual_force_n: 123.2
-  force_impulse_n_s: 31933.5
+  max_force_n: 575.93
+  residual_force_n: 143.56
+  force_impulse_n_s: 36013.3
   max_ptp_mv: 5.36
 - date: '2024-02-23'
   session: 21
@@ -664,9 +664,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 507.64
-  residual_force_n: 129.35
-  force_impulse_n_s: 33422.5
+  max_force_n: 600.65
+  residual_force_n: 150.96
+  force_impulse_n_s: 37804.0
   max_ptp_mv: 5.6457
 - date: '2024-02-23'
   session: 21
@@ -680,9 +680,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 523.51
-  residual_force_n: 135.42
-  force_impulse_n_s: 34884.7
+  max_force_n: 623.67
+  residual_force_n: 158.24
+  force_impulse_n_s: 39566.1
   max_ptp_mv: 5.1101
 - date: '2024-02-26'
   session: 22
@@ -696,9 +696,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 533.2
-  residual_force_n: 138.78
-  force_impulse_n_s: 35679.2
+  max_force_n: 637.94
+  residual_force_n: 162.36
+  force_impulse_n_s: 40540.0
   max_ptp_mv: 5.153
 - date: '2024-02-26'
   session: 22
@@ -712,9 +712,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 510.78
-  residual_force_n: 130.61
-  force_impulse_n_s: 33726.6
+  max_force_n: 605.17
+  residual_force_n: 152.45
+  force_impulse_n_s: 38167.3
   max_ptp_mv: 5.1311
 - date: '2024-02-28'
   session: 23
@@ -728,9 +728,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 536.05
-  residual_force_n: 139.92
-  force_impulse_n_s: 35949.9
+  max_force_n: 642.15
+  residual_force_n: 163.72
+  force_impulse_n_s: 40868.0
   max_ptp_mv: 5.146
 - date: '2024-02-28'
   session: 23
@@ -744,9 +744,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 547.08
-  residual_force_n: 144.26
-  force_impulse_n_s: 36979.4
+  max_force_n: 658.6
+  residual_force_n: 168.97
+  force_impulse_n_s: 42123.2
   max_ptp_mv: 5.3717
 - date: '2024-03-01'
   session: 24
@@ -760,9 +760,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 558.75
-  residual_force_n: 148.9
-  force_impulse_n_s: 38072.8
+  max_force_n: 676.21
+  residual_force_n: 174.61
+  force_impulse_n_s: 43463.5
   max_ptp_mv: 5.1823
 - date: '2024-03-01'
   session: 24
@@ -776,9 +776,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 31.6
   moment_arm_m: 0.0273
-  max_force_n: 541.25
-  residual_force_n: 142.08
-  force_impulse_n_s: 36467.4
+  max_force_n: 649.88
+  residual_force_n: 166.31
+  force_impulse_n_s: 41494.1
   max_ptp_mv: 5.3575
 - date: '2024-03-04'
   session: 25
@@ -792,9 +792,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 559.4
-  residual_force_n: 149.44
-  force_impulse_n_s: 38205.8
+  max_force_n: 677.2
+  residual_force_n: 175.2
+  force_impulse_n_s: 43618.2
   max_ptp_mv: 5.0634
 - date: '2024-03-04'
   session: 25
@@ -808,9 +808,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 579.29
-  residual_force_n: 157.48
-  force_impulse_n_s: 40079.2
+  max_force_n: 707.76
+  residual_force_n: 185.04
+  force_impulse_n_s: 45934.6
   max_ptp_mv: 5.5797
 - date: '2024-03-06'
   session: 26
@@ -824,9 +824,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 566.96
-  residual_force_n: 152.44
-  force_impulse_n_s: 38907.8
+  max_force_n: 688.74
+  residual_force_n: 178.88
+  force_impulse_n_s: 44484.6
   max_ptp_mv: 5.5479
 - date: '2024-03-06'
   session: 26
@@ -840,9 +840,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 568.05
-  residual_force_n: 152.8
-  force_impulse_n_s: 38988.0
+  max_force_n: 690.42
+  residual_force_n: 179.33
+  force_impulse_n_s: 44586.3
   max_ptp_mv: 5.0612
 - date: '2024-03-08'
   session: 27
@@ -856,9 +856,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 577.28
-  residual_force_n: 156.31
-  force_impulse_n_s: 39798.8
+  max_force_n: 704.64
+  residual_force_n: 183.68
+  force_impulse_n_s: 45597.7
   max_ptp_mv: 5.243
 - date: '2024-03-08'
   session: 27
@@ -872,9 +872,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 568.93
-  residual_force_n: 153.29
-  force_impulse_n_s: 39107.5
+  max_force_n: 691.76
+  residual_force_n: 179.9
+  force_impulse_n_s: 44729.5
   max_ptp_mv: 5.4928
 - date: '2024-03-11'
   session: 28
@@ -888,9 +888,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 588.49
-  residual_force_n: 161.36
-  force_impulse_n_s: 40975.9
+  max_force_n: 722.1
+  residual_force_n: 189.79
+  force_impulse_n_s: 47048.2
   max_ptp_mv: 5.3576
 - date: '2024-03-11'
   session: 28
@@ -904,9 +904,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 568.64
-  residual_force_n: 153.13
-  force_impulse_n_s: 39068.9
+  max_force_n: 691.32
+  residual_force_n: 179.72
+  force_impulse_n_s: 44683.2
   max_ptp_mv: 5.5204
 - date: '2024-03-13'
   session: 29
@@ -920,9 +920,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 579.15
-  residual_force_n: 157.32
-  force_impulse_n_s: 40037.6
+  max_force_n: 707.53
+  residual_force_n: 184.86
+  force_impulse_n_s: 45886.4
   max_ptp_mv: 5.5515
 - date: '2024-03-13'
   session: 29
@@ -936,9 +936,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 564.08
-  residual_force_n: 151.08
-  force_impulse_n_s: 38584.5
+  max_force_n: 684.33
+  residual_force_n: 177.25
+  force_impulse_n_s: 44091.8
   max_ptp_mv: 5.5107
 - date: '2024-03-15'
   session: 30
@@ -952,9 +952,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 558.45
-  residual_force_n: 148.56
-  force_impulse_n_s: 37986.2
+  max_force_n: 675.76
+  residual_force_n: 174.23
+  force_impulse_n_s: 43363.6
   max_ptp_mv: 5.4198
 - date: '2024-03-15'
   session: 30
@@ -968,9 +968,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 549.76
-  residual_force_n: 145.41
-  force_impulse_n_s: 37253.0
+  max_force_n: 662.63
+  residual_force_n: 170.34
+  force_impulse_n_s: 42454.6
   max_ptp_mv: 5.0107
 - date: '2024-03-18'
   session: 31
@@ -984,9 +984,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 570.99
-  residual_force_n: 153.97
-  force_impulse_n_s: 39260.6
+  max_force_n: 694.93
+  residual_force_n: 180.76
+  force_impulse_n_s: 44923.9
   max_ptp_mv: 5.3312
 - date: '2024-03-18'
   session: 31
@@ -1000,9 +1000,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 570.17
-  residual_force_n: 153.73
-  force_impulse_n_s: 39208.5
+  max_force_n: 693.67
+  residual_force_n: 180.46
+  force_impulse_n_s: 44856.4
   max_ptp_mv: 5.2374
 - date: '2024-03-20'
   session: 32
@@ -1016,9 +1016,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 551.72
-  residual_force_n: 146.2
-  force_impulse_n_s: 37440.3
+  max_force_n: 665.58
+  residual_force_n: 171.3
+  force_impulse_n_s: 42683.5
   max_ptp_mv: 5.1183
 - date: '2024-03-20'
   session: 32
@@ -1032,9 +1032,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 554.17
-  residual_force_n: 147.01
-  force_impulse_n_s: 37625.9
+  max_force_n: 669.28
+  residual_force_n: 172.31
+  force_impulse_n_s: 42916.2
   max_ptp_mv: 5.2406
 - date: '2024-03-22'
   session: 33
@@ -1048,9 +1048,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 565.73
-  residual_force_n: 151.69
-  force_impulse_n_s: 38724.8
+  max_force_n: 686.87
+  residual_force_n: 178.01
+  force_impulse_n_s: 44266.8
   max_ptp_mv: 6.0943
 - date: '2024-03-22'
   session: 33
@@ -1064,9 +1064,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 558.96
-  residual_force_n: 149.09
-  force_impulse_n_s: 38119.0
+  max_force_n: 676.53
+  residual_force_n: 174.81
+  force_impulse_n_s: 43516.8
   max_ptp_mv: 5.552
 - date: '2024-03-25'
   session: 34
@@ -1080,9 +1080,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 566.3
-  residual_force_n: 151.97
-  force_impulse_n_s: 38792.1
+  max_force_n: 687.74
+  residual_force_n: 178.34
+  force_impulse_n_s: 44348.1
   max_ptp_mv: 5.6506
 - date: '2024-03-25'
   session: 34
@@ -1096,9 +1096,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 555.07
-  residual_force_n: 147.51
-  force_impulse_n_s: 37749.3
+  max_force_n: 670.64
+  residual_force_n: 172.9
+  force_impulse_n_s: 43063.1
   max_ptp_mv: 5.4448
 - date: '2024-03-27'
   session: 35
@@ -1112,9 +1112,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 569.37
-  residual_force_n: 153.31
-  force_impulse_n_s: 39108.2
+  max_force_n: 692.44
+  residual_force_n: 179.96
+  force_impulse_n_s: 44735.3
   max_ptp_mv: 5.6475
 - date: '2024-03-27'
   session: 35
@@ -1128,9 +1128,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 550.12
-  residual_force_n: 145.36
-  force_impulse_n_s: 37235.8
+  max_force_n: 663.18
+  residual_force_n: 170.32
+  force_impulse_n_s: 42439.5
   max_ptp_mv: 5.9441
 - date: '2024-03-29'
   session: 36
@@ -1144,9 +1144,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 561.89
-  residual_force_n: 150.16
-  force_impulse_n_s: 38368.3
+  max_force_n: 681.0
+  residual_force_n: 176.14
+  force_impulse_n_s: 43826.7
   max_ptp_mv: 5.1327
 - date: '2024-03-29'
   session: 36
@@ -1160,9 +1160,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 569.11
-  residual_force_n: 153.16
-  force_impulse_n_s: 39071.0
+  max_force_n: 692.04
+  residual_force_n: 179.78
+  force_impulse_n_s: 44690.9
   max_ptp_mv: 5.8196
 - date: '2024-04-01'
   session: 37
@@ -1176,9 +1176,9 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 559.36
-  residual_force_n: 149.18
-  force_impulse_n_s: 38140.1
+  max_force_n: 677.15
+  residual_force_n: 174.94
+  force_impulse_n_s: 43544.7
   max_ptp_mv: 5.3547
 - date: '2024-04-01'
   session: 37
@@ -1192,7 +1192,7 @@ tests:
   knee_angle_deg: 0.0
   pcsa_cm2: 32.0
   moment_arm_m: 0.0273
-  max_force_n: 560.84
-  residual_force_n: 149.72
-  force_impulse_n_s: 38263.4
+  max_force_n: 679.39
+  residual_force_n: 175.6
+  force_impulse_n_s: 43698.2
   max_ptp_mv: 5.5308

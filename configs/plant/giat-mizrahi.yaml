@@ -30,7 +30,7 @@ activation:                  # eqs 3.18-3.20; constants not printed in the seed,
 musculotendon:               # eqs 3.2-3.6, 3.10-3.13
   force_per_area_n_per_cm2: 40   # seed Table 2.1 after 8 weeks of FES training (pretrained 27, 4 weeks 28):
   pcsa_cm2: 32.0                 # the patient who stands and walks -> F_z = 1280 N (pretrained 28.2 cm2, 760 N)
-  optimal_fibre_length_m: 0.087  # rectus femoris fibres ~8-10 cm; chosen with the next two and fl_b so that the
+  optimal_fibre_length_m: 0.091  # rectus femoris fibres ~8-10 cm; chosen with the next two so that the
   passive_slack_fibre_length_m: 0.06  # fibres sit on the ascending limb and stimulated force peaks at ~65 deg
   pennation_deg: 14              # rectus femoris (seed 3.2 picks that head)
   tendon_slack_length_m: 0.32    # (quadriceps knee torque peaks at 60-70 deg flexion; docs/plant.md)
@@ -41,7 +41,7 @@ musculotendon:               # eqs 3.2-3.6, 3.10-3.13
   passive_kpe_per_m: 108
   damping_n_s_per_m: 500         # eq 3.4: small (seed: negligible effect); keeps the ODE non-stiff
   vmax_m_per_s: 1.0              # ~10 fibre lengths per second
-  fl_b: [-20.0357, 40.0713, -18.4649]  # eq 3.5: peak 1 at L=1, zero at L=0.72 and 1.28: 0 deg at 0.62 of the peak
+  fl_b: [-9.8175, 19.6350, -8.2467]  # eq 3.5: peak 1 at L=1, zero at L=0.6 and 1.4
   fv_c: [0.0, -0.310, 1.247]         # eq 3.6: fv(-Vmax) = 0, fv(+0.5 Vmax) = 1.5
   c_lmt: {0: 0.952, 30: 0.935, 60: 0.920, 90: 0.901}   # seed Table 3.1
   knee_angle_deg: 0
@@ -65,14 +65,19 @@ metabolic:                     # docs/plant.md "Metabolic fatigue and recovery" 
     fatigue: {k1: 71.26487108511922, k2: 0.025, k3: -30.001, k4: -40.264871085119225}  # same time course as pH
     recovery: {k1: -60.0, k2: 0.005555555555555556, k3: 0.0, k4: 65.0}   # PCr resynthesis, tau 90 s
     force: {d5: 1.0, d6: 0.1, d7: 34.34140874715594}  # F_Pi = 0.3 at the plateau
+  # Issue 26's slow store and low-frequency force loss are OFF here (built, opt-in:
+  # giat-mizrahi-issue26.yaml has them on, with its force-length curve): the
+  # evaluation's documented figures are not yet re-derived on that physiology.
+  # floor 1.0: an empty store costs no force; max_release_loss 0.0: no Ca
+  # release is lost. The kernel then multiplies by exactly 1, as before them.
   slow:                        # the slow store (issue 26): force keeps falling past the metabolic plateau
-    depletion_tau_s: 1800      # chosen: at dose 1 (fully recruited, 30 Hz) the store empties over 30 min
-    recovery_tau_s: 21600      # chosen: refills over hours (glycogen resynthesis takes ~a day)
-    floor: 0.4                 # chosen: an empty store leaves 0.4 of the metabolic capacity
+    depletion_tau_s: 1800      # issue 26's value (unused while floor is 1.0)
+    recovery_tau_s: 21600
+    floor: 1.0                 # OFF (issue 26: 0.4)
   low_frequency:               # long-lasting low-frequency force loss (issue 26): SR Ca release lost
-    max_release_loss: 0.25     # chosen: eq 3.19's release falls at most by a quarter
-    rate_per_s: 0.0051         # chosen: 0.15 lost after the seed's 3-minute test (dose 1)
-    recovery_tau_s: 28800      # chosen: heals over hours (LFF lasts hours to a day: Edwards 1977)
+    max_release_loss: 0.0      # OFF (issue 26: 0.25)
+    rate_per_s: 0.0051         # issue 26's values (unused while max_release_loss is 0.0)
+    recovery_tau_s: 28800
   h2po4_force: {d5: 1.0, d6: 0.1, d7: 25.22791030391044}  # [H2PO4-] from Pi and pH (pK 6.75), descriptor h2po4
   printed_table_3_1:           # as printed: gives pH(0) = 5.83 < d7, i.e. negative force
     {d1: -0.5021, d2: 0.0406, d3: -30.0010, d4: 6.2500, d5: 1136.0, d6: -0.0097, d7: 6.0934}
