@@ -372,6 +372,7 @@ def fatigue_run(
     test_s: float = 0.0,
     f: float = 30.0,
     params: object = None,
+    knee_angle_deg: float | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     t = np.arange(0, seconds, 1 / f)
     if test_s:
@@ -379,7 +380,8 @@ def fatigue_run(
     c = np.full(t.shape, np.nan if current_ma is None else current_ma)
     pulses = PulseTrain(t, c, np.full(t.shape, 300.0))
     t_out = np.arange(0.1, seconds + rest_s + test_s, 0.1)
-    res = GiatMizrahiPlant(params).simulate(pulses, t_out)  # type: ignore[arg-type]
+    plant = GiatMizrahiPlant(params, knee_angle_deg=knee_angle_deg)  # type: ignore[arg-type]
+    res = plant.simulate(pulses, t_out)
     return t_out, res.force_n
 
 
