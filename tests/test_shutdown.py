@@ -57,6 +57,22 @@ def _catches(pid: int, sig: signal.Signals) -> bool:
     return False
 
 
+def _long_scenario(tmp: Path) -> Path:
+    """configs/scenarios/recovery.yaml with its three muscles four times over."""
+    import yaml
+
+    root = Path(__file__).resolve().parent.parent
+    scenario = yaml.safe_load((root / "configs/scenarios/recovery.yaml").read_text())
+    base_muscles, base_trains = scenario["muscles"], scenario["stimulation"]
+    scenario["muscles"] = [{"name": f"{m['name']}_{k}"} for k in range(4) for m in base_muscles]
+    scenario["stimulation"] = [
+        {**t, "muscle": f"{t['muscle']}_{k}"} for k in range(4) for t in base_trains
+    ]
+    path = tmp / "recovery-x4.yaml"
+    path.write_text(yaml.safe_dump(scenario))
+    return path
+
+
 def _finish(proc: subprocess.Popen[str], timeout_s: float = 30) -> tuple[int, str, str]:
     out, err = proc.communicate(timeout=timeout_s)
     return proc.returncode, out, err
@@ -193,7 +209,7 @@ def test_ctrl_c_in_the_demo_while_seated(tmp_path: Path) -> None:
 def test_ctrl_c_in_a_command_that_does_not_stimulate(tmp_path: Path) -> None:
     """No traceback anywhere: a long simulation interrupted says so."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "stimulator", "simulate", "configs/scenarios/recovery.yaml",
+        [sys.executable, "-m", "stimulator", "simulate", str(_long_scenario(tmp_path)),
          "--out", str(tmp_path / "r.json")],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -201,12 +217,16 @@ def test_ctrl_c_in_a_command_that_does_not_stimulate(tmp_path: Path) -> None:
         start_new_session=True,
         cwd=Path(__file__).resolve().parent.parent,
     )  # fmt: skip
-    # Interrupted once it is past its imports and simulating (a Ctrl-C during
-    # the imports is Python's, not the command's), judged by the CPU time it
-    # has used rather than a wall-clock sleep, which a loaded machine made
-    # too short (exit -2) or too long (finished: skipped). Imports take about
-    # 1 s of CPU, the whole run about 3 s.
+    # Interrupted once it is past its imports and simulating, judged by the
+    # CPU time it has used rather than a wall-clock sleep, which a loaded
+    # machine made too short (exit -2) or too long (finished: skipped).
+    # Imports take about 0.5-1 s of CPU; recovery.yaml's three muscles alone
+    # took about 1.5 s in all once scipy.optimize was imported lazily, and
+    # finished before the Ctrl-C (CI: ProcessLookupError), so the scenario
+    # runs them four times over (about 4 s more).
     eventually(lambda: _cpu_s(proc.pid) >= 1.6 or proc.poll() is not None, 60.0)
+    if proc.poll() is not None:
+        pytest.skip(f"the simulation ended ({proc.returncode}) before 1.6 s of CPU")
     _ctrl_c(proc)
     code, _out, err = _finish(proc)
     if code == 0:
