@@ -13,7 +13,7 @@ from sim.plant import giat_kernel as G
 from sim.plant.base import PulseTrain
 from sim.plant.giat import GiatMizrahiPlant
 from sim.plant.metabolic import ForceRelation, TanhCurve, concatenate
-from sim.plant.params import load_giat
+from sim.plant.params import GiatMizrahiParams, load_giat
 from sim.plant.recruitment import eq21_coefficients, recruited_fraction
 from tests.plant_reference import giat_reference
 
@@ -235,6 +235,20 @@ def test_knee_angle_changes_force_but_normalised_recruitment_agrees() -> None:
     )
 
 
+def tetanus_by_angle(
+    params: GiatMizrahiParams | None,
+) -> tuple[dict[int, float], dict[int, float]]:
+    """A fresh 1 s 50 Hz full tetanus at every 5 deg of knee flexion: the force
+    and the fibre length at 0.9 s."""
+    pulses = PulseTrain.full_activation(np.arange(0, 1, 1 / 50))
+    force, length = {}, {}
+    for angle in range(0, 91, 5):
+        res = GiatMizrahiPlant(params, False, angle).simulate(pulses, np.array([0.9]))
+        force[angle] = float(res.force_n[0])
+        length[angle] = float(res.observables["fibre_length_m"][0])
+    return force, length
+
+
 def test_stimulated_force_peaks_at_intermediate_knee_flexion() -> None:
     """Item 4. Tetanic force above rest, fresh, 50 Hz: 820 N at 0 deg, 1039 N
     at 60-70 deg (the peak), 1017 N at 90 deg (pretrained then: 597, 534, 397 N: the
@@ -242,12 +256,7 @@ def test_stimulated_force_peaks_at_intermediate_knee_flexion() -> None:
     about 60-70 deg of flexion; the rig's moment arm is constant (eq 3.1), so
     torque follows force. The fibres sit on the ascending limb (L < 1) at
     every angle and lengthen with flexion."""
-    pulses = PulseTrain.full_activation(np.arange(0, 1, 1 / 50))
-    force, length = {}, {}
-    for angle in range(0, 91, 5):
-        res = GiatMizrahiPlant(None, False, angle).simulate(pulses, np.array([0.9]))
-        force[angle] = res.force_n[0]
-        length[angle] = res.observables["fibre_length_m"][0]
+    force, length = tetanus_by_angle(None)
     peak = max(force, key=lambda a: force[a])
     assert 55 <= peak <= 75
     assert force[0] < 0.85 * force[peak] and force[90] > 0.9 * force[peak]

@@ -11,7 +11,7 @@ import numpy as np
 from sim.plant.base import PulseTrain
 from sim.plant.giat import GiatMizrahiPlant
 from sim.plant.params import PLANT_DIR, GiatMizrahiParams, load_giat
-from tests.test_plant_giat import fatigue_run
+from tests.test_plant_giat import fatigue_run, tetanus_by_angle
 
 DEFAULT = load_giat()
 ISSUE26 = load_giat(str(PLANT_DIR / "giat-mizrahi-issue26.yaml"))
@@ -97,12 +97,7 @@ def test_force_at_full_extension_is_062_of_the_peak() -> None:
     extension; the rig's moment arm is constant (eq 3.1), so torque follows
     force. The fibres sit on the ascending limb (L < 1) at every angle and
     lengthen with flexion."""
-    pulses = PulseTrain.full_activation(np.arange(0, 1, 1 / 50))
-    force, length = {}, {}
-    for angle in range(0, 91, 5):
-        res = GiatMizrahiPlant(ISSUE26, False, angle).simulate(pulses, np.array([0.9]))
-        force[angle] = res.force_n[0]
-        length[angle] = res.observables["fibre_length_m"][0]
+    force, length = tetanus_by_angle(ISSUE26)
     peak = max(force, key=lambda a: force[a])
     assert 55 <= peak <= 75
     assert 0.5 <= force[0] / force[peak] <= 0.7, "full extension: 0.5-0.7 of the peak"
