@@ -20,7 +20,18 @@ permitted. Nothing here is required; each failure is reported in words.
 * ``GcPolicy``: the set-up objects frozen out of the collector, automatic
   collection off while the loop runs, and generation 0 collected in the idle
   time after a tick (never during one), so garbage cannot pile up through a
-  day-long session and never costs a tick."""
+  day-long session and never costs a tick.
+* No full collection once the link's threads run. A collection is one C call
+  that holds the GIL for as long as it walks the heap: with numba, llvmlite
+  and SQLAlchemy loaded, ``gc.collect()`` at the loop's start took 153 ms on
+  an idle machine (every thread of the process stopped: the heartbeat, the
+  receiver, the embedded virtual device), and past the device's 250 ms
+  heartbeat timeout under load, so ``fes demo`` began with "the link was lost
+  while seated" (stop 35). The full collection is ``prepare_process``'s,
+  before any thread starts; the loop's start collects the young generations
+  only (bounded by the collector's thresholds) and freezes the rest; its end
+  does not unfreeze (that would hand the next automatic collection the whole
+  heap while the session is still open for the sit-down)."""
 
 from __future__ import annotations
 
@@ -37,6 +48,7 @@ from hal.os_priority import realtime_or_nice
 FIFO_PRIORITY = 20
 HELPER_PRIORITY = 18  # above the virtual device (15): no inversion through the GIL
 SWITCH_INTERVAL_S = 0.0005
+YOUNG_GENERATIONS = 1  # gc.collect(1): generations 0 and 1, never the whole heap
 GC_EVERY_TICKS = 50  # gen 0 once a second at 50 Hz
 GC_IDLE_NEEDED_NS = 3_000_000  # only with this much time left before the next tick
 
@@ -52,7 +64,16 @@ def prepare_process(nice: int = -10) -> list[str]:
         notes.append("no mlockall")
     sys.setswitchinterval(SWITCH_INTERVAL_S)
     notes.append(f"GIL switch {SWITCH_INTERVAL_S * 1000:g} ms")
+    collect_before_threads()
     return notes
+
+
+def collect_before_threads() -> None:
+    """The process's one full collection, while no other thread runs (module
+    docstring), and what survives it (the imports, the configuration) out of
+    every later collection."""
+    gc.collect()
+    gc.freeze()
 
 
 def helper_thread(name: str, target: Callable[[], object]) -> threading.Thread:
@@ -90,7 +111,9 @@ class GcPolicy:
         self._was_enabled = gc.isenabled()
 
     def start(self) -> None:
-        gc.collect()
+        # The young generations only: the link's threads are running
+        # (module docstring). What is older stays, frozen.
+        gc.collect(YOUNG_GENERATIONS)
         gc.freeze()  # set-up objects never scanned again
         gc.disable()
 
@@ -106,7 +129,7 @@ class GcPolicy:
             self.max_ns = max(self.max_ns, self.last_ns)
 
     def stop(self) -> None:
-        gc.unfreeze()
+        # Frozen objects stay frozen (module docstring).
         if self._was_enabled:
             gc.enable()
 
