@@ -43,7 +43,7 @@ import threading
 import time
 from collections.abc import Callable
 
-from hal.os_priority import realtime_or_nice
+from hal.os_priority import collect_before_threads, realtime_or_nice
 
 FIFO_PRIORITY = 20
 HELPER_PRIORITY = 18  # above the virtual device (15): no inversion through the GIL
@@ -66,14 +66,6 @@ def prepare_process(nice: int = -10) -> list[str]:
     notes.append(f"GIL switch {SWITCH_INTERVAL_S * 1000:g} ms")
     collect_before_threads()
     return notes
-
-
-def collect_before_threads() -> None:
-    """The process's one full collection, while no other thread runs (module
-    docstring), and what survives it (the imports, the configuration) out of
-    every later collection."""
-    gc.collect()
-    gc.freeze()
 
 
 def helper_thread(name: str, target: Callable[[], object]) -> threading.Thread:

@@ -4,6 +4,7 @@ of its own). Best effort: each step says what it got, none is required."""
 
 from __future__ import annotations
 
+import gc
 import os
 
 
@@ -28,3 +29,15 @@ def nice(level: int) -> str:
 def realtime_or_nice(priority: int, level: int) -> list[str]:
     got = fifo(priority)
     return [got] if got.startswith("SCHED_FIFO") else [got, nice(level)]
+
+
+def collect_before_threads() -> None:
+    """The process's one full collection, while no other thread runs, and
+    what survives it (the imports, the configuration) frozen out of every
+    later one. A collection is one C call holding the GIL for its whole walk
+    of the heap: with numba, llvmlite and SQLAlchemy loaded it took 153 ms
+    (control/realtime.py), every thread stopped, a device silent and a
+    heartbeat late for that long. Later automatic collections walk only what
+    came after."""
+    gc.collect()
+    gc.freeze()

@@ -35,7 +35,7 @@ import can
 
 from hal.can_transport import CanFrameTransport
 from hal.config_loader import ConfigError, load_model
-from hal.os_priority import realtime_or_nice
+from hal.os_priority import collect_before_threads, realtime_or_nice
 from hal.profile import HardwareProfile, default_hardware_profile
 from hal.stop_input import DeviceReport, StopInputServer
 from hal.streams import FdStream
@@ -303,6 +303,9 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGUSR1, lambda signum, frame: runner.press_estop_button())
     signal.signal(signal.SIGUSR2, lambda signum, frame: runner.press_pairing_button())
+    # The device's thread must never wait for a walk of the whole heap
+    # (hal.os_priority): a silent device is a lost link to its host.
+    collect_before_threads()
     runner.start()
     try:
         stop_input = serve_stop_input(args.stop_input, runner) if args.stop_input else None

@@ -13,7 +13,8 @@ from typing import Any
 
 import pytest
 
-from control.realtime import GcPolicy, collect_before_threads
+from control.realtime import GcPolicy
+from hal.os_priority import collect_before_threads
 
 
 @pytest.fixture
