@@ -14,7 +14,13 @@ the terminal: it never raises. A stream whose reader has gone is pointed at
 a thread's last words and the logging module's fallback find nothing to
 fail on either), and what is written to it afterwards goes nowhere.
 :func:`settle_output` flushes both streams the same way before a command
-returns its exit code (a failed flush at exit would turn it into 120)."""
+returns its exit code (a failed flush at exit would turn it into 120).
+
+:func:`log_to_terminal` is how the ``fes`` command's warnings reach its
+terminal: one line each, the exception a guard caught named on it but no
+traceback (a guard's ``log.exception`` printed one to a demo's patient-side
+terminal, stop 35); ``FES_LOG_TRACEBACKS=1`` keeps them for a bench
+engineer."""
 
 from __future__ import annotations
 
@@ -73,3 +79,42 @@ def _quiet(stream: IO[str]) -> None:
     with contextlib.suppress(OSError, ValueError, RuntimeError):
         stream.flush()
     log.debug("fd %d: its reader has gone; writes to it now go to /dev/null", fd)
+
+
+TRACEBACKS_ENV = "FES_LOG_TRACEBACKS"
+
+
+class OneLine(logging.Formatter):
+    """The message, and the exception (if any) as ``(Type: words)`` on the
+    same line."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = record.getMessage()
+        exc = record.exc_info[1] if record.exc_info else None
+        if exc is not None:
+            text += f" ({type(exc).__name__}: {exc})"
+        return text
+
+
+class TerminalHandler(logging.Handler):
+    """Records to stderr through :func:`safe_print`: a reader that has gone
+    never turns a warning into an error of its own."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            text = self.format(record)
+        except Exception:  # a record whose arguments do not fit its message
+            text = str(record.msg)
+        safe_print(text, file=sys.stderr)
+
+
+def log_to_terminal() -> logging.Handler:
+    """Warnings and worse on stderr, one line each (module docstring),
+    instead of the logging module's fallback (message and traceback)."""
+    handler = TerminalHandler(logging.WARNING)
+    if os.environ.get(TRACEBACKS_ENV, "") in ("", "0"):
+        handler.setFormatter(OneLine())
+    else:
+        handler.setFormatter(logging.Formatter("%(message)s"))
+    logging.getLogger().addHandler(handler)
+    return handler

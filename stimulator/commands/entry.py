@@ -18,7 +18,7 @@ import sys
 from types import FrameType
 from typing import TYPE_CHECKING
 
-from stimulator.safe_output import safe_print
+from stimulator.safe_output import log_to_terminal, safe_print
 
 if TYPE_CHECKING:
     from collections.abc import Mapping
@@ -35,6 +35,7 @@ def _command_name(argv: list[str]) -> str:
 
 def main() -> int:
     name = _command_name(sys.argv[1:])
+    log_to_terminal()
 
     def starting(signum: int, _frame: FrameType | None) -> None:
         words, code = WORDS[signal.Signals(signum)]
