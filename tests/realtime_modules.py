@@ -22,6 +22,7 @@ REALTIME_MODULES: dict[str, str] = {
     "test_connect_binding.py": THREADS
     + " (smoke: a second host spamming Connect on a virtual CAN bus); its bus case is sim_time",
     "test_console_device_lost.py": CONSOLE + ", the device stopped with SIGSTOP, then Ctrl-C",
+    "test_console_loop_log.py": CONSOLE + ", the device stopped with SIGSTOP for 0.6 s",
     "test_pairing_e2e.py": CONSOLE + "; a device process on a pty",
     "test_conformance.py": THREADS
     + ", on every real backend (pty, TCP, CAN, SLCAN); its memory-simtime cases are sim_time",

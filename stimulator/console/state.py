@@ -168,6 +168,8 @@ class ConsoleState:
     documents: PatientDocuments = field(init=False)
     calibrations: CalibrationJobs = field(init=False)
     loop: LoopProcess | None = None
+    loop_log: Path | None = None  # the present loop process's stderr (``_spawn``)
+    _spawns: int = 0
     device: DeviceProcess | None = None
     patient_id: str = ""
     say: Callable[[str], None] = safe_print
@@ -239,6 +241,7 @@ class ConsoleState:
             meta |= {"device": "virtual stimulator (fes device --serial pty --plant)"}
             meta |= {"device_log": str(log)}
         self._spawn()
+        meta |= {"loop_log": str(self.loop_log)}
         try:
             self._await_ready()
         except LinkUnavailable:
@@ -284,15 +287,24 @@ class ConsoleState:
 
     def _spawn(self) -> None:
         self.view.restart()
-        self.loop = LoopProcess(
-            self.config.link,
-            self.config.hardware,
-            self.config.patient,
-            self.config.program,
-            self.config.emg,
-            self.on_loop_message,
-            extra_args=self.config.loop_args,
+        # The loop's warnings (its guards' failures, with their tracebacks)
+        # in a file beside the device logs, not lost to /dev/null: its link
+        # and controller run there, and what their guards catch must be seen.
+        self.loop_log = device_logs_dir(self.config.db) / (
+            f"loop-{time.strftime('%Y%m%d-%H%M%S')}-{os.getpid()}-{self._spawns}.log"
         )
+        self._spawns += 1
+        with open(self.loop_log, "a", encoding="utf-8") as stderr:
+            self.loop = LoopProcess(
+                self.config.link,
+                self.config.hardware,
+                self.config.patient,
+                self.config.program,
+                self.config.emg,
+                self.on_loop_message,
+                stderr=stderr,
+                extra_args=self.config.loop_args,
+            )
         if self.device is not None:
             self.device.watch(self.loop.pid)
 
