@@ -8,13 +8,18 @@ kind: walker_script
 name: walk-then-stand
 settle_s: 4.0
 events:
+  # A step every 1.8 s: a swing starts about 0.43 s after its press and
+  # lasts 0.8 s, which leaves about 0.57 s of double stance before the next
+  # press against the programme's 200 ms minimum. At 1.5 s it left 0.27 s,
+  # and a loaded machine (the swing's end 80 ms late) had the sixth step
+  # refused (stop 35: "double stance 189 ms since the last swing").
   - {t_s: 0.5, handle: right, control: run}
   - {t_s: 4.0, handle: left, control: swing}
-  - {t_s: 5.5, handle: right, control: swing}
-  - {t_s: 7.0, handle: left, control: swing}
-  - {t_s: 8.5, handle: right, control: swing}
-  - {t_s: 10.0, handle: left, control: swing}
-  - {t_s: 11.5, handle: right, control: swing}
-  - {t_s: 14.0, handle: left, control: lateral}
-  - {t_s: 14.4, handle: left, control: forward}
+  - {t_s: 5.8, handle: right, control: swing}
+  - {t_s: 7.6, handle: left, control: swing}
+  - {t_s: 9.4, handle: right, control: swing}
+  - {t_s: 11.2, handle: left, control: swing}
+  - {t_s: 13.0, handle: right, control: swing}
+  - {t_s: 15.0, handle: left, control: lateral}
+  - {t_s: 15.4, handle: left, control: forward}
   - {t_s: 55.0, handle: right, control: run}
