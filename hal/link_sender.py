@@ -4,11 +4,16 @@ that follows a bound frame (hal/auth.py)."""
 
 from __future__ import annotations
 
+import logging
+
 from hal.auth import SessionKey
 from hal.catalog import Catalog
 from hal.counters import Count, LinkCounters
 from hal.e2e import seal
+from hal.guard_log import GuardLog
 from hal.transport import FrameTransport
+
+log = logging.getLogger(__name__)
 
 
 def authenticator(
@@ -29,6 +34,9 @@ class FrameSender:
     def __init__(self, transport: FrameTransport, counters: LinkCounters) -> None:
         self._transport = transport
         self._counters = counters
+        # Logged as well as counted: a write that times out (a device that
+        # stopped reading for 100 ms) is a lost heartbeat or command.
+        self._guard = GuardLog(log, f"sending to {getattr(transport, 'description', 'the link')}")
 
     def send(self, frame: tuple[int, bytes]) -> None:
         try:
@@ -38,6 +46,7 @@ class FrameSender:
             # failed, like a lost frame; the caller gets CommandTimeout, never
             # an OSError mid-loop.
             self._counters.bump(Count.TX_ERRORS)
+            self._guard.failed(f"frame 0x{frame[0]:03X}")
 
     def send_all(self, frames: list[tuple[int, bytes]]) -> None:
         """Frames that go together (a bound frame and its Authenticator) in
@@ -52,3 +61,4 @@ class FrameSender:
             send_frames(frames)
         except OSError:
             self._counters.bump(Count.TX_ERRORS)
+            self._guard.failed(f"frame 0x{frames[0][0]:03X} and its tag")
