@@ -4,6 +4,7 @@ process's start-up: bench/startup_cpu.py)."""
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 
@@ -11,7 +12,10 @@ import can
 
 from hal.counters import Count, LinkCounters
 from hal.deadline import Deadline
+from hal.guard_log import GuardLog
 from hal.transport import Frame
+
+log = logging.getLogger(__name__)
 
 
 class CanFrameTransport:
@@ -29,6 +33,9 @@ class CanFrameTransport:
         self.bus = bus
         self.description = description
         self.counters = counters or LinkCounters()
+        # A frame the bus did not take (its queue full, the adapter gone):
+        # counted and logged, rate-limited.
+        self._tx_guard = GuardLog(log, "sending on the CAN bus")
         self.bitrate = bitrate
         self._tx_lock = threading.Lock()
 
@@ -39,6 +46,7 @@ class CanFrameTransport:
                 self.bus.send(msg, timeout=0.05)
             except can.CanError:
                 self.counters.bump(Count.TX_DROPPED)
+                self._tx_guard.failed(f"frame 0x{frame_id:03X}")
                 return
         self.counters.bump(Count.FRAMES_TX)
 

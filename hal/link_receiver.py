@@ -48,6 +48,9 @@ class LinkReceiver:
     ) -> None:
         """``log``: the link's logger (hal.host_link's: what log configs filter on)."""
         self._log = log
+        # A port that fails to read (unplugged, closed under it): counted
+        # and logged, rate-limited; the receiver waits and tries again.
+        self._rx_guard = GuardLog(log, "host link: reading the transport")
         self._transport = transport
         self._clock = clock
         self._session = session
@@ -137,6 +140,7 @@ class LinkReceiver:
                 frame = self._transport.recv(0.02)
             except OSError:
                 self._counters.bump(Count.RX_ERRORS)
+                self._rx_guard.failed()
                 stop.wait(0.05)
                 continue
             except Exception:

@@ -1,4 +1,4 @@
-"""A frame the host cannot put on the line (a port gone, a write that timed
+"""A frame the host (or a CAN bus) cannot put on the line (a port gone, a write that timed
 out behind a device that stopped reading) is a lost frame: counted, logged
 (rate-limited, hal/guard_log.py), never an exception mid-exchange."""
 
@@ -40,3 +40,24 @@ def test_a_frame_that_cannot_be_sent_is_counted_and_logged(
     assert logged, "a lost frame only counted, never logged"
     assert "sending to serial:/dev/pts/9 failed (frame 0x100)" in logged[0].getMessage()
     assert len(logged) == 1, "rate-limited: one line, not one per frame"
+
+
+class _FullBus:
+    def send(self, msg: object, timeout: float | None = None) -> None:
+        import can
+
+        raise can.CanOperationError("Transmit buffer full")
+
+
+def test_a_frame_the_can_bus_refuses_is_counted_and_logged(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    from hal.can_transport import CanFrameTransport
+
+    transport = CanFrameTransport(_FullBus(), description="can:virtual")  # type: ignore[arg-type]
+    with caplog.at_level(logging.WARNING, logger="hal.can_transport"):
+        for _ in range(20):
+            transport.send(0x101, bytes(8))
+    assert transport.counters[Count.TX_DROPPED.value] == 20
+    logged = [r for r in caplog.records if r.name == "hal.can_transport"]
+    assert len(logged) == 1 and "frame 0x101" in logged[0].getMessage()

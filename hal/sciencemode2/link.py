@@ -90,6 +90,7 @@ class ScienceModeLink:
         self._threads: list[threading.Thread] = []
         self._command_listeners: list[CommandListener] = []
         self._command_guard = GuardLog(log, "a RehaStim 2 command listener")
+        self._rx_guard = GuardLog(log, "reading the RehaStim 2's port")
         self._error_listeners: list[Callable[[int], None]] = []
         self._init_listeners: list[Callable[[], None]] = []
 
@@ -202,6 +203,7 @@ class ScienceModeLink:
                 chunk = read_available(self.stream)
             except OSError:
                 self.counters.bump(Count.RX_ERRORS)
+                self._rx_guard.failed()
                 time.sleep(0.01)
                 continue
             if not chunk:
