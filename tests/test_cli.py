@@ -13,6 +13,7 @@ import pytest
 import yaml
 
 from hal.configs import CONFIGS_DIR
+from stimulator.commands.cli import main as cli_main
 
 
 def fes(*args: str) -> subprocess.CompletedProcess[str]:
@@ -22,6 +23,25 @@ def fes(*args: str) -> subprocess.CompletedProcess[str]:
         text=True,
         timeout=60,
     )
+
+
+def fes_here(capfd: pytest.CaptureFixture[str], *args: str) -> subprocess.CompletedProcess[str]:
+    """``fes ARGS`` in this process (``main``, as the entry point calls it):
+    its exit code and what it wrote to stdout and stderr, at the file
+    descriptors as a process of its own would show them. For the commands
+    that refuse before they open anything: a process start of its own is
+    about a CPU-second each (issue 27), the message and the exit code are
+    the same (``test_a_refusal_here_is_the_one_a_process_of_its_own_gives``).
+    Not for ``fes device``: it raises its own scheduling priority."""
+    capfd.readouterr()
+    try:
+        code: int | str | None = cli_main(list(args))
+    except SystemExit as exc:  # argparse's error and --help, as the interpreter would exit
+        code = exc.code
+    out, err = capfd.readouterr()
+    if isinstance(code, str):  # SystemExit("message"): the interpreter prints it, exits 1
+        err, code = err + code + "\n", 1
+    return subprocess.CompletedProcess(list(args), code or 0, out, err)
 
 
 def test_device_serves_loopback_only() -> None:
@@ -41,19 +61,21 @@ def test_device_refuses_a_bad_profile(tmp_path: Path) -> None:
     assert result.returncode == 2 and "channel_count = 9" in result.stderr
 
 
-def test_demo_refuses_a_bad_patient_before_touching_the_device(tmp_path: Path) -> None:
+def test_demo_refuses_a_bad_patient_before_touching_the_device(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
     data = yaml.safe_load((CONFIGS_DIR / "patients" / "demo-patient.yaml").read_text())
     data["channels"][0]["ceiling_ma"] = -5
     bad = tmp_path / "p.yaml"
     bad.write_text(yaml.safe_dump(data))
-    result = fes("demo", "--patient", str(bad))
+    result = fes_here(capfd, "demo", "--patient", str(bad))
     assert result.returncode == 2
     assert "channels[0].ceiling_ma = -5" in result.stderr
     assert "opening" not in result.stdout
 
 
-def test_demo_reports_an_unreachable_device() -> None:
-    result = fes("limits-demo", "--link", "serial:/dev/does-not-exist")
+def test_demo_reports_an_unreachable_device(capfd: pytest.CaptureFixture[str]) -> None:
+    result = fes_here(capfd, "limits-demo", "--link", "serial:/dev/does-not-exist")
     assert result.returncode == 3
     assert "cannot open 'serial:/dev/does-not-exist'" in result.stderr
     assert "Traceback" not in result.stderr
@@ -70,8 +92,8 @@ def test_limits_demo_runs_on_the_simulated_stimulator() -> None:
     assert "device refused on its own" in result.stdout
 
 
-def test_demo_reports_an_unknown_address_scheme() -> None:
-    result = fes("limits-demo", "--link", "usb:x")
+def test_demo_reports_an_unknown_address_scheme(capfd: pytest.CaptureFixture[str]) -> None:
+    result = fes_here(capfd, "limits-demo", "--link", "usb:x")
     assert result.returncode == 3 and "unknown link scheme 'usb'" in result.stderr
     assert "Traceback" not in result.stderr
 
@@ -183,8 +205,13 @@ def undocumented(text: str) -> list[str]:
 
 
 @pytest.mark.parametrize("command", COMMANDS)
-def test_help_describes_every_option_without_markup_or_issue_numbers(command: str) -> None:
-    result = fes(*command.split(), "--help")
+def test_help_describes_every_option_without_markup_or_issue_numbers(
+    command: str, capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # argparse wraps at the terminal's width: a process of its own on a pipe has
+    # none and wraps at 80, this one may be on a terminal.
+    monkeypatch.setenv("COLUMNS", "80")
+    result = fes_here(capfd, *command.split(), "--help")
     assert result.returncode == 0, result.stderr
     text = result.stdout
     assert undocumented(text) == [], text
@@ -199,9 +226,42 @@ def test_the_help_checker_sees_a_missing_description() -> None:
     ]
 
 
-def test_simulate_refuses_an_output_format_it_does_not_write(tmp_path: Path) -> None:
+def test_simulate_refuses_an_output_format_it_does_not_write(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "x.xlsx"
-    result = fes("simulate", str(CONFIGS_DIR / "scenarios" / "minimal.yaml"), "--out", str(out))
+    minimal = str(CONFIGS_DIR / "scenarios" / "minimal.yaml")
+    result = fes_here(capfd, "simulate", minimal, "--out", str(out))
     assert result.returncode == 2
     assert "unknown format '.xlsx'" in result.stderr and "JSON or CSV" in result.stderr
     assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("console", "--help"),  # the help texts above
+        ("limits-demo", "--link", "usb:x"),  # the refusals above
+        ("device", "--bogus"),  # a plugin's argparse error (SystemExit(2))
+    ],
+    ids=["help", "refusal", "plugin-usage"],
+)
+def test_a_refusal_here_is_the_one_a_process_of_its_own_gives(
+    args: tuple[str, ...], capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The real-process smoke of ``fes_here``: the same exit code, stdout and
+    stderr as ``python -m stimulator.commands.cli`` on a pipe (but for the
+    clock times its lines begin with)."""
+    monkeypatch.setenv("COLUMNS", "80")
+    here = fes_here(capfd, *args)
+    alone = fes(*args)
+
+    def said(text: str) -> str:
+        return re.sub(r"(?m)^\[\d\d:\d\d:\d\d\] ", "[time] ", text)
+
+    assert (here.returncode, said(here.stdout), said(here.stderr)) == (
+        alone.returncode,
+        said(alone.stdout),
+        said(alone.stderr),
+    )
+    assert here.stdout or here.stderr, "it said something"
