@@ -8,11 +8,13 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 from hal.configs import CONFIGS_DIR
+from stimulator.commands.cli import main as fes
 from stimulator.record.progress import load_progress
 from stimulator.store import documents
 from stimulator.store.documents import EditConflict
@@ -29,6 +31,7 @@ PROFILE = CONFIGS_DIR / "patients" / "demo-patient.yaml"
 
 
 def fes_progress(data: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    """``fes progress ARGS`` in a process of its own, on data folder ``data``."""
     env = {**os.environ, "FES_DATA_DIR": str(data)}
     env.pop("FES_STORE", None)
     return subprocess.run(
@@ -38,6 +41,33 @@ def fes_progress(data: Path, *args: str) -> subprocess.CompletedProcess[str]:
         timeout=300,
         env=env,
     )
+
+
+@pytest.fixture
+def fes_progress_here(
+    capfd: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> Callable[..., subprocess.CompletedProcess[str]]:
+    """``fes_progress`` in this process (fes's ``main``, as the entry point
+    calls it): the same exit code and words at the file descriptors, without
+    a process start and its imports of about a CPU-second each (issue 27).
+    ``test_a_bad_store_for_fes_progress_is_one_line`` keeps a process of its
+    own and checks the two agree."""
+
+    def run(data: Path, *args: str) -> subprocess.CompletedProcess[str]:
+        with monkeypatch.context() as env:
+            env.setenv("FES_DATA_DIR", str(data))
+            env.delenv("FES_STORE", raising=False)
+            capfd.readouterr()
+            try:
+                code: int | str | None = fes(["progress", *args])
+            except SystemExit as exc:  # argparse's errors, as the interpreter would exit
+                code = exc.code
+            out, err = capfd.readouterr()
+        if isinstance(code, str):  # SystemExit("message"): printed, exit 1
+            err, code = err + code + "\n", 1
+        return subprocess.CompletedProcess(["progress", *args], code or 0, out, err)
+
+    return run
 
 
 def test_a_save_based_on_an_older_version_is_refused_naming_the_other_edit(
@@ -107,7 +137,9 @@ def test_two_laptops_appending_tests_at_once_end_in_one_refusal(
 
 
 def test_fes_progress_shows_every_laptops_tests_and_sessions(
-    tmp_path: Path, store_url: str
+    tmp_path: Path,
+    store_url: str,
+    fes_progress_here: Callable[..., subprocess.CompletedProcess[str]],
 ) -> None:
     profile = tmp_path / "P.yaml"
     profile.write_text(PROFILE.read_text())  # no seed beside it: only real tests
@@ -117,22 +149,34 @@ def test_fes_progress_shows_every_laptops_tests_and_sessions(
         shipper = Shipper(journal, parse(store_url))
         shipper.ship_all()
         shipper.close()
-        done = fes_progress(
+        done = fes_progress_here(
             data, str(profile), "--record-test", "--channel", "1", "--duration-s", "20",
             "--session", session, "--date", date, "--store", store_url,
         )  # fmt: skip
         assert done.returncode == 0, done.stderr
         assert "saved to" in done.stdout and f"version {session}" in done.stdout
-    shown = fes_progress(tmp_path / "laptop-a", str(profile), "--sessions", "--store", store_url)
+    laptop_a = tmp_path / "laptop-a"
+    shown = fes_progress_here(laptop_a, str(profile), "--sessions", "--store", store_url)
     assert shown.returncode == 0, shown.stderr
     assert "2026-12-01" in shown.stdout and "2026-12-03" in shown.stdout
     assert "2 recorded sessions of demo-001" in shown.stdout
     # Without the store, laptop a's data folder has none of it (files only).
-    alone = fes_progress(tmp_path / "laptop-a", str(profile))
+    alone = fes_progress_here(laptop_a, str(profile))
     assert alone.returncode == 1 and "no progress tests" in alone.stderr
 
 
-def test_a_bad_store_for_fes_progress_is_one_line(tmp_path: Path) -> None:
-    done = fes_progress(tmp_path, str(PROFILE), "--store", "postgresql://a:b@h/db")
+def test_a_bad_store_for_fes_progress_is_one_line(
+    tmp_path: Path, fes_progress_here: Callable[..., subprocess.CompletedProcess[str]]
+) -> None:
+    """In a process of its own (the real-process smoke of ``fes_progress_here``):
+    the same exit code and words as in this process."""
+    args = (str(PROFILE), "--store", "postgresql://a:b@h/db")
+    done = fes_progress(tmp_path, *args)
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
     assert "pgpass" in done.stderr
+    here = fes_progress_here(tmp_path, *args)
+    assert (here.returncode, here.stdout, here.stderr) == (
+        done.returncode,
+        done.stdout,
+        done.stderr,
+    )
