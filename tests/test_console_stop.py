@@ -214,10 +214,9 @@ def test_without_a_stop_input_sent_means_the_loop_showed_the_device_in_estop(
 
 
 # ------------------------------------ the console's own virtual stimulator
-@pytest.fixture
-def console(tmp_path: Path) -> Iterator[tuple[TestClient, ConsoleState]]:
-    """A console of its own per test: each stalls or kills one of its processes."""
-    state = ConsoleState(_config(tmp_path, own_device=True))
+@contextlib.contextmanager
+def _own_console(tmp: Path) -> Iterator[tuple[TestClient, ConsoleState]]:
+    state = ConsoleState(_config(tmp, own_device=True))
     state.start()
     assert state.loop is not None and state.device is not None
     try:
@@ -228,6 +227,55 @@ def console(tmp_path: Path) -> Iterator[tuple[TestClient, ConsoleState]]:
             with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGCONT)
         state.end_session("test over")
+
+
+@pytest.fixture(scope="class")
+def stalled_console(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> Iterator[tuple[TestClient, ConsoleState]]:
+    """One console for the tests that stall one of its processes and let it
+    go again (SIGSTOP, SIGCONT): each starts from a seated, disarmed, not
+    latched device (``_seated_and_disarmed``), so they share its start
+    (a loop, a keeper and a device process) instead of one each (issue 27).
+    Class-scoped: it ends with its class, before the next test's console starts."""
+    with _own_console(tmp_path_factory.mktemp("stalled")) as both:
+        yield both
+
+
+@pytest.fixture
+def console(tmp_path: Path) -> Iterator[tuple[TestClient, ConsoleState]]:
+    """A console of its own: for the test that kills one of its processes."""
+    with _own_console(tmp_path) as both:
+        yield both
+
+
+def _seated_and_disarmed(client: TestClient, state: ConsoleState) -> None:
+    """A fresh console's state, from whatever an earlier test on the shared
+    console left (a latched STOP, a standing patient): reset, sit down,
+    disarm, until the loop shows the device DISARMED, not latched, seated."""
+
+    def fresh() -> bool:
+        t = _latest(state)
+        return (
+            t.get("device_state") == "DISARMED"
+            and not t.get("latched")
+            and (t.get("state") == "STANDBY")
+        )
+
+    if not eventually(fresh, 10):
+        t = _latest(state)
+        if t.get("latched") or t.get("device_state") == "ESTOP":
+            assert client.post("/api/reset", json={}).status_code == 200
+            assert eventually(lambda: not _latest(state).get("latched"), 10), _latest(state)
+        if _latest(state).get("state") != "STANDBY":
+            client.post("/api/press", json={"handle": "right", "control": "run"})
+            assert eventually(lambda: _latest(state).get("state") == "STANDBY", 15), _latest(state)
+        if _latest(state).get("device_state") != "DISARMED":
+            assert client.post("/api/disarm", json={}).status_code == 200
+        assert eventually(fresh, 10), [
+            _latest(state).get(k) for k in ("device_state", "latched", "state")
+        ]
+    assert client.get("/api/state").json()["last_stop"] is None, "no STOP line left over"
 
 
 def _latest(state: ConsoleState) -> dict[str, Any]:
@@ -258,71 +306,82 @@ def _device_pid(state: ConsoleState) -> int:
     return pid
 
 
-def test_stop_reaches_the_device_while_the_loop_is_stopped(
-    console: tuple[TestClient, ConsoleState],
-) -> None:
-    """The loop SIGSTOPped while the patient stands: the device is in ESTOP
-    with every output 0 and the page is told so, all before the loop runs
-    again; the loop, let go, latches too (it was told as well)."""
-    client, state = console
-    assert state.loop is not None
-    assert client.post("/api/arm", json={}).status_code == 200
-    assert eventually(lambda: _latest(state).get("device_state") == "ARMED", 10)
-    client.post("/api/press", json={"handle": "right", "control": "run"})
-    assert eventually(lambda: _latest(state).get("state") == "STANCE", 10), _latest(state)
-    before = len(_device_estops(state))
-    os.kill(state.loop.pid, signal.SIGSTOP)
-    try:
-        assert eventually(lambda: _process_state(state.loop.pid) == "T", 2)  # type: ignore[union-attr]
-        r = client.post("/api/estop", json={})
-        estops = _device_estops(state)
-        still_stopped = _process_state(state.loop.pid)
-    finally:
-        os.kill(state.loop.pid, signal.SIGCONT)
-    assert still_stopped == "T", "the loop ran while the STOP was on its way"
-    body = r.json()
-    assert r.status_code == 200 and body["confirmed"] and body["by"] == "stop input", body
-    assert body["sent"] == "estop"
-    assert len(estops) == before + 1 and estops[-1]["source"] == "DEVICE_BUTTON", estops
-    assert body["ms"] < STOP_CONFIRM_S * 1000
-    # The loop, running again, sees the device stopped and latches.
-    assert eventually(
-        lambda: _latest(state).get("device_state") == "ESTOP" and bool(_latest(state)["latched"]),
-        10,
-    ), _latest(state)
-    assert eventually(lambda: all(v == 0 for v in _latest(state)["reported_ma"].values()), 5), (
-        _latest(state)
-    )
-    confirmed = [e for e in state.events if e["detail"].startswith("STOP confirmed")]
-    assert confirmed and confirmed[-1]["stop"]["by"] == "stop input"
-    assert client.get("/api/state").json()["last_stop"]["confirmed"] is True
-    assert client.post("/api/reset", json={}).status_code == 200
-    assert client.get("/api/state").json()["last_stop"] is None, "the reset ends the STOP line"
+class TestOnOneStalledConsole:
+    """The tests that stall one of the console's processes and let it go,
+    on one console (``stalled_console``)."""
 
+    def test_stop_reaches_the_device_while_the_loop_is_stopped(
+        self,
+        stalled_console: tuple[TestClient, ConsoleState],
+    ) -> None:
+        """The loop SIGSTOPped while the patient stands: the device is in ESTOP
+        with every output 0 and the page is told so, all before the loop runs
+        again; the loop, let go, latches too (it was told as well)."""
+        client, state = stalled_console
+        assert state.loop is not None
+        _seated_and_disarmed(client, state)
+        assert client.post("/api/arm", json={}).status_code == 200
+        assert eventually(lambda: _latest(state).get("device_state") == "ARMED", 10)
+        client.post("/api/press", json={"handle": "right", "control": "run"})
+        assert eventually(lambda: _latest(state).get("state") == "STANCE", 10), _latest(state)
+        before = len(_device_estops(state))
+        os.kill(state.loop.pid, signal.SIGSTOP)
+        try:
+            assert eventually(lambda: _process_state(state.loop.pid) == "T", 2)  # type: ignore[union-attr]
+            r = client.post("/api/estop", json={})
+            estops = _device_estops(state)
+            still_stopped = _process_state(state.loop.pid)
+        finally:
+            os.kill(state.loop.pid, signal.SIGCONT)
+        assert still_stopped == "T", "the loop ran while the STOP was on its way"
+        body = r.json()
+        assert r.status_code == 200 and body["confirmed"] and body["by"] == "stop input", body
+        assert body["sent"] == "estop"
+        assert len(estops) == before + 1 and estops[-1]["source"] == "DEVICE_BUTTON", estops
+        assert body["ms"] < STOP_CONFIRM_S * 1000
+        # The loop, running again, sees the device stopped and latches.
+        assert eventually(
+            lambda: (
+                _latest(state).get("device_state") == "ESTOP" and bool(_latest(state)["latched"])
+            ),
+            10,
+        ), _latest(state)
+        assert eventually(lambda: all(v == 0 for v in _latest(state)["reported_ma"].values()), 5), (
+            _latest(state)
+        )
+        confirmed = [e for e in state.events if e["detail"].startswith("STOP confirmed")]
+        assert confirmed and confirmed[-1]["stop"]["by"] == "stop input"
+        assert client.get("/api/state").json()["last_stop"]["confirmed"] is True
+        assert client.post("/api/reset", json={}).status_code == 200
+        assert client.get("/api/state").json()["last_stop"] is None, "the reset ends the STOP line"
 
-def test_a_device_that_cannot_confirm_is_never_reported_stopped(
-    console: tuple[TestClient, ConsoleState],
-) -> None:
-    """The device's process stopped: neither the stop input nor the loop's
-    telemetry can confirm, so the page says NOT CONFIRMED (504) within the
-    bound; the loop was told too, and the device honours that STOP as soon
-    as it runs again (belt and braces)."""
-    client, state = console
-    assert eventually(lambda: _latest(state).get("device_state") == "DISARMED", 10), _latest(state)
-    device = _device_pid(state)
-    before = len(_device_estops(state))
-    os.kill(device, signal.SIGSTOP)
-    try:
-        t0 = time.monotonic()
-        r = client.post("/api/estop", json={})
-        took = time.monotonic() - t0
-    finally:
-        os.kill(device, signal.SIGCONT)
-    assert r.status_code == 504 and "NOT CONFIRMED" in r.json()["error"], r.json()
-    assert not r.json()["confirmed"]
-    assert took < STOP_CONFIRM_S + 2.0
-    assert eventually(lambda: len(_device_estops(state)) > before, 10), "the loop's STOP landed"
-    assert _device_estops(state)[-1]["source"] == "CONSOLE"
+    def test_a_device_that_cannot_confirm_is_never_reported_stopped(
+        self,
+        stalled_console: tuple[TestClient, ConsoleState],
+    ) -> None:
+        """The device's process stopped: neither the stop input nor the loop's
+        telemetry can confirm, so the page says NOT CONFIRMED (504) within the
+        bound; the loop was told too, and the device honours that STOP as soon
+        as it runs again (belt and braces)."""
+        client, state = stalled_console
+        _seated_and_disarmed(client, state)
+        assert eventually(lambda: _latest(state).get("device_state") == "DISARMED", 10), _latest(
+            state
+        )
+        device = _device_pid(state)
+        before = len(_device_estops(state))
+        os.kill(device, signal.SIGSTOP)
+        try:
+            t0 = time.monotonic()
+            r = client.post("/api/estop", json={})
+            took = time.monotonic() - t0
+        finally:
+            os.kill(device, signal.SIGCONT)
+        assert r.status_code == 504 and "NOT CONFIRMED" in r.json()["error"], r.json()
+        assert not r.json()["confirmed"]
+        assert took < STOP_CONFIRM_S + 2.0
+        assert eventually(lambda: len(_device_estops(state)) > before, 10), "the loop's STOP landed"
+        assert _device_estops(state)[-1]["source"] == "CONSOLE"
 
 
 def test_stop_works_with_the_loop_gone(console: tuple[TestClient, ConsoleState]) -> None:
