@@ -92,14 +92,16 @@ def console_page(chromium: Browser, c: Console) -> Iterator[Page]:
 
 
 @pytest.fixture
-def page_and_console(tmp_path: Path, chromium: Browser) -> Iterator[tuple[Page, Console]]:
-    """A console of its own: for a test that counts the log's lines (a new
-    page replays the console's last 100 events), saves the profile, leaves
-    the console in a state a reset does not undo (a level adjusted, a step
-    counted, a progress test recorded, a device lost while standing). The
-    checks that need this are grouped in a few such tests, each in an order
-    where none disturbs the next (a console start is about 13 s of CPU)."""
-    with console(tmp_path) as c, console_page(chromium, c) as page:
+def page_and_calibrated_console(tmp_path: Path, chromium: Browser) -> Iterator[PageAndConsole]:
+    """A console of its own, the demo patient calibrated (the standing
+    controller stands him): for the test that counts the log's lines (a new
+    page replays the console's last 100 events) and leaves the console in a
+    state a reset does not undo (a margin stepped, a progress test recorded,
+    a device lost while standing), beside the shared console's tests that
+    count the same refusals. The checks that need this are grouped in one
+    such test, in an order where none disturbs the next (a console start is
+    about 13 s of CPU)."""
+    with console(tmp_path, calibrated=True) as c, console_page(chromium, c) as page:
         yield page, c
 
 
@@ -146,7 +148,12 @@ def seat_and_disarm(c: Console) -> None:
     not a stop), disarmed, the device answering."""
     walker, _device, _heard = _seen(c)
     if walker not in (None, "STANDBY"):
-        assert post(c, "/api/press", {"handle": "right", "control": "run"}) == 200
+        # A swing refuses the run button ("not while SWING_L", hal/walker_core.py):
+        # a test that ends with a step is pressed for once the step is over.
+        step_over = eventually(lambda: not str(_seen(c)[0]).startswith("SWING_"), 15.0)
+        assert step_over, _seen(c)
+        if _seen(c)[0] not in ("STANDBY", "SIT_DOWN"):
+            assert post(c, "/api/press", {"handle": "right", "control": "run"}) == 200
         assert eventually(lambda: _seen(c)[0] == "STANDBY", 15.0), _seen(c)
     assert post(c, "/api/disarm", {}) == 200
     assert eventually(lambda: _seen(c) == ("STANDBY", "DISARMED", True), 15.0), _seen(c)
@@ -240,9 +247,11 @@ def pixel_near_line(page: Page, canvas: str, y: float, x: float = 300) -> list[i
 
 
 class TestOnOneConsole:
-    """The tests that leave the console seated, disarmed and connected, on
-    one console (``shared_console``, class-scoped: it ends with the class, so
-    no other test's console runs beside it)."""
+    """The tests whose console the fixture brings back to a fresh one's
+    state after each (seated, disarmed, connected), on one console
+    (``shared_console``, class-scoped: it ends with the class, so no other
+    test's console runs beside it); the one that counts refusals and
+    adjusts levels last."""
 
     def test_each_muscle_by_name_with_numbers_ceilings_sides_and_time_axis(
         self,
@@ -346,6 +355,26 @@ class TestOnOneConsole:
         finally:
             os.kill(pid, signal.SIGCONT)
         expect(page.locator("#link")).to_contain_text("connected", timeout=10_000)
+
+    def test_a_stale_save_then_stop_esc_reset_and_styles_then_the_keyboard_map(
+        self, page_on_the_shared_console: PageAndConsole
+    ) -> None:
+        """The class's last test, on its console (a console start is about
+        13 s of CPU; the tests before make none of the refusals, stops or
+        steps this one counts, and adjust no level): a stale profile save
+        refused and one after a reload landing (it makes no refusal); the
+        emergency stop from Esc, its latch, reset and the log's styles (it
+        counts its own refusals); then, after a reset of the last stop, the
+        walker's keyboard map, selection and level adjustment, last because
+        it leaves a level adjusted and a step counted (the fixture then sits
+        the patient down and disarms)."""
+        page, c = page_on_the_shared_console
+        _a_stale_save_shows_the_other_edit_and_one_after_a_reload_lands(page, c)
+        _stop_esc_reset_and_styles(page)
+        page.get_by_role("button", name="Reset stop").click()
+        expect(page.locator("#device")).to_have_attribute("data-state", "DISARMED", timeout=5_000)
+        expect(page.locator("#walker")).to_have_text("STANDBY")
+        _walker_keyboard_map_selection_and_adjustment(page)
 
 
 def _walker_keyboard_map_selection_and_adjustment(page: Page) -> None:
@@ -557,76 +586,57 @@ def _the_progress_page_plots_the_history_and_a_new_test_joins_it(page: Page, c: 
     assert "session: 38" not in (c.patients / "demo-patient.progress.yaml").read_text()
 
 
-def test_never_armed_then_the_progress_history_and_a_test_joining_it_then_a_lost_device(
-    page_and_console: PageAndConsole,
+def _the_standing_controller_panel_shows_target_capacity_margin_and_time_left(page: Page) -> None:
+    """Issue 26: a calibrated patient stands on the controller; the page
+    shows per quadriceps what it aims at and estimates, and the joystick
+    moves the margin, not the current. The patient is standing (armed, the
+    run button pressed) when it starts."""
+    expect(page.locator("#stance-summary")).to_contain_text(
+        "standing controller feedforward_feedback on emg", timeout=15_000
+    )
+    expect(page.locator("#walker")).to_have_text("STANCE")
+    left = page.locator("#stance-table tr[data-channel='1']")
+    expect(left.locator("[data-field='mode']")).to_contain_text("feedforward", timeout=5000)
+    expect(left.locator("[data-field='target']")).to_have_text("226")
+    expect(left.locator("[data-field='margin']")).to_have_text("20 %")
+    capacity = float(left.locator("[data-field='capacity']").inner_text())
+    assert 100 < capacity < 600
+    expect(left.locator("[data-field='left']")).to_contain_text("s")
+    page.keyboard.press("a")  # left joystick lateral: quad L
+    page.keyboard.press("w")  # forward: one margin step
+    expect(left.locator("[data-field='margin']")).to_have_text("25 %", timeout=5000)
+    expect(left.locator("[data-field='target']")).to_have_text("236")
+    right = page.locator("#stance-table tr[data-channel='2']")
+    expect(right.locator("[data-field='margin']")).to_have_text("20 %")
+    commanded = row(page, 1, "commanded")
+    assert commanded < 150, "the controller, not the programme's 160 mA"
+    viewport = page.viewport_size
+    page.set_viewport_size({"width": 1400, "height": 1000})  # the docs' figure, as it was
+    shot(page, "console-standing-controller.png")
+    if viewport is not None:
+        page.set_viewport_size(viewport)
+
+
+def test_never_armed_then_the_standing_controller_then_the_progress_history_then_a_lost_device(
+    page_and_calibrated_console: PageAndConsole,
 ) -> None:
-    """Three checks that each need a fresh console's log and history, on one
+    """Four checks that each need a fresh console's log and history, on one
     console (a console start is about 13 s of CPU up to its first telemetry,
-    in its console, loop and device processes): standing refused until Arm and
-    the link in words (the page's first refusal); the progress page's
-    simulated history and a progress test joining it (a seated patient does
-    not change it); then, last because the console is left with a device
-    lost while standing, the lost device's values going stale."""
-    page, c = page_and_console
+    in its console, loop and device processes), the demo patient calibrated:
+    standing refused until Arm and the link in words (the page's first
+    refusal), which ends with him standing; the standing controller's panel
+    and a margin step (issue 26); the progress page's simulated history and
+    a progress test joining it (a seated patient does not change it); then,
+    last because the console is left with a device lost while standing, the
+    lost device's values going stale."""
+    page, c = page_and_calibrated_console
     _the_page_never_arms_and_states_the_link_in_words(page)
+    _the_standing_controller_panel_shows_target_capacity_margin_and_time_left(page)
     seat_and_disarm(c)
     _the_progress_page_plots_the_history_and_a_new_test_joins_it(page, c)
     page.get_by_role("link", name="back to the console").click()  # it ends on the progress page
     page.wait_for_function("window.__fes && window.__fes.telemetry > 3", timeout=30_000)
     _a_lost_devices_values_turn_stale_and_the_charts_stop(page, c)
-
-
-def test_a_stale_save_then_stop_esc_reset_and_styles_then_the_keyboard_map(
-    page_and_console: PageAndConsole,
-) -> None:
-    """On one console (a console start is about 13 s of CPU): a stale profile save
-    refused and one after a reload landing (it makes no refusal); the
-    emergency stop from Esc, its latch, reset and the log's styles (it
-    counts its own refusals); then, after a reset of the last stop, the
-    walker's keyboard map, selection and level adjustment, last because it
-    leaves a level adjusted and a step counted."""
-    page, c = page_and_console
-    _a_stale_save_shows_the_other_edit_and_one_after_a_reload_lands(page, c)
-    _stop_esc_reset_and_styles(page)
-    page.get_by_role("button", name="Reset stop").click()
-    expect(page.locator("#device")).to_have_attribute("data-state", "DISARMED", timeout=5_000)
-    expect(page.locator("#walker")).to_have_text("STANDBY")
-    _walker_keyboard_map_selection_and_adjustment(page)
-
-
-def test_the_standing_controller_panel_shows_target_capacity_margin_and_time_left(
-    tmp_path: Path, chromium: Browser
-) -> None:
-    """Issue 26: a calibrated patient stands on the controller; the page
-    shows per quadriceps what it aims at and estimates, and the joystick
-    moves the margin, not the current."""
-    # The module's Chromium: a second Playwright in one thread is refused.
-    with console(tmp_path, calibrated=True) as c:
-        page = chromium.new_page(viewport={"width": 1400, "height": 1000})
-        try:
-            page.goto(c.url)
-            expect(page.locator("#stance-summary")).to_contain_text(
-                "standing controller feedforward_feedback on emg", timeout=15_000
-            )
-            arm_and_stand(page)
-            left = page.locator("#stance-table tr[data-channel='1']")
-            expect(left.locator("[data-field='mode']")).to_contain_text("feedforward", timeout=5000)
-            expect(left.locator("[data-field='target']")).to_have_text("226")
-            expect(left.locator("[data-field='margin']")).to_have_text("20 %")
-            capacity = float(left.locator("[data-field='capacity']").inner_text())
-            assert 100 < capacity < 600
-            expect(left.locator("[data-field='left']")).to_contain_text("s")
-            page.keyboard.press("a")  # left joystick lateral: quad L
-            page.keyboard.press("w")  # forward: one margin step
-            expect(left.locator("[data-field='margin']")).to_have_text("25 %", timeout=5000)
-            expect(left.locator("[data-field='target']")).to_have_text("236")
-            right = page.locator("#stance-table tr[data-channel='2']")
-            expect(right.locator("[data-field='margin']")).to_have_text("20 %")
-            commanded = row(page, 1, "commanded")
-            assert commanded < 150, "the controller, not the programme's 160 mA"
-            shot(page, "console-standing-controller.png")
-        finally:
-            page.context.close()
 
 
 def test_a_rehastim2_says_it_has_no_fallback_and_shows_no_battery(
