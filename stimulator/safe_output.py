@@ -110,11 +110,16 @@ class TerminalHandler(logging.Handler):
 
 def log_to_terminal() -> logging.Handler:
     """Warnings and worse on stderr, one line each (module docstring),
-    instead of the logging module's fallback (message and traceback)."""
+    instead of the logging module's fallback (message and traceback).
+    Once per process: a second call returns the first's handler."""
+    root = logging.getLogger()
+    for present in root.handlers:
+        if isinstance(present, TerminalHandler):
+            return present
     handler = TerminalHandler(logging.WARNING)
     if os.environ.get(TRACEBACKS_ENV, "") in ("", "0"):
         handler.setFormatter(OneLine())
     else:
         handler.setFormatter(logging.Formatter("%(message)s"))
-    logging.getLogger().addHandler(handler)
+    root.addHandler(handler)
     return handler

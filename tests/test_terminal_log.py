@@ -67,6 +67,11 @@ def handler() -> Iterator[logging.Handler]:
         logging.getLogger().removeHandler(h)
 
 
+def test_a_second_call_adds_no_second_handler(handler: logging.Handler) -> None:
+    assert log_to_terminal() is handler
+    assert sum(h is handler for h in logging.getLogger().handlers) == 1
+
+
 def test_the_one_line_names_the_exception(handler: logging.Handler) -> None:
     assert isinstance(handler.formatter, OneLine)
     try:
