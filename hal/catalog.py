@@ -114,8 +114,8 @@ class Catalog:
         if message is None:
             raise UnknownMessageError(f"unknown message {name!r}")
         values: dict[str, Any] = dict.fromkeys(self._signal_names[name], 0)
-        unknown = set(signals) - set(values)
-        if unknown:
+        if not values.keys() >= signals.keys():
+            unknown = set(signals) - set(values)
             raise ValueError(f"{name}: unknown signal(s) {sorted(unknown)}")
         values.update(signals)
         values["crc"] = 0

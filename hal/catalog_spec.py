@@ -109,8 +109,23 @@ class MessageCodec:
         self.name = spec.name
         self.frame_id = spec.frame_id
         self._length = spec.length_bytes
-        self._signals = spec.signals
-        self._identity = tuple(s.scale == 1 and s.offset == 0 for s in spec.signals)
+        # Per signal, planned once: whether its value is its raw value, the
+        # physical range that passes the strict check without a look at the
+        # value table (cantools' slack of a millionth of the scale), the raw
+        # range its bits hold, its mask and place in the word.
+        self._pack_plan = tuple(
+            (
+                s,
+                s.name,
+                s.scale == 1 and s.offset == 0,
+                -math.inf if s.minimum is None else s.minimum - abs(s.scale) * 1e-6,
+                math.inf if s.maximum is None else s.maximum + abs(s.scale) * 1e-6,
+                *s.raw_bounds,
+                (1 << s.length_bits) - 1,
+                s.start_bit,
+            )
+            for s in spec.signals
+        )
         self._unpack_plan = tuple(
             (
                 s.name,
@@ -130,23 +145,24 @@ class MessageCodec:
         ``strict``: each within its DBC range, as cantools' strict encode;
         always: each raw value within its bits."""
         word = 0
-        for sig, identity in zip(self._signals, self._identity, strict=True):
-            value = values[sig.name]
+        for sig, name, identity, low, high, lo, hi, mask, start in self._pack_plan:
+            value = values[name]
             if type(value) is int and identity:
                 raw = value  # most signals: an integer as it is
             elif isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise TypeError(f'signal "{sig.name}": {value!r} is not a number')
+                raise TypeError(f'signal "{name}": {value!r} is not a number')
             else:
                 raw = sig.to_raw(value)
-            if strict:
+            if strict and not low <= value <= high:
+                # Outside the plain range (or NaN): the full check, which
+                # passes a value-table entry and raises naming the signal.
                 sig.check_range(self.name, value, raw)
-            lo, hi = sig.raw_bounds
             if not lo <= raw <= hi:
                 raise SignalRangeError(
-                    f'signal "{sig.name}" in message "{self.name}": raw value {raw} '
+                    f'signal "{name}" in message "{self.name}": raw value {raw} '
                     f"does not fit {sig.length_bits} bits"
                 )
-            word |= (raw & ((1 << sig.length_bits) - 1)) << sig.start_bit
+            word |= (raw & mask) << start
         return word.to_bytes(self._length, "little")
 
     def decode(self, data: bytes) -> dict[str, float | int]:

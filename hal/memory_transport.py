@@ -62,6 +62,12 @@ class MemoryTransport:
         return True
 
     def recv(self, timeout_s: float) -> Frame | None:
+        if timeout_s <= 0 and not self._inbox:
+            # A poll of an empty inbox (a simulated clock's every step):
+            # nothing to take and nothing to wait for, so no lock (a deque's
+            # length is read atomically; a frame delivered meanwhile is the
+            # next poll's, as it would be had this poll come first).
+            return None
         with self._ready:
             if not self._inbox and timeout_s > 0 and not self._closed:
                 self._ready.wait(timeout_s)

@@ -331,6 +331,8 @@ class DeviceRunner:
         return [self.firmware.seal(name, signals) for name, signals in outgoing]
 
     def _send(self, outgoing: list[Tx]) -> None:
+        if not outgoing:
+            return  # most of a tick's calls
         frames: list[Frame] = []
         for tx in outgoing:
             name, signals = tx.name, tx.signals
@@ -404,7 +406,9 @@ class DeviceRunner:
         there is none. True when the link budget was spent (input may be
         left waiting). Tests drive this with an injected clock."""
         self._tick()
-        return self._service_link(min(wait_s, self._until_next_pulse_s()))
+        # No wait asked (a simulated clock's step): no look at the pulses.
+        wait_s = wait_s if wait_s <= 0 else min(wait_s, self._until_next_pulse_s())
+        return self._service_link(wait_s)
 
     def next_pulse_in_s(self) -> float:
         """Seconds until the next pulse is due (0: due; inf: none): how far
@@ -431,8 +435,11 @@ class DeviceRunner:
 
     def _until_next_pulse_s(self) -> float:
         """Seconds until the firmware's next pulse is due (0 if it is)."""
-        due = [ch.next_pulse_us for ch in self.firmware.channels.values()]
-        soonest = min((t for t in due if t is not None), default=None)
+        soonest: int | None = None
+        for ch in self.firmware.channels.values():
+            due = ch.next_pulse_us
+            if due is not None and (soonest is None or due < soonest):
+                soonest = due
         if soonest is None:
             return math.inf
         return max(0.0, (soonest - self.now_us()) / 1e6)

@@ -90,6 +90,12 @@ class _Host:
     link: HostLink
 
 
+def _due_or_step(due_ns: int, step_ns: int) -> int:
+    """How far the clock may jump for one thing due in ``due_ns``: that far,
+    or the short step for one still due (``SimTime._jump_ns``)."""
+    return due_ns if due_ns > 0 else step_ns
+
+
 class SimTime:
     """One simulated clock and the single thread that makes its time pass
     (module docstring). Call it for the time in ns."""
@@ -228,22 +234,24 @@ class SimTime:
         if self._peers:
             return step_ns
         loop = self.loop
-        due_ns: list[int] = [idle_ns]
-        if loop is not None and not self._in_tick:
-            if loop.inbox.wake.is_set() or not loop.pipeline.idle:
-                return step_ns
-            if self.now_ns >= self._stalled_until_ns:
-                due_ns.append(self._next_tick_ns - self.now_ns)
-        for host in self._hosts:
-            due_ns.append(host.link.next_heartbeat_ns(self.now_ns) - self.now_ns)
-        if device is not None:
-            due_s = device.next_due_in_s()
-            if not math.isinf(due_s):
-                due_ns.append(round(due_s * 1e9))
+        now_ns = self.now_ns
         # Whatever was due has just had its step; one still due cannot act
         # (a device without power, a stalled loop): it must not stop the
         # clock, so it gets the short step.
-        return min(d if d > 0 else step_ns for d in due_ns)
+        jump_ns = idle_ns if idle_ns > 0 else step_ns
+        if loop is not None and not self._in_tick:
+            if loop.inbox.wake.is_set() or not loop.pipeline.idle:
+                return step_ns
+            if now_ns >= self._stalled_until_ns:
+                jump_ns = min(jump_ns, _due_or_step(self._next_tick_ns - now_ns, step_ns))
+        for host in self._hosts:
+            due = host.link.next_heartbeat_ns(now_ns) - now_ns
+            jump_ns = min(jump_ns, _due_or_step(due, step_ns))
+        if device is not None:
+            due_s = device.next_due_in_s()
+            if not math.isinf(due_s):
+                jump_ns = min(jump_ns, _due_or_step(round(due_s * 1e9), step_ns))
+        return jump_ns
 
     def _receive(self, host: _Host) -> bool:
         """The host's frames handed to its link; whether there were any."""
