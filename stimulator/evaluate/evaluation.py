@@ -869,15 +869,37 @@ def _quiet(_done: int, _total: int, _elapsed_s: float) -> None:
     return None
 
 
+# ``fes evaluate``'s processes unless ``--jobs`` says: the cores this process
+# may use, at most this many. Why at most 2: the issue's budget (30 patients x
+# 5 strategies x 400 s in 60 s) is set on 2 cores, the machines it runs on
+# (.ci/run, the suite) have 2 shared by several sessions, and each worker is
+# a forked copy of the bench (its compiled plant kernels and calibration),
+# so a worker per core on a large machine is a choice, not a default. The
+# rows are the same for any number (patients run whole, merged in order).
+MAX_DEFAULT_JOBS = 2
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity where the system
+    says, as in a container or under taskset), at least 1."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # no affinity on this system
+        return max(1, os.cpu_count() or 1)
+
+
 def default_workers() -> int:
-    return max(1, min(2, os.cpu_count() or 1))
+    return min(MAX_DEFAULT_JOBS, usable_cores())
 
 
 def run_population(
     sc: EvaluationScenario, workers: int | None = None, progress: Progress = _quiet
 ) -> list[PatientResult]:
     """Every patient, in ``workers`` processes (fork: the compiled plant
-    kernels are inherited, not recompiled); results in patient order."""
+    kernels are inherited, not recompiled); results in patient order, the
+    same as one process gives (a patient's stands run whole in one worker,
+    seeded by the patient, and the results are sorted by patient), on either
+    stand (the harness, the product's loop)."""
     workers = default_workers() if workers is None else workers
     total = sc.population.size
     t0 = time.monotonic()
@@ -890,7 +912,7 @@ def run_population(
 
     _warm_up(sc)
     payload = sc.model_dump_json()
-    with worker_pool(workers) as pool:
+    with worker_pool(min(workers, total)) as pool:  # no idle worker forked
         for result in pool.imap_unordered(_task, [(payload, i) for i in range(total)]):
             out.append(result)
             progress(len(out), total, time.monotonic() - t0)
@@ -1138,7 +1160,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, required=True, help="RESULT.json")
     parser.add_argument("--plot", action="store_true", help="also RESULT.png")
     parser.add_argument(
-        "--workers", type=int, default=None, help="processes (default: up to 2 cores)"
+        "--jobs",
+        "--workers",
+        dest="jobs",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"patients in N processes at once, the rows the same for any N "
+        f"(default: the usable cores, at most {MAX_DEFAULT_JOBS})",
     )
     parser.add_argument(
         "--through-loop",
@@ -1154,7 +1183,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.through_loop:
         sc = sc.model_copy(update={"stand": "product_loop"})
     try:
-        summary, patients = evaluate(sc, args.workers, _stderr_progress)
+        if args.jobs is not None and args.jobs < 1:
+            raise ValueError(f"--jobs {args.jobs}: at least 1")
+        summary, patients = evaluate(sc, args.jobs, _stderr_progress)
     except ValueError as exc:
         print(f"fes evaluate: {exc}", file=sys.stderr)
         return 1
