@@ -74,9 +74,10 @@ class MemoryTransport:
             return self._inbox.popleft() if self._inbox else None
 
     def pending(self) -> int:
-        """Frames sent to this end and not read yet."""
-        with self._ready:
-            return len(self._inbox)
+        """Frames sent to this end and not read yet (a deque's length is
+        read atomically: no lock for a look a simulated clock takes every
+        step)."""
+        return len(self._inbox)
 
     def wire_bits(self, payload_len: int) -> int:
         # No wire, no bits to wait for: the latency floor is 0.
