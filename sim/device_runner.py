@@ -179,6 +179,8 @@ class DeviceRunner:
                 rx.read_nowait, rx.poll_s = read_nowait, RX_POLL_S
         self._estop_id = self.firmware.catalog.frame_id("EmergencyStop")
         self._tick_now_us = 0
+        # The standing model's role names, by the channels' roles (``_stand``).
+        self._roles_of: tuple[tuple[tuple[int, Role], ...], dict[str, int]] = ((), {})
         # Pulse lateness: a pulse leaves at the tick that finds it due; how
         # far after its scheduled time (the loop's lateness as the patient
         # feels it), the largest since start and in the current log window.
@@ -226,9 +228,13 @@ class DeviceRunner:
         if self.standing is None:
             return
         fw = self.firmware
-        roles = {
-            ch.role.name.lower(): c for c, ch in fw.channels.items() if ch.role is not Role.NONE
-        }
+        assigned = tuple((c, ch.role) for c, ch in fw.channels.items())
+        if assigned != self._roles_of[0]:
+            # Named again only when the channels' roles changed (a new
+            # configuration): not every tick of a stand.
+            roles = {role.name.lower(): c for c, role in assigned if role is not Role.NONE}
+            self._roles_of = (assigned, roles)
+        roles = dict(self._roles_of[1])
         outputs_on = fw.state in (
             DeviceState.ARMED,
             DeviceState.FALLBACK_HOLD,

@@ -29,7 +29,7 @@ BATTERY_SIT_GRACE_MS = 500
 class PowerRules:
     def __init__(self, fw: Firmware) -> None:
         self.fw = fw
-        self._load_cache: tuple[tuple[object, ...], float] | None = None
+        self._load_cache: tuple[tuple[object, float, list[tuple[int, float]]], float] | None = None
 
     def standing_load_ma(self) -> float:
         """The pack current with every standing channel at its hold level
@@ -40,7 +40,7 @@ class PowerRules:
         key = (
             fw.config,
             volts,
-            *((ch.pulse_width_us, ch.frequency_hz) for ch in fw.channels.values()),
+            [(ch.pulse_width_us, ch.frequency_hz) for ch in fw.channels.values()],
         )
         if self._load_cache is not None and self._load_cache[0] == key:
             return self._load_cache[1]

@@ -34,8 +34,7 @@ class StatusReporter:
         flags = 0
         if counts.get("host_link_lost"):  # since power-on, as documented
             flags |= ErrorFlag.HOST_LINK_LOST
-        rejected = ("nacks_sent", "stale", "rx_over_budget")
-        if any(counts.get(kind, 0) for kind in rejected):
+        if counts.get("nacks_sent") or counts.get("stale") or counts.get("rx_over_budget"):
             flags |= ErrorFlag.REJECTED_FRAMES
         if fw.battery.pct < LOW_PCT:
             flags |= ErrorFlag.LOW_BATTERY
