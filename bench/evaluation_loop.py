@@ -5,11 +5,13 @@ extrapolated to the issue 26 target (30 patients x 5 strategies x 400 s in
 <= 60 s on 2 cores).
 
     python bench/evaluation_loop.py [--scenario YAML] [--patients 2] [--seconds 60]
-        [--step-ms 0.5] [--idle-ms 5] [--fixed-too]
+        [--step-ms 0.5] [--idle-ms 5] [--fixed-too] [--repeat 1]
 
 ``--idle-ms``: how far the simulated clock may jump when nothing is in
 flight (0: fixed ``--step-ms`` steps throughout); ``--fixed-too`` runs the
-loop with fixed steps as well, to compare.
+loop with fixed steps as well, to compare; ``--repeat N`` runs each stand N
+times and counts its least CPU (the same stand each time: on a shared
+machine the least is the figure least disturbed by the others' load).
 
 CPU time (``time.process_time``), not wall time: the figure holds on a
 shared machine. Calibration is timed apart (it is the same for both)."""
@@ -17,6 +19,7 @@ shared machine. Calibration is timed apart (it is the same for both)."""
 from __future__ import annotations
 
 import argparse
+import math
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -44,6 +47,7 @@ def main() -> None:
         "--idle-ms", type=float, default=5.0, help="SimTime's longest idle jump (0: none)"
     )
     parser.add_argument("--fixed-too", action="store_true", help="also the loop on fixed steps")
+    parser.add_argument("--repeat", type=int, default=1, help="runs of each stand, least CPU kept")
     args = parser.parse_args()
     base = load_model(EvaluationScenario, args.scenario)
     strategies = list(base.strategies)  # every one runs on the loop too, the yardsticks as well
@@ -83,9 +87,15 @@ def main() -> None:
         cal = E.calibrate(sc, bench, i)
         cal_s += time.process_time() - t0
         for name, run in paths.items():
-            t0 = time.process_time()
-            results = [run(cal, st, i) for st in strategies]
-            cpu[name] += time.process_time() - t0
+            results = []
+            for st in strategies:
+                least = math.inf
+                for _ in range(max(1, args.repeat)):
+                    t0 = time.process_time()
+                    result = run(cal, st, i)
+                    least = min(least, time.process_time() - t0)
+                results.append(result)
+                cpu[name] += least
             patients[name].append(E.PatientResult(i, bench.describe(i), cal.report, results))
     pss = args.patients * len(strategies) * args.seconds
     harness_per = cpu["harness"] / pss

@@ -1173,7 +1173,7 @@ def main(argv: list[str] | None = None) -> int:
         "--through-loop",
         action="store_true",
         help="each stand through the product's host loop, link and virtual device "
-        "(the scenario's stand: product_loop; about 25 x slower)",
+        "(the scenario's stand: product_loop; about 20 x the CPU)",
     )
     args = parser.parse_args(argv)
     try:
