@@ -62,15 +62,22 @@ class MemoryTransport:
         return True
 
     def recv(self, timeout_s: float) -> Frame | None:
+        if timeout_s <= 0 and not self._inbox:
+            # A poll of an empty inbox (a simulated clock's every step):
+            # nothing to take and nothing to wait for, so no lock (a deque's
+            # length is read atomically; a frame delivered meanwhile is the
+            # next poll's, as it would be had this poll come first).
+            return None
         with self._ready:
             if not self._inbox and timeout_s > 0 and not self._closed:
                 self._ready.wait(timeout_s)
             return self._inbox.popleft() if self._inbox else None
 
     def pending(self) -> int:
-        """Frames sent to this end and not read yet."""
-        with self._ready:
-            return len(self._inbox)
+        """Frames sent to this end and not read yet (a deque's length is
+        read atomically: no lock for a look a simulated clock takes every
+        step)."""
+        return len(self._inbox)
 
     def wire_bits(self, payload_len: int) -> int:
         # No wire, no bits to wait for: the latency floor is 0.

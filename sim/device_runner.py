@@ -179,6 +179,8 @@ class DeviceRunner:
                 rx.read_nowait, rx.poll_s = read_nowait, RX_POLL_S
         self._estop_id = self.firmware.catalog.frame_id("EmergencyStop")
         self._tick_now_us = 0
+        # The standing model's role names, by the channels' roles (``_stand``).
+        self._roles_of: tuple[tuple[tuple[int, Role], ...], dict[str, int]] = ((), {})
         # Pulse lateness: a pulse leaves at the tick that finds it due; how
         # far after its scheduled time (the loop's lateness as the patient
         # feels it), the largest since start and in the current log window.
@@ -226,9 +228,13 @@ class DeviceRunner:
         if self.standing is None:
             return
         fw = self.firmware
-        roles = {
-            ch.role.name.lower(): c for c, ch in fw.channels.items() if ch.role is not Role.NONE
-        }
+        assigned = tuple((c, ch.role) for c, ch in fw.channels.items())
+        if assigned != self._roles_of[0]:
+            # Named again only when the channels' roles changed (a new
+            # configuration): not every tick of a stand.
+            roles = {role.name.lower(): c for c, role in assigned if role is not Role.NONE}
+            self._roles_of = (assigned, roles)
+        roles = dict(self._roles_of[1])
         outputs_on = fw.state in (
             DeviceState.ARMED,
             DeviceState.FALLBACK_HOLD,
@@ -331,6 +337,8 @@ class DeviceRunner:
         return [self.firmware.seal(name, signals) for name, signals in outgoing]
 
     def _send(self, outgoing: list[Tx]) -> None:
+        if not outgoing:
+            return  # most of a tick's calls
         frames: list[Frame] = []
         for tx in outgoing:
             name, signals = tx.name, tx.signals
@@ -404,7 +412,9 @@ class DeviceRunner:
         there is none. True when the link budget was spent (input may be
         left waiting). Tests drive this with an injected clock."""
         self._tick()
-        return self._service_link(min(wait_s, self._until_next_pulse_s()))
+        # No wait asked (a simulated clock's step): no look at the pulses.
+        wait_s = wait_s if wait_s <= 0 else min(wait_s, self._until_next_pulse_s())
+        return self._service_link(wait_s)
 
     def next_pulse_in_s(self) -> float:
         """Seconds until the next pulse is due (0: due; inf: none): how far
@@ -431,8 +441,11 @@ class DeviceRunner:
 
     def _until_next_pulse_s(self) -> float:
         """Seconds until the firmware's next pulse is due (0 if it is)."""
-        due = [ch.next_pulse_us for ch in self.firmware.channels.values()]
-        soonest = min((t for t in due if t is not None), default=None)
+        soonest: int | None = None
+        for ch in self.firmware.channels.values():
+            due = ch.next_pulse_us
+            if due is not None and (soonest is None or due < soonest):
+                soonest = due
         if soonest is None:
             return math.inf
         return max(0.0, (soonest - self.now_us()) / 1e6)
