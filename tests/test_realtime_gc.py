@@ -71,9 +71,10 @@ def test_the_loop_s_end_leaves_the_frozen_heap_frozen() -> None:
     frozen = gc.get_freeze_count()
     assert frozen > 0
     policy.stop()
-    # Unfrozen, the next automatic collection would walk it all while the
-    # session is still open for the sit-down.
-    assert gc.get_freeze_count() == frozen
+    # Unfrozen (count 0), the next automatic collection would walk it all
+    # while the session is still open for the sit-down. Not to the object:
+    # a frozen object whose last reference goes (another thread's) leaves.
+    assert gc.get_freeze_count() > frozen // 2
     assert gc.isenabled() == was_enabled
 
 
