@@ -42,6 +42,8 @@ the longest duration it can matter for (an age past it behaves the same)."""
 from __future__ import annotations
 
 import copy
+import io
+import pickle
 import time
 from collections import deque
 from collections.abc import Callable, Hashable, Mapping
@@ -165,19 +167,60 @@ def _model_conditioner(fw: Firmware) -> None:
         fw.executor.conditioner.settings = replace(settings, stuck_after_s=STUCK_AFTER_S)
 
 
-def clone(world: World) -> World:
-    """A deep copy sharing what never changes (catalog, profile, the stored
-    configuration and image)."""
-    fw = world.fw
-    memo: dict[int, object] = {id(fw.catalog): fw.catalog, id(fw.profile): fw.profile}
+def _constants(fw: Firmware) -> list[object]:
+    """What never changes in a model and every copy shares: the catalog, the
+    profile, the stored configuration and image."""
+    out: list[object] = [fw.catalog, fw.profile]
     if fw.config is not None:
-        memo[id(fw.config)] = fw.config
-        for ch in fw.config.channels:
-            memo[id(ch)] = ch
+        out.append(fw.config)
+        out.extend(fw.config.channels)
     if fw.executor is not None:
-        memo[id(fw.executor.image)] = fw.executor.image
-        memo[id(fw.executor.core.spec)] = fw.executor.core.spec
+        out += [fw.executor.image, fw.executor.core.spec]
+    return out
+
+
+def clone(world: World) -> World:
+    """A deep copy sharing what never changes (``_constants``)."""
+    fw = world.fw
+    memo: dict[int, object] = {id(c): c for c in _constants(fw)}
     return World(copy.deepcopy(fw, memo), world.now_us, dict(world.held), world.host)
+
+
+# The constants frozen worlds refer to, by id; each stays here (alive, so its
+# id is never reused) for the life of the process: a few objects per model.
+_SHARED: dict[int, object] = {}
+
+
+def _shared(key: int) -> object:
+    return _SHARED[key]
+
+
+class _Freezer(pickle.Pickler):
+    def reducer_override(self, obj: object) -> object:
+        # Called only for objects pickle has no fast path for (instances, not
+        # ints, strings or containers), so it costs little.
+        if id(obj) in _SHARED:
+            return (_shared, (id(obj),))
+        return NotImplemented
+
+
+def freeze(world: World) -> bytes:
+    """The world as bytes, its constants by reference: ``thaw`` makes a deep
+    copy of it, like ``clone``, each time it is called. Why not ``clone``
+    per event: a state in the frontier is copied once per event applied to
+    it, and unpickling is C while ``copy.deepcopy`` is Python (about half
+    the search's time went to deep copies)."""
+    for c in _constants(world.fw):
+        _SHARED[id(c)] = c
+    buf = io.BytesIO()
+    _Freezer(buf, protocol=pickle.HIGHEST_PROTOCOL).dump(world)
+    return buf.getvalue()
+
+
+def thaw(frozen: bytes) -> World:
+    world = pickle.loads(frozen)
+    assert isinstance(world, World)
+    return world
 
 
 # ---------------------------------------------------------------- invariants
@@ -472,8 +515,36 @@ def events(world: World, alphabet: Alphabet = FULL) -> list[Event]:
     return out
 
 
+def applies(world: World, event: Event) -> bool:
+    """Whether ``event`` does anything here (``apply`` is a no-op where it
+    does not): decided before anything changes, so the search copies a
+    state only for the events that apply to it."""
+    fw = world.fw
+    kind = event[0]
+    if kind in ("wait_short", "wait_next"):
+        return not quiescent(world)
+    if kind in ("host_estop", "device_estop"):
+        return fw.powered
+    if kind == "host_reset":
+        return world.host and fw.state is DeviceState.ESTOP
+    if kind in ("host_remote", "host_local"):
+        if not world.host or fw.session is None:
+            return False
+        return not (kind == "host_local" and fw.mode is Mode.LOCAL)
+    if kind == "host_command":
+        return world.host and fw.session is not None and fw.mode is Mode.LOCAL
+    if kind == "battery_low":
+        return fw.battery.pct >= 15.0 and fw.powered
+    if kind == "battery_critical":
+        return fw.battery_level < BatteryLevel.CRITICAL and fw.powered
+    return True
+
+
 def apply(world: World, event: Event, stats: dict[str, int]) -> bool:
-    """Apply ``event`` in place; False if it does not apply here (a no-op)."""
+    """Apply ``event`` in place; False if it does not apply here (a no-op,
+    ``applies``)."""
+    if not applies(world, event):
+        return False
     fw = world.fw
     kind = event[0]
     now = world.now_us
@@ -496,13 +567,9 @@ def apply(world: World, event: Event, stats: dict[str, int]) -> bool:
         fw.walker_event(handle, control, False, now)
         world.held[handle] = None
     elif kind == "wait_short":
-        if quiescent(world):
-            return False
         _to_quantum(world)
         return True
     elif kind == "wait_next":
-        if quiescent(world):
-            return False
         start = discrete_key(world)
         for _ in range(NEXT_WAIT_MAX_US // TICK_US):
             tick(world)
@@ -523,16 +590,10 @@ def apply(world: World, event: Event, stats: dict[str, int]) -> bool:
             if fw.mode is Mode.LOCAL and after != before:
                 raise Violation(f"a lost host changed a local-mode device: {before} -> {after}")
     elif kind == "host_estop":
-        if not fw.powered:
-            return False
         fw.stops.estop(EStopSource.CONSOLE, now, by_owner=fw.session is not None)
     elif kind == "device_estop":
-        if not fw.powered:
-            return False
         fw.press_device_estop(now)
     elif kind == "host_reset":
-        if not (world.host and fw.state is DeviceState.ESTOP):
-            return False
         fw.commands.reset_estop({"confirm": RESET_CONFIRM}, now)
     elif kind == "device_reset":
         world.fw = _quiet(
@@ -548,11 +609,7 @@ def apply(world: World, event: Event, stats: dict[str, int]) -> bool:
         world.host = False
         stats["resets"] = stats.get("resets", 0) + 1
     elif kind in ("host_remote", "host_local"):
-        if not world.host or fw.session is None:
-            return False
         local = kind == "host_local"
-        if local and fw.mode is Mode.LOCAL:
-            return False
         was_seated = seated(world) and fw.state is not DeviceState.ESTOP
         try:
             fw.commands.apply(
@@ -568,8 +625,6 @@ def apply(world: World, event: Event, stats: dict[str, int]) -> bool:
             _model_conditioner(fw)
             stats["mode_switches"] = stats.get("mode_switches", 0) + 1
     elif kind == "host_command":
-        if not world.host or fw.session is None or fw.mode is not Mode.LOCAL:
-            return False
         for name, signals in DRIVING_COMMANDS:
             try:
                 fw.commands.apply(_decoded(name, signals), now)
@@ -579,12 +634,8 @@ def apply(world: World, event: Event, stats: dict[str, int]) -> bool:
             else:
                 raise Violation(f"{name} accepted in local mode")
     elif kind == "battery_low":
-        if fw.battery.pct < 15.0 or not fw.powered:
-            return False
         fw.battery.soc = min(fw.battery.soc, 0.14)
     elif kind == "battery_critical":
-        if fw.battery_level >= BatteryLevel.CRITICAL or not fw.powered:
-            return False
         fw.battery.set_usable_mas(0.9 * fw.critical_mas(), fw.standing_load_ma())
     else:
         raise ValueError(event)
@@ -607,14 +658,21 @@ def _decoded(name: str, signals: Mapping[str, float | int]) -> Decoded:
 
 
 # ------------------------------------------------------------- reach seated
-def reaches_seated(world: World, memo: dict[tuple[Hashable, ...], bool], limit: int = 40) -> bool:
+def reaches_seated(
+    world: World,
+    memo: dict[tuple[Hashable, ...], bool],
+    limit: int = 40,
+    frozen: bytes | None = None,
+) -> bool:
     """Release everything, wait, and press run when standing still: the
-    patient sits without a fall (the per-tick invariants hold on the way)."""
+    patient sits without a fall (the per-tick invariants hold on the way).
+    ``world`` is left as it is: the walk is on a copy (``thaw(frozen)`` if
+    the caller has ``world`` frozen already)."""
     first = state_key(world)
     if first in memo:
         return memo[first]
     path: list[tuple[Hashable, ...]] = []
-    w = clone(world)
+    w = thaw(frozen) if frozen is not None else clone(world)
     result = False
     for _ in range(limit):
         key = state_key(w)
@@ -678,31 +736,44 @@ def explore(
     report = Report()
     seen: set[tuple[Hashable, ...]] = {state_key(world0)}
     seated_memo: dict[tuple[Hashable, ...], bool] = {}
-    frontier: list[tuple[World, tuple[Event, ...]]] = [(world0, ())]
-    _visit(world0, (), report, seated_memo)
+    # The frontier is frozen (``freeze``): each event applies to a fresh
+    # copy, thawed from the bytes, and only the events that do something
+    # here (``applies``) get one. The last event's copy is the one the
+    # events were read from (nothing else changes it).
+    frozen0 = freeze(world0)
+    frontier: list[tuple[bytes, tuple[Event, ...]]] = [(frozen0, ())]
+    _visit(world0, (), report, seated_memo, frozen0)
     for depth in range(1, max_depth + 1):
-        nxt: list[tuple[World, tuple[Event, ...]]] = []
-        for world, path in frontier:
-            for event in events(world, alphabet):
-                w = clone(world)
+        nxt: list[tuple[bytes, tuple[Event, ...]]] = []
+        found = 0  # new states at this depth (nxt holds them but after the last)
+        last_depth = depth == max_depth
+        for frozen, path in frontier:
+            base = thaw(frozen)
+            todo = [e for e in events(base, alphabet) if applies(base, e)]
+            for i, event in enumerate(todo):
+                w = base if i == len(todo) - 1 else thaw(frozen)
                 try:
-                    if not apply(w, event, report.stats):
-                        continue
+                    applied = apply(w, event, report.stats)
                 except Violation as exc:
                     raise Violation(f"{exc}\n  after {[*path, event]}") from None
+                assert applied, event  # applies() said so
                 report.transitions += 1
                 key = state_key(w)
                 if key in seen:
                     continue
                 seen.add(key)
-                _visit(w, (*path, event), report, seated_memo)
-                nxt.append((w, (*path, event)))
+                found += 1
+                # Not expanded after the last depth: no need to freeze it.
+                frozen_w = None if last_depth else freeze(w)
+                _visit(w, (*path, event), report, seated_memo, frozen_w)
+                if frozen_w is not None:
+                    nxt.append((frozen_w, (*path, event)))
         report.depth = depth
-        report.max_frontier = max(report.max_frontier, len(nxt))
+        report.max_frontier = max(report.max_frontier, found)
         if progress is not None:
             progress(depth, len(seen), report.transitions)
         frontier = nxt
-        if not frontier:
+        if not found:
             report.closed = True
             break
     report.states = len(seen)
@@ -711,13 +782,17 @@ def explore(
 
 
 def _visit(
-    world: World, path: tuple[Event, ...], report: Report, memo: dict[tuple[Hashable, ...], bool]
+    world: World,
+    path: tuple[Event, ...],
+    report: Report,
+    memo: dict[tuple[Hashable, ...], bool],
+    frozen: bytes | None = None,
 ) -> None:
     name = world.fw.phase.name
     report.by_phase[name] = report.by_phase.get(name, 0) + 1
     report.local_refusals = max(report.local_refusals, world.fw.local_refusals)
     try:
-        ok = reaches_seated(world, memo)
+        ok = reaches_seated(world, memo, frozen=frozen)
     except Violation as exc:
         raise Violation(f"on the way to seated: {exc}\n  from {list(path)}") from None
     if not ok:
