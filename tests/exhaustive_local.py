@@ -48,6 +48,7 @@ import time
 from collections import deque
 from collections.abc import Callable, Hashable, Mapping
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 from hal.catalog import Decoded, load_catalog
 from hal.e2e import Freshness
@@ -196,9 +197,10 @@ def _shared(key: int) -> object:
 
 
 class _Freezer(pickle.Pickler):
-    def reducer_override(self, obj: object) -> object:
+    def reducer_override(self, obj: object) -> Any:
         # Called only for objects pickle has no fast path for (instances, not
-        # ints, strings or containers), so it costs little.
+        # ints, strings or containers), so it costs little. NotImplemented:
+        # pickled as usual.
         if id(obj) in _SHARED:
             return (_shared, (id(obj),))
         return NotImplemented

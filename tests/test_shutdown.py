@@ -6,6 +6,7 @@ wrong device address: one line, exit code 3, nothing recorded."""
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import signal
@@ -13,7 +14,11 @@ import sqlite3
 import subprocess
 import sys
 import time
+import traceback
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from types import FrameType
 from typing import Any
 
 import pytest
@@ -325,6 +330,63 @@ def test_once_the_command_is_over_a_signal_changes_nothing(
 
 
 # ------------------------------------------------------------ addresses
+# Each command checks its address before anything else, whether it runs as
+# its own process or as a call: the first case of each test runs the real
+# command (``python -m ...``: its exit status, what the process printed),
+# the others call the same ``main`` in this process. Why: the console
+# imports its server (starlette, SQLAlchemy, numpy) before it looks at the
+# address, 4-5 s of CPU a process here, and 14 processes were about half
+# of this module's time (issue 27); the check itself is the same code.
+IN_PROCESS_TIMEOUT_S = 60  # as the processes' timeout: a command that went on is a failure
+
+
+class _StillRunning(Exception):
+    pass
+
+
+@contextmanager
+def _within(seconds: int) -> Iterator[None]:
+    """Fail a call that does not return in time (it would have waited
+    on a link or served a page) instead of hanging the suite."""
+
+    def on_alarm(_signum: int, _frame: FrameType | None) -> None:
+        raise _StillRunning(f"still running after {seconds} s")
+
+    previous = signal.signal(signal.SIGALRM, on_alarm)
+    signal.alarm(seconds)
+    try:
+        yield
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def _command(
+    module: str, argv: list[str], real: bool, capfd: pytest.CaptureFixture[str]
+) -> tuple[int, str, str]:
+    """``python -m module *argv``'s exit status, stdout and stderr: as a
+    process if ``real``, else its ``main(argv)`` here (no stdin either way)."""
+    if real:
+        result = subprocess.run(
+            [sys.executable, "-m", module, *argv],
+            capture_output=True,
+            text=True,
+            timeout=IN_PROCESS_TIMEOUT_S,
+            stdin=subprocess.DEVNULL,
+        )
+        return result.returncode, result.stdout, result.stderr
+    main = importlib.import_module(module).main
+    capfd.readouterr()
+    try:
+        with _within(IN_PROCESS_TIMEOUT_S):
+            code = main(argv)
+    except BaseException:  # what a process would have printed as it died
+        out, err = capfd.readouterr()
+        return -1, out, err + traceback.format_exc()
+    out, err = capfd.readouterr()
+    return code, out, err
+
+
 BAD_CONSOLE_ADDRESSES = [
     (["--serial", "/dev/ttyUSB9"], "cannot open 'serial:/dev/ttyUSB9'"),
     (["--can", "nosuchif:0"], 'Unknown interface type "nosuchif"'),
@@ -334,19 +396,17 @@ BAD_CONSOLE_ADDRESSES = [
 
 
 @pytest.mark.parametrize(("args", "says"), BAD_CONSOLE_ADDRESSES)
-def test_the_console_checks_the_address_first(tmp_path: Path, args: list[str], says: str) -> None:
+def test_the_console_checks_the_address_first(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str], args: list[str], says: str
+) -> None:
     db = tmp_path / "s.sqlite"
-    result = subprocess.run(
-        [sys.executable, "-m", "stimulator.commands.cli", "console", "--no-browser",
-         "--db", str(db), *args],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )  # fmt: skip
-    assert result.returncode == exit_codes.LINK, result.stdout + result.stderr
-    assert result.stdout == "", "no URL, nothing else"
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and says in lines[0], result.stderr
+    real = args == BAD_CONSOLE_ADDRESSES[0][0]
+    argv = ["console", "--no-browser", "--db", str(db), *args]
+    code, out, err = _command("stimulator.commands.cli", argv, real, capfd)
+    assert code == exit_codes.LINK, out + err
+    assert out == "", "no URL, nothing else"
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and says in lines[0], err
     if db.exists():
         conn = sqlite3.connect(db)
         assert conn.execute("SELECT COUNT(*) FROM sessions").fetchone()[0] == 0
@@ -354,27 +414,21 @@ def test_the_console_checks_the_address_first(tmp_path: Path, args: list[str], s
     assert children_of(tmp_path) == []
 
 
-@pytest.mark.parametrize(
-    "address", ["serial:/dev/ttyUSB9", "can:nosuchif:0", "can:can0", "usb:x", "serial:/dev/null"]
-)
-def test_limits_demo_and_the_loop_check_the_address_first(address: str) -> None:
-    result = subprocess.run(
-        [sys.executable, "-m", "stimulator.commands.cli", "limits-demo", "--link", address],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert result.returncode == exit_codes.LINK
-    assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr
-    loop = subprocess.run(
-        [sys.executable, "-m", "stimulator.runtime.loop_main", "--link", address],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        stdin=subprocess.DEVNULL,
-    )
-    assert loop.returncode == exit_codes.LINK and "Traceback" not in loop.stderr
-    (line,) = loop.stdout.splitlines()
+BAD_ADDRESSES = ["serial:/dev/ttyUSB9", "can:nosuchif:0", "can:can0", "usb:x", "serial:/dev/null"]
+
+
+@pytest.mark.parametrize("address", BAD_ADDRESSES)
+def test_limits_demo_and_the_loop_check_the_address_first(
+    address: str, capfd: pytest.CaptureFixture[str]
+) -> None:
+    real = address == BAD_ADDRESSES[0]
+    argv = ["limits-demo", "--link", address]
+    code, _out, err = _command("stimulator.commands.cli", argv, real, capfd)
+    assert code == exit_codes.LINK
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    code, out, err = _command("stimulator.runtime.loop_main", ["--link", address], real, capfd)
+    assert code == exit_codes.LINK and "Traceback" not in err
+    (line,) = out.splitlines()
     assert json.loads(line)["type"] == "error"
 
 
