@@ -24,6 +24,7 @@ from typing import Any
 import pytest
 
 from tests.backends import device_process
+from tests.console_fixture import fast_program
 
 # Multi-second: each a short walk through device, host and bench plant processes.
 pytestmark = pytest.mark.slow
@@ -39,6 +40,20 @@ events:
   - {t_s: 4.5, handle: right, control: swing}
   - {t_s: 6.0, handle: right, control: run}
 """
+# The same walk on the console tests' program (0.6 s stand-up and sit-down
+# ramps, 0.4 s swings), 3.2 s sooner: for the cases that judge the pulse
+# source, not the walk's sensors, clocks or a cut (issue 27).
+FAST_SCRIPT = """\
+schema_version: 1
+kind: walker_script
+name: hil-fast
+settle_s: 1.0
+events:
+  - {t_s: 0.5, handle: right, control: run}
+  - {t_s: 1.6, handle: left, control: swing}
+  - {t_s: 3.0, handle: right, control: swing}
+  - {t_s: 4.3, handle: right, control: run}
+"""
 BENCH_TIMEOUT_S = 180  # a loaded 2-core machine; a run takes ~15 s
 
 
@@ -47,6 +62,14 @@ def script(tmp_path: Path) -> Path:
     path = tmp_path / "hil-short.yaml"
     path.write_text(SCRIPT)
     return path
+
+
+@pytest.fixture
+def fast_walk(tmp_path: Path) -> tuple[Path, str, str]:
+    """FAST_SCRIPT and its program, as ``bench``'s script and extra arguments."""
+    path = tmp_path / "hil-fast.yaml"
+    path.write_text(FAST_SCRIPT)
+    return path, "--program", str(fast_program(tmp_path))
 
 
 def bench(
@@ -121,10 +144,11 @@ def test_link_cut_fallback_on_time(tmp_path: Path, script: Path) -> None:
     assert checks(report)["no cut during the fallback"]["passed"], checks(report)
 
 
-def test_pulsesync_source(tmp_path: Path, script: Path) -> None:
+def test_pulsesync_source(tmp_path: Path, fast_walk: tuple[Path, str, str]) -> None:
     """Trusting the device: the bench muscles take its PulseSync reports."""
+    script, *program = fast_walk
     with device_process("--serial", "pty") as address:
-        rc, out, report = bench(script, address, "pulsesync", tmp_path / "r.json")
+        rc, out, report = bench(script, address, "pulsesync", tmp_path / "r.json", *program)
     assert report is not None, out
     assert rc == 0, out
     assert report["walk"]["completed"]
@@ -132,10 +156,11 @@ def test_pulsesync_source(tmp_path: Path, script: Path) -> None:
     assert "a capture is what checks delivery" in out
 
 
-def test_lsl_pulse_stream_from_a_capture(tmp_path: Path, script: Path) -> None:
+def test_lsl_pulse_stream_from_a_capture(tmp_path: Path, fast_walk: tuple[Path, str, str]) -> None:
     """A lab's capture app on LSL: ``fes capture-lsl`` publishes the DAQ's
     pulses as markers on loopback; the bench takes them from there."""
     pytest.importorskip("pylsl")
+    script, *program = fast_walk
     name = f"fes-test-capture-{os.getpid()}"
     with device_with_daq(tmp_path) as (address, capture):
         # Started as a shell starts a background job (SIGINT ignored): its
@@ -147,7 +172,7 @@ def test_lsl_pulse_stream_from_a_capture(tmp_path: Path, script: Path) -> None:
             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
         )  # fmt: skip
         try:
-            rc, out, report = bench(script, address, f"lsl:{name}", tmp_path / "r.json")
+            rc, out, report = bench(script, address, f"lsl:{name}", tmp_path / "r.json", *program)
         finally:
             publisher.send_signal(signal.SIGINT)  # its Ctrl-C: it says what it published
             published = publisher.communicate(timeout=10)
