@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import random
 from collections.abc import Callable, Iterator
-from contextlib import AbstractContextManager, contextmanager
+from contextlib import AbstractContextManager, ExitStack, contextmanager
 
 import numpy as np
 import pytest
@@ -85,8 +85,58 @@ EVERY_LINE = [
 ]
 
 
+# The device processes live for the module, one per line, as a real device
+# lives between sessions (issue 27: a process start is about 0.7 s of CPU
+# and a READY wait, and these run alone in the exclusive phase): twelve
+# starts became three. Each test gets its device settled: the last owner's
+# session over (its heartbeats stopped: the device's timeout), seated and
+# disarmed (``settled``). The in-process lines start afresh each test.
+PROCESS_LINES = ("serial-pty", "serial-tcp", "can-slcan")
+SETTLE_S = 5.0  # the device's 250 ms heartbeat timeout, on a loaded machine
+
+
+class _Devices:
+    """The module's device processes, each started when first asked for."""
+
+    def __init__(self, stack: ExitStack) -> None:
+        self.stack = stack
+        self.addresses: dict[str, str] = {}
+
+    def address(self, line: str) -> str:
+        if line not in self.addresses:
+            self.addresses[line] = self.stack.enter_context(BACKENDS[line]())
+        return self.addresses[line]
+
+
+@pytest.fixture(scope="module")
+def device_processes() -> Iterator[_Devices]:
+    with ExitStack() as stack:
+        yield _Devices(stack)
+
+
+def settled(address: str) -> str:
+    """``address`` once its device reports no host and DISARMED (what the
+    last test's owner left ends on the device's own timeout)."""
+    p = open_peer(address)
+    try:
+        p.wait(
+            lambda m: (
+                m.name == "DeviceStatus"
+                and m.signals["state"] == DeviceState.DISARMED
+                and not m.signals["host_link_ok"]
+            ),
+            SETTLE_S,
+        )
+    finally:
+        p.close()
+    return address
+
+
 @pytest.fixture(params=EVERY_LINE)
-def address(request: pytest.FixtureRequest) -> Iterator[str]:
+def address(request: pytest.FixtureRequest, device_processes: _Devices) -> Iterator[str]:
+    if request.param in PROCESS_LINES:
+        yield settled(device_processes.address(request.param))
+        return
     with BACKENDS[request.param]() as addr:
         yield addr
 
