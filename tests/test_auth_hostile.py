@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import random
 from collections.abc import Callable, Iterator
-from contextlib import AbstractContextManager, ExitStack, contextmanager
+from contextlib import AbstractContextManager, contextmanager
 
 import numpy as np
 import pytest
@@ -85,33 +85,30 @@ EVERY_LINE = [
 ]
 
 
-# The device processes live for the module, one per line, as a real device
-# lives between sessions (issue 27: a process start is about 0.7 s of CPU
-# and a READY wait, and these run alone in the exclusive phase): twelve
-# starts became three. Each test gets its device settled: the last owner's
-# session over (its heartbeats stopped: the device's timeout), seated and
-# disarmed (``settled``). The in-process lines start afresh each test.
+# A device process lives for all of its line's tests, as a real device lives
+# between sessions (issue 27: a process start is about 0.7 s of CPU and a
+# READY wait, and these run alone in the exclusive phase): twelve starts
+# became three. ``line_device`` is module-scoped and parametrized, so pytest runs
+# every test of one line before the next and ends each device before it
+# starts the next one (an idle device process still takes CPU from the
+# real-time tests beside it). Each test gets its device settled: the last
+# owner's session over (its heartbeats stopped: the device's timeout),
+# seated and disarmed (``settled``). The in-process lines start afresh each
+# test.
 PROCESS_LINES = ("serial-pty", "serial-tcp", "can-slcan")
 SETTLE_S = 5.0  # the device's 250 ms heartbeat timeout, on a loaded machine
 
 
-class _Devices:
-    """The module's device processes, each started when first asked for."""
-
-    def __init__(self, stack: ExitStack) -> None:
-        self.stack = stack
-        self.addresses: dict[str, str] = {}
-
-    def address(self, line: str) -> str:
-        if line not in self.addresses:
-            self.addresses[line] = self.stack.enter_context(BACKENDS[line]())
-        return self.addresses[line]
-
-
-@pytest.fixture(scope="module")
-def device_processes() -> Iterator[_Devices]:
-    with ExitStack() as stack:
-        yield _Devices(stack)
+@pytest.fixture(scope="module", params=EVERY_LINE)
+def line_device(request: pytest.FixtureRequest) -> Iterator[tuple[str, str | None]]:
+    """The line's name, and its device process's address (None: in-process,
+    started by ``address`` for each test)."""
+    name = str(request.param)
+    if name in PROCESS_LINES:
+        with BACKENDS[name]() as addr:
+            yield name, addr
+    else:
+        yield name, None
 
 
 def settled(address: str) -> str:
@@ -132,12 +129,13 @@ def settled(address: str) -> str:
     return address
 
 
-@pytest.fixture(params=EVERY_LINE)
-def address(request: pytest.FixtureRequest, device_processes: _Devices) -> Iterator[str]:
-    if request.param in PROCESS_LINES:
-        yield settled(device_processes.address(request.param))
+@pytest.fixture
+def address(line_device: tuple[str, str | None]) -> Iterator[str]:
+    name, shared = line_device
+    if shared is not None:
+        yield settled(shared)
         return
-    with BACKENDS[request.param]() as addr:
+    with BACKENDS[name]() as addr:
         yield addr
 
 
@@ -380,8 +378,14 @@ def _forged_emg(session_id: int, freshness: int) -> Frame:
     return fid, seal(fid, packed, freshness, session_id)
 
 
-@pytest.mark.parametrize("line", [pytest.param("can-virtual", marks=REAL)])
-def test_forged_emg_on_the_bus_never_reaches_the_host_s_assembler(line: str) -> None:
+# On ``line_device`` too (no process on a virtual CAN bus), so that it runs
+# among that line's tests, never beside another line's idle device process.
+@pytest.mark.parametrize(
+    "line_device", [pytest.param("can-virtual", marks=REAL)], indirect=True, scope="module"
+)
+def test_forged_emg_on_the_bus_never_reaches_the_host_s_assembler(
+    line_device: tuple[str, str | None],
+) -> None:
     """The host is the target: a second node on the bus sends EmgSamples
     sealed for the owner's session at the stream's next freshness values,
     each run closed by a DeviceAuthenticator for 0x600 with a guessed tag
@@ -391,6 +395,7 @@ def test_forged_emg_on_the_bus_never_reaches_the_host_s_assembler(line: str) -> 
     from hal.profile import default_hardware_profile
     from stimulator.clients.client import StimulatorClient
 
+    line, _ = line_device
     emg_id = catalog.frame_id("EmgSamples")
     rng = random.Random(28)
     with BACKENDS[line]() as addr, StimulatorClient.open(addr, default_hardware_profile()) as stim:
