@@ -85,9 +85,57 @@ EVERY_LINE = [
 ]
 
 
-@pytest.fixture(params=EVERY_LINE)
-def address(request: pytest.FixtureRequest) -> Iterator[str]:
-    with BACKENDS[request.param]() as addr:
+# A device process lives for all of its line's tests, as a real device lives
+# between sessions (issue 27: a process start is about 0.7 s of CPU and a
+# READY wait, and these run alone in the exclusive phase): twelve starts
+# became three. ``line_device`` is module-scoped and parametrized, so pytest runs
+# every test of one line before the next and ends each device before it
+# starts the next one (an idle device process still takes CPU from the
+# real-time tests beside it). Each test gets its device settled: the last
+# owner's session over (its heartbeats stopped: the device's timeout),
+# seated and disarmed (``settled``). The in-process lines start afresh each
+# test.
+PROCESS_LINES = ("serial-pty", "serial-tcp", "can-slcan")
+SETTLE_S = 5.0  # the device's 250 ms heartbeat timeout, on a loaded machine
+
+
+@pytest.fixture(scope="module", params=EVERY_LINE)
+def line_device(request: pytest.FixtureRequest) -> Iterator[tuple[str, str | None]]:
+    """The line's name, and its device process's address (None: in-process,
+    started by ``address`` for each test)."""
+    name = str(request.param)
+    if name in PROCESS_LINES:
+        with BACKENDS[name]() as addr:
+            yield name, addr
+    else:
+        yield name, None
+
+
+def settled(address: str) -> str:
+    """``address`` once its device reports no host and DISARMED (what the
+    last test's owner left ends on the device's own timeout)."""
+    p = open_peer(address)
+    try:
+        p.wait(
+            lambda m: (
+                m.name == "DeviceStatus"
+                and m.signals["state"] == DeviceState.DISARMED
+                and not m.signals["host_link_ok"]
+            ),
+            SETTLE_S,
+        )
+    finally:
+        p.close()
+    return address
+
+
+@pytest.fixture
+def address(line_device: tuple[str, str | None]) -> Iterator[str]:
+    name, shared = line_device
+    if shared is not None:
+        yield settled(shared)
+        return
+    with BACKENDS[name]() as addr:
         yield addr
 
 
@@ -330,8 +378,14 @@ def _forged_emg(session_id: int, freshness: int) -> Frame:
     return fid, seal(fid, packed, freshness, session_id)
 
 
-@pytest.mark.parametrize("line", [pytest.param("can-virtual", marks=REAL)])
-def test_forged_emg_on_the_bus_never_reaches_the_host_s_assembler(line: str) -> None:
+# On ``line_device`` too (no process on a virtual CAN bus), so that it runs
+# among that line's tests, never beside another line's idle device process.
+@pytest.mark.parametrize(
+    "line_device", [pytest.param("can-virtual", marks=REAL)], indirect=True, scope="module"
+)
+def test_forged_emg_on_the_bus_never_reaches_the_host_s_assembler(
+    line_device: tuple[str, str | None],
+) -> None:
     """The host is the target: a second node on the bus sends EmgSamples
     sealed for the owner's session at the stream's next freshness values,
     each run closed by a DeviceAuthenticator for 0x600 with a guessed tag
@@ -341,6 +395,7 @@ def test_forged_emg_on_the_bus_never_reaches_the_host_s_assembler(line: str) -> 
     from hal.profile import default_hardware_profile
     from stimulator.clients.client import StimulatorClient
 
+    line, _ = line_device
     emg_id = catalog.frame_id("EmgSamples")
     rng = random.Random(28)
     with BACKENDS[line]() as addr, StimulatorClient.open(addr, default_hardware_profile()) as stim:
