@@ -263,10 +263,18 @@ def device(request: pytest.FixtureRequest) -> Device:
     return reached
 
 
+NO_HOST_WAIT_S = 5.0  # the device's heartbeat timeout is 0.25 s; a backlog takes longer
+
+
 @contextmanager
 def owner_on(device: Device) -> Iterator[HostPeer]:
     """The paired host in a session, DISARMED; its session closed at the end."""
     with new_peer(device.address, device.key) as peer:
+        # The last test's session may still be open on the module's device
+        # (its close behind a flood's backlog on a loaded machine: a Connect
+        # then gets NOT_OWNER, seen twice in a row in CI at stop 35). The
+        # page's sign of no host: a session-less DeviceStatus, host_link_ok 0.
+        peer.wait_status(lambda s: s["host_link_ok"] == 0, NO_HOST_WAIT_S)
         peer.connect()
         yield peer
         if peer.session_id is not None:
