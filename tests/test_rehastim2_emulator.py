@@ -90,9 +90,12 @@ def test_pysciencemode_init_start_update_stop(device: Emulated) -> None:
             channels[0].set_amplitude(amplitude)
             stim.start_stimulation(upd_list_channels=channels)
         assert emulator.mode is StimulationMode.RUNNING
-        before = dict(emulator.delivered)
         stim.end_stimulation()
         assert emulator.mode is StimulationMode.START and not emulator.outputs
+        # Counted once the stop is acknowledged: a pulse due while the Stop
+        # packet was still on its way (a loaded machine's round trip can
+        # outlast the 50 ms period) is a pulse before the stop, not after.
+        before = dict(emulator.delivered)
         time.sleep(0.2)
         assert dict(emulator.delivered) == before, "no pulse after the stop"
         assert before[1] >= 36 and before[3] >= 36  # 20 Hz for > 2.1 s
