@@ -114,6 +114,9 @@ def quick_program(tmp: Path) -> Path:
 
 
 @pytest.mark.slow
+@pytest.mark.exclusive  # a real-time smoke test: beside the other worker's SCHED_FIFO
+# devices and loops (phase 1) its loop was 96 ms late and the device lost
+# its heartbeat (suite_under_load, stop 36); alone it meets its deadlines.
 @pytest.mark.realtime_flaky(reason="a walk of the embedded device and the host loop on real time")
 def test_walker_demo_on_the_embedded_stimulator(tmp_path: Path) -> None:
     script = tmp_path / "walk.yaml"
@@ -126,9 +129,12 @@ def test_walker_demo_on_the_embedded_stimulator(tmp_path: Path) -> None:
                 "settle_s": 1.5,
                 "events": [
                     {"t_s": 0.3, "handle": "right", "control": "run"},
+                    # 1.8 s between the swings, as the demo's own script
+                    # (configs/walker/walk-then-stand.yaml): 1.5 s left a
+                    # late swing's quadriceps still coming back on.
                     {"t_s": 1.5, "handle": "left", "control": "swing"},
-                    {"t_s": 3.0, "handle": "right", "control": "swing"},
-                    {"t_s": 4.5, "handle": "right", "control": "run"},
+                    {"t_s": 3.3, "handle": "right", "control": "swing"},
+                    {"t_s": 4.8, "handle": "right", "control": "run"},
                 ],
             }
         )
