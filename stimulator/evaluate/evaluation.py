@@ -609,6 +609,7 @@ def frame_of(
         knee_deg=readings.get("knee_angle"),
         ptp_mv=readings.get("emg"),
         handle_n=readings.get("handle_load"),
+        insole_n=readings.get("insole_load"),
         other_handle_n=None if other is None else other.get("handle_load"),
     )
 
@@ -745,13 +746,23 @@ def run_stand(
     trace: bool = False,
     frames_out: list[tuple[float, SensorFrame, SensorFrame]] | None = None,
     currents_out: list[tuple[float, float]] | None = None,
+    legs: Sequence[StandStrategy] | None = None,
 ) -> StandResult:
     """``strategy``: a controller's, or one of the yardsticks of
-    stimulator.evaluate.evaluation_baselines."""
+    stimulator.evaluate.evaluation_baselines. ``legs``: both legs' strategies
+    built by the caller instead (a bench experiment's; ``strategy`` names
+    them in the row). A strategy with an ``observe`` method is given each
+    leg's truth after every pulse, as the oracle is: a yardstick's or an
+    experiment's privilege, never a standing controller's."""
     stim = sc.stimulation
     geometry = bench.leg_geometry()
     rig = scenario_rig(sc, bench, index, stand_seed(sc, index), "use")
-    ctrls = strategy_for(sc, cal, strategy, geometry, index)
+    ctrls = list(legs) if legs is not None else strategy_for(sc, cal, strategy, geometry, index)
+    # Never a StandingController's, whatever methods it grows: what it knows
+    # comes in its SensorFrame only (tests/test_standing_controller.py).
+    seeing = [
+        None if isinstance(c, StandingController) else getattr(c, "observe", None) for c in ctrls
+    ]
     references = [
         EmgReference(cal.emg.fit, StanceSettings().emg_reference_pulses)
         if isinstance(c, StandingController) and c.emg is None and c.uses_force and cal.emg
@@ -782,8 +793,9 @@ def run_stand(
         aims = (ctrls[0].target_n, ctrls[1].target_n)
         step = rig.pulse(t, currents)
         for i, ctrl in enumerate(ctrls):
-            if isinstance(ctrl, Oracle):
-                ctrl.observe(step.truth[i])
+            observe = seeing[i]
+            if observe is not None:
+                observe(step.truth[i])
             ref, ptp = references[i], step.readings[i].get("emg")
             if ref is not None and rig.standing and ptp is not None and math.isfinite(ptp):
                 assert isinstance(ctrl, StandingController)
