@@ -49,7 +49,7 @@ from control.muscle_model import FatigueModel, MuscleModel
 from control.standing_forecast import Forecast, ForecastSettings, StandingForecast
 
 GRAVITY = 9.81
-SENSOR_KINDS = ("force", "knee_angle", "emg", "handle_load")
+SENSOR_KINDS = ("force", "knee_angle", "emg", "handle_load", "insole_load")
 
 
 @dataclass(frozen=True)
@@ -67,6 +67,8 @@ class SensorFrame:
     # The walker's handle load cells (N): this leg's side and the other's.
     handle_n: float | None = None
     other_handle_n: float | None = None
+    # The pressure insole under this leg's foot (N): the load the leg carries.
+    insole_n: float | None = None
 
 
 @dataclass(frozen=True)
@@ -138,6 +140,9 @@ class LoadSettings:
     # patient fell at 7.5 s, stop 33). A lighter need is the probe's to find.
     min_ratio: float = 1.0
     max_ratio: float = 2.0
+    # An insole weighs the leg itself, so a lighter reading is a lighter
+    # leg, the arms' push included: it may lower the target, to this.
+    insole_min_ratio: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -226,14 +231,14 @@ class StandingController:
         )
         # The handle load cells: the target follows the leg's load (1: the
         # set-up's). Needs the body mass and the walker share assumed.
-        self.load = s.load if closed and "handle_load" in self.sensors else None
+        self.load = s.load if closed and ({"handle_load", "insole_load"} & self.sensors) else None
         self.load_ratio = 1.0
         self._weight_n = nominal.body_mass_kg * GRAVITY
         self._nominal_leg_n = max(
             self._weight_n * (1.0 - nominal.walker_share) * nominal.load_share, 1e-6
         )
         if self.load is not None and self._weight_n <= 0:
-            raise ValueError("handle_load needs the patient's body mass")
+            raise ValueError("handle_load and insole_load need the patient's body mass")
         # The knee-lock probe: the holding force found standing, on the
         # goniometer, replaces the set-up's (control/knee_probe.py).
         self.probe = KneeProbe(s.probe) if s.probe.enabled and self.knee is not None else None
@@ -349,9 +354,9 @@ class StandingController:
         return self._filtered
 
     def _load_loop(self, dt: float, frame: SensorFrame) -> None:
-        """The handles' load feeds the target forward: what the walker does
-        not carry, on this leg's share of it, against what the set-up
-        assumed. The leg's share is read from the handles' difference with
+        """The leg's load feeds the target forward against what the set-up
+        assumed: the insole's weight of the leg where it has one, else what
+        the walker's handles do not carry, on this leg's share of it. The leg's share is read from the handles' difference with
         an assumed arm coupling (LoadSettings); a reading that is missing
         or implausible leaves the ratio where it is (and it leaks back to 1
         over ``hold_s``)."""
@@ -359,7 +364,13 @@ class StandingController:
         assert k is not None
         own, other = frame.handle_n, frame.other_handle_n
         ratio = None
-        if own is not None and other is not None and math.isfinite(own + other):
+        insole = frame.insole_n
+        nominal = self._nominal_leg_n
+        if insole is not None and math.isfinite(insole) and 0.1 * nominal < insole < 3.0 * nominal:
+            # The leg weighed directly: the handles' guess of its share is
+            # not needed.
+            ratio = min(max(insole / nominal, k.insole_min_ratio), k.max_ratio)
+        elif own is not None and other is not None and math.isfinite(own + other):
             total = own + other
             weight = self._weight_n
             if 0.0 <= total < 0.95 * weight and total > 1.0:

@@ -315,6 +315,7 @@ class StandingRig:
             "knee_angle": leg.buckle_angle_deg,
             "emg": 1.0,
             "handle_load": weight_n * leg.walker_share / 2,
+            "insole_load": weight_n * (1.0 - leg.walker_share) / 2,
         }
         self.weight_n = weight_n
         # How far the arms follow a weight shift between the legs onto that
@@ -418,6 +419,7 @@ class StandingRig:
                 "knee_angle": knee.flexion_deg,
                 "emg": ptp,
                 "handle_load": handle_n,
+                "insole_load": load,
             }
             readings.append(
                 {

@@ -13,7 +13,11 @@ instead of the plant's state.
   bias in % of the reading (electrode and gate error scale with the signal);
 * ``handle_load``: the vertical force on that leg's side of the walker (a
   load cell in each handle, issue 26); noise and bias in % of its scale
-  (the nominal force on one handle), additive.
+  (the nominal force on one handle), additive;
+* ``insole_load``: the vertical load under that leg's foot (a pressure
+  insole's total, issue 26: the body weight the leg carries, which the
+  handles tell only through the arms' unknown coupling); noise and bias in %
+  of its scale (one leg's nominal load), additive.
 
 Each may lag (``delay_ms``: the reading at t is the value at t − delay,
 held between samples) and drop out (given windows, and random ones at a
@@ -28,8 +32,14 @@ from typing import Literal
 
 import numpy as np
 
-SensorKind = Literal["force", "knee_angle", "emg", "handle_load"]
-SENSOR_KINDS: tuple[SensorKind, ...] = ("force", "knee_angle", "emg", "handle_load")
+SensorKind = Literal["force", "knee_angle", "emg", "handle_load", "insole_load"]
+SENSOR_KINDS: tuple[SensorKind, ...] = (
+    "force",
+    "knee_angle",
+    "emg",
+    "handle_load",
+    "insole_load",
+)
 
 
 @dataclass(frozen=True)

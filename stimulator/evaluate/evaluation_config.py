@@ -47,7 +47,7 @@ MismatchParameter = Literal[
     "posture_offset_deg",
     "quad_moment_arm_m",
 ]
-SensorKind = Literal["force", "knee_angle", "emg", "handle_load"]
+SensorKind = Literal["force", "knee_angle", "emg", "handle_load", "insole_load"]
 
 
 class Stimulation(FrozenModel):
