@@ -134,7 +134,18 @@ class BenchTruth:
         stance.on_truth(self.channel, self.truth)
 
 
-StanceReading = KneeReading | ForceReading | HandleReading | BenchTruth
+@dataclass(frozen=True)
+class InsoleReading:
+    """A pressure insole's total under one foot: the load that leg carries."""
+
+    side: str  # "l" or "r"
+    load_n: float
+
+    def deliver(self, stance: StanceControl, t_s: float) -> None:
+        stance.on_insole(self.side, t_s, self.load_n)
+
+
+StanceReading = KneeReading | ForceReading | HandleReading | InsoleReading | BenchTruth
 
 
 @dataclass
@@ -243,6 +254,13 @@ class StanceControl:
                 q._pending["handle_n"], q._pending["other_handle_n"] = by_side[q.side]
                 q.last_reading_s = t_s
 
+    def on_insole(self, side: str, t_s: float, load_n: float) -> None:
+        for q in self.quads.values():
+            wants = q.side == side and "insole_load" in q.controller.sensors
+            if wants and math.isfinite(load_n):
+                q._pending["insole_n"] = load_n
+                q.last_reading_s = t_s
+
     def on_force(self, channel: int, t_s: float, force_n: float) -> None:
         """A bench transducer (never a patient's sensor)."""
         q = self.quads.get(channel)
@@ -314,6 +332,7 @@ class StanceControl:
             ptp_current_ma=q._pending.pop("ptp_current_ma", None),
             handle_n=q._pending.pop("handle_n", None),
             other_handle_n=q._pending.pop("other_handle_n", None),
+            insole_n=q._pending.pop("insole_n", None),
         )
         stale = (
             self.strategy in CLOSED_LOOP

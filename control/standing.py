@@ -356,8 +356,9 @@ class StandingController:
     def _load_loop(self, dt: float, frame: SensorFrame) -> None:
         """The leg's load feeds the target forward against what the set-up
         assumed: the insole's weight of the leg where it has one, else what
-        the walker's handles do not carry, on this leg's share of it. The leg's share is read from the handles' difference with
-        an assumed arm coupling (LoadSettings); a reading that is missing
+        the walker's handles do not carry, on this leg's share of it (read
+        from the handles' difference with an assumed arm coupling,
+        LoadSettings); a reading that is missing
         or implausible leaves the ratio where it is (and it leaks back to 1
         over ``hold_s``)."""
         k = self.load

@@ -73,14 +73,21 @@ def _labels(info: pylsl.StreamInfo) -> list[str]:
 
 class BenchSensors:
     """The bench's force transducers (``PREFIX-force``, labels ``ch<N>_force_n``)
-    and goniometers (``PREFIX-knee``, ``knee_l_flexion_deg`` ...), read for the
-    host's record on a thread of their own: whoever asks for the latest
-    reading (the host loop's tick) never waits on LSL."""
+    and goniometers (``PREFIX-knee``, ``knee_l_flexion_deg`` ...), and the
+    patient's pressure insoles if he wears them (``PREFIX-insole``,
+    ``insole_l_load_n`` ...), read for the host's record on a thread of their
+    own: whoever asks for the latest reading (the host loop's tick) never
+    waits on LSL."""
 
     POLL_S = 0.02
+    # Insoles are optional: a bench without them is found out this quickly
+    # once the force and knee streams have been (they come from one source).
+    INSOLE_RESOLVE_S = 1.0
 
-    def __init__(self, force: LslSensorStream, knee: LslSensorStream) -> None:
-        self.force, self.knee = force, knee
+    def __init__(
+        self, force: LslSensorStream, knee: LslSensorStream, insole: LslSensorStream | None = None
+    ) -> None:
+        self.force, self.knee, self.insole = force, knee, insole
         self._lock = threading.Lock()
         self._reading: dict[str, object] = {}
         self._stop = threading.Event()
@@ -92,10 +99,15 @@ class BenchSensors:
         kind, _, prefix = spec.partition(":")
         if kind != "lsl" or not prefix:
             raise LslSensorError(f"sensors {spec!r}: expected lsl:PREFIX")
-        return cls(
-            LslSensorStream(f"{prefix}-force", resolve_timeout_s),
-            LslSensorStream(f"{prefix}-knee", resolve_timeout_s),
-        )
+        force = LslSensorStream(f"{prefix}-force", resolve_timeout_s)
+        knee = LslSensorStream(f"{prefix}-knee", resolve_timeout_s)
+        try:
+            insole: LslSensorStream | None = LslSensorStream(
+                f"{prefix}-insole", min(cls.INSOLE_RESOLVE_S, resolve_timeout_s)
+            )
+        except LslSensorError:
+            insole = None  # no insoles on this bench
+        return cls(force, knee, insole)
 
     def read(self) -> dict[str, object]:
         """The latest readings (empty until the first arrived)."""
@@ -112,8 +124,13 @@ class BenchSensors:
     def _take(self) -> dict[str, object]:
         forces = self.force.poll()
         knees = self.knee.poll()
-        ages = [a for a in (self.force.age_s(), self.knee.age_s()) if a is not None]
-        return {
+        streams = [self.force, self.knee]
+        insoles: dict[str, float] = {}
+        if self.insole is not None:
+            insoles = self.insole.poll()
+            streams.append(self.insole)
+        ages = [a for a in (s.age_s() for s in streams) if a is not None]
+        reading: dict[str, object] = {
             "force_n": {
                 int(label[2:].split("_")[0]): round(v, 1)
                 for label, v in forces.items()
@@ -126,9 +143,22 @@ class BenchSensors:
             },
             "sensor_age_s": round(max(ages), 3) if ages else None,
         }
+        if self.insole is not None:
+            reading["insole_load_n"] = {
+                label.split("_")[1]: round(v, 1)
+                for label, v in insoles.items()
+                if label.startswith("insole_") and label.endswith("_load_n")
+            }
+        return reading
+
+    @property
+    def has_insoles(self) -> bool:
+        return self.insole is not None
 
     def close(self) -> None:
         self._stop.set()
         self._thread.join(timeout=1.0)
         self.force.close()
         self.knee.close()
+        if self.insole is not None:
+            self.insole.close()

@@ -23,7 +23,8 @@ record of what was delivered).
 ``--publish PREFIX``: the same sensors on Lab Streaming Layer as a lab's
 amplifiers would publish them (``sim.bench_sensors``: ``PREFIX-force``,
 ``PREFIX-knee``, ``PREFIX-emg``), for the host loop to read through its
-sensor interfaces (``fes bench --link`` does this)."""
+sensor interfaces (``fes bench --link`` does this); with ``--insoles`` also
+``PREFIX-insole``, the load under each foot."""
 
 from __future__ import annotations
 
@@ -220,6 +221,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--emg-roles", default="quad_l,quad_r", help="the muscles under the EMG amplifier"
     )
+    parser.add_argument(
+        "--insoles", action="store_true", help="with --publish: a pressure insole per foot"
+    )
     args = parser.parse_args(argv)
     realtime_or_nice(15, -5)  # a bench rig's own computer: not starved by a busy host
     try:
@@ -234,7 +238,7 @@ def main(argv: list[str] | None = None) -> int:
         from sim.bench_sensors import BenchSensorOutlets  # pylsl only when asked
 
         emg = [roles[r] for r in args.emg_roles.split(",") if r in roles]
-        outlets = BenchSensorOutlets(args.publish, plant.bank, emg)
+        outlets = BenchSensorOutlets(args.publish, plant.bank, emg, insoles=args.insoles)
     stop = threading.Event()
 
     def reader() -> None:
@@ -265,7 +269,11 @@ def main(argv: list[str] | None = None) -> int:
                 reading = plant.sensors(now)
                 _emit(reading)
                 if outlets is not None:
-                    outlets.sensors(now - LATE_MARGIN_S, reading.knee_flexion_deg)
+                    outlets.sensors(
+                        now - LATE_MARGIN_S,
+                        reading.knee_flexion_deg,
+                        plant.standing.leg_loads_n(),
+                    )
             stop.wait(STEP_S)
     except KeyboardInterrupt:
         pass

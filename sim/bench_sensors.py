@@ -1,6 +1,8 @@
 """The bench rig's sensors on Lab Streaming Layer, as a lab's own amplifiers
 would publish them: a force transducer per muscle (``PREFIX-force``, N), a
-goniometer per knee (``PREFIX-knee``, degrees of flexion) and an EMG
+goniometer per knee (``PREFIX-knee``, degrees of flexion), optionally a
+pressure insole per foot (``PREFIX-insole``, the load each leg carries, N),
+and an EMG
 amplifier on the quadriceps (``PREFIX-emg``, mV, its suppressor triggered by
 the pulses the rig saw delivered, so each pulse shows as a run of zeros the
 host aligns on). The host reads them through ``hal.lsl_sensors`` and
@@ -40,7 +42,12 @@ def _outlet(
 
 class BenchSensorOutlets:
     def __init__(
-        self, prefix: str, bank: PlantBank, emg_channels: list[int], seed: int = 0
+        self,
+        prefix: str,
+        bank: PlantBank,
+        emg_channels: list[int],
+        seed: int = 0,
+        insoles: bool = False,
     ) -> None:
         self.bank = bank
         self.channels = sorted(bank.plants)
@@ -60,13 +67,24 @@ class BenchSensorOutlets:
             SENSOR_RATE_HZ,
             "deg",
         )
+        self.insole = (
+            _outlet(
+                f"{prefix}-insole",
+                "Force",
+                ["insole_l_load_n", "insole_r_load_n"],
+                SENSOR_RATE_HZ,
+                "N",
+            )
+            if insoles
+            else None
+        )
         self.emg = _outlet(f"{prefix}-emg", "EMG",
                            [f"ch{c}_emg_mv" for c in emg_channels], EMG_RATE_HZ, "mV")  # fmt: skip
         params = load_emg().model_copy(update={"sample_rate_hz": EMG_RATE_HZ})
         self.history = PulseHistory(params, bank)
         self.generator = EmgGenerator(params, seed=seed)
         self._emg_next: int | None = None  # next EMG sample index on the source clock
-        self.pushed = {"force": 0, "knee": 0, "emg_samples": 0}
+        self.pushed = {"force": 0, "knee": 0, "insole": 0, "emg_samples": 0}
 
     def observe(self, source_now_s: float) -> None:
         self.clock.observe(source_now_s, pylsl.local_clock())
@@ -75,12 +93,20 @@ class BenchSensorOutlets:
         if channel in self.emg_channels:
             self.history.add(channel, t_s, current_ma, width_us)
 
-    def sensors(self, t_s: float, knee_flexion_deg: dict[str, float]) -> None:
+    def sensors(
+        self,
+        t_s: float,
+        knee_flexion_deg: dict[str, float],
+        leg_loads_n: tuple[float, float] | None = None,
+    ) -> None:
         stamp = self.clock.to_local(t_s)
         self.force.push_sample([self.bank.force_n(c) for c in self.channels], stamp)
         self.knee.push_sample([knee_flexion_deg["l"], knee_flexion_deg["r"]], stamp)
         self.pushed["force"] += 1
         self.pushed["knee"] += 1
+        if self.insole is not None and leg_loads_n is not None:
+            self.insole.push_sample(list(leg_loads_n), stamp)
+            self.pushed["insole"] += 1
 
     def advance_emg(self, source_now_s: float) -> None:
         upto = math.floor((source_now_s - EMG_LAG_S) * EMG_RATE_HZ)

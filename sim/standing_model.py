@@ -209,6 +209,16 @@ class StandingModel:
             handle_load_n(self.weight_n, walker, shares["r"], ARM_COUPLING),
         )
 
+    def leg_loads_n(self) -> tuple[float, float]:
+        """The true load on each leg (left, right) at the last period, what a
+        pressure insole under each foot weighs; nothing while the patient is
+        not upright, none on a leg in the air."""
+        if self._loads is None:
+            return 0.0, 0.0
+        walker, shares = self._loads
+        left, right = (leg_weight_n(self.leg, walker, shares[s]) for s in SIDES)
+        return left, right
+
     def snapshot(self) -> dict[str, float | int]:
         out: dict[str, float | int] = {}
         for side, knee in zip(SIDES, self.knees, strict=True):

@@ -6,6 +6,7 @@ weighs the leg itself, unlike the handles' guess of its share)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pytest
 import yaml
@@ -123,3 +124,58 @@ def test_the_rig_weighs_each_leg_while_he_stands_and_nothing_seated(tmp_path: Pa
     for reading, truth in zip((left, right), step.truth, strict=True):
         assert isinstance(truth, LegTruth) and reading == pytest.approx(truth.load_n)
     assert left > right > 0.0
+
+
+# ------------------------------------------------------------ in the product
+def _patient(with_mass: bool = True) -> Any:
+    from stimulator.prescription.patient import PatientProfile, load_patient
+    from tests.test_handle_load_link import CALIBRATED_PATIENT, LEG
+
+    data = load_patient(str(CALIBRATED_PATIENT)).model_dump()
+    if with_mass:
+        data["standing"] |= {"body_mass_kg": LEG.body_mass_kg, "walker_share": LEG.walker_share}
+    else:
+        data["standing"] |= {"body_mass_kg": None, "walker_share": None}
+    return PatientProfile.model_validate(data)
+
+
+def test_the_stance_control_gives_each_quadriceps_its_own_foot_s_insole() -> None:
+    from control.stance_control import InsoleReading
+    from stimulator.runtime.stance_setup import on_both_quads, stance_control_for
+
+    patient = _patient()
+    choice = stance_control_for(patient, on_both_quads(patient, ["insole_load"]), None)
+    assert choice.control is not None and "on insole_load" in choice.summary, choice.summary
+    quads = {q.side: q for q in choice.control.quads.values()}
+    InsoleReading("l", 412.0).deliver(choice.control, 1.0)
+    assert quads["l"].last_reading_s == 1.0 and quads["r"].last_reading_s is None
+    assert quads["l"]._pending == {"insole_n": 412.0} and not quads["r"]._pending
+    InsoleReading("r", float("nan")).deliver(choice.control, 1.1)
+    assert quads["r"].last_reading_s is None, "a NaN is no reading"
+
+
+def test_without_the_patient_s_mass_the_insoles_are_not_used() -> None:
+    from stimulator.runtime.stance_setup import on_both_quads, stance_control_for
+
+    patient = _patient(with_mass=False)
+    choice = stance_control_for(patient, on_both_quads(patient, ["emg", "insole_load"]), None)
+    assert choice.control is not None and choice.control.sensors == ["emg"]
+    assert "insoles not used: the profile's standing: setup has no body_mass_kg" in (choice.summary)
+
+
+def test_the_bench_s_standing_model_weighs_each_leg_only_while_he_stands() -> None:
+    from sim.plant.giat import GiatMizrahiPlant
+    from sim.plant_bank import PlantBank
+    from sim.standing_model import StandingModel
+
+    model = StandingModel(PlantBank({c: GiatMizrahiPlant() for c in (1, 2)}))
+    assert model.leg_loads_n() == (0.0, 0.0), "seated"
+    roles = {"quad_l": 1, "quad_r": 2}
+    for k in range(1, 40):
+        model.step(k * 50_000, "STANCE", roles, True)
+    left, right = model.leg_loads_n()
+    # Unstimulated, the knees give and the arms take what they can: whatever
+    # the share, the feet and the handles carry the body between them.
+    weight = model.leg.body_mass_kg * GRAVITY
+    assert left > 0 and right > 0
+    assert left + right + sum(model.handle_loads_n()) == pytest.approx(weight, rel=1e-6)

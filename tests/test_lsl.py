@@ -213,3 +213,45 @@ def test_streams_carry_patient_device_and_host_and_label_every_channel() -> None
     for info in infos.values():  # every channel: a label and a unit
         assert len(_channels(info)) == info.channel_count()
         assert all(label and unit for label, unit in _channels(info))
+
+
+def _bench_outlets(prefix: str, insoles: bool) -> Any:
+    from sim.bench_sensors import BenchSensorOutlets
+    from sim.plant.giat import GiatMizrahiPlant
+    from sim.plant_bank import PlantBank
+
+    bank = PlantBank({c: GiatMizrahiPlant() for c in (1, 2)})
+    return BenchSensorOutlets(prefix, bank, [], insoles=insoles)
+
+
+def test_the_bench_s_insoles_reach_the_host_on_lsl_and_a_bench_without_them_has_none() -> None:
+    """Issue 26: pressure insoles per foot, over LSL (``fes bench --insoles``):
+    the host's bench-sensor reader finds the optional stream and reads each
+    foot's load; a bench that publishes none is no error, only no insoles."""
+    from hal.lsl_sensors import BenchSensors
+
+    prefix = f"fes-test-{uuid.uuid4().hex[:8]}"
+    outlets = _bench_outlets(prefix, insoles=True)
+    sensors = BenchSensors.open(f"lsl:{prefix}", resolve_timeout_s=5.0)
+    try:
+        assert sensors.has_insoles
+        deadline = time.monotonic() + 5.0
+        reading: dict[str, Any] = {}
+        while time.monotonic() < deadline and not reading.get("insole_load_n"):
+            outlets.observe(time.monotonic())
+            outlets.sensors(time.monotonic(), {"l": 1.0, "r": 2.0}, (310.5, 101.0))
+            time.sleep(0.05)
+            reading = sensors.read()
+        assert reading["insole_load_n"] == {"l": 310.5, "r": 101.0}
+        assert reading["knee_flexion_deg"] == {"l": 1.0, "r": 2.0}
+    finally:
+        sensors.close()
+    bare_prefix = f"fes-test-{uuid.uuid4().hex[:8]}"
+    bare = _bench_outlets(bare_prefix, insoles=False)
+    without = BenchSensors.open(f"lsl:{bare_prefix}", resolve_timeout_s=5.0)
+    try:
+        assert not without.has_insoles and "insole_load_n" not in without.read()
+        bare.sensors(time.monotonic(), {"l": 0.0, "r": 0.0}, (300.0, 300.0))  # nowhere to go
+        assert bare.pushed["insole"] == 0
+    finally:
+        without.close()

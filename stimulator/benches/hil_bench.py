@@ -135,6 +135,7 @@ def run(
     png: bool = False,
     cut: tuple[float, float] | None = None,
     estop_at_s: float | None = None,
+    insoles: bool = False,
 ) -> int:
     hw_path, patient_path, program_path = paths
     plans = channel_plans(patient)
@@ -144,7 +145,7 @@ def run(
     prefix = f"fes-bench-{os.getpid()}"
     bench = subprocess.Popen(
         [sys.executable, "-m", "sim.bench_plant", "--pulses", pulses, "--roles", roles,
-         "--publish", prefix],
+         "--publish", prefix, *(["--insoles"] if insoles else [])],
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
     )  # fmt: skip
     assert bench.stdout is not None

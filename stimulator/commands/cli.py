@@ -186,6 +186,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--cut-at", type=float, help="with --link: stall the host at this time (s)")
     b.add_argument("--cut-for", type=float, default=3.0, help="... for this long (s)")
     b.add_argument("--estop-at", type=float, help="with --link: e-stop at this time (s)")
+    b.add_argument(
+        "--insoles",
+        action="store_true",
+        help="with --link: the rig's patient wears a pressure insole per foot (on LSL)",
+    )
     _session_args(b)
 
     lim = sub.add_parser("limits-demo", help="link, three layers of limits and the e-stop")
@@ -351,6 +356,7 @@ def _dispatch(argv: list[str]) -> int:
                 args.png,
                 (args.cut_at, args.cut_for) if args.cut_at is not None else None,
                 args.estop_at,
+                args.insoles,
             )
         if args.command == "bench":
             from stimulator.benches import bench

@@ -37,7 +37,7 @@ from control.ipc_commands import (
 from control.loop import HostLoop
 from control.program import WalkingProgram
 from control.realtime import prepare_process
-from control.stance_control import ForceReading, KneeReading, StanceReading
+from control.stance_control import ForceReading, InsoleReading, KneeReading, StanceReading
 from control.walker_fsm import WalkerState
 from hal import ipc_messages as wire
 from hal.config_loader import ConfigError, load_model
@@ -390,6 +390,8 @@ def _standing_controller(
             kinds[ch].append("force")
         if has_handles:
             kinds[ch].append("handle_load")
+        if sensors is not None and getattr(sensors, "has_insoles", False):
+            kinds[ch].append("insole_load")
     choice = stance_control_for(patient, kinds, args.controller, loop.program.limits)
     loop.stance = choice.control
     if choice.control is not None and (sensors is not None or bench is not None or has_handles):
@@ -418,6 +420,8 @@ def _stance_readings(
                 out.append(KneeReading(side, float(deg)))
             for ch, force in reading.get("force_n", {}).items():
                 out.append(ForceReading(int(ch), float(force)))
+            for side, load in reading.get("insole_load_n", {}).items():
+                out.append(InsoleReading(side, float(load)))
     elif bench is not None:
         out.extend(ForceReading(ch, force) for ch, force in bench().items())
     return out

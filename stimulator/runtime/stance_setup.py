@@ -19,7 +19,7 @@ from stimulator.prescription.patient import PatientProfile
 
 # What a patient can wear: the quadriceps force transducer is the bench's
 # (docs/controllers.md), used only when asked for by name.
-WEARABLE = ("emg", "knee_angle", "handle_load")
+WEARABLE = ("emg", "knee_angle", "handle_load", "insole_load")
 
 
 @dataclass(frozen=True)
@@ -57,13 +57,17 @@ def stance_control_for(
     quads: list[ControlledQuad] = []
     unused: list[str] = []
     if setup.body_mass_kg is None or setup.walker_share is None:
-        if any("handle_load" in kinds_of for kinds_of in by_channel.values()):
-            unused.append(
-                "handle loads not used: the profile's standing: setup has no body_mass_kg "
-                "and walker_share"
-            )
+        # A leg's load means something only against the load the set-up
+        # assumed: the handles and the insoles both need the mass and share.
+        for kind, what in (("handle_load", "handle loads"), ("insole_load", "insoles")):
+            if any(kind in kinds_of for kinds_of in by_channel.values()):
+                unused.append(
+                    f"{what} not used: the profile's standing: setup has no body_mass_kg "
+                    "and walker_share"
+                )
+        loads = ("handle_load", "insole_load")
         by_channel = {
-            ch: [k for k in kinds_of if k != "handle_load"] for ch, kinds_of in by_channel.items()
+            ch: [k for k in kinds_of if k not in loads] for ch, kinds_of in by_channel.items()
         }
         nominal = NominalLeg.measured(setup.holding_force_n)
     else:
