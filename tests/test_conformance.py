@@ -103,7 +103,9 @@ def test_settings_round_trip(device: Device) -> None:
         stim.on_pulse(lambda p: pulses.append(p) if p.channel == 2 else None)
         report = stim.channel_reports[2]
         assert (report.ceiling_ma, report.pulse_width_us, report.frequency_hz) == (200, 250, 33.3)
-        assert stim.wait_for(lambda s: len(pulses) >= 8, 2.0)
+        # A wait on the condition: 8 pulses take 0.24 s; the rest is room
+        # for a loaded machine's slower reports (2 s missed, stop 36).
+        assert stim.wait_for(lambda s: len(pulses) >= 8, 10.0)
         stamps = [p.device_time_us for p in pulses[:8]]
         gaps = {b - a for a, b in itertools.pairwise(stamps)}
         assert gaps == {round(1e6 / 33.3)}, "the device times the pulses itself, exactly"
@@ -369,10 +371,10 @@ def test_reconnection_after_host_goes_away(device: Device) -> None:
         # The first host dies without a word; the device must notice on its own.
         first.link.abandon()
         with device.open(2.0) as second:
-            assert second.wait_for(state_is(DeviceState.DISARMED), 1.0)
+            assert second.wait_for(state_is(DeviceState.DISARMED), 5.0)
             second.arm()
             second.set_channel(1, current_ma=60, pulse_width_us=300, frequency_hz=20)
-            assert second.wait_for(lambda s: s.reported_ma(1) == 60, 1.0)
+            assert second.wait_for(lambda s: s.reported_ma(1) == 60, 5.0)
             second.disarm()
 
 

@@ -216,13 +216,20 @@ def test_the_host_loop_stands_and_sits_on_a_rehastim2(device: Device) -> None:
         loop.program_device()
         peak: dict[int, int] = {}
         pressed: list[str] = []
+        seen: list[dict[int, int]] = []
 
         def until(h: HostLoop) -> bool:
             """Driven by the state, not the clock: a loaded machine only slows it."""
-            for ch, out in list(runner.emulator.outputs.items()):
-                peak[ch] = max(peak.get(ch, 0), out.current_ma)
+            now = {ch: out.current_ma for ch, out in list(runner.emulator.outputs.items())}
+            for ch, ma in now.items():
+                peak[ch] = max(peak.get(ch, 0), ma)
             state = h.state.value
-            if not pressed or (state == "STANCE" and len(pressed) == 1):
+            seen.append(now if state == "STANCE" else {})
+            # Sat down once the stance's outputs have settled on the device
+            # (the same on three looks in a row), not at once: a late tick
+            # under load sampled a gluteal still on its way up (76 of 80 mA).
+            settled = len(seen) >= 3 and bool(now) and seen[-3] == seen[-2] == now
+            if not pressed or (state == "STANCE" and len(pressed) == 1 and settled):
                 t = h.now_s()
                 h.script = ScriptedSource(
                     [

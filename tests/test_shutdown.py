@@ -321,6 +321,29 @@ def test_a_ctrl_c_outside_the_command_s_own_handling_is_the_same_one_line(
     assert (code, err.strip()) == (exit_codes.INTERRUPTED, "fes simulate: interrupted (Ctrl-C)")
 
 
+def test_a_sigterm_before_the_command_sets_its_own_handler_is_the_same_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Between the entry point's imports and the command's own handlers a
+    SIGTERM found the default restored and ended the process by signal; the
+    entry point's handler now stays until the command sets its own. Ctrl-C
+    is KeyboardInterrupt again by then (the commands handle it)."""
+    seen: dict[signal.Signals, Any] = {}
+
+    def terminated_while_parsing() -> int:
+        seen.update({sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)})
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(1000):  # the handler runs at the next bytecode
+            time.sleep(0.001)
+        return 0
+
+    with pytest.raises(SystemExit) as ended:
+        _entry_with(monkeypatch, terminated_while_parsing, capsys)
+    assert seen[signal.SIGINT] is signal.default_int_handler
+    assert ended.value.code == exit_codes.TERMINATED
+    assert capsys.readouterr().err.strip() == "fes simulate: terminated (SIGTERM)"
+
+
 def test_once_the_command_is_over_a_signal_changes_nothing(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -48,17 +48,21 @@ def main() -> int:
         if handler is not signal.SIG_IGN:
             signal.signal(sig, starting)
     try:
-        from stimulator.commands import cli
-    finally:
-        for sig, handler in previous.items():
-            if signal.getsignal(sig) is starting:
-                signal.signal(sig, handler)
-    try:
+        try:
+            from stimulator.commands import cli
+        finally:
+            # Ctrl-C back to KeyboardInterrupt, which the commands handle
+            # (a stimulating one seats the patient on it). SIGTERM stays
+            # here until the command sets its own: restored to the default
+            # in between, it ended the process by signal.
+            if signal.getsignal(signal.SIGINT) is starting:
+                signal.signal(signal.SIGINT, previous[signal.SIGINT])
         code = cli.main()
     except KeyboardInterrupt:
-        # Outside the command's own handling: parsing its arguments, or
-        # just after it returned (seen: a Ctrl-C as a simulation finished
-        # ended it by signal, exit -2). The same one line.
+        # Outside the command's own handling: just after the restore above
+        # (seen under load: a Ctrl-C at the end of the imports ended the
+        # command with exit -2), parsing its arguments, or just after it
+        # returned (a Ctrl-C as a simulation finished). The same one line.
         words, code = WORDS[signal.SIGINT]
         safe_print(f"{name}: {words}", file=sys.stderr)
     finished(previous)
