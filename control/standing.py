@@ -49,7 +49,7 @@ from control.muscle_model import FatigueModel, MuscleModel
 from control.standing_forecast import Forecast, ForecastSettings, StandingForecast
 
 GRAVITY = 9.81
-SENSOR_KINDS = ("force", "knee_angle", "emg", "handle_load", "insole_load")
+SENSOR_KINDS = ("force", "knee_angle", "emg", "handle_load", "insole_load", "knee_moment")
 
 
 @dataclass(frozen=True)
@@ -69,6 +69,8 @@ class SensorFrame:
     other_handle_n: float | None = None
     # The pressure insole under this leg's foot (N): the load the leg carries.
     insole_n: float | None = None
+    # The knee's extension moment needed now (N·m), from inverse statics.
+    knee_moment_nm: float | None = None
 
 
 @dataclass(frozen=True)
@@ -146,6 +148,22 @@ class LoadSettings:
 
 
 @dataclass(frozen=True)
+class MomentSettings:
+    """The knee-moment estimate's feed-forward (stop 36): the holding force
+    follows the measured need instead of the set-up's."""
+
+    # Up fast, down slowly: a knee whose need rises must get it within a
+    # load change's 0.3-1 s, one whose need falls loses nothing by waiting,
+    # and a reading's noise then errs on the side of the knee.
+    rise_s: float = 0.1
+    fall_s: float = 1.0
+    hold_s: float = 5.0  # a lost estimate leaks back to the set-up's holding force
+    # A reading above this many times the set-up's moment is no reading (a
+    # knee that could need that would have buckled).
+    max_ratio: float = 4.0
+
+
+@dataclass(frozen=True)
 class StandingSettings:
     margin: float = 0.1
     intensity: ControllerSettings = field(default_factory=trained_intensity)
@@ -165,6 +183,7 @@ class StandingSettings:
     # alone, docs/controllers.md "In the product").
     emg_upper_bound: bool = True
     load: LoadSettings = field(default_factory=LoadSettings)
+    moment: MomentSettings = field(default_factory=MomentSettings)
     forecast: ForecastSettings = field(default_factory=ForecastSettings)
     # The use-day operating-point anchor (control/knee_probe.py): off by
     # default; needs the knee loop's goniometer.
@@ -231,7 +250,13 @@ class StandingController:
         )
         # The handle load cells: the target follows the leg's load (1: the
         # set-up's). Needs the body mass and the walker share assumed.
-        self.load = s.load if closed and ({"handle_load", "insole_load"} & self.sensors) else None
+        # The knee's moment already carries the leg's load: with it the
+        # handles and insoles do not scale the target again.
+        self.moment = s.moment if closed and "knee_moment" in self.sensors else None
+        self.setup_holding_n = self.holding_n
+        self._moment_arm_m = nominal.quad_moment_arm_m
+        loads = {"handle_load", "insole_load"} & self.sensors
+        self.load = s.load if closed and self.moment is None and loads else None
         self.load_ratio = 1.0
         self._weight_n = nominal.body_mass_kg * GRAVITY
         self._nominal_leg_n = max(
@@ -386,6 +411,33 @@ class StandingController:
         a = 1.0 - math.exp(-dt / k.filter_s) if dt > 0 else 0.0
         self.load_ratio += a * (ratio - self.load_ratio)
 
+    def _moment_loop(self, dt: float, frame: SensorFrame) -> None:
+        """The holding force from the knee's measured moment (over the
+        assumed quadriceps moment arm), low-passed; a reading that is missing
+        or implausible leaves it where it is, and it leaks back to the
+        set-up's over ``hold_s``."""
+        k = self.moment
+        assert k is not None
+        setup = self.setup_holding_n
+        moment = frame.knee_moment_nm
+        arm = self._moment_arm_m
+        need = None
+        if moment is not None and math.isfinite(moment) and arm > 0:
+            need = moment / arm
+            # Below 0: the knee pushed into its stop (the C-posture), a
+            # noisy reading of a need of nothing; far beyond the set-up's:
+            # no knee that needed it would still be standing.
+            if abs(need) > k.max_ratio * max(setup, 1.0):
+                need = None
+        if need is None:
+            target, tau = setup, k.hold_s
+        else:
+            target = max(need, 1.0)
+            tau = k.rise_s if target > self.holding_n else k.fall_s
+        a = 1.0 - math.exp(-dt / tau) if dt > 0 else 0.0
+        self.holding_n += a * (target - self.holding_n)
+        self.nominal_target_n = self.holding_n * (1.0 + self.margin)
+
     def _knee_loop(self, t_s: float, dt: float, reading_deg: float | None) -> None:
         assert self.knee is not None
         k = self.settings.knee
@@ -435,6 +487,8 @@ class StandingController:
                 self._knee_loop(t_s, dt, frame.knee_deg)
         if self.load is not None:
             self._load_loop(dt, frame)
+        if self.moment is not None:
+            self._moment_loop(dt, frame)
         scale, hold = self._probe_loop(t_s, frame)
         self.target_n = self.nominal_target_n * self.load_ratio * scale * (1.0 + self.boost)
         self.intensity.plan_target_n = (

@@ -316,6 +316,8 @@ class StandingRig:
             "emg": 1.0,
             "handle_load": weight_n * leg.walker_share / 2,
             "insole_load": weight_n * (1.0 - leg.walker_share) / 2,
+            "knee_moment": holding_force_n(leg, leg.walker_share, 0.5, leg.posture_offset_deg)
+            * leg.quad_moment_arm_m,
         }
         self.weight_n = weight_n
         # How far the arms follow a weight shift between the legs onto that
@@ -420,6 +422,7 @@ class StandingRig:
                 "emg": ptp,
                 "handle_load": handle_n,
                 "insole_load": load,
+                "knee_moment": holding * self.leg.quad_moment_arm_m if self.standing else 0.0,
             }
             readings.append(
                 {

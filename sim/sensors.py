@@ -17,7 +17,18 @@ instead of the plant's state.
 * ``insole_load``: the vertical load under that leg's foot (a pressure
   insole's total, issue 26: the body weight the leg carries, which the
   handles tell only through the arms' unknown coupling); noise and bias in %
-  of its scale (one leg's nominal load), additive.
+  of its scale (one leg's nominal load), additive;
+* ``knee_moment``: the extension moment the knee needs to stay straight now
+  (N·m), as inverse statics gives it from a pressure insole's force and
+  centre of pressure and a shank IMU's angle: the leg's load on the lever
+  between the knee and the load's line, which the posture sets (and nothing
+  while the C-posture locks the knee). Noise and bias in % of its scale (the
+  set-up's nominal moment), additive; its main error is a per-patient gain
+  (``gain_sd_pct``: the lever is a few centimetres, and the centre of
+  pressure and the knee's place are each known to about one).
+
+Any sensor may carry ``gain_sd_pct``: a gain error drawn once per sensor
+from its own generator (the same for the whole stand), in % of the reading.
 
 Each may lag (``delay_ms``: the reading at t is the value at t − delay,
 held between samples) and drop out (given windows, and random ones at a
@@ -32,13 +43,14 @@ from typing import Literal
 
 import numpy as np
 
-SensorKind = Literal["force", "knee_angle", "emg", "handle_load", "insole_load"]
+SensorKind = Literal["force", "knee_angle", "emg", "handle_load", "insole_load", "knee_moment"]
 SENSOR_KINDS: tuple[SensorKind, ...] = (
     "force",
     "knee_angle",
     "emg",
     "handle_load",
     "insole_load",
+    "knee_moment",
 )
 
 
@@ -55,6 +67,7 @@ class SensorSpec:
     noise_sd_deg: float | None = None
     bias_deg: float | None = None
     drift_deg_per_min: float | None = None
+    gain_sd_pct: float = 0.0
 
     def problems(self) -> list[str]:
         """What is wrong with this spec, one sentence each."""
@@ -74,6 +87,8 @@ class SensorSpec:
             out.append("give bias_pct or bias_deg, not both")
         if self.noise_sd_deg is not None and self.noise_sd_deg < 0:
             out.append(f"noise_sd_deg {self.noise_sd_deg:g}: must be >= 0")
+        if not 0.0 <= self.gain_sd_pct <= 100.0:
+            out.append(f"gain_sd_pct {self.gain_sd_pct:g}: must be 0-100")
         return out
 
 
@@ -101,6 +116,13 @@ class Sensor:
         self._random_until = -1.0
         self._may_drop = bool(spec.dropouts) or spec.dropout_rate_per_min > 0
         self.dropped = 0
+        # Drawn here, once, and only when asked for: a scenario without it
+        # keeps every other draw of this generator where it was.
+        self.gain = (
+            max(0.0, 1.0 + spec.gain_sd_pct / 100.0 * float(rng.standard_normal()))
+            if spec.gain_sd_pct > 0
+            else 1.0
+        )
 
     def _dropped(self, t_s: float, period_s: float) -> bool:
         if not self._may_drop:
@@ -117,6 +139,7 @@ class Sensor:
         return False
 
     def _measure(self, t_s: float, value: float) -> float:
+        value *= self.gain
         noise = self._sd * float(self.rng.standard_normal()) if self._sd > 0 else 0.0
         if self._multiplicative:
             return value * (1.0 + self._bias + noise)

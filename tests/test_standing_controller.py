@@ -206,6 +206,7 @@ def test_the_frame_carries_readings_only() -> None:
         "handle_n": "float | None",
         "other_handle_n": "float | None",
         "insole_n": "float | None",
+        "knee_moment_nm": "float | None",
     }
     assert dataclasses.is_dataclass(SensorFrame) and SensorFrame.__dataclass_params__.frozen  # type: ignore[attr-defined]
     # the controller is built from the clinic's numbers and a list of kinds

@@ -610,6 +610,7 @@ def frame_of(
         ptp_mv=readings.get("emg"),
         handle_n=readings.get("handle_load"),
         insole_n=readings.get("insole_load"),
+        knee_moment_nm=readings.get("knee_moment"),
         other_handle_n=None if other is None else other.get("handle_load"),
     )
 

@@ -47,7 +47,7 @@ MismatchParameter = Literal[
     "posture_offset_deg",
     "quad_moment_arm_m",
 ]
-SensorKind = Literal["force", "knee_angle", "emg", "handle_load", "insole_load"]
+SensorKind = Literal["force", "knee_angle", "emg", "handle_load", "insole_load", "knee_moment"]
 
 
 class Stimulation(FrozenModel):
@@ -132,6 +132,8 @@ class SensorConfig(FrozenModel):
     noise_sd_deg: float | None = Field(None, ge=0.0, le=30.0)
     bias_deg: float | None = Field(None, ge=-30.0, le=30.0)
     drift_deg_per_min: float | None = Field(None, ge=-10.0, le=10.0)
+    # A gain error drawn once per patient's sensor (sim/sensors.py).
+    gain_sd_pct: float = Field(0.0, ge=0.0, le=100.0)
 
     @model_validator(mode="after")
     def _one_unit_each(self) -> Self:
