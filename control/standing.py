@@ -161,6 +161,10 @@ class MomentSettings:
     # A reading above this many times the set-up's moment is no reading (a
     # knee that could need that would have buckled).
     max_ratio: float = 4.0
+    # The holding force never below this fraction of the set-up's: the
+    # estimate's gain error is per patient, and one that reads low would
+    # stand him on too little for the whole stand.
+    min_ratio: float = 0.5
 
 
 @dataclass(frozen=True)
@@ -432,7 +436,7 @@ class StandingController:
         if need is None:
             target, tau = setup, k.hold_s
         else:
-            target = max(need, 1.0)
+            target = max(need, k.min_ratio * setup, 1.0)
             tau = k.rise_s if target > self.holding_n else k.fall_s
         a = 1.0 - math.exp(-dt / tau) if dt > 0 else 0.0
         self.holding_n += a * (target - self.holding_n)

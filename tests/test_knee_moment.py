@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from control.muscle_model import FatigueModel, MuscleModel, RecruitmentCurve
-from control.standing import NominalLeg, SensorFrame, StandingController
+from control.standing import MomentSettings, NominalLeg, SensorFrame, StandingController
 from hal.config_loader import ConfigError, load_model
 from sim.bench_muscle import LegTruth
 from sim.sensors import Sensor, SensorSpec
@@ -53,9 +53,12 @@ def test_the_holding_force_follows_the_knee_s_measured_moment() -> None:
     c.step(2.0, SensorFrame(knee_moment_nm=-0.5))
     assert c.holding_n > 0.9 * 2.0 * setup, "not at once"
     _stand(c, 2.05, 3.0, SensorFrame(knee_moment_nm=-0.5))
-    assert 0.3 * 2.0 * setup < c.holding_n < 0.5 * 2.0 * setup, "over about a second"
-    _stand(c, 3.0, 9.0, SensorFrame(knee_moment_nm=0.0))
-    assert c.holding_n == pytest.approx(1.0, abs=1.0)
+    assert 0.5 * setup < c.holding_n < 0.6 * 2.0 * setup, "over about a second"
+    # Never below half the set-up's: a per-patient gain error that reads
+    # low would otherwise stand him on too little for the whole stand
+    # (training patients fell at once with a 20 % gain error, stop 36).
+    _stand(c, 3.0, 12.0, SensorFrame(knee_moment_nm=0.0))
+    assert c.holding_n == pytest.approx(MomentSettings().min_ratio * setup, rel=0.02)
     _stand(c, 9.0, 9.5, SensorFrame(knee_moment_nm=setup * ARM_M))
     assert c.holding_n == pytest.approx(setup, rel=0.02), "back up within half a second"
 
