@@ -26,18 +26,15 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
+from bench.scenario_edit import edited, quantile  # noqa: E402
 from control.standing import SensorFrame, StandingController  # noqa: E402
-from hal.config_loader import load_model  # noqa: E402
 from sim.bench_muscle import LegTruth  # noqa: E402
 from stimulator.evaluate import evaluation as E  # noqa: E402
 from stimulator.evaluate.evaluation_baselines import Oracle  # noqa: E402
@@ -133,22 +130,6 @@ ROWS: list[tuple[str, str, Legs | None]] = [
 ]
 
 
-def _scenario(path: Path, drop: list[str], patients: int, seconds: float) -> EvaluationScenario:
-    data = yaml.safe_load(path.read_text())
-    data["sensor"] = [s for s in data["sensor"] if s["kind"] not in drop]
-    data["duration_s"] = seconds
-    data["population"]["size"] = max(patients, 1)
-    with tempfile.TemporaryDirectory() as tmp:
-        edited = Path(tmp) / path.name
-        edited.write_text(yaml.safe_dump(data))
-        return load_model(EvaluationScenario, edited)
-
-
-def _q(values: list[float], f: float) -> float:
-    ordered = sorted(values)
-    return ordered[max(0, min(len(ordered) - 1, round(f * (len(ordered) - 1))))]
-
-
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", type=Path, default=SCENARIO)
@@ -156,7 +137,7 @@ def main() -> int:
     parser.add_argument("--seconds", type=float, default=120.0)
     parser.add_argument("--drop-sensor", action="append", default=[], metavar="KIND")
     args = parser.parse_args()
-    sc = _scenario(args.scenario, args.drop_sensor, args.patients, args.seconds)
+    sc = edited(args.scenario, args.patients, args.seconds, drop=args.drop_sensor)
     bench = E._bench(sc)
     times: dict[str, list[float]] = {name: [] for name, _s, _l in ROWS}
     charge: dict[str, float] = dict.fromkeys(times, 0.0)
@@ -179,7 +160,7 @@ def main() -> int:
         ratios = [v / b for v, b in zip(values, base, strict=True)]
         per_min = 60.0 * charge[name] / max(sum(values), 1e-9)
         print(f"| {name} | {statistics.median(values):.1f} | {statistics.median(ratios):.2f} / "
-              f"{_q(ratios, 0.1):.2f} / {min(ratios):.2f} | {per_min:.0f} |")  # fmt: skip
+              f"{quantile(ratios, 0.1):.2f} / {min(ratios):.2f} | {per_min:.0f} |")  # fmt: skip
     return 0
 
 

@@ -17,16 +17,12 @@ import argparse
 import json
 import statistics
 import sys
-import tempfile
 from pathlib import Path
-from typing import Any
-
-import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from hal.config_loader import load_model  # noqa: E402
+from bench.scenario_edit import edited, quantile  # noqa: E402
 from stimulator.evaluate import evaluation as E  # noqa: E402
 from stimulator.evaluate.evaluation_config import EvaluationScenario  # noqa: E402
 
@@ -34,22 +30,9 @@ SCENARIO = ROOT / "configs" / "evaluations" / "wearable-train.yaml"
 
 
 def scenario(base: Path, margin: float, args: argparse.Namespace) -> EvaluationScenario:
-    data: dict[str, Any] = yaml.safe_load(base.read_text())
-    data["duration_s"] = args.seconds
-    data["population"]["size"] = args.patients
-    data["standing"]["margin"] = margin
-    if args.walker_share is not None:
-        data["standing"]["leg"]["walker_share"] = args.walker_share
-    data["sensor"] = list(data["sensor"]) + [json.loads(s) for s in args.add_sensor]
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / base.name
-        path.write_text(yaml.safe_dump(data))
-        return load_model(EvaluationScenario, path)
-
-
-def _q(values: list[float], f: float) -> float:
-    ordered = sorted(values)
-    return ordered[max(0, min(len(ordered) - 1, round(f * (len(ordered) - 1))))]
+    added = [json.loads(s) for s in args.add_sensor]
+    return edited(base, args.patients, args.seconds, add=added, margin=margin,
+                  walker_share=args.walker_share)  # fmt: skip
 
 
 def _times(sc: EvaluationScenario, strategy: str) -> list[float]:
@@ -89,11 +72,12 @@ def main() -> int:
             if oracle
             else "-"
         )
-        print(f"| {margin:g} | {statistics.median(ffb):.1f} | {statistics.median(ratios):.2f} / "
-              f"{_q(ratios, 0.1):.2f} / {min(ratios):.2f} | {of_oracle} |", flush=True)  # fmt: skip
+        med, p10, worst = statistics.median(ratios), quantile(ratios, 0.1), min(ratios)
+        print(f"| {margin:g} | {statistics.median(ffb):.1f} | {med:.2f} / {p10:.2f} / "
+              f"{worst:.2f} | {of_oracle} |", flush=True)  # fmt: skip
     if oracle:
         ratios = [a / b for a, b in zip(oracle, base, strict=True)]
-        med, p10, worst = statistics.median(ratios), _q(ratios, 0.1), min(ratios)
+        med, p10, worst = statistics.median(ratios), quantile(ratios, 0.1), min(ratios)
         print(f"\noracle / open_loop_max: {med:.2f} / {p10:.2f} / {worst:.2f}; "
               f"open_loop_max median {statistics.median(base):.1f} s")  # fmt: skip
     return 0

@@ -6,26 +6,15 @@ from __future__ import annotations
 
 import pytest
 
-from control.muscle_model import FatigueModel, MuscleModel, RecruitmentCurve
 from control.standing import GRAVITY, NominalLeg, SensorFrame, StandingController
+from tests.standing_leg import MODEL, controller
+from tests.standing_leg import stand as _stand
 
-MODEL = MuscleModel(RecruitmentCurve(30.0, 0.02, 105.0, 500.0), FatigueModel(30.0, 0.26, 300.0))
-LEG = NominalLeg(70.0, 0.4, 0.45, 0.05, 5.0)
 WEIGHT = 70.0 * GRAVITY
 
 
 def _controller() -> StandingController:
-    c = StandingController(MODEL, LEG, 220.0, "feedforward_feedback", ["handle_load"])
-    c.begin(0.0)
-    return c
-
-
-def _stand(c: StandingController, t0: float, t1: float, frame: SensorFrame) -> float:
-    t = t0
-    while t < t1:
-        c.step(t, frame)
-        t += 0.05
-    return c.target_n
+    return controller(["handle_load"])
 
 
 def test_the_handles_carrying_less_raise_the_legs_target() -> None:

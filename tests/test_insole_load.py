@@ -9,47 +9,28 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import yaml
 
-from control.muscle_model import FatigueModel, MuscleModel, RecruitmentCurve
 from control.standing import GRAVITY, LoadSettings, NominalLeg, SensorFrame, StandingController
-from hal.config_loader import ConfigError, load_model
+from hal.config_loader import ConfigError
 from sim.bench_muscle import LegTruth
 from stimulator.evaluate import evaluation as E
-from stimulator.evaluate.evaluation_config import EvaluationScenario
+from tests.standing_leg import MODEL, controller, one_sensor_scenario, stand
 
-ROOT = Path(__file__).resolve().parent.parent
-MODEL = MuscleModel(RecruitmentCurve(30.0, 0.02, 105.0, 500.0), FatigueModel(30.0, 0.26, 300.0))
-LEG = NominalLeg(70.0, 0.4, 0.45, 0.05, 5.0)
 LEG_N = 70.0 * GRAVITY * 0.6 * 0.5  # the set-up's load on one leg
 
 
-def _controller(kinds: list[str]) -> StandingController:
-    c = StandingController(MODEL, LEG, 220.0, "feedforward_feedback", kinds)
-    c.begin(0.0)
-    return c
-
-
-def _stand(c: StandingController, t0: float, t1: float, frame: SensorFrame) -> float:
-    t = t0
-    while t < t1:
-        c.step(t, frame)
-        t += 0.05
-    return c.target_n
-
-
 def test_the_target_follows_the_load_the_insole_weighs_both_ways() -> None:
-    c = _controller(["insole_load"])
+    c = controller(["insole_load"])
     nominal = c.nominal_target_n
-    assert _stand(c, 0.0, 2.0, SensorFrame(insole_n=LEG_N)) == pytest.approx(nominal, rel=1e-3)
-    assert _stand(c, 2.0, 4.0, SensorFrame(insole_n=1.3 * LEG_N)) == pytest.approx(
+    assert stand(c, 0.0, 2.0, SensorFrame(insole_n=LEG_N)) == pytest.approx(nominal, rel=1e-3)
+    assert stand(c, 2.0, 4.0, SensorFrame(insole_n=1.3 * LEG_N)) == pytest.approx(
         1.3 * nominal, rel=0.01
     )
     # Lighter: lowered, to the insole's floor at most.
-    lighter = _stand(c, 4.0, 6.0, SensorFrame(insole_n=0.7 * LEG_N))
+    lighter = stand(c, 4.0, 6.0, SensorFrame(insole_n=0.7 * LEG_N))
     assert lighter == pytest.approx(0.7 * nominal, rel=0.01)
     floor = LoadSettings().insole_min_ratio
-    assert _stand(c, 6.0, 8.0, SensorFrame(insole_n=0.2 * LEG_N)) == pytest.approx(
+    assert stand(c, 6.0, 8.0, SensorFrame(insole_n=0.2 * LEG_N)) == pytest.approx(
         floor * nominal, rel=0.01
     )
 
@@ -57,12 +38,12 @@ def test_the_target_follows_the_load_the_insole_weighs_both_ways() -> None:
 def test_the_insole_is_believed_before_the_handles_guess() -> None:
     """Both fitted: the handles' share of the leg comes from an arm coupling
     the controller can only assume; the insole weighs it."""
-    c = _controller(["insole_load", "handle_load"])
+    c = controller(["insole_load", "handle_load"])
     half = 70.0 * GRAVITY * 0.4 / 2
     # The handles say the walker takes less (a heavier leg); the insole
     # says the leg carries what the set-up assumed: the insole wins.
     frame = SensorFrame(handle_n=0.5 * half, other_handle_n=0.5 * half, insole_n=LEG_N)
-    assert _stand(c, 0.0, 3.0, frame) == pytest.approx(c.nominal_target_n, rel=1e-3)
+    assert stand(c, 0.0, 3.0, frame) == pytest.approx(c.nominal_target_n, rel=1e-3)
 
 
 @pytest.mark.parametrize("reading", [None, float("nan"), 0.0, -50.0, 10.0 * LEG_N])
@@ -72,11 +53,11 @@ def test_a_missing_or_implausible_insole_reading_leaks_back_without_a_step(
     """A foot off the insole (0), a broken cable (None, NaN) or a reading no
     leg can carry: the target keeps what it had and returns to the set-up's
     over ``hold_s``, never a step."""
-    c = _controller(["insole_load"])
-    raised = _stand(c, 0.0, 2.0, SensorFrame(insole_n=1.3 * LEG_N))
+    c = controller(["insole_load"])
+    raised = stand(c, 0.0, 2.0, SensorFrame(insole_n=1.3 * LEG_N))
     c.step(2.0, SensorFrame(insole_n=reading))
     assert c.target_n == pytest.approx(raised, rel=0.02), "no step"
-    later = _stand(c, 2.05, 40.0, SensorFrame(insole_n=reading))
+    later = stand(c, 2.05, 40.0, SensorFrame(insole_n=reading))
     assert later == pytest.approx(c.nominal_target_n, rel=0.02)
 
 
@@ -87,30 +68,21 @@ def test_the_insole_load_needs_the_body_mass() -> None:
         )
 
 
-def _scenario(tmp_path: Path, sensor: dict[str, object]) -> EvaluationScenario:
-    data = yaml.safe_load((ROOT / "configs/evaluations/wearable-train.yaml").read_text())
-    data["sensor"] = [sensor]
-    data["population"]["size"] = 1
-    path = tmp_path / "s.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return load_model(EvaluationScenario, path)
-
-
 def test_the_scenario_takes_an_insole_with_the_load_sensors_keys(tmp_path: Path) -> None:
-    sc = _scenario(
+    sc = one_sensor_scenario(
         tmp_path,
         {"kind": "insole_load", "noise_sd_pct": 5, "bias_pct": 3, "delay_ms": 20,
          "dropout_rate_per_min": 1},
     )  # fmt: skip
     assert sc.sensors[0].kind == "insole_load"
     with pytest.raises(ConfigError, match="noise_sd_deg"):
-        _scenario(tmp_path, {"kind": "insole_load", "noise_sd_deg": 0.3})
+        one_sensor_scenario(tmp_path, {"kind": "insole_load", "noise_sd_deg": 0.3})
     with pytest.raises(ConfigError, match="grams"):
-        _scenario(tmp_path, {"kind": "insole_load", "grams": 3})
+        one_sensor_scenario(tmp_path, {"kind": "insole_load", "grams": 3})
 
 
 def test_the_rig_weighs_each_leg_while_he_stands_and_nothing_seated(tmp_path: Path) -> None:
-    sc = _scenario(tmp_path, {"kind": "insole_load"})
+    sc = one_sensor_scenario(tmp_path, {"kind": "insole_load"})
     bench = E._bench(sc)
     rig = E.scenario_rig(sc, bench, 0, 1, "use")
     seated = rig.pulse(0.0, (150.0, 150.0))

@@ -10,41 +10,22 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import yaml
 
-from control.muscle_model import FatigueModel, MuscleModel, RecruitmentCurve
-from control.standing import MomentSettings, NominalLeg, SensorFrame, StandingController
-from hal.config_loader import ConfigError, load_model
+from control.standing import MomentSettings, SensorFrame
+from hal.config_loader import ConfigError
 from sim.bench_muscle import LegTruth
 from sim.sensors import Sensor, SensorSpec
 from stimulator.evaluate import evaluation as E
-from stimulator.evaluate.evaluation_config import EvaluationScenario
+from tests.standing_leg import LEG, controller, one_sensor_scenario, stand
 
-ROOT = Path(__file__).resolve().parent.parent
-MODEL = MuscleModel(RecruitmentCurve(30.0, 0.02, 105.0, 500.0), FatigueModel(30.0, 0.26, 300.0))
-LEG = NominalLeg(70.0, 0.4, 0.45, 0.05, 5.0)
 ARM_M = LEG.quad_moment_arm_m
 
 
-def _controller(kinds: list[str]) -> StandingController:
-    c = StandingController(MODEL, LEG, 220.0, "feedforward_feedback", kinds)
-    c.begin(0.0)
-    return c
-
-
-def _stand(c: StandingController, t0: float, t1: float, frame: SensorFrame) -> float:
-    t = t0
-    while t < t1:
-        c.step(t, frame)
-        t += 0.05
-    return c.target_n
-
-
 def test_the_holding_force_follows_the_knee_s_measured_moment() -> None:
-    c = _controller(["knee_moment"])
+    c = controller(["knee_moment"])
     setup = c.holding_n
     margin = c.margin
-    twice = _stand(c, 0.0, 2.0, SensorFrame(knee_moment_nm=2.0 * setup * ARM_M))
+    twice = stand(c, 0.0, 2.0, SensorFrame(knee_moment_nm=2.0 * setup * ARM_M))
     assert c.holding_n == pytest.approx(2.0 * setup, rel=0.01)
     assert twice == pytest.approx(2.0 * setup * (1 + margin), rel=0.01)
     # Leaning into the C-posture: the knee needs (almost) nothing, and a
@@ -52,14 +33,14 @@ def test_the_holding_force_follows_the_knee_s_measured_moment() -> None:
     # up at once: a need that rises must be met within a load change.
     c.step(2.0, SensorFrame(knee_moment_nm=-0.5))
     assert c.holding_n > 0.9 * 2.0 * setup, "not at once"
-    _stand(c, 2.05, 3.0, SensorFrame(knee_moment_nm=-0.5))
+    stand(c, 2.05, 3.0, SensorFrame(knee_moment_nm=-0.5))
     assert 0.5 * setup < c.holding_n < 0.6 * 2.0 * setup, "over about a second"
     # Never below half the set-up's: a per-patient gain error that reads
     # low would otherwise stand him on too little for the whole stand
     # (training patients fell at once with a 20 % gain error, stop 36).
-    _stand(c, 3.0, 12.0, SensorFrame(knee_moment_nm=0.0))
+    stand(c, 3.0, 12.0, SensorFrame(knee_moment_nm=0.0))
     assert c.holding_n == pytest.approx(MomentSettings().min_ratio * setup, rel=0.02)
-    _stand(c, 9.0, 9.5, SensorFrame(knee_moment_nm=setup * ARM_M))
+    stand(c, 9.0, 9.5, SensorFrame(knee_moment_nm=setup * ARM_M))
     assert c.holding_n == pytest.approx(setup, rel=0.02), "back up within half a second"
 
 
@@ -67,25 +48,25 @@ def test_the_holding_force_follows_the_knee_s_measured_moment() -> None:
 def test_a_lost_or_impossible_moment_leaks_back_to_the_set_up_without_a_step(
     reading: float | None,
 ) -> None:
-    c = _controller(["knee_moment"])
+    c = controller(["knee_moment"])
     setup = c.holding_n
-    _stand(c, 0.0, 2.0, SensorFrame(knee_moment_nm=1.5 * setup * ARM_M))
+    stand(c, 0.0, 2.0, SensorFrame(knee_moment_nm=1.5 * setup * ARM_M))
     before = c.holding_n
     c.step(2.0, SensorFrame(knee_moment_nm=reading))
     assert c.holding_n == pytest.approx(before, rel=0.02), "no step"
-    _stand(c, 2.05, 40.0, SensorFrame(knee_moment_nm=reading))
+    stand(c, 2.05, 40.0, SensorFrame(knee_moment_nm=reading))
     assert c.holding_n == pytest.approx(setup, rel=0.02)
 
 
 def test_with_the_moment_the_leg_s_load_is_not_counted_twice() -> None:
     """The moment carries the leg's load already: the insoles and handles do
     not scale the target on top of it."""
-    c = _controller(["knee_moment", "insole_load", "handle_load"])
+    c = controller(["knee_moment", "insole_load", "handle_load"])
     assert c.load is None
     setup = c.holding_n
     frame = SensorFrame(knee_moment_nm=setup * ARM_M, insole_n=1e3, handle_n=10.0,
                         other_handle_n=10.0)  # fmt: skip
-    _stand(c, 0.0, 3.0, frame)
+    stand(c, 0.0, 3.0, frame)
     assert c.load_ratio == 1.0 and c.holding_n == pytest.approx(setup, rel=0.01)
 
 
@@ -103,25 +84,16 @@ def test_a_sensor_s_gain_error_is_drawn_once_and_only_when_asked() -> None:
     ]
 
 
-def _scenario(tmp_path: Path, sensor: dict[str, object]) -> EvaluationScenario:
-    data = yaml.safe_load((ROOT / "configs/evaluations/wearable-train.yaml").read_text())
-    data["sensor"] = [sensor]
-    data["population"]["size"] = 1
-    path = tmp_path / "s.yaml"
-    path.write_text(yaml.safe_dump(data))
-    return load_model(EvaluationScenario, path)
-
-
 def test_the_scenario_takes_a_knee_moment_and_refuses_a_bad_gain(tmp_path: Path) -> None:
-    sc = _scenario(tmp_path, {"kind": "knee_moment", "noise_sd_pct": 10, "gain_sd_pct": 20,
-                              "delay_ms": 50})  # fmt: skip
+    moment = {"kind": "knee_moment", "noise_sd_pct": 10, "gain_sd_pct": 20, "delay_ms": 50}
+    sc = one_sensor_scenario(tmp_path, moment)
     assert sc.sensors[0].gain_sd_pct == 20
     with pytest.raises(ConfigError, match="gain_sd_pct"):
-        _scenario(tmp_path, {"kind": "knee_moment", "gain_sd_pct": -1})
+        one_sensor_scenario(tmp_path, {"kind": "knee_moment", "gain_sd_pct": -1})
 
 
 def test_the_rig_reads_the_moment_the_knee_needs_and_nothing_seated(tmp_path: Path) -> None:
-    sc = _scenario(tmp_path, {"kind": "knee_moment"})
+    sc = one_sensor_scenario(tmp_path, {"kind": "knee_moment"})
     bench = E._bench(sc)
     rig = E.scenario_rig(sc, bench, 0, 1, "use")
     seated = rig.pulse(0.0, (150.0, 150.0))
