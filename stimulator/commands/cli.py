@@ -389,4 +389,10 @@ def _dispatch(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
+    # Run as a module (the tests' way in, and a bench engineer's): the
+    # guards' warnings as the ``fes`` entry point prints them, one line each
+    # without a traceback (a piped demo under load printed one, stop 36).
+    from stimulator.safe_output import log_to_terminal
+
+    log_to_terminal()
     sys.exit(main())
