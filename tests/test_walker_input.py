@@ -26,7 +26,7 @@ from hal.walker import (
     load_script,
 )
 from tests.waiting import eventually
-from tests.walker_fixtures import FAST, programmed_loop
+from tests.walker_fixtures import programmed_loop
 
 L, R = Handle.LEFT, Handle.RIGHT
 
@@ -160,6 +160,30 @@ def _ticks_until(loop: HostLoop, state: WalkerState, timeout_s: float = 10.0) ->
     assert eventually(reached, timeout_s, 0.01), (loop.state, list(loop.events)[-5:])
 
 
+def _swing_when_ready(loop: HostLoop, handle: Handle, swinging: WalkerState) -> None:
+    """A swing press, pressed again (released first) while the walker refuses
+    it, as a patient would: double stance and the last step's quadriceps
+    coming back on last a programme's time on the loop's clock, which a
+    fixed sleep missed on a loaded machine (the press refused, held, then
+    "held too long", stop 36). Each refusal is the press acting."""
+    for _ in range(50):
+        seen = len(loop.events)
+
+        def answered(seen: int = seen) -> bool:
+            loop.tick()
+            new = list(loop.events)[seen:]
+            return loop.state is swinging or any(e["kind"] == "refused" for e in new)
+
+        loop.press(RawInput(loop.now_s(), handle, Control.SWING, True))
+        assert eventually(answered, 10.0, 0.01), (loop.state, list(loop.events)[-5:])
+        if loop.state is swinging:
+            return
+        loop.press(RawInput(loop.now_s(), handle, Control.SWING, False))
+        loop.tick()
+        time.sleep(0.05)
+    raise AssertionError(("never stepped", list(loop.events)[-5:]))
+
+
 def _stand(loop: HostLoop) -> None:
     loop.press(RawInput(loop.now_s(), R, Control.RUN, True))
     _ticks_until(loop, WalkerState.STAND_UP)
@@ -220,9 +244,7 @@ def test_a_stale_release_still_says_the_control_is_up(loop: HostLoop) -> None:
     assert loop.conditioner.held() == []
     assert loop.inputs_dropped == 0
     _ticks_until(loop, WalkerState.STANCE)
-    time.sleep(FAST.limits.min_double_stance_s + 0.05)  # the device's double stance
-    loop.press(RawInput(loop.now_s(), R, Control.SWING, True))
-    _ticks_until(loop, WalkerState.SWING_RIGHT)
+    _swing_when_ready(loop, R, WalkerState.SWING_RIGHT)
 
 
 def test_a_link_report_made_during_a_stall_is_dated_by_the_devices_clock(
