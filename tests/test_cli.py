@@ -61,6 +61,21 @@ def test_device_refuses_a_bad_profile(tmp_path: Path) -> None:
     assert result.returncode == 2 and "channel_count = 9" in result.stderr
 
 
+@pytest.mark.parametrize(
+    ("extra", "named"),
+    [(["--insoles"], "--insoles"), (["--cut-at", "2", "--estop-at", "3"], "--cut-at, --estop-at")],
+)
+def test_bench_options_of_the_hil_bench_without_link_are_refused_in_one_line(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str], extra: list[str], named: str
+) -> None:
+    report = tmp_path / "r.json"
+    result = fes_here(
+        capfd, "bench", "configs/walker/short-walk.yaml", "--report", str(report), *extra
+    )
+    assert (result.returncode, result.stderr.strip()) == (2, f"fes bench: {named} needs --link")
+    assert not report.exists(), "nothing ran"
+
+
 def test_demo_refuses_a_bad_patient_before_touching_the_device(
     tmp_path: Path, capfd: pytest.CaptureFixture[str]
 ) -> None:

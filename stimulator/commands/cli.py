@@ -359,6 +359,20 @@ def _dispatch(argv: list[str]) -> int:
                 args.insoles,
             )
         if args.command == "bench":
+            # The hardware-in-the-loop options mean nothing to the loop
+            # against a device process: said, not silently ignored.
+            only_hil = [
+                flag
+                for flag, given in (
+                    ("--insoles", args.insoles),
+                    ("--cut-at", args.cut_at is not None),
+                    ("--estop-at", args.estop_at is not None),
+                )
+                if given
+            ]
+            if only_hil:
+                safe_print(f"fes bench: {', '.join(only_hil)} needs --link", file=sys.stderr)
+                return exit_codes.CONFIG
             from stimulator.benches import bench
             from stimulator.runtime.session_end import EndRequest, end_on_signals
 
