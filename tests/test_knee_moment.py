@@ -110,3 +110,16 @@ def test_the_rig_reads_the_moment_the_knee_needs_and_nothing_seated(tmp_path: Pa
     assert arms[0] == pytest.approx(arms[1]) and 0.03 < arms[0] < 0.08
     left, right = (r["knee_moment"] for r in step.readings)
     assert left is not None and right is not None and left > right > 0.0
+
+
+def test_the_product_does_not_use_a_knee_moment_it_cannot_turn_into_a_force() -> None:
+    """A profile has a measured holding force but no quadriceps moment arm:
+    a knee moment offered to the product's stance control is left out, and
+    the summary says why."""
+    from stimulator.runtime.stance_setup import on_both_quads, stance_control_for
+    from tests.test_insole_load import _patient
+
+    patient = _patient()
+    choice = stance_control_for(patient, on_both_quads(patient, ["emg", "knee_moment"]), None)
+    assert choice.control is not None and choice.control.sensors == ["emg"]
+    assert "knee moment not used: the profile has no quadriceps moment arm" in choice.summary

@@ -56,6 +56,13 @@ def stance_control_for(
         return StanceChoice(None, "programme levels: the standing controller is off")
     quads: list[ControlledQuad] = []
     unused: list[str] = []
+    if any("knee_moment" in kinds_of for kinds_of in by_channel.values()):
+        # The moment becomes a force over the quadriceps' moment arm, which a
+        # profile does not hold (the evaluation's assumed leg does).
+        unused.append("knee moment not used: the profile has no quadriceps moment arm")
+        by_channel = {
+            ch: [k for k in kinds_of if k != "knee_moment"] for ch, kinds_of in by_channel.items()
+        }
     if setup.body_mass_kg is None or setup.walker_share is None:
         # A leg's load means something only against the load the set-up
         # assumed: the handles and the insoles both need the mass and share.
