@@ -96,6 +96,16 @@ TICK_S = POLL_S
 # shared machine; hal.framing.FrameReceiver, sim.pty_link). A sleep ends on
 # time; a byte waits at most this much longer than with select.
 RX_POLL_S = 0.00025
+# The same wait on a device that can stimulate nothing (disarmed) and has
+# heard nothing for QUIET_US: one look a tick instead of four. Each look is
+# a wake-up (~40 us of CPU with the tick's share): an idle device spent 19 %
+# of a core on them, which every device process of a test suite, a bench and
+# a console paid whether or not anyone was talking to it. The first frame
+# after a quiet spell then waits up to a tick (as a UART's frame waits for
+# the firmware's next tick); an armed device, and one in a burst of commands
+# (a session's set-up, a round-trip bench), keep the 0.25 ms look.
+RX_QUIET_POLL_S = 0.001
+QUIET_US = 50_000
 # At most one log line (and one firmware log entry) this often about input
 # over budget, with the counts of the interval: a flood must not log a line
 # per frame.
@@ -173,10 +183,13 @@ class DeviceRunner:
         self.emg = DeviceEmg(self.firmware, plants)
         self.daq: DaqTap | None = None  # a bench's capture of the outputs
         self._receivers = stream_receivers(transport)
+        self._polled: list[FrameReceiver] = []
         for rx in self._receivers:
             read_nowait = nonblocking_reader(rx.stream)
             if read_nowait is not None:
                 rx.read_nowait, rx.poll_s = read_nowait, RX_POLL_S
+                self._polled.append(rx)
+        self._heard_us = 0  # the last time a frame came in (QUIET_US)
         self._estop_id = self.firmware.catalog.frame_id("EmergencyStop")
         self._tick_now_us = 0
         # The standing model's role names, by the channels' roles (``_stand``).
@@ -480,6 +493,10 @@ class DeviceRunner:
         stays bounded)."""
         for rx in self._receivers:
             rx.grant(RX_BYTES_PER_TICK)
+        if self._polled:
+            poll_s = RX_POLL_S if self._listening() else RX_QUIET_POLL_S
+            for rx in self._polled:
+                rx.poll_s = poll_s
         pulls = handed = dropped = 0
         timeout = wait_s
         while pulls < RX_PULLS_PER_TICK:
@@ -488,6 +505,7 @@ class DeviceRunner:
             if frame is None:
                 break
             pulls += 1
+            self._heard_us = self._tick_now_us
             if handed < RX_FRAMES_PER_TICK or frame[0] == self._estop_id:
                 self._handle(*frame)
                 handed += 1
@@ -502,6 +520,14 @@ class DeviceRunner:
             self.transport.counters.bump(Count.RX_BACKLOG_TICKS)
         self._note_overload(dropped, spent)
         return spent
+
+    def _listening(self) -> bool:
+        """Look for input at the fast rate (RX_POLL_S): the device is armed
+        (it may be stimulating: every frame is the patient's) or it heard a
+        frame within QUIET_US."""
+        if self.firmware.state is not DeviceState.DISARMED:
+            return True
+        return self._tick_now_us - self._heard_us < QUIET_US
 
     def _note_overload(self, dropped: int, spent: bool) -> None:
         """Rate-limited report of input over budget: the first at once, then

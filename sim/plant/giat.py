@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import brentq
 
 from sim.plant import giat_kernel as K
 from sim.plant.base import PlantResult, PulseDrivenPlant, PulseTrain
@@ -119,6 +118,10 @@ def reference_demand(p: NDArray[np.float64], frequency_hz: float) -> float:
 
 def rest_fibre_length(p: NDArray[np.float64]) -> float:
     """Fibre length at passive equilibrium Ft(lmt − lm cos α) = Fp(lm)·cos α."""
+    # Imported here: scipy.optimize is 0.3 s of CPU at import, paid by every
+    # device process (its standing model imports this module) before it can
+    # answer, and needed only when a muscle is first built.
+    from scipy.optimize import brentq
 
     def balance(lm: float) -> float:
         ft = K.tendon_force(p[K.P_LMT] - lm * p[K.P_COSA], p)
