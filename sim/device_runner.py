@@ -97,7 +97,9 @@ TICK_S = POLL_S
 # time; a byte waits at most this much longer than with select.
 RX_POLL_S = 0.00025
 # The same wait on a device that can stimulate nothing (disarmed) and has
-# heard nothing for QUIET_US: one look a tick instead of four. Each look is
+# heard nothing for QUIET_US (under the host's 50 ms heartbeat period, so
+# a seated session is quiet between its heartbeats): one look a tick
+# instead of four. Each look is
 # a wake-up (~40 us of CPU with the tick's share): an idle device spent 19 %
 # of a core on them, which every device process of a test suite, a bench and
 # a console paid whether or not anyone was talking to it. The first frame
@@ -105,7 +107,7 @@ RX_POLL_S = 0.00025
 # the firmware's next tick); an armed device, and one in a burst of commands
 # (a session's set-up, a round-trip bench), keep the 0.25 ms look.
 RX_QUIET_POLL_S = 0.001
-QUIET_US = 50_000
+QUIET_US = 20_000
 # At most one log line (and one firmware log entry) this often about input
 # over budget, with the counts of the interval: a flood must not log a line
 # per frame.

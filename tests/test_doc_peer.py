@@ -904,37 +904,74 @@ def test_peer_settings_outside_the_page_s_ranges_are_refused() -> None:
 # -- the virtual device as a black box ---------------------------------------
 
 
-@pytest.fixture
-def port(tmp_path: Path) -> Iterator[str]:
-    """Start the device, yield its pty path, terminate it at the end of the test."""
-    stdout_path = tmp_path / "device.out"
-    with stdout_path.open("w") as stdout, (tmp_path / "device.err").open("w") as stderr:
-        process = subprocess.Popen(
-            [sys.executable, "-m", "sim.device_main", "--serial", "pty"],
-            stdout=stdout,
-            stderr=stderr,
-            cwd=tmp_path,
-        )
-    try:
+class _Device:
+    """``fes device --serial pty`` in a process of its own, in a folder of
+    its own (its output files, its working directory)."""
+
+    def __init__(self, folder: Path) -> None:
+        self.folder = folder
+        self.stdout_path = folder / "device.out"
+        with self.stdout_path.open("w") as stdout, (folder / "device.err").open("w") as stderr:
+            self.process = subprocess.Popen(
+                [sys.executable, "-m", "sim.device_main", "--serial", "pty"],
+                stdout=stdout,
+                stderr=stderr,
+                cwd=folder,
+            )
+
+    def ready(self) -> str:
+        """Its pty path, once it says READY."""
         deadline = time.monotonic() + READY_TIMEOUT_S
         while True:
-            match = re.search(r"^READY serial:(\S+)$", stdout_path.read_text(), re.MULTILINE)
+            match = re.search(r"^READY serial:(\S+)$", self.stdout_path.read_text(), re.MULTILINE)
             if match:
-                break
-            if process.poll() is not None or time.monotonic() > deadline:
+                return match.group(1)
+            if self.process.poll() is not None or time.monotonic() > deadline:
                 raise RuntimeError(
-                    f"device never became READY (exit {process.poll()}):"
-                    f" {(tmp_path / 'device.err').read_text()[-2000:]}"
+                    f"device never became READY (exit {self.process.poll()}):"
+                    f" {(self.folder / 'device.err').read_text()[-2000:]}"
                 )
-            time.sleep(0.05)
-        yield match.group(1)
-    finally:
-        process.terminate()
+            time.sleep(0.02)
+
+    def end(self) -> None:
+        self.process.terminate()
         try:
-            process.wait(timeout=10)
+            self.process.wait(timeout=10)
         except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
+            self.process.kill()
+            self.process.wait()
+
+
+@pytest.fixture(scope="module")
+def devices(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Callable[[], _Device]]:
+    """A fresh device for each test, the next one started while the test
+    before it runs: a device process takes about a second of CPU to import
+    and answer, which each of this module's tests otherwise waited out in
+    its set-up (issue 27). Each device is still a new process, power-on
+    state and all; only its start is earlier."""
+    ahead: list[_Device] = []
+
+    def start() -> _Device:
+        return _Device(tmp_path_factory.mktemp("device"))
+
+    def take() -> _Device:
+        device = ahead.pop() if ahead else start()
+        ahead.append(start())
+        return device
+
+    yield take
+    for device in ahead:
+        device.end()
+
+
+@pytest.fixture
+def port(devices: Callable[[], _Device]) -> Iterator[str]:
+    """A device that has not been used, its pty path; ended after the test."""
+    device = devices()
+    try:
+        yield device.ready()
+    finally:
+        device.end()
 
 
 @pytest.fixture

@@ -6,6 +6,8 @@ are re-derived on them; the first tests pin that they are really off."""
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 
 from sim.plant.base import PulseTrain
@@ -172,18 +174,33 @@ def test_the_whole_muscle_is_not_back_40_min_after_the_3_minute_test() -> None:
     assert 0.75 < got["whole"] < 0.92
 
 
-def after_the_3_minute_test(params: GiatMizrahiParams, rest_s: float, f_hz: float) -> float:
-    """Force of a 1.5 s test train at f_hz after the 3-minute test (60 deg,
-    300 mA, 30 Hz) and rest_s of rest, over that of a fresh muscle."""
+def after_the_3_minute_test(
+    params: GiatMizrahiParams, rests_s: tuple[float, ...], f_hz: tuple[float, ...]
+) -> dict[tuple[float, float], float]:
+    """Force of a 1.5 s test train at each of f_hz after the 3-minute test
+    (60 deg, 300 mA, 30 Hz) and each of rests_s of rest, over that of a
+    fresh muscle, by (rest_s, f_hz). One muscle rests through them all, in
+    order; each test train is given to a copy of it, so no hour of rest is
+    integrated twice (the 5 ms idle step over a day's rest is what this
+    test's time is made of)."""
+    tired = GiatMizrahiPlant(params, knee_angle_deg=RIG_DEG)
     t = np.arange(0, 180, 1 / 30)
-    test = np.arange(0, 1.5, 1 / f_hz)
-    t = np.concatenate([t, 180 + rest_s + test])
-    out = np.array([180 + rest_s + 1.45])
-    train = PulseTrain(t, np.full(t.shape, 300.0), np.full(t.shape, 300.0))
-    tired = GiatMizrahiPlant(params, knee_angle_deg=RIG_DEG).simulate(train, out)
-    fresh_train = PulseTrain(test, np.full(test.shape, 300.0), np.full(test.shape, 300.0))
-    fresh = GiatMizrahiPlant(params, knee_angle_deg=RIG_DEG).simulate(fresh_train, np.array([1.45]))
-    return float(tired.force_n[0]) / float(fresh.force_n[0])
+    three_minutes = PulseTrain(t, np.full(t.shape, 300.0), np.full(t.shape, 300.0))
+    tired.simulate(three_minutes, np.array([180.0]))
+    got = {}
+    for rest_s in sorted(rests_s):
+        start = 180 + rest_s
+        tired.simulate(PulseTrain(np.array([]), np.array([]), np.array([])), np.array([start]))
+        for f in f_hz:
+            test = np.arange(0, 1.5, 1 / f)
+            train = PulseTrain(start + test, np.full(test.shape, 300.0), np.full(test.shape, 300.0))
+            after = copy.deepcopy(tired).simulate(train, np.array([start + 1.45]))
+            fresh_train = PulseTrain(test, np.full(test.shape, 300.0), np.full(test.shape, 300.0))
+            fresh = GiatMizrahiPlant(params, knee_angle_deg=RIG_DEG).simulate(
+                fresh_train, np.array([1.45])
+            )
+            got[(rest_s, f)] = float(after.force_n[0]) / float(fresh.force_n[0])
+    return got
 
 
 def test_low_frequency_force_loss_outlasts_the_metabolites() -> None:
@@ -195,11 +212,12 @@ def test_low_frequency_force_loss_outlasts_the_metabolites() -> None:
     0.96 at 4 h, 0.99 and 1.00 at 24 h. The metabolic part alone has no such
     frequency signature (it is back at 1 h)."""
     h = 3600.0
-    at_1h = {f: after_the_3_minute_test(ISSUE26, h, f) for f in (20.0, 50.0)}
+    whole = after_the_3_minute_test(ISSUE26, (h, 4 * h, 24 * h), (20.0, 50.0))
+    at_1h = {f: whole[(h, f)] for f in (20.0, 50.0)}
     assert at_1h[20.0] < 0.88
     assert 1 - at_1h[20.0] > 2 * (1 - at_1h[50.0]), "low frequencies lose more"
-    at_4h = {f: after_the_3_minute_test(ISSUE26, 4 * h, f) for f in (20.0, 50.0)}
+    at_4h = {f: whole[(4 * h, f)] for f in (20.0, 50.0)}
     assert at_1h[20.0] < at_4h[20.0] < 0.92 and at_4h[20.0] / at_4h[50.0] < 0.95
-    assert after_the_3_minute_test(ISSUE26, 24 * h, 20.0) > 0.97, "healed within a day"
-    metabolic = {f: after_the_3_minute_test(METABOLIC_ONLY, h, f) for f in (20.0, 50.0)}
+    assert whole[(24 * h, 20.0)] > 0.97, "healed within a day"
+    metabolic = after_the_3_minute_test(METABOLIC_ONLY, (h,), (20.0, 50.0))
     assert all(v > 0.97 for v in metabolic.values())
