@@ -4,6 +4,7 @@ import gc
 import os
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from hypothesis import HealthCheck, settings
@@ -50,6 +51,29 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         name: i for i, name in enumerate(longest_first([i.path.name for i in items], load_table()))
     }
     items.sort(key=lambda item: rank[item.path.name])
+
+
+# The failures a rerun hid: a rerun that passes leaves no text of its own in
+# pytest's report, so what made a real-time test miss (issue 27: a rerun is
+# a failure to be fixed, not a pass) is printed at the end of the run.
+RERUN_LINES = 12
+_reruns: list[tuple[str, str]] = []
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    if report.outcome == "rerun":
+        text = report.longreprtext.strip().splitlines()
+        _reruns.append((f"{report.nodeid} ({report.when})", "\n".join(text[-RERUN_LINES:])))
+
+
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    if not _reruns:
+        return
+    terminalreporter.section("what the reruns hid")
+    for name, text in _reruns:
+        terminalreporter.write_line(f"RERUN {name}:")
+        for line in text.splitlines():
+            terminalreporter.write_line(f"    {line}")
 
 
 @pytest.fixture(scope="session", autouse=True)
