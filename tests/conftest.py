@@ -61,7 +61,9 @@ _reruns: list[tuple[str, str]] = []
 
 
 def pytest_runtest_logreport(report: pytest.TestReport) -> None:
-    if report.outcome == "rerun":
+    # "rerun" is pytest-rerunfailures' outcome, outside pytest's own Literal.
+    outcome: str = report.outcome
+    if outcome == "rerun":
         text = report.longreprtext.strip().splitlines()
         _reruns.append((f"{report.nodeid} ({report.when})", "\n".join(text[-RERUN_LINES:])))
 
