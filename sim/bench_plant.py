@@ -41,6 +41,7 @@ from hal.capture_file import CaptureSource
 from hal.config_loader import ConfigError
 from hal.ipc_messages import IpcMessageError, encode
 from hal.os_priority import realtime_or_nice
+from hal.process_exit import exit_with
 from hal.pulse_source import DeliveredPulse, PulseSource
 from sim.plant.giat import GiatMizrahiPlant
 from sim.plant_bank import PlantBank
@@ -283,4 +284,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_with(main())

@@ -36,6 +36,7 @@ import can
 from hal.can_transport import CanFrameTransport
 from hal.config_loader import ConfigError, load_model
 from hal.os_priority import collect_before_threads, realtime_or_nice
+from hal.process_exit import exit_with
 from hal.profile import HardwareProfile, default_hardware_profile
 from hal.stop_input import DeviceReport, StopInputServer
 from hal.streams import FdStream
@@ -350,4 +351,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_with(main())

@@ -33,6 +33,7 @@ import numpy as np
 from pydantic import Field
 
 from hal.config_loader import ConfigError, FrozenModel, load_model
+from hal.process_exit import exit_with
 from hal.streams import ByteStream, FdStream, read_available
 from hal.transport import Frame, FrameTransport
 from sim.pty_link import open_pty, open_raw
@@ -307,4 +308,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_with(main())

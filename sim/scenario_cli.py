@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from hal.config_loader import ConfigError
+from hal.process_exit import exit_with
 from sim.scenario import load_scenario, run
 
 
@@ -114,4 +115,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_with(main())

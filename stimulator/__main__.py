@@ -1,8 +1,7 @@
 """``python -m stimulator ...`` is the ``fes`` command."""
 
-import sys
-
+from hal.process_exit import exit_with
 from stimulator.commands.entry import main
 
 if __name__ == "__main__":  # a tool that imports every module must not run it
-    sys.exit(main())
+    exit_with(main())

@@ -344,6 +344,78 @@ def test_a_sigterm_before_the_command_sets_its_own_handler_is_the_same_one_line(
     assert capsys.readouterr().err.strip() == "fes simulate: terminated (SIGTERM)"
 
 
+def _build_a_class_while_a_ctrl_c_arrives() -> int:
+    """What a command's lazy import does when a Ctrl-C's KeyboardInterrupt
+    is raised while a class with a descriptor is built: Python 3.11 hands
+    the caller a RuntimeError caused by it."""
+
+    class Interrupted:
+        def __set_name__(self, owner: type, name: str) -> None:
+            raise KeyboardInterrupt
+
+    type("Built", (), {"field": Interrupted()})
+    return 0
+
+
+def test_a_ctrl_c_wrapped_by_a_class_being_built_is_the_same_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Seen under load: ``fes simulate`` ended in a traceback (exit 1),
+    "Error calling __set_name__" caused by the KeyboardInterrupt."""
+    from stimulator.commands import cli, entry
+
+    with pytest.raises(RuntimeError) as wrapped:
+        _build_a_class_while_a_ctrl_c_arrives()
+    assert entry.interrupt_in(wrapped.value, (KeyboardInterrupt,))
+    assert not entry.interrupt_in(RuntimeError("no signal"), (KeyboardInterrupt,))
+    # Inside the command's handling (cli._interruptible), and outside it.
+    code = cli._interruptible("simulate", _build_a_class_while_a_ctrl_c_arrives)
+    assert (code, capsys.readouterr().err.strip()) == (
+        exit_codes.INTERRUPTED,
+        "fes simulate: interrupted (Ctrl-C)",
+    )
+    code, err, _left = _entry_with(monkeypatch, _build_a_class_while_a_ctrl_c_arrives, capsys)
+    assert (code, err.strip()) == (exit_codes.INTERRUPTED, "fes simulate: interrupted (Ctrl-C)")
+
+
+def test_a_signal_while_the_entry_point_loads_is_acted_on_when_it_has_loaded(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """During the imports a signal is noted, not raised (raised mid-import
+    it could be wrapped, swallowed by a finalizer or turn the exit into
+    SIGINT's): the command never runs, and the line and the code are the
+    signal's."""
+    import importlib.abc
+
+    from stimulator.commands import entry
+
+    class SignalDuringTheImport(importlib.abc.MetaPathFinder):
+        def find_spec(self, fullname: str, path: object, target: object = None) -> None:
+            if fullname == "stimulator.commands.cli":
+                os.kill(os.getpid(), signal.SIGTERM)
+                for _ in range(1000):  # the handler runs at the next bytecode
+                    time.sleep(0.001)
+            return None
+
+    import stimulator.commands
+
+    monkeypatch.delitem(sys.modules, "stimulator.commands.cli")
+    monkeypatch.delattr(stimulator.commands, "cli")
+    monkeypatch.setattr(sys, "meta_path", [SignalDuringTheImport(), *sys.meta_path])
+    monkeypatch.setattr(sys, "argv", ["fes", "simulate"])
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        code = entry.main()
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+        sys.modules.pop("stimulator.commands.cli", None)
+    assert (code, capsys.readouterr().err.strip()) == (
+        exit_codes.TERMINATED,
+        "fes simulate: terminated (SIGTERM)",
+    )
+
+
 def test_once_the_command_is_over_a_signal_changes_nothing(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:

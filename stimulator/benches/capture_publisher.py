@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 from hal.capture_file import CaptureSource
+from hal.process_exit import exit_with
 from hal.source_clock import SourceClockMap
 
 POLL_S = 0.005
@@ -85,4 +86,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_with(main())

@@ -19,7 +19,9 @@ from types import FrameType
 from typing import TYPE_CHECKING
 
 from hal.errors import LinkError, NotPaired
+from hal.process_exit import exit_with
 from stimulator import exit_codes
+from stimulator.commands.entry import interrupt_in
 from stimulator.defaults import DEFAULT_HARDWARE, DEFAULT_PATIENT, DEFAULT_PROGRAM, DEFAULT_SCRIPT
 from stimulator.safe_output import safe_print, settle_output
 from stimulator.store.cli_options import add_store_option, store_failure
@@ -243,7 +245,16 @@ def _interruptible(name: str, run: Callable[[], int]) -> int:
 
     previous = signal.signal(signal.SIGTERM, on_term)
     try:
-        return run()
+        try:
+            return run()
+        except RuntimeError as exc:
+            # A signal's exception raised while a class was being built (a
+            # command's modules load lazily) comes out wrapped in one
+            # (entry.interrupt_in): the signal, not a traceback.
+            for kind in (KeyboardInterrupt, _Terminated):
+                if interrupt_in(exc, (kind,)):
+                    raise kind from exc
+            raise
     except KeyboardInterrupt:
         safe_print(f"fes {name}: interrupted (Ctrl-C)", file=sys.stderr)
         return exit_codes.INTERRUPTED
@@ -409,4 +420,4 @@ if __name__ == "__main__":
     from stimulator.safe_output import log_to_terminal
 
     log_to_terminal()
-    sys.exit(main())
+    exit_with(main())

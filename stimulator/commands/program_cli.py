@@ -50,6 +50,7 @@ from hal.errors import (
     LinkOpenError,
     NotPaired,
 )
+from hal.process_exit import exit_with
 from hal.profile import HardwareProfile
 from hal.program_image import SLOT_COUNT, problems
 from hal.protocol import (
@@ -345,4 +346,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_with(main())

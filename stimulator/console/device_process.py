@@ -48,6 +48,7 @@ from hal import ipc_messages as wire
 from hal import stop_input
 from hal.deadline import wait_until
 from hal.guard_log import GuardLog
+from hal.process_exit import exit_with
 from stimulator.clients import pairing_store
 from stimulator.errors import StimulatorError
 from stimulator.runtime import lifetime
@@ -287,4 +288,4 @@ class PlantForces:
 
 
 if __name__ == "__main__":
-    sys.exit(keeper_main())
+    exit_with(keeper_main())

@@ -34,6 +34,8 @@ import threading
 from concurrent.futures import Future
 from typing import Any
 
+from hal.process_exit import exit_with
+
 PR_SET_PDEATHSIG = 1
 
 
@@ -105,4 +107,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_with(main())

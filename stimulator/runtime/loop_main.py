@@ -47,6 +47,7 @@ from hal.emg_source import EmgBlock
 from hal.errors import CommandRejected, LinkError, Refused
 from hal.events import EventKind
 from hal.guard_log import GuardLog
+from hal.process_exit import exit_with
 from hal.profile import HardwareProfile
 from hal.protocol import DeviceState, EStopSource, Phase
 from hal.walker import RawInput
@@ -551,4 +552,4 @@ def _mwave(f: MWaveFeature) -> wire.Mwave:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_with(main())
