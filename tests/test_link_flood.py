@@ -377,6 +377,54 @@ def test_on_a_pty_the_loop_reads_with_non_blocking_reads_between_sleeps() -> Non
         os.close(pty.slave_fd)
 
 
+def test_a_quiet_disarmed_device_looks_for_input_once_a_tick_an_armed_one_four_times() -> None:
+    """An idle device's looks for input were most of its CPU (19 % of a
+    core): disarmed and with nothing heard for QUIET_US it looks once a tick
+    (RX_QUIET_POLL_S); a frame, or being armed, brings back the 0.25 ms
+    look (RX_POLL_S). The device's clock is simulated; only the pty's
+    delivery of the frame is waited for."""
+    pty = open_pty()
+    stream = FdStream(pty.master_fd)
+    clock = SimClock(5_000_000_000)
+    try:
+        runner = DeviceRunner(
+            SerialFrameTransport(stream), clock_ns=clock, entropy=SeededEntropy(0, "device")
+        )
+        [rx] = device_runner.stream_receivers(runner.transport)
+
+        def step_ms(n: int) -> None:
+            for _ in range(n):
+                clock.now_ns += 1_000_000
+                runner.step(0.0)
+
+        quiet_ms = device_runner.QUIET_US // 1000 + 1
+        step_ms(1)
+        assert rx.poll_s == device_runner.RX_POLL_S  # just powered on
+        step_ms(quiet_ms)
+        assert rx.poll_s == device_runner.RX_QUIET_POLL_S
+        os.write(pty.slave_fd, encode_frame(catalog.frame_id("HostHeartbeat"), bytes(8)))
+        deadline = Deadline(2.0)  # the kernel's worker delivers it: not a timing claim
+        while rx.bytes_read == 0 and not deadline.expired:
+            time.sleep(0.001)
+            step_ms(1)
+        step_ms(1)
+        assert rx.poll_s == device_runner.RX_POLL_S, "a frame was heard"
+        step_ms(quiet_ms)
+        assert rx.poll_s == device_runner.RX_QUIET_POLL_S
+        host = Driver()
+        host.fw = runner.firmware
+        host.now_us = runner.now_us()
+        host.open_session()
+        assert host.store(standard_config()) is NackCode.ACK, host.last_field
+        assert host.cmd("Arm", armed=1) is NackCode.ACK, host.last_field
+        step_ms(quiet_ms)
+        assert runner.firmware.state is not DeviceState.DISARMED
+        assert rx.poll_s == device_runner.RX_POLL_S, "armed: every frame is the patient's"
+    finally:
+        stream.close()
+        os.close(pty.slave_fd)
+
+
 # --------------------------------------------------------------- receivers
 class SimSeconds:
     def __init__(self) -> None:
