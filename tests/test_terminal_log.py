@@ -96,3 +96,38 @@ def test_a_closed_terminal_never_raises(
 
     monkeypatch.setattr(sys, "stderr", Gone())
     GuardLog(logging.getLogger("t"), "x").logger.warning("still fine")
+
+
+def test_the_host_loop_process_logs_one_line_each_and_the_console_keeps_its_tracebacks(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``fes bench --link`` hands the loop process's stderr to the bench
+    engineer's terminal (a loaded HIL run showed a guard's traceback there,
+    stop 37): its ``__main__`` installs the one-line handler, as the
+    command's does. The console keeps that stderr in the session's loop log,
+    and asks for the tracebacks there."""
+    from pathlib import Path
+
+    from stimulator.console import loop_process
+    from stimulator.runtime import lifetime
+
+    root = Path(__file__).resolve().parent.parent
+    for module in ("stimulator/runtime/loop_main.py", "stimulator/commands/cli.py"):
+        text = (root / module).read_text()
+        assert "log_to_terminal()" in text[text.rindex('if __name__ == "__main__"') :], module
+    seen: dict[str, object] = {}
+
+    class Spawned(Exception):
+        pass
+
+    def spawn(argv: list[str], **kwargs: object) -> object:
+        seen.update(kwargs)
+        raise Spawned
+
+    monkeypatch.setattr(lifetime, "spawn", spawn)
+    with pytest.raises(Spawned):
+        loop_process.LoopProcess(
+            "sim:serial", root, root, root, None, lambda _m: None, stderr=sys.stderr
+        )
+    env = seen["env"]
+    assert isinstance(env, dict) and env[TRACEBACKS_ENV] == "1"

@@ -24,6 +24,7 @@ from typing import IO, Any
 from control.ipc_commands import Command, Stop, encode_command
 from hal import ipc_messages as wire
 from stimulator.runtime import lifetime
+from stimulator.safe_output import TRACEBACKS_ENV
 
 log = logging.getLogger(__name__)
 # A message as the console keeps it: the loop's JSON object (hal.ipc_messages
@@ -91,6 +92,10 @@ class LoopProcess:
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=stderr if stderr is not None else subprocess.DEVNULL,
+            # Its stderr is the session's loop log (device-logs/loop-*.log),
+            # read by whoever investigates: a guard's traceback is kept there,
+            # not cut to the one line a terminal gets.
+            env={**os.environ, TRACEBACKS_ENV: "1"},
             text=True,
             bufsize=1,
             # Its own session: a Ctrl-C meant for the console must not reach

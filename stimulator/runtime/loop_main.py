@@ -552,4 +552,12 @@ def _mwave(f: MWaveFeature) -> wire.Mwave:
 
 
 if __name__ == "__main__":
+    # A process of its own: its warnings reach whoever reads its stderr (the
+    # bench engineer's terminal under ``fes bench --link``) one line each, as
+    # the ``fes`` command's do; a guard's traceback there was a loaded HIL
+    # run's failure (stop 37). The console, which keeps the stderr in a log
+    # file, asks for the tracebacks (stimulator/console/loop_process.py).
+    from stimulator.safe_output import log_to_terminal
+
+    log_to_terminal()
     exit_with(main())
