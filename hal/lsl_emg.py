@@ -21,6 +21,14 @@ class LslEmgError(HalError, RuntimeError):
     pass
 
 
+def _quoted(text: str) -> str:
+    """``text`` inside an XPath string literal in single quotes (LSL's
+    predicates are XPath 1.0, which has no escapes: a quote cannot be in it)."""
+    if "'" in text:
+        raise LslEmgError(f"an LSL stream name or type with a quote: {text!r}")
+    return text
+
+
 class LslEmgSource:
     def __init__(
         self,
@@ -32,9 +40,18 @@ class LslEmgSource:
     ) -> None:
         """``channels``: our stimulation channel for each stream channel, in
         the stream's order (extra stream channels are ignored)."""
-        found = pylsl.resolve_byprop("type", stream_type, timeout=resolve_timeout_s)
-        if name is not None:
-            found = [s for s in found if s.name() == name]
+        if name is None:
+            found = pylsl.resolve_byprop("type", stream_type, timeout=resolve_timeout_s)
+        else:
+            # Both properties in the one query: a resolve by type returns as
+            # soon as any EMG stream answers, and on a network with another
+            # amplifier (another bench, another test's) that one came back
+            # alone and the name filter left nothing (seen: the HIL bench
+            # beside the stance tests' EMG stream, stop 37).
+            found = pylsl.resolve_bypred(
+                f"name='{_quoted(name)}' and type='{_quoted(stream_type)}'",
+                timeout=resolve_timeout_s,
+            )
         if not found:
             which = f"type {stream_type!r}" + (f" named {name!r}" if name else "")
             raise LslEmgError(f"no LSL stream of {which} within {resolve_timeout_s:g} s")

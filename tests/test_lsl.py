@@ -165,6 +165,23 @@ def test_no_emg_stream_is_a_clear_error() -> None:
         LslEmgSource([1], name="absent", resolve_timeout_s=0.5)
 
 
+def test_a_named_emg_stream_is_found_beside_another_amplifier() -> None:
+    """A lab network with another EMG stream on it (another bench's, another
+    test's): the named one is found, not "none named so" because a resolve
+    by type came back with the other one alone (stop 37: the HIL bench beside
+    the stance tests)."""
+    other = f"other-amp-{uuid.uuid4().hex[:8]}"
+    ours = f"amp-{uuid.uuid4().hex[:8]}"
+    first = pylsl.StreamOutlet(pylsl.StreamInfo(other, "EMG", 2, FS, pylsl.cf_float32, other))
+    time.sleep(0.5)  # the other amplifier answers resolves first
+    second = pylsl.StreamOutlet(pylsl.StreamInfo(ours, "EMG", 2, FS, pylsl.cf_float32, ours))
+    source = LslEmgSource([1, 2], name=ours)
+    assert source.name == ours
+    del first, second
+    with pytest.raises(LslEmgError, match="with a quote"):
+        LslEmgSource([1], name="it's", resolve_timeout_s=0.5)
+
+
 def _channels(info: pylsl.StreamInfo) -> list[tuple[str, str]]:
     out = []
     ch = info.desc().child("channels").child("channel")
