@@ -212,7 +212,6 @@ def serve_stop_input(path: str, runner: DeviceRunner) -> StopInputServer:
 
 
 def run(args: argparse.Namespace) -> int:
-    realtime_or_nice(DEVICE_FIFO_PRIORITY, -5)
     try:
         profile = (
             load_model(HardwareProfile, args.profile)
@@ -304,6 +303,12 @@ def run(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGUSR1, lambda signum, frame: runner.press_estop_button())
     signal.signal(signal.SIGUSR2, lambda signum, frame: runner.press_pairing_button())
+    # Real-time priority from here, for the device's thread (which inherits
+    # it), not for the start-up: building the muscles and the knee (numba's
+    # cached kernels loaded, 1-2 CPU-s) at SCHED_FIFO takes a core from every
+    # normal process for that long: a console's start could stall another
+    # session's host (a test's, beside it) past its 3 x 100 ms for an ack.
+    realtime_or_nice(DEVICE_FIFO_PRIORITY, -5)
     # The device's thread must never wait for a walk of the whole heap
     # (hal.os_priority): a silent device is a lost link to its host.
     collect_before_threads()
