@@ -24,31 +24,14 @@ import tempfile
 import time
 from pathlib import Path
 
+from tests.proc_status import catches, cpu_s
+
 ROOT = Path(__file__).resolve().parent.parent
 EXPECTED = {
     signal.SIGINT: (130, "fes simulate: interrupted (Ctrl-C)"),
     signal.SIGTERM: (143, "fes simulate: terminated (SIGTERM)"),
 }
 BURN = "while True:\n    pass\n"
-
-
-def cpu_s(pid: int) -> float:
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return 0.0
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def catches(pid: int, sig: signal.Signals) -> bool:
-    try:
-        status = Path(f"/proc/{pid}/status").read_text()
-    except OSError:
-        return False
-    for line in status.splitlines():
-        if line.startswith("SigCgt:"):
-            return bool(int(line.split()[1], 16) >> (sig - 1) & 1)
-    return False
 
 
 def one_run(sig: signal.Signals, folder: Path) -> tuple[int, str]:

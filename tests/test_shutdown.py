@@ -25,6 +25,7 @@ import pytest
 
 from stimulator import exit_codes
 from tests.console_fixture import children_of, console, fast_program
+from tests.proc_status import catches, cpu_s
 from tests.session_records import (
     assert_sat_down_by_the_run_button,
     assert_the_device_sat_him_down,
@@ -38,28 +39,6 @@ from tests.walker_fixtures import write_walker_script
 
 def _ctrl_c(proc: subprocess.Popen[str]) -> None:
     os.killpg(proc.pid, signal.SIGINT)  # the whole group, as a terminal does
-
-
-def _cpu_s(pid: int) -> float:
-    """User + system CPU time of a running process (Linux /proc)."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return 0.0
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def _catches(pid: int, sig: signal.Signals) -> bool:
-    """Whether the process has a handler of its own for ``sig`` (the
-    ``SigCgt`` mask of /proc/PID/status)."""
-    try:
-        status = Path(f"/proc/{pid}/status").read_text()
-    except OSError:
-        return False
-    for line in status.splitlines():
-        if line.startswith("SigCgt:"):
-            return bool(int(line.split()[1], 16) >> (sig - 1) & 1)
-    return False
 
 
 def _long_scenario(tmp: Path) -> Path:
@@ -229,7 +208,7 @@ def test_ctrl_c_in_a_command_that_does_not_stimulate(tmp_path: Path) -> None:
     # took about 1.5 s in all once scipy.optimize was imported lazily, and
     # finished before the Ctrl-C (CI: ProcessLookupError), so the scenario
     # runs them four times over (about 4 s more).
-    eventually(lambda: _cpu_s(proc.pid) >= 1.6 or proc.poll() is not None, 60.0)
+    eventually(lambda: cpu_s(proc.pid) >= 1.6 or proc.poll() is not None, 60.0)
     if proc.poll() is not None:
         pytest.skip(f"the simulation ended ({proc.returncode}) before 1.6 s of CPU")
     _ctrl_c(proc)
@@ -267,7 +246,7 @@ def test_a_signal_while_the_command_is_still_loading_is_one_line(
     )  # fmt: skip
     eventually(
         lambda: (
-            (_cpu_s(proc.pid) >= 0.15 and _catches(proc.pid, signal.SIGTERM))
+            (cpu_s(proc.pid) >= 0.15 and catches(proc.pid, signal.SIGTERM))
             or proc.poll() is not None
         ),
         60.0,
