@@ -24,6 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # the tests' helpers
 from tests.proc_status import catches, cpu_s
 
 ROOT = Path(__file__).resolve().parent.parent
