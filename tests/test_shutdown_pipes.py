@@ -77,6 +77,16 @@ class Piped:
         return self.stderr.read_text(errors="replace") if self.stderr is not None else ""
 
 
+def no_exception_text(err: str) -> bool:
+    """No traceback and no "Exception ignored" (an unraisable error in a
+    finalizer or a thread) on stderr. A guard's warning, one line naming the
+    exception it caught ("(SerialTimeoutException: Write timeout)": a send
+    that timed out on a loaded machine, stop 37's CI), is the output as
+    designed (stimulator/safe_output.py), not a failure."""
+    lines = err.splitlines()
+    return "Traceback" not in err and not any(line.startswith("Exception") for line in lines)
+
+
 @contextmanager
 def piped(argv: list[str], tmp: Path, piping: str, cwd: Path | None = None) -> Iterator[Piped]:
     log = tmp / "tee.log"
@@ -176,7 +186,7 @@ def test_ctrl_c_in_a_piped_console_while_standing_sits_the_patient_down(
     finally:
         _reap_loops(tmp_path)
     assert code == exit_codes.INTERRUPTED, (code, err)
-    assert "Traceback" not in err and "Exception" not in err, err
+    assert no_exception_text(err), err
     assert children_of(tmp_path) == []
     rows = records(c.db)
     assert_sat_down_by_the_run_button(rows)
@@ -228,7 +238,7 @@ def test_ctrl_c_in_a_piped_demo_while_standing_sits_the_patient_down(
         code = _ended(p)
         err = p.err()
     assert code == exit_codes.INTERRUPTED, (code, err)
-    assert "Traceback" not in err and "Exception" not in err, err
+    assert no_exception_text(err), err
     (end,) = [q for k, q in records(out / "fes-sessions.sqlite") if k == "session_end"]
     assert end["reason"] == "Ctrl-C (SIGINT)"
     assert end["ended"] == "Ctrl-C (SIGINT): sat the patient down first; seated and disarmed", end
