@@ -31,9 +31,6 @@ from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
 
-import can
-
-from hal.can_transport import CanFrameTransport
 from hal.config_loader import ConfigError, load_model
 from hal.os_priority import collect_before_threads, realtime_or_nice
 from hal.process_exit import exit_with
@@ -180,6 +177,11 @@ def open_device_transport(
         adapter = SlcanAdapterTransport(FdStream(pty.master_fd), session_open=session_open)
         return adapter, f"can:slcan:{pty.slave_path}"
     if kind == "virtual" and channel:
+        # python-can only for a CAN device: 0.1 s of CPU a serial one skips.
+        import can
+
+        from hal.can_transport import CanFrameTransport
+
         bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
         return CanFrameTransport(bus, description="device-can"), f"can:virtual:{channel}"
     raise SystemExit(f"fes device: --can {args.can!r}: use slcan or virtual:CHANNEL")

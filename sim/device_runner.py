@@ -26,9 +26,8 @@ import queue
 import threading
 import time
 from collections.abc import Callable
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
-from hal.can_transport import CanFrameTransport
 from hal.counters import Count
 from hal.device_time import DeviceTimeUnwrapper
 from hal.entropy import SYSTEM_ENTROPY, Entropy
@@ -51,7 +50,9 @@ from sim.handle_cells import HandleLoadCells
 from sim.nv_store import MemoryStore
 from sim.plant_bank import PlantBank
 from sim.pty_link import nonblocking_reader
-from sim.standing_model import DeviceStanding, StandingModel
+
+if TYPE_CHECKING:
+    from sim.standing_model import DeviceStanding
 
 log = logging.getLogger(__name__)
 
@@ -179,7 +180,10 @@ class DeviceRunner:
             self.profile,
             self.store,
             self.battery,
-            link_kind="can" if isinstance(transport, CanFrameTransport) else "serial",
+            # By the transport's kind, not its class: an SLCAN adapter's
+            # device is on a CAN bus too (and python-can stays unimported
+            # by a serial device).
+            link_kind="can" if getattr(transport, "kind", "serial") == "can" else "serial",
             entropy=entropy,
         )
         self.firmware = Firmware(context=self.context)
@@ -195,7 +199,13 @@ class DeviceRunner:
         self.plants = plants
         self.fault: Exception | None = None
         # Made now, not at the first tick: its knee compiles on creation.
-        self.standing: DeviceStanding | None = StandingModel(plants) if plants is not None else None
+        self.standing: DeviceStanding | None = None
+        if plants is not None:
+            # Imported only for a device with a plant: the knee's numba is
+            # 0.2 s of CPU at import, which no plain device needs.
+            from sim.standing_model import StandingModel
+
+            self.standing = StandingModel(plants)
         # Load cells in the walker's handle units (None: units without
         # cells, or none plugged in: no HandleLoad is sent).
         self.handle_cells: HandleLoadCells | None = None

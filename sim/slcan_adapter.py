@@ -38,6 +38,10 @@ MAX_LINE = 32
 
 
 class SlcanAdapterTransport:
+    # The device behind the adapter is on a CAN bus: its EMG budget is the
+    # bus's (hal.emg_link.emg_budget_samples_per_s), not a serial line's.
+    kind = "can"
+
     def __init__(
         self,
         stream: ByteStream,

@@ -11,6 +11,7 @@ import math
 import time
 from pathlib import Path
 
+import can
 import numpy as np
 import pytest
 import yaml
@@ -19,6 +20,7 @@ from hypothesis import strategies as st
 
 from control.emg_gating import GatingSettings
 from control.emg_monitor import EmgMonitor, MWaveFeature
+from hal.can_transport import CanFrameTransport
 from hal.catalog import Decoded, load_catalog
 from hal.emg_link import (
     INVALID_COUNT,
@@ -31,7 +33,12 @@ from hal.emg_link import (
 )
 from hal.profile import default_hardware_profile
 from hal.protocol import NackCode, NackField
+from hal.streams import FdStream
+from hal.transport import FrameTransport, SerialFrameTransport
+from sim.device_runner import DeviceRunner
 from sim.plant.emg import load_emg
+from sim.pty_link import open_pty
+from sim.slcan_adapter import SlcanAdapterTransport
 from stimulator.clients.client import StimulatorClient
 from stimulator.prescription.limits import LimitError
 from tests.backends import device_process
@@ -76,6 +83,41 @@ def test_budget_per_link() -> None:
 def test_stream_rule(mask: int, rate: int, link: dict[str, int], kind: str, field: str) -> None:
     problem = stream_problem(mask, rate, with_link(**link), kind)  # type: ignore[arg-type]
     assert (problem[0] if problem else None) == field
+
+
+def test_a_device_behind_an_slcan_adapter_keeps_the_can_bus_s_emg_budget() -> None:
+    """The device's own check of an EMG stream (the third place a limit is
+    enforced) uses the link it is on: a device reached through an SLCAN
+    adapter is on a CAN bus, so it refuses what only a serial line could
+    carry (it took the serial budget before stop 38: its transport was not
+    python-can's)."""
+    profile = with_link(can_bitrate=500000, serial_baudrate=1000000)
+    # A request the serial line carries and the bus does not (asserted, so
+    # this test cannot pass by asking for nothing).
+    mask, rate = 0b11, 2500
+    assert stream_problem(mask, rate, profile, "serial") is None
+    assert stream_problem(mask, rate, profile, "can") is not None
+    ptys = [open_pty(), open_pty()]
+    bus = can.Bus(interface="virtual", channel="slcan-kind", receive_own_messages=False)
+    transports: dict[str, FrameTransport] = {
+        "serial": SerialFrameTransport(FdStream(ptys[0].master_fd)),
+        "can": SlcanAdapterTransport(FdStream(ptys[1].master_fd)),
+        "can-virtual": CanFrameTransport(bus),
+    }
+    try:
+        for name, transport in transports.items():
+            d = Driver()
+            d.fw = DeviceRunner(transport, profile).firmware
+            d.connect_and_arm()
+            nack = d.cmd("SetEmgStream", channel_mask=mask, sample_rate_hz=rate)
+            if name == "serial":
+                assert nack is NackCode.ACK, (name, d.last_field)
+            else:
+                assert nack is not NackCode.ACK, name
+                assert d.last_field is NackField.EMG_RATE, (name, d.last_field)
+    finally:
+        for t in transports.values():
+            t.close()
 
 
 @pytest.mark.parametrize(
