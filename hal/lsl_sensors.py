@@ -9,9 +9,13 @@ force and knee angles this way; so does a lab's own DAQ through an LSL app."""
 
 from __future__ import annotations
 
+import functools
 import math
 import threading
 import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import TypeVar
 
 from hal.errors import HalError
 from hal.lsl import pylsl
@@ -19,6 +23,32 @@ from hal.lsl import pylsl
 
 class LslSensorError(HalError, RuntimeError):
     pass
+
+
+T = TypeVar("T")
+
+
+def open_side_by_side(openers: Sequence[Callable[[], T]], close: Callable[[T], None]) -> list[T]:
+    """Each opener on a thread of its own, their results in order. Opening an
+    LSL stream is seconds of waiting on the network (the resolve, the
+    stream's header, the first clock offsets), not CPU: one after another,
+    the bench's host loop took 2.3 s to open its sensors. If any fails, the
+    ones that opened are closed and the first failure is raised."""
+    with ThreadPoolExecutor(max_workers=len(openers), thread_name_prefix="lsl-open") as pool:
+        futures = [pool.submit(opener) for opener in openers]
+    opened: list[T] = []
+    failure: BaseException | None = None
+    for future in futures:
+        exc = future.exception()
+        if exc is None:
+            opened.append(future.result())
+        elif failure is None:
+            failure = exc
+    if failure is not None:
+        for item in opened:
+            close(item)
+        raise failure
+    return opened
 
 
 class LslSensorStream:
@@ -99,8 +129,13 @@ class BenchSensors:
         kind, _, prefix = spec.partition(":")
         if kind != "lsl" or not prefix:
             raise LslSensorError(f"sensors {spec!r}: expected lsl:PREFIX")
-        force = LslSensorStream(f"{prefix}-force", resolve_timeout_s)
-        knee = LslSensorStream(f"{prefix}-knee", resolve_timeout_s)
+        force, knee = open_side_by_side(
+            [
+                functools.partial(LslSensorStream, f"{prefix}-{part}", resolve_timeout_s)
+                for part in ("force", "knee")
+            ],
+            LslSensorStream.close,
+        )
         try:
             insole: LslSensorStream | None = LslSensorStream(
                 f"{prefix}-insole", min(cls.INSOLE_RESOLVE_S, resolve_timeout_s)

@@ -5,6 +5,7 @@ pylsl outlet read by our source and aligned to the stimulator's pulses."""
 from __future__ import annotations
 
 import itertools
+import threading
 import time
 import uuid
 from types import SimpleNamespace
@@ -22,6 +23,7 @@ from control.external_emg import AlignedExternalEmg
 from control.loop import HostLoop
 from hal.config_loader import load_model
 from hal.lsl_emg import LslEmgError, LslEmgSource
+from hal.lsl_sensors import LslSensorError, open_side_by_side
 from hal.profile import HardwareProfile
 from stimulator.clients.client import StimulatorClient
 from stimulator.prescription.patient import PatientProfile, channel_plans
@@ -272,3 +274,34 @@ def test_the_bench_s_insoles_reach_the_host_on_lsl_and_a_bench_without_them_has_
         assert bare.pushed["insole"] == 0
     finally:
         without.close()
+
+
+def test_sources_open_side_by_side_and_a_failure_closes_the_ones_that_opened() -> None:
+    """The host loop opens its LSL sources (force, knee, the EMG amplifier)
+    at once, each seconds of network waiting: in order, together (a barrier
+    every opener must reach, so one after another would deadlock), and when
+    one fails the others are closed and its error raised, naming it."""
+    barrier = threading.Barrier(3, timeout=10)
+    closed: list[str] = []
+
+    def opener(name: str, fails: bool = False) -> Any:
+        def open_() -> str:
+            barrier.wait()  # all three are open at the same time
+            if fails:
+                raise LslSensorError(f"no LSL stream named {name!r} within 1 s")
+            return name
+
+        return open_
+
+    assert open_side_by_side([opener("force"), opener("knee"), opener("emg")], closed.append) == [
+        "force",
+        "knee",
+        "emg",
+    ]
+    assert closed == []
+    barrier.reset()
+    with pytest.raises(LslSensorError, match="'knee'"):
+        open_side_by_side(
+            [opener("force"), opener("knee", fails=True), opener("emg")], closed.append
+        )
+    assert closed == ["force", "emg"]

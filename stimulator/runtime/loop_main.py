@@ -231,9 +231,7 @@ def _run(args: argparse.Namespace, end: EndRequest) -> int:
         # LSL sources first: resolving them takes seconds, and once the
         # session is open the loop must be ticking (its heartbeat with it).
         try:
-            if args.sensors:
-                sensors = _open_sensors(args.sensors)
-            emg_lsl = _open_emg_lsl(args.emg, args.emg_lsl) if args.emg_lsl else None
+            sensors, emg_lsl = _open_lsl_sources(args)
         except RuntimeError as exc:  # an LSL sensor or amplifier not found
             ipc.send(wire.Error(str(exc)))
             return 3
@@ -459,6 +457,24 @@ def _leave(stim: AnyStimulator, loop: HostLoop) -> str:
     except LinkError as exc:
         return f"seated; disarm not acknowledged ({exc})"
     return "seated and disarmed"
+
+
+def _open_lsl_sources(args: argparse.Namespace) -> tuple[Any, Any]:
+    """The bench sensors and the EMG amplifier asked for, opened side by side
+    (hal.lsl_sensors.open_side_by_side): (None, None) for those not asked."""
+    openers: list[Callable[[], Any]] = []
+    if args.sensors:
+        openers.append(functools.partial(_open_sensors, args.sensors))
+    if args.emg_lsl:
+        openers.append(functools.partial(_open_emg_lsl, args.emg, args.emg_lsl))
+    if not openers:
+        return None, None
+    from hal.lsl_sensors import open_side_by_side  # pylsl only when asked
+
+    opened = iter(open_side_by_side(openers, lambda source: source.close()))
+    sensors = next(opened) if args.sensors else None
+    emg_lsl = next(opened) if args.emg_lsl else None
+    return sensors, emg_lsl
 
 
 def _open_sensors(spec: str) -> Any:
