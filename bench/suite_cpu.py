@@ -12,7 +12,12 @@ shortens it is less CPU, and this says whose. Stop 37's first run of it:
 about 450 (72 started by the tests, each 4.4 CPU-s on average: 1 s to
 start, the rest idling at their 1 kHz tick), the pytest workers 290, the
 host loops and consoles about 110 each; an idle device then spent 19 % of
-a core on input looks (sim/device_runner.py: RX_QUIET_POLL_S).
+a core on input looks. Stop 38's run, after the device loop's idle pace
+(sim/device_runner.py: Pace, IDLE_WAIT_S): 869 CPU-s for both phases, the
+devices 224 (120 processes, 1.9 CPU-s each, now mostly their start), the
+pytest workers 296, the host loops 101, other fes commands 91, the
+consoles 56; both cores were no longer busy throughout (1.4 cores on
+average), so what is left is as much waiting as CPU.
 
 A process is seen from its first sample to its last, so one that lives
 less than ``--every-s`` may be missed and each loses up to that much of

@@ -62,6 +62,7 @@ class LslSensorStream:
         )
         info = self.inlet.info(timeout=resolve_timeout_s)
         self.labels = _labels(info)
+        self.rig = _rig(info)
         self.inlet.open_stream(timeout=resolve_timeout_s)
         # The first clock-corrected pull would wait for LSL's first offset
         # estimate: take it here, not on the reader's first poll.
@@ -90,6 +91,17 @@ class LslSensorStream:
         self.inlet.close_stream()
 
 
+def _rig(info: pylsl.StreamInfo) -> dict[str, str]:
+    """The stream's ``<rig>`` metadata (sim.bench_sensors: what else its
+    source publishes), empty for a source that does not say."""
+    out: dict[str, str] = {}
+    node = info.desc().child("rig").first_child()
+    while not node.empty():
+        out[node.name()] = node.child_value()
+        node = node.next_sibling()
+    return out
+
+
 def _labels(info: pylsl.StreamInfo) -> list[str]:
     labels = []
     ch = info.desc().child("channels").child("channel")
@@ -99,6 +111,13 @@ def _labels(info: pylsl.StreamInfo) -> list[str]:
     if len(labels) != info.channel_count():
         return [f"ch{i + 1}" for i in range(info.channel_count())]
     return labels
+
+
+# The force stream's ``<rig>`` key saying whether the rig publishes insoles
+# ("yes" / "no"; sim.bench_sensors). Absent (a lab's own DAQ), the insole
+# stream is looked for for INSOLE_RESOLVE_S: the bench's loop waited that
+# second out at every start without insoles.
+RIG_INSOLES = "insoles"
 
 
 class BenchSensors:
@@ -136,12 +155,22 @@ class BenchSensors:
             ],
             LslSensorStream.close,
         )
+        declared = force.rig.get(RIG_INSOLES)
+        insole: LslSensorStream | None = None
         try:
-            insole: LslSensorStream | None = LslSensorStream(
-                f"{prefix}-insole", min(cls.INSOLE_RESOLVE_S, resolve_timeout_s)
-            )
-        except LslSensorError:
-            insole = None  # no insoles on this bench
+            if declared == "yes":  # the rig says so: they must be found
+                insole = LslSensorStream(f"{prefix}-insole", resolve_timeout_s)
+            elif declared != "no":  # a source that does not say: look briefly
+                try:
+                    insole = LslSensorStream(
+                        f"{prefix}-insole", min(cls.INSOLE_RESOLVE_S, resolve_timeout_s)
+                    )
+                except LslSensorError:
+                    insole = None  # no insoles on this bench
+        except BaseException:
+            force.close()
+            knee.close()
+            raise
         return cls(force, knee, insole)
 
     def read(self) -> dict[str, object]:

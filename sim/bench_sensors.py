@@ -29,7 +29,12 @@ EMG_LAG_S = 0.06  # the EMG is made this far behind the source's clock: its puls
 
 
 def _outlet(
-    name: str, kind: str, labels: list[str], rate_hz: float, unit: str
+    name: str,
+    kind: str,
+    labels: list[str],
+    rate_hz: float,
+    unit: str,
+    rig: dict[str, str] | None = None,
 ) -> pylsl.StreamOutlet:
     info = pylsl.StreamInfo(name, kind, len(labels), rate_hz, pylsl.cf_float32, name)
     chans = info.desc().append_child("channels")
@@ -37,6 +42,12 @@ def _outlet(
         ch = chans.append_child("channel")
         ch.append_child_value("label", label)
         ch.append_child_value("unit", unit)
+    if rig is not None:
+        # What else the rig publishes (hal.lsl_sensors.RIG_INSOLES): a host
+        # that reads it need not wait out a resolve of a stream not there.
+        node = info.desc().append_child("rig")
+        for key, value in rig.items():
+            node.append_child_value(key, value)
     return pylsl.StreamOutlet(info)
 
 
@@ -59,6 +70,7 @@ class BenchSensorOutlets:
             [f"ch{c}_force_n" for c in self.channels],
             SENSOR_RATE_HZ,
             "N",
+            rig={"insoles": "yes" if insoles else "no"},
         )
         self.knee = _outlet(
             f"{prefix}-knee",

@@ -305,3 +305,48 @@ def test_sources_open_side_by_side_and_a_failure_closes_the_ones_that_opened() -
             [opener("force"), opener("knee", fails=True), opener("emg")], closed.append
         )
     assert closed == ["force", "emg"]
+
+
+def _raw_outlet(name: str, labels: list[str], rig: dict[str, str] | None) -> Any:
+    info = pylsl.StreamInfo(name, "Force", len(labels), 20.0, pylsl.cf_float32, name)
+    chans = info.desc().append_child("channels")
+    for label in labels:
+        chans.append_child("channel").append_child_value("label", label)
+    if rig is not None:
+        node = info.desc().append_child("rig")
+        for key, value in rig.items():
+            node.append_child_value(key, value)
+    return pylsl.StreamOutlet(info)
+
+
+@pytest.mark.parametrize(
+    ("rig", "found"),
+    [
+        (None, True),  # a lab's DAQ that says nothing: looked for, found
+        ({"insoles": "yes"}, True),
+        ({"insoles": "no"}, False),  # the rig says none: not looked for at all
+    ],
+)
+def test_the_rig_says_whether_it_has_insoles_and_a_source_that_does_not_is_probed(
+    rig: dict[str, str] | None, found: bool
+) -> None:
+    """The bench's loop waited out a 1 s resolve of an insole stream at
+    every start without insoles: the rig's force stream now says whether it
+    publishes them (``<rig><insoles>``; sim.bench_sensors). An insole stream
+    is published in every case here, so "not found" can only mean "not
+    looked for", never a slow network."""
+    from hal.lsl_sensors import BenchSensors
+
+    prefix = f"fes-test-{uuid.uuid4().hex[:8]}"
+    outlets = [
+        _raw_outlet(f"{prefix}-force", ["ch1_force_n"], rig),
+        _raw_outlet(f"{prefix}-knee", ["knee_l_flexion_deg", "knee_r_flexion_deg"], None),
+        _raw_outlet(f"{prefix}-insole", ["insole_l_load_n", "insole_r_load_n"], None),
+    ]
+    sensors = BenchSensors.open(f"lsl:{prefix}", resolve_timeout_s=5.0)
+    try:
+        assert sensors.force.rig == (rig or {})
+        assert sensors.has_insoles is found
+    finally:
+        sensors.close()
+        del outlets
