@@ -4,7 +4,9 @@ The device's own log (JSON lines, flushed per entry) is the witness.
 
 The real-time smoke: a whole walk, and the host process killed. The cases
 that need no pty (a refused swing, the ceiling, both chords, the device's
-fallback when the host goes) run in simulated time in tests/test_walker_sim.py."""
+fallback when the host goes) run in simulated time in tests/test_walker_sim.py,
+and so does the whole walk with every assertion of ``test_full_walk``
+(there its "no correction" cannot be broken by a loaded machine)."""
 
 from __future__ import annotations
 

@@ -103,6 +103,35 @@ def walk(tmp_path: Path) -> Iterator[Walk]:
         w.close()
 
 
+def test_full_walk_in_simulated_time_needs_no_correction(walk: Walk) -> None:
+    """tests/test_walker_e2e.py's full walk, every assertion, on one clock:
+    four steps and back to STANDBY, nothing refused by the device, both
+    peroneal channels stimulated, and no supervisor correction. The last is
+    the one a loaded machine can break over two processes (a stalled loop's
+    next demand is a jump the supervisor rightly limits): here no tick is
+    ever late, so it holds exactly."""
+    walk.press(R, Control.RUN)
+    walk.reach(WalkerState.STANCE)
+    for side in (L, R, L, R):
+        walk.press(side, Control.SWING)
+        walk.reach(WalkerState.SWING_LEFT if side is L else WalkerState.SWING_RIGHT)
+        walk.reach(WalkerState.STANCE)
+        walk.run_for(0.4)  # the landing quadriceps ramps back before the next step
+    walk.press(R, Control.RUN)
+    walk.reach(WalkerState.STANDBY)
+    assert walk.loop.fsm.steps == 4 and walk.loop.state is WalkerState.STANDBY
+    log = walk.device_log()
+    assert not [r for r in log if r["event"] == "nack"], "the device refused nothing"
+    peroneal = [
+        r
+        for r in log
+        if r["event"] == "SetChannel" and r["channel"] in (3, 4) and r["current_ma"] > 0
+    ]
+    assert {r["channel"] for r in peroneal} == {3, 4}
+    supervisor = [e for e in walk.loop.events if e["kind"] == "supervisor"]
+    assert not supervisor, f"a normal walk needs no correction: {supervisor[:3]}"
+
+
 def test_swing_pressed_while_sitting_is_refused(walk: Walk) -> None:
     walk.press(L, Control.SWING)
     ev = walk.event(lambda e: e["kind"] == "refused")
