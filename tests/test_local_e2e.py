@@ -2,7 +2,7 @@
 on a pty, with its muscles and standing model attached and its handle units
 playing a walker script; `fes program upload` and `fes program select --local`
 from the command line; a monitoring host (`fes program monitor`) killed with
-SIGKILL once the patient stands. The device alone stands him up, takes ten
+SIGKILL once the patient stands. The device alone stands him up, takes four
 steps and sits him down, all in its own log (JSON lines, flushed per entry),
 and the simulated quadriceps hold both knees throughout. The walk's exact
 lengths are in tests/test_local_sim.py, in simulated time: this is the
@@ -22,13 +22,34 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+import yaml
 
 from hal.configs import CONFIGS_DIR
 
 # Multi-second: a walk on the device on its own, the host killed.
 pytestmark = pytest.mark.slow
 
-SCRIPT = CONFIGS_DIR / "walker" / "short-walk.yaml"
+# The bench's short walk (configs/walker/short-walk.yaml) with four steps of
+# its ten: the ten, to the transition, are walked in simulated time
+# (tests/test_local_sim.py); this smoke asks that the device walk every step
+# of its script on its own once the host is gone, and the six more cost 9 s
+# of the suite's wall time (issue 27).
+SCRIPT_TEXT = """\
+schema_version: 1
+kind: walker_script
+name: short-walk-four-steps
+settle_s: 4.0
+events:
+  - {t_s: 0.5, handle: right, control: run}
+  - {t_s: 3.0, handle: left, control: lateral}
+  - {t_s: 3.4, handle: left, control: forward}
+  - {t_s: 3.8, handle: left, control: forward}
+  - {t_s: 4.5, handle: left, control: swing}
+  - {t_s: 6.0, handle: right, control: swing}
+  - {t_s: 7.5, handle: left, control: swing}
+  - {t_s: 9.0, handle: right, control: swing}
+  - {t_s: 10.5, handle: right, control: run}
+"""
 PATIENT = CONFIGS_DIR / "patients" / "demo-patient.yaml"
 WALK = CONFIGS_DIR / "programs" / "standard-walk.yaml"
 
@@ -68,6 +89,9 @@ def test_the_device_walks_the_patient_on_its_own_after_the_host_is_killed(
     tmp_path: Path,
 ) -> None:
     log, store = tmp_path / "device.jsonl", tmp_path / "store.bin"
+    script = tmp_path / "walk.yaml"
+    script.write_text(SCRIPT_TEXT)
+    swings = sum(1 for ev in yaml.safe_load(SCRIPT_TEXT)["events"] if ev["control"] == "swing")
     device = subprocess.Popen(
         [
             sys.executable,
@@ -77,7 +101,7 @@ def test_the_device_walks_the_patient_on_its_own_after_the_host_is_killed(
             "pty",
             "--plant",
             "--walker-script",
-            str(SCRIPT),
+            str(script),
             "--log",
             str(log),
             "--store",
@@ -153,7 +177,7 @@ def test_the_device_walks_the_patient_on_its_own_after_the_host_is_killed(
     assert "ProgramStatus: mode LOCAL, slot 1" in seen, seen
     names = [r["event"] for r in rows]
     steps = [t for t in transitions(rows) if t.startswith("STANCE -> SWING_")]
-    assert len(steps) == 10, transitions(rows)
+    assert len(steps) == swings == 4, transitions(rows)
     assert transitions(rows)[0] == "STANDBY -> STAND_UP" and transitions(rows)[-1] == (
         "SIT_DOWN -> STANDBY"
     )
@@ -164,7 +188,7 @@ def test_the_device_walks_the_patient_on_its_own_after_the_host_is_killed(
     )  # fmt: skip
     assert killed_at > stance_at, "the host died with the patient standing"
     # The device walked on after it lost the host, to the sit-down, with no
-    # fallback (below): it never dropped him. How much of the walk (all ten steps, > 18 transitions)
+    # fallback (below): it never dropped him. How much of the walk (all its steps)
     # is exact in simulated time (tests/test_local_sim.py): here it depends
     # on when a loaded machine got round to the kill and the device to its
     # heartbeat timeout (3 of 20 here beside a busy neighbour).
