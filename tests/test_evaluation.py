@@ -20,6 +20,7 @@ from stimulator.evaluate.evaluation_config import (
     TRAINING_POPULATION_SEED,
     EvaluationScenario,
 )
+from tests.waiting import eventually
 
 EVAL_DIR = Path(__file__).resolve().parent.parent / "configs" / "evaluations"
 
@@ -303,9 +304,14 @@ def test_the_pool_forks_its_workers_with_quiet_handlers_and_gives_the_command_it
     previous = signal.signal(signal.SIGTERM, raising)
     _FORK_SPY["path"] = tmp_path / "forked.txt"
     try:
+        forked = tmp_path / "forked.txt"
         with E.worker_pool(2) as pool:
             pool.apply(_handler_names)
             assert signal.getsignal(signal.SIGTERM) is raising
+            # Each child writes as it starts; a loaded machine may not have run
+            # the second yet when the pool is ended (its SIGTERM, before it
+            # wrote: seen in CI): wait for both, on the condition.
+            eventually(lambda: forked.exists() and len(forked.read_text().split()) >= 2, 30.0)
     finally:
         _FORK_SPY.clear()
         signal.signal(signal.SIGTERM, previous)

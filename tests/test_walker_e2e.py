@@ -17,7 +17,7 @@ import time
 import pytest
 
 from tests.waiting import eventually
-from tests.walker_session import Session
+from tests.walker_session import Session, check_full_walk
 
 # Multi-second: the device and the host loop walking in two processes over a pty.
 pytestmark = pytest.mark.slow
@@ -38,17 +38,8 @@ def test_full_walk(session: Session) -> None:
     session.send(cmd="press", handle="right", control="run")
     session.transition("STANDBY")
     status = session.status()
-    assert status["steps"] == 4 and status["state"] == "STANDBY"
-    log = session.device_log()
-    assert not [r for r in log if r["event"] == "nack"], "the device refused nothing"
-    peroneal = [
-        r
-        for r in log
-        if r["event"] == "SetChannel" and r["channel"] in (3, 4) and r["current_ma"] > 0
-    ]
-    assert {r["channel"] for r in peroneal} == {3, 4}
     supervisor = [m for m in session.seen if m.get("kind") == "supervisor"]
-    assert not supervisor, f"a normal walk needs no correction: {supervisor[:3]}"
+    check_full_walk(status["steps"], status["state"], session.device_log(), supervisor)
 
 
 def test_host_killed_while_standing(session: Session) -> None:

@@ -27,7 +27,7 @@ from stimulator.clients.client import StimulatorClient
 from stimulator.prescription.patient import channel_plans, load_patient
 from stimulator.runtime.demo import DEFAULT_PATIENT
 from tests.sim_world import SimWorld
-from tests.walker_session import fast_configs
+from tests.walker_session import check_full_walk, fast_configs
 
 pytestmark = pytest.mark.sim_time
 R, L = Handle.RIGHT, Handle.LEFT
@@ -119,17 +119,8 @@ def test_full_walk_in_simulated_time_needs_no_correction(walk: Walk) -> None:
         walk.run_for(0.4)  # the landing quadriceps ramps back before the next step
     walk.press(R, Control.RUN)
     walk.reach(WalkerState.STANDBY)
-    assert walk.loop.fsm.steps == 4 and walk.loop.state is WalkerState.STANDBY
-    log = walk.device_log()
-    assert not [r for r in log if r["event"] == "nack"], "the device refused nothing"
-    peroneal = [
-        r
-        for r in log
-        if r["event"] == "SetChannel" and r["channel"] in (3, 4) and r["current_ma"] > 0
-    ]
-    assert {r["channel"] for r in peroneal} == {3, 4}
     supervisor = [e for e in walk.loop.events if e["kind"] == "supervisor"]
-    assert not supervisor, f"a normal walk needs no correction: {supervisor[:3]}"
+    check_full_walk(walk.loop.fsm.steps, walk.loop.state.value, walk.device_log(), supervisor)
 
 
 def test_swing_pressed_while_sitting_is_refused(walk: Walk) -> None:

@@ -21,6 +21,23 @@ import yaml
 from hal.configs import CONFIGS_DIR
 
 
+def check_full_walk(
+    steps: int, state: str, device_log: list[dict[str, Any]], supervisor: list[Any]
+) -> None:
+    """What a whole walk (four steps, back to STANDBY) must show, over two
+    processes (tests/test_walker_e2e.py) and on one clock
+    (tests/test_walker_sim.py): the same checks in both."""
+    assert steps == 4 and state == "STANDBY", (steps, state)
+    assert not [r for r in device_log if r["event"] == "nack"], "the device refused nothing"
+    peroneal = [
+        r
+        for r in device_log
+        if r["event"] == "SetChannel" and r["channel"] in (3, 4) and r["current_ma"] > 0
+    ]
+    assert {r["channel"] for r in peroneal} == {3, 4}
+    assert not supervisor, f"a normal walk needs no correction: {supervisor[:3]}"
+
+
 def fast_configs(tmp: Path, baudrate: int | None = None) -> tuple[Path, Path]:
     hw = yaml.safe_load((CONFIGS_DIR / "hardware" / "mizrahi-6ch.yaml").read_text())
     hw["safe_behaviour"] = {"grace_ms": 600, "ramp_down_ms": 1000}
