@@ -18,7 +18,6 @@ than one iteration (bench/link_flood.py, docs/reliability.md)."""
 
 from __future__ import annotations
 
-import enum
 import json
 import logging
 import math
@@ -44,7 +43,6 @@ from sim.daq_tap import DaqTap
 from sim.device.context import HardwareContext
 from sim.device.data import Tx
 from sim.device.firmware import Firmware, Outgoing
-from sim.device.kernel import NOMINAL_TICK_US
 from sim.emg_device import DeviceEmg
 from sim.handle_cells import HandleLoadCells
 from sim.nv_store import MemoryStore
@@ -99,30 +97,18 @@ TICK_S = POLL_S
 # shared machine; hal.framing.FrameReceiver, sim.pty_link). A sleep ends on
 # time; a byte waits at most this much longer than with select.
 RX_POLL_S = 0.00025
-# How often the loop wakes, by what the device is doing (``DeviceRunner.pace``). Each
-# wake-up costs 40-100 us of CPU on the 2-core VM before any work (a bare
-# sleep loop: 36 us a wake at 0.25 ms, 92 us at 5 ms) and the tick's own work,
-# 34 us with warm caches but 94 us after a 1 ms sleep and 285 us after 5 ms
-# (the caches gone cold): an idle device at four looks a millisecond spent
-# 19 % of a core, which every device process of a test suite, a bench and a
-# console paid whether or not anyone was talking to it.
-#   LISTEN: armed (it may be stimulating: every frame is the patient's), or
-#     a command heard within QUIET_US (a burst of commands: a session's
-#     set-up, a round-trip bench; a heartbeat is not one): a tick a
-#     millisecond, a look every RX_POLL_S.
-#   TICK: disarmed and quiet but with timed work of its own (EMG streaming,
-#     a walker script playing): a tick and a look a millisecond.
-#   IDLE: disarmed, quiet, nothing of its own: one look and one tick every
-#     IDLE_WAIT_S (never past the next status round), as a firmware in its
-#     idle sleep wakes on its UART or its timer. The first frame after a
-#     quiet spell waits up to IDLE_WAIT_S: a heartbeat, a clinician's first
-#     command, far inside the 100 ms ack timeout. The firmware is told the
-#     wait it planned, so the wait is no clock fault (kernel.clock_fault).
-# QUIET_US is a few command round trips (a host answers an ack and sends its
-# next command within a millisecond or two), well under the host's 50 ms
-# heartbeat period, so a seated session idles between its heartbeats.
-IDLE_WAIT_S = 0.01
-QUIET_US = 5_000
+# The same wait on a device that can stimulate nothing (disarmed) and has
+# heard nothing for QUIET_US (under the host's 50 ms heartbeat period, so
+# a seated session is quiet between its heartbeats): one look a tick
+# instead of four. Each look is
+# a wake-up (~40 us of CPU with the tick's share): an idle device spent 19 %
+# of a core on them, which every device process of a test suite, a bench and
+# a console paid whether or not anyone was talking to it. The first frame
+# after a quiet spell then waits up to a tick (as a UART's frame waits for
+# the firmware's next tick); an armed device, and one in a burst of commands
+# (a session's set-up, a round-trip bench), keep the 0.25 ms look.
+RX_QUIET_POLL_S = 0.001
+QUIET_US = 20_000
 # At most one log line (and one firmware log entry) this often about input
 # over budget, with the counts of the interval: a flood must not log a line
 # per frame.
@@ -130,14 +116,6 @@ OVERLOAD_LOG_US = 1_000_000
 
 assert RX_BYTES_PER_TICK >= 2 * LINE_BYTES_PER_MS * TICK_S * 1000
 assert RX_FRAMES_PER_TICK * MAX_WIRE_BYTES >= RX_BYTES_PER_TICK
-
-
-class Pace(enum.Enum):
-    """How often the device loop wakes (IDLE_WAIT_S, QUIET_US)."""
-
-    LISTEN = "listen"
-    TICK = "tick"
-    IDLE = "idle"
 
 
 def stream_receivers(transport: object) -> list[FrameReceiver]:
@@ -225,13 +203,7 @@ class DeviceRunner:
                 self._polled.append(rx)
         self._heard_us = 0  # the last time a frame came in (QUIET_US)
         self._estop_id = self.firmware.catalog.frame_id("EmergencyStop")
-        # Frames that do not start a burst of commands (QUIET_US): a seated
-        # session's heartbeat (and its tag) every 50 ms must not keep the
-        # device listening at four looks a millisecond.
-        routine = ("HostHeartbeat", "Authenticator")
-        self._routine_ids = frozenset(self.firmware.catalog.frame_id(n) for n in routine)
         self._tick_now_us = 0
-        self._planned_us = NOMINAL_TICK_US  # how long before the next tick (step)
         # The standing model's role names, by the channels' roles (``_stand``).
         self._roles_of: tuple[tuple[tuple[int, Role], ...], dict[str, int]] = ((), {})
         # Pulse lateness: a pulse leaves at the tick that finds it due; how
@@ -467,8 +439,6 @@ class DeviceRunner:
         self._tick()
         # No wait asked (a simulated clock's step): no look at the pulses.
         wait_s = wait_s if wait_s <= 0 else min(wait_s, self._until_next_pulse_s())
-        # The next tick comes after this wait (the firmware's stall check).
-        self._planned_us = max(NOMINAL_TICK_US, int(wait_s * 1e6))
         return self._service_link(wait_s)
 
     def next_pulse_in_s(self) -> float:
@@ -515,7 +485,7 @@ class DeviceRunner:
             now = self.now_us()
             self._tick_now_us = now
             self._send(self._script_due(now))
-            out = self.firmware.tick(now, self._planned_us)
+            out = self.firmware.tick(now)
             self._deliver_unreported()  # older than the tick's reported pulses
             self._send(out)
             if self.plants is not None:
@@ -536,8 +506,7 @@ class DeviceRunner:
         for rx in self._receivers:
             rx.grant(RX_BYTES_PER_TICK)
         if self._polled:
-            # LISTEN: four looks a tick; otherwise one for the whole wait.
-            poll_s = RX_POLL_S if self.pace is Pace.LISTEN else max(wait_s, RX_POLL_S)
+            poll_s = RX_POLL_S if self._listening() else RX_QUIET_POLL_S
             for rx in self._polled:
                 rx.poll_s = poll_s
         pulls = handed = dropped = 0
@@ -548,8 +517,7 @@ class DeviceRunner:
             if frame is None:
                 break
             pulls += 1
-            if frame[0] not in self._routine_ids:
-                self._heard_us = self._tick_now_us
+            self._heard_us = self._tick_now_us
             if handed < RX_FRAMES_PER_TICK or frame[0] == self._estop_id:
                 self._handle(*frame)
                 handed += 1
@@ -565,25 +533,13 @@ class DeviceRunner:
         self._note_overload(dropped, spent)
         return spent
 
-    @property
-    def pace(self) -> Pace:
-        """LISTEN, TICK or IDLE (the constants' comment above)."""
-        fw = self.firmware
-        if fw.state is not DeviceState.DISARMED:
-            return Pace.LISTEN
-        if self._tick_now_us - self._heard_us < QUIET_US:
-            return Pace.LISTEN
-        if fw.emg_mask or getattr(self, "_script", None):
-            return Pace.TICK
-        return Pace.IDLE
-
-    def loop_wait_s(self) -> float:
-        """How long the loop's next iteration may wait for input: a tick
-        (POLL_S), or idle up to IDLE_WAIT_S, never past the next status
-        round."""
-        if self.pace is not Pace.IDLE:
-            return POLL_S
-        return max(0.0, min(IDLE_WAIT_S, self.next_due_in_s()))
+    def _listening(self) -> bool:
+        """Look for input at the fast rate (RX_POLL_S): the device is armed
+        (it may be stimulating: every frame is the patient's) or it heard a
+        frame within QUIET_US."""
+        if self.firmware.state is not DeviceState.DISARMED:
+            return True
+        return self._tick_now_us - self._heard_us < QUIET_US
 
     def _note_overload(self, dropped: int, spent: bool) -> None:
         """Rate-limited report of input over budget: the first at once, then
@@ -636,7 +592,7 @@ class DeviceRunner:
                 sleep_on(self._clock_ns, soon)
             started = self._clock_ns()
             try:
-                spent = self.step(self.loop_wait_s())
+                spent = self.step(POLL_S)
             except OSError:
                 if self._stop.is_set():
                     return

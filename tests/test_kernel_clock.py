@@ -173,37 +173,3 @@ def test_a_stalled_loop_leaves_no_gap_in_the_pulses_the_muscle_gets() -> None:
     assert times[0] == before
     assert d.now_us - reported[0] <= CATCH_UP_LIMIT_US
     assert d.fw.counts.get("pulse_overruns", 0) >= 1
-
-
-def test_an_idle_wait_the_loop_planned_is_no_clock_fault_a_stall_past_it_is() -> None:
-    """A disarmed, quiet device waits up to sim.device_runner.IDLE_WAIT_S
-    between ticks (its CPU): the firmware is told the interval planned, so
-    that wait is no fault, while the same interval after a planned tick and
-    a stall past the plan's slack still are. The plan never widens the
-    outputs' bounded step."""
-    d = Driver()
-    d.now_us = 1_000_000
-    d.fw.tick(d.now_us)
-    idle_us = 10_000
-    for _ in range(20):
-        d.now_us += idle_us + 300  # a wake-up a little late, as on a real machine
-        d.fw.tick(d.now_us, planned_us=idle_us)
-    assert not d.fw.counts.get("clock_faults")
-    d.now_us += idle_us
-    d.fw.tick(d.now_us)  # a nominal tick was planned: 10 ms is a stall
-    assert d.fw.counts.get("clock_faults") == 1
-    slack_us = kernel.MAX_STEP_US - kernel.NOMINAL_TICK_US
-    d.now_us += idle_us + slack_us + 1
-    d.fw.tick(d.now_us, planned_us=idle_us)
-    assert d.fw.counts.get("clock_faults") == 2
-    assert d.fw.error_flags() & ErrorFlag.CLOCK_FAULT
-
-    armed = _standing()
-    assert armed.set(1, 220) is NackCode.ACK
-    before = armed.fw.channels[1].output_ma
-    armed.now_us += 200_000
-    armed.heartbeat()
-    armed.fw.tick(armed.now_us, planned_us=200_000)  # a plan cannot buy a bigger step
-    cfg = armed.fw.channels[1].safety
-    assert cfg is not None
-    assert armed.fw.channels[1].output_ma - before <= cfg.max_rise_ma_per_s * STEP_S + 1e-6

@@ -34,7 +34,6 @@ from hal.framing import MAX_WIRE_BYTES, FrameDecoder, FrameReceiver, encode_fram
 from hal.protocol import DeviceState, ErrorFlag, NackCode, Phase
 from hal.streams import FdStream
 from hal.transport import SerialFrameTransport
-from hal.walker import WalkerScript
 from sim import device_runner
 from sim.device_runner import (
     RX_BYTES_PER_TICK,
@@ -378,70 +377,40 @@ def test_on_a_pty_the_loop_reads_with_non_blocking_reads_between_sleeps() -> Non
         os.close(pty.slave_fd)
 
 
-def test_a_quiet_disarmed_device_idles_a_command_or_arming_brings_back_the_fast_looks() -> None:
-    """An idle device's wake-ups were most of its CPU (19 % of a core):
-    disarmed, with no command heard for QUIET_US and nothing timed of its
-    own it idles (one look and one tick per IDLE_WAIT_S, never past its
-    next status round); a seated session's heartbeat does not wake it up to
-    the fast looks, a command does, and so does being armed; EMG streaming
-    or a walker script keep the millisecond tick. The device's clock is
-    simulated; only the pty's delivery of the frames is waited for."""
+def test_a_quiet_disarmed_device_looks_for_input_once_a_tick_an_armed_one_four_times() -> None:
+    """An idle device's looks for input were most of its CPU (19 % of a
+    core): disarmed and with nothing heard for QUIET_US it looks once a tick
+    (RX_QUIET_POLL_S); a frame, or being armed, brings back the 0.25 ms
+    look (RX_POLL_S). The device's clock is simulated; only the pty's
+    delivery of the frame is waited for."""
     pty = open_pty()
     stream = FdStream(pty.master_fd)
     clock = SimClock(5_000_000_000)
-    Pace = device_runner.Pace
     try:
         runner = DeviceRunner(
             SerialFrameTransport(stream), clock_ns=clock, entropy=SeededEntropy(0, "device")
         )
         [rx] = device_runner.stream_receivers(runner.transport)
 
-        def pace() -> device_runner.Pace:  # read afresh each time (mypy narrows a property)
-            return runner.pace
-
         def step_ms(n: int) -> None:
             for _ in range(n):
                 clock.now_ns += 1_000_000
                 runner.step(0.0)
 
-        def delivered(frame_id: int) -> None:
-            before = rx.bytes_read
-            os.write(pty.slave_fd, encode_frame(frame_id, bytes(8)))
-            deadline = Deadline(2.0)  # the kernel's worker delivers it: not a timing claim
-            while rx.bytes_read == before and not deadline.expired:
-                time.sleep(0.001)
-                step_ms(1)
-            assert rx.bytes_read > before
-
         quiet_ms = device_runner.QUIET_US // 1000 + 1
         step_ms(1)
-        assert pace() is Pace.LISTEN  # just powered on
-        assert runner.loop_wait_s() == device_runner.POLL_S
+        assert rx.poll_s == device_runner.RX_POLL_S  # just powered on
         step_ms(quiet_ms)
-        assert pace() is Pace.IDLE
-        assert 0 <= runner.loop_wait_s() <= device_runner.IDLE_WAIT_S
-        step_ms(int(device_runner.IDLE_WAIT_S * 1000))
-        assert runner.loop_wait_s() <= runner.next_due_in_s(), "never past the status round"
-        delivered(catalog.frame_id("HostHeartbeat"))
+        assert rx.poll_s == device_runner.RX_QUIET_POLL_S
+        os.write(pty.slave_fd, encode_frame(catalog.frame_id("HostHeartbeat"), bytes(8)))
+        deadline = Deadline(2.0)  # the kernel's worker delivers it: not a timing claim
+        while rx.bytes_read == 0 and not deadline.expired:
+            time.sleep(0.001)
+            step_ms(1)
         step_ms(1)
-        assert pace() is Pace.IDLE, "a heartbeat is not a burst of commands"
-        delivered(catalog.frame_id("SetCeiling"))
-        step_ms(1)
-        assert pace() is Pace.LISTEN, "a command was heard"
-        assert runner.loop_wait_s() == device_runner.POLL_S
+        assert rx.poll_s == device_runner.RX_POLL_S, "a frame was heard"
         step_ms(quiet_ms)
-        assert pace() is Pace.IDLE
-        runner.play_walker_script(
-            WalkerScript.model_validate(
-                {
-                    "schema_version": 1,
-                    "kind": "walker_script",
-                    "name": "one press",
-                    "events": [{"t_s": 1.0, "handle": "right", "control": "run"}],
-                }
-            )
-        )
-        assert pace() is Pace.TICK, "a walker script to play: its presses on time"
+        assert rx.poll_s == device_runner.RX_QUIET_POLL_S
         host = Driver()
         host.fw = runner.firmware
         host.now_us = runner.now_us()
@@ -450,7 +419,7 @@ def test_a_quiet_disarmed_device_idles_a_command_or_arming_brings_back_the_fast_
         assert host.cmd("Arm", armed=1) is NackCode.ACK, host.last_field
         step_ms(quiet_ms)
         assert runner.firmware.state is not DeviceState.DISARMED
-        assert pace() is Pace.LISTEN, "armed: every frame is the patient's"
+        assert rx.poll_s == device_runner.RX_POLL_S, "armed: every frame is the patient's"
     finally:
         stream.close()
         os.close(pty.slave_fd)

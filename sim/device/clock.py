@@ -70,12 +70,11 @@ class DeviceClock:
                 self.device_us += kernel.NOMINAL_TICK_US
         return self.device_us
 
-    def tick_steps(self, now_us: int, planned_us: int = kernel.NOMINAL_TICK_US) -> None:
-        """This tick's bounded steps, from the interval since the last one
-        (``planned_us``: how long the loop meant to wait for it)."""
+    def tick_steps(self, now_us: int) -> None:
+        """This tick's bounded steps, from the interval since the last one."""
         last = self.last_tick_us
         interval_us = 0 if last is None else now_us - last
-        if kernel.clock_fault(interval_us, planned_us):
+        if kernel.clock_fault(interval_us):
             self.clock_fault(interval_us)
         self.step_us = kernel.bounded_step_us(interval_us)
         self.timer_step_us = kernel.bounded_step_us(interval_us, kernel.MAX_TIMER_STEP_US)

@@ -19,7 +19,6 @@ from hal.program_image import ProgramImage
 from hal.protocol import Control, DeviceState, EStopSource, Handle, Phase, ResetReason, SlotState
 from hal.safety_config import Problem
 from sim.battery import Pack
-from sim.device import kernel
 from sim.device.battery_rules import PowerRules
 from sim.device.clock import DeviceClock
 from sim.device.commands import Commands
@@ -231,14 +230,12 @@ class Firmware(DeviceData):
         while (sim/device/pairing.py)."""
         self.pairing.press_button(self.device_time_us(now_us))
 
-    def tick(self, now_us: int, planned_us: int = kernel.NOMINAL_TICK_US) -> list[Tx]:
-        """``planned_us``: the interval the loop planned before this tick (a
-        nominal tick; an idle device's longer wait), not a clock fault."""
+    def tick(self, now_us: int) -> list[Tx]:
         out: list[Tx] = []
         now_us = self.device_time_us(now_us, from_tick=True)
         if not self.powered:
             return out  # browned out: nothing runs until a charged restart
-        self.clock.tick_steps(now_us, planned_us)
+        self.clock.tick_steps(now_us)
         self.slots.retry_latch()
         self.sessions.expire(now_us)
         # Before this tick's EMG: a batch ends at its age, or with its stream or session.

@@ -244,10 +244,5 @@ def bounded_step_us(interval_us: int, bound_us: int = MAX_STEP_US) -> int:
     return min(max(interval_us, 0), bound_us)
 
 
-def clock_fault(interval_us: int, planned_us: int = NOMINAL_TICK_US) -> bool:
-    """A tick interval that went back, or came more than the loop's slack
-    (MAX_STEP_US less a nominal tick) after the interval the loop planned:
-    a tick, or a disarmed device's longer idle wait (sim/device_runner.py:
-    IDLE_WAIT_S), which is not a stall of its clock."""
-    slack_us = MAX_STEP_US - NOMINAL_TICK_US
-    return interval_us < 0 or interval_us > max(planned_us, NOMINAL_TICK_US) + slack_us
+def clock_fault(interval_us: int) -> bool:
+    return interval_us < 0 or interval_us > MAX_STEP_US
