@@ -12,8 +12,9 @@ shortens it is less CPU, and this says whose. Stop 37's first run of it:
 about 450 (72 started by the tests, each 4.4 CPU-s on average: 1 s to
 start, the rest idling at their 1 kHz tick), the pytest workers 290, the
 host loops and consoles about 110 each; an idle device then spent 19 % of
-a core on input looks. Stop 38's run with a device loop that idled (one wake-up per 10 ms when
-disarmed and quiet; reverted at the end of stop 38, docs/realtime.md): 869 CPU-s for both phases, the
+a core on input looks. Stop 38's run with a device loop that idled (one
+wake-up per 10 ms when disarmed and quiet; reverted at the end of stop 38,
+docs/realtime.md): 869 CPU-s for both phases, the
 devices 224 (120 processes, 1.9 CPU-s each, now mostly their start), the
 pytest workers 296, the host loops 101, other fes commands 91, the
 consoles 56; both cores were no longer busy throughout (1.4 cores on
