@@ -2,14 +2,19 @@
 measures time on a 2-core machine), and one markdown table: each figure, its
 target, and the reference it is compared with in the same run.
 
-    python bench/run_all.py [--quick]
+    python bench/run_all.py [--quick] [--only NAME,NAME...]
 
 --quick shortens each benchmark (fewer samples) for a smoke run; the README's
-table comes from a full run."""
+table comes from a full run. --only runs the named benchmarks (their file
+names without ``.py``) in the table's order: the real-time figures of issue
+27 (link_latency,plant_speed,walker_latency,gating_cost) in one run take
+about 4 minutes, where the whole table, with its soaks (20 demos, 20
+take-overs), takes over an hour."""
 
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 import time
@@ -17,6 +22,9 @@ from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+from tests.__main__ import phase_env  # noqa: E402  (the suite's bytecode cache rule)
+
 Row = list[str]
 Figure = tuple[str, str, str, str]  # figure, value, target, reference
 
@@ -29,9 +37,17 @@ def table(text: str) -> list[Row]:
     return rows[1:] if rows else []  # without the header
 
 
+def floor_target(row: Row) -> str:
+    """Issue 27's target for the 1 Mbaud pty: its wire floor + 0.3 ms (a pty
+    at 115200 has no baud rate of its own, so its floor is not its bound)."""
+    if row[0].startswith("serial pty 1000000"):
+        return f"<= {float(row[4]) + 0.3:.2f} ms (floor + 0.3)"
+    return "—"
+
+
 def link_latency(rows: list[Row]) -> list[Figure]:
     return [
-        (f"command round trip p99, {r[0]}", f"{r[2]} ms", "—", f"wire floor {r[4]} ms")
+        (f"command round trip p99, {r[0]}", f"{r[2]} ms", floor_target(r), f"wire floor {r[4]} ms")
         for r in rows
     ] + [
         (
@@ -153,7 +169,9 @@ def local_exhaustive(rows: list[Row]) -> list[Figure]:
 
 
 def auth_cost(rows: list[Row]) -> list[Figure]:
-    """bench/auth_cost.py: the round trip with tags beside the v2 baseline."""
+    """bench/auth_cost.py: the round trip with tags beside the v2 baseline
+    (its last table; the bus-load table before it has other columns)."""
+    rows = [r for r in rows if len(r) == 6 and r[1].startswith(("no ", "yes"))]
     out: list[Figure] = []
     for plain, tagged in zip(rows[0::2], rows[1::2], strict=False):
         without = f"without: {plain[2]} / {plain[3]} ms; wire +{tagged[4]} ms at line rate"
@@ -232,14 +250,27 @@ BENCHMARKS: list[tuple[str, list[str], list[str], Callable[[list[Row]], list[Fig
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--only", help="comma-separated benchmark names (default: all)")
     args = parser.parse_args()
+    known = [script.removesuffix(".py") for script, *_ in BENCHMARKS]
+    only = known if args.only is None else [n.strip() for n in args.only.split(",") if n.strip()]
+    unknown = sorted(set(only) - set(known))
+    if unknown or not only:
+        asked = ", ".join(unknown) or "an empty list"
+        parser.error(f"--only: {asked} is not a benchmark; known: {', '.join(known)}")
+    # Bytecode cached (outside the tree) where the environment would compile
+    # every module from source in every process: the start-up figures
+    # (startup_cpu.py) are of a cached start, as a user's second run is.
+    env = phase_env(dict(os.environ))
     figures: list[Figure] = []
     failed = []
     for script, full, quick, parse in BENCHMARKS:
+        if script.removesuffix(".py") not in only:
+            continue
         t0 = time.monotonic()
         proc = subprocess.run(
             [sys.executable, str(ROOT / "bench" / script), *(quick if args.quick else full)],
-            capture_output=True, text=True, cwd=ROOT,
+            capture_output=True, text=True, cwd=ROOT, env=env,
         )  # fmt: skip
         took = time.monotonic() - t0
         print(f"{script}: {took:.0f} s, exit {proc.returncode}", file=sys.stderr, flush=True)

@@ -11,8 +11,9 @@ marks both processes stamp on one clock (hal/latency_trace.py,
 stimulator/benches/latency_breakdown.py): wall and thread CPU per stage,
 which stages are hand-offs between threads.
 
-Targets (issue 4): input-to-device p99 <= 20 ms (one period at 50 Hz), loop
-lateness p99 <= 1 ms."""
+Targets: input-to-device p99 <= 2 ms and max <= 10 ms in both conditions
+(issue 27: a step request must not wait behind a neighbour; issue 4 had
+asked p99 <= 20 ms, one period at 50 Hz), loop lateness p99 <= 1 ms."""
 
 from __future__ import annotations
 
@@ -143,7 +144,7 @@ def main() -> int:
             traces[busy] = trace
         print(
             f"| {'CPU-busy process' if busy else 'none'} | {lat['n']} | "
-            f"{lat['p50']:.2f} / {lat['p99']:.2f} / {lat['max']:.2f} | <= 20 | "
+            f"{lat['p50']:.2f} / {lat['p99']:.2f} / {lat['max']:.2f} | <= 2 (max <= 10) | "
             f"{loop['lateness_p50_ms']:.3f} / {loop['lateness_p99_ms']:.3f} / "
             f"{loop['lateness_max_ms']:.3f} | <= 1 |",
             flush=True,

@@ -27,6 +27,7 @@ from hal.transport import SerialFrameTransport
 from sim.device_runner import DeviceRunner
 from sim.pty_link import open_pty
 from stimulator.clients.client import StimulatorClient
+from stimulator.clients.pairing_store import provision_virtual_devices
 from tests.sim_world import SimWorld
 
 READY_TIMEOUT_S = 20.0
@@ -58,7 +59,10 @@ def inprocess_can_virtual(prefix: str = "conf") -> Iterator[str]:
 
 @contextmanager
 def device_process(*args: str) -> Iterator[str]:
-    """``fes device ARGS`` in another process; yields the address it prints."""
+    """``fes device ARGS`` in another process; yields the address it prints.
+    Its hosts take the factory key (``provision_virtual_devices``: the suite
+    has set it already, a bench script using this has not)."""
+    provision_virtual_devices()
     proc = subprocess.Popen(
         [sys.executable, "-m", "sim.device_main", *args],
         stdout=subprocess.PIPE,

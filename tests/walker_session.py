@@ -19,6 +19,7 @@ from typing import Any
 import yaml
 
 from hal.configs import CONFIGS_DIR
+from stimulator.clients.pairing_store import provision_virtual_devices
 
 
 def check_full_walk(
@@ -66,6 +67,9 @@ class Session:
         # programme, the link and the take-over against known levels.
         if "--controller" not in host_args:
             host_args = ("--controller", "off", *host_args)
+        # The device is this session's own: its host takes the factory key
+        # (the suite sets FES_PAIRING_KEY already; a bench script does not).
+        provision_virtual_devices()
         self.log = tmp / "device.jsonl"
         hw, prog = fast_configs(tmp, baudrate)
         self.device = subprocess.Popen(
