@@ -31,19 +31,34 @@ permitted. Nothing here is required; each failure is reported in words.
   before any thread starts; the loop's start collects the young generations
   only (bounded by the collector's thresholds) and freezes the rest; its end
   does not unfreeze (that would hand the next automatic collection the whole
-  heap while the session is still open for the sit-down)."""
+  heap while the session is still open for the sit-down).
+* ``real_time_session`` for a session run inside a process that lives on
+  after it (``fes demo`` and ``fes bench`` draw their plots after the walk;
+  a test worker runs the next test): ``prepare_process`` on the way in, the
+  calling thread's policy, nice level, memory lock and the GIL switch
+  interval put back on the way out. Without it the thread that ran the
+  session stayed at SCHED_FIFO 20 for the rest of the process: the demo's
+  plotting, and (stop 43, seen sampling every thread's policy from /proc
+  during the suite beside a busy process) a pytest worker that ran CPU-bound
+  tests for minutes at real-time priority, a core taken from every normal
+  process, the kernel's tty flush worker included."""
 
 from __future__ import annotations
 
 import contextlib
 import gc
+import logging
 import os
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
 
 from hal.os_priority import collect_before_threads, realtime_or_nice
+
+logger = logging.getLogger(__name__)
 
 FIFO_PRIORITY = 20
 HELPER_PRIORITY = 18  # above the virtual device (15): no inversion through the GIL
@@ -66,6 +81,77 @@ def prepare_process(nice: int = -10) -> list[str]:
     notes.append(f"GIL switch {SWITCH_INTERVAL_S * 1000:g} ms")
     collect_before_threads()
     return notes
+
+
+@dataclass(frozen=True)
+class ThreadPolicy:
+    """What ``prepare_process`` changes, as it was before."""
+
+    policy: int | None
+    priority: int
+    nice: int | None
+    switch_interval_s: float
+    locked_kb: int | None
+
+    @staticmethod
+    def now() -> ThreadPolicy:
+        policy: int | None = None
+        priority = 0
+        nice: int | None = None
+        with contextlib.suppress(AttributeError, OSError):
+            policy = os.sched_getscheduler(0)
+            priority = os.sched_getparam(0).sched_priority
+        with contextlib.suppress(AttributeError, OSError):
+            nice = os.getpriority(os.PRIO_PROCESS, 0)
+        return ThreadPolicy(policy, priority, nice, sys.getswitchinterval(), locked_kb())
+
+    def restore(self) -> list[str]:
+        """Put it back; what could not be, in words (nothing is raised: this
+        runs on the way out of a session, a patient already seated)."""
+        problems: list[str] = []
+        if self.policy is not None:
+            try:
+                os.sched_setscheduler(0, self.policy, os.sched_param(self.priority))
+            except (AttributeError, OSError) as exc:
+                problems.append(f"scheduling policy not restored ({exc.__class__.__name__})")
+        if self.nice is not None:
+            try:
+                os.setpriority(os.PRIO_PROCESS, 0, self.nice)
+            except (AttributeError, OSError) as exc:
+                # Back to a lower nice level needs the privilege that set it.
+                problems.append(f"nice {self.nice} not restored ({exc.__class__.__name__})")
+        sys.setswitchinterval(self.switch_interval_s)
+        if self.locked_kb == 0 and (locked_kb() or 0) > 0:
+            try:
+                import ctypes
+
+                ctypes.CDLL("libc.so.6", use_errno=True).munlockall()
+            except OSError as exc:
+                problems.append(f"memory still locked ({exc.__class__.__name__})")
+        return problems
+
+
+def locked_kb() -> int | None:
+    """This process's locked memory (VmLck), None where /proc does not say."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmLck:"):
+                return int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+    return None
+
+
+@contextlib.contextmanager
+def real_time_session(nice: int = -10) -> Iterator[list[str]]:
+    """``prepare_process`` for the session inside the ``with``, undone when
+    it ends (module docstring); yields what ``prepare_process`` got."""
+    before = ThreadPolicy.now()
+    try:
+        yield prepare_process(nice)
+    finally:
+        for problem in before.restore():
+            logger.warning("after the session: %s", problem)
 
 
 def helper_thread(name: str, target: Callable[[], object]) -> threading.Thread:

@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 from hypothesis import HealthCheck, settings
 
+from control.realtime import ThreadPolicy
 from hal.auth import VIRTUAL_DEVICE_KEY
 from stimulator.clients.pairing_store import ENV_KEY
 from tests.backends import BACKENDS, Device, backend_params
@@ -119,6 +120,22 @@ def _no_collection_during_a_test() -> Iterator[None]:
         yield
     finally:
         gc.enable()
+
+
+@pytest.fixture(autouse=True)
+def _no_real_time_left_behind() -> Iterator[None]:
+    """A test leaves its worker's thread at the scheduling, nice level, GIL
+    switch interval and memory lock it found (``control.realtime.
+    ThreadPolicy``). A session run in the test process used to leave it at
+    SCHED_FIFO 20: the worker then ran every later test, CPU-bound ones for
+    minutes, at real-time priority (stop 43, sampled from /proc during a
+    loaded run). Put back, and the test that left it fails, named."""
+    before = ThreadPolicy.now()
+    yield
+    after = ThreadPolicy.now()
+    if after != before:
+        before.restore()
+        pytest.fail(f"the test left its worker's thread changed: {before} -> {after}")
 
 
 @pytest.fixture(params=backend_params(), scope="module")

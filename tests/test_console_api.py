@@ -63,8 +63,40 @@ def wait_for(state: ConsoleState, pred: Any, timeout: float = 10.0) -> dict[str,
             return tele
         time.sleep(0.05)
     raise AssertionError(
-        f"timed out; last telemetry {state.telemetry[-1] if state.telemetry else None}"
+        f"timed out; last telemetry {state.telemetry[-1] if state.telemetry else None}; "
+        f"last events {list(state.events)[-8:]}"
     )
+
+
+DROPPED = "input dropped: "
+
+
+def press_until(
+    client: TestClient, state: ConsoleState, handle: str, control: str, pred: Any
+) -> dict[str, Any]:
+    """A press (200), then the telemetry ``pred`` waits for. A press the
+    loop saw only after MAX_INPUT_AGE_S is dropped by design (made while
+    the host could not act on it: a starved test worker between the request
+    and the loop's pipe), and the loop says so: pressed again then, as the
+    patient would, at most three times. Any other outcome is the test's."""
+    for _ in range(3):
+        before = sum(1 for e in state.events if e.get("detail", "").startswith(DROPPED))
+        assert (
+            client.post("/api/press", json={"handle": handle, "control": control}).status_code
+            == 200
+        )
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end:
+            tele = state.telemetry[-1] if state.telemetry else None
+            if tele is not None and pred(tele):
+                return tele
+            dropped = [e for e in state.events if e.get("detail", "").startswith(DROPPED)]
+            if len(dropped) > before and f"{handle} {control} press" in dropped[-1]["detail"]:
+                break
+            time.sleep(0.05)
+        else:
+            return wait_for(state, pred, 0.0)  # its message: telemetry and events
+    raise AssertionError(f"{handle} {control}: dropped three times; {list(state.events)[-8:]}")
 
 
 def arm(client: TestClient, state: ConsoleState) -> None:
@@ -93,10 +125,10 @@ def test_state_and_a_stand_step_through_the_api(live: Live) -> None:
     s = client.get("/api/state").json()
     assert s["ready"]["patient"] == "demo-001"
     arm(client, state)
-    assert client.post("/api/press", json={"handle": "right", "control": "run"}).status_code == 200
-    wait_for(state, lambda t: t["state"] == "STANCE")
-    client.post("/api/press", json={"handle": "left", "control": "swing"})
-    wait_for(state, lambda t: t["steps"] == 1 and t["state"] == "STANCE")
+    press_until(client, state, "right", "run", lambda t: t["state"] == "STANCE")
+    press_until(
+        client, state, "left", "swing", lambda t: t["steps"] == 1 and t["state"] == "STANCE"
+    )
     tele = wait_for(state, lambda t: t["reported_ma"]["1"] > 100)  # back from its swing
     assert tele["force_n"]["1"] > 100 and tele["force_n"]["2"] > 100
     # the M-wave stream from the standing quadriceps reaches the console
@@ -119,8 +151,7 @@ def test_invalid_ceiling_is_refused_and_a_valid_one_reaches_the_device(live: Liv
     r = client.put(f"/api/profiles/{name}", json=good)
     assert r.status_code == 409 and "sit down first" in r.json()["error"]
     assert client.get(f"/api/profiles/{name}").json() == profile, "nothing changed"
-    client.post("/api/press", json={"handle": "right", "control": "run"})
-    wait_for(state, lambda t: t["state"] == "STANDBY")
+    press_until(client, state, "right", "run", lambda t: t["state"] == "STANDBY")
     r = client.put(f"/api/profiles/{name}", json=good, headers=version)
     assert r.status_code == 200, r.json()
     end = time.monotonic() + 5
@@ -166,7 +197,7 @@ def standing(client: TestClient, state: ConsoleState) -> None:
     if state.telemetry and state.telemetry[-1]["state"] == "STANDBY":
         if state.telemetry[-1]["device_state"] != "ARMED":
             arm(client, state)
-        client.post("/api/press", json={"handle": "right", "control": "run"})
+        press_until(client, state, "right", "run", lambda t: t["state"] == "STANCE")
     wait_for(state, lambda t: t["state"] == "STANCE")
 
 
@@ -201,8 +232,7 @@ def test_after_a_stop_a_standing_patient_is_to_be_checked_and_run_says_reset_fir
     client.post("/api/reset", json={})
     wait_for(state, lambda t: t["device_state"] == "DISARMED" and not t["latched"])
     arm(client, state)
-    assert client.post("/api/press", json={"handle": "right", "control": "run"}).status_code == 200
-    wait_for(state, lambda t: t["state"] == "STANCE")
+    press_until(client, state, "right", "run", lambda t: t["state"] == "STANCE")
     assert client.post("/api/estop", json={}).status_code == 200
     assert any(
         "was standing (STANCE) at the STOP: check him now" in e.get("detail", "")

@@ -19,7 +19,7 @@ from typing import Any
 
 from control.loop import HostLoop
 from control.program import WalkingProgram
-from control.realtime import prepare_process
+from control.realtime import real_time_session
 from hal.errors import CommandError
 from hal.guard_log import GuardLog
 from hal.profile import HardwareProfile
@@ -102,12 +102,16 @@ def run_session(
     patient is sat down before the session ends early. ``controller``: the
     standing controller's strategy (None: the profile's); its sensor is the
     device's gated M-wave of each quadriceps."""
-    # Before the link's threads start, so they inherit it (docs/realtime.md).
-    realtime = prepare_process()
-    progress(f"real time: {', '.join(realtime)}")
-    with StimulatorClient.open(
-        address, hardware, {c.channel: c.electrode_area_cm2 for c in patient.channels}
-    ) as stim:
+    # Before the link's threads start, so they inherit it (docs/realtime.md);
+    # undone when the link is closed: the caller's plots, or its next test,
+    # are not real-time work.
+    with (
+        real_time_session() as realtime,
+        StimulatorClient.open(
+            address, hardware, {c.channel: c.electrode_area_cm2 for c in patient.channels}
+        ) as stim,
+    ):
+        progress(f"real time: {', '.join(realtime)}")
         plans = channel_plans(patient)
         loop = HostLoop(stim, plans, program)
         feed = SessionFeed(recorder, stim, loop) if recorder is not None else None
