@@ -36,7 +36,7 @@ from control.ipc_commands import (
 )
 from control.loop import HostLoop
 from control.program import WalkingProgram
-from control.realtime import prepare_process
+from control.realtime import real_time_session
 from control.stance_control import ForceReading, InsoleReading, KneeReading, StanceReading
 from control.walker_fsm import WalkerState
 from hal import ipc_messages as wire
@@ -114,14 +114,16 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     end = EndRequest()
-    with end_on_signals(end):
-        return _run(args, end)
-
-
-def _run(args: argparse.Namespace, end: EndRequest) -> int:
     # Before any thread starts: the link's receiver and heartbeat, the
     # command pipeline and the loop inherit it; the IPC threads drop it.
-    realtime = prepare_process()
+    # Undone at the end (control.realtime.real_time_session): nothing for
+    # the loop process, which ends then, but a caller running this in its
+    # own process (a test checking the address) gets its thread back.
+    with end_on_signals(end), real_time_session() as realtime:
+        return _run(args, end, realtime)
+
+
+def _run(args: argparse.Namespace, end: EndRequest, realtime: list[str]) -> int:
     ipc = StdioIpc(sys.stdin, sys.stdout)
     try:
         hardware = load_model(HardwareProfile, args.hardware)
