@@ -269,18 +269,26 @@ def _play(
     stopped = False
     state: str | None = None
     end = t0 + script.duration_s + END_MARGIN_S
-    while time.monotonic() < end:
+    while True:
         now = time.monotonic() - t0
         # The script played and settled, the patient seated: nothing more
         # to see (the margin is for a sit-down still under way).
         if not presses and now >= script.duration_s and state == "STANDBY":
             break
+        # Due presses before the end is looked at: a bench held up past its
+        # end (a starved process; stop 43's loaded run) still presses what
+        # the script had left, late, and the end moves with it, so the host
+        # is not stopped with the patient standing for a press never made.
         while presses and presses[0].t_s <= now:
             ev = presses.pop(0)
-            # When it was pressed: one that waits in the pipe of a stopped
-            # host is old when the host reads it, and never acts.
+            # When it was pressed (now, by the bench standing in for the
+            # patient): one that then waits in the pipe of a stopped host
+            # is old when the host reads it, and never acts.
             _command(loop, Press(Handle[ev.handle.upper()], Control[ev.control.upper()],
-                                 ev.hold_s, int((t0 + ev.t_s) * 1e9)))  # fmt: skip
+                                 ev.hold_s, time.monotonic_ns()))  # fmt: skip
+            end = max(end, time.monotonic() + script.duration_s - ev.t_s + END_MARGIN_S)
+        if time.monotonic() >= end:
+            break
         if cut is not None and not stopped and now >= cut[0]:
             os.kill(loop.pid, signal.SIGSTOP)  # the host stalls: heartbeat and all
             done["cut_s"], stopped = time.monotonic(), True
