@@ -55,6 +55,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from hal.os_priority import collect_before_threads, realtime_or_nice
 
@@ -71,10 +72,7 @@ GC_IDLE_NEEDED_NS = 3_000_000  # only with this much time left before the next t
 def prepare_process(nice: int = -10) -> list[str]:
     notes = realtime_or_nice(FIFO_PRIORITY, nice)
     try:
-        import ctypes
-
-        libc = ctypes.CDLL("libc.so.6", use_errno=True)
-        notes.append("mlockall" if libc.mlockall(3) == 0 else "no mlockall")  # CURRENT|FUTURE
+        notes.append("mlockall" if _libc().mlockall(3) == 0 else "no mlockall")  # CURRENT|FUTURE
     except OSError:
         notes.append("no mlockall")
     sys.setswitchinterval(SWITCH_INTERVAL_S)
@@ -123,12 +121,17 @@ class ThreadPolicy:
         sys.setswitchinterval(self.switch_interval_s)
         if self.locked_kb == 0 and (locked_kb() or 0) > 0:
             try:
-                import ctypes
-
-                ctypes.CDLL("libc.so.6", use_errno=True).munlockall()
+                _libc().munlockall()
             except OSError as exc:
                 problems.append(f"memory still locked ({exc.__class__.__name__})")
         return problems
+
+
+def _libc() -> Any:
+    """The C library, for mlockall and munlockall (OSError where none)."""
+    import ctypes
+
+    return ctypes.CDLL("libc.so.6", use_errno=True)
 
 
 def locked_kb() -> int | None:
