@@ -89,3 +89,18 @@ def test_the_loop_process_starts_without_what_only_files_and_fits_need() -> None
     assert "stimulator.runtime.loop_main" in modules
     assert not {m for m in modules if m.split(".")[0] in ("edfio", "scipy", "mne")}
     assert "hal.edf" not in modules
+
+
+def test_a_device_with_muscles_starts_without_scipy_s_optimizers() -> None:
+    """Every device process with muscles (a console's, a bench's) built its
+    plant through scipy.optimize's brentq: 0.2 s of CPU at its start."""
+    probe = (
+        "import json, sys\n"
+        "from sim.plant.giat import GiatMizrahiPlant\n"
+        "GiatMizrahiPlant()\n"
+        "print(json.dumps(sorted(sys.modules)))"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True
+    )
+    assert "scipy.optimize" not in set(json.loads(result.stdout))

@@ -493,3 +493,30 @@ def test_metabolites_recover_in_35_to_40_minutes() -> None:
     assert rest - at[20]["ph"] > 0.05, "pH not yet recovered at 20 min"
     assert rest - at[38]["ph"] < 0.02, "pH recovered at 35-40 min"
     assert at[10]["pi_mm"] - PARAMS.metabolic.pi.rest < 0.1, "Pi back within 10 min"
+
+
+# ------------------------------------------------- passive equilibrium root
+@pytest.mark.parametrize("knee_angle_deg", [None, 0.0, 30.0, 60.0, 90.0])
+def test_the_rest_fibre_length_is_scipy_s_root(knee_angle_deg: float | None) -> None:
+    """The plant's own halving gives brentq's root (to full precision) of the
+    passive balance, for the muscle at every knee angle the tests use."""
+    from scipy.optimize import brentq
+
+    from sim.plant.giat import pack, rest_fibre_length
+
+    p = pack(PARAMS, True, knee_angle_deg)
+
+    def balance(lm: float) -> float:
+        ft = G.tendon_force(p[G.P_LMT] - lm * p[G.P_COSA], p)
+        return float(G.passive_force(lm, p) * p[G.P_COSA] - ft)
+
+    expected = brentq(balance, 1e-4, p[G.P_LMT] / p[G.P_COSA] - 1e-6, xtol=1e-16, rtol=8.9e-16)
+    assert rest_fibre_length(p) == pytest.approx(expected, rel=4 * np.finfo(float).eps)
+
+
+def test_the_halving_refuses_an_interval_without_a_root() -> None:
+    from sim.plant.giat import bisect_root
+
+    assert bisect_root(lambda x: x - 0.3, 0.0, 1.0) == pytest.approx(0.3, abs=1e-15)
+    with pytest.raises(ValueError, match="no sign change"):
+        bisect_root(lambda x: x + 1.0, 0.0, 1.0)

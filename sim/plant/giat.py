@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -118,17 +119,35 @@ def reference_demand(p: NDArray[np.float64], frequency_hz: float) -> float:
 
 def rest_fibre_length(p: NDArray[np.float64]) -> float:
     """Fibre length at passive equilibrium Ft(lmt − lm cos α) = Fp(lm)·cos α."""
-    # Imported here: scipy.optimize is 0.3 s of CPU at import, paid by every
-    # device process (its standing model imports this module) before it can
-    # answer, and needed only when a muscle is first built.
-    from scipy.optimize import brentq
 
     def balance(lm: float) -> float:
         ft = K.tendon_force(p[K.P_LMT] - lm * p[K.P_COSA], p)
         return float(K.passive_force(lm, p) * p[K.P_COSA] - ft)
 
-    hi = p[K.P_LMT] / p[K.P_COSA]
-    return float(brentq(balance, 1e-4, hi - 1e-6, xtol=1e-16, rtol=8.9e-16))
+    return bisect_root(balance, 1e-4, p[K.P_LMT] / p[K.P_COSA] - 1e-6)
+
+
+def bisect_root(f: Callable[[float], float], lo: float, hi: float) -> float:
+    """The root of ``f`` in [lo, hi] (a sign change there), halved down to
+    adjacent floats. Not scipy's brentq: importing scipy.optimize cost every
+    device process with muscles 0.2 s of CPU before it could answer, for 6
+    calls of about 60 halvings each."""
+    f_lo = f(lo)
+    if f_lo == 0.0:
+        return lo
+    if (f_lo < 0.0) == (f(hi) < 0.0):
+        raise ValueError(f"no sign change of the balance in [{lo}, {hi}]")
+    while True:
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            return mid
+        f_mid = f(mid)
+        if f_mid == 0.0:
+            return mid
+        if (f_mid < 0.0) == (f_lo < 0.0):
+            lo, f_lo = mid, f_mid
+        else:
+            hi = mid
 
 
 class GiatMizrahiPlant(PulseDrivenPlant):
