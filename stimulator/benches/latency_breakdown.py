@@ -45,6 +45,14 @@ class Breakdown:
     total_p50_ms: float
     total_p99_ms: float
     total_max_ms: float
+    # Per occurrence, the CPU its one-thread stages took: the stages follow
+    # one another and a thread's CPU over a stage is at most its wall time,
+    # so each occurrence's total is at least its CPU on the path, and so is
+    # every percentile. A latency target below these is out of reach with
+    # this code on any scheduler (every hand-off instant); only less work
+    # on the path moves it.
+    cpu_path_p50_ms: float
+    cpu_path_p99_ms: float
 
 
 # A walker press on the device to the device's applied command: the device
@@ -134,6 +142,7 @@ def breakdown(rows: Sequence[Mapping[str, object]], path: Sequence[Step]) -> Bre
     ids = {name: catalog.frame_id(name) for name in names}
     chains, started = follow(rows, path, ids)
     stages: list[StageStat] = []
+    cpu_paths = [0] * len(chains)
     for k in range(1, len(path)):
         walls = [_ns(c[k], "t_ns") - _ns(c[k - 1], "t_ns") for c in chains]
         same = [
@@ -145,6 +154,9 @@ def breakdown(rows: Sequence[Mapping[str, object]], path: Sequence[Step]) -> Bre
             for c, s in zip(chains, same, strict=True)
             if s
         ]
+        for n, (c, s) in enumerate(zip(chains, same, strict=True)):
+            if s:
+                cpu_paths[n] += _ns(c[k], "cpu_ns") - _ns(c[k - 1], "cpu_ns")
         stages.append(
             StageStat(
                 _label(path[k - 1]),
@@ -165,6 +177,8 @@ def breakdown(rows: Sequence[Mapping[str, object]], path: Sequence[Step]) -> Bre
         _pct(totals, 0.5) / 1e6,
         _pct(totals, 0.99) / 1e6,
         max(totals) / 1e6,
+        _pct(cpu_paths or [0], 0.5) / 1e6,
+        _pct(cpu_paths or [0], 0.99) / 1e6,
     )
 
 
@@ -178,7 +192,9 @@ def table(result: Breakdown) -> Iterable[str]:
     """The breakdown as markdown rows."""
     yield (
         f"{result.traced} of {result.started} traced end to end; total p50 / p99 / max "
-        f"{result.total_p50_ms:.3f} / {result.total_p99_ms:.3f} / {result.total_max_ms:.3f} ms\n"
+        f"{result.total_p50_ms:.3f} / {result.total_p99_ms:.3f} / {result.total_max_ms:.3f} ms; "
+        f"CPU on the path (a lower bound of the total) p50 / p99 "
+        f"{result.cpu_path_p50_ms:.3f} / {result.cpu_path_p99_ms:.3f} ms\n"
     )
     yield "| stage | kind | wall p50 / p99 / max ms | CPU p50 / p99 ms |"
     yield "|---|---|---|---|"
