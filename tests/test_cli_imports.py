@@ -66,14 +66,17 @@ def test_a_subcommands_help_imports_no_session_module() -> None:
     assert not modules & HEAVY_MODULES
 
 
-def test_the_session_end_module_leaves_the_loop_to_its_caller() -> None:
-    probe = (
-        "import json, sys, stimulator.runtime.session_end; print(json.dumps(sorted(sys.modules)))"
-    )
+def modules_after(code: str) -> set[str]:
+    """Every module a fresh interpreter has loaded once ``code`` ran."""
+    probe = f"import json, sys\n{code}\nprint(json.dumps(sorted(sys.modules)))"
     result = subprocess.run(
         [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True
     )
-    modules = set(json.loads(result.stdout))
+    return set(json.loads(result.stdout.strip().splitlines()[-1]))
+
+
+def test_the_session_end_module_leaves_the_loop_to_its_caller() -> None:
+    modules = modules_after("import stimulator.runtime.session_end")
     assert "control.loop" not in modules and "scipy" not in modules
 
 
@@ -81,11 +84,7 @@ def test_the_loop_process_starts_without_what_only_files_and_fits_need() -> None
     """The loop process must be ready in <= 1 s of CPU (issue 27, item 7):
     EDF (edfio) is a recording's or a replay's cost and scipy a force fit's,
     not the start's."""
-    probe = "import json, sys, stimulator.runtime.loop_main; print(json.dumps(sorted(sys.modules)))"
-    result = subprocess.run(
-        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True
-    )
-    modules = set(json.loads(result.stdout))
+    modules = modules_after("import stimulator.runtime.loop_main")
     assert "stimulator.runtime.loop_main" in modules
     assert not {m for m in modules if m.split(".")[0] in ("edfio", "scipy", "mne")}
     assert "hal.edf" not in modules
@@ -94,13 +93,6 @@ def test_the_loop_process_starts_without_what_only_files_and_fits_need() -> None
 def test_a_device_with_muscles_starts_without_scipy_s_optimizers() -> None:
     """Every device process with muscles (a console's, a bench's) built its
     plant through scipy.optimize's brentq: 0.2 s of CPU at its start."""
-    probe = (
-        "import json, sys\n"
-        "from sim.plant.giat import GiatMizrahiPlant\n"
-        "GiatMizrahiPlant()\n"
-        "print(json.dumps(sorted(sys.modules)))"
-    )
-    result = subprocess.run(
-        [sys.executable, "-c", probe], capture_output=True, text=True, timeout=120, check=True
-    )
-    assert "scipy.optimize" not in set(json.loads(result.stdout))
+    modules = modules_after("from sim.plant.giat import GiatMizrahiPlant\nGiatMizrahiPlant()")
+    assert "sim.plant.giat" in modules
+    assert "scipy.optimize" not in modules
