@@ -466,7 +466,9 @@ def test_forged_frames_between_a_frame_and_its_tag_do_not_push_it_out(
     freshness = owner.reserve_command_freshness()
     frame = seal(SET_SEQUENCE_ID, _word("SetSequence", channel=1), freshness, session)
     start = owner.mark()
-    with hostile(owner, device) as send:
+    # The owner's own heartbeats are bound frames that await a tag too: one
+    # between the frame and its tag would be the eighth (seen under load).
+    with owner.beats_held(), hostile(owner, device) as send:
         owner.send_message(SET_SEQUENCE_ID, frame)
         for offset_us in range(1, 8):
             word = _word("SetSequence", channel=1, offset_us=offset_us)
@@ -525,6 +527,24 @@ def test_a_replayed_frame_is_refused_within_and_across_sessions(
     assert latest_status(owner, owner.mark()).signals["state"] == State.DISARMED
     owner.restore_command_freshness(nxt)
     assert_session_survives(owner, second)
+
+
+def test_the_peer_s_heartbeats_wait_while_a_test_holds_them(owner: HostPeer) -> None:
+    """What the test above relies on: inside ``beats_held`` the owner sends
+    no heartbeat (three of its periods pass, well inside the device's
+    heartbeat timeout), and they go on after."""
+
+    def beats() -> int:
+        return sum(1 for frame_id, _ in owner.sent if frame_id == 0x080)
+
+    with owner.beats_held():
+        held = beats()
+        time.sleep(3 * HEARTBEAT_PERIOD_S)
+        assert beats() == held
+    deadline = time.monotonic() + 2.0
+    while beats() == held and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert beats() > held, "the heartbeats did not go on after the hold"
 
 
 def test_replayed_heartbeats_do_not_keep_a_silent_owner_s_session(

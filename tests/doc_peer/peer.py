@@ -23,7 +23,8 @@ from __future__ import annotations
 import secrets
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass
 from types import TracebackType
 
@@ -37,6 +38,7 @@ from tests.doc_peer.catalog import (
     PROTOCOL_VERSION,
     Code,
     Detail,
+    Message,
     pack_signals,
 )
 from tests.doc_peer.codec import crc32c
@@ -166,6 +168,10 @@ class HostPeer:
         self._link: Link | None = None
         self._write_lock = threading.Lock()
         self._command_lock = threading.Lock()
+        # Held by the heartbeat thread for a whole beat (the frame and its
+        # Authenticator): `beats_held` takes it so that no beat goes out
+        # between two frames a test must keep adjacent.
+        self._beat_lock = threading.Lock()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self._t0 = time.monotonic()
@@ -534,25 +540,41 @@ class HostPeer:
     def _heartbeat_loop(self) -> None:
         word_message = BY_NAME["HostHeartbeat"]
         while not self._stop.wait(self.heartbeat_period_s):
+            with self._beat_lock:
+                if not self._beat(word_message):
+                    return
+
+    def _beat(self, word_message: Message) -> bool:
+        """One heartbeat and its Authenticator; False once the link is gone."""
+        with self._cond:
+            session_id = self._session.id
+            if session_id is None or not self.heartbeats_enabled:
+                return True
+            freshness = self._session.next_heartbeat()
+        now = time.monotonic()
+        host_time_ms = int((now - self._t0) * 1000) & 0xFFFFFFFF
+        word = pack_signals(word_message, {"host_time_ms": host_time_ms})
+        # Taken before the write: the device cannot have it earlier.
+        self.last_heartbeat_sent_s = now
+        try:
+            beat = seal(0x080, word, freshness, session_id)
+            self.send_message(0x080, beat)
             with self._cond:
-                session_id = self._session.id
-                if session_id is None or not self.heartbeats_enabled:
-                    continue
-                freshness = self._session.next_heartbeat()
-            now = time.monotonic()
-            host_time_ms = int((now - self._t0) * 1000) & 0xFFFFFFFF
-            word = pack_signals(word_message, {"host_time_ms": host_time_ms})
-            # Taken before the write: the device cannot have it earlier.
-            self.last_heartbeat_sent_s = now
-            try:
-                beat = seal(0x080, word, freshness, session_id)
-                self.send_message(0x080, beat)
-                with self._cond:
-                    auth = self._session.tagged(0x080, beat, STREAM_HEARTBEATS, freshness)
-                if auth is not None:
-                    self.send_message(AUTH_ID, auth)
-            except (PeerError, serial.SerialException, OSError):
-                return
+                auth = self._session.tagged(0x080, beat, STREAM_HEARTBEATS, freshness)
+            if auth is not None:
+                self.send_message(AUTH_ID, auth)
+        except (PeerError, serial.SerialException, OSError):
+            return False
+        return True
+
+    @contextmanager
+    def beats_held(self) -> Iterator[None]:
+        """No heartbeat goes out inside: one already under way is finished
+        first (its frame and its Authenticator), the next waits. The page's
+        bound frames that await a tag include the owner's own heartbeats, so
+        a test that places frames between a frame and its tag holds them."""
+        with self._beat_lock:
+            yield
 
     def _read_loop(self) -> None:
         link = self._link
