@@ -15,8 +15,10 @@ final line; exits 1 if any run failed or reran."""
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
+import signal
 import subprocess
 import sys
 import time
@@ -60,18 +62,37 @@ def counts(output: str) -> tuple[int, int, int]:
 
 def one_run(index: int, args: list[str], log_dir: Path) -> Run:
     start = time.monotonic()
-    proc = subprocess.run(
+    # Its own process group: stopped, the bench ends the whole suite (its
+    # phases, workers, devices), not only the command it started.
+    proc = subprocess.Popen(
         [sys.executable, "-m", "tests", "-q", *args],
         cwd=ROOT,
         env=os.environ | {"FES_NO_RERUNS": "1"},
-        capture_output=True,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
         text=True,
-        check=False,
+        start_new_session=True,
     )
+    try:
+        stdout, stderr = proc.communicate()
+    except BaseException:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        raise
     wall_s = time.monotonic() - start
-    output = proc.stdout + proc.stderr
+    output = stdout + stderr
     (log_dir / f"run-{index}.log").write_text(output)
     return Run(wall_s, *counts(output), proc.returncode)
+
+
+def _stop_on_sigterm() -> None:
+    """SIGTERM ends the bench as Ctrl-C does: the suite and the burners too."""
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, handler)
 
 
 def main(argv: list[str]) -> int:
@@ -82,6 +103,7 @@ def main(argv: list[str]) -> int:
     parser.add_argument("pytest_args", nargs="*")
     opts = parser.parse_args(argv)
     opts.logs.mkdir(parents=True, exist_ok=True)
+    _stop_on_sigterm()
     burners = [subprocess.Popen([sys.executable, "-c", BURN]) for _ in range(opts.burners)]
     runs: list[Run] = []
     try:
