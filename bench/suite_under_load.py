@@ -27,6 +27,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 BURN = "while True:\n    pass\n"
+# How long a stopped suite has to tear its tests down before it is killed.
+STOP_GRACE_S = 30.0
 SUMMARY = re.compile(r"(\d+) (passed|failed|rerun|error|errors)\b")
 FINAL = re.compile(r"^(\d+ \w+(, )?)+.* in [\d.]+s\b")
 
@@ -76,9 +78,17 @@ def one_run(index: int, args: list[str], log_dir: Path) -> Run:
     try:
         stdout, stderr = proc.communicate()
     except BaseException:
+        # Ctrl-C first, as at a terminal: pytest tears its fixtures down, so
+        # the consoles and devices the tests started (in sessions of their
+        # own, outside this group) are ended too; then whatever is left.
         with contextlib.suppress(ProcessLookupError):
-            os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
+            os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout=STOP_GRACE_S)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
         raise
     wall_s = time.monotonic() - start
     output = stdout + stderr

@@ -38,7 +38,6 @@ from tests.doc_peer.catalog import (
     PROTOCOL_VERSION,
     Code,
     Detail,
-    Message,
     pack_signals,
 )
 from tests.doc_peer.codec import crc32c
@@ -541,31 +540,25 @@ class HostPeer:
         word_message = BY_NAME["HostHeartbeat"]
         while not self._stop.wait(self.heartbeat_period_s):
             with self._beat_lock:
-                if not self._beat(word_message):
+                with self._cond:
+                    session_id = self._session.id
+                    if session_id is None or not self.heartbeats_enabled:
+                        continue
+                    freshness = self._session.next_heartbeat()
+                now = time.monotonic()
+                host_time_ms = int((now - self._t0) * 1000) & 0xFFFFFFFF
+                word = pack_signals(word_message, {"host_time_ms": host_time_ms})
+                # Taken before the write: the device cannot have it earlier.
+                self.last_heartbeat_sent_s = now
+                try:
+                    beat = seal(0x080, word, freshness, session_id)
+                    self.send_message(0x080, beat)
+                    with self._cond:
+                        auth = self._session.tagged(0x080, beat, STREAM_HEARTBEATS, freshness)
+                    if auth is not None:
+                        self.send_message(AUTH_ID, auth)
+                except (PeerError, serial.SerialException, OSError):
                     return
-
-    def _beat(self, word_message: Message) -> bool:
-        """One heartbeat and its Authenticator; False once the link is gone."""
-        with self._cond:
-            session_id = self._session.id
-            if session_id is None or not self.heartbeats_enabled:
-                return True
-            freshness = self._session.next_heartbeat()
-        now = time.monotonic()
-        host_time_ms = int((now - self._t0) * 1000) & 0xFFFFFFFF
-        word = pack_signals(word_message, {"host_time_ms": host_time_ms})
-        # Taken before the write: the device cannot have it earlier.
-        self.last_heartbeat_sent_s = now
-        try:
-            beat = seal(0x080, word, freshness, session_id)
-            self.send_message(0x080, beat)
-            with self._cond:
-                auth = self._session.tagged(0x080, beat, STREAM_HEARTBEATS, freshness)
-            if auth is not None:
-                self.send_message(AUTH_ID, auth)
-        except (PeerError, serial.SerialException, OSError):
-            return False
-        return True
 
     @contextmanager
     def beats_held(self) -> Iterator[None]:
