@@ -6,7 +6,11 @@ a scripted walk through the fault-injecting proxy:
   in the device's own log is one the host sent, in the host's order, once);
 * the losses are detected and counted (CRC and framing errors, alive-counter
   gaps, retries, duplicates, stale frames), never silent;
-* at 0.1 % the walk completes; at any rate the loop runs to the end;
+* at 0.1 % and 5 % the walk completes for the campaign's seed in simulated
+  time; on real time, where the line's timing picks the frames hit, a walk
+  cut short ends safely (seated or in stance, its losses counted), as the
+  seeds that cut it short in simulated time show; at any rate the loop runs
+  to the end;
 * a cut link runs the device's fallback and the host takes over when the
   link returns.
 
@@ -95,13 +99,38 @@ def test_campaign(kind: str, rate: float) -> None:
 def test_campaign_through_the_proxy_between_two_ptys(kind: str, rate: float) -> None:
     r = run_walk(kind, rate, faults_of(kind, rate, seed=7), campaign_script(), HARDWARE,
                  PATIENT, FAST)  # fmt: skip
-    check_campaign(r, kind, rate)
+    check_campaign(r, kind, rate, pattern_fixed=False)
 
 
-def check_campaign(r: WalkResult, kind: str, rate: float) -> None:
+# Seeds whose 5 % of dropped frames end the simulated walk short (found by a
+# sweep of seeds 0-39 at stop 44: 3 of 40 for drop, 0 of 40 for truncate):
+# both copies of a press, or a command's three attempts, lost; the device's
+# fallback then has the patient (one safe stop each).
+SHORT_WALK_SEEDS = (1, 26, 37)
+
+
+@pytest.mark.slow
+@pytest.mark.sim_time
+@pytest.mark.parametrize("seed", SHORT_WALK_SEEDS)
+def test_a_walk_that_5_percent_of_lost_frames_cut_short_ends_safely(seed: int) -> None:
+    """Whether 5 % of lost frames let a walk complete depends on which
+    frames they are: on real time (the ptys' smoke test) the line's timing
+    picks them, so there the walk may end short, and then it must end as
+    these do."""
+    r = run_walk_sim("drop", 0.05, faults_of("drop", 0.05, seed=seed), campaign_script(),
+                     HARDWARE, PATIENT, FAST)  # fmt: skip
+    assert not r.walk_completed and r.safe_stops >= 1, r.row()
+    check_campaign(r, "drop", 0.05, pattern_fixed=False)
+
+
+def check_campaign(r: WalkResult, kind: str, rate: float, pattern_fixed: bool = True) -> None:
+    """``pattern_fixed``: the frames the faults hit are the seed's alone (in
+    simulated time), so at 5 % the seeds the campaigns use complete the
+    walk; on real time the line's timing moves them, and a walk cut short
+    must only end safely (the last check)."""
     assert r.corrupted_applied == 0 and r.stale_applied == 0, r.notes
     injected = sum(r.injected.values())
-    if rate <= 0.05:
+    if rate <= 0.05 and pattern_fixed:
         assert r.walk_completed, (r.row(), r.notes, r.host_faults)
     if kind in HARMLESS and rate <= 0.05:
         # (At 20 % delays alone can hold the link past the device timeout.)
