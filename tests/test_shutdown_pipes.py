@@ -24,6 +24,7 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
 from dataclasses import dataclass
@@ -35,7 +36,7 @@ from urllib.parse import parse_qs, urlparse
 import pytest
 
 from control.walker_fsm import WalkerState
-from hal.protocol import Control
+from hal.protocol import Control, DeviceState, Phase
 from stimulator import exit_codes
 from stimulator.runtime.session_end import EndRequest
 from stimulator.safe_output import safe_print
@@ -280,7 +281,10 @@ def _standing_loop() -> Any:
         limits=SimpleNamespace(max_swing_s=1.5),
         step=SimpleNamespace(quad_return_ramp_s=0.5),
     )
-    return SimpleNamespace(state=WalkerState.STANCE, fsm=fsm, now_s=lambda: 1.0, program=program)
+    view = SimpleNamespace(alive=True, phase=Phase.STANCE, state=DeviceState.ARMED)
+    return SimpleNamespace(
+        state=WalkerState.STANCE, fsm=fsm, now_s=lambda: 1.0, program=program, view=view
+    )
 
 
 def test_a_say_that_raises_never_stops_the_sit_down() -> None:
@@ -298,7 +302,46 @@ def test_a_say_that_raises_never_stops_the_sit_down() -> None:
     assert end.notes and "sitting him down" in end.notes[0]
     assert end.failures == 0
     loop.state = WalkerState.STANDBY
+    loop.view.phase = Phase.SIT_DOWN  # the host seated, the device not yet
+    assert end.step(loop) is False
+    loop.view.phase = Phase.STANDBY
     assert end.step(loop) is True and end.outcome == "sat down"
+
+
+def test_the_loop_leaves_only_once_the_device_too_is_seated() -> None:
+    """A STANDBY the device refused (a 0 mA still on its way) sends the host
+    back into the device's sit-down, which only a loop that goes on ticking
+    finishes: the host seated is not enough while the device is armed in
+    SIT_DOWN. A device that is lost, or not armed, cannot be waited for."""
+    end = EndRequest(say=lambda _text: None)
+    loop = _standing_loop()
+    end.request("SIGTERM", signal.SIGTERM)
+    loop.state = WalkerState.STANDBY
+    loop.view.phase = Phase.SIT_DOWN
+    assert end.step(loop) is False and end.outcome is None
+    assert "still sitting the patient down" in end.notes[0]
+    loop.view.state = DeviceState.DISARMED
+    assert end.step(loop) is True and end.outcome == "sat down"
+    for view in (
+        SimpleNamespace(alive=False, phase=Phase.SIT_DOWN, state=DeviceState.ARMED),
+        SimpleNamespace(alive=True, phase=None, state=DeviceState.ARMED),
+    ):
+        end = EndRequest(say=lambda _text: None)
+        loop = _standing_loop()
+        loop.state, loop.view = WalkerState.STANDBY, view
+        end.request("SIGTERM", signal.SIGTERM)
+        assert end.step(loop) is True
+
+
+def test_a_device_that_never_seats_ends_the_wait_at_the_sit_down_s_bound() -> None:
+    end = EndRequest(say=lambda _text: None)
+    loop = _standing_loop()
+    loop.state = WalkerState.STANDBY
+    loop.view.phase = Phase.SIT_DOWN
+    end.request("SIGTERM", signal.SIGTERM)
+    assert end.step(loop) is False
+    end.started_s = time.monotonic() - end._bound_s(loop) - 0.1
+    assert end.step(loop) is True and end.outcome == "sit-down not finished in time"
 
 
 def test_a_sit_down_step_that_fails_is_tried_again_then_handed_over() -> None:

@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING
 
 from control.walker_fsm import WalkerState
 from hal.guard_log import GuardLog
-from hal.protocol import Control
+from hal.protocol import Control, DeviceState, Phase
 from hal.walker import InputEvent, InputEventKind
 from stimulator.safe_output import safe_print
 
@@ -111,22 +111,33 @@ class EndRequest:
         if self.started_s is None:
             self.started_s = now
             self.from_state = state.value
-            if state is WalkerState.STANDBY:
+            if state is WalkerState.STANDBY and device_seated(loop):
                 self.outcome = "seated"
                 return True
-            self._note(
-                f"{self.why}: the patient is standing ({state.value}): "
-                f"sitting him down before the session ends (about {self._bound_s(loop):.0f} s)"
-            )
+            if state is WalkerState.STANDBY:
+                self._note(
+                    f"{self.why}: the device is still sitting the patient down: waiting for it "
+                    f"before the session ends (at most {self._bound_s(loop):.0f} s)"
+                )
+            else:
+                self._note(
+                    f"{self.why}: the patient is standing ({state.value}): "
+                    f"sitting him down before the session ends (about {self._bound_s(loop):.0f} s)"
+                )
         if self.repeats:
             self.repeats = 0
             self._note(
                 f"{self.why} again: the sit-down is under way; the walker's or the page's STOP "
                 "stops at once"
             )
-        if state is WalkerState.STANDBY:
+        if state is WalkerState.STANDBY and device_seated(loop):
             self.outcome = "sat down"
             return True
+        # The host seated but the device not yet: a STANDBY it refused (a
+        # 0 mA still on its way) sends the host back into the device's
+        # sit-down, which only a loop that goes on ticking finishes (leaving
+        # here fits a loaded run at stop 44 whose device log ended in
+        # SIT_DOWN, the loop gone).
         if state in (WalkerState.STANCE, WalkerState.STAND_UP):
             # The run button's own transition (the state changes at once, so
             # the next step sees SIT_DOWN): the program's sit-down ramp, with
@@ -160,6 +171,15 @@ class EndRequest:
             self.say(text)
         except Exception:  # the words are lost, not the sit-down
             self._say_guard.failed(repr(text))
+
+
+def device_seated(loop: HostLoop) -> bool:
+    """The device says the patient is seated (phase STANDBY, or not armed),
+    or cannot say (no status yet, or lost: waiting would not make it)."""
+    view = loop.view
+    return (
+        not view.alive or view.phase in (None, Phase.STANDBY) or view.state is not DeviceState.ARMED
+    )
 
 
 @contextmanager
