@@ -49,7 +49,7 @@ from hal.events import EventKind
 from hal.guard_log import GuardLog
 from hal.process_exit import exit_with
 from hal.profile import HardwareProfile
-from hal.protocol import DeviceState, EStopSource, Phase
+from hal.protocol import EStopSource
 from hal.walker import RawInput
 from stimulator.clients.backends import ProfileMismatch
 from stimulator.clients.open_stimulator import AnyStimulator, open_stimulator
@@ -57,7 +57,7 @@ from stimulator.prescription.patient import PatientProfile, channel_plans, load_
 from stimulator.record.session_feed import bench_forces
 from stimulator.runtime.handle_input import handle_load_n, handle_reading
 from stimulator.runtime.session_emg import attach_emg
-from stimulator.runtime.session_end import EndRequest, end_on_signals
+from stimulator.runtime.session_end import EndRequest, end_on_signals, says_seated
 from stimulator.runtime.setup_refusal import emg_refusal_words, refusal_words
 from stimulator.runtime.stance_setup import stance_control_for
 
@@ -445,9 +445,7 @@ def _leave(stim: AnyStimulator, loop: HostLoop) -> str:
     # device silent for a moment (a loaded machine) may still answer in time.
     def seated() -> bool:
         view = stim.device_view()
-        return view.alive and (
-            view.phase in (None, Phase.STANDBY) or view.state is not DeviceState.ARMED
-        )
+        return view.alive and says_seated(view)
 
     if not wait_until(seated, loop.program.limits.min_sit_down_s + 1.0, 0.02):
         view = stim.device_view()

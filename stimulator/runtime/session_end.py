@@ -38,6 +38,7 @@ from hal.walker import InputEvent, InputEventKind
 from stimulator.safe_output import safe_print
 
 if TYPE_CHECKING:  # the loop (numpy, the controllers) is the caller's to import
+    from control.device_watch import DeviceView
     from control.loop import HostLoop
 
 log = logging.getLogger(__name__)
@@ -173,13 +174,16 @@ class EndRequest:
             self._say_guard.failed(repr(text))
 
 
+def says_seated(view: DeviceView) -> bool:
+    """The device's report: the patient seated (phase STANDBY, or not armed)."""
+    return view.phase in (None, Phase.STANDBY) or view.state is not DeviceState.ARMED
+
+
 def device_seated(loop: HostLoop) -> bool:
-    """The device says the patient is seated (phase STANDBY, or not armed),
-    or cannot say (no status yet, or lost: waiting would not make it)."""
+    """The device says the patient is seated, or cannot say (lost: waiting
+    would not make it)."""
     view = loop.view
-    return (
-        not view.alive or view.phase in (None, Phase.STANDBY) or view.state is not DeviceState.ARMED
-    )
+    return not view.alive or says_seated(view)
 
 
 @contextmanager
