@@ -307,38 +307,44 @@ class DeviceRunner:
     def play_walker_script(self, script: WalkerScript) -> None:
         """The handle units press the script's controls, timed from the
         first Arm the device accepts (so the host has set everything up)."""
-        self._script = [
-            (
-                int(ev.t_s * 1e6),
-                int((ev.t_s + ev.hold_s) * 1e6),
-                Handle[ev.handle.upper()],
-                Control[ev.control.upper()],
-            )
-            for ev in script.events
-        ]
+        # Every press and release as one edge, in time order, behind a
+        # cursor: a tick with nothing due costs one comparison, however long
+        # the script (a scan of every event each tick cost the device ~0.1 ms
+        # a tick with the latency bench's 400 presses: the bench measured its
+        # own handle units).
+        edges: list[tuple[int, int, int, Handle, Control]] = []
+        for index, ev in enumerate(script.events):
+            handle, control = Handle[ev.handle.upper()], Control[ev.control.upper()]
+            edges.append((int(ev.t_s * 1e6), index, 0, handle, control))
+            edges.append((int((ev.t_s + ev.hold_s) * 1e6), index, 1, handle, control))
+        edges.sort(key=lambda e: e[0])
+        self._script_edges = edges
+        self._script_next = 0
         self._script_t0: int | None = None
 
     def _script_due(self, now: int) -> list[Tx]:
-        script = getattr(self, "_script", None)
-        if not script:
+        edges = getattr(self, "_script_edges", None)
+        if not edges or self._script_next >= len(edges):
             return []
         if self._script_t0 is None:
             if self.firmware.state is DeviceState.ARMED:
                 self._script_t0 = now
             return []
-        out: list[Tx] = []
         rel = now - self._script_t0
-        remaining = []
-        for start, stop, handle, control in script:
-            if start is not None and rel >= start:
+        first = self._script_next
+        last = first
+        while last < len(edges) and edges[last][0] <= rel:
+            last += 1
+        if last == first:
+            return []
+        self._script_next = last
+        out: list[Tx] = []
+        # The edges of one tick in the script's order, each event's press
+        # before its release (a release is never due before its press).
+        for _, _, release, handle, control in sorted(edges[first:last], key=lambda e: e[1:3]):
+            if not release:
                 mark("dev_press")
-                out.append(self.firmware.walker_event(handle, control, True, now))
-                start = None
-            if start is None and rel >= stop:
-                out.append(self.firmware.walker_event(handle, control, False, now))
-                continue
-            remaining.append((start, stop, handle, control))
-        self._script = remaining
+            out.append(self.firmware.walker_event(handle, control, not release, now))
         return out
 
     def press_pairing_button(self) -> None:
