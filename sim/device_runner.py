@@ -48,6 +48,7 @@ from sim.handle_cells import HandleLoadCells
 from sim.nv_store import MemoryStore
 from sim.plant_bank import PlantBank
 from sim.pty_link import nonblocking_reader
+from sim.walker_units import ScriptPlayer
 
 if TYPE_CHECKING:
     from sim.standing_model import DeviceStanding
@@ -171,6 +172,7 @@ class DeviceRunner:
         self._t0_ns = clock_ns()
         self._lock = threading.Lock()
         self._injected: queue.SimpleQueue[Callable[[int], list[Tx]]] = queue.SimpleQueue()
+        self._script: ScriptPlayer | None = None  # the handle units' script, if any
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.loop_errors = 0
@@ -307,44 +309,16 @@ class DeviceRunner:
     def play_walker_script(self, script: WalkerScript) -> None:
         """The handle units press the script's controls, timed from the
         first Arm the device accepts (so the host has set everything up)."""
-        # Every press and release as one edge, in time order, behind a
-        # cursor: a tick with nothing due costs one comparison, however long
-        # the script (a scan of every event each tick cost the device ~0.1 ms
-        # a tick with the latency bench's 400 presses: the bench measured its
-        # own handle units).
-        edges: list[tuple[int, int, int, Handle, Control]] = []
-        for index, ev in enumerate(script.events):
-            handle, control = Handle[ev.handle.upper()], Control[ev.control.upper()]
-            edges.append((int(ev.t_s * 1e6), index, 0, handle, control))
-            edges.append((int((ev.t_s + ev.hold_s) * 1e6), index, 1, handle, control))
-        edges.sort(key=lambda e: e[0])
-        self._script_edges = edges
-        self._script_next = 0
-        self._script_t0: int | None = None
+        self._script = ScriptPlayer(script)
 
     def _script_due(self, now: int) -> list[Tx]:
-        edges = getattr(self, "_script_edges", None)
-        if not edges or self._script_next >= len(edges):
+        if self._script is None:
             return []
-        if self._script_t0 is None:
-            if self.firmware.state is DeviceState.ARMED:
-                self._script_t0 = now
-            return []
-        rel = now - self._script_t0
-        first = self._script_next
-        last = first
-        while last < len(edges) and edges[last][0] <= rel:
-            last += 1
-        if last == first:
-            return []
-        self._script_next = last
         out: list[Tx] = []
-        # The edges of one tick in the script's order, each event's press
-        # before its release (a release is never due before its press).
-        for _, _, release, handle, control in sorted(edges[first:last], key=lambda e: e[1:3]):
-            if not release:
+        for edge in self._script.due(now, self.firmware.state is DeviceState.ARMED):
+            if edge.pressed:
                 mark("dev_press")
-            out.append(self.firmware.walker_event(handle, control, not release, now))
+            out.append(self.firmware.walker_event(edge.handle, edge.control, edge.pressed, now))
         return out
 
     def press_pairing_button(self) -> None:

@@ -125,12 +125,21 @@ def test_kill_9_of_the_console(tmp_path: Path, seed: int) -> None:
         loop_left = _left_after(tmp_path, CHILD_PATTERNS[:1], 20)
         assert loop_left == [], ("the loop ends with the console", describe(loop_left))
         left = _left_after(tmp_path, CHILD_PATTERNS, LOOP_GRACE_S + DEVICE_STOP_S + 5)
-        logs = {f.name: f.read_text()[-1500:] for f in tmp_path.rglob("*.log")}
-        assert left == [], ("the device ends after the loop", describe(left), logs)
+        assert left == [], ("the device ends after the loop", describe(left), _loop_logs(tmp_path))
     rows = records(c.db)
     assert rows and not any(k == "session_end" for k, _ in rows)
     log = _device_log(tmp_path)
     phases = [r["phase"] for r in log if r["event"] == "SetPhase"]
     if state != "STANDBY":  # a standing patient was sat down, not dropped
-        assert Phase.SIT_DOWN in phases and phases[-1] == Phase.STANDBY, phases
-    assert [r["armed"] for r in log if r["event"] == "Arm"][-1] == 0
+        # The loop's own account of its end (its stderr, a file the console's
+        # death does not take with it) says why, if it did not sit down.
+        assert Phase.SIT_DOWN in phases and phases[-1] == Phase.STANDBY, (
+            phases,
+            _loop_logs(tmp_path),
+        )
+    assert [r["armed"] for r in log if r["event"] == "Arm"][-1] == 0, _loop_logs(tmp_path)
+
+
+def _loop_logs(tmp: Path) -> dict[str, str]:
+    """The last lines of each process log the session left (device-logs/*.log)."""
+    return {f.name: f.read_text()[-1500:] for f in tmp.rglob("*.log")}

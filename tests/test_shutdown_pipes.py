@@ -38,7 +38,7 @@ import pytest
 from control.walker_fsm import WalkerState
 from hal.protocol import Control, DeviceState, Phase
 from stimulator import exit_codes
-from stimulator.runtime.session_end import EndRequest
+from stimulator.runtime.session_end import EndRequest, seated_without_owner
 from stimulator.safe_output import safe_print
 from tests.console_fixture import Console, _reap_loops, children_of, fast_patient_dir, fast_program
 from tests.session_records import (
@@ -331,6 +331,26 @@ def test_the_loop_leaves_only_once_the_device_too_is_seated() -> None:
         loop.state, loop.view = WalkerState.STANDBY, view
         end.request("SIGTERM", signal.SIGTERM)
         assert end.step(loop) is True
+
+
+def test_a_loop_whose_console_is_gone_leaves_only_once_the_device_too_is_seated() -> None:
+    """The console's pipe closed (kill -9): the loop leaves once seated, by
+    the device's word as for a signal's end, or once the device is lost or
+    not armed; a host STANDBY with the device armed in SIT_DOWN is not
+    seated."""
+    loop = _standing_loop()
+    assert not seated_without_owner(loop), "standing"
+    loop.state = WalkerState.STANDBY
+    loop.view.phase = Phase.SIT_DOWN
+    assert not seated_without_owner(loop), "the device still sitting him down"
+    loop.view.phase = Phase.STANDBY
+    assert seated_without_owner(loop)
+    for view in (
+        SimpleNamespace(alive=False, phase=Phase.SIT_DOWN, state=DeviceState.ARMED),
+        SimpleNamespace(alive=True, phase=Phase.SIT_DOWN, state=DeviceState.DISARMED),
+    ):
+        loop.view = view
+        assert seated_without_owner(loop)
 
 
 def test_a_device_that_never_seats_ends_the_wait_at_the_sit_down_s_bound() -> None:

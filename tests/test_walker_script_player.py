@@ -1,10 +1,11 @@
-"""The device's handle units playing a walker script (``DeviceRunner.play_walker_script``):
-every press and release at its time, in the script's order within a tick,
-whatever the script's order, overlaps and hold times. Checked against the
-plain reading of the script (each tick: every event whose time has come,
-its press, then its release once held), which the runner replaced with a
-cursor over time-ordered edges because scanning a 400-press script every
-1 ms tick cost the device ~0.1 ms a tick."""
+"""The walker's handle units playing a script (``sim.walker_units.ScriptPlayer``,
+which the device runner asks each tick): every press and release at its
+time, in the script's order within a tick, whatever the script's order,
+overlaps and hold times. Checked against the plain reading of the script
+(each tick: every event whose time has come, its press, then its release
+once held), which the player replaced with a cursor over time-ordered edges
+because scanning a 400-press script every 1 ms tick cost the device 32 us a
+tick."""
 
 from __future__ import annotations
 
@@ -13,48 +14,53 @@ from dataclasses import dataclass
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hal.protocol import Control, DeviceState, Handle
 from hal.walker import WalkerScript
-from tests.sim_world import SimWorld
+from sim.walker_units import ScriptPlayer
 
-Edge = tuple[int, str, str, bool]  # (tick's rel us, handle, control, pressed)
+Edge = tuple[int, str, str, bool]  # (the tick's time from the start, handle, control, pressed)
+
+
+@dataclass
+class Pending:
+    start_us: int | None  # None once pressed
+    stop_us: int
+    handle: str
+    control: str
 
 
 def reference(script: WalkerScript, ticks_us: list[int]) -> list[Edge]:
     """The script read plainly, tick by tick."""
     pending = [
-        [int(e.t_s * 1e6), int((e.t_s + e.hold_s) * 1e6), e.handle, e.control]
+        Pending(int(e.t_s * 1e6), int((e.t_s + e.hold_s) * 1e6), e.handle, e.control)
         for e in script.events
     ]
     out: list[Edge] = []
     for rel in ticks_us:
         left = []
         for ev in pending:
-            start, stop, handle, control = ev
-            if start is not None and rel >= start:
-                out.append((rel, handle, control, True))
-                ev[0] = start = None
-            if start is None and rel >= stop:
-                out.append((rel, handle, control, False))
+            if ev.start_us is not None and rel >= ev.start_us:
+                out.append((rel, ev.handle, ev.control, True))
+                ev.start_us = None
+            if ev.start_us is None and rel >= ev.stop_us:
+                out.append((rel, ev.handle, ev.control, False))
                 continue
             left.append(ev)
         pending = left
     return out
 
 
-@dataclass
-class Recorder:
-    """Stands in for the firmware's walker units: the runner's calls, in order."""
+def played(player: ScriptPlayer, t0_us: int, ticks_us: list[int]) -> list[Edge]:
+    return [
+        (rel, e.handle.name.lower(), e.control.name.lower(), e.pressed)
+        for rel in ticks_us
+        for e in player.due(t0_us + rel, armed=True)
+    ]
 
-    state: DeviceState = DeviceState.ARMED
-    t0_us: int = 0
 
-    def __post_init__(self) -> None:
-        self.calls: list[Edge] = []
-
-    def walker_event(self, handle: Handle, control: Control, pressed: bool, now_us: int) -> list[object]:
-        self.calls.append((now_us - self.t0_us, handle.name.lower(), control.name.lower(), pressed))
-        return []
+def script_of(events: list[dict[str, object]]) -> WalkerScript:
+    return WalkerScript.model_validate(
+        {"schema_version": 1, "kind": "walker_script", "name": "p", "events": events}
+    )
 
 
 events = st.lists(
@@ -73,40 +79,24 @@ events = st.lists(
 
 @settings(max_examples=60, deadline=None)
 @given(events=events, tick_us=st.sampled_from([250, 1000, 5000]))
-def test_the_handle_units_press_as_the_script_reads(events: list[dict[str, object]], tick_us: int) -> None:
-    script = WalkerScript.model_validate(
-        {"schema_version": 1, "kind": "walker_script", "name": "p", "events": events}
-    )
-    runner = SimWorld().device
-    runner.play_walker_script(script)
-    recorder = Recorder()
-    runner.firmware = recorder  # type: ignore[assignment]
+def test_the_handle_units_press_as_the_script_reads(
+    events: list[dict[str, object]], tick_us: int
+) -> None:
+    script = script_of(events)
+    player = ScriptPlayer(script)
     t0 = 7_000_000
-    recorder.t0_us = t0
-    runner._script_due(t0)  # noqa: SLF001 - the first armed tick starts the script
+    assert player.due(t0, armed=True) == [], "the first armed tick starts the clock"
     ticks = list(range(0, 500_000, tick_us))
-    for rel in ticks:
-        runner._script_due(t0 + rel)  # noqa: SLF001
-    assert recorder.calls == reference(script, ticks)
+    assert played(player, t0, ticks) == reference(script, ticks)
+    assert player.finished
 
 
 def test_nothing_is_pressed_before_the_first_arm() -> None:
-    script = WalkerScript.model_validate(
-        {
-            "schema_version": 1,
-            "kind": "walker_script",
-            "name": "p",
-            "events": [{"t_s": 0.0, "handle": "left", "control": "run"}],
-        }
-    )
-    runner = SimWorld().device
-    runner.play_walker_script(script)
-    recorder = Recorder(state=DeviceState.DISARMED)
-    runner.firmware = recorder  # type: ignore[assignment]
+    player = ScriptPlayer(script_of([{"t_s": 0.0, "handle": "left", "control": "run"}]))
     for t in range(0, 50_000, 1000):
-        assert runner._script_due(t) == []  # noqa: SLF001
-    recorder.state = DeviceState.ARMED
-    recorder.t0_us = 60_000
-    runner._script_due(60_000)  # noqa: SLF001
-    runner._script_due(200_000)  # noqa: SLF001
-    assert recorder.calls == [(140_000, "left", "run", True), (140_000, "left", "run", False)]
+        assert player.due(t, armed=False) == []
+    assert player.due(60_000, armed=True) == []
+    assert played(player, 60_000, [140_000]) == [
+        (140_000, "left", "run", True),
+        (140_000, "left", "run", False),
+    ]

@@ -57,7 +57,12 @@ from stimulator.prescription.patient import PatientProfile, channel_plans, load_
 from stimulator.record.session_feed import bench_forces
 from stimulator.runtime.handle_input import handle_load_n, handle_reading
 from stimulator.runtime.session_emg import attach_emg
-from stimulator.runtime.session_end import EndRequest, end_on_signals, says_seated
+from stimulator.runtime.session_end import (
+    EndRequest,
+    end_on_signals,
+    says_seated,
+    seated_without_owner,
+)
 from stimulator.runtime.setup_refusal import emg_refusal_words, refusal_words
 from stimulator.runtime.stance_setup import stance_control_for
 
@@ -301,7 +306,7 @@ def _run(args: argparse.Namespace, end: EndRequest, realtime: list[str]) -> int:
                 telemetry_guard.failed()
             if end.step(h):
                 return True
-            return owner_gone.is_set() and h.state is WalkerState.STANDBY
+            return owner_gone.is_set() and seated_without_owner(h)
 
         telemetry_guard = GuardLog(log, "telemetry")
 
@@ -347,6 +352,15 @@ def _run(args: argparse.Namespace, end: EndRequest, realtime: list[str]) -> int:
         stats = loop.run(until=each_tick)
         loop.settle(1.0)
         ended = _leave(stim, loop)
+        if owner_gone.is_set():
+            # Nobody reads the pipe any more: the end's account goes to the
+            # loop's log (its stderr, the session's loop-*.log file), which
+            # outlives the console.
+            log.warning(
+                "the console is gone: the session ended (%s)%s",
+                ended,
+                "".join(f"; {note}" for note in end.notes),
+            )
         ipc.send(
             wire.Done(
                 stats=stats.summary(),

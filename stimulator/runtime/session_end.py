@@ -179,6 +179,16 @@ def says_seated(view: DeviceView) -> bool:
     return view.phase in (None, Phase.STANDBY) or view.state is not DeviceState.ARMED
 
 
+def seated_without_owner(loop: HostLoop) -> bool:
+    """The console is gone (its pipe closed): the loop leaves once the
+    patient is seated by the host and by the device. The host's STANDBY
+    alone is not enough, for the reason ``EndRequest._step`` gives: a loop
+    that left then could leave an armed device in SIT_DOWN (a loaded run's
+    kill -9 of the console at stop 44, the owner's EOF beating the
+    SIGTERM's wait)."""
+    return loop.state is WalkerState.STANDBY and device_seated(loop)
+
+
 def device_seated(loop: HostLoop) -> bool:
     """The device says the patient is seated, or cannot say (lost: waiting
     would not make it)."""
