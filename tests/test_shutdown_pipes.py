@@ -38,7 +38,7 @@ import pytest
 from control.walker_fsm import WalkerState
 from hal.protocol import Control, DeviceState, Phase
 from stimulator import exit_codes
-from stimulator.runtime.session_end import EndRequest, seated_without_owner
+from stimulator.runtime.session_end import EndRequest, LeaveWithoutOwner, sit_down_bound_s
 from stimulator.safe_output import safe_print
 from tests.console_fixture import Console, _reap_loops, children_of, fast_patient_dir, fast_program
 from tests.session_records import (
@@ -337,20 +337,38 @@ def test_a_loop_whose_console_is_gone_leaves_only_once_the_device_too_is_seated(
     """The console's pipe closed (kill -9): the loop leaves once seated, by
     the device's word as for a signal's end, or once the device is lost or
     not armed; a host STANDBY with the device armed in SIT_DOWN is not
-    seated."""
+    seated, until the sit-down's bound has passed since the host's STANDBY."""
     loop = _standing_loop()
-    assert not seated_without_owner(loop), "standing"
+    leave = LeaveWithoutOwner()
+    assert not leave.may_leave(loop), "standing"
     loop.state = WalkerState.STANDBY
     loop.view.phase = Phase.SIT_DOWN
-    assert not seated_without_owner(loop), "the device still sitting him down"
+    assert not leave.may_leave(loop), "the device still sitting him down"
     loop.view.phase = Phase.STANDBY
-    assert seated_without_owner(loop)
+    assert leave.may_leave(loop)
     for view in (
         SimpleNamespace(alive=False, phase=Phase.SIT_DOWN, state=DeviceState.ARMED),
         SimpleNamespace(alive=True, phase=Phase.SIT_DOWN, state=DeviceState.DISARMED),
     ):
         loop.view = view
-        assert seated_without_owner(loop)
+        assert leave.may_leave(loop)
+
+
+def test_a_loop_whose_console_is_gone_waits_for_the_device_at_most_the_sit_down_s_bound() -> None:
+    loop = _standing_loop()
+    leave = LeaveWithoutOwner()
+    loop.state = WalkerState.STANDBY
+    loop.view.phase = Phase.SIT_DOWN
+    bound = sit_down_bound_s(loop)
+    for t in (1.0, 1.0 + bound / 2, 1.0 + bound):
+        loop.now_s = lambda t=t: t
+        assert not leave.may_leave(loop), t
+    loop.now_s = lambda: 1.0 + bound + 0.1
+    assert leave.may_leave(loop)
+    loop.state = WalkerState.STANCE  # upright again: the wait starts afresh
+    assert not leave.may_leave(loop)
+    loop.state = WalkerState.STANDBY
+    assert not leave.may_leave(loop)
 
 
 def test_a_device_that_never_seats_ends_the_wait_at_the_sit_down_s_bound() -> None:

@@ -59,9 +59,9 @@ from stimulator.runtime.handle_input import handle_load_n, handle_reading
 from stimulator.runtime.session_emg import attach_emg
 from stimulator.runtime.session_end import (
     EndRequest,
+    LeaveWithoutOwner,
     end_on_signals,
     says_seated,
-    seated_without_owner,
 )
 from stimulator.runtime.setup_refusal import emg_refusal_words, refusal_words
 from stimulator.runtime.stance_setup import stance_control_for
@@ -306,9 +306,10 @@ def _run(args: argparse.Namespace, end: EndRequest, realtime: list[str]) -> int:
                 telemetry_guard.failed()
             if end.step(h):
                 return True
-            return owner_gone.is_set() and seated_without_owner(h)
+            return owner_gone.is_set() and without_owner.may_leave(h)
 
         telemetry_guard = GuardLog(log, "telemetry")
+        without_owner = LeaveWithoutOwner()
 
         def _telemetry(h: HostLoop) -> None:
             nonlocal next_telemetry_ns

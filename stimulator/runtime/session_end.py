@@ -158,13 +158,7 @@ class EndRequest:
         return False
 
     def _bound_s(self, loop: HostLoop) -> float:
-        p = loop.program
-        return (
-            p.sit_down.ramp_s
-            + p.limits.max_swing_s
-            + p.step.quad_return_ramp_s
-            + (SIT_DOWN_MARGIN_S)
-        )
+        return sit_down_bound_s(loop)
 
     def _note(self, text: str) -> None:
         self.notes.append(text)
@@ -179,14 +173,38 @@ def says_seated(view: DeviceView) -> bool:
     return view.phase in (None, Phase.STANDBY) or view.state is not DeviceState.ARMED
 
 
-def seated_without_owner(loop: HostLoop) -> bool:
-    """The console is gone (its pipe closed): the loop leaves once the
-    patient is seated by the host and by the device. The host's STANDBY
-    alone is not enough, for the reason ``EndRequest._step`` gives: a loop
-    that left then could leave an armed device in SIT_DOWN (a loaded run's
+@dataclass
+class LeaveWithoutOwner:
+    """The console is gone (its pipe closed): when the loop may leave. Once
+    the patient is seated by the host and by the device: the host's STANDBY
+    alone is not enough, for the reason ``EndRequest._step`` gives (a loop
+    that left then could leave an armed device in SIT_DOWN: a loaded run's
     kill -9 of the console at stop 44, the owner's EOF beating the
-    SIGTERM's wait)."""
-    return loop.state is WalkerState.STANDBY and device_seated(loop)
+    SIGTERM's wait). A device that does not say seated within the sit-down's
+    bound of the host's STANDBY is not waited for longer (``_leave`` then
+    says the sit-down was not confirmed), so a loop with no owner never
+    runs on without end."""
+
+    standby_since_s: float | None = None
+
+    def may_leave(self, loop: HostLoop) -> bool:
+        if loop.state is not WalkerState.STANDBY:
+            self.standby_since_s = None
+            return False
+        if device_seated(loop):
+            return True
+        now = loop.now_s()
+        if self.standby_since_s is None:
+            self.standby_since_s = now
+        return now - self.standby_since_s > sit_down_bound_s(loop)
+
+
+def sit_down_bound_s(loop: HostLoop) -> float:
+    """The longest a sit-down may take from any upright state: a swing to
+    its end, the quadriceps' return, the programme's sit-down ramp, and a
+    margin."""
+    p = loop.program
+    return p.sit_down.ramp_s + p.limits.max_swing_s + p.step.quad_return_ramp_s + SIT_DOWN_MARGIN_S
 
 
 def device_seated(loop: HostLoop) -> bool:
