@@ -138,6 +138,11 @@ def test_kill_9_of_the_console(tmp_path: Path, seed: int) -> None:
             _loop_logs(tmp_path),
         )
     assert [r["armed"] for r in log if r["event"] == "Arm"][-1] == 0, _loop_logs(tmp_path)
+    # Nobody read the loop's pipe after the kill: its account is in its own log.
+    accounts = [f.read_text() for f in tmp_path.rglob("loop-*.log")]
+    assert any("the console is gone: the session ended (" in a for a in accounts), _loop_logs(
+        tmp_path
+    )
 
 
 def _loop_logs(tmp: Path) -> dict[str, str]:

@@ -38,7 +38,8 @@ import pytest
 from control.walker_fsm import WalkerState
 from hal.protocol import Control, DeviceState, Phase
 from stimulator import exit_codes
-from stimulator.runtime.session_end import EndRequest, LeaveWithoutOwner, sit_down_bound_s
+from stimulator.runtime.loop_main import _leave as leave
+from stimulator.runtime.session_end import EndRequest, device_seated
 from stimulator.safe_output import safe_print
 from tests.console_fixture import Console, _reap_loops, children_of, fast_patient_dir, fast_program
 from tests.session_records import (
@@ -333,42 +334,77 @@ def test_the_loop_leaves_only_once_the_device_too_is_seated() -> None:
         assert end.step(loop) is True
 
 
-def test_a_loop_whose_console_is_gone_leaves_only_once_the_device_too_is_seated() -> None:
-    """The console's pipe closed (kill -9): the loop leaves once seated, by
-    the device's word as for a signal's end, or once the device is lost or
-    not armed; a host STANDBY with the device armed in SIT_DOWN is not
-    seated, until the sit-down's bound has passed since the host's STANDBY."""
+def test_a_console_gone_ends_the_session_as_a_signal_does_and_logs_its_words(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """The console's pipe closed, with no signal (a loop started by ``fes
+    bench``, or a parent death the kernel does not signal): the program's
+    sit-down of a standing patient, the loop on until the device too says
+    seated, and what would have been said to the console in the log
+    (nobody reads the pipe). Found by a review of stop 45's first version,
+    which only waited for a seat nobody asked for."""
+
+    def say(_text: str) -> None:
+        raise AssertionError("nobody reads the pipe: nothing is said to it")
+
+    end = EndRequest(say=say)
     loop = _standing_loop()
-    leave = LeaveWithoutOwner()
-    assert not leave.may_leave(loop), "standing"
+    with caplog.at_level(logging.WARNING, logger="stimulator.runtime.session_end"):
+        end.console_gone()
+        assert end.step(loop) is False
+    assert [ev.control for ev in loop.fsm.presses] == [Control.RUN], "sat down, not left standing"
+    assert "the console is gone" in caplog.text and "sitting him down" in caplog.text
     loop.state = WalkerState.STANDBY
     loop.view.phase = Phase.SIT_DOWN
-    assert not leave.may_leave(loop), "the device still sitting him down"
+    assert end.step(loop) is False, "the device still sitting him down"
     loop.view.phase = Phase.STANDBY
-    assert leave.may_leave(loop)
-    for view in (
-        SimpleNamespace(alive=False, phase=Phase.SIT_DOWN, state=DeviceState.ARMED),
-        SimpleNamespace(alive=True, phase=Phase.SIT_DOWN, state=DeviceState.DISARMED),
-    ):
-        loop.view = view
-        assert leave.may_leave(loop)
+    assert end.step(loop) is True and end.outcome == "sat down"
+    assert end.exit_code == 0
 
 
-def test_a_loop_whose_console_is_gone_waits_for_the_device_at_most_the_sit_down_s_bound() -> None:
+def test_the_end_s_bound_is_not_restarted_by_a_host_state_that_comes_and_goes(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A STANDBY the device refuses, again and again (the keeper resumes the
+    host into the device's SIT_DOWN for a ramp each time): the bound runs
+    from the request, whatever the host's state does meanwhile."""
+    now = [100.0]
+    monkeypatch.setattr("stimulator.runtime.session_end.time.monotonic", lambda: now[0])
+    end = EndRequest(say=lambda _text: None)
     loop = _standing_loop()
-    leave = LeaveWithoutOwner()
-    loop.state = WalkerState.STANDBY
     loop.view.phase = Phase.SIT_DOWN
-    bound = sit_down_bound_s(loop)
-    for t in (1.0, 1.0 + bound / 2, 1.0 + bound):
-        loop.now_s = lambda t=t: t
-        assert not leave.may_leave(loop), t
-    loop.now_s = lambda: 1.0 + bound + 0.1
-    assert leave.may_leave(loop)
-    loop.state = WalkerState.STANCE  # upright again: the wait starts afresh
-    assert not leave.may_leave(loop)
+    end.console_gone()
+    bound = end._bound_s(loop)
+    left_at = None
+    while now[0] < 100.0 + 20 * bound:
+        loop.state = WalkerState.STANDBY if (now[0] - 100.0) % 3.1 < 0.1 else WalkerState.SIT_DOWN
+        if end.step(loop):
+            left_at = now[0] - 100.0
+            break
+        now[0] += 0.02
+    assert left_at is not None and bound < left_at <= bound + 0.05, (left_at, bound)
+    assert end.outcome == "sit-down not finished in time"
+
+
+def test_a_device_holding_him_on_its_fallback_is_not_seated() -> None:
+    """After a hand-over the host is in STANDBY while the device's fallback
+    may be standing him (FALLBACK_HOLD in STANCE): neither the end's wait nor
+    the session's account says seated (the device refuses a disarm there)."""
+    loop = _standing_loop()
     loop.state = WalkerState.STANDBY
-    assert not leave.may_leave(loop)
+    for state in (DeviceState.FALLBACK_HOLD, DeviceState.FALLBACK_RAMP):
+        loop.view = SimpleNamespace(alive=True, phase=Phase.STANCE, state=state)
+        assert not device_seated(loop), state
+        loop.program.limits.min_sit_down_s = -0.95  # _leave's wait: 0.05 s
+
+        def disarm() -> None:
+            raise AssertionError("a device on its fallback is not disarmed as seated")
+
+        stim: Any = SimpleNamespace(device_view=lambda view=loop.view: view, disarm=disarm)
+        ended = leave(stim, loop)
+        assert not ended.startswith("seated") and "check the patient" in ended, ended
+    loop.view = SimpleNamespace(alive=True, phase=Phase.STANDBY, state=DeviceState.DISARMED)
+    assert device_seated(loop)
 
 
 def test_a_device_that_never_seats_ends_the_wait_at_the_sit_down_s_bound() -> None:

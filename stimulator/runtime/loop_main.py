@@ -59,7 +59,6 @@ from stimulator.runtime.handle_input import handle_load_n, handle_reading
 from stimulator.runtime.session_emg import attach_emg
 from stimulator.runtime.session_end import (
     EndRequest,
-    LeaveWithoutOwner,
     end_on_signals,
     says_seated,
 )
@@ -168,7 +167,6 @@ def _run(args: argparse.Namespace, end: EndRequest, realtime: list[str]) -> int:
             )
         )
     )
-    owner_gone = threading.Event()
 
     def status() -> None:
         ipc.send(
@@ -193,7 +191,7 @@ def _run(args: argparse.Namespace, end: EndRequest, realtime: list[str]) -> int:
             case Stop():
                 loop.stop_requested = True
             case OwnerGone():
-                owner_gone.set()  # the loop leaves once the patient is seated
+                end.console_gone()  # sat down (if standing) and seated, as on a signal
             case Estop():
                 loop.request_emergency_stop(EStopSource.CONSOLE, "console")
             case Reset():
@@ -304,12 +302,9 @@ def _run(args: argparse.Namespace, end: EndRequest, realtime: list[str]) -> int:
                 _telemetry(h)
             except Exception:
                 telemetry_guard.failed()
-            if end.step(h):
-                return True
-            return owner_gone.is_set() and without_owner.may_leave(h)
+            return end.step(h)
 
         telemetry_guard = GuardLog(log, "telemetry")
-        without_owner = LeaveWithoutOwner()
 
         def _telemetry(h: HostLoop) -> None:
             nonlocal next_telemetry_ns
@@ -352,16 +347,15 @@ def _run(args: argparse.Namespace, end: EndRequest, realtime: list[str]) -> int:
 
         stats = loop.run(until=each_tick)
         loop.settle(1.0)
-        ended = _leave(stim, loop)
-        if owner_gone.is_set():
-            # Nobody reads the pipe any more: the end's account goes to the
-            # loop's log (its stderr, the session's loop-*.log file), which
-            # outlives the console.
-            log.warning(
-                "the console is gone: the session ended (%s)%s",
-                ended,
-                "".join(f"; {note}" for note in end.notes),
-            )
+        try:
+            ended = _leave(stim, loop)
+        except LinkError as exc:  # the account is still given, the link still closed
+            ended = f"ending failed on the link ({exc}); check the patient"
+        if end.owner_gone:
+            # Nobody reads the pipe any more: the account goes to the loop's
+            # log (its stderr, the session's loop-*.log file), which outlives
+            # the console.
+            log.warning("the console is gone: the session ended (%s)", ended)
         ipc.send(
             wire.Done(
                 stats=stats.summary(),

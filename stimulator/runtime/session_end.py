@@ -61,6 +61,8 @@ class EndRequest:
     outcome: str | None = None
     notes: list[str] = field(default_factory=list)
     failures: int = 0  # steps that raised (logged); the sit-down went on
+    # The console's pipe closed: what ``say`` would tell it goes to the log.
+    owner_gone: bool = False
     # A step fails on every tick until fixed: one traceback per interval, not 50 a second.
     _step_guard: GuardLog = field(
         default_factory=lambda: GuardLog(log, "ending the session: a sit-down step"),
@@ -80,6 +82,17 @@ class EndRequest:
             self.why, self.signum = why, signum
         else:
             self.repeats += 1
+
+    def console_gone(self) -> None:
+        """The console's pipe closed (killed, crashed, or a bench that went
+        away): the session ends as on a signal, the program's sit-down first
+        and the same bound, which a host state that comes and goes never
+        restarts; nobody reads ``say`` any more, so the words go to the
+        loop's log (its stderr: the session's loop-*.log under the
+        console), which outlives the console. Called on the IPC reader's
+        thread: two attributes written, as a signal handler does."""
+        self.owner_gone = True
+        self.request("the console is gone (its pipe closed)")
 
     @property
     def exit_code(self) -> int:
@@ -162,6 +175,9 @@ class EndRequest:
 
     def _note(self, text: str) -> None:
         self.notes.append(text)
+        if self.owner_gone:
+            log.warning("%s", text)
+            return
         try:
             self.say(text)
         except Exception:  # the words are lost, not the sit-down
@@ -169,34 +185,13 @@ class EndRequest:
 
 
 def says_seated(view: DeviceView) -> bool:
-    """The device's report: the patient seated (phase STANDBY, or not armed)."""
+    """The device's report: the patient seated (phase STANDBY, or not armed
+    and not holding him on its fallback). A device on its fallback (hold,
+    then its own ramp) may be standing him: not seated, so neither the
+    session's end nor its record says so while it does."""
+    if view.state is not None and view.state.in_fallback:
+        return False
     return view.phase in (None, Phase.STANDBY) or view.state is not DeviceState.ARMED
-
-
-@dataclass
-class LeaveWithoutOwner:
-    """The console is gone (its pipe closed): when the loop may leave. Once
-    the patient is seated by the host and by the device: the host's STANDBY
-    alone is not enough, for the reason ``EndRequest._step`` gives (a loop
-    that left then could leave an armed device in SIT_DOWN: a loaded run's
-    kill -9 of the console at stop 44, the owner's EOF beating the
-    SIGTERM's wait). A device that does not say seated within the sit-down's
-    bound of the host's STANDBY is not waited for longer (``_leave`` then
-    says the sit-down was not confirmed), so a loop with no owner never
-    runs on without end."""
-
-    standby_since_s: float | None = None
-
-    def may_leave(self, loop: HostLoop) -> bool:
-        if loop.state is not WalkerState.STANDBY:
-            self.standby_since_s = None
-            return False
-        if device_seated(loop):
-            return True
-        now = loop.now_s()
-        if self.standby_since_s is None:
-            self.standby_since_s = now
-        return now - self.standby_since_s > sit_down_bound_s(loop)
 
 
 def sit_down_bound_s(loop: HostLoop) -> float:
