@@ -193,6 +193,30 @@ def test_the_device_emergency_switch_reaches_the_host(device: Device) -> None:
         assert stim.reported_ma(1) == 0.0
 
 
+def test_the_emergency_switch_s_reason_is_there_before_the_latch_it_explains(
+    device: Device,
+) -> None:
+    """Whoever sees ESTOP can read why at once: the reason is recorded
+    before the latch is visible (a loaded run found the state and not yet
+    the words, and the test above failed)."""
+    runner, address = device
+    with opened(address) as stim:
+        programmed(stim)
+        stim.arm()
+        states_when_recorded: list[DeviceState | None] = []
+
+        class Probe(list[str]):
+            def append(self, text: str) -> None:
+                states_when_recorded.append(stim.device_state)
+                super().append(text)
+
+        stim.warnings = Probe()
+        runner.press_emergency_switch()
+        assert stim.wait_for(lambda s: s.device_state is DeviceState.ESTOP, 1.0)
+        assert states_when_recorded and states_when_recorded[0] is not DeviceState.ESTOP
+        assert "emergency switch" in stim.warnings[0]
+
+
 def test_a_silent_host_is_stopped_by_the_device_watchdog(device: Device) -> None:
     """The hazard docs/safety.md names: no staged fallback, only a stop."""
     runner, address = device

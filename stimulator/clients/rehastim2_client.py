@@ -418,14 +418,22 @@ class RehaStim2Client(Stimulator):
             why = StimulationErrorCode(code).name.lower().replace("_", " ")
         except ValueError:
             why = f"error {code}"
+        # The reason is in ``warnings`` before the latch it explains can be
+        # seen (a caller that waits for ESTOP reads why at once: a loaded run
+        # once found the state and not yet the words); the latch still comes
+        # before the log line, whose write may wait on a terminal.
+        text = f"RehaStim 2 stopped itself: {why}"
+        self.warnings.append(text)
         self._latched = True
         self._stopped()
-        self._warn(f"RehaStim 2 stopped itself: {why}")
+        self._log_warning(text)
         self._notify()
 
     def _on_device_init(self) -> None:
+        text = "DEVICE LOST: the RehaStim 2 sent Init again; it has stopped every output"
+        self.warnings.append(text)  # before the outputs it explains read 0 (above)
         self._stopped()
-        self._warn("DEVICE LOST: the RehaStim 2 sent Init again; it has stopped every output")
+        self._log_warning(text)
         self._notify()
 
     # ----------------------------------------------------------- telemetry

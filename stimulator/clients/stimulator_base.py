@@ -176,10 +176,13 @@ class Stimulator(abc.ABC):
     def set_suppressor(self, blank_us: int, end_margin_us: int, enabled: bool = True) -> None: ...
 
     def _warn(self, text: str) -> None:
+        self.warnings.append(text)
+        self._log_warning(text)
+
+    def _log_warning(self, text: str) -> None:
         # Under the client's own logger (stimulator.clients.client, ...rehastim2_client),
         # as before the base existed: log filters keep working.
         logging.getLogger(type(self).__module__).warning(text)
-        self.warnings.append(text)
 
     def _notify(self) -> None:
         with self._changed:
