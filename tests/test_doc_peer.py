@@ -69,7 +69,15 @@ from tests.doc_peer.configs import (
     walking_config,
     with_record,
 )
-from tests.doc_peer.e2e import MAX_HELD, StreamReceiver, Verdict, e2e_input, seal, verifies
+from tests.doc_peer.e2e import (
+    MAX_HELD,
+    StreamReceiver,
+    Verdict,
+    claims_session,
+    e2e_input,
+    seal,
+    verifies,
+)
 from tests.doc_peer.pace import StreamPace
 from tests.doc_peer.peer import (
     Ack,
@@ -1501,7 +1509,13 @@ def test_only_the_owner_commands_and_anyone_can_stop(peer: HostPeer) -> None:
     acks = [peer.wait_ack(0x010, c, 1.0, start) for c in counters]
     assert acks and all(a is not None and a.ok and not a.bound for a in acks)  # as it came
     safety = peer.wait_for(lambda r: r.name == "SafetyStatus", 2.0, start)
-    assert safety is not None and safety.signals["estop_by_owner"] == 0
+    # Another's stop, unless the first copy's 8-bit CRC happens to verify
+    # bound to this session too (1 in 256 sessions).
+    first = seal(0x010, _word("EmergencyStop", source=EstopSource.WALKER), counters[0], None)
+    session = peer.session_id
+    assert session is not None
+    claimed = claims_session(0x010, first, session)
+    assert safety is not None and safety.signals["estop_by_owner"] == int(claimed)
     status = peer.latest("DeviceStatus")
     assert status is not None and status.signals["estop_source"] == EstopSource.WALKER
     assert_ack(peer.command("ResetEmergencyStop", confirm=0x5A), Code.ACK)

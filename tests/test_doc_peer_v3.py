@@ -42,7 +42,7 @@ from tests.doc_peer.catalog import (
 )
 from tests.doc_peer.codec import encode_frame
 from tests.doc_peer.configs import QUAD_L, walking_config
-from tests.doc_peer.e2e import seal, verifies
+from tests.doc_peer.e2e import claims_session, seal, verifies
 from tests.doc_peer.links import Injector, slcan_line
 from tests.doc_peer.peer import (
     AUTH_ID,
@@ -648,16 +648,17 @@ def _second_node_cannot_reset_or_arm(owner: HostPeer, device: Device) -> None:
     assert session is not None
     start = owner.mark()
     with Injector(device.address) as node:
-        node.send(
-            ESTOP_ID,
-            seal(ESTOP_ID, _word("EmergencyStop", source=EstopSource.WALKER), 0, None),
-        )
+        stop = seal(ESTOP_ID, _word("EmergencyStop", source=EstopSource.WALKER), 0, None)
+        node.send(ESTOP_ID, stop)
         stopped = owner.wait_status(lambda s: s["state"] == State.ESTOP, 1.0, start)
         assert stopped is not None and stopped.bound
         assert stopped.signals["estop_source"] == EstopSource.WALKER
         after = owner.mark()
         safety = owner.wait_for(lambda r: r.name == "SafetyStatus", 2.0, after)
-        assert safety is not None and safety.signals["estop_by_owner"] == 0
+        # Another's stop, unless its 8-bit CRC happens to verify bound to the
+        # owner's session too (1 in 256 sessions: a loaded run's failure).
+        claimed = claims_session(ESTOP_ID, stop, session)
+        assert safety is not None and safety.signals["estop_by_owner"] == int(claimed)
         for frame_id, word in (
             (RESET_ID, _word("ResetEmergencyStop", confirm=RESET_CONFIRM)),
             (ARM_ID, _word("Arm", armed=1)),

@@ -24,7 +24,7 @@ from pathlib import Path
 import pytest
 
 from hal.crc import crc32c
-from hal.e2e import Freshness
+from hal.e2e import Freshness, intact
 from hal.protocol import ConfigState, DeviceState, NackCode, NackField, Phase, ResetReason
 from hal.safety_config import SafetyConfig
 from tests.backends import device_process, inprocess_can_virtual
@@ -318,14 +318,17 @@ def test_a_second_host_cannot_take_over_reset_or_co_control_but_can_stop(address
         owned(owner, standard_config(heartbeat_timeout_ms=1000))
         assert other.hello()[1] is NackCode.NOT_OWNER
         assert other.sessionless_cmd("Arm", armed=0) is NackCode.NOT_OWNER
-        assert (
-            other.exchange(other.frame("EmergencyStop", {"source": 1}, 0, None))[0] is NackCode.ACK
-        )
+        stop = other.frame("EmergencyStop", {"source": 1}, 0, None)
+        assert other.exchange(stop)[0] is NackCode.ACK
         owner.wait(
             lambda m: m.name == "DeviceStatus" and m.signals["state"] == DeviceState.ESTOP, 3.0
         )
         safety = owner.wait(lambda m: m.name == "SafetyStatus", 3.0, len(owner.seen))
-        assert safety.signals["estop_by_owner"] == 0, "reported as another's stop"
+        # Another's stop, unless its 8-bit CRC happens to verify bound to the
+        # owner's session too (1 in 256 sessions; docs/protocol.md: "a claim").
+        assert owner.session is not None
+        claimed = intact(*stop, owner.session.session_id, stop[1][1])
+        assert safety.signals["estop_by_owner"] == int(claimed), "reported as another's stop"
         assert other.sessionless_cmd("ResetEmergencyStop", confirm=0x5A) is NackCode.NOT_OWNER
         assert owner.status().signals["state"] == DeviceState.ESTOP
         assert owner.cmd("ResetEmergencyStop", confirm=0x5A) is NackCode.ACK

@@ -48,6 +48,15 @@ def verifies(frame_id: int, message: bytes, session_id: int | None, freshness: i
     return crc8_autosar(e2e_input(frame_id, message[1:], session_id, freshness)) == message[0]
 
 
+def claims_session(frame_id: int, message: bytes, session_id: int) -> bool:
+    """Whether a session-less EmergencyStop also verifies bound to
+    `session_id` (page, Sessions 8: freshness bits 8-31 taken as 0, its
+    counter byte the low byte). Its CRC is 8 bits, so 1 in 256 do, and the
+    device then reports the stop as the owner's: `estop_by_owner` is "a
+    claim: the CRC is no proof" (page, Authenticator)."""
+    return verifies(frame_id, message, session_id, message[1])
+
+
 class Verdict(Enum):
     NEW = "new"
     DUPLICATE = "duplicate"
