@@ -51,7 +51,7 @@ _FLUSH = _Flush()
 
 
 class StdioIpc:
-    def __init__(self, inp: IO[str], out: IO[str], max_backlog: int = 20_000) -> None:
+    def __init__(self, inp: IO[str] | IO[bytes], out: IO[str], max_backlog: int = 20_000) -> None:
         self.inp = inp
         self.out = out
         self.dropped = 0
@@ -114,22 +114,48 @@ class StdioIpc:
         self._ready.set()
         self._flushed.wait(deadline.remaining_s())
 
+    def _decoded(self, raw: str | bytes) -> str | None:
+        """A line of the command pipe as text; a line that is not UTF-8 is
+        refused with an Error (None), and the pipe goes on."""
+        if isinstance(raw, str):
+            return raw
+        try:
+            return raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            self.send(
+                Error(
+                    f"a command line that is not UTF-8 ({exc.reason} at byte {exc.start}): refused"
+                )
+            )
+            log.warning("refused a command line that is not UTF-8: %r", raw[:80])
+            return None
+
     def serve(self, handle: Callable[[Command], None]) -> threading.Thread:
         guard = GuardLog(log, "a loop command handler")
 
         def reader() -> None:
-            for line in self.inp:
-                if not line.strip():
-                    continue
-                try:
-                    handle(parse_command(line))
-                except IpcError as exc:
-                    self.send(Error(str(exc)))
-                except Exception as exc:
-                    # A bug in a handler must not take the command channel
-                    # (and with it the console's e-stop) down.
-                    self.send(Error(f"command failed: {exc!r}"))
-                    guard.failed(line.strip()[:80])
+            try:
+                for raw in self.inp:
+                    line = self._decoded(raw)
+                    if line is None or not line.strip():
+                        continue
+                    try:
+                        handle(parse_command(line))
+                    except IpcError as exc:
+                        self.send(Error(str(exc)))
+                    except Exception as exc:
+                        # A bug in a handler must not take the command channel
+                        # (and with it the console's e-stop) down.
+                        self.send(Error(f"command failed: {exc!r}"))
+                        guard.failed(line.strip()[:80])
+            except Exception as exc:
+                # The pipe itself failed (a read error; on a text stream, an
+                # undecodable byte): nothing more comes from it, which is the
+                # console gone, said in the log, not a reader thread that dies
+                # and leaves the loop without its owner's commands unnoticed.
+                log.warning(
+                    "the console's command pipe failed (%r): taken as the console gone", exc
+                )
             handle(OwnerGone())  # stdin closed: the console went away
 
         thread = helper_thread("loop-ipc", reader)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import json
+import logging
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from control.ipc import StdioIpc
 from control.ipc_commands import (
     Arm,
     Command,
+    Estop,
     IpcError,
     OwnerGone,
     Press,
@@ -97,6 +99,35 @@ def test_serve_reports_errors_and_carries_on() -> None:
     assert got == [Status(), OwnerGone()], "EOF on stdin: the owner went away"
     errors = [json.loads(x) for x in out.getvalue().splitlines()]
     assert errors[0]["type"] == "error" and "not JSON" in errors[0]["detail"]
+
+
+def test_a_command_line_that_is_not_utf8_is_refused_and_the_pipe_goes_on() -> None:
+    """The loop reads its pipe as bytes (loop_main): a line that is not
+    UTF-8 gets an Error naming it, and the next line's e-stop still arrives."""
+    inp = io.BytesIO(b'{"cmd": "status"}\n\xff\xfe{"cmd": \n{"cmd": "estop"}\n')
+    out = io.StringIO()
+    got: list[Command] = []
+    ipc = StdioIpc(inp, out)
+    ipc.serve(got.append).join(timeout=2)
+    ipc.flush()
+    assert got == [Status(), Estop(), OwnerGone()]
+    errors = [json.loads(x) for x in out.getvalue().splitlines()]
+    assert errors[0]["type"] == "error" and "not UTF-8" in errors[0]["detail"]
+
+
+def test_a_pipe_that_fails_is_the_console_gone_not_a_dead_reader(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    """A text stream whose decoder fails (or a read error) ends the pipe: the
+    loop hears the console gone (it sits a standing patient down, session_end)
+    and the log says why, instead of a reader thread dying unnoticed."""
+    inp = io.TextIOWrapper(io.BytesIO(b'{"cmd": "status"}\n\xff\n{"cmd": "estop"}\n'), "utf-8")
+    got: list[Command] = []
+    ipc = StdioIpc(inp, io.StringIO())
+    with caplog.at_level(logging.WARNING, logger="control.ipc"):
+        ipc.serve(got.append).join(timeout=2)
+    assert got and got[-1] == OwnerGone()
+    assert "command pipe failed" in caplog.text
 
 
 def test_a_reader_that_stops_reading_never_blocks_the_sender() -> None:

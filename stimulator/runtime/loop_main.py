@@ -128,7 +128,9 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace, end: EndRequest, realtime: list[str]) -> int:
-    ipc = StdioIpc(sys.stdin, sys.stdout)
+    # Bytes in, each line decoded on its own: one that is not UTF-8 is refused
+    # and the pipe goes on (a text stream's decoder would end it there).
+    ipc = StdioIpc(sys.stdin.buffer, sys.stdout)
     try:
         hardware = load_model(HardwareProfile, args.hardware)
         program = load_model(WalkingProgram, args.program)
