@@ -116,17 +116,17 @@ class StdioIpc:
 
     def _decoded(self, raw: str | bytes) -> str | None:
         """A line of the command pipe as text; a line that is not UTF-8 is
-        refused with an Error (None), and the pipe goes on."""
-        if isinstance(raw, str):
-            return raw
+        refused with an Error (None), and the pipe goes on. The loop's stdin
+        decodes with ``surrogateescape`` (loop_main), so a bad byte arrives
+        as a lone surrogate, not as an error that ends the reading."""
         try:
-            return raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            self.send(
-                Error(
-                    f"a command line that is not UTF-8 ({exc.reason} at byte {exc.start}): refused"
-                )
-            )
+            if isinstance(raw, bytes):
+                return raw.decode("utf-8")
+            raw.encode("utf-8")  # a lone surrogate: a byte that was not UTF-8
+            return raw
+        except (UnicodeDecodeError, UnicodeEncodeError) as exc:
+            why = f"{exc.reason} at {exc.start}"
+            self.send(Error(f"a command line that is not UTF-8 ({why}): refused"))
             log.warning("refused a command line that is not UTF-8: %r", raw[:80])
             return None
 

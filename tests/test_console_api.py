@@ -129,8 +129,20 @@ def test_state_and_a_stand_step_through_the_api(live: Live) -> None:
     press_until(
         client, state, "left", "swing", lambda t: t["steps"] == 1 and t["state"] == "STANCE"
     )
-    tele = wait_for(state, lambda t: t["reported_ma"]["1"] > 100)  # back from its swing
-    assert tele["force_n"]["1"] > 100 and tele["force_n"]["2"] > 100
+    wait_for(state, lambda t: t["reported_ma"]["1"] > 100)  # back from its swing
+    # The force follows its current with the muscle's activation lag, and the
+    # telemetry that first shows the current may carry a force sampled before
+    # it rose (a loaded run: 63.8 N): both quadriceps hold over 100 N soon after.
+    wait_for(
+        state,
+        lambda t: (
+            t["reported_ma"]["1"] > 100
+            and t["force_n"] is not None
+            and t["force_n"]["1"] > 100
+            and t["force_n"]["2"] > 100
+        ),
+        3.0,
+    )
     # the M-wave stream from the standing quadriceps reaches the console
     assert any(m["valid"] for m in list(state.mwaves))
 

@@ -102,17 +102,22 @@ def test_serve_reports_errors_and_carries_on() -> None:
 
 
 def test_a_command_line_that_is_not_utf8_is_refused_and_the_pipe_goes_on() -> None:
-    """The loop reads its pipe as bytes (loop_main): a line that is not
-    UTF-8 gets an Error naming it, and the next line's e-stop still arrives."""
-    inp = io.BytesIO(b'{"cmd": "status"}\n\xff\xfe{"cmd": \n{"cmd": "estop"}\n')
-    out = io.StringIO()
-    got: list[Command] = []
-    ipc = StdioIpc(inp, out)
-    ipc.serve(got.append).join(timeout=2)
-    ipc.flush()
-    assert got == [Status(), Estop(), OwnerGone()]
-    errors = [json.loads(x) for x in out.getvalue().splitlines()]
-    assert errors[0]["type"] == "error" and "not UTF-8" in errors[0]["detail"]
+    """A line that is not UTF-8 gets an Error naming it, and the next line's
+    e-stop still arrives: on the loop's stdin as loop_main sets it (text,
+    ``surrogateescape``) and on a stream of bytes."""
+    sent = b'{"cmd": "status"}\n\xff\xfe{"cmd": \n{"cmd": "estop"}\n'
+    for inp in (
+        io.TextIOWrapper(io.BytesIO(sent), "utf-8", errors="surrogateescape"),
+        io.BytesIO(sent),
+    ):
+        out = io.StringIO()
+        got: list[Command] = []
+        ipc = StdioIpc(inp, out)
+        ipc.serve(got.append).join(timeout=2)
+        ipc.flush()
+        assert got == [Status(), Estop(), OwnerGone()], inp
+        errors = [json.loads(x) for x in out.getvalue().splitlines()]
+        assert errors[0]["type"] == "error" and "not UTF-8" in errors[0]["detail"]
 
 
 def test_a_pipe_that_fails_is_the_console_gone_not_a_dead_reader(

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import io
 import logging
 import sys
 import threading
@@ -128,9 +129,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _run(args: argparse.Namespace, end: EndRequest, realtime: list[str]) -> int:
-    # Bytes in, each line decoded on its own: one that is not UTF-8 is refused
-    # and the pipe goes on (a text stream's decoder would end it there).
-    ipc = StdioIpc(sys.stdin.buffer, sys.stdout)
+    # A byte that is not UTF-8 arrives as a lone surrogate and its line is
+    # refused (control/ipc.py); strict decoding would end the reading there.
+    # The stream stays sys.stdin's own text layer: a reader thread blocked in
+    # sys.stdin.buffer itself aborts the interpreter's shutdown (it flushes
+    # that buffer under its lock: "could not acquire lock ... at interpreter
+    # shutdown", a loaded run at stop 45).
+    if isinstance(sys.stdin, io.TextIOWrapper):  # not a test's stand-in
+        sys.stdin.reconfigure(errors="surrogateescape")
+    ipc = StdioIpc(sys.stdin, sys.stdout)
     try:
         hardware = load_model(HardwareProfile, args.hardware)
         program = load_model(WalkingProgram, args.program)
